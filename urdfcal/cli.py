@@ -1,0 +1,81 @@
+"""Command-line interface: ``urdfcal dh | calibrate | simulate | demo``.
+
+All I/O lives here: the library functions take and return arrays and dataclasses.
+Errors on bad input are one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UrdfcalError
+
+
+def _add_robot_args(p: argparse.ArgumentParser, tool_required: bool = False) -> None:
+    p.add_argument("robot", help="URDF path, profile (robots/*.toml or its name) or example-robot-data name")
+    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    p.add_argument("--tool-frame", required=tool_required, help="frame the tool is fixed to (default: the profile's)")
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    v = 0.0 if abs(v) < 5e-7 else v
+    return f"{v: .6f}"
+
+
+def cmd_dh(args) -> int:
+    from . import dh
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    chain = dh.chain_from_robot(robot)
+    rows = dh.table(chain)
+    if args.json:
+        print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
+        return 0
+    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (m, rad; beta on Hayati links)")
+    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a':>10} {'alpha':>10} {'beta':>10}")
+    for r in rows:
+        print(
+            f"{r['name']:<24} {r['type']:<9} {_fmt(r['theta']):>10} {_fmt(r['d']):>10} "
+            f"{_fmt(r['a']):>10} {_fmt(r['alpha']):>10} {_fmt(r['beta']):>10}"
+        )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="urdfcal", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
+    _add_robot_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_dh)
+
+    from . import commands
+
+    commands.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UrdfcalError as exc:
+        print(f"urdfcal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("urdfcal: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
