@@ -27,17 +27,18 @@ def calibrated_model(robot: Robot, chain: dh.DHChain, params: np.ndarray) -> tup
     return with_joint_placements(robot, placements), T_jointn_tool
 
 
-def corrected_origins(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray, parents: dict[str, str]):
-    """URDF ``<origin>`` transforms of the chain joints and of the TCP joint (relative to parent links).
+def joint_origins(robot: Robot, model: pin.Model, T_jointn_tool: np.ndarray, tcp: np.ndarray, parents: dict[str, str]):
+    """URDF ``<origin>`` transforms of the chain joints and of the TCP joint, from a Pinocchio model.
 
     Args:
-        parents: URDF parent link name of each chain joint.
+        model: the robot's model with (corrected or perturbed) chain joint placements.
+        T_jointn_tool: tool frame in the last chain joint's frame under that model.
         tcp: tool tip in the tool frame [m].
+        parents: URDF parent link name of each chain joint.
 
     Returns:
-        (dict joint name → 4×4 origin, tcp parent link name, 4×4 tcp origin)
+        (dict joint name → 4×4 origin relative to its parent link, TCP parent link, 4×4 TCP origin)
     """
-    model, T_jointn_tool = calibrated_model(robot, chain, params)
     data = model.createData()
     pin.framesForwardKinematics(model, data, robot.configurations(np.zeros(robot.n_joints))[0])
     origins = {}
@@ -73,11 +74,25 @@ def write_calibrated_urdf(
     tcp_name: str = "tcp",
     force: bool = False,
 ) -> Path:
-    """Write the corrected URDF to ``out_path`` atomically and return the path.
+    """Write the URDF of DH parameters ``params`` (n, 5) and tool tip ``tcp`` [m, tool frame].
 
-    Refuses to write onto the input URDF, over an existing file unless ``force``, or with a
-    ``tcp_name`` already used by a link or joint.
+    Atomic; refuses to write onto the input URDF, over an existing file unless ``force``, or
+    with a ``tcp_name`` already used by a link or joint.
     """
+    model, T_jointn_tool = calibrated_model(robot, chain, params)
+    return write_model_urdf(robot, model, T_jointn_tool, tcp, out_path, tcp_name, force)
+
+
+def write_model_urdf(
+    robot: Robot,
+    model: pin.Model,
+    T_jointn_tool: np.ndarray,
+    tcp: np.ndarray,
+    out_path: Path,
+    tcp_name: str = "tcp",
+    force: bool = False,
+) -> Path:
+    """Write the robot's URDF with the chain joint origins of ``model`` and a TCP link (see above)."""
     out_path = Path(out_path)
     if out_path.exists() and out_path.resolve() == Path(robot.urdf_path).resolve():
         raise RobotError(f"{out_path}: refusing to overwrite the input URDF")
@@ -96,7 +111,7 @@ def write_calibrated_urdf(
         if elem is None or elem.find("parent") is None:
             raise RobotError(f"{robot.urdf_path}: joint '{name}' has no <parent> element")
         parents[name] = elem.find("parent").get("link")
-    origins, tcp_parent, T_tcp = corrected_origins(robot, chain, params, tcp, parents)
+    origins, tcp_parent, T_tcp = joint_origins(robot, model, T_jointn_tool, tcp, parents)
 
     for name, T in origins.items():
         elem = joints[name]

@@ -1,0 +1,285 @@
+"""The calibration: pivot TCP, identifiable set, Levenberg–Marquardt ML then MAP fit.
+
+1. TCP by linear pivot calibration on the nominal model.
+2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
+3. A data-only fit (``scipy.optimize.least_squares``, method ``lm``, analytic Jacobian) of the
+   identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
+4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
+   (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
+   session it holds the weak combinations near nominal instead of fitting noise into them.
+5. Uncertainty σ̂²(JᵀJ + prior)⁻¹ and the tip error it predicts.
+
+Variables are solved in units of their tolerance (u = (φ − φ_nominal)/σ), so the problem is well
+scaled for LM whatever the mix of metres and radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import dh, identify
+from .cost import ChainKinematics, PivotProblem
+from .data import Dataset
+from .errors import CalibrationError
+from .pivot import pivot_tcp
+from .robot import Robot
+
+TCP_SCALE = 0.01  # m: solver unit for the tip coordinates (no prior on the tip)
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Manufacturing tolerances (one standard deviation) of the nominal geometry.
+
+    ``length`` for d and a [m], ``twist`` for α and β [rad], ``offset`` for θ [rad].
+    ``enabled=False`` gives the plain least-squares fit.
+    """
+
+    length: float = 1e-3
+    twist: float = np.deg2rad(0.1)
+    offset: float = np.deg2rad(0.3)
+    enabled: bool = True
+
+    def tolerances(self, n: int) -> np.ndarray:
+        """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
+        per_link = np.array([self.offset, self.length, self.length, self.twist, self.twist])
+        return np.concatenate([np.tile(per_link, n), np.full(3, TCP_SCALE)])
+
+
+@dataclass
+class CalibrationResult:
+    """Outcome of :func:`calibrate`. Lengths in m, angles in rad, criteria in m².
+
+    ``x`` is the solution in solver units (identified parameters / tolerance), ``cost`` half the
+    final sum of squared residuals (scipy's convention), ``jac`` the final residual Jacobian in
+    those units.
+    """
+
+    chain: dh.DHChain
+    params: np.ndarray
+    tcp: np.ndarray
+    tcp_nominal: np.ndarray
+    names: list[str]
+    selection: identify.Selection
+    std: np.ndarray  # (5n + 3,) standard deviation, 0 where held
+    x: np.ndarray
+    cost: float
+    jac: np.ndarray
+    status: int
+    message: str
+    iterations: int
+    converged: bool
+    sigma: float  # noise level of the data-only fit [m per axis]
+    criterion_before: float
+    criterion_after: float
+    rms_before: np.ndarray  # per point [m]
+    rms_after: np.ndarray
+    condition_number: float
+    predicted_tip_rms: float  # [m]
+    damped: list[dict] = field(default_factory=list)
+    history: list[tuple[str, int, float]] = field(default_factory=list)
+    outliers: list[int] = field(default_factory=list)
+
+    @property
+    def identified_names(self) -> list[str]:
+        return [self.names[i] for i in self.selection.identified]
+
+    @property
+    def phi(self) -> np.ndarray:
+        return np.concatenate([self.params.ravel(), self.tcp])
+
+
+class _Objective:
+    """Residuals and Jacobian in solver units; both computed in one kinematic pass and cached."""
+
+    def __init__(self, kin, problem, phi0, columns, scales, prior_rows, prior_weight, progress, stage, history):
+        self.kin, self.problem = kin, problem
+        self.phi0, self.columns, self.scales = phi0, columns, scales
+        self.prior_rows, self.prior_weight = prior_rows, prior_weight
+        self.progress, self.stage, self.history = progress, stage, history
+        self.n_link = len(phi0) - 3
+        self._key = None
+        self.iterations = 0
+
+    def phi(self, u):
+        phi = self.phi0.copy()
+        phi[self.columns] += self.scales * u
+        return phi
+
+    def _evaluate(self, u):
+        key = u.tobytes()
+        if key != self._key:
+            phi = self.phi(u)
+            x, J = self.kin.tips(phi[: self.n_link].reshape(-1, 5), phi[self.n_link :])
+            r, Jr = self.problem.residuals(x, J, self.columns)
+            Jr = Jr * self.scales
+            if self.prior_weight > 0:
+                r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
+                Jp = np.zeros((len(self.prior_rows), len(u)))
+                Jp[np.arange(len(self.prior_rows)), self.prior_rows] = self.prior_weight
+                Jr = np.vstack([Jr, Jp])
+            self._key, self._r, self._J = key, r, Jr
+        return self._r, self._J
+
+    def fun(self, u):
+        return self._evaluate(u)[0]
+
+    def jac(self, u):
+        r, J = self._evaluate(u)
+        self.iterations += 1
+        cost = 0.5 * float(r @ r)
+        self.history.append((self.stage, self.iterations, cost))
+        if self.progress is not None:
+            self.progress(self.stage, self.iterations, cost)
+        return J
+
+
+def _solve(objective, u0, max_iterations):
+    return least_squares(
+        objective.fun,
+        u0,
+        jac=objective.jac,
+        method="lm",
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=max_iterations * (len(u0) + 1),
+    )
+
+
+def calibrate(
+    robot: Robot,
+    dataset: Dataset,
+    prior: Prior = Prior(),
+    progress: Callable[[str, int, float], None] | None = None,
+    max_iterations: int = 100,
+    chain: dh.DHChain | None = None,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+) -> CalibrationResult:
+    """Calibrate ``robot``'s chain from a pivot ``dataset``.
+
+    Args:
+        prior: manufacturing tolerances (MAP); ``Prior(enabled=False)`` for plain least squares.
+        progress: called as ``progress(stage, iteration, cost)`` once per LM iteration.
+        start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
+            stays centred on nominal); used to compare with fits started from the truth.
+
+    Raises:
+        CalibrationError: if the session cannot determine the TCP or the parameters.
+    """
+    chain = dh.chain_from_robot(robot) if chain is None else chain
+    n = chain.n
+    kin = ChainKinematics(robot, chain, dataset.angles)
+    problem = PivotProblem.from_dataset(dataset)
+    N, G = dataset.n_samples, dataset.n_points
+
+    tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, G)
+    phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
+    phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
+    tol = prior.tolerances(n)
+
+    x0, J0 = kin.tips(chain.params, tcp_nominal)
+    r0, Jr0 = problem.residuals(x0, J0)
+    selection = identify.select(chain, Jr0, r0, 3 * N, tol, has_distance=len(dataset.distances) > 0)
+    cols = selection.identified
+    dof = 3 * N + len(problem.pairs) - 3 * G - len(cols)
+    if dof <= 0:
+        raise CalibrationError(
+            f"{N} samples on {G} points give {3 * N + len(problem.pairs) - 3 * G} independent equations, "
+            f"fewer than the {len(cols)} identified parameters: record more orientations per point"
+        )
+    crit_before, rms_before = problem.criterion(x0)
+
+    scales = tol[cols]
+    kinematic = np.flatnonzero(cols < 5 * n)
+    history: list = []
+    u0 = (phi_start[cols] - phi_nominal[cols]) / scales
+    # phi0 of the objective: nominal geometry with the start point's held values
+    base = phi_start.copy()
+    base[cols] = phi_nominal[cols]
+
+    ml = _Objective(kin, problem, base, cols, scales, kinematic, 0.0, progress, "fit", history)
+    sol = _solve(ml, u0, max_iterations)
+    r_ml = ml.fun(sol.x)
+    sigma = float(np.sqrt(r_ml @ r_ml / dof))
+    objective, final = ml, sol
+    if prior.enabled and sigma > 0:
+        objective = _Objective(kin, problem, base, cols, scales, kinematic, sigma, progress, "map", history)
+        objective.iterations = ml.iterations
+        final = _solve(objective, sol.x, max_iterations)
+
+    phi = objective.phi(final.x)
+    params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
+    x1, J1 = kin.tips(params, tcp)
+    r1, Jr1 = problem.residuals(x1, J1, cols)
+    Jr1 = Jr1 * scales
+    crit_after, rms_after = problem.criterion(x1)
+
+    prior_info = np.zeros(len(cols))
+    if objective is not ml:
+        prior_info[kinematic] = 1.0
+    H = Jr1.T @ Jr1 + sigma**2 * np.diag(prior_info)
+    cov_u = sigma**2 * np.linalg.pinv(H)
+    std = np.zeros(5 * n + 3)
+    std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
+    Jx = J1[:, :, cols] * scales
+    tip_var = np.einsum("nip,pq,niq->n", Jx, cov_u, Jx)
+    col_norm = np.linalg.norm(Jr1, axis=0)
+    sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
+    names = identify.parameter_names(chain)
+    return CalibrationResult(
+        chain=chain,
+        params=params,
+        tcp=tcp,
+        tcp_nominal=tcp_nominal,
+        names=names,
+        selection=selection,
+        std=std,
+        x=final.x,
+        cost=float(final.cost),
+        jac=final.jac,
+        status=int(final.status),
+        message=str(final.message),
+        iterations=objective.iterations,
+        converged=bool(final.status > 0),
+        sigma=sigma,
+        criterion_before=crit_before,
+        criterion_after=crit_after,
+        rms_before=rms_before,
+        rms_after=rms_after,
+        condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+        predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
+        damped=_damped_directions(Jr1, sigma, kinematic, cols, names) if objective is not ml else [],
+        history=history,
+    )
+
+
+def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
+    """Directions of the kinematic parameters where the prior outweighs the data.
+
+    The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's (the
+    identity in tolerance units); eigen-directions with a ratio below 1 are reported.
+    """
+    F = J.T @ J / sigma**2
+    k = kinematic
+    t = np.setdiff1d(np.arange(len(cols)), k)
+    Fk = F[np.ix_(k, k)]
+    if len(t):
+        Fk = Fk - F[np.ix_(k, t)] @ np.linalg.pinv(F[np.ix_(t, t)]) @ F[np.ix_(t, k)]
+    w, V = np.linalg.eigh(Fk)
+    out = []
+    for lam, v in zip(w, V.T):
+        if lam >= 1.0:
+            break
+        order = np.argsort(-np.abs(v))[:top]
+        out.append(
+            {
+                "data_to_prior": float(max(lam, 0.0)),
+                "components": [{"name": names[cols[k[i]]], "weight": float(v[i])} for i in order],
+            }
+        )
+    return out

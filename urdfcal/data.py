@@ -1,0 +1,199 @@
+"""Pivot datasets: which fixed point each sample touched, and the chain's joint values.
+
+CSV format: header ``point,<joint name>,…`` (the chain's URDF joint names, any order), one row
+per touch, angles in radians (``degrees=True`` to read degrees; prismatic joints in metres),
+``point`` a label naming the fixed point. Lines starting with ``#`` are comments.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+
+
+@dataclass(frozen=True)
+class Distance:
+    """A known distance [m] between the fixed points labelled ``a`` and ``b``."""
+
+    a: str
+    b: str
+    metres: float
+
+
+@dataclass
+class Dataset:
+    """Pivot samples.
+
+    Attributes:
+        angles: (N, n) chain joint values in the robot's chain order [rad, or m for prismatic].
+        group: (N,) index of the fixed point each sample touched (into ``labels``).
+        labels: fixed-point labels, in order of first appearance.
+        lines: (N,) line number of each sample in its CSV file (header is line 1), or row index.
+        distances: known distances between fixed points.
+        source: the file the data came from, if any.
+    """
+
+    angles: np.ndarray
+    group: np.ndarray
+    labels: list[str]
+    lines: np.ndarray
+    distances: list[Distance] = field(default_factory=list)
+    source: Path | None = None
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.group)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.labels)
+
+    def counts(self) -> np.ndarray:
+        return np.bincount(self.group, minlength=self.n_points)
+
+    def subset(self, keep: np.ndarray) -> "Dataset":
+        """The samples where ``keep`` (bool mask or indices) holds, with groups re-indexed."""
+        keep = np.asarray(keep)
+        if keep.dtype == bool:
+            keep = np.flatnonzero(keep)
+        used = np.unique(self.group[keep])
+        remap = -np.ones(self.n_points, dtype=int)
+        remap[used] = np.arange(len(used))
+        labels = [self.labels[i] for i in used]
+        dist = [d for d in self.distances if d.a in labels and d.b in labels]
+        return Dataset(self.angles[keep], remap[self.group[keep]], labels, self.lines[keep], dist, self.source)
+
+    @staticmethod
+    def from_arrays(angles, point_labels, distances=(), lines=None) -> "Dataset":
+        """Build a dataset from (N, n) angles and N point labels."""
+        labels: list[str] = []
+        index: dict[str, int] = {}
+        group = []
+        for lab in point_labels:
+            lab = str(lab)
+            if lab not in index:
+                index[lab] = len(labels)
+                labels.append(lab)
+            group.append(index[lab])
+        angles = np.asarray(angles, dtype=float)
+        lines = np.arange(len(group)) if lines is None else np.asarray(lines)
+        ds = Dataset(angles, np.array(group, dtype=int), labels, lines, [])
+        ds.distances = check_distances(ds, list(distances))
+        return ds
+
+
+def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None) -> Dataset:
+    """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such data file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: cannot read data ({exc})") from None
+    return parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
+
+
+def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None) -> Dataset:
+    """Parse pivot CSV text (see module docstring); errors name the file and line."""
+    where = str(source) if source is not None else "<data>"
+    prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    header = None
+    rows, labels, lines = [], [], []
+    for lineno, line in enumerate(io.StringIO(text), start=1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        fields = next(csv.reader([stripped]))
+        fields = [f.strip() for f in fields]
+        if header is None:
+            header = fields
+            header_line = lineno
+            _check_header(header, joint_names, where, lineno)
+            order = [header.index(j) for j in joint_names]
+            continue
+        if len(fields) != len(header):
+            raise DataError(f"{where}:{lineno}: {len(fields)} fields, header has {len(header)}")
+        values = []
+        for k, col in enumerate(order):
+            try:
+                v = float(fields[col])
+            except ValueError:
+                raise DataError(f"{where}:{lineno}: column '{header[col]}': '{fields[col]}' is not a number") from None
+            if not math.isfinite(v):
+                raise DataError(f"{where}:{lineno}: column '{header[col]}': value {fields[col]} is not finite")
+            values.append(v)
+        label = fields[header.index("point")]
+        if label == "":
+            raise DataError(f"{where}:{lineno}: empty point label")
+        rows.append(values)
+        labels.append(label)
+        lines.append(lineno)
+    if header is None:
+        raise DataError(f"{where}: empty file (expected a header 'point,<joint names>')")
+    if not rows:
+        raise DataError(f"{where}: header only, no samples")
+    angles = np.array(rows)
+    if degrees:
+        angles[:, ~prismatic] = np.deg2rad(angles[:, ~prismatic])
+    ds = Dataset.from_arrays(angles, labels, lines=np.array(lines))
+    ds.source = Path(source) if source is not None else None
+    counts = ds.counts()
+    for g, c in enumerate(counts):
+        if c < 2:
+            line = ds.lines[ds.group == g][0]
+            raise DataError(f"{where}:{line}: point '{ds.labels[g]}' has a single sample; each point needs several orientations")
+    return ds
+
+
+def _check_header(header, joint_names, where, lineno):
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise DataError(f"{where}:{lineno}: duplicate column '{name}'")
+        seen.add(name)
+    if "point" not in header:
+        raise DataError(f"{where}:{lineno}: no 'point' column in header")
+    unknown = [h for h in header if h != "point" and h not in joint_names]
+    if unknown:
+        raise DataError(f"{where}:{lineno}: unknown column '{unknown[0]}' (chain joints: {', '.join(joint_names)})")
+    missing = [j for j in joint_names if j not in header]
+    if missing:
+        raise DataError(f"{where}:{lineno}: chain joint '{missing[0]}' has no column")
+
+
+def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
+    """Validate known distances against the dataset's labels; returns them de-duplicated."""
+    out: dict[frozenset, Distance] = {}
+    for d in distances:
+        for lab in (d.a, d.b):
+            if lab not in ds.labels:
+                raise DataError(f"--distance: unknown point label '{lab}' (points: {', '.join(ds.labels[:10])})")
+        if d.a == d.b:
+            raise DataError(f"--distance: '{d.a}' to itself")
+        if not (math.isfinite(d.metres) and d.metres > 0):
+            raise DataError(f"--distance {d.a} {d.b}: {d.metres} is not a positive finite length in metres")
+        key = frozenset((d.a, d.b))
+        if key in out and out[key].metres != d.metres:
+            raise DataError(f"--distance {d.a} {d.b}: given twice with different values ({out[key].metres}, {d.metres})")
+        out[key] = d
+    return list(out.values())
+
+
+def write_csv(path: Path, ds: Dataset, joint_names: list[str]) -> None:
+    """Write a dataset in the project's CSV format (full float precision)."""
+    from .urdf_writer import write_text_atomically
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["point", *joint_names])
+    for g, row in zip(ds.group, ds.angles):
+        w.writerow([ds.labels[g], *(repr(float(v)) for v in row)])
+    write_text_atomically(Path(path), buf.getvalue())

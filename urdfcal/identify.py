@@ -1,0 +1,124 @@
+"""Which parameters a pivot session can identify; the rest are held at nominal.
+
+Pivot data cannot see the base frame (only relative positions enter the residuals) nor,
+without a known distance, the length scale. The rotation part of the base gauge is subtle
+numerically: rotating the whole arm leaves every ‖r_j‖ unchanged but turns the residual vectors,
+so at an inconsistent (nominal) model its Jacobian column is ω × r_j, small but not zero. Those
+three directions of residual space are projected out before the rank test, which then sees the
+structural nulls exactly. Scale without a known distance is fixed by holding the longest nominal
+length (θ_1, d_1 and the last link, which are never identifiable, are not candidates).
+
+Selection: QR with column pivoting (``scipy.linalg.qr(..., pivoting=True)``) on the Jacobian with
+columns scaled by the parameter tolerances; rank r where |R_ii| > tol·|R_11|; the first r pivots
+are identified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import dh
+
+RANK_TOLERANCE = 1e-8
+
+REASON_BASE = "base frame gauge: pivot data sees only relative positions"
+REASON_TCP = "redundant with the tool tip (TCP)"
+REASON_SCALE = "holds the length scale (no known distance)"
+REASON_OTHER = "not identifiable from this session"
+REASON_STRUCTURE = "not part of this link's parametrisation"
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Identified columns of φ (indices into params.ravel() ++ tcp) and why the others are held."""
+
+    identified: np.ndarray
+    fixed: dict[int, str]
+    scale: str
+    rank_values: np.ndarray  # |R_ii| / |R_11| of the pivoted QR, in pivot order
+
+
+def parameter_names(chain: dh.DHChain) -> list[str]:
+    return chain.parameter_names() + ["tcp.x", "tcp.y", "tcp.z"]
+
+
+def gauge_directions(r_points: np.ndarray, n_extra_rows: int) -> np.ndarray:
+    """Orthonormal basis (M, ≤3) of the residual-space directions ω × r_j of a global rotation."""
+    r = r_points.reshape(-1, 3)
+    cols = []
+    for axis in np.eye(3):
+        g = np.cross(axis, r).reshape(-1)
+        cols.append(np.concatenate([g, np.zeros(n_extra_rows)]))
+    G = np.column_stack(cols)
+    if np.linalg.norm(G) == 0:
+        return np.zeros((G.shape[0], 0))
+    U, s, _ = np.linalg.svd(G, full_matrices=False)
+    return U[:, s > 1e-12 * s[0]]
+
+
+def scale_length(chain: dh.DHChain) -> int:
+    """Flat index of the longest nominal length that can carry the scale (not d_1, not link n)."""
+    mask = chain.structural_mask()
+    best, best_len = -1, -1.0
+    for k in range(chain.n - 1):
+        for f in (dh.D, dh.A):
+            if not mask[k, f] or (k == 0 and f == dh.D):
+                continue
+            length = abs(chain.params[k, f])
+            if length > best_len:
+                best, best_len = 5 * k + f, length
+    return best
+
+
+def select(
+    chain: dh.DHChain,
+    jacobian: np.ndarray,
+    residuals: np.ndarray,
+    n_points_rows: int,
+    tolerances: np.ndarray,
+    has_distance: bool,
+    rank_tolerance: float = RANK_TOLERANCE,
+) -> Selection:
+    """Choose the identified parameters from the full residual Jacobian at the start point.
+
+    Args:
+        jacobian: (M, 5n + 3) residual Jacobian on every column of φ.
+        residuals: (M,) residuals at the same point (their first ``n_points_rows`` are tip rows).
+        tolerances: (5n + 3,) parameter scales used to weigh the columns (m or rad).
+        has_distance: a known distance fixes the scale.
+    """
+    n = chain.n
+    structural = np.concatenate([chain.structural_mask().ravel(), np.ones(3, dtype=bool)])
+    candidates = np.flatnonzero(structural)
+    fixed: dict[int, str] = {int(i): REASON_STRUCTURE for i in np.flatnonzero(~structural)}
+    if has_distance:
+        scale = "known distance(s) between fixed points"
+    else:
+        held = scale_length(chain)
+        fixed[held] = REASON_SCALE
+        candidates = candidates[candidates != held]
+        scale = f"held {parameter_names(chain)[held]} at its nominal {chain.params.ravel()[held]:.6g} m (no known distance)"
+
+    Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
+    Jc = jacobian[:, candidates] * tolerances[candidates]
+    Jc = Jc - Q @ (Q.T @ Jc)
+    _, R, piv = scipy.linalg.qr(Jc, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    rel = diag / diag[0] if diag[0] > 0 else diag
+    rank = int(np.sum(rel > rank_tolerance))
+    identified = np.sort(candidates[piv[:rank]])
+    for i in candidates[piv[rank:]]:
+        k, f = divmod(int(i), 5)
+        if i >= 5 * n:
+            reason = REASON_OTHER
+        elif k == 0 and f in (dh.THETA, dh.D):
+            reason = REASON_BASE
+        elif k == n - 1:
+            reason = REASON_TCP
+        else:
+            reason = REASON_OTHER
+        fixed[int(i)] = reason
+    return Selection(identified, dict(sorted(fixed.items())), scale, rel)

@@ -1,0 +1,241 @@
+"""Simulated pivot sessions with a known truth, and judging a calibration against it.
+
+The true robot is the nominal one with each chain joint's placement perturbed (translation,
+rotation) and a joint offset added (scale 1 ≈ 1 mm and 0.1° per axis per placement, 0.3° joint
+offsets). Fixed points are reachable tip positions; for each, orientations tilted up to
+``max_tilt`` from a reference and spun about the tool axis are reached by inverse kinematics on
+the *true* robot, with touch noise on the tip and encoder noise on the recorded angles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from . import dh
+from .data import Dataset, Distance
+from .robot import Robot
+
+ERROR_LENGTH = 1e-3  # m per axis per placement at scale 1
+ERROR_TWIST = np.deg2rad(0.1)  # rad per axis per placement
+ERROR_OFFSET = np.deg2rad(0.3)  # rad joint offset
+
+
+@dataclass
+class TrueRobot:
+    """The simulated arm: a Pinocchio model with perturbed chain placements and the true tip."""
+
+    model: pin.Model
+    tcp: np.ndarray  # tool tip in the tool frame [m]
+    errors: dict  # per joint: translation [m], rotation vector [rad], offset [rad]
+
+    def tool_poses(self, robot: Robot, angles: np.ndarray) -> np.ndarray:
+        """T_base_tool (N, 4, 4) of the true arm at chain angles (N, n)."""
+        data = self.model.createData()
+        out = np.empty((len(angles), 4, 4))
+        for i, q in enumerate(robot.configurations(angles)):
+            pin.framesForwardKinematics(self.model, data, q)
+            out[i] = (data.oMf[robot.base_frame_id].inverse() * data.oMf[robot.tool_frame_id]).homogeneous
+        return out
+
+    def tips(self, robot: Robot, angles: np.ndarray) -> np.ndarray:
+        T = self.tool_poses(robot, angles)
+        return T[:, :3, :3] @ self.tcp + T[:, :3, 3]
+
+
+@dataclass
+class Session:
+    """A simulated session: the dataset as recorded plus the truth behind it."""
+
+    dataset: Dataset
+    truth: TrueRobot
+    points: np.ndarray  # (G, 3) fixed points in the base frame [m]
+
+
+def perturb(robot: Robot, rng: np.random.Generator, scale: float = 1.0, tcp: np.ndarray | None = None) -> TrueRobot:
+    """A true robot: nominal placements × (translation, small rotation, joint offset) errors."""
+    model = robot.model.copy()
+    axes = _local_axes(robot)
+    errors = {}
+    for jid, name, axis, kind in zip(robot.joint_ids, robot.joint_names, axes, robot.joint_types):
+        dt = rng.normal(0.0, ERROR_LENGTH * scale, 3)
+        dr = rng.normal(0.0, ERROR_TWIST * scale, 3)
+        offset = rng.normal(0.0, ERROR_OFFSET * scale) if kind != "prismatic" else rng.normal(0.0, ERROR_LENGTH * scale)
+        delta = pin.SE3(pin.exp3(dr), dt)
+        if kind == "prismatic":
+            delta = delta * pin.SE3(np.eye(3), axis * offset)
+        else:
+            delta = delta * pin.SE3(pin.exp3(axis * offset), np.zeros(3))
+        model.jointPlacements[jid] = model.jointPlacements[jid] * delta
+        errors[name] = {"translation": dt.tolist(), "rotation": dr.tolist(), "offset": float(offset)}
+    if tcp is None:
+        tcp = np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), rng.uniform(0.08, 0.15)])
+    return TrueRobot(model, np.asarray(tcp, dtype=float), errors)
+
+
+def _local_axes(robot: Robot) -> np.ndarray:
+    from .robot import joint_axes_local
+
+    return joint_axes_local(robot)
+
+
+def angles_from_configurations(robot: Robot, Q: np.ndarray) -> np.ndarray:
+    """Chain angles (N, n) from Pinocchio configurations (N, nq)."""
+    Q = np.atleast_2d(Q)
+    out = np.empty((len(Q), robot.n_joints))
+    for k, (jid, kind) in enumerate(zip(robot.joint_ids, robot.joint_types)):
+        iq = robot.model.joints[jid].idx_q
+        out[:, k] = np.arctan2(Q[:, iq + 1], Q[:, iq]) if kind == "continuous" else Q[:, iq]
+    return out
+
+
+def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 60):
+    """Damped least-squares IK of the tool frame on the chain joints; returns q or None."""
+    data = model.createData()
+    fid, bid = robot.tool_frame_id, robot.base_frame_id
+    pin.framesForwardKinematics(model, data, q0)
+    target = data.oMf[bid] * pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3])
+    cols = [model.joints[j].idx_v for j in robot.joint_ids]
+    q = q0.copy()
+    lo, hi = robot.joint_limits()
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[fid].actInv(target)).vector
+        if np.linalg.norm(err) < 1e-12:
+            break
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, cols]
+        step = J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(6), err)
+        v = np.zeros(model.nv)
+        v[cols] = step
+        q = pin.integrate(model, q, v)
+    else:
+        if np.linalg.norm(err) > 1e-9:
+            return None
+    angles = angles_from_configurations(robot, q)[0]
+    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
+        return None
+    return q
+
+
+def _tilted(R_ref: np.ndarray, rng, max_tilt: float, max_spin: float) -> np.ndarray:
+    approach = R_ref[:, 2]
+    helper = np.array([1.0, 0, 0]) if abs(approach[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(approach, helper)
+    u /= np.linalg.norm(u)
+    phi = rng.uniform(0, 2 * np.pi)
+    axis = np.cos(phi) * u + np.sin(phi) * np.cross(approach, u)
+    tilt = max_tilt * np.sqrt(rng.uniform())
+    spin = rng.uniform(-max_spin, max_spin)
+    return pin.exp3(axis * tilt) @ R_ref @ pin.exp3(np.array([0, 0, spin]))
+
+
+def simulate_session(
+    robot: Robot,
+    rng: np.random.Generator,
+    points: int = 4,
+    orientations: int = 12,
+    touch_sigma: float = 1e-4,
+    encoder_sigma: float = 20e-6,
+    error_scale: float = 1.0,
+    max_tilt: float = np.deg2rad(40.0),
+    max_spin: float = np.deg2rad(90.0),
+    truth: TrueRobot | None = None,
+    min_separation: float = 0.15,
+) -> Session:
+    """Simulate a pivot session (see module docstring). Point labels are ``p0``, ``p1``, ….
+
+    Angles in rad, noise levels in m (touch, per axis) and rad (encoders). The dataset carries
+    no known distances; :func:`all_distances` gives the true ones.
+    """
+    truth = perturb(robot, rng, error_scale) if truth is None else truth
+    p = truth.tcp
+    chosen, angles, labels = [], [], []
+    attempts = 0
+    while len(chosen) < points:
+        attempts += 1
+        if attempts > 200 * points:
+            raise RuntimeError(f"could not find {points} reachable fixed points on {robot.name}")
+        a_ref = robot.random_angles(rng, 1, margin=0.4)[0]
+        q_ref = robot.configurations(a_ref)[0]
+        T_ref = truth.tool_poses(robot, a_ref[None])[0]
+        X = T_ref[:3, :3] @ p + T_ref[:3, 3]
+        sep = min_separation if attempts < 100 * points else 0.0
+        if chosen and min(np.linalg.norm(X - c) for c in chosen) < sep:
+            continue
+        rows, tries = [], 0
+        while len(rows) < orientations and tries < 6 * orientations:
+            tries += 1
+            R = _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
+            tip = X + rng.normal(0.0, touch_sigma, 3)
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, tip - R @ p
+            q = solve_ik(robot, truth.model, T, q_ref)
+            if q is not None:
+                rows.append(angles_from_configurations(robot, q)[0])
+        if len(rows) < orientations:
+            continue
+        label = f"p{len(chosen)}"
+        chosen.append(X)
+        angles.extend(rows)
+        labels.extend([label] * orientations)
+    angles = np.array(angles)
+    angles = angles + rng.normal(0.0, encoder_sigma, angles.shape) * ~robot.prismatic
+    ds = Dataset.from_arrays(angles, labels)
+    return Session(ds, truth, np.array(chosen))
+
+
+def all_distances(session: Session) -> list[Distance]:
+    """True distances between every pair of the session's fixed points."""
+    labels, X = session.dataset.labels, session.points
+    return [
+        Distance(labels[i], labels[j], float(np.linalg.norm(X[i] - X[j])))
+        for i in range(len(labels))
+        for j in range(i + 1, len(labels))
+    ]
+
+
+def aligned_error(estimate: np.ndarray, truth: np.ndarray, similarity: bool = False) -> np.ndarray:
+    """Per-point distance [m] between ``estimate`` and ``truth`` (N, 3) after the best rigid
+    (or, with ``similarity``, rigid + uniform scale) alignment of the estimate onto the truth."""
+    ce, ct = estimate.mean(axis=0), truth.mean(axis=0)
+    E, T = estimate - ce, truth - ct
+    rot, _ = Rotation.align_vectors(T, E)
+    E_rot = rot.apply(E)
+    s = float(np.sum(E_rot * T) / np.sum(E_rot * E_rot)) if similarity else 1.0
+    return np.linalg.norm(s * E_rot - T, axis=1)
+
+
+def held_out_error(
+    robot: Robot,
+    chain: dh.DHChain,
+    params: np.ndarray,
+    tcp: np.ndarray,
+    truth: TrueRobot,
+    rng: np.random.Generator,
+    count: int = 500,
+    similarity: bool = False,
+) -> dict:
+    """RMS and max tip error [m] of a model against the truth over random configurations,
+    after aligning away the unobservable base frame (and scale with ``similarity``)."""
+    angles = robot.random_angles(rng, count)
+    T = dh.forward_kinematics(chain, params, angles)
+    est = T[:, :3, :3] @ tcp + T[:, :3, 3]
+    err = aligned_error(est, truth.tips(robot, angles), similarity)
+    return {"rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
+
+
+def truth_parameters(robot: Robot, truth: TrueRobot, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The true arm in urdfcal's parametrisation (held parameters at nominal), and its tip.
+
+    Found by calibrating a large noise-free session of the true arm, which reproduces it to
+    within numerical precision (up to the unobservable base frame).
+    """
+    from .calibrate import Prior, calibrate
+
+    session = simulate_session(robot, rng, points=6, orientations=12, touch_sigma=0.0, encoder_sigma=0.0, truth=truth)
+    session.dataset.distances = all_distances(session)[:1]
+    result = calibrate(robot, session.dataset, prior=Prior(enabled=False))
+    return result.params, result.tcp
