@@ -186,12 +186,21 @@ def calibrate(
     r0, Jr0 = problem.residuals(x0, J0)
     selection = identify.select(chain, Jr0, r0, 3 * N, tol, has_distance=len(dataset.distances) > 0)
     cols = selection.identified
-    dof = 3 * N + len(problem.pairs) - 3 * G - len(cols)
-    if dof <= 0:
+    expected = identify.structural_count(robot, chain, tol, has_distance=len(dataset.distances) > 0)
+    equations = 3 * N + len(problem.pairs) - 3 * G
+    if equations <= expected:
         raise CalibrationError(
-            f"{N} samples on {G} points give {3 * N + len(problem.pairs) - 3 * G} independent equations, "
-            f"fewer than the {len(cols)} identified parameters: record more orientations per point"
+            f"{N} samples on {G} points give {equations} independent equations, fewer than the "
+            f"{expected} identifiable parameters (plus noise estimate): record more orientations "
+            f"per point (at least {int(np.ceil((expected + 1 + 3 * G - len(problem.pairs)) / 3))} samples in all)"
         )
+    if len(cols) < expected:
+        raise CalibrationError(
+            f"this session determines only {len(cols)} of the {expected} identifiable parameter "
+            "combinations: touch more points spread over the workspace, each in orientations tilted "
+            "in several directions"
+        )
+    dof = equations - len(cols)
     crit_before, rms_before = problem.criterion(x0)
 
     scales = tol[cols]

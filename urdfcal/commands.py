@@ -1,7 +1,221 @@
-"""Sub-commands beyond ``dh`` (calibration, simulation, demo); registered by :mod:`urdfcal.cli`."""
+"""Sub-commands ``calibrate``, ``simulate`` and ``demo``: argument parsing, files and printing.
+
+The library calls they wrap return plain results; everything written or printed happens here.
+"""
 
 from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError, UrdfcalError
 
 
 def register(sub) -> None:
     """Add the calibration sub-commands to an argparse sub-parser collection."""
+    from .cli import _add_robot_args
+
+    p = sub.add_parser("calibrate", help="calibrate a robot from a pivot CSV and write the corrected URDF")
+    _add_robot_args(p)
+    _add_calibration_args(p)
+    p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
+    p.add_argument("--report", type=Path, help="JSON report to write")
+    p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
+    _add_robot_args(p)
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    _add_simulation_args(p)
+    p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
+    p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
+    p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
+    _add_simulation_args(p)
+    p.set_defaults(func=cmd_demo)
+
+
+def _add_calibration_args(p) -> None:
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    p.add_argument(
+        "--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
+        help="known distance between fixed points A and B (repeatable)",
+    )
+    p.add_argument("--prior-length-mm", type=float, default=1.0, help="tolerance of d and a (default 1 mm)")
+    p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
+    p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
+    p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+
+
+def _add_simulation_args(p) -> None:
+    p.add_argument("--points", type=int, default=4, help="fixed points (default 4)")
+    p.add_argument("--orientations", type=int, default=12, help="orientations per point (default 12)")
+    p.add_argument("--touch-mm", type=float, default=0.1, help="touch noise per axis (default 0.1 mm)")
+    p.add_argument("--encoder-urad", type=float, default=20.0, help="encoder noise (default 20 urad)")
+    p.add_argument("--errors", type=float, default=1.0, help="geometric error scale (1: 1 mm, 0.1 deg, 0.3 deg offsets)")
+    p.add_argument("--max-tilt-deg", type=float, default=40.0, help="largest tool tilt (default 40 deg)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def _distances(raw) -> list:
+    from .data import Distance
+
+    out = []
+    for a, b, value in raw:
+        try:
+            metres = float(value)
+        except ValueError:
+            raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
+        out.append(Distance(a, b, metres))
+    return out
+
+
+def _prior(args):
+    from .calibrate import Prior
+
+    return Prior(
+        length=args.prior_length_mm * 1e-3,
+        twist=np.deg2rad(args.prior_twist_deg),
+        offset=np.deg2rad(args.prior_offset_deg),
+        enabled=not args.no_prior,
+    )
+
+
+def _check_output(path: Path, inputs: list[Path], force: bool) -> None:
+    for inp in inputs:
+        if path.exists() and inp is not None and Path(inp).exists() and path.resolve() == Path(inp).resolve():
+            raise UrdfcalError(f"{path}: refusing to overwrite an input file")
+    if path.exists() and not force:
+        raise UrdfcalError(f"{path}: exists (use --force to replace it)")
+    if not path.parent.exists():
+        raise UrdfcalError(f"{path}: folder {path.parent} does not exist")
+
+
+def _progress(stage: str, iteration: int, cost: float) -> None:
+    print(f"[{stage}] iteration {iteration:3d}  cost {cost:.6e}", file=sys.stderr)
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .data import check_distances, read_csv
+    from .report import build_report, summary_lines
+    from .robot import load_robot
+    from .urdf_writer import write_calibrated_urdf, write_text_atomically
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    for out in [args.out] + ([args.report] if args.report else []):
+        _check_output(out, [robot.urdf_path, args.data], args.force)
+    if args.report and args.report.resolve() == args.out.resolve():
+        raise UrdfcalError(f"{args.out}: --out and --report name the same file")
+    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic)
+    ds.distances = check_distances(ds, _distances(args.distance))
+    result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
+    report = build_report(robot, ds, result)
+    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, args.out, args.tcp_name, force=args.force)
+    if args.report:
+        write_text_atomically(args.report, json.dumps(report, indent=2) + "\n")
+    for line in summary_lines(report):
+        print(line)
+    print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    args.out.mkdir(parents=True, exist_ok=True)
+    files = [args.out / "data.csv", args.out / "true.urdf", args.out / "truth.json"]
+    for f in files:
+        _check_output(f, [robot.urdf_path], args.force)
+    session, truth_doc = _simulate(robot, args)
+    _write_session(robot, session, truth_doc, args.out, force=args.force)
+    d = truth_doc["distances"][0] if truth_doc["distances"] else None
+    print(f"wrote {', '.join(str(f) for f in files)}: {session.dataset.n_samples} samples on {session.dataset.n_points} points")
+    if d:
+        print(f"known distance to pass: --distance {d['a']} {d['b']} {d['metres']!r}")
+    return 0
+
+
+def _simulate(robot, args):
+    from . import simulate
+
+    rng = np.random.default_rng(args.seed)
+    try:
+        session = simulate.simulate_session(
+            robot, rng, points=args.points, orientations=args.orientations,
+            touch_sigma=args.touch_mm * 1e-3, encoder_sigma=args.encoder_urad * 1e-6,
+            error_scale=args.errors, max_tilt=np.deg2rad(args.max_tilt_deg),
+        )
+    except RuntimeError as exc:
+        raise UrdfcalError(str(exc)) from None
+    truth_doc = {
+        "robot": robot.name,
+        "base_frame": robot.base_frame,
+        "tool_frame": robot.tool_frame,
+        "tcp": session.truth.tcp.tolist(),
+        "points": {lab: X.tolist() for lab, X in zip(session.dataset.labels, session.points)},
+        "distances": [{"a": d.a, "b": d.b, "metres": d.metres} for d in simulate.all_distances(session)],
+        "errors": session.truth.errors,
+        "noise": {"touch_m": args.touch_mm * 1e-3, "encoder_rad": args.encoder_urad * 1e-6},
+        "seed": args.seed,
+    }
+    return session, truth_doc
+
+
+def _write_session(robot, session, truth_doc, folder: Path, force: bool) -> None:
+    import pinocchio as pin
+
+    from .data import write_csv
+    from .urdf_writer import write_model_urdf, write_text_atomically
+
+    write_csv(folder / "data.csv", session.dataset, robot.joint_names)
+    tool = session.truth.model.frames[robot.tool_frame_id].placement.homogeneous
+    write_model_urdf(robot, session.truth.model, tool, session.truth.tcp, folder / "true.urdf", force=force)
+    write_text_atomically(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
+    del pin
+
+
+def cmd_demo(args) -> int:
+    from . import simulate
+    from .calibrate import calibrate
+    from .data import Distance
+    from .report import build_report, summary_lines
+    from .robot import load_robot
+    from .urdf_writer import write_calibrated_urdf
+
+    robot = load_robot(args.robot)
+    folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    session, truth_doc = _simulate(robot, args)
+    _write_session(robot, session, truth_doc, folder, force=True)
+    d = truth_doc["distances"][0]
+    ds = session.dataset
+    ds.distances = [Distance(d["a"], d["b"], d["metres"])]
+    print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
+          f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
+    result = calibrate(robot, ds, progress=_progress)
+    report = build_report(robot, ds, result)
+    for line in summary_lines(report):
+        print(line)
+    rng = np.random.default_rng(12345)
+    nominal = simulate.held_out_error(robot, result.chain, result.chain.params, result.tcp_nominal, session.truth, rng)
+    rng = np.random.default_rng(12345)
+    calibrated = simulate.held_out_error(robot, result.chain, result.params, result.tcp, session.truth, rng)
+    print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
+    print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
+    print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
+    out = folder / "calibrated.urdf"
+    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, out, force=True)
+    (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
+    return 0

@@ -122,3 +122,22 @@ def select(
             reason = REASON_OTHER
         fixed[int(i)] = reason
     return Selection(identified, dict(sorted(fixed.items())), scale, rel)
+
+
+def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool, seed: int = 0) -> int:
+    """How many parameters a rich session would identify: the selection on random configurations.
+
+    Six pseudo-points of eight random configurations each; at such an inconsistent model the
+    gauge projection of :func:`select` still sees the structural nulls exactly.
+    """
+    from .cost import ChainKinematics, PivotProblem
+    from .data import Dataset, Distance
+
+    rng = np.random.default_rng(seed)
+    angles = robot.random_angles(rng, 48)
+    labels = [f"g{i // 8}" for i in range(48)]
+    ds = Dataset.from_arrays(angles, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
+    kin = ChainKinematics(robot, chain, ds.angles)
+    x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+    r, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
+    return len(select(chain, Jr, r, 3 * len(angles), tolerances, has_distance).identified)

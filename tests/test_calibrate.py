@@ -1,0 +1,139 @@
+"""End-to-end calibration against simulated truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from urdfcal import dh, simulate
+from urdfcal.calibrate import Prior, calibrate
+from urdfcal.errors import CalibrationError
+from urdfcal.identify import REASON_SCALE
+from urdfcal.robot import load_robot
+
+from conftest import BUNDLED
+
+ARMS = ["ur5", "panda", "kinova", "z1", "bravo7_no_ee"]
+
+
+def _session(robot, seed, distances=1, **kw):
+    s = simulate.simulate_session(robot, np.random.default_rng(seed), **kw)
+    s.dataset.distances = simulate.all_distances(s)[:distances]
+    return s
+
+
+def _held_out(robot, result, truth, params=None, tcp=None, similarity=False):
+    params = result.params if params is None else params
+    tcp = result.tcp if tcp is None else tcp
+    return simulate.held_out_error(robot, result.chain, params, tcp, truth, np.random.default_rng(99), 400, similarity)["rms"]
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_identified_counts(name):
+    robot = load_robot(name)
+    n = robot.n_joints
+    s = _session(robot, 0, points=3, orientations=8)
+    with_distance = calibrate(robot, s.dataset)
+    s.dataset.distances = []
+    without = calibrate(robot, s.dataset)
+    assert len(with_distance.selection.identified) == 4 * n - 3
+    assert len(without.selection.identified) == 4 * n - 4
+    # never identified: the base gauge (θ1, d1); the last link is carried by the TCP
+    names = with_distance.identified_names
+    first, last = robot.joint_names[0], robot.joint_names[-1]
+    assert f"{first}.theta" not in names and f"{first}.d" not in names
+    assert not any(nm.startswith(last + ".") for nm in names)
+    assert {"tcp.x", "tcp.y", "tcp.z"} <= set(names)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_end_to_end_against_truth(name):
+    robot = load_robot(name)
+    s = _session(robot, 1)
+    result = calibrate(robot, s.dataset)
+    assert result.converged
+    nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+    calibrated = _held_out(robot, result, s.truth)
+    assert calibrated < nominal / 3
+    assert result.criterion_after < result.criterion_before / 10
+    # the fit from nominal reaches the same optimum as one started from the truth
+    start = simulate.truth_parameters(robot, s.truth, np.random.default_rng(7))
+    from_truth = calibrate(robot, s.dataset, start=start)
+    assert calibrated == pytest.approx(_held_out(robot, from_truth, s.truth), rel=0.01)
+    ml = calibrate(robot, s.dataset, prior=Prior(enabled=False))
+    ml_truth = calibrate(robot, s.dataset, prior=Prior(enabled=False), start=start)
+    assert _held_out(robot, ml, s.truth) == pytest.approx(_held_out(robot, ml_truth, s.truth), rel=0.01)
+    assert result.predicted_tip_rms > 0 and np.all(result.std[result.selection.identified] > 0)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "xarm7", "talos_arm"])
+def test_noise_free_is_exact(name):
+    robot = load_robot(name)
+    s = _session(robot, 2, touch_sigma=0.0, encoder_sigma=0.0)
+    result = calibrate(robot, s.dataset)
+    assert _held_out(robot, result, s.truth) <= 1e-6
+    assert result.rms_after.max() <= 1e-9 and result.sigma <= 1e-9
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_converges_from_large_errors(name, monkeypatch):
+    """5 mm lengths, 0.5° twists, 2° joint offsets, and a TCP start 5 cm off."""
+    monkeypatch.setattr(simulate, "ERROR_OFFSET", np.deg2rad(2.0) / 5.0)
+    robot = load_robot(name)
+    s = _session(robot, 3, touch_sigma=0.0, encoder_sigma=0.0, error_scale=5.0)
+    chain = dh.chain_from_robot(robot)
+    tcp_start = s.truth.tcp + np.array([0.05, 0.0, 0.0])
+    result = calibrate(robot, s.dataset, start=(chain.params, tcp_start))
+    assert _held_out(robot, result, s.truth, chain.params, result.tcp_nominal) > 5e-3  # really far off
+    assert _held_out(robot, result, s.truth) <= 1e-6
+
+
+def test_without_distance_the_scale_is_held():
+    robot = load_robot("ur5")
+    s = _session(robot, 4, distances=0)
+    result = calibrate(robot, s.dataset)
+    held = [i for i, why in result.selection.fixed.items() if why == REASON_SCALE]
+    assert len(held) == 1
+    i = held[0]
+    nominal = result.chain.params.ravel()[i]
+    assert abs(nominal) == pytest.approx(0.425) and result.params.ravel()[i] == nominal  # UR5's a2
+    assert "elbow" not in result.selection.scale and "0.425" in result.selection.scale
+    # no collapse: the arm keeps its size, and is accurate up to the unobservable scale
+    lengths = lambda P: np.abs(P[:, [dh.D, dh.A]]).sum()  # noqa: E731
+    assert lengths(result.params) == pytest.approx(lengths(result.chain.params), rel=0.01)
+    nominal_err = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal, similarity=True)
+    assert _held_out(robot, result, s.truth, similarity=True) < nominal_err / 3
+    assert np.isfinite(_held_out(robot, result, s.truth)) and _held_out(robot, result, s.truth) < 5e-3
+
+
+def test_short_sessions_never_worse_than_nominal():
+    """2 points × 10 orientations, tilts ≤ 25°: MAP stays below nominal, ≤1.25× a truth-started MAP."""
+    robot = load_robot("ur5")
+    ratios, rows = [], []
+    for seed in range(3):
+        s = _session(robot, 10 + seed, points=2, orientations=10, max_tilt=np.deg2rad(25))
+        result = calibrate(robot, s.dataset)
+        start = simulate.truth_parameters(robot, s.truth, np.random.default_rng(seed))
+        from_truth = calibrate(robot, s.dataset, start=start)
+        nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+        ours = _held_out(robot, result, s.truth)
+        rows.append((nominal, ours))
+        ratios.append(ours / _held_out(robot, from_truth, s.truth))
+        assert result.damped  # weak directions were reported
+    nominal, ours = np.array(rows).T
+    assert np.all(ours < nominal)
+    assert np.mean(ratios) <= 1.25
+
+
+def test_same_orientation_refused_with_advice():
+    robot = load_robot("ur5")
+    s = _session(robot, 5, points=2, orientations=4, max_tilt=0.0, max_spin=0.0)
+    with pytest.raises(CalibrationError, match="cannot be determined.*tilted"):
+        calibrate(robot, s.dataset)
+
+
+def test_too_few_samples_refused():
+    robot = load_robot("panda")
+    s = _session(robot, 6, points=2, orientations=4)
+    with pytest.raises(CalibrationError, match="fewer than the 25 identifiable parameters"):
+        calibrate(robot, s.dataset)

@@ -1,0 +1,106 @@
+"""The calibration report: a JSON-ready dict built from a result, and its printed summary."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .calibrate import CalibrationResult
+from .cost import PivotProblem
+from .data import Dataset
+from .identify import REASON_STRUCTURE
+from .robot import Robot
+
+
+def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> dict:
+    """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
+    problem = PivotProblem.from_dataset(dataset)
+    counts = dataset.counts()
+    total = counts.sum()
+    rms_all = lambda per_point: float(np.sqrt(np.sum(counts * per_point**2) / total))  # noqa: E731
+    nominal_phi = np.concatenate([result.chain.params.ravel(), result.tcp_nominal])
+    phi = result.phi
+    held = result.selection.fixed
+    parameters = [
+        {"name": result.names[i], "nominal": float(nominal_phi[i]), "estimate": float(phi[i]), "std": float(result.std[i])}
+        for i in range(len(phi))
+        if held.get(i) != REASON_STRUCTURE
+    ]
+    distances = []
+    if dataset.distances:
+        from .cost import ChainKinematics
+
+        kin = ChainKinematics(robot, result.chain, dataset.angles)
+        before = problem.means(kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0])
+        after = problem.means(kin.tips(result.params, result.tcp, jacobian=False)[0])
+        index = {lab: i for i, lab in enumerate(dataset.labels)}
+        for d in dataset.distances:
+            a, b = index[d.a], index[d.b]
+            distances.append(
+                {
+                    "a": d.a,
+                    "b": d.b,
+                    "metres": d.metres,
+                    "error_before_mm": float((np.linalg.norm(before[a] - before[b]) - d.metres) * 1e3),
+                    "error_after_mm": float((np.linalg.norm(after[a] - after[b]) - d.metres) * 1e3),
+                }
+            )
+    return {
+        "robot": robot.name,
+        "urdf": str(robot.urdf_path),
+        "base_frame": robot.base_frame,
+        "tool_frame": robot.tool_frame,
+        "tcp": result.tcp.tolist(),
+        "tcp_pivot_nominal": result.tcp_nominal.tolist(),
+        "criterion_before": result.criterion_before,
+        "criterion_after": result.criterion_after,
+        "rms_scatter_before_mm": rms_all(result.rms_before) * 1e3,
+        "rms_scatter_after_mm": rms_all(result.rms_after) * 1e3,
+        "per_point": [
+            {
+                "label": lab,
+                "samples": int(c),
+                "rms_before_mm": float(b * 1e3),
+                "rms_after_mm": float(a * 1e3),
+            }
+            for lab, c, b, a in zip(dataset.labels, counts, result.rms_before, result.rms_after)
+        ],
+        "distances": distances,
+        "identified": result.identified_names,
+        "fixed": [{"name": result.names[i], "reason": why} for i, why in held.items() if why != REASON_STRUCTURE],
+        "scale": result.selection.scale,
+        "parameters": parameters,
+        "damped": result.damped,
+        "noise_sigma_mm": result.sigma * 1e3,
+        "predicted_tip_rms_mm": result.predicted_tip_rms * 1e3,
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "message": result.message,
+        "condition_number": result.condition_number,
+        "samples": int(dataset.n_samples),
+        "points": int(dataset.n_points),
+        "outliers": [int(x) for x in result.outliers],
+    }
+
+
+def summary_lines(report: dict) -> list[str]:
+    """A short human-readable before/after summary of a report."""
+    lines = [
+        f"{report['samples']} samples on {report['points']} points; "
+        f"{len(report['identified'])} parameters identified; scale: {report['scale']}",
+        f"TCP in {report['tool_frame']}: [{', '.join(f'{v:.6f}' for v in report['tcp'])}] m",
+        f"criterion J: {report['criterion_before']:.6e} -> {report['criterion_after']:.6e} m^2",
+        f"RMS scatter: {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm "
+        f"(noise estimate {report['noise_sigma_mm']:.4f} mm per axis, predicted tip error "
+        f"{report['predicted_tip_rms_mm']:.4f} mm)",
+    ]
+    for p in report["per_point"]:
+        lines.append(f"  point {p['label']:<16} {p['samples']:4d} samples  {p['rms_before_mm']:8.4f} -> {p['rms_after_mm']:8.4f} mm")
+    for d in report["distances"]:
+        lines.append(f"  distance {d['a']}-{d['b']} {d['metres']:.4f} m: error {d['error_before_mm']:+.4f} -> {d['error_after_mm']:+.4f} mm")
+    if report["damped"]:
+        lines.append(f"{len(report['damped'])} weakly observed direction(s) held near nominal by the prior (see report 'damped')")
+    lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
+                 f"condition number {report['condition_number']:.3g}")
+    if report["outliers"]:
+        lines.append(f"rejected rows (CSV lines): {', '.join(map(str, report['outliers']))}")
+    return lines
