@@ -25,7 +25,8 @@ def _session(robot, seed, distances=1, **kw):
 def _held_out(robot, result, truth, params=None, tcp=None, similarity=False):
     params = result.params if params is None else params
     tcp = result.tcp if tcp is None else tcp
-    return simulate.held_out_error(robot, result.chain, params, tcp, truth, np.random.default_rng(99), 400, similarity)["rms"]
+    tips = simulate.dh_tips(result.chain, params, tcp)
+    return simulate.held_out_error(robot, tips, truth, np.random.default_rng(99), 400, similarity)["rms"]
 
 
 @pytest.mark.parametrize("name", BUNDLED)

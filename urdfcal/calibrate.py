@@ -60,6 +60,7 @@ class CalibrationResult:
     """
 
     chain: dh.DHChain
+    dataset: Dataset  # the rows fitted (outliers removed)
     params: np.ndarray
     tcp: np.ndarray
     tcp_nominal: np.ndarray
@@ -94,7 +95,11 @@ class CalibrationResult:
 
 
 class _Objective:
-    """Residuals and Jacobian in solver units; both computed in one kinematic pass and cached."""
+    """Residuals and Jacobian in solver units (u = (φ − φ_nominal)/σ on the identified columns).
+
+    ``fun`` needs only the tool poses (one FK per sample); ``jac`` adds Pinocchio's regressor,
+    once per LM iteration at the accepted point.
+    """
 
     def __init__(self, kin, problem, phi0, columns, scales, prior_rows, prior_weight, progress, stage, history):
         self.kin, self.problem = kin, problem
@@ -102,7 +107,6 @@ class _Objective:
         self.prior_rows, self.prior_weight = prior_rows, prior_weight
         self.progress, self.stage, self.history = progress, stage, history
         self.n_link = len(phi0) - 3
-        self._key = None
         self.iterations = 0
 
     def phi(self, u):
@@ -110,32 +114,32 @@ class _Objective:
         phi[self.columns] += self.scales * u
         return phi
 
-    def _evaluate(self, u):
-        key = u.tobytes()
-        if key != self._key:
-            phi = self.phi(u)
-            x, J = self.kin.tips(phi[: self.n_link].reshape(-1, 5), phi[self.n_link :])
-            r, Jr = self.problem.residuals(x, J, self.columns)
-            Jr = Jr * self.scales
-            if self.prior_weight > 0:
-                r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
-                Jp = np.zeros((len(self.prior_rows), len(u)))
-                Jp[np.arange(len(self.prior_rows)), self.prior_rows] = self.prior_weight
-                Jr = np.vstack([Jr, Jp])
-            self._key, self._r, self._J = key, r, Jr
-        return self._r, self._J
+    def _split(self, u):
+        phi = self.phi(u)
+        return phi[: self.n_link].reshape(-1, 5), phi[self.n_link :]
 
     def fun(self, u):
-        return self._evaluate(u)[0]
+        x, _ = self.kin.tips(*self._split(u), jacobian=False)
+        r, _ = self.problem.residuals(x)
+        if self.prior_weight > 0:
+            r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
+        return r
 
     def jac(self, u):
-        r, J = self._evaluate(u)
+        x, J = self.kin.tips(*self._split(u))
+        r, Jr = self.problem.residuals(x, J, self.columns)
+        Jr = Jr * self.scales
+        if self.prior_weight > 0:
+            r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
+            Jp = np.zeros((len(self.prior_rows), len(u)))
+            Jp[np.arange(len(self.prior_rows)), self.prior_rows] = self.prior_weight
+            Jr = np.vstack([Jr, Jp])
         self.iterations += 1
         cost = 0.5 * float(r @ r)
         self.history.append((self.stage, self.iterations, cost))
         if self.progress is not None:
             self.progress(self.stage, self.iterations, cost)
-        return J
+        return Jr
 
 
 def _solve(objective, u0, max_iterations):
@@ -144,9 +148,9 @@ def _solve(objective, u0, max_iterations):
         u0,
         jac=objective.jac,
         method="lm",
-        xtol=1e-12,
-        ftol=1e-12,
-        gtol=1e-12,
+        xtol=1e-8,
+        ftol=1e-8,
+        gtol=1e-8,
         max_nfev=max_iterations * (len(u0) + 1),
     )
 
@@ -159,6 +163,7 @@ def calibrate(
     max_iterations: int = 100,
     chain: dh.DHChain | None = None,
     start: tuple[np.ndarray, np.ndarray] | None = None,
+    reject_outliers: bool = True,
 ) -> CalibrationResult:
     """Calibrate ``robot``'s chain from a pivot ``dataset``.
 
@@ -167,64 +172,108 @@ def calibrate(
         progress: called as ``progress(stage, iteration, cost)`` once per LM iteration.
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
+        reject_outliers: find mis-touches (see :mod:`urdfcal.outliers`) and fit without them.
 
     Raises:
         CalibrationError: if the session cannot determine the TCP or the parameters.
     """
     chain = dh.chain_from_robot(robot) if chain is None else chain
-    n = chain.n
-    kin = ChainKinematics(robot, chain, dataset.angles)
-    problem = PivotProblem.from_dataset(dataset)
-    N, G = dataset.n_samples, dataset.n_points
-
-    tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, G)
-    phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
-    phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
-    tol = prior.tolerances(n)
-
-    x0, J0 = kin.tips(chain.params, tcp_nominal)
-    r0, Jr0 = problem.residuals(x0, J0)
-    selection = identify.select(chain, Jr0, r0, 3 * N, tol, has_distance=len(dataset.distances) > 0)
-    cols = selection.identified
-    expected = identify.structural_count(robot, chain, tol, has_distance=len(dataset.distances) > 0)
-    equations = 3 * N + len(problem.pairs) - 3 * G
-    if equations <= expected:
-        raise CalibrationError(
-            f"{N} samples on {G} points give {equations} independent equations, fewer than the "
-            f"{expected} identifiable parameters (plus noise estimate): record more orientations "
-            f"per point (at least {int(np.ceil((expected + 1 + 3 * G - len(problem.pairs)) / 3))} samples in all)"
-        )
-    if len(cols) < expected:
-        raise CalibrationError(
-            f"this session determines only {len(cols)} of the {expected} identifiable parameter "
-            "combinations: touch more points spread over the workspace, each in orientations tilted "
-            "in several directions"
-        )
-    dof = equations - len(cols)
-    crit_before, rms_before = problem.criterion(x0)
-
-    scales = tol[cols]
-    kinematic = np.flatnonzero(cols < 5 * n)
+    setup = _Setup.prepare(robot, chain, dataset, prior, start)
     history: list = []
-    u0 = (phi_start[cols] - phi_nominal[cols]) / scales
-    # phi0 of the objective: nominal geometry with the start point's held values
-    base = phi_start.copy()
-    base[cols] = phi_nominal[cols]
+    ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
+                    0.0, progress, "fit", history)
+    sol = _solve(ml, setup.u0, max_iterations)
+    rejected = np.zeros(dataset.n_samples, dtype=bool)
+    if reject_outliers:
+        from .outliers import find_outliers
 
-    ml = _Objective(kin, problem, base, cols, scales, kinematic, 0.0, progress, "fit", history)
-    sol = _solve(ml, u0, max_iterations)
+        rejected = find_outliers(setup, ml, sol.x, max_iterations)
+    if rejected.any():
+        kept = dataset.subset(~rejected)
+        setup = _Setup.prepare(robot, chain, kept, prior, start)
+        ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
+                        0.0, progress, "refit", history)
+        ml.iterations = len(history)
+        sol = _solve(ml, setup.u0, max_iterations)
+    result = _finish(setup, ml, sol, prior, progress, history, max_iterations)
+    result.outliers = [int(v) for v in dataset.lines[rejected]]
+    return result
+
+
+@dataclass
+class _Setup:
+    """Everything fixed before the solve: kinematics, residual structure, identified set, start."""
+
+    chain: dh.DHChain
+    dataset: Dataset
+    kin: ChainKinematics
+    problem: PivotProblem
+    tcp_nominal: np.ndarray
+    selection: identify.Selection
+    cols: np.ndarray
+    scales: np.ndarray
+    kinematic: np.ndarray
+    base: np.ndarray
+    u0: np.ndarray
+    dof: int
+
+    @staticmethod
+    def prepare(robot, chain, dataset, prior, start) -> "_Setup":
+        n = chain.n
+        kin = ChainKinematics(robot, chain, dataset.angles)
+        problem = PivotProblem.from_dataset(dataset)
+        N, G = dataset.n_samples, dataset.n_points
+        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, G)
+        phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
+        phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
+        tol = prior.tolerances(n)
+        has_distance = len(dataset.distances) > 0
+        x0, J0 = kin.tips(chain.params, tcp_nominal)
+        r0, Jr0 = problem.residuals(x0, J0)
+        selection = identify.select(chain, Jr0, r0, 3 * N, tol, has_distance)
+        cols = selection.identified
+        expected = identify.structural_count(robot, chain, tol, has_distance)
+        equations = 3 * N + len(problem.pairs) - 3 * G
+        if equations <= expected:
+            raise CalibrationError(
+                f"{N} samples on {G} points give {equations} independent equations, fewer than the "
+                f"{expected} identifiable parameters (plus noise estimate): record more orientations "
+                f"per point (at least {int(np.ceil((expected + 1 + 3 * G - len(problem.pairs)) / 3))} samples in all)"
+            )
+        if len(cols) < expected:
+            raise CalibrationError(
+                f"this session determines only {len(cols)} of the {expected} identifiable parameter "
+                "combinations: touch more points spread over the workspace, each in orientations tilted "
+                "in several directions"
+            )
+        scales = tol[cols]
+        base = phi_start.copy()  # nominal geometry with the start point's held values
+        base[cols] = phi_nominal[cols]
+        return _Setup(
+            chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal,
+            selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
+            base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols),
+        )
+
+
+def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history, max_iterations) -> CalibrationResult:
+    """MAP stage from the data-only solution, then uncertainty and the result object."""
+    kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
+    n = setup.chain.n
     r_ml = ml.fun(sol.x)
-    sigma = float(np.sqrt(r_ml @ r_ml / dof))
+    sigma = float(np.sqrt(r_ml @ r_ml / setup.dof))
     objective, final = ml, sol
     if prior.enabled and sigma > 0:
-        objective = _Objective(kin, problem, base, cols, scales, kinematic, sigma, progress, "map", history)
+        objective = _Objective(kin, problem, setup.base, cols, scales, kinematic, sigma, progress, "map", history)
         objective.iterations = ml.iterations
         final = _solve(objective, sol.x, max_iterations)
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
+    x0, _ = kin.tips(setup.chain.params, setup.tcp_nominal, jacobian=False)
+    crit_before, rms_before = problem.criterion(x0)
     x1, J1 = kin.tips(params, tcp)
-    r1, Jr1 = problem.residuals(x1, J1, cols)
+    _, Jr1 = problem.residuals(x1, J1, cols)
     Jr1 = Jr1 * scales
     crit_after, rms_after = problem.criterion(x1)
 
@@ -239,14 +288,15 @@ def calibrate(
     tip_var = np.einsum("nip,pq,niq->n", Jx, cov_u, Jx)
     col_norm = np.linalg.norm(Jr1, axis=0)
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
-    names = identify.parameter_names(chain)
+    names = identify.parameter_names(setup.chain)
     return CalibrationResult(
-        chain=chain,
+        chain=setup.chain,
+        dataset=setup.dataset,
         params=params,
         tcp=tcp,
-        tcp_nominal=tcp_nominal,
+        tcp_nominal=setup.tcp_nominal,
         names=names,
-        selection=selection,
+        selection=setup.selection,
         std=std,
         x=final.x,
         cost=float(final.cost),

@@ -116,7 +116,7 @@ def cmd_calibrate(args) -> int:
         _check_output(out, [robot.urdf_path, args.data], args.force)
     if args.report and args.report.resolve() == args.out.resolve():
         raise UrdfcalError(f"{args.out}: --out and --report name the same file")
-    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic)
+    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
     ds.distances = check_distances(ds, _distances(args.distance))
     result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
     report = build_report(robot, ds, result)
@@ -208,9 +208,9 @@ def cmd_demo(args) -> int:
     for line in summary_lines(report):
         print(line)
     rng = np.random.default_rng(12345)
-    nominal = simulate.held_out_error(robot, result.chain, result.chain.params, result.tcp_nominal, session.truth, rng)
+    nominal = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal), session.truth, rng)
     rng = np.random.default_rng(12345)
-    calibrated = simulate.held_out_error(robot, result.chain, result.params, result.tcp, session.truth, rng)
+    calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.params, result.tcp), session.truth, rng)
     print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
     print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
     print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")

@@ -1,11 +1,13 @@
 """Computed tool tips, the pivot residuals, and their analytic Jacobians.
 
-Pinocchio is the kinematics engine: one ``forwardKinematics`` per sample per evaluation gives
-the URDF joint frames; the DH frames are fixed offsets of those, and everything else (screw
-columns, centring, assembly) is batched numpy over samples.
-
-Columns of ∂x/∂φ for link k, with (o_{k−1}, z_{k−1}) frame k−1's origin and z axis, x'_k the x
-axis right after the joint part, o_k the origin after Tx(a_k), y_k the y axis after Rx(α_k):
+Pinocchio is the kinematics engine. A DH parameter change is a screw motion of a joint
+placement: θ_k turns joint k's placement about DH axis z_{k−1}; d_k, a_k, α_k, β_k displace the
+next joint's placement along / about the DH axes of link k (the last link's displace the tool
+frame). Each is a constant twist of a Pinocchio joint placement (:func:`placement_twists`), and
+Pinocchio's kinematic regressor (``computeJointKinematicRegressor``) gives the tool frame's
+response to every placement twist at a sample. So one evaluation with Jacobian is, per sample,
+one ``forwardKinematics`` and one regressor; the rest (shifting to the tip, the parameter
+map, centring) is batched numpy. In the notation of the method notes this is
 
     ∂x/∂θ_k = z_{k−1} × (x − o_{k−1})   (joint k's Jacobian column at the tip)
     ∂x/∂d_k = z_{k−1}      ∂x/∂a_k = x'_k
@@ -28,14 +30,63 @@ import scipy.sparse as sp
 
 from . import dh
 from .data import Dataset
-from .robot import Robot, with_joint_placements
+from .robot import Robot
+
+_E = np.eye(3)
+
+
+def _adjoint(M: np.ndarray) -> np.ndarray:
+    """6×6 adjoint of a rigid transform, for twists ordered (v, ω) as in Pinocchio."""
+    return pin.SE3(M[:3, :3], M[:3, 3]).action
+
+
+def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twists (6, ·) that each DH parameter applies, per unit, to a Pinocchio placement.
+
+    Returns:
+        Xi (6n, 5n): column 5k+f is the twist of the joint placements (joint slot blocks of 6,
+            right-local: P ← P·exp(ξ)) caused by parameter f of link k; zero for last-link
+            d, a, α, β, which move the tool frame instead;
+        Z (6, 5n): the tool frame's own local twist per parameter (non-zero only for the last
+            link's d, a, α, β).
+    """
+    n = chain.n
+    K, E = chain.T_dh_joint, chain.T_dhn_tool
+    K_inv = dh.inverse_transform(K)
+    J = dh.joint_part(params, chain.prismatic)
+    Xi = np.zeros((6 * n, 5 * n))
+    Z = np.zeros((6, 5 * n))
+    for k in range(n):
+        p = params[k]
+        Ad_K = _adjoint(K_inv[k])
+        Xi[6 * k : 6 * k + 6, 5 * k + dh.THETA] = Ad_K @ np.r_[0, 0, 0, _E[2]]
+        # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end
+        Ry, Rx = dh.rot_y(p[dh.BETA]), dh.rot_x(p[dh.ALPHA])
+        local = {
+            dh.A: _adjoint(dh.inverse_transform(Rx @ Ry)) @ np.r_[_E[0], 0, 0, 0],
+            dh.ALPHA: _adjoint(dh.inverse_transform(Ry)) @ np.r_[0, 0, 0, _E[0]],
+            dh.BETA: np.r_[0, 0, 0, _E[1]],
+        }
+        if chain.prismatic[k]:
+            Xi[6 * k : 6 * k + 6, 5 * k + dh.D] = Ad_K @ np.r_[_E[2], 0, 0, 0]
+        else:
+            local[dh.D] = _adjoint(dh.inverse_transform(dh.trans_x(p[dh.A]) @ Rx @ Ry)) @ np.r_[_E[2], 0, 0, 0]
+        if k < n - 1:
+            Ad = _adjoint(dh.inverse_transform(J[k + 1] @ K[k + 1]))
+            for f, xi in local.items():
+                Xi[6 * (k + 1) : 6 * (k + 2), 5 * k + f] = Ad @ xi
+        else:
+            Ad = _adjoint(dh.inverse_transform(E))
+            for f, xi in local.items():
+                Z[:, 5 * k + f] = Ad @ xi
+    return Xi, Z
 
 
 class ChainKinematics:
     """Tool poses, tips and ∂tip/∂φ of a robot's chain at a fixed set of joint samples.
 
     φ is ``params.ravel()`` (n × 5: θ, d, a, α, β per link) followed by the tip p (3), so the
-    full Jacobian has 5n + 3 columns.
+    full Jacobian has 5n + 3 columns. All results are in the base frame.
     """
 
     def __init__(self, robot: Robot, chain: dh.DHChain, angles: np.ndarray):
@@ -43,62 +94,75 @@ class ChainKinematics:
         self.q = robot.configurations(angles)
         self.model = robot.model.copy()
         self.data = self.model.createData()
-        self.root = robot.model.frames[robot.base_frame_id].parentJoint
-        self.K_inv = dh.inverse_transform(chain.T_dh_joint)
+        root = robot.model.frames[robot.base_frame_id].parentJoint
+        pin.forwardKinematics(self.model, self.data, self.q[0])
+        # base ← world is constant: the base body is above the chain
+        self.T_base_world = chain.T_base_root @ self.data.oMi[root].inverse().homogeneous
+        self.regressor_cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in robot.joint_ids])
+        self._cache: dict = {}
 
     @property
     def n_params(self) -> int:
         return 5 * self.chain.n + 3
 
-    def joint_frames(self, params: np.ndarray) -> np.ndarray:
-        """URDF joint frames of the chain in base coordinates, (N, n, 4, 4): one FK per sample."""
-        placements, _ = dh.joint_placements(self.chain, params)
+    def _frames(self, params: np.ndarray, jacobian: bool):
+        """(T_base_tool (N, 4, 4), tool regressor (N, 6, 6n) in LOCAL_WORLD_ALIGNED or None)."""
+        key = (params.tobytes(), jacobian)
+        if key in self._cache or (params.tobytes(), True) in self._cache:
+            return self._cache.get(key) or self._cache[(params.tobytes(), True)]
+        placements, T_jn_tool = dh.joint_placements(self.chain, params)
+        model, data = self.model, self.data
         for jid, M in zip(self.robot.joint_ids, placements):
-            self.model.jointPlacements[jid] = pin.SE3(M[:3, :3], M[:3, 3])
-        ids = self.robot.joint_ids
-        N, n = len(self.q), len(ids)
-        W = np.empty((N, n, 4, 4))
-        oMi = self.data.oMi
-        root_inv = None
-        for i, q in enumerate(self.q):
-            pin.forwardKinematics(self.model, self.data, q)
-            for k, j in enumerate(ids):
-                W[i, k] = oMi[j].homogeneous
-            if self.root != 0 and root_inv is None:
-                root_inv = oMi[self.root].inverse().homogeneous  # constant: above the chain
-        T = self.chain.T_base_root if root_inv is None else self.chain.T_base_root @ root_inv
-        return T @ W
+            model.jointPlacements[jid] = pin.SE3(M[:3, :3], M[:3, 3])
+        jn = self.robot.joint_ids[-1]
+        tool = pin.SE3(T_jn_tool[:3, :3], T_jn_tool[:3, 3])
+        oMi = data.oMi
+        N = len(self.q)
+        T = np.empty((N, 4, 4))
+        fk = pin.forwardKinematics
+        if jacobian:
+            reg = np.empty((N, 6, len(self.regressor_cols)))
+            regressor, lwa, cols = pin.computeJointKinematicRegressor, pin.LOCAL_WORLD_ALIGNED, self.regressor_cols
+            for i, q in enumerate(self.q):
+                fk(model, data, q)
+                T[i] = oMi[jn].homogeneous
+                reg[i] = regressor(model, data, jn, lwa, tool)[:, cols]
+            R_bw = self.T_base_world[:3, :3]
+            reg = np.concatenate([R_bw @ reg[:, :3], R_bw @ reg[:, 3:]], axis=1)
+        else:
+            reg = None
+            for i, q in enumerate(self.q):
+                fk(model, data, q)
+                T[i] = oMi[jn].homogeneous
+        T = self.T_base_world @ T @ T_jn_tool
+        if len(self._cache) >= 4:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = (T, reg)
+        return T, reg
 
     def tool_poses(self, params: np.ndarray) -> np.ndarray:
         """T_base_tool (N, 4, 4) at the samples."""
-        A_last = self.joint_frames(params)[:, -1] @ self.K_inv[-1]
-        L = dh.link_part(params[-1], self.chain.prismatic[-1])
-        return A_last @ L @ self.chain.T_dhn_tool
+        return self._frames(params, jacobian=False)[0]
 
     def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True):
         """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3)."""
-        chain = self.chain
-        A = self.joint_frames(params) @ self.K_inv  # frame k−1 after joint k's part
-        L = dh.link_part(params, chain.prismatic)
-        T_tool = A[:, -1] @ L[-1] @ chain.T_dhn_tool
-        R_tool = T_tool[:, :3, :3]
-        x = R_tool @ tcp + T_tool[:, :3, 3]
+        T, reg = self._frames(params, jacobian)
+        R_tool = T[:, :3, :3]
+        lever = R_tool @ tcp  # tool origin → tip
+        x = lever + T[:, :3, 3]
         if not jacobian:
             return x, None
-        z, xp, yp, o = A[..., :3, 2], A[..., :3, 0], A[..., :3, 1], A[..., :3, 3]
-        d_rev = np.where(chain.prismatic, 0.0, params[:, dh.D])
-        a, alpha = params[:, dh.A], params[:, dh.ALPHA]
-        o_k = o + z * d_rev[:, None] + xp * a[:, None]
-        y_k = np.cos(alpha)[:, None] * yp + np.sin(alpha)[:, None] * z
-        lever = x[:, None, :] - o
-        lever_k = x[:, None, :] - o_k
-        cols = np.empty(x.shape[:1] + (chain.n, 5, 3))
-        cols[:, :, dh.THETA] = np.cross(z, lever)
-        cols[:, :, dh.D] = z
-        cols[:, :, dh.A] = xp
-        cols[:, :, dh.ALPHA] = np.cross(xp, lever_k)
-        cols[:, :, dh.BETA] = np.cross(y_k, lever_k)
-        J = np.concatenate([cols.reshape(len(x), 5 * chain.n, 3).transpose(0, 2, 1), R_tool], axis=2)
+        # tip response to each placement twist: v + ω × lever
+        tip_reg = reg[:, :3] + np.cross(reg[:, 3:], lever[:, :, None], axisa=1, axisb=1, axisc=1)
+        Xi, Z = placement_twists(self.chain, params)
+        J = np.empty((len(x), 3, self.n_params))
+        J[:, :, :-3] = tip_reg @ Xi
+        last = np.flatnonzero(np.any(Z != 0, axis=0))
+        if len(last):
+            v = R_tool @ Z[:3, last]
+            w = R_tool @ Z[3:, last]
+            J[:, :, last] += v + np.cross(w, lever[:, :, None], axisa=1, axisb=1, axisc=1)
+        J[:, :, -3:] = R_tool
         return x, J
 
 
@@ -108,21 +172,24 @@ class PivotProblem:
 
     group: np.ndarray
     counts: np.ndarray
-    mean_op: sp.csr_matrix  # (G, N): row g averages the samples of point g
+    mean_op: sp.csr_matrix  # (G, N): row g averages the samples of point g (weighted)
     pairs: np.ndarray  # (D, 2) point indices
     lengths: np.ndarray  # (D,) known distances [m]
     pair_weights: np.ndarray  # (D,) 1/√(1/m_a + 1/m_b)
+    row_weights: np.ndarray | None = None  # (N,) √w_j on the tip rows, None for w ≡ 1
 
     @staticmethod
-    def from_dataset(ds: Dataset) -> "PivotProblem":
-        counts = ds.counts()
+    def from_dataset(ds: Dataset, weights: np.ndarray | None = None) -> "PivotProblem":
+        """Residual structure of ``ds``; optional per-sample ``weights`` in [0, 1] (robust fits)."""
         N, G = ds.n_samples, ds.n_points
-        mean_op = sp.csr_matrix((1.0 / counts[ds.group], (ds.group, np.arange(N))), shape=(G, N))
+        w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
+        counts = np.bincount(ds.group, weights=w, minlength=G)
+        mean_op = sp.csr_matrix((w / counts[ds.group], (ds.group, np.arange(N))), shape=(G, N))
         index = {lab: i for i, lab in enumerate(ds.labels)}
         pairs = np.array([(index[d.a], index[d.b]) for d in ds.distances], dtype=int).reshape(-1, 2)
         lengths = np.array([d.metres for d in ds.distances], dtype=float)
-        w = 1.0 / np.sqrt(1.0 / counts[pairs[:, 0]] + 1.0 / counts[pairs[:, 1]]) if len(pairs) else np.zeros(0)
-        return PivotProblem(ds.group, counts, mean_op, pairs, lengths, w)
+        pw = 1.0 / np.sqrt(1.0 / counts[pairs[:, 0]] + 1.0 / counts[pairs[:, 1]]) if len(pairs) else np.zeros(0)
+        return PivotProblem(ds.group, counts, mean_op, pairs, lengths, pw, None if weights is None else np.sqrt(w))
 
     @property
     def n_points(self) -> int:
@@ -135,7 +202,10 @@ class PivotProblem:
     def residuals(self, x: np.ndarray, J: np.ndarray | None = None, columns: np.ndarray | None = None):
         """Stacked residuals (3N + D,) and, if J is given, their Jacobian on ``columns`` of J."""
         xbar = self.means(x)
-        r_pts = (x - xbar[self.group]).reshape(-1)
+        r_pts = x - xbar[self.group]
+        if self.row_weights is not None:
+            r_pts = r_pts * self.row_weights[:, None]
+        r_pts = r_pts.reshape(-1)
         delta = xbar[self.pairs[:, 0]] - xbar[self.pairs[:, 1]]
         dist = np.linalg.norm(delta, axis=1)
         r_dist = self.pair_weights * (dist - self.lengths)
@@ -145,7 +215,10 @@ class PivotProblem:
         Jc = J if columns is None else J[:, :, columns]
         N, _, P = Jc.shape
         Jbar = (self.mean_op @ Jc.reshape(N, 3 * P)).reshape(-1, 3, P)
-        J_pts = (Jc - Jbar[self.group]).reshape(3 * N, P)
+        J_pts = Jc - Jbar[self.group]
+        if self.row_weights is not None:
+            J_pts = J_pts * self.row_weights[:, None, None]
+        J_pts = J_pts.reshape(3 * N, P)
         if len(self.pairs):
             u = delta / dist[:, None]
             dJ = Jbar[self.pairs[:, 0]] - Jbar[self.pairs[:, 1]]
@@ -153,6 +226,10 @@ class PivotProblem:
         else:
             J_dist = np.zeros((0, P))
         return r, np.vstack([J_pts, J_dist])
+
+    def offsets(self, x: np.ndarray) -> np.ndarray:
+        """Unweighted tip offsets x_j − x̄_g (N, 3) from the (weighted) point means [m]."""
+        return x - self.means(x)[self.group]
 
     def criterion(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """The seed's J = Σ_g Σ_{j<l∈g} ‖x_j − x_l‖² [m²] and per-point RMS distance to the mean [m]."""

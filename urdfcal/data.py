@@ -89,8 +89,16 @@ class Dataset:
         return ds
 
 
-def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None) -> Dataset:
-    """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order)."""
+LIMIT_MARGIN = np.deg2rad(2.0)
+"""How far [rad, or m/10 for prismatic] a value may lie outside the URDF limits before refusal."""
+
+
+def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None, limits=None) -> Dataset:
+    """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order).
+
+    ``limits`` = (lower, upper) arrays: values outside them by more than ``LIMIT_MARGIN`` are
+    refused (an encoder glitch, a wrong column, or degrees read as radians).
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -98,7 +106,29 @@ def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismati
         raise DataError(f"{path}: no such data file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise DataError(f"{path}: cannot read data ({exc})") from None
-    return parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
+    ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
+    if limits is not None:
+        check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees)
+    return ds
+
+
+def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees=False) -> None:
+    """Refuse samples outside the joint limits by more than ``LIMIT_MARGIN``; names line and joint."""
+    prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    margin = np.where(prismatic, LIMIT_MARGIN / 10.0, LIMIT_MARGIN)
+    bad = (ds.angles < lower - margin) | (ds.angles > upper + margin)
+    if not bad.any():
+        return
+    row, k = map(int, np.argwhere(bad)[0])
+    where = f"{ds.source}:{ds.lines[row]}" if ds.source is not None else f"row {ds.lines[row]}"
+    hint = ""
+    revolute = ds.angles[:, ~prismatic]
+    if not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5:
+        hint = " — the file looks like degrees: use --degrees"
+    raise DataError(
+        f"{where}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} is outside its limits "
+        f"[{lower[k]:.6g}, {upper[k]:.6g}] ({int(bad.sum())} value(s) in {int(bad.any(axis=1).sum())} row(s)){hint}"
+    )
 
 
 def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None) -> Dataset:

@@ -13,6 +13,7 @@ from .robot import Robot
 
 def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> dict:
     """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
+    dataset = result.dataset  # the rows fitted: outliers (listed by line) are left out
     problem = PivotProblem.from_dataset(dataset)
     counts = dataset.counts()
     total = counts.sum()

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import RobotError
-from .xmlsafe import read_urdf_text
+from .xmlsafe import parse_urdf_tree, read_urdf_text
 
 PROFILES_DIR = Path(__file__).resolve().parent.parent / "robots"
 
@@ -212,6 +212,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         urdf_path, package_dirs, name = _resolve_urdf(spec, None)
         profile = Profile(urdf=str(urdf_path))
 
+    parse_urdf_tree(urdf_path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
     text = read_urdf_text(urdf_path).decode("utf-8", errors="replace")
     try:
         model = pin.buildModelFromXML(text)

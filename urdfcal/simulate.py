@@ -53,6 +53,7 @@ class Session:
     dataset: Dataset
     truth: TrueRobot
     points: np.ndarray  # (G, 3) fixed points in the base frame [m]
+    mistouched: np.ndarray  # indices of samples touched off their point
 
 
 def perturb(robot: Robot, rng: np.random.Generator, scale: float = 1.0, tcp: np.ndarray | None = None) -> TrueRobot:
@@ -144,15 +145,20 @@ def simulate_session(
     max_spin: float = np.deg2rad(90.0),
     truth: TrueRobot | None = None,
     min_separation: float = 0.15,
+    mistouches: int = 0,
+    mistouch_distance: float = 5e-3,
 ) -> Session:
     """Simulate a pivot session (see module docstring). Point labels are ``p0``, ``p1``, ….
 
     Angles in rad, noise levels in m (touch, per axis) and rad (encoders). The dataset carries
-    no known distances; :func:`all_distances` gives the true ones.
+    no known distances; :func:`all_distances` gives the true ones. ``mistouches`` random samples
+    touch ``mistouch_distance`` [m] off their point in a random direction (unseated ball).
     """
     truth = perturb(robot, rng, error_scale) if truth is None else truth
     p = truth.tcp
     chosen, angles, labels = [], [], []
+    bad = set(rng.choice(points * orientations, size=mistouches, replace=False).tolist()) if mistouches else set()
+    mistouched = []
     attempts = 0
     while len(chosen) < points:
         attempts += 1
@@ -170,12 +176,19 @@ def simulate_session(
             tries += 1
             R = _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
             tip = X + rng.normal(0.0, touch_sigma, 3)
+            index = len(angles) + len(rows)
+            if index in bad:
+                off = rng.normal(size=3)
+                tip = tip + mistouch_distance * off / np.linalg.norm(off)
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, tip - R @ p
             q = solve_ik(robot, truth.model, T, q_ref)
             if q is not None:
                 rows.append(angles_from_configurations(robot, q)[0])
+                if index in bad:
+                    mistouched.append(index)
         if len(rows) < orientations:
+            mistouched = [i for i in mistouched if i < len(angles)]
             continue
         label = f"p{len(chosen)}"
         chosen.append(X)
@@ -184,7 +197,7 @@ def simulate_session(
     angles = np.array(angles)
     angles = angles + rng.normal(0.0, encoder_sigma, angles.shape) * ~robot.prismatic
     ds = Dataset.from_arrays(angles, labels)
-    return Session(ds, truth, np.array(chosen))
+    return Session(ds, truth, np.array(chosen), np.array(sorted(set(mistouched)), dtype=int))
 
 
 def all_distances(session: Session) -> list[Distance]:
@@ -208,22 +221,24 @@ def aligned_error(estimate: np.ndarray, truth: np.ndarray, similarity: bool = Fa
     return np.linalg.norm(s * E_rot - T, axis=1)
 
 
-def held_out_error(
-    robot: Robot,
-    chain: dh.DHChain,
-    params: np.ndarray,
-    tcp: np.ndarray,
-    truth: TrueRobot,
-    rng: np.random.Generator,
-    count: int = 500,
-    similarity: bool = False,
-) -> dict:
+def dh_tips(chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray):
+    """Tip function angles (N, n) → tips (N, 3) [m, base frame] of a DH model with tip ``tcp``."""
+
+    def tips(angles):
+        T = dh.forward_kinematics(chain, params, angles)
+        return T[:, :3, :3] @ tcp + T[:, :3, 3]
+
+    return tips
+
+
+def held_out_error(robot: Robot, estimate, truth: TrueRobot, rng: np.random.Generator, count: int = 500, similarity: bool = False) -> dict:
     """RMS and max tip error [m] of a model against the truth over random configurations,
-    after aligning away the unobservable base frame (and scale with ``similarity``)."""
+    after aligning away the unobservable base frame (and scale with ``similarity``).
+
+    ``estimate`` maps chain angles (N, n) to tips (N, 3), e.g. :func:`dh_tips`.
+    """
     angles = robot.random_angles(rng, count)
-    T = dh.forward_kinematics(chain, params, angles)
-    est = T[:, :3, :3] @ tcp + T[:, :3, 3]
-    err = aligned_error(est, truth.tips(robot, angles), similarity)
+    err = aligned_error(estimate(angles), truth.tips(robot, angles), similarity)
     return {"rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
 
 

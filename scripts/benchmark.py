@@ -1,0 +1,108 @@
+"""Speed benchmark: calibration time against session size, and the reference passes.
+
+For ur5 and panda: simulated sessions of 48, 480, 4,800 and 48,000 samples (4 points × 12
+poses; the larger sessions hold each pose for many encoder reads, as a hand-guided arm streaming
+joint states does). Prints wall time, LM iterations, time per iteration, peak traced memory and
+the log-log slope of time against samples. In the same run it times (a) one plain Python pass of
+Pinocchio FK + frame Jacobian over 9,600 samples, (b) the plain scipy LM over 6-DoF placement
+errors with finite differences on the 48-sample session, and (c) the whole ``urdfcal calibrate``
+process on those 48 samples.
+
+Usage: python scripts/benchmark.py [--arms ur5,panda] [--sizes 48,480,4800,48000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from plain_lm import plain_calibrate
+from urdfcal import simulate
+from urdfcal.calibrate import calibrate
+from urdfcal.data import Dataset, write_csv
+from urdfcal.robot import load_robot
+
+
+def streamed(session, repeats: int, rng, encoder_sigma=20e-6) -> Dataset:
+    """Each recorded pose held for ``repeats`` encoder reads with fresh encoder noise."""
+    ds = session.dataset
+    angles = np.repeat(ds.angles, repeats, axis=0)
+    angles = angles + rng.normal(0.0, encoder_sigma, angles.shape)
+    labels = np.repeat(np.array(ds.labels)[ds.group], repeats)
+    return Dataset.from_arrays(angles, labels, ds.distances)
+
+
+def fk_jacobian_pass(robot, angles) -> float:
+    model, data = robot.model, robot.model.createData()
+    fid = robot.tool_frame_id
+    t0 = time.perf_counter()
+    for q in robot.configurations(angles):
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arms", default="ur5,panda")
+    ap.add_argument("--sizes", default="48,480,4800,48000")
+    args = ap.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    for name in args.arms.split(","):
+        robot = load_robot(name)
+        rng = np.random.default_rng(0)
+        session = simulate.simulate_session(robot, rng)
+        session.dataset.distances = simulate.all_distances(session)[:1]
+        print(f"\n## {name}")
+        print(f"{'samples':>8} {'wall s':>8} {'iters':>6} {'s/iter':>8} {'peak MB':>8}")
+        times = []
+        for size in sizes:
+            ds = streamed(session, size // session.dataset.n_samples, np.random.default_rng(size))
+            calibrate(robot, session.dataset)  # warm-up
+            t0 = time.perf_counter()
+            res = calibrate(robot, ds)
+            wall = time.perf_counter() - t0
+            tracemalloc.start()
+            calibrate(robot, ds)
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+            times.append(wall)
+            print(f"{ds.n_samples:8d} {wall:8.3f} {res.iterations:6d} {wall / res.iterations:8.4f} {peak:8.1f}")
+        slope = np.polyfit(np.log(sizes[1:]), np.log(times[1:]), 1)[0] if len(sizes) > 2 else float("nan")
+        print(f"log-log slope of time vs samples (from {sizes[1] if len(sizes) > 1 else sizes[0]} up): {slope:.3f}")
+
+        ds9600 = streamed(session, 200, np.random.default_rng(1))
+        t_fk = fk_jacobian_pass(robot, ds9600.angles)
+        t0 = time.perf_counter()
+        calibrate(robot, ds9600)
+        t_cal = time.perf_counter() - t0
+        print(f"9,600 samples: one FK+frame-Jacobian pass {t_fk:.3f} s; calibration {t_cal:.3f} s = {t_cal / t_fk:.1f} passes")
+
+        t0 = time.perf_counter()
+        plain_calibrate(robot, session.dataset)
+        t_plain = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            csv = Path(tmp) / "data.csv"
+            write_csv(csv, session.dataset, robot.joint_names)
+            d = session.dataset.distances[0]
+            cmd = [sys.executable, "-m", "urdfcal.cli", "calibrate", name, "--data", str(csv),
+                   "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "cal.urdf"), "--force"]
+            subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            t_proc = time.perf_counter() - t0
+        print(f"48 samples: plain 6-DoF FD LM {t_plain:.3f} s; whole urdfcal calibrate process {t_proc:.3f} s "
+              f"= {t_proc / t_plain:.3f}x the plain method")
+
+
+if __name__ == "__main__":
+    main()

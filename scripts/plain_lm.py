@@ -1,0 +1,49 @@
+"""The straightforward method, as a reference: scipy LM over 6-DoF errors of every chain joint
+placement plus the tip, finite-difference Jacobian, same residuals as urdfcal (centred tips and
+known-distance rows). Used by scripts/accuracy.py and scripts/benchmark.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from urdfcal.cost import PivotProblem
+from urdfcal.data import Dataset
+from urdfcal.pivot import pivot_tcp
+from urdfcal.robot import Robot
+from urdfcal.simulate import TrueRobot
+
+
+def _model(robot: Robot, delta: np.ndarray) -> pin.Model:
+    model = robot.model.copy()
+    for jid, d in zip(robot.joint_ids, delta):
+        model.jointPlacements[jid] = robot.model.jointPlacements[jid] * pin.exp6(pin.Motion(d[:3], d[3:]))
+    return model
+
+
+def _tool_poses(robot: Robot, model: pin.Model, Q: np.ndarray) -> np.ndarray:
+    data = model.createData()
+    out = np.empty((len(Q), 4, 4))
+    for i, q in enumerate(Q):
+        pin.framesForwardKinematics(model, data, q)
+        out[i] = (data.oMf[robot.base_frame_id].inverse() * data.oMf[robot.tool_frame_id]).homogeneous
+    return out
+
+
+def plain_calibrate(robot: Robot, ds: Dataset, max_nfev: int | None = None):
+    """Fit; returns (TrueRobot-like estimate with .tips(robot, angles), scipy result)."""
+    Q = robot.configurations(ds.angles)
+    problem = PivotProblem.from_dataset(ds)
+    n = robot.n_joints
+    tcp0, _, _ = pivot_tcp(_tool_poses(robot, robot.model, Q), ds.group, ds.n_points)
+
+    def residuals(z):
+        T = _tool_poses(robot, _model(robot, z[: 6 * n].reshape(n, 6)), Q)
+        x = T[:, :3, :3] @ z[6 * n :] + T[:, :3, 3]
+        return problem.residuals(x)[0]
+
+    z0 = np.concatenate([np.zeros(6 * n), tcp0])
+    sol = least_squares(residuals, z0, method="lm", jac="2-point", max_nfev=max_nfev)
+    model = _model(robot, sol.x[: 6 * n].reshape(n, 6))
+    return TrueRobot(model, sol.x[6 * n :], {}), sol

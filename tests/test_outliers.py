@@ -1,0 +1,65 @@
+"""Mis-touch rejection against simulated truth (which samples were touched 5 mm off)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from urdfcal import simulate
+from urdfcal.calibrate import calibrate
+from urdfcal.robot import load_robot
+
+
+def _held_out(robot, result, truth):
+    tips = simulate.dh_tips(result.chain, result.params, result.tcp)
+    return simulate.held_out_error(robot, tips, truth, np.random.default_rng(1), 400)["rms"]
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_four_mistouches_found(seed):
+    """UR5, 4 points × 12 orientations, 4 samples displaced by 5 mm."""
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(seed), mistouches=4)
+    ds = s.dataset
+    ds.distances = simulate.all_distances(s)[:1]
+    assert len(s.mistouched) == 4
+    result = calibrate(robot, ds)
+    flagged = set(np.flatnonzero(np.isin(ds.lines, result.outliers)).tolist())
+    assert set(s.mistouched.tolist()) <= flagged
+    assert len(flagged) <= 5
+    assert result.outliers == sorted(result.outliers)
+    clean = calibrate(robot, ds.subset(~np.isin(np.arange(ds.n_samples), s.mistouched)), reject_outliers=False)
+    polluted = calibrate(robot, ds, reject_outliers=False)
+    ours, reference = _held_out(robot, result, s.truth), _held_out(robot, clean, s.truth)
+    assert ours <= 1.3 * reference
+    assert _held_out(robot, polluted, s.truth) > 2 * ours  # the rejection is what made the difference
+
+
+def test_clean_data_is_untouched():
+    robot = load_robot("panda")
+    s = simulate.simulate_session(robot, np.random.default_rng(5))
+    s.dataset.distances = simulate.all_distances(s)[:1]
+    with_rejection = calibrate(robot, s.dataset)
+    without = calibrate(robot, s.dataset, reject_outliers=False)
+    assert with_rejection.outliers == []
+    np.testing.assert_allclose(with_rejection.params, without.params, atol=1e-12)
+
+
+def test_outlier_lines_are_csv_line_numbers(tmp_path, capsys):
+    import json
+
+    from urdfcal.cli import main
+    from urdfcal.data import write_csv
+
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(0), mistouches=4)
+    path = tmp_path / "data.csv"
+    write_csv(path, s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    rep = tmp_path / "r.json"
+    assert main(["calibrate", "ur5", "--data", str(path), "--distance", d.a, d.b, str(d.metres),
+                 "--out", str(tmp_path / "c.urdf"), "--report", str(rep)]) == 0
+    report = json.loads(rep.read_text())
+    assert set((s.mistouched + 2).tolist()) <= set(report["outliers"])  # header is line 1
+    assert "rejected rows (CSV lines)" in capsys.readouterr().out
+    assert sum(p["samples"] for p in report["per_point"]) == 48 - len(report["outliers"])

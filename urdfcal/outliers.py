@@ -1,0 +1,70 @@
+"""Mis-touches: samples whose tip is far from their point's other touches.
+
+A sample where the ball was not seated is millimetres off and drags its point's mean. After
+the plain fit, the residual norms ‖x_j − x̄_g‖ are compared with a threshold from their own
+robust scale (σ̂ = median / 1.538, the median of a χ₃ variable, and a Bonferroni χ²₃ quantile
+at total false-alarm probability ``alpha``). If any row exceeds it, an iteratively re-weighted
+fit (Huber weights on the sample's residual norm, weighted point means) removes the outliers'
+pull, rows beyond the threshold are rejected, and the caller refits plainly on the rest.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import gammaincinv
+
+from .cost import PivotProblem
+
+
+
+def chi2_3_quantile(q: float) -> float:
+    """Quantile of the χ² distribution with 3 degrees of freedom (scipy.stats is slow to import)."""
+    return float(2.0 * gammaincinv(1.5, q))
+
+
+CHI3_MEDIAN = float(np.sqrt(chi2_3_quantile(0.5)))
+ALPHA = 0.01
+HUBER = 2.0
+
+
+def robust_sigma(norms: np.ndarray) -> float:
+    """Per-axis noise level [m] from 3-D residual norms, insensitive to a minority of outliers."""
+    return float(np.median(norms) / CHI3_MEDIAN)
+
+
+def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
+    """Residual norm [m] that an inlier exceeds with probability alpha / N."""
+    return float(sigma * np.sqrt(chi2_3_quantile(1.0 - alpha / max(n_samples, 1))))
+
+
+def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10) -> np.ndarray:
+    """Boolean mask (N,) of rejected samples, from a data-only solution ``u`` of ``objective``."""
+    from .calibrate import _Objective, _solve
+
+    ds, kin = setup.dataset, setup.kin
+    n_link = 5 * setup.chain.n
+
+    def norms_at(u, problem):
+        phi = objective.phi(u)
+        x, _ = kin.tips(phi[:n_link].reshape(-1, 5), phi[n_link:], jacobian=False)
+        return np.linalg.norm(problem.offsets(x), axis=1)
+
+    norms = norms_at(u, setup.problem)
+    sigma = robust_sigma(norms)
+    if sigma == 0.0 or norms.max() <= threshold(sigma, ds.n_samples, alpha):
+        return np.zeros(ds.n_samples, dtype=bool)
+    weights = np.ones(ds.n_samples)
+    for _ in range(rounds):
+        new = np.minimum(1.0, HUBER * sigma / np.maximum(norms, 1e-300))
+        problem = PivotProblem.from_dataset(ds, new)
+        robust = _Objective(kin, problem, setup.base, setup.cols, setup.scales, setup.kinematic, 0.0, None, "robust", [])
+        u = _solve(robust, u, max_iterations).x
+        norms = norms_at(u, problem)
+        sigma = robust_sigma(norms)
+        done = np.max(np.abs(new - weights)) < 1e-3
+        weights = new
+        if done:
+            break
+    rejected = norms > threshold(sigma, ds.n_samples, alpha)
+    kept = np.bincount(ds.group[~rejected], minlength=ds.n_points)
+    return rejected | (kept[ds.group] < 2)
