@@ -45,9 +45,8 @@ def fk_jacobian_pass(robot, angles) -> float:
     fid = robot.tool_frame_id
     t0 = time.perf_counter()
     for q in robot.configurations(angles):
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.framesForwardKinematics(model, data, q)
+        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
     return time.perf_counter() - t0
 
 

@@ -29,6 +29,9 @@ from .pivot import pivot_tcp
 from .robot import Robot
 
 TCP_SCALE = 0.01  # m: solver unit for the tip coordinates (no prior on the tip)
+ML_FTOL = 1e-3
+"""Relative cost decrease that ends the data-only stage when a MAP stage follows: that stage
+only supplies the noise level and a start, and LM crawls along weakly observed valleys."""
 
 
 @dataclass(frozen=True)
@@ -142,14 +145,14 @@ class _Objective:
         return Jr
 
 
-def _solve(objective, u0, max_iterations):
+def _solve(objective, u0, max_iterations, ftol=1e-8):
     return least_squares(
         objective.fun,
         u0,
         jac=objective.jac,
         method="lm",
         xtol=1e-8,
-        ftol=1e-8,
+        ftol=ftol,
         gtol=1e-8,
         max_nfev=max_iterations * (len(u0) + 1),
     )
@@ -182,22 +185,38 @@ def calibrate(
     history: list = []
     ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
                     0.0, progress, "fit", history)
-    sol = _solve(ml, setup.u0, max_iterations)
+    sol = _solve(ml, setup.u0, max_iterations, ML_FTOL if prior.enabled else 1e-8)
     rejected = np.zeros(dataset.n_samples, dtype=bool)
     if reject_outliers:
         from .outliers import find_outliers
 
-        rejected = find_outliers(setup, ml, sol.x, max_iterations)
+        rejected, u_robust = find_outliers(setup, ml, sol.x, max_iterations)
     if rejected.any():
-        kept = dataset.subset(~rejected)
-        setup = _Setup.prepare(robot, chain, kept, prior, start)
+        previous = setup.cols
+        setup = _Setup.prepare(robot, chain, dataset.subset(~rejected), prior, start)
         ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
                         0.0, progress, "refit", history)
         ml.iterations = len(history)
-        sol = _solve(ml, setup.u0, max_iterations)
+        u_start = u_robust if np.array_equal(previous, setup.cols) else setup.u0
+        sol = _solve(ml, u_start, max_iterations, ML_FTOL if prior.enabled else 1e-8)
     result = _finish(setup, ml, sol, prior, progress, history, max_iterations)
     result.outliers = [int(v) for v in dataset.lines[rejected]]
     return result
+
+
+SELECTION_SAMPLES = 2000
+"""The identifiable set is chosen on at most this many samples, spread over every point."""
+
+
+def _spread_subset(dataset: Dataset, count: int) -> np.ndarray:
+    """Indices of about ``count`` samples, evenly spread within each point."""
+    per_point = max(2, int(np.ceil(count / dataset.n_points)))
+    idx = []
+    for g in range(dataset.n_points):
+        members = np.flatnonzero(dataset.group == g)
+        take = np.unique(np.linspace(0, len(members) - 1, min(per_point, len(members))).astype(int))
+        idx.append(members[take])
+    return np.sort(np.concatenate(idx))
 
 
 @dataclass
@@ -209,6 +228,7 @@ class _Setup:
     kin: ChainKinematics
     problem: PivotProblem
     tcp_nominal: np.ndarray
+    tips_nominal: np.ndarray
     selection: identify.Selection
     cols: np.ndarray
     scales: np.ndarray
@@ -228,9 +248,13 @@ class _Setup:
         phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
         tol = prior.tolerances(n)
         has_distance = len(dataset.distances) > 0
-        x0, J0 = kin.tips(chain.params, tcp_nominal)
-        r0, Jr0 = problem.residuals(x0, J0)
-        selection = identify.select(chain, Jr0, r0, 3 * N, tol, has_distance)
+        x0, _ = kin.tips(chain.params, tcp_nominal, jacobian=False)
+        # the rank structure needs no more than a few thousand samples
+        sub = dataset.subset(_spread_subset(dataset, SELECTION_SAMPLES)) if N > SELECTION_SAMPLES else dataset
+        kin_sub = kin if sub is dataset else ChainKinematics(robot, chain, sub.angles)
+        xs, Js = kin_sub.tips(chain.params, tcp_nominal)
+        r0, Jr0 = PivotProblem.from_dataset(sub).residuals(xs, Js)
+        selection = identify.select(chain, Jr0, r0, 3 * sub.n_samples, tol, has_distance)
         cols = selection.identified
         expected = identify.structural_count(robot, chain, tol, has_distance)
         equations = 3 * N + len(problem.pairs) - 3 * G
@@ -250,7 +274,7 @@ class _Setup:
         base = phi_start.copy()  # nominal geometry with the start point's held values
         base[cols] = phi_nominal[cols]
         return _Setup(
-            chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal,
+            chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal, tips_nominal=x0,
             selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
             base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols),
         )
@@ -270,8 +294,7 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
-    x0, _ = kin.tips(setup.chain.params, setup.tcp_nominal, jacobian=False)
-    crit_before, rms_before = problem.criterion(x0)
+    crit_before, rms_before = problem.criterion(setup.tips_nominal)
     x1, J1 = kin.tips(params, tcp)
     _, Jr1 = problem.residuals(x1, J1, cols)
     Jr1 = Jr1 * scales

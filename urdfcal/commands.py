@@ -36,6 +36,25 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
     p.set_defaults(func=cmd_simulate)
 
+    p = sub.add_parser("import-sockets", help="turn folders of hole_<k>.csv socket recordings into a pivot CSV")
+    p.add_argument("folders", nargs="+", type=Path, help="one folder per placement of the socket plate")
+    p.add_argument("--joints", required=True, help="comma-separated URDF joint names, in the files' column order")
+    p.add_argument("--distance", type=float, help="known spacing of sockets 0 and 1 [m] (e.g. 0.05)")
+    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write")
+    p.add_argument("--distances-out", type=Path, help="also write the known distances as CSV (for --distances)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.set_defaults(func=cmd_import_sockets)
+
+    p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
+    _add_robot_args(p)
+    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
+    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    _add_distance_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_evaluate)
+
     p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
     p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
     p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
@@ -46,14 +65,30 @@ def register(sub) -> None:
 def _add_calibration_args(p) -> None:
     p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
-    p.add_argument(
-        "--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
-        help="known distance between fixed points A and B (repeatable)",
-    )
+    _add_distance_args(p)
     p.add_argument("--prior-length-mm", type=float, default=1.0, help="tolerance of d and a (default 1 mm)")
     p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+
+
+def _add_distance_args(p) -> None:
+    p.add_argument(
+        "--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
+        help="known distance between fixed points A and B (repeatable)",
+    )
+    p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
+
+
+def _load_data(args, robot):
+    """The dataset of --data with --distance / --distances, validated against the robot."""
+    from .data import check_distances, read_csv
+    from .sockets import read_distances
+
+    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
+    given = _distances(args.distance) + (read_distances(args.distances) if args.distances else [])
+    ds.distances = check_distances(ds, given)
+    return ds
 
 
 def _add_simulation_args(p) -> None:
@@ -106,7 +141,6 @@ def _progress(stage: str, iteration: int, cost: float) -> None:
 
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
-    from .data import check_distances, read_csv
     from .report import build_report, summary_lines
     from .robot import load_robot
     from .urdf_writer import write_calibrated_urdf, write_text_atomically
@@ -116,8 +150,7 @@ def cmd_calibrate(args) -> int:
         _check_output(out, [robot.urdf_path, args.data], args.force)
     if args.report and args.report.resolve() == args.out.resolve():
         raise UrdfcalError(f"{args.out}: --out and --report name the same file")
-    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
-    ds.distances = check_distances(ds, _distances(args.distance))
+    ds = _load_data(args, robot)
     result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
     report = build_report(robot, ds, result)
     write_calibrated_urdf(robot, result.chain, result.params, result.tcp, args.out, args.tcp_name, force=args.force)
@@ -126,6 +159,70 @@ def cmd_calibrate(args) -> int:
     for line in summary_lines(report):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    return 0
+
+
+def cmd_import_sockets(args) -> int:
+    from .data import write_csv
+    from .sockets import distances_csv, read_socket_folders
+    from .urdf_writer import write_text_atomically
+
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()]
+    if len(set(joints)) != len(joints):
+        raise DataError(f"--joints: duplicate joint name in '{args.joints}'")
+    outputs = [args.out] + ([args.distances_out] if args.distances_out else [])
+    for out in outputs:
+        _check_output(out, list(args.folders), args.force)
+    if args.distance is not None and not (np.isfinite(args.distance) and args.distance > 0):
+        raise DataError(f"--distance: {args.distance} is not a positive finite length in metres")
+    ds = read_socket_folders(args.folders, len(joints), args.distance)
+    write_csv(args.out, ds, joints)
+    if args.distances_out:
+        write_text_atomically(args.distances_out, distances_csv(ds.distances))
+    print(f"wrote {args.out}: {ds.n_samples} samples on {ds.n_points} points from {len(args.folders)} placement(s)")
+    if ds.distances:
+        print("known distances to pass to calibrate / evaluate:")
+        print(" ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in ds.distances))
+        if args.distances_out:
+            print(f"(or --distances {args.distances_out})")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluate import consistency, model_tips
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
+    if calibrated.joint_names != robot.joint_names:
+        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    ds = _load_data(args, robot)
+    results = {
+        "nominal": consistency(model_tips(robot, ds), ds),
+        "calibrated": consistency(model_tips(calibrated, ds, np.zeros(3)), ds),
+    }
+    doc = {
+        name: {
+            "points": [{"label": lab, "samples": int(c), "rms_mm": float(v * 1e3)}
+                       for lab, c, v in zip(ds.labels, ds.counts(), res.rms)],
+            "mean_rms_mm": float(res.rms.mean() * 1e3),
+            "distances": [{"a": d.a, "b": d.b, "metres": d.metres, "error_mm": float(e * 1e3)}
+                          for d, e in zip(ds.distances, res.distance_errors)],
+            "mean_abs_distance_error_mm": float(np.abs(res.distance_errors).mean() * 1e3) if ds.distances else None,
+        }
+        for name, res in results.items()
+    }
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"{ds.n_samples} samples on {ds.n_points} points (nominal: URDF + pivot TCP fitted on this data)")
+    print(f"{'point':<24} {'samples':>7} {'nominal mm':>11} {'calibrated mm':>14}")
+    for g, lab in enumerate(ds.labels):
+        print(f"{lab:<24} {ds.counts()[g]:7d} {results['nominal'].rms[g] * 1e3:11.4f} {results['calibrated'].rms[g] * 1e3:14.4f}")
+    print(f"{'mean':<24} {'':7} {doc['nominal']['mean_rms_mm']:11.4f} {doc['calibrated']['mean_rms_mm']:14.4f}")
+    for k, d in enumerate(ds.distances):
+        print(f"distance {d.a}-{d.b} {d.metres:.4f} m: error {results['nominal'].distance_errors[k] * 1e3:+.4f} mm nominal, "
+              f"{results['calibrated'].distance_errors[k] * 1e3:+.4f} mm calibrated")
     return 0
 
 

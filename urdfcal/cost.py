@@ -91,15 +91,38 @@ class ChainKinematics:
 
     def __init__(self, robot: Robot, chain: dh.DHChain, angles: np.ndarray):
         self.robot, self.chain = robot, chain
-        self.q = robot.configurations(angles)
-        self.model = robot.model.copy()
+        full = robot.model
+        # Pinocchio model of the chain alone: joints outside it locked at their reference values
+        lock = [j for j in range(1, full.njoints) if j not in robot.joint_ids]
+        self.model = pin.buildReducedModel(full, lock, robot.q_reference) if lock else full.copy()
         self.data = self.model.createData()
-        root = robot.model.frames[robot.base_frame_id].parentJoint
+        self.joint_ids = [self.model.getJointId(name) for name in robot.joint_names]
+        self.q = self._configurations(np.atleast_2d(angles))
+        # the first placement also carries what the locked joints above the chain contribute
+        j1 = self.joint_ids[0]
+        self._first_offset = self.model.jointPlacements[j1].homogeneous @ dh.inverse_transform(
+            full.jointPlacements[robot.joint_ids[0]].homogeneous
+        )
+        root = full.frames[robot.base_frame_id].parentJoint
+        data_full = full.createData()
+        pin.forwardKinematics(full, data_full, robot.q_reference)
+        T_world_root = data_full.oMi[root].homogeneous
         pin.forwardKinematics(self.model, self.data, self.q[0])
-        # base ← world is constant: the base body is above the chain
-        self.T_base_world = chain.T_base_root @ self.data.oMi[root].inverse().homogeneous
-        self.regressor_cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in robot.joint_ids])
+        T_parent = self.data.oMi[self.model.parents[j1]].homogeneous  # world pose of j1's parent (fixed)
+        # base ← reduced world: base ← root (chain) ← full world ← reduced parent frame
+        T_root_parent = dh.inverse_transform(T_world_root) @ data_full.oMi[full.parents[robot.joint_ids[0]]].homogeneous
+        self.T_base_world = chain.T_base_root @ T_root_parent @ dh.inverse_transform(T_parent)
         self._cache: dict = {}
+
+    def _configurations(self, angles: np.ndarray) -> np.ndarray:
+        q = np.zeros((len(angles), self.model.nq))
+        for k, (jid, kind) in enumerate(zip(self.joint_ids, self.robot.joint_types)):
+            iq = self.model.joints[jid].idx_q
+            if kind == "continuous":
+                q[:, iq], q[:, iq + 1] = np.cos(angles[:, k]), np.sin(angles[:, k])
+            else:
+                q[:, iq] = angles[:, k]
+        return q
 
     @property
     def n_params(self) -> int:
@@ -111,22 +134,25 @@ class ChainKinematics:
         if key in self._cache or (params.tobytes(), True) in self._cache:
             return self._cache.get(key) or self._cache[(params.tobytes(), True)]
         placements, T_jn_tool = dh.joint_placements(self.chain, params)
+        placements[0] = self._first_offset @ placements[0]
         model, data = self.model, self.data
-        for jid, M in zip(self.robot.joint_ids, placements):
+        for jid, M in zip(self.joint_ids, placements):
             model.jointPlacements[jid] = pin.SE3(M[:3, :3], M[:3, 3])
-        jn = self.robot.joint_ids[-1]
+        jn = self.joint_ids[-1]
         tool = pin.SE3(T_jn_tool[:3, :3], T_jn_tool[:3, 3])
         oMi = data.oMi
         N = len(self.q)
         T = np.empty((N, 4, 4))
         fk = pin.forwardKinematics
         if jacobian:
-            reg = np.empty((N, 6, len(self.regressor_cols)))
-            regressor, lwa, cols = pin.computeJointKinematicRegressor, pin.LOCAL_WORLD_ALIGNED, self.regressor_cols
+            reg = np.empty((N, 6, 6 * (model.njoints - 1)))
+            regressor, lwa = pin.computeJointKinematicRegressor, pin.LOCAL_WORLD_ALIGNED
             for i, q in enumerate(self.q):
                 fk(model, data, q)
                 T[i] = oMi[jn].homogeneous
-                reg[i] = regressor(model, data, jn, lwa, tool)[:, cols]
+                reg[i] = regressor(model, data, jn, lwa, tool)
+            if model.njoints - 1 != len(self.joint_ids):
+                reg = reg[:, :, np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])]
             R_bw = self.T_base_world[:3, :3]
             reg = np.concatenate([R_bw @ reg[:, :3], R_bw @ reg[:, 3:]], axis=1)
         else:

@@ -37,9 +37,10 @@ def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
     return float(sigma * np.sqrt(chi2_3_quantile(1.0 - alpha / max(n_samples, 1))))
 
 
-def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10) -> np.ndarray:
-    """Boolean mask (N,) of rejected samples, from a data-only solution ``u`` of ``objective``."""
-    from .calibrate import _Objective, _solve
+def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10):
+    """Boolean mask (N,) of rejected samples and the robust solution (solver units), starting
+    from a data-only solution ``u`` of ``objective``."""
+    from .calibrate import ML_FTOL, _Objective, _solve
 
     ds, kin = setup.dataset, setup.kin
     n_link = 5 * setup.chain.n
@@ -52,13 +53,13 @@ def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: f
     norms = norms_at(u, setup.problem)
     sigma = robust_sigma(norms)
     if sigma == 0.0 or norms.max() <= threshold(sigma, ds.n_samples, alpha):
-        return np.zeros(ds.n_samples, dtype=bool)
+        return np.zeros(ds.n_samples, dtype=bool), u
     weights = np.ones(ds.n_samples)
     for _ in range(rounds):
         new = np.minimum(1.0, HUBER * sigma / np.maximum(norms, 1e-300))
         problem = PivotProblem.from_dataset(ds, new)
         robust = _Objective(kin, problem, setup.base, setup.cols, setup.scales, setup.kinematic, 0.0, None, "robust", [])
-        u = _solve(robust, u, max_iterations).x
+        u = _solve(robust, u, max_iterations, ML_FTOL).x
         norms = norms_at(u, problem)
         sigma = robust_sigma(norms)
         done = np.max(np.abs(new - weights)) < 1e-3
@@ -67,4 +68,4 @@ def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: f
             break
     rejected = norms > threshold(sigma, ds.n_samples, alpha)
     kept = np.bincount(ds.group[~rejected], minlength=ds.n_points)
-    return rejected | (kept[ds.group] < 2)
+    return rejected | (kept[ds.group] < 2), u

@@ -1,0 +1,123 @@
+"""Held-out evaluation on the real Franka Panda socket recording (../shared/data/mukca-panda_2).
+
+Calibrate on some placements (default front_center + front_left), then on every held-out
+placement report consistency (mean over its two sockets of the RMS distance of the computed ball
+centres to the socket mean, mm) and distortion (|distance between the socket means − 0.050 m|,
+mm), for the nominal model (URDF + pivot TCP fitted on the training placements) and urdfcal.
+
+--compliance adds the classic joint-compliance experiment: q_eff = q + c·τ_g(q) with τ_g from
+Pinocchio's computeGeneralizedGravity on the URDF inertias, one c per joint (not joint 1, whose
+axis is vertical, nor the last), fitted jointly with the identified geometry on the kept rows.
+
+Usage: python scripts/real_data.py [--data DIR] [--train a,b] [--compliance]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from urdfcal import dh
+from urdfcal.calibrate import Prior, calibrate
+from urdfcal.cost import ChainKinematics, PivotProblem
+from urdfcal.evaluate import consistency
+from urdfcal.robot import load_robot
+from urdfcal.sockets import read_socket_folders
+
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
+
+
+def tips(robot, chain, params, tcp, angles):
+    return ChainKinematics(robot, chain, angles).tips(params, tcp, jacobian=False)[0]
+
+
+def gravity_torques(robot, angles):
+    model, data = robot.model, robot.model.createData()
+    cols = [model.joints[j].idx_v for j in robot.joint_ids]
+    return np.array([pin.computeGeneralizedGravity(model, data, q)[cols] for q in robot.configurations(angles)])
+
+
+def fit_compliance(robot, result, prior_scale=1e-3):
+    """ML fit of geometry (identified set) + per-joint compliance [rad/Nm], from the calibration."""
+    chain, ds = result.chain, result.dataset
+    n, cols = chain.n, result.selection.identified
+    joints = np.arange(1, n - 1)
+    tau = gravity_torques(robot, ds.angles)
+    problem = PivotProblem.from_dataset(ds)
+    scales = Prior().tolerances(n)[cols]
+    phi0 = result.phi
+
+    def unpack(z):
+        phi = phi0.copy()
+        phi[cols] += scales * z[: len(cols)]
+        c = np.zeros(n)
+        c[joints] = z[len(cols) :] * prior_scale
+        return phi, c
+
+    def evaluate(z, jacobian):
+        phi, c = unpack(z)
+        kin = ChainKinematics(robot, chain, ds.angles + tau * c)
+        x, J = kin.tips(phi[: 5 * n].reshape(n, 5), phi[5 * n :], jacobian)
+        if not jacobian:
+            return problem.residuals(x)[0]
+        Jc = J[:, :, 5 * joints] * tau[:, None, joints] * prior_scale  # ∂x/∂c_k = τ_k ∂x/∂θ_k
+        return problem.residuals(x, np.concatenate([J[:, :, cols] * scales, Jc], axis=2))[1]
+
+    z0 = np.zeros(len(cols) + len(joints))
+    sol = least_squares(lambda z: evaluate(z, False), z0, jac=lambda z: evaluate(z, True), method="lm")
+    phi, c = unpack(sol.x)
+    return phi[: 5 * n].reshape(n, 5), phi[5 * n :], c
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--train", default="front_center,front_left")
+    ap.add_argument("--compliance", action="store_true")
+    args = ap.parse_args()
+    robot = load_robot("panda")
+    chain = dh.chain_from_robot(robot)
+    places = sorted(p.name for p in args.data.iterdir() if p.is_dir())
+    train_names = args.train.split(",")
+    test_names = [p for p in places if p not in train_names]
+    n = robot.n_joints
+    train = read_socket_folders([args.data / p for p in train_names], n, 0.05)
+
+    t0 = time.perf_counter()
+    result = calibrate(robot, train)
+    wall = time.perf_counter() - t0
+    nominal_tcp = result.tcp_nominal
+    extra = fit_compliance(robot, result) if args.compliance else None
+
+    header = f"{'held-out placement':<14} {'nominal cons':>12} {'urdfcal cons':>12} {'nominal dist':>12} {'urdfcal dist':>12}"
+    if extra:
+        header += f" {'+compl cons':>11} {'+compl dist':>11}"
+    print(f"train: {', '.join(train_names)} ({train.n_samples} samples, {len(result.outliers)} rejected); "
+          f"calibration wall time {wall:.2f} s")
+    print("consistency / distortion in mm")
+    print(header)
+    rows = []
+    for name in test_names:
+        ds = read_socket_folders([args.data / name], n, 0.05)
+        nom = consistency(tips(robot, chain, chain.params, nominal_tcp, ds.angles), ds)
+        cal = consistency(tips(robot, chain, result.params, result.tcp, ds.angles), ds)
+        row = [nom.rms.mean(), cal.rms.mean(), abs(nom.distance_errors[0]), abs(cal.distance_errors[0])]
+        if extra:
+            params, tcp, c = extra
+            comp = consistency(tips(robot, chain, params, tcp, ds.angles + gravity_torques(robot, ds.angles) * c), ds)
+            row += [comp.rms.mean(), abs(comp.distance_errors[0])]
+        rows.append(np.array(row) * 1e3)
+        print(f"{name:<14} " + " ".join(f"{v:12.3f}" if i < 4 else f"{v:11.3f}" for i, v in enumerate(rows[-1])))
+    m = np.mean(rows, axis=0)
+    print(f"{'mean':<14} " + " ".join(f"{v:12.3f}" if i < 4 else f"{v:11.3f}" for i, v in enumerate(m)))
+    if extra:
+        print("compliance c [rad/Nm] per joint:", np.array2string(extra[2], precision=2))
+
+
+if __name__ == "__main__":
+    main()
