@@ -27,7 +27,20 @@ def register(sub) -> None:
     p.add_argument("--report", type=Path, help="JSON report to write")
     p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
+    _add_view_args(p)
+    p.add_argument("--plots", type=Path, help="folder for PNG plots (scatter, clouds, convergence)")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
+    _add_robot_args(p)
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
+    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+    _add_view_args(p)
+    p.add_argument("--serve", action="store_true", help="serve the live viewer on 127.0.0.1 until Ctrl-C")
+    p.add_argument("--force", action="store_true", help="replace an existing --html file")
+    p.set_defaults(func=cmd_view, distance=[], distances=None)
 
     p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
     _add_robot_args(p)
@@ -70,6 +83,11 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+
+
+def _add_view_args(p) -> None:
+    p.add_argument("--html", type=Path, help="write a self-contained before/after page (meshcat, offline)")
+    p.add_argument("--sample", type=int, default=0, help="sample whose configuration the robots show (default 0)")
 
 
 def _add_distance_args(p) -> None:
@@ -146,10 +164,11 @@ def cmd_calibrate(args) -> int:
     from .urdf_writer import write_calibrated_urdf, write_text_atomically
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
-    for out in [args.out] + ([args.report] if args.report else []):
+    outputs = [args.out] + [p for p in (args.report, args.html) if p is not None]
+    for out in outputs:
         _check_output(out, [robot.urdf_path, args.data], args.force)
-    if args.report and args.report.resolve() == args.out.resolve():
-        raise UrdfcalError(f"{args.out}: --out and --report name the same file")
+    if len({p.resolve() for p in outputs}) != len(outputs):
+        raise UrdfcalError(f"{args.out}: --out, --report and --html must name different files")
     ds = _load_data(args, robot)
     result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
     report = build_report(robot, ds, result)
@@ -159,6 +178,50 @@ def cmd_calibrate(args) -> int:
     for line in summary_lines(report):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if args.html or args.plots:
+        from . import viz
+
+        scene, model = viz.scene_data(robot, result.dataset, result=result, sample=min(args.sample, result.dataset.n_samples - 1))
+        if args.html:
+            write_text_atomically(args.html, viz.static_page(robot, model, scene))
+            print(f"wrote {args.html} (open it in a browser; it needs no network)")
+        if args.plots:
+            from .cost import ChainKinematics
+            from .plots import write_plots
+
+            kin = ChainKinematics(robot, result.chain, result.dataset.angles)
+            before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
+            after = kin.tips(result.params, result.tcp, jacobian=False)[0]
+            paths = write_plots(args.plots, result.dataset.labels, result.rms_before, result.rms_after,
+                                before, after, result.dataset.group, result.history)
+            print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from . import viz
+    from .robot import load_robot
+    from .urdf_writer import write_text_atomically
+
+    if not args.html and not args.serve:
+        raise UrdfcalError("view: give --html FILE, --serve, or both")
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    if args.html:
+        _check_output(args.html, [robot.urdf_path, args.data, args.calibrated], args.force)
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
+    if calibrated.joint_names != robot.joint_names:
+        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    ds = _load_data(args, robot)
+    scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
+    if args.html:
+        write_text_atomically(args.html, viz.static_page(robot, model, scene))
+        print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    if args.serve:
+        def ready(url):
+            print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
+
+        viz.serve(robot, model, scene, ready)
+        print("viewer stopped")
     return 0
 
 

@@ -1,0 +1,112 @@
+"""Socket-fixture import, evaluate, and the held-out result on the real Panda recording."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from urdfcal import dh, simulate
+from urdfcal.calibrate import calibrate
+from urdfcal.cli import main
+from urdfcal.cost import ChainKinematics
+from urdfcal.data import read_csv
+from urdfcal.evaluate import consistency
+from urdfcal.robot import load_robot
+from urdfcal.sockets import read_socket_folders
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
+PANDA_JOINTS = ",".join(f"panda_joint{i}" for i in range(1, 8))
+
+
+def _write_socket_folder(folder: Path, angles_by_hole):
+    folder.mkdir(parents=True)
+    for k, angles in enumerate(angles_by_hole):
+        np.savetxt(folder / f"hole_{k}.csv", angles, delimiter=",")
+
+
+@pytest.fixture
+def simulated_plates(tmp_path):
+    """Two simulated placements of a two-socket plate on the true (perturbed) Panda."""
+    robot = load_robot("panda")
+    s = simulate.simulate_session(robot, np.random.default_rng(4), points=4, orientations=12)
+    ds = s.dataset
+    for placement in range(2):
+        _write_socket_folder(tmp_path / f"plate{placement}",
+                             [ds.angles[ds.group == 2 * placement + k] for k in range(2)])
+    return tmp_path, s
+
+
+def test_import_sockets_labels_and_distances(simulated_plates, tmp_path, capsys):
+    folder, s = simulated_plates
+    out, dist = tmp_path / "data.csv", tmp_path / "dist.csv"
+    argv = ["import-sockets", str(folder / "plate0"), str(folder / "plate1"), "--joints", PANDA_JOINTS,
+            "--distance", "0.05", "--out", str(out), "--distances-out", str(dist)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "--distance plate0/0 plate0/1 0.05 --distance plate1/0 plate1/1 0.05" in printed
+    ds = read_csv(out, [f"panda_joint{i}" for i in range(1, 8)])
+    assert ds.labels == ["plate0/0", "plate0/1", "plate1/0", "plate1/1"]
+    np.testing.assert_array_equal(ds.angles, s.dataset.angles)  # full precision round trip
+    assert dist.read_text().splitlines() == ["a,b,metres", "plate0/0,plate0/1,0.05", "plate1/0,plate1/1,0.05"]
+    assert main(argv) == 2 and "--force" in capsys.readouterr().err
+
+
+def test_import_sockets_bad_file(tmp_path, capsys):
+    folder = tmp_path / "p"
+    _write_socket_folder(folder, [np.zeros((3, 7)), np.zeros((3, 7))])
+    (folder / "hole_1.csv").write_text("0,0,0,0,0,0,0\n0,0,0,0,0,0\n")
+    out = tmp_path / "o.csv"
+    assert main(["import-sockets", str(folder), "--joints", PANDA_JOINTS, "--out", str(out)]) == 2
+    assert "hole_1.csv:2: 6 values, expected 7" in capsys.readouterr().err and not out.exists()
+
+
+def test_evaluate_matches_library_and_truth(tmp_path, capsys):
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(8))
+    from urdfcal.data import write_csv
+
+    data = tmp_path / "data.csv"
+    write_csv(data, s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    cal = tmp_path / "cal.urdf"
+    assert main(["calibrate", "ur5", "--data", str(data), "--distance", d.a, d.b, repr(d.metres), "--out", str(cal)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "ur5", "--calibrated", str(cal), "--data", str(data),
+                 "--distance", d.a, d.b, repr(d.metres), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    # calibrated consistency on its own data is at the simulated noise level; nominal is not
+    assert doc["calibrated"]["mean_rms_mm"] < 0.25 < doc["nominal"]["mean_rms_mm"]
+    assert abs(doc["calibrated"]["distances"][0]["error_mm"]) < 0.05
+    # and the printed figures are the library's
+    kin = ChainKinematics(robot, dh.chain_from_robot(robot), s.dataset.angles)
+    nominal = consistency(kin.tips(kin.chain.params, calibrate(robot, s.dataset).tcp_nominal, jacobian=False)[0], s.dataset)
+    assert doc["nominal"]["mean_rms_mm"] == pytest.approx(nominal.rms.mean() * 1e3, rel=1e-9)
+
+
+@pytest.mark.skipif(not DATA.exists(), reason="shared real data not present")
+def test_real_panda_held_out_beats_published_tool():
+    """Train on front_center + front_left, test on the other seven placements (MUKCa protocol).
+
+    The dataset authors' tool reaches 0.526 mm consistency / 0.162 mm distortion held out."""
+    robot = load_robot("panda")
+    chain = dh.chain_from_robot(robot)
+    places = sorted(p.name for p in DATA.iterdir() if p.is_dir())
+    train = read_socket_folders([DATA / "front_center", DATA / "front_left"], 7, 0.05)
+    result = calibrate(robot, train)
+    cons, dist, cons_nominal = [], [], []
+    for name in places:
+        if name in ("front_center", "front_left"):
+            continue
+        ds = read_socket_folders([DATA / name], 7, 0.05)
+        kin = ChainKinematics(robot, chain, ds.angles)
+        c = consistency(kin.tips(result.params, result.tcp, jacobian=False)[0], ds)
+        cn = consistency(kin.tips(chain.params, result.tcp_nominal, jacobian=False)[0], ds)
+        cons.append(c.rms.mean())
+        dist.append(abs(c.distance_errors[0]))
+        cons_nominal.append(cn.rms.mean())
+    assert len(cons) == 7
+    assert np.mean(cons) < 0.526e-3 and np.mean(dist) < 0.162e-3
+    assert np.mean(cons_nominal) > 5e-3  # the nominal model really is millimetres off

@@ -1,0 +1,111 @@
+"""The before/after page in a real browser (headless Chromium), the local server, the plots."""
+
+from __future__ import annotations
+
+import io
+import shutil
+import socket
+import urllib.request
+
+import numpy as np
+import pytest
+
+from urdfcal import simulate, viz
+from urdfcal.calibrate import calibrate
+from urdfcal.robot import load_robot
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+@pytest.fixture(scope="module")
+def calibrated_ur5():
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=3, orientations=10)
+    s.dataset.distances = simulate.all_distances(s)[:1]
+    return robot, s, calibrate(robot, s.dataset)
+
+
+def test_scene_contents(calibrated_ur5):
+    robot, s, result = calibrated_ur5
+    scene, model = viz.scene_data(robot, s.dataset, result=result)
+    assert scene.tips_nominal.shape == scene.tips_calibrated.shape == (30, 3)
+    # calibrated tips of one point gather (noise level), nominal ones are spread by mm
+    g = s.dataset.group == 0
+    spread = lambda x: np.sqrt(np.mean(np.sum((x[g] - x[g].mean(0)) ** 2, axis=1)))  # noqa: E731
+    assert spread(scene.tips_calibrated) < 0.5e-3 < spread(scene.tips_nominal)
+    np.testing.assert_allclose(scene.tcp, scene.tips_calibrated[0])
+
+
+def test_local_server_listens_on_loopback_only():
+    with viz.LocalServer() as server:
+        addresses = server.listening_addresses()
+        assert addresses and set(addresses) == {"127.0.0.1"}
+        assert server.web_url.startswith("http://127.0.0.1:")
+        assert urllib.request.urlopen(server.web_url, timeout=5).status == 200
+        assert server.zmq_url.startswith("tcp://127.0.0.1:")
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+
+
+def test_offline_page_in_headless_chromium(calibrated_ur5, tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not shutil.which(CHROMIUM):
+        pytest.skip("no Chromium on this machine")
+    robot, s, result = calibrated_ur5
+    scene, model = viz.scene_data(robot, s.dataset, result=result)
+    page_path = tmp_path / "view.html"
+    page_path.write_text(viz.static_page(robot, model, scene))
+    requested = []
+
+    def route(r):
+        if r.request.url.startswith(("file:", "data:")):
+            return r.continue_()
+        requested.append(r.request.url)
+        return r.abort()
+
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 900, "height": 700})
+        page.route("**/*", route)
+        page.goto(page_path.as_uri())
+        page.wait_for_function(
+            "() => { let n = 0; viewer.scene.traverse(o => { if (o.isMesh) n++; }); return n > 20; }", timeout=90_000
+        )
+        for path in (["nominal"], ["calibrated"], ["tips", "nominal"], ["tips", "calibrated"], ["points"], ["tcp"]):
+            node = f"viewer.scene_tree.find({['meshcat', *path]!r})"
+            assert page.evaluate(f"() => Object.keys({node}.children).length"), path
+        page.wait_for_timeout(1500)
+        with_robots = _pixels(page.screenshot())
+        page.evaluate("() => { for (const p of ['/meshcat/nominal', '/meshcat/calibrated'])"
+                      " viewer.handle_command({type: 'set_property', path: p, property: 'visible', value: false}); }")
+        page.wait_for_timeout(800)
+        without = _pixels(page.screenshot())
+        browser.close()
+    changed = np.any(np.abs(with_robots - without) > 12, axis=2).mean()
+    print(f"robot pixels: {changed:.1%} of the view; page {page_path.stat().st_size / 1e6:.1f} MB")
+    assert changed > 0.05, f"robots cover only {changed:.1%} of the view"
+    assert requested == []
+
+
+def test_plots_are_written(calibrated_ur5, tmp_path):
+    from PIL import Image
+
+    from urdfcal.cost import ChainKinematics
+    from urdfcal.plots import write_plots
+
+    robot, s, result = calibrated_ur5
+    kin = ChainKinematics(robot, result.chain, result.dataset.angles)
+    before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
+    after = kin.tips(result.params, result.tcp, jacobian=False)[0]
+    paths = write_plots(tmp_path, result.dataset.labels, result.rms_before, result.rms_after, before, after,
+                        result.dataset.group, result.history)
+    assert [p.name for p in paths] == ["scatter.png", "clouds.png", "convergence.png"]
+    for p in paths:
+        w, h = Image.open(p).size
+        assert w > 300 and h > 200

@@ -1,0 +1,72 @@
+"""PNG plots of a calibration (matplotlib, imported only here): per-point scatter before and
+after, each point's tip cloud in 2-D, and the LM convergence curve."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_after, group, history) -> list[Path]:
+    """Write scatter.png, clouds.png and convergence.png into ``folder``; returns the paths.
+
+    rms_* per point [m]; tips_* (N, 3) [m, base frame]; history of (stage, iteration, cost).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(labels) + 2), 4))
+    idx = np.arange(len(labels))
+    ax.bar(idx - 0.2, np.asarray(rms_before) * 1e3, 0.4, label="nominal", color="#d62728")
+    ax.bar(idx + 0.2, np.asarray(rms_after) * 1e3, 0.4, label="calibrated", color="#2ca02c")
+    ax.set_xticks(idx, labels, rotation=45, ha="right")
+    ax.set_ylabel("RMS distance to point mean [mm]")
+    ax.set_title("Tip scatter per fixed point")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(folder / "scatter.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    cols = min(len(labels), 4)
+    rows = int(np.ceil(len(labels) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    for g, lab in enumerate(labels):
+        ax = axes[g // cols][g % cols]
+        for tips, color, name in ((tips_before, "#d62728", "nominal"), (tips_after, "#2ca02c", "calibrated")):
+            cloud = tips[group == g]
+            d = (cloud - cloud.mean(axis=0)) * 1e3  # each model around its own point estimate
+            ax.scatter(d[:, 0], d[:, 1], s=10, color=color, label=name, alpha=0.8)
+        ax.set_title(str(lab), fontsize=9)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.set_aspect("equal", adjustable="datalim")
+    for k in range(len(labels), rows * cols):
+        axes[k // cols][k % cols].axis("off")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Computed tips around each point estimate (x-y projection, base frame)")
+    fig.tight_layout()
+    paths.append(folder / "clouds.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for stage in dict.fromkeys(s for s, _, _ in history):
+        pts = [(i, c) for s, i, c in history if s == stage]
+        ax.semilogy([i for i, _ in pts], [2 * c for _, c in pts], "o-", label=stage)
+    ax.set_xlabel("LM iteration")
+    ax.set_ylabel("sum of squared residuals")
+    ax.set_title("Convergence")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(folder / "convergence.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths

@@ -1,0 +1,223 @@
+"""Before/after scene in meshcat: nominal ghost, calibrated robot, tip clouds, fixed points.
+
+Scene paths (each toggles in the viewer): ``nominal`` (semi-transparent ghost), ``calibrated``
+(solid), ``tips/nominal`` (red: each sample's tip under the nominal model + pivot TCP),
+``tips/calibrated`` (green), ``points`` (blue: estimated fixed points), ``tcp`` (yellow: the
+calibrated tool tip at the displayed sample). Positions are in the URDF world frame [m].
+
+meshcat's own server listens on every interface; :class:`LocalServer` runs the same bridge
+bound to 127.0.0.1 only, in a background thread, for both the live viewer and the offline page
+(``static_html``, which inlines three.js and the viewer: no network needed).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .robot import Robot
+
+GHOST_RGBA = np.array([0.55, 0.6, 0.7, 0.35])
+NOMINAL_TIP = 0xD62728
+CALIBRATED_TIP = 0x2CA02C
+POINT = 0x1F77B4
+TCP = 0xFFBF00
+MAX_SPHERES = 400
+
+
+class LocalServer:
+    """meshcat's ZMQ/websocket bridge, bound to 127.0.0.1, running in a daemon thread."""
+
+    def __init__(self):
+        import tornado.web
+        from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+        class _LocalApplication(tornado.web.Application):
+            def listen(self, port, address="", **kwargs):
+                self.http_server = super().listen(port, address="127.0.0.1", **kwargs)
+                return self.http_server
+
+        class _LocalBridge(ZMQWebSocketBridge):
+            def make_app(self):
+                app = super().make_app()
+                app.__class__ = _LocalApplication
+                return app
+
+        ready = threading.Event()
+        self._error: BaseException | None = None
+
+        def run():
+            asyncio.set_event_loop(asyncio.new_event_loop())
+            try:
+                self.bridge = _LocalBridge(host="127.0.0.1")
+            except BaseException as exc:  # reported to the caller below
+                self._error = exc
+                ready.set()
+                return
+            ready.set()
+            self.bridge.run()
+
+        self._thread = threading.Thread(target=run, name="meshcat-bridge", daemon=True)
+        self._thread.start()
+        ready.wait(10.0)
+        if self._error is not None:
+            raise self._error
+        self.zmq_url, self.web_url = self.bridge.zmq_url, self.bridge.web_url
+
+    def listening_addresses(self) -> list[str]:
+        """Host addresses of the web server's listening sockets (all 127.0.0.1)."""
+        return [sock.getsockname()[0] for sock in self.bridge.app.http_server._sockets.values()]
+
+    def visualizer(self):
+        """A meshcat.Visualizer connected to this server (its URL banner suppressed)."""
+        import meshcat
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            return meshcat.Visualizer(zmq_url=self.zmq_url)
+
+    def stop(self) -> None:
+        loop = self.bridge.ioloop
+        loop.add_callback(loop.stop)
+        self._thread.join(5.0)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+@dataclass
+class SceneData:
+    """What the scene shows, in the URDF world frame [m]."""
+
+    q: np.ndarray  # Pinocchio configuration displayed
+    tips_nominal: np.ndarray  # (N, 3)
+    tips_calibrated: np.ndarray  # (N, 3)
+    points: np.ndarray  # (G, 3) estimated fixed points
+    tcp: np.ndarray  # (3,) calibrated tool tip at the displayed configuration
+
+
+def _geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
+    geom = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.VISUAL, package_dirs=robot.package_dirs)
+    if ghost:
+        # .dae files ignore the colour: send the loaded triangles instead, with the ghost colour
+        for obj in geom.geometryObjects:
+            obj.meshPath = ""
+            obj.meshColor = GHOST_RGBA
+    return geom
+
+
+def _points(vis_node, positions: np.ndarray, color: int, radius: float) -> None:
+    import meshcat.geometry as mg
+
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if len(positions) > MAX_SPHERES:
+        colors = np.tile(np.array([[(color >> 16) & 255, (color >> 8) & 255, color & 255]]).T / 255.0, len(positions))
+        vis_node.set_object(mg.PointCloud(positions.T, colors, size=radius * 2))
+        return
+    sphere = mg.Sphere(radius)
+    material = mg.MeshLambertMaterial(color=color)
+    for i, p in enumerate(positions):
+        vis_node[f"{i}"].set_object(sphere, material)
+        vis_node[f"{i}"].set_transform(pin.SE3(np.eye(3), p).homogeneous)
+
+
+def build_scene(vis, robot: Robot, calibrated_model: pin.Model, scene: SceneData) -> None:
+    """Fill a meshcat Visualizer with the before/after scene and frame the camera on it."""
+    from pinocchio.visualize import MeshcatVisualizer
+
+    models = {"nominal": (robot.model, True), "calibrated": (calibrated_model, False)}
+    bodies = []
+    for name, (model, ghost) in models.items():
+        viz = MeshcatVisualizer(model, None, _geometry(robot, model, ghost))
+        viz.initViewer(viewer=vis)
+        viz.loadViewerModel(rootNodeName=name)
+        viz.display(scene.q)
+        bodies.append(np.array([viz.data.oMi[j].translation for j in range(1, model.njoints)]))
+    radius = 0.003
+    _points(vis["tips/nominal"], scene.tips_nominal, NOMINAL_TIP, radius)
+    _points(vis["tips/calibrated"], scene.tips_calibrated, CALIBRATED_TIP, radius)
+    _points(vis["points"], scene.points, POINT, 2.5 * radius)
+    _points(vis["tcp"], scene.tcp[None], TCP, 3 * radius)
+    frame_camera(vis, np.vstack([*bodies, scene.tcp[None]]))
+
+
+def frame_camera(vis, world_points: np.ndarray) -> None:
+    """Frame the points' bounding box from a three-quarter angle.
+
+    The viewer's orbit controls look at the scene origin, so the scene (``/meshcat``) is shifted
+    to put the box centre there, and the camera set back in proportion to the box size.
+    """
+    lo, hi = world_points.min(axis=0), world_points.max(axis=0)
+    centre, radius = 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 0.1)
+    vis.set_transform(pin.SE3(np.eye(3), -centre).homogeneous)
+    direction = np.array([1.0, -1.1, 0.75])
+    offset = direction / np.linalg.norm(direction) * radius * 1.9  # world (z up)
+    # the camera node is y-up: world (x, y, z) → (x, z, −y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [offset[0], offset[2], -offset[1]])
+
+
+def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int = 0) -> tuple[SceneData, pin.Model]:
+    """Scene contents from a calibration result (or a calibrated Robot loaded from its URDF)."""
+    from . import dh
+    from .cost import ChainKinematics, PivotProblem
+    from .pivot import pivot_tcp
+    from .urdf_writer import calibrated_model
+
+    if not 0 <= sample < dataset.n_samples:
+        from .errors import DataError
+
+        raise DataError(f"--sample {sample}: the data has {dataset.n_samples} samples")
+    chain = dh.chain_from_robot(robot)
+    kin = ChainKinematics(robot, chain, dataset.angles)
+    if result is not None:
+        model, _ = calibrated_model(robot, result.chain, result.params)
+        tcp_nominal = result.tcp_nominal
+        cal_chain, cal_params, cal_tcp = result.chain, result.params, result.tcp
+        cal_kin = kin
+    else:
+        model = calibrated.model
+        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, dataset.n_points)
+        cal_chain = dh.chain_from_robot(calibrated)
+        cal_params, cal_tcp = cal_chain.params, np.zeros(3)
+        cal_kin = ChainKinematics(calibrated, cal_chain, dataset.angles)
+    x_nom, _ = kin.tips(chain.params, tcp_nominal, jacobian=False)
+    x_cal, _ = cal_kin.tips(cal_params, cal_tcp, jacobian=False)
+    data = robot.model.createData()
+    q = robot.configurations(dataset.angles[sample])[0]
+    pin.framesForwardKinematics(robot.model, data, q)
+    T_world_base = data.oMf[robot.base_frame_id].homogeneous
+    to_world = lambda x: x @ T_world_base[:3, :3].T + T_world_base[:3, 3]  # noqa: E731
+    points = PivotProblem.from_dataset(dataset).means(x_cal)
+    return SceneData(q, to_world(x_nom), to_world(x_cal), to_world(points), to_world(x_cal[sample])), model
+
+
+def static_page(robot: Robot, calibrated_model: pin.Model, scene: SceneData) -> str:
+    """Self-contained HTML of the scene (three.js and the viewer inlined)."""
+    with LocalServer() as server:
+        vis = server.visualizer()
+        build_scene(vis, robot, calibrated_model, scene)
+        html = vis.static_html()
+    return html
+
+
+def serve(robot: Robot, calibrated_model: pin.Model, scene: SceneData, on_ready) -> None:
+    """Serve the live viewer on 127.0.0.1 until interrupted; ``on_ready(url)`` is called once."""
+    import time
+
+    with LocalServer() as server:
+        vis = server.visualizer()
+        build_scene(vis, robot, calibrated_model, scene)
+        on_ready(server.web_url)
+        try:
+            while True:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
