@@ -33,10 +33,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
     _add_robot_args(p)
-    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
-    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
-    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
-    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+    _add_calibrated_args(p)
     _add_view_args(p)
     p.add_argument("--serve", action="store_true", help="serve the live viewer on 127.0.0.1 until Ctrl-C")
     p.add_argument("--force", action="store_true", help="replace an existing --html file")
@@ -60,10 +57,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
     _add_robot_args(p)
-    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
-    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
-    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
-    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    _add_calibrated_args(p)
     _add_distance_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
@@ -83,6 +77,23 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+
+
+def _add_calibrated_args(p) -> None:
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
+    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+
+
+def _load_calibrated(args, robot):
+    """The calibrated URDF as a Robot whose tool frame is its TCP link, chain checked."""
+    from .robot import load_robot
+
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
+    if calibrated.joint_names != robot.joint_names:
+        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    return calibrated
 
 
 def _add_view_args(p) -> None:
@@ -208,9 +219,7 @@ def cmd_view(args) -> int:
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
     if args.html:
         _check_output(args.html, [robot.urdf_path, args.data, args.calibrated], args.force)
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
-    if calibrated.joint_names != robot.joint_names:
-        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    calibrated = _load_calibrated(args, robot)
     ds = _load_data(args, robot)
     scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
     if args.html:
@@ -256,9 +265,7 @@ def cmd_evaluate(args) -> int:
     from .robot import load_robot
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
-    if calibrated.joint_names != robot.joint_names:
-        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    calibrated = _load_calibrated(args, robot)
     ds = _load_data(args, robot)
     results = {
         "nominal": consistency(model_tips(robot, ds), ds),
