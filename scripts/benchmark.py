@@ -2,7 +2,8 @@
 
 For ur5 and panda: simulated sessions of 48, 480, 4,800 and 48,000 samples (4 points × 12
 poses; the larger sessions hold each pose for many encoder reads, as a hand-guided arm streaming
-joint states does). Prints wall time, LM iterations, time per iteration, peak traced memory and
+joint states does). Prints wall time (best of 3 below 10,000 samples), LM iterations, time per
+iteration, peak traced memory (tracemalloc: numpy and Python allocations) and
 the log-log slope of time against samples. In the same run it times (a) one plain Python pass of
 Pinocchio FK + frame Jacobian over 9,600 samples, (b) the plain scipy LM over 6-DoF placement
 errors with finite differences on the 48-sample session, and (c) the whole ``urdfcal calibrate``
@@ -40,6 +41,16 @@ def streamed(session, repeats: int, rng, encoder_sigma=20e-6) -> Dataset:
     return Dataset.from_arrays(angles, labels, ds.distances)
 
 
+def best_of(repeats: int, fn) -> float:
+    """Shortest wall time [s] of ``repeats`` calls (shared machines are noisy)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def fk_jacobian_pass(robot, angles) -> float:
     model, data = robot.model, robot.model.createData()
     fid = robot.tool_frame_id
@@ -67,9 +78,8 @@ def main() -> None:
         for size in sizes:
             ds = streamed(session, size // session.dataset.n_samples, np.random.default_rng(size))
             calibrate(robot, session.dataset)  # warm-up
-            t0 = time.perf_counter()
             res = calibrate(robot, ds)
-            wall = time.perf_counter() - t0
+            wall = best_of(3 if size <= 10_000 else 1, lambda: calibrate(robot, ds))
             tracemalloc.start()
             calibrate(robot, ds)
             peak = tracemalloc.get_traced_memory()[1] / 2**20
@@ -80,10 +90,8 @@ def main() -> None:
         print(f"log-log slope of time vs samples (from {sizes[1] if len(sizes) > 1 else sizes[0]} up): {slope:.3f}")
 
         ds9600 = streamed(session, 200, np.random.default_rng(1))
-        t_fk = fk_jacobian_pass(robot, ds9600.angles)
-        t0 = time.perf_counter()
-        calibrate(robot, ds9600)
-        t_cal = time.perf_counter() - t0
+        t_fk = min(fk_jacobian_pass(robot, ds9600.angles) for _ in range(5))
+        t_cal = best_of(3, lambda: calibrate(robot, ds9600))
         print(f"9,600 samples: one FK+frame-Jacobian pass {t_fk:.3f} s; calibration {t_cal:.3f} s = {t_cal / t_fk:.1f} passes")
 
         t0 = time.perf_counter()
@@ -96,9 +104,7 @@ def main() -> None:
             cmd = [sys.executable, "-m", "urdfcal.cli", "calibrate", name, "--data", str(csv),
                    "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "cal.urdf"), "--force"]
             subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            t_proc = time.perf_counter() - t0
+            t_proc = best_of(3, lambda: subprocess.run(cmd, check=True, capture_output=True))
         print(f"48 samples: plain 6-DoF FD LM {t_plain:.3f} s; whole urdfcal calibrate process {t_proc:.3f} s "
               f"= {t_proc / t_plain:.3f}x the plain method")
 

@@ -63,3 +63,14 @@ def test_outlier_lines_are_csv_line_numbers(tmp_path, capsys):
     assert set((s.mistouched + 2).tolist()) <= set(report["outliers"])  # header is line 1
     assert "rejected rows (CSV lines)" in capsys.readouterr().out
     assert sum(p["samples"] for p in report["per_point"]) == 48 - len(report["outliers"])
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_noise_free_rows_are_never_flagged(name):
+    """At rounding-level residuals the robust scale is meaningless: nothing may be rejected."""
+    robot = load_robot(name)
+    s = simulate.simulate_session(robot, np.random.default_rng(3), touch_sigma=0.0, encoder_sigma=0.0, error_scale=5.0)
+    s.dataset.distances = simulate.all_distances(s)[:1]
+    result = calibrate(robot, s.dataset)
+    assert result.outliers == []
+    assert _held_out(robot, result, s.truth) < 1e-9

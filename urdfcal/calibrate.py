@@ -129,8 +129,8 @@ class _Objective:
         return r
 
     def jac(self, u):
-        x, J = self.kin.tips(*self._split(u))
-        r, Jr = self.problem.residuals(x, J, self.columns)
+        x, J = self.kin.tips(*self._split(u), columns=self.columns)
+        r, Jr = self.problem.residuals(x, J)
         Jr = Jr * self.scales
         if self.prior_weight > 0:
             r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
@@ -295,8 +295,8 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
     crit_before, rms_before = problem.criterion(setup.tips_nominal)
-    x1, J1 = kin.tips(params, tcp)
-    _, Jr1 = problem.residuals(x1, J1, cols)
+    x1, J1 = kin.tips(params, tcp, columns=cols)
+    _, Jr1 = problem.residuals(x1, J1)
     Jr1 = Jr1 * scales
     crit_after, rms_after = problem.criterion(x1)
 
@@ -307,7 +307,7 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     cov_u = sigma**2 * np.linalg.pinv(H)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
-    Jx = J1[:, :, cols] * scales
+    Jx = J1 * scales
     tip_var = np.einsum("nip,pq,niq->n", Jx, cov_u, Jx)
     col_norm = np.linalg.norm(Jr1, axis=0)
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)

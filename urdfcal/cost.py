@@ -170,26 +170,39 @@ class ChainKinematics:
         """T_base_tool (N, 4, 4) at the samples."""
         return self._frames(params, jacobian=False)[0]
 
-    def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True):
-        """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3)."""
+    def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True, columns: np.ndarray | None = None):
+        """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3).
+
+        ``columns`` restricts the Jacobian to those columns of φ (in that order).
+        """
         T, reg = self._frames(params, jacobian)
         R_tool = T[:, :3, :3]
         lever = R_tool @ tcp  # tool origin → tip
         x = lever + T[:, :3, 3]
         if not jacobian:
             return x, None
-        # tip response to each placement twist: v + ω × lever
-        tip_reg = reg[:, :3] + np.cross(reg[:, 3:], lever[:, :, None], axisa=1, axisb=1, axisc=1)
+        cols = np.arange(self.n_params) if columns is None else np.asarray(columns)
+        n_link = 5 * self.chain.n
+        kin_cols, tcp_cols = cols[cols < n_link], cols[cols >= n_link] - n_link
         Xi, Z = placement_twists(self.chain, params)
-        J = np.empty((len(x), 3, self.n_params))
-        J[:, :, :-3] = tip_reg @ Xi
-        last = np.flatnonzero(np.any(Z != 0, axis=0))
-        if len(last):
-            v = R_tool @ Z[:3, last]
-            w = R_tool @ Z[3:, last]
-            J[:, :, last] += v + np.cross(w, lever[:, :, None], axisa=1, axisb=1, axisc=1)
-        J[:, :, -3:] = R_tool
+        # tip response to each placement twist: v + ω × lever, mapped to the parameters
+        N = len(x)
+        VW = (reg.reshape(N * 6, -1) @ Xi[:, kin_cols]).reshape(N, 6, -1)
+        Jk = VW[:, :3] + _cross(VW[:, 3:], lever)
+        tool = np.flatnonzero(np.any(Z[:, kin_cols] != 0, axis=0))
+        if len(tool):  # the last link's d, a, α, β twist the tool frame itself
+            z = Z[:, kin_cols[tool]]
+            Jk[:, :, tool] += R_tool @ z[:3] + _cross(R_tool @ z[3:], lever)
+        J = np.empty((N, 3, len(cols)))
+        J[:, :, cols < n_link] = Jk
+        J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
         return x, J
+
+
+def _cross(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """w × v for w (N, 3, K) and v (N, 3), over the middle axis."""
+    v0, v1, v2 = (v[:, i, None] for i in range(3))
+    return np.stack([w[:, 1] * v2 - w[:, 2] * v1, w[:, 2] * v0 - w[:, 0] * v2, w[:, 0] * v1 - w[:, 1] * v0], axis=1)
 
 
 @dataclass

@@ -25,6 +25,9 @@ def chi2_3_quantile(q: float) -> float:
 CHI3_MEDIAN = float(np.sqrt(chi2_3_quantile(0.5)))
 ALPHA = 0.01
 HUBER = 2.0
+MIN_THRESHOLD = 1e-5
+"""m: no row closer than this to its point is a mis-touch (noise-free data has residuals at
+rounding level, whose robust scale would otherwise flag rows at random)."""
 
 
 def robust_sigma(norms: np.ndarray) -> float:
@@ -33,8 +36,8 @@ def robust_sigma(norms: np.ndarray) -> float:
 
 
 def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
-    """Residual norm [m] that an inlier exceeds with probability alpha / N."""
-    return float(sigma * np.sqrt(chi2_3_quantile(1.0 - alpha / max(n_samples, 1))))
+    """Residual norm [m] that an inlier exceeds with probability alpha / N (at least MIN_THRESHOLD)."""
+    return max(float(sigma * np.sqrt(chi2_3_quantile(1.0 - alpha / max(n_samples, 1)))), MIN_THRESHOLD)
 
 
 def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10):
