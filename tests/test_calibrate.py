@@ -138,3 +138,14 @@ def test_too_few_samples_refused():
     s = _session(robot, 6, points=2, orientations=4)
     with pytest.raises(CalibrationError, match="fewer than the 25 identifiable parameters"):
         calibrate(robot, s.dataset)
+
+
+def test_prismatic_continuous_and_skewed_axes_chain(synthetic_urdf):
+    """A chain with x/y/−z, skewed, prismatic and continuous joints is recovered exactly."""
+    robot = load_robot(str(synthetic_urdf), tool_frame="flange")
+    s = _session(robot, 0, touch_sigma=0.0, encoder_sigma=0.0)
+    result = calibrate(robot, s.dataset)
+    nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+    assert nominal > 1e-3 and _held_out(robot, result, s.truth) < 1e-9
+    # the prismatic joint's axis position is unobservable: fewer than the all-revolute 4n − 3
+    assert len(result.selection.identified) < 4 * robot.n_joints - 3

@@ -106,11 +106,12 @@ class Robot:
         return q
 
     def random_angles(self, rng: np.random.Generator, count: int, margin: float = 0.0) -> np.ndarray:
-        """Uniform random chain angles within the joint limits (±π for unbounded joints)."""
+        """Uniform random chain angles within the joint limits less ``margin`` (±π for unbounded joints)."""
         lo, hi = self.joint_limits()
-        lo = np.where(np.isfinite(lo), lo, -np.pi) + margin
-        hi = np.where(np.isfinite(hi), hi, np.pi) - margin
-        return rng.uniform(lo, hi, size=(count, self.n_joints))
+        lo = np.where(np.isfinite(lo), lo, -np.pi)
+        hi = np.where(np.isfinite(hi), hi, np.pi)
+        inset = np.minimum(margin, 0.25 * (hi - lo))  # short (e.g. prismatic) ranges keep half their span
+        return rng.uniform(lo + inset, hi - inset, size=(count, self.n_joints))
 
 
 def find_frame(model: pin.Model, name: str) -> int:
