@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from urdfcal import dh, simulate
+from urdfcal import simulate
 from urdfcal.cli import main
 from urdfcal.robot import load_robot
 

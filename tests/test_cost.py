@@ -10,7 +10,7 @@ import pytest
 
 from urdfcal import dh, simulate
 from urdfcal.cost import ChainKinematics, PivotProblem
-from urdfcal.data import Dataset, Distance
+from urdfcal.data import Dataset
 from urdfcal.pivot import pivot_tcp
 from urdfcal.robot import load_robot
 

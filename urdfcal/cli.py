@@ -9,9 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
-import numpy as np
 
 from .errors import UrdfcalError
 

@@ -5,7 +5,6 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -340,8 +339,6 @@ def _simulate(robot, args):
 
 
 def _write_session(robot, session, truth_doc, folder: Path, force: bool) -> None:
-    import pinocchio as pin
-
     from .data import write_csv
     from .urdf_writer import write_model_urdf, write_text_atomically
 
@@ -349,7 +346,6 @@ def _write_session(robot, session, truth_doc, folder: Path, force: bool) -> None
     tool = session.truth.model.frames[robot.tool_frame_id].placement.homogeneous
     write_model_urdf(robot, session.truth.model, tool, session.truth.tcp, folder / "true.urdf", force=force)
     write_text_atomically(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
-    del pin
 
 
 def cmd_demo(args) -> int:
@@ -358,7 +354,7 @@ def cmd_demo(args) -> int:
     from .data import Distance
     from .report import build_report, summary_lines
     from .robot import load_robot
-    from .urdf_writer import write_calibrated_urdf
+    from .urdf_writer import write_calibrated_urdf, write_text_atomically
 
     robot = load_robot(args.robot)
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
@@ -383,6 +379,6 @@ def cmd_demo(args) -> int:
     print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
     out = folder / "calibrated.urdf"
     write_calibrated_urdf(robot, result.chain, result.params, result.tcp, out, force=True)
-    (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_text_atomically(folder / "report.json", json.dumps(report, indent=2) + "\n")
     print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
     return 0

@@ -145,14 +145,13 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
         fields = [f.strip() for f in fields]
         if header is None:
             header = fields
-            header_line = lineno
             _check_header(header, joint_names, where, lineno)
             order = [header.index(j) for j in joint_names]
             continue
         if len(fields) != len(header):
             raise DataError(f"{where}:{lineno}: {len(fields)} fields, header has {len(header)}")
         values = []
-        for k, col in enumerate(order):
+        for col in order:
             try:
                 v = float(fields[col])
             except ValueError:
