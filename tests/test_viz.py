@@ -108,3 +108,29 @@ def test_plots_are_written(calibrated_ur5, tmp_path):
     for p in paths:
         w, h = Image.open(p).size
         assert w > 300 and h > 200
+
+
+def test_view_serve_stops_cleanly_on_ctrl_c(calibrated_ur5, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from urdfcal.data import write_csv
+    from urdfcal.urdf_writer import write_calibrated_urdf
+
+    robot, s, result = calibrated_ur5
+    data, cal = tmp_path / "data.csv", tmp_path / "cal.urdf"
+    write_csv(data, s.dataset, robot.joint_names)
+    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, cal)
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal.cli", "view", "ur5", "--data", str(data),
+                             "--calibrated", str(cal), "--serve"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert "http://127.0.0.1:" in line and "127.0.0.1 only" in line
+        url = line.split()[3]
+        assert urllib.request.urlopen(url, timeout=5).status == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "viewer stopped" in out and "Traceback" not in err
