@@ -227,3 +227,8 @@ def test_corrupted_csv_calibrates_or_fails_cleanly(data, good_csv, tmp_path_fact
         assert len([l for l in err.splitlines() if l.startswith("urdfcal: error")]) == 1
     else:
         assert out.exists()
+
+
+def test_unknown_robot_name_lists_profiles(capsys, tmp_path, good_csv):
+    rc, err = _calibrate(capsys, tmp_path, good_csv, robot="ur55")
+    assert rc == 2 and "'ur55' is neither a URDF file" in err and "panda" in err

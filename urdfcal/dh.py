@@ -159,15 +159,6 @@ def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -
     return T @ chain.T_dhn_tool
 
 
-def dh_frames(chain: DHChain, params: np.ndarray) -> np.ndarray:
-    """DH frames F_0 … F_n (n+1, 4, 4) in base coordinates at zero joint values."""
-    frames = [chain.T_base_dh0]
-    J, L = joint_part(params, chain.prismatic), link_part(params, chain.prismatic)
-    for k in range(chain.n):
-        frames.append(frames[-1] @ J[k] @ L[k])
-    return np.array(frames)
-
-
 def joint_placements(chain: DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio joint placements of the chain (n, 4, 4) and the tool frame in joint n's frame.
 

@@ -190,7 +190,10 @@ def _resolve_urdf(spec: str, relative_to: Path | None) -> tuple[Path, list[str],
         return path, [str(path.parent)], path.stem
     bundled = bundled_urdf(spec)
     if bundled is None:
-        raise RobotError(f"'{spec}' is neither a URDF file, a profile in robots/, nor an example-robot-data robot")
+        raise RobotError(
+            f"'{spec}' is neither a URDF file, a profile in robots/ ({', '.join(list_profiles())}), "
+            "nor an example-robot-data robot"
+        )
     return bundled[0], bundled[1], spec
 
 
