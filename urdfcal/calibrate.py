@@ -29,7 +29,7 @@ from .pivot import pivot_tcp
 from .robot import Robot
 
 TCP_SCALE = 0.01  # m: solver unit for the tip coordinates (no prior on the tip)
-ML_FTOL = 1e-3
+ML_FTOL = 1e-2
 """Relative cost decrease that ends the data-only stage when a MAP stage follows: that stage
 only supplies the noise level and a start, and LM crawls along weakly observed valleys."""
 
