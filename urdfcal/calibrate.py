@@ -249,11 +249,12 @@ class _Setup:
         tol = prior.tolerances(n)
         has_distance = len(dataset.distances) > 0
         x0, _ = kin.tips(chain.params, tcp_nominal, jacobian=False)
-        # the rank structure needs no more than a few thousand samples
-        sub = dataset.subset(_spread_subset(dataset, SELECTION_SAMPLES)) if N > SELECTION_SAMPLES else dataset
-        kin_sub = kin if sub is dataset else ChainKinematics(robot, chain, sub.angles)
-        xs, Js = kin_sub.tips(chain.params, tcp_nominal)
-        r0, Jr0 = PivotProblem.from_dataset(sub).residuals(xs, Js)
+        # one pass with Jacobian at nominal (reused by the fit's first iteration); the rank
+        # structure needs no more than a few thousand of its rows
+        _, J0 = kin.tips(chain.params, tcp_nominal)
+        rows = _spread_subset(dataset, SELECTION_SAMPLES) if N > SELECTION_SAMPLES else np.arange(N)
+        sub = dataset.subset(rows) if len(rows) < N else dataset
+        r0, Jr0 = PivotProblem.from_dataset(sub).residuals(x0[rows], J0[rows])
         selection = identify.select(chain, Jr0, r0, 3 * sub.n_samples, tol, has_distance)
         cols = selection.identified
         expected = identify.structural_count(robot, chain, tol, has_distance)

@@ -130,9 +130,10 @@ class ChainKinematics:
 
     def _frames(self, params: np.ndarray, jacobian: bool):
         """(T_base_tool (N, 4, 4), tool regressor (N, 6, 6n) in LOCAL_WORLD_ALIGNED or None)."""
-        key = (params.tobytes(), jacobian)
-        if key in self._cache or (params.tobytes(), True) in self._cache:
-            return self._cache.get(key) or self._cache[(params.tobytes(), True)]
+        token = (params + 0.0).tobytes()  # + 0.0 folds −0.0 into 0.0
+        key = (token, jacobian)
+        if key in self._cache or (token, True) in self._cache:
+            return self._cache.get(key) or self._cache[(token, True)]
         placements, T_jn_tool = dh.joint_placements(self.chain, params)
         placements[0] = self._first_offset @ placements[0]
         model, data = self.model, self.data
