@@ -8,6 +8,13 @@ from pathlib import Path
 import numpy as np
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_after, group, history) -> list[Path]:
     """Write scatter.png, clouds.png and convergence.png into ``folder``; returns the paths.
 
@@ -30,10 +37,7 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
     ax.set_ylabel("RMS distance to point mean [mm]")
     ax.set_title("Tip scatter per fixed point")
     ax.legend()
-    fig.tight_layout()
-    paths.append(folder / "scatter.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(plt, fig, folder / "scatter.png"))
 
     cols = min(len(labels), 4)
     rows = int(np.ceil(len(labels) / cols))
@@ -52,10 +56,7 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
         axes[k // cols][k % cols].axis("off")
     axes[0][0].legend(fontsize=8)
     fig.suptitle("Computed tips around each point estimate (x-y projection, base frame)")
-    fig.tight_layout()
-    paths.append(folder / "clouds.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(plt, fig, folder / "clouds.png"))
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for stage in dict.fromkeys(s for s, _, _ in history):
@@ -65,8 +66,5 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
     ax.set_ylabel("sum of squared residuals")
     ax.set_title("Convergence")
     ax.legend()
-    fig.tight_layout()
-    paths.append(folder / "convergence.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(plt, fig, folder / "convergence.png"))
     return paths
