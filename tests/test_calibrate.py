@@ -149,3 +149,25 @@ def test_prismatic_continuous_and_skewed_axes_chain(synthetic_urdf):
     assert nominal > 1e-3 and _held_out(robot, result, s.truth) < 1e-9
     # the prismatic joint's axis position is unobservable: fewer than the all-revolute 4n − 3
     assert len(result.selection.identified) < 4 * robot.n_joints - 3
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_map_optimum_matches_scipy(name):
+    """urdfcal's LM reaches the minimum scipy's MINPACK LM finds for the same MAP objective."""
+    import scipy.optimize
+
+    from urdfcal.calibrate import _Objective, _Setup
+
+    robot = load_robot(name)
+    s = _session(robot, 8)
+    result = calibrate(robot, s.dataset, reject_outliers=False)
+    setup = _Setup.prepare(robot, result.chain, s.dataset, Prior(), None)
+    objective = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
+                           result.sigma, None, "map", [])
+    ref = scipy.optimize.least_squares(lambda u: objective.evaluate(u)[0], setup.u0,
+                                       jac=lambda u: objective.evaluate(u)[1], method="lm",
+                                       xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    assert ref.success
+    std_u = result.std[setup.cols] / setup.scales  # posterior standard deviations in solver units
+    assert np.max(np.abs(result.x - ref.x) / std_u) < 1e-4
+    assert result.cost == pytest.approx(ref.cost, rel=1e-10)

@@ -2,7 +2,7 @@
 
 1. TCP by linear pivot calibration on the nominal model.
 2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
-3. A data-only fit (``scipy.optimize.least_squares``, method ``lm``, analytic Jacobian) of the
+3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.lm`, analytic Jacobian) of the
    identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
 4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
    (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
@@ -19,9 +19,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import least_squares
-
-from . import dh, identify
+from . import dh, identify, lm
 from .cost import ChainKinematics, PivotProblem
 from .data import Dataset
 from .errors import CalibrationError
@@ -30,8 +28,9 @@ from .robot import Robot
 
 TCP_SCALE = 0.01  # m: solver unit for the tip coordinates (no prior on the tip)
 ML_FTOL = 1e-2
-"""Relative cost decrease that ends the data-only stage when a MAP stage follows: that stage
-only supplies the noise level and a start, and LM crawls along weakly observed valleys."""
+"""Relative cost decrease below which the data-only stage ends when a MAP stage follows (the
+Gauss–Newton step's predicted decrease, or an accepted step's): that stage only supplies the
+noise level and a start, and LM crawls along weakly observed valleys."""
 
 
 @dataclass(frozen=True)
@@ -100,8 +99,8 @@ class CalibrationResult:
 class _Objective:
     """Residuals and Jacobian in solver units (u = (φ − φ_nominal)/σ on the identified columns).
 
-    ``fun`` needs only the tool poses (one FK per sample); ``jac`` adds Pinocchio's regressor,
-    once per LM iteration at the accepted point.
+    One :meth:`evaluate` is one kinematics pass with Jacobian (Pinocchio's FK and regressor per
+    sample). With ``prior_weight`` > 0 the prior rows w·u (kinematic columns) follow the data rows.
     """
 
     def __init__(self, kin, problem, phi0, columns, scales, prior_rows, prior_weight, progress, stage, history):
@@ -121,41 +120,34 @@ class _Objective:
         phi = self.phi(u)
         return phi[: self.n_link].reshape(-1, 5), phi[self.n_link :]
 
-    def fun(self, u):
-        x, _ = self.kin.tips(*self._split(u), jacobian=False)
-        r, _ = self.problem.residuals(x)
-        if self.prior_weight > 0:
-            r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
-        return r
-
-    def jac(self, u):
+    def data_rows(self, u):
+        """Data residuals (M,) and their Jacobian (M, P) in solver units at ``u``."""
         x, J = self.kin.tips(*self._split(u), columns=self.columns)
         r, Jr = self.problem.residuals(x, J)
-        Jr = Jr * self.scales
-        if self.prior_weight > 0:
-            r = np.concatenate([r, self.prior_weight * u[self.prior_rows]])
-            Jp = np.zeros((len(self.prior_rows), len(u)))
-            Jp[np.arange(len(self.prior_rows)), self.prior_rows] = self.prior_weight
-            Jr = np.vstack([Jr, Jp])
+        return r, Jr * self.scales
+
+    def with_prior(self, u, r, Jr):
+        """Append the prior rows to data rows (r, Jr) evaluated at ``u``."""
+        if self.prior_weight <= 0:
+            return r, Jr
+        k = self.prior_rows
+        Jp = np.zeros((len(k), len(u)))
+        Jp[np.arange(len(k)), k] = self.prior_weight
+        return np.concatenate([r, self.prior_weight * u[k]]), np.vstack([Jr, Jp])
+
+    def evaluate(self, u):
+        r, J = self.with_prior(u, *self.data_rows(u))
         self.iterations += 1
         cost = 0.5 * float(r @ r)
         self.history.append((self.stage, self.iterations, cost))
         if self.progress is not None:
             self.progress(self.stage, self.iterations, cost)
-        return Jr
+        return r, J
 
 
-def _solve(objective, u0, max_iterations, ftol=1e-8):
-    return least_squares(
-        objective.fun,
-        u0,
-        jac=objective.jac,
-        method="lm",
-        xtol=1e-8,
-        ftol=ftol,
-        gtol=1e-8,
-        max_nfev=max_iterations * (len(u0) + 1),
-    )
+def _solve(objective, u0, max_iterations, ftol=1e-8, first=None):
+    return lm.least_squares(objective.evaluate, u0, ftol=ftol, xtol=1e-8, gtol=1e-8,
+                            max_nfev=max_iterations, first=first)
 
 
 def calibrate(
@@ -243,15 +235,14 @@ class _Setup:
         kin = ChainKinematics(robot, chain, dataset.angles)
         problem = PivotProblem.from_dataset(dataset)
         N, G = dataset.n_samples, dataset.n_points
-        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, G)
+        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
         phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
         phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
         tol = prior.tolerances(n)
         has_distance = len(dataset.distances) > 0
-        x0, _ = kin.tips(chain.params, tcp_nominal, jacobian=False)
-        # one pass with Jacobian at nominal (reused by the fit's first iteration); the rank
-        # structure needs no more than a few thousand of its rows
-        _, J0 = kin.tips(chain.params, tcp_nominal)
+        # one pass with Jacobian at nominal (for the TCP, the selection and the fit's first
+        # iteration); the rank structure needs no more than a few thousand of its rows
+        x0, J0 = kin.tips(chain.params, tcp_nominal)
         rows = _spread_subset(dataset, SELECTION_SAMPLES) if N > SELECTION_SAMPLES else np.arange(N)
         sub = dataset.subset(rows) if len(rows) < N else dataset
         r0, Jr0 = PivotProblem.from_dataset(sub).residuals(x0[rows], J0[rows])
@@ -285,20 +276,18 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     """MAP stage from the data-only solution, then uncertainty and the result object."""
     kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
     n = setup.chain.n
-    r_ml = ml.fun(sol.x)
-    sigma = float(np.sqrt(r_ml @ r_ml / setup.dof))
+    sigma = float(np.sqrt(2.0 * sol.cost / setup.dof))
     objective, final = ml, sol
     if prior.enabled and sigma > 0:
         objective = _Objective(kin, problem, setup.base, cols, scales, kinematic, sigma, progress, "map", history)
         objective.iterations = ml.iterations
-        final = _solve(objective, sol.x, max_iterations)
+        final = _solve(objective, sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
     crit_before, rms_before = problem.criterion(setup.tips_nominal)
-    x1, J1 = kin.tips(params, tcp, columns=cols)
-    _, Jr1 = problem.residuals(x1, J1)
-    Jr1 = Jr1 * scales
+    x1, J1 = kin.tips(params, tcp, columns=cols)  # memoised: the solver's last evaluation
+    Jr1 = final.jac[: len(final.jac) - (len(kinematic) if objective is not ml else 0)]
     crit_after, rms_after = problem.criterion(x1)
 
     prior_info = np.zeros(len(cols))
@@ -309,7 +298,8 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
     Jx = J1 * scales
-    tip_var = np.einsum("nip,pq,niq->n", Jx, cov_u, Jx)
+    Jx = Jx.reshape(-1, len(cols))
+    tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
     col_norm = np.linalg.norm(Jr1, axis=0)
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)

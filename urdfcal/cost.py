@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-import scipy.sparse as sp
 
 from . import dh
 from .data import Dataset
@@ -113,6 +112,7 @@ class ChainKinematics:
         T_root_parent = dh.inverse_transform(T_world_root) @ data_full.oMi[full.parents[robot.joint_ids[0]]].homogeneous
         self.T_base_world = chain.T_base_root @ T_root_parent @ dh.inverse_transform(T_parent)
         self._cache: dict = {}
+        self._last_tips: tuple = (None, None)
 
     def _configurations(self, angles: np.ndarray) -> np.ndarray:
         q = np.zeros((len(angles), self.model.nq))
@@ -167,15 +167,26 @@ class ChainKinematics:
         self._cache[key] = (T, reg)
         return T, reg
 
-    def tool_poses(self, params: np.ndarray) -> np.ndarray:
-        """T_base_tool (N, 4, 4) at the samples."""
-        return self._frames(params, jacobian=False)[0]
+    def tool_poses(self, params: np.ndarray, keep_jacobian: bool = False) -> np.ndarray:
+        """T_base_tool (N, 4, 4) at the samples; ``keep_jacobian`` also computes the regressor in
+        the same pass, for a following :meth:`tips` at these parameters."""
+        return self._frames(params, jacobian=keep_jacobian)[0]
 
     def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True, columns: np.ndarray | None = None):
         """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3).
 
-        ``columns`` restricts the Jacobian to those columns of φ (in that order).
+        ``columns`` restricts the Jacobian to those columns of φ (in that order). The last result
+        with a Jacobian is kept, so asking again at the same point costs nothing.
         """
+        key = None
+        if jacobian:
+            point = ((params + 0.0).tobytes(), (np.asarray(tcp, dtype=float) + 0.0).tobytes())
+            key = (point, None if columns is None else np.asarray(columns).tobytes())
+            last_key, last = self._last_tips
+            if last_key == key:
+                return last
+            if last_key == (point, None):  # the full Jacobian at this point is at hand
+                return last[0], last[1][:, :, np.asarray(columns)]
         T, reg = self._frames(params, jacobian)
         R_tool = T[:, :3, :3]
         lever = R_tool @ tcp  # tool origin → tip
@@ -197,6 +208,9 @@ class ChainKinematics:
         J = np.empty((N, 3, len(cols)))
         J[:, :, cols < n_link] = Jk
         J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
+        x.setflags(write=False)
+        J.setflags(write=False)
+        self._last_tips = (key, (x, J))
         return x, J
 
 
@@ -212,7 +226,7 @@ class PivotProblem:
 
     group: np.ndarray
     counts: np.ndarray
-    mean_op: sp.csr_matrix  # (G, N): row g averages the samples of point g (weighted)
+    mean_op: np.ndarray  # (G, N): row g averages the samples of point g (weighted)
     pairs: np.ndarray  # (D, 2) point indices
     lengths: np.ndarray  # (D,) known distances [m]
     pair_weights: np.ndarray  # (D,) 1/√(1/m_a + 1/m_b)
@@ -224,7 +238,8 @@ class PivotProblem:
         N, G = ds.n_samples, ds.n_points
         w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
         counts = np.bincount(ds.group, weights=w, minlength=G)
-        mean_op = sp.csr_matrix((w / counts[ds.group], (ds.group, np.arange(N))), shape=(G, N))
+        mean_op = np.zeros((G, N))
+        mean_op[ds.group, np.arange(N)] = w / counts[ds.group]
         index = {lab: i for i, lab in enumerate(ds.labels)}
         pairs = np.array([(index[d.a], index[d.b]) for d in ds.distances], dtype=int).reshape(-1, 2)
         lengths = np.array([d.metres for d in ds.distances], dtype=float)

@@ -8,9 +8,10 @@ three directions of residual space are projected out before the rank test, which
 structural nulls exactly. Scale without a known distance is fixed by holding the longest nominal
 length (θ_1, d_1 and the last link, which are never identifiable, are not candidates).
 
-Selection: QR with column pivoting (``scipy.linalg.qr(..., pivoting=True)``) on the Jacobian with
-columns scaled by the parameter tolerances; rank r where |R_ii| > tol·|R_11|; the first r pivots
-are identified.
+Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
+``scipy.linalg.qr(..., pivoting=True)``, which the calibration path does not import: see
+:mod:`urdfcal.lm`) on the Jacobian with columns scaled by the parameter tolerances; rank r where
+|R_ii| > tol·|R_11|; the first r pivots are identified.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from . import dh
 
@@ -39,6 +39,33 @@ class Selection:
     fixed: dict[int, str]
     scale: str
     rank_values: np.ndarray  # |R_ii| / |R_11| of the pivoted QR, in pivot order
+
+
+def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R and column order ``piv`` of A[:, piv] = QR with column pivoting (Q is not formed).
+
+    Businger–Golub: at step k the remaining column of largest norm is moved to position k and
+    reduced by a Householder reflection. A is first reduced to its triangular factor by an
+    unpivoted QR (LAPACK, through numpy); pivoting that small factor gives the same R and pivots
+    as pivoting A, since Q preserves the column norms and inner products the pivots depend on.
+    """
+    R = np.array(np.linalg.qr(A, mode="r"), dtype=float)
+    m, P = R.shape
+    piv = np.arange(P)
+    for k in range(min(m, P)):
+        j = k + int(np.argmax(np.linalg.norm(R[k:, k:], axis=0)))
+        if j != k:
+            R[:, [k, j]] = R[:, [j, k]]
+            piv[[k, j]] = piv[[j, k]]
+        x = R[k:, k]
+        norm = np.linalg.norm(x)
+        if norm == 0.0:
+            break  # the remaining columns are all zero
+        v = x.copy()
+        v[0] += np.copysign(norm, x[0])
+        R[k:, k:] -= np.outer(v, (2.0 / (v @ v)) * (v @ R[k:, k:]))
+        R[k + 1 :, k] = 0.0
+    return np.triu(R), piv
 
 
 def parameter_names(chain: dh.DHChain) -> list[str]:
@@ -105,7 +132,7 @@ def select(
     Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
     Jc = jacobian[:, candidates] * tolerances[candidates]
     Jc = Jc - Q @ (Q.T @ Jc)
-    _, R, piv = scipy.linalg.qr(Jc, mode="economic", pivoting=True)
+    R, piv = pivoted_qr(Jc)
     diag = np.abs(np.diag(R))
     rel = diag / diag[0] if diag[0] > 0 else diag
     rank = int(np.sum(rel > rank_tolerance))

@@ -10,16 +10,43 @@ pull, rows beyond the threshold are rejected, and the caller refits plainly on t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.special import gammaincinv
 
 from .cost import PivotProblem
 
 
+def chi2_3_survival(x: float) -> float:
+    """P(X > x) for X ~ χ²₃: erfc(√(x/2)) + √(2x/π)·e^(−x/2) (closed form for 3 degrees of freedom)."""
+    return math.erfc(math.sqrt(x / 2.0)) + math.sqrt(2.0 * x / math.pi) * math.exp(-x / 2.0)
+
+
+def chi2_3_isf(p: float) -> float:
+    """x with P(X > x) = p for X ~ χ²₃, by bisection of the (monotone) survival function.
+
+    The calibration path does not import scipy (see :mod:`urdfcal.lm`); the tests compare this
+    with ``scipy.stats.chi2``.
+    """
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"tail probability must be in (0, 1), got {p}")
+    lo, hi = 0.0, 1.0
+    while chi2_3_survival(hi) > p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if chi2_3_survival(mid) > p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
 
 def chi2_3_quantile(q: float) -> float:
-    """Quantile of the χ² distribution with 3 degrees of freedom (scipy.stats is slow to import)."""
-    return float(2.0 * gammaincinv(1.5, q))
+    """x with P(X ≤ x) = q for X ~ χ²₃."""
+    return chi2_3_isf(1.0 - q)
 
 
 CHI3_MEDIAN = float(np.sqrt(chi2_3_quantile(0.5)))
@@ -37,7 +64,7 @@ def robust_sigma(norms: np.ndarray) -> float:
 
 def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
     """Residual norm [m] that an inlier exceeds with probability alpha / N (at least MIN_THRESHOLD)."""
-    return max(float(sigma * np.sqrt(chi2_3_quantile(1.0 - alpha / max(n_samples, 1)))), MIN_THRESHOLD)
+    return max(float(sigma * np.sqrt(chi2_3_isf(alpha / max(n_samples, 1)))), MIN_THRESHOLD)
 
 
 def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10):
