@@ -3,6 +3,7 @@ scipy-free helpers of the calibration path against scipy."""
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 
@@ -53,7 +54,7 @@ def test_rosenbrock_reaches_the_minimum():
 
 def test_non_zero_residual_matches_scipy():
     t, y = _exponential_data()
-    fun = lambda x: exponential(x, t, y)  # noqa: E731
+    fun = lambda x: exponential(x, t, y)
     ours = lm.least_squares(fun, [1.0, 0.5, 0.0], ftol=1e-12, xtol=1e-12, gtol=1e-12)
     ref = _scipy(fun, np.array([1.0, 0.5, 0.0]))
     assert ours.success
@@ -66,7 +67,7 @@ def test_default_tolerances_stop_at_the_scipy_optimum():
     """Default ftol: the remaining predicted decrease is below 1e-8 of the cost, so the cost agrees
     with the fully converged one to that order and the parameters to about its square root."""
     t, y = _exponential_data(1)
-    fun = lambda x: exponential(x, t, y)  # noqa: E731
+    fun = lambda x: exponential(x, t, y)
     ours = lm.least_squares(fun, [1.0, 0.5, 0.0])
     ref = _scipy(fun, np.array([1.0, 0.5, 0.0]))
     assert ours.status == 2
@@ -92,13 +93,13 @@ def test_invariant_to_variable_units():
 def test_damping_recovers_from_a_bad_gauss_newton_step():
     """From far away the Gauss–Newton step overshoots: λ must rise, and the solve still converges."""
     t, y = _exponential_data()
-    fun = lambda x: exponential(x, t, y)  # noqa: E731
+    fun = lambda x: exponential(x, t, y)
     seen = []
     res = lm.least_squares(fun, [10.0, 8.0, -3.0], callback=lambda k, c: seen.append(c), max_nfev=200)
     ref = _scipy(fun, np.array([10.0, 8.0, -3.0]))
     assert res.success and res.cost == pytest.approx(ref.cost, rel=1e-7)
     assert res.nfev > res.iterations  # some trial steps were rejected
-    assert all(b < a for a, b in zip(seen, seen[1:]))  # accepted steps only lower the cost
+    assert all(b < a for a, b in itertools.pairwise(seen))  # accepted steps only lower the cost
 
 
 def test_rank_deficient_jacobian():

@@ -27,8 +27,8 @@ The result is at the best point evaluated, with its residuals and Jacobian.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
