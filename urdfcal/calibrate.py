@@ -206,7 +206,7 @@ def _spread_subset(dataset: Dataset, count: int) -> np.ndarray:
     idx = []
     for g in range(dataset.n_points):
         members = np.flatnonzero(dataset.group == g)
-        take = np.unique(np.linspace(0, len(members) - 1, min(per_point, len(members))).astype(int))
+        take = np.linspace(0, len(members) - 1, min(per_point, len(members))).astype(int)  # increasing, distinct
         idx.append(members[take])
     return np.sort(np.concatenate(idx))
 
@@ -339,7 +339,7 @@ def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
     """
     F = J.T @ J / sigma**2
     k = kinematic
-    t = np.setdiff1d(np.arange(len(cols)), k)
+    t = np.flatnonzero(~np.isin(np.arange(len(cols)), k, kind="table"))
     Fk = F[np.ix_(k, k)]
     if len(t):
         Fk = Fk - F[np.ix_(k, t)] @ np.linalg.pinv(F[np.ix_(t, t)]) @ F[np.ix_(t, k)]

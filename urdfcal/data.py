@@ -63,7 +63,7 @@ class Dataset:
         keep = np.asarray(keep)
         if keep.dtype == bool:
             keep = np.flatnonzero(keep)
-        used = np.unique(self.group[keep])
+        used = np.flatnonzero(np.bincount(self.group[keep], minlength=self.n_points))  # sorted, present
         remap = -np.ones(self.n_points, dtype=int)
         remap[used] = np.arange(len(used))
         labels = [self.labels[i] for i in used]

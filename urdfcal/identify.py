@@ -151,17 +151,16 @@ def select(
     return Selection(identified, dict(sorted(fixed.items())), scale, rel)
 
 
-def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool, seed: int = 0) -> int:
-    """How many parameters a rich session would identify: the selection on random configurations.
+def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool) -> int:
+    """How many parameters a rich session would identify: the selection on generic configurations.
 
-    Six pseudo-points of eight random configurations each; at such an inconsistent model the
+    Six pseudo-points of eight configurations each (:meth:`Robot.spread_angles`); at such an inconsistent model the
     gauge projection of :func:`select` still sees the structural nulls exactly.
     """
     from .cost import ChainKinematics, PivotProblem
     from .data import Dataset, Distance
 
-    rng = np.random.default_rng(seed)
-    angles = robot.random_angles(rng, 48)
+    angles = robot.spread_angles(48)
     labels = [f"g{i // 8}" for i in range(48)]
     ds = Dataset.from_arrays(angles, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
     kin = ChainKinematics(robot, chain, ds.angles)

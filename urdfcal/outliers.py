@@ -59,7 +59,9 @@ rounding level, whose robust scale would otherwise flag rows at random)."""
 
 def robust_sigma(norms: np.ndarray) -> float:
     """Per-axis noise level [m] from 3-D residual norms, insensitive to a minority of outliers."""
-    return float(np.median(norms) / CHI3_MEDIAN)
+    n = len(norms)
+    middle = np.partition(norms, [(n - 1) // 2, n // 2])  # the median without np.median's numpy.ma import
+    return float(0.5 * (middle[(n - 1) // 2] + middle[n // 2]) / CHI3_MEDIAN)
 
 
 def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:

@@ -107,11 +107,25 @@ class Robot:
 
     def random_angles(self, rng: np.random.Generator, count: int, margin: float = 0.0) -> np.ndarray:
         """Uniform random chain angles within the joint limits less ``margin`` (±π for unbounded joints)."""
+        return self.angles_in_limits(rng.uniform(size=(count, self.n_joints)), margin)
+
+    def spread_angles(self, count: int) -> np.ndarray:
+        """``count`` deterministic configurations spread over the joint ranges (Roberts' R_d
+        low-discrepancy sequence), generic enough for rank tests and free of numpy.random."""
+        d = self.n_joints
+        g = 2.0
+        for _ in range(60):  # the unique positive root of g^(d+1) = g + 1
+            g = (1.0 + g) ** (1.0 / (d + 1))
+        alpha = g ** -np.arange(1.0, d + 1.0)
+        return self.angles_in_limits(np.mod(0.5 + np.outer(np.arange(1, count + 1), alpha), 1.0))
+
+    def angles_in_limits(self, unit: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Map (count, n_joints) values in [0, 1) affinely onto the joint ranges less ``margin``."""
         lo, hi = self.joint_limits()
         lo = np.where(np.isfinite(lo), lo, -np.pi)
         hi = np.where(np.isfinite(hi), hi, np.pi)
         inset = np.minimum(margin, 0.25 * (hi - lo))  # short (e.g. prismatic) ranges keep half their span
-        return rng.uniform(lo + inset, hi - inset, size=(count, self.n_joints))
+        return lo + inset + (hi - lo - 2.0 * inset) * unit
 
 
 def find_frame(model: pin.Model, name: str) -> int:
