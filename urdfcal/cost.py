@@ -111,7 +111,10 @@ class ChainKinematics:
         # base ← reduced world: base ← root (chain) ← full world ← reduced parent frame
         T_root_parent = dh.inverse_transform(T_world_root) @ data_full.oMi[full.parents[robot.joint_ids[0]]].homogeneous
         self.T_base_world = chain.T_base_root @ T_root_parent @ dh.inverse_transform(T_parent)
-        self._cache: dict = {}
+        # the last few tool poses, and the regressor of the last pass that had one (it is the
+        # bulk of the memory: 6 × 6n doubles per sample)
+        self._poses: dict[bytes, np.ndarray] = {}
+        self._regressor: tuple = (None, None)
         self._last_tips: tuple = (None, None)
 
     def _configurations(self, angles: np.ndarray) -> np.ndarray:
@@ -131,9 +134,8 @@ class ChainKinematics:
     def _frames(self, params: np.ndarray, jacobian: bool):
         """(T_base_tool (N, 4, 4), tool regressor (N, 6, 6n) in LOCAL_WORLD_ALIGNED or None)."""
         token = (params + 0.0).tobytes()  # + 0.0 folds −0.0 into 0.0
-        key = (token, jacobian)
-        if key in self._cache or (token, True) in self._cache:
-            return self._cache.get(key) or self._cache[(token, True)]
+        if token in self._poses and (not jacobian or self._regressor[0] == token):
+            return self._poses[token], self._regressor[1] if self._regressor[0] == token else None
         placements, T_jn_tool = dh.joint_placements(self.chain, params)
         placements[0] = self._first_offset @ placements[0]
         model, data = self.model, self.data
@@ -155,16 +157,20 @@ class ChainKinematics:
             if model.njoints - 1 != len(self.joint_ids):
                 reg = reg[:, :, np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])]
             R_bw = self.T_base_world[:3, :3]
-            reg = np.concatenate([R_bw @ reg[:, :3], R_bw @ reg[:, 3:]], axis=1)
+            if not np.array_equal(R_bw, _E):
+                reg[:, :3] = R_bw @ reg[:, :3]
+                reg[:, 3:] = R_bw @ reg[:, 3:]
         else:
             reg = None
             for i, q in enumerate(self.q):
                 fk(model, data, q)
                 T[i] = oMi[jn].homogeneous
         T = self.T_base_world @ T @ T_jn_tool
-        if len(self._cache) >= 4:
-            self._cache.pop(next(iter(self._cache)))
-        self._cache[key] = (T, reg)
+        if len(self._poses) >= 4:
+            self._poses.pop(next(iter(self._poses)))
+        self._poses[token] = T
+        if jacobian:
+            self._regressor = (token, reg)
         return T, reg
 
     def tool_poses(self, params: np.ndarray, keep_jacobian: bool = False) -> np.ndarray:
