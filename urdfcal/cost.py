@@ -206,11 +206,12 @@ class ChainKinematics:
         # tip response to each placement twist: v + ω × lever, mapped to the parameters
         N = len(x)
         VW = (reg.reshape(N * 6, -1) @ Xi[:, kin_cols]).reshape(N, 6, -1)
-        Jk = VW[:, :3] + _cross(VW[:, 3:], lever)
+        times_lever = _skew(-lever)  # times_lever @ w = w × lever
+        Jk = VW[:, :3] + times_lever @ VW[:, 3:]
         tool = np.flatnonzero(np.any(Z[:, kin_cols] != 0, axis=0))
         if len(tool):  # the last link's d, a, α, β twist the tool frame itself
             z = Z[:, kin_cols[tool]]
-            Jk[:, :, tool] += R_tool @ z[:3] + _cross(R_tool @ z[3:], lever)
+            Jk[:, :, tool] += R_tool @ z[:3] + times_lever @ (R_tool @ z[3:])
         J = np.empty((N, 3, len(cols)))
         J[:, :, cols < n_link] = Jk
         J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
@@ -220,10 +221,12 @@ class ChainKinematics:
         return x, J
 
 
-def _cross(w: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """w × v for w (N, 3, K) and v (N, 3), over the middle axis."""
-    v0, v1, v2 = (v[:, i, None] for i in range(3))
-    return np.stack([w[:, 1] * v2 - w[:, 2] * v1, w[:, 2] * v0 - w[:, 0] * v2, w[:, 0] * v1 - w[:, 1] * v0], axis=1)
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices: ``_skew(v)[i] @ w = v[i] × w``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
 
 
 @dataclass
