@@ -2,8 +2,10 @@
 
 For ur5 and panda: simulated sessions of 48, 480, 4,800 and 48,000 samples (4 points × 12
 poses; the larger sessions hold each pose for many encoder reads, as a hand-guided arm streaming
-joint states does). Prints wall time (best of 3 below 10,000 samples), LM iterations, time per
-iteration, peak traced memory (tracemalloc: numpy and Python allocations) and
+joint states does). Prints wall time (best of 3 below 10,000 samples), LM iterations (each is
+one evaluation of residuals and Jacobian, i.e. one kinematics pass; the first reuses the pass at
+nominal that also serves the TCP and the identifiability test), time per iteration, peak traced
+memory (tracemalloc: numpy and Python allocations) and
 the log-log slope of time against samples. In the same run it times (a) one plain Python pass of
 Pinocchio FK + frame Jacobian over 9,600 samples, (b) the plain scipy LM over 6-DoF placement
 errors with finite differences on the 48-sample session, and (c) the whole ``urdfcal calibrate``
