@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -87,6 +89,11 @@ def test_converges_from_large_errors(name, monkeypatch):
     result = calibrate(robot, s.dataset, start=(chain.params, tcp_start))
     assert _held_out(robot, result, s.truth, chain.params, result.tcp_nominal) > 5e-3  # really far off
     assert _held_out(robot, result, s.truth) <= 1e-6
+    # progress is reported at accepted points only: within a stage the cost never rises
+    for stage in {h[0] for h in result.history}:
+        costs = [c for st, _, c in result.history if st == stage]
+        assert all(b <= a for a, b in itertools.pairwise(costs)), (stage, costs)
+    assert result.history[-1][1] <= result.iterations  # a last, rejected trial still counts as a pass
 
 
 def test_without_distance_the_scale_is_held():

@@ -136,18 +136,25 @@ class _Objective:
         return np.concatenate([r, self.prior_weight * u[k]]), np.vstack([Jr, Jp])
 
     def evaluate(self, u):
-        r, J = self.with_prior(u, *self.data_rows(u))
+        """(r, J) at ``u``: one kinematics pass, counted in ``iterations``."""
         self.iterations += 1
-        cost = 0.5 * float(r @ r)
+        return self.with_prior(u, *self.data_rows(u))
+
+    def record(self, cost):
+        """Log an accepted point (the stage's start or an LM step) at the current pass count."""
         self.history.append((self.stage, self.iterations, cost))
         if self.progress is not None:
             self.progress(self.stage, self.iterations, cost)
-        return r, J
 
 
 def _solve(objective, u0, max_iterations, ftol=1e-8, first=None):
+    """LM from ``u0`` (``first`` = its (r, J) if already known); progress at accepted points only,
+    so the reported cost never rises (rejected trial steps still count as passes)."""
+    first = objective.evaluate(u0) if first is None else first
+    objective.record(0.5 * float(first[0] @ first[0]))
     return lm.least_squares(objective.evaluate, u0, ftol=ftol, xtol=1e-8, gtol=1e-8,
-                            max_nfev=max_iterations, first=first)
+                            max_nfev=max_iterations, first=first,
+                            callback=lambda _, cost: objective.record(cost))
 
 
 def calibrate(
@@ -164,7 +171,8 @@ def calibrate(
 
     Args:
         prior: manufacturing tolerances (MAP); ``Prior(enabled=False)`` for plain least squares.
-        progress: called as ``progress(stage, iteration, cost)`` once per LM iteration.
+        progress: called as ``progress(stage, iteration, cost)`` at each stage's start and after
+            each accepted LM step; ``iteration`` counts kinematics passes so far (all stages).
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
         reject_outliers: find mis-touches (see :mod:`urdfcal.outliers`) and fit without them.
