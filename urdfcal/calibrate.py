@@ -295,7 +295,7 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
     crit_before, rms_before = problem.criterion(setup.tips_nominal)
     x1, J1 = kin.tips(params, tcp, columns=cols)  # memoised: the solver's last evaluation
-    Jr1 = final.jac[: len(final.jac) - (len(kinematic) if objective is not ml else 0)]
+    Jr1 = final.jac[: len(sol.fun)]  # the data rows (the prior rows follow them)
     crit_after, rms_after = problem.criterion(x1)
 
     prior_info = np.zeros(len(cols))

@@ -110,8 +110,11 @@ def least_squares(
     D = np.zeros(len(x))
     lam, nu = 0.0, 2.0
     iterations = 0
-    status = 0
-    while status == 0:
+
+    def result(status: int) -> LeastSquaresResult:
+        return LeastSquaresResult(x, cost, r, J, status, MESSAGES[status], nfev, iterations)
+
+    while True:
         R, q = _triangular(J, r)
         col = np.linalg.norm(R, axis=0)
         D = np.maximum(D, np.where(col > 0, col, 1.0))
@@ -119,43 +122,32 @@ def least_squares(
         g = R.T @ q
         live = col > 0
         if rnorm == 0.0 or not live.any() or np.max(np.abs(g[live]) / (col[live] * rnorm)) <= gtol:
-            status = 1
-            break
-        exhausted = False
+            return result(1)
         while True:  # trial steps from x until one lowers the cost
             delta = _step(R, q, lam, D)
             predicted = 0.5 * (float(q @ q) - float(np.sum((q + R @ delta) ** 2)))
             if lam == 0.0 and predicted <= ftol * cost:
-                status = 2
-                break
+                return result(2)
             tiny = np.linalg.norm(D * delta) <= xtol * (xtol + np.linalg.norm(D * x))
             if nfev >= max_nfev:
-                status = 3 if tiny else 0
-                exhausted = True
-                break
+                return result(3 if tiny else 0)
             r_new, J_new = fun(x + delta)
             nfev += 1
             cost_new = 0.5 * float(r_new @ r_new)
             actual = cost - cost_new
             rho = actual / predicted if predicted > 0 and np.isfinite(cost_new) else -np.inf
-            if tiny and not rho > 1e-4:
-                status = 3  # the step is negligible and does not help: x is the answer
-                break
             if rho > 1e-4:
-                x, r, J = x + delta, r_new, J_new
-                if tiny:
-                    status = 3
-                elif actual <= ftol * cost and predicted <= ftol * cost:
-                    status = 2
-                cost = cost_new
+                small_decrease = actual <= ftol * cost and predicted <= ftol * cost
+                x, r, J, cost = x + delta, r_new, J_new, cost_new
                 iterations += 1
-                lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3) if lam > 0 else 0.0
-                nu = 2.0
                 if callback is not None:
                     callback(iterations, cost)
+                if tiny or small_decrease:
+                    return result(3 if tiny else 2)
+                lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3) if lam > 0 else 0.0
+                nu = 2.0
                 break
+            if tiny:
+                return result(3)  # a negligible step that does not help: x is the answer
             lam = lam * nu if lam > 0 else LAMBDA_FIRST
             nu *= 2.0
-        if exhausted:
-            break
-    return LeastSquaresResult(x, cost, r, J, status, MESSAGES[status], nfev, iterations)
