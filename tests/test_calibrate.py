@@ -163,14 +163,14 @@ def test_map_optimum_matches_scipy(name):
     """urdfcal's LM reaches the minimum scipy's MINPACK LM finds for the same MAP objective."""
     import scipy.optimize
 
-    from urdfcal.calibrate import _Objective, _Setup
+    from urdfcal.calibrate import _Setup
+    from urdfcal.objective import PassCounter
 
     robot = load_robot(name)
     s = _session(robot, 8)
     result = calibrate(robot, s.dataset, reject_outliers=False)
     setup = _Setup.prepare(robot, result.chain, s.dataset, Prior(), None)
-    objective = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
-                           result.sigma, None, "map", [])
+    objective = setup.objective(PassCounter(), "map", prior_weight=result.sigma)
     ref = scipy.optimize.least_squares(lambda u: objective.evaluate(u)[0], setup.u0,
                                        jac=lambda u: objective.evaluate(u)[1], method="lm",
                                        xtol=1e-12, ftol=1e-12, gtol=1e-12)

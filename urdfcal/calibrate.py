@@ -1,5 +1,9 @@
-"""The calibration: pivot TCP, identifiable set, Levenberg–Marquardt ML then MAP fit.
+"""The calibration: screening, pivot TCP, identifiable set, Levenberg–Marquardt ML then MAP fit,
+and the checks that keep the result honest.
 
+0. Screening at nominal (:mod:`urdfcal.screen`): rows centimetres off their point (wrong label,
+   encoder glitch, far mis-touch) are left out and reported; known distances are checked against
+   the nominal model (:func:`urdfcal.checks.distance_at_nominal`).
 1. TCP by linear pivot calibration on the nominal model.
 2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
 3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.lm`, analytic Jacobian) of the
@@ -7,7 +11,11 @@
 4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
    (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
    session it holds the weak combinations near nominal instead of fitting noise into them.
-5. Uncertainty σ̂²(JᵀJ + prior)⁻¹ and the tip error it predicts.
+5. Uncertainty σ̂²(JᵀJ + prior)⁻¹ and the tip error it predicts, in the session and over the
+   workspace.
+6. Checks (:mod:`urdfcal.checks`): a plausible perturbation of nominal (else a degenerate model:
+   refused), tolerances consistent with the data, known distances consistent with the arm's own
+   scale, and a verdict whether the result is clearly better than nominal.
 
 Variables are solved in units of their tolerance (u = (φ − φ_nominal)/σ), so the problem is well
 scaled for LM whatever the mix of metres and radians.
@@ -15,22 +23,22 @@ scaled for LM whatever the mix of metres and radians.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
-from . import dh, identify, lm
+from . import checks, dh, identify
 from .cost import ChainKinematics, PivotProblem
 from .data import Dataset
-from .errors import CalibrationError
+from .errors import CalibrationError, DataError
+from .objective import FINAL_FTOL, ML_FTOL, Objective, PassCounter, Progress
+from .outliers import find_outliers
 from .pivot import pivot_tcp
 from .robot import Robot
+from .screen import Screening, screen_rows
 
-TCP_SCALE = 0.01  # m: solver unit for the tip coordinates (no prior on the tip)
-ML_FTOL = 1e-2
-"""Relative cost decrease below which the data-only stage ends when a MAP stage follows (the
-Gauss–Newton step's predicted decrease, or an accepted step's): that stage only supplies the
-noise level and a start, and LM crawls along weakly observed valleys."""
+TCP_SCALE = 0.01
+"""m: solver unit for the tip coordinates (no prior on the tip)."""
 
 
 @dataclass(frozen=True)
@@ -42,14 +50,74 @@ class Prior:
     """
 
     length: float = 1e-3
-    twist: float = np.deg2rad(0.1)
-    offset: float = np.deg2rad(0.3)
+    twist: float = float(np.deg2rad(0.1))
+    offset: float = float(np.deg2rad(0.3))
     enabled: bool = True
+
+    def __post_init__(self):
+        for name in ("length", "twist", "offset"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise CalibrationError(f"prior tolerance '{name}' must be a positive finite number, got {value!r}")
 
     def tolerances(self, n: int) -> np.ndarray:
         """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
         per_link = np.array([self.offset, self.length, self.length, self.twist, self.twist])
         return np.concatenate([np.tile(per_link, n), np.full(3, TCP_SCALE)])
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A row left out of the fit: CSV ``line``, its ``point`` label, the ``stage`` that found it
+    (``screen``: at nominal, before the fit; ``fit``: after the data-only fit), its tip's distance
+    [m] to the point, and the reason in words."""
+
+    line: int
+    point: str
+    stage: str
+    distance: float
+    reason: str
+
+
+@dataclass(frozen=True)
+class Quality:
+    """What the checks found. Lengths in m.
+
+    Attributes:
+        predicted_workspace_rms: expected tool-tip error of the calibrated model over random
+            configurations within the joint limits, base frame aligned (posterior covariance).
+        nominal_workspace_rms: the same for the nominal model: the larger of what the tolerances
+            predict and the correction the fit made.
+        prior_test: misfit the tolerance prior imposes on the data (None without a prior).
+        distance_tests: each known distance against the data and nominal lengths without it.
+        notes: things the user should know (lines of text).
+    """
+
+    predicted_workspace_rms: float
+    nominal_workspace_rms: float
+    prior_test: checks.PriorTest | None
+    distance_tests: list[checks.DistanceTest]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def improvement(self) -> float:
+        """Predicted calibrated / nominal workspace error (below ``WEAK_RATIO`` is a clear gain)."""
+        return self.predicted_workspace_rms / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
+
+    @property
+    def weak(self) -> bool:
+        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`)."""
+        return not self.improvement <= checks.WEAK_RATIO
+
+    def verdict(self) -> str:
+        """One line: is the calibrated model clearly better than nominal, and by how much."""
+        pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
+        if self.weak:
+            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm over the workspace against "
+                    f"{nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= {checks.WEAK_RATIO}x): "
+                    "record more points and orientations, tilted in several directions")
+        return (f"expected tool-tip error over the workspace {pred:.3f} mm (nominal {nom:.3f} mm, "
+                f"{self.improvement:.2f}x)")
 
 
 @dataclass
@@ -58,11 +126,11 @@ class CalibrationResult:
 
     ``x`` is the solution in solver units (identified parameters / tolerance), ``cost`` half the
     final sum of squared residuals (scipy's convention), ``jac`` the final residual Jacobian in
-    those units.
+    those units. ``iterations`` counts kinematics passes of all stages.
     """
 
     chain: dh.DHChain
-    dataset: Dataset  # the rows fitted (outliers removed)
+    dataset: Dataset  # the rows fitted (rejected rows left out)
     params: np.ndarray
     tcp: np.ndarray
     tcp_nominal: np.ndarray
@@ -82,10 +150,16 @@ class CalibrationResult:
     rms_before: np.ndarray  # per point [m]
     rms_after: np.ndarray
     condition_number: float
-    predicted_tip_rms: float  # [m]
+    predicted_tip_rms: float  # [m], over the session's configurations
+    quality: Quality
     damped: list[dict] = field(default_factory=list)
     history: list[tuple[str, int, float]] = field(default_factory=list)
-    outliers: list[int] = field(default_factory=list)
+    rejections: list[Rejection] = field(default_factory=list)
+
+    @property
+    def outliers(self) -> list[int]:
+        """CSV line numbers of the rejected rows, sorted."""
+        return sorted(r.line for r in self.rejections)
 
     @property
     def identified_names(self) -> list[str]:
@@ -96,72 +170,11 @@ class CalibrationResult:
         return np.concatenate([self.params.ravel(), self.tcp])
 
 
-class _Objective:
-    """Residuals and Jacobian in solver units (u = (φ − φ_nominal)/σ on the identified columns).
-
-    One :meth:`evaluate` is one kinematics pass with Jacobian (Pinocchio's FK and regressor per
-    sample). With ``prior_weight`` > 0 the prior rows w·u (kinematic columns) follow the data rows.
-    """
-
-    def __init__(self, kin, problem, phi0, columns, scales, prior_rows, prior_weight, progress, stage, history):
-        self.kin, self.problem = kin, problem
-        self.phi0, self.columns, self.scales = phi0, columns, scales
-        self.prior_rows, self.prior_weight = prior_rows, prior_weight
-        self.progress, self.stage, self.history = progress, stage, history
-        self.n_link = len(phi0) - 3
-        self.iterations = 0
-
-    def phi(self, u):
-        phi = self.phi0.copy()
-        phi[self.columns] += self.scales * u
-        return phi
-
-    def _split(self, u):
-        phi = self.phi(u)
-        return phi[: self.n_link].reshape(-1, 5), phi[self.n_link :]
-
-    def data_rows(self, u):
-        """Data residuals (M,) and their Jacobian (M, P) in solver units at ``u``."""
-        x, J = self.kin.tips(*self._split(u), columns=self.columns)
-        r, Jr = self.problem.residuals(x, J)
-        return r, Jr * self.scales
-
-    def with_prior(self, u, r, Jr):
-        """Append the prior rows to data rows (r, Jr) evaluated at ``u``."""
-        if self.prior_weight <= 0:
-            return r, Jr
-        k = self.prior_rows
-        Jp = np.zeros((len(k), len(u)))
-        Jp[np.arange(len(k)), k] = self.prior_weight
-        return np.concatenate([r, self.prior_weight * u[k]]), np.vstack([Jr, Jp])
-
-    def evaluate(self, u):
-        """(r, J) at ``u``: one kinematics pass, counted in ``iterations``."""
-        self.iterations += 1
-        return self.with_prior(u, *self.data_rows(u))
-
-    def record(self, cost):
-        """Log an accepted point (the stage's start or an LM step) at the current pass count."""
-        self.history.append((self.stage, self.iterations, cost))
-        if self.progress is not None:
-            self.progress(self.stage, self.iterations, cost)
-
-
-def _solve(objective, u0, max_iterations, ftol=1e-8, first=None):
-    """LM from ``u0`` (``first`` = its (r, J) if already known); progress at accepted points only,
-    so the reported cost never rises (rejected trial steps still count as passes)."""
-    first = objective.evaluate(u0) if first is None else first
-    objective.record(0.5 * float(first[0] @ first[0]))
-    return lm.least_squares(objective.evaluate, u0, ftol=ftol, xtol=1e-8, gtol=1e-8,
-                            max_nfev=max_iterations, first=first,
-                            callback=lambda _, cost: objective.record(cost))
-
-
 def calibrate(
     robot: Robot,
     dataset: Dataset,
     prior: Prior = Prior(),
-    progress: Callable[[str, int, float], None] | None = None,
+    progress: Progress | None = None,
     max_iterations: int = 100,
     chain: dh.DHChain | None = None,
     start: tuple[np.ndarray, np.ndarray] | None = None,
@@ -171,37 +184,124 @@ def calibrate(
 
     Args:
         prior: manufacturing tolerances (MAP); ``Prior(enabled=False)`` for plain least squares.
-        progress: called as ``progress(stage, iteration, cost)`` at each stage's start and after
-            each accepted LM step; ``iteration`` counts kinematics passes so far (all stages).
+        progress: called as ``progress(stage, passes, cost)`` at each stage's start and after
+            each accepted LM step; ``passes`` counts kinematics passes so far (all stages).
+        max_iterations: kinematics passes allowed per LM stage.
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
-        reject_outliers: find mis-touches (see :mod:`urdfcal.outliers`) and fit without them.
+        reject_outliers: screen rows at nominal and find mis-touches after the fit
+            (:mod:`urdfcal.screen`, :mod:`urdfcal.outliers`), and fit without them.
 
     Raises:
-        CalibrationError: if the session cannot determine the TCP or the parameters.
+        DataError: a known distance contradicts the data (unit, slip, labels).
+        CalibrationError: the session cannot determine the TCP or the parameters, the fit found
+            a degenerate model, or the tolerances contradict the data.
     """
     chain = dh.chain_from_robot(robot) if chain is None else chain
-    setup = _Setup.prepare(robot, chain, dataset, prior, start)
-    history: list = []
-    ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
-                    0.0, progress, "fit", history)
-    sol = _solve(ml, setup.u0, max_iterations, ML_FTOL if prior.enabled else 1e-8)
-    rejected = np.zeros(dataset.n_samples, dtype=bool)
-    if reject_outliers:
-        from .outliers import find_outliers
+    kin = ChainKinematics(robot, chain, dataset.angles)
+    T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
+    pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
+    _check_distances_at_nominal(dataset, screening)
+    rejections: list[Rejection] = []
+    notes: list[str] = []
+    working = dataset
+    if reject_outliers and screening.flagged.any():
+        rejected = _left_out(dataset, screening.flagged)
+        rejections += _screen_rejections(dataset, screening, rejected)
+        working = _subset(dataset, ~rejected, notes)
+        kin = ChainKinematics(robot, chain, working.angles)
 
-        rejected, u_robust = find_outliers(setup, ml, sol.x, max_iterations)
-    if rejected.any():
-        previous = setup.cols
-        setup = _Setup.prepare(robot, chain, dataset.subset(~rejected), prior, start)
-        ml = _Objective(setup.kin, setup.problem, setup.base, setup.cols, setup.scales, setup.kinematic,
-                        0.0, progress, "refit", history)
-        ml.iterations = len(history)
-        u_start = u_robust if np.array_equal(previous, setup.cols) else setup.u0
-        sol = _solve(ml, u_start, max_iterations, ML_FTOL if prior.enabled else 1e-8)
-    result = _finish(setup, ml, sol, prior, progress, history, max_iterations)
-    result.outliers = [int(v) for v in dataset.lines[rejected]]
+    counter = PassCounter(progress=progress)
+    setup = _Setup.prepare(robot, chain, working, prior, start, kin)
+    ml = setup.objective(counter, "fit")
+    ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
+    sol = ml.solve(setup.u0, max_iterations, ml_ftol)
+    if reject_outliers:
+        found = find_outliers(ml, sol.x, max_iterations)
+        if found.rejected.any():
+            rejected = _left_out(working, found.rejected)
+            rejections += _fit_rejections(working, found, rejected)
+            previous = setup.cols
+            working = _subset(working, ~rejected, notes)
+            setup = _Setup.prepare(robot, chain, working, prior, start)
+            ml = setup.objective(counter, "refit")
+            u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
+            sol = ml.solve(u_start, max_iterations, ml_ftol)
+    _check_plausible(setup, ml, sol.x, rejections)
+    result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes)
     return result
+
+
+def _left_out(ds: Dataset, flagged: np.ndarray) -> np.ndarray:
+    """Flagged rows plus the rows of points that would keep fewer than two samples."""
+    kept = np.bincount(ds.group[~flagged], minlength=ds.n_points)
+    return flagged | (kept[ds.group] < 2)
+
+
+def _subset(ds: Dataset, keep: np.ndarray, notes: list[str]) -> Dataset:
+    sub = ds.subset(keep)
+    lost = [d for d in ds.distances if d not in sub.distances]
+    for d in lost:
+        notes.append(f"known distance {d.a}-{d.b} not used: one of its points has fewer than two samples left")
+    for lab in ds.labels:
+        if lab not in sub.labels:
+            notes.append(f"point {lab} left out: fewer than two usable samples")
+    return sub
+
+
+def _screen_rejections(ds: Dataset, sc: Screening, rejected: np.ndarray) -> list[Rejection]:
+    out = []
+    swapped = sc.likely_swapped(ds.group)
+    for j in np.flatnonzero(rejected):
+        label, dist = ds.labels[ds.group[j]], float(sc.distances[j])
+        if not sc.flagged[j]:
+            reason = f"its point {label} keeps fewer than two samples after screening"
+        elif swapped[j]:
+            reason = (f"{dist * 1e3:.0f} mm from its point {label} at nominal — wrong label? "
+                      f"(it sits on point {ds.labels[sc.nearest[j]]})")
+        else:
+            reason = (f"{dist * 1e3:.0f} mm from its point {label} at nominal (limit {sc.radius * 1e3:.0f} mm) — "
+                      "encoder glitch, far mis-touch or wrong label?")
+        out.append(Rejection(int(ds.lines[j]), label, "screen", dist, reason))
+    return out
+
+
+def _fit_rejections(ds: Dataset, found, rejected: np.ndarray) -> list[Rejection]:
+    out = []
+    for j in np.flatnonzero(rejected):
+        label, dist = ds.labels[ds.group[j]], float(found.distances[j])
+        reason = (f"{dist * 1e3:.2f} mm from its point {label} after the fit (limit {found.threshold * 1e3:.2f} mm) — "
+                  "mis-touch?" if found.rejected[j] else f"its point {label} keeps fewer than two samples")
+        out.append(Rejection(int(ds.lines[j]), label, "fit", dist, reason))
+    return out
+
+
+def _check_distances_at_nominal(ds: Dataset, sc: Screening) -> None:
+    index = {lab: i for i, lab in enumerate(ds.labels)}
+    for d in ds.distances:
+        nominal = float(np.linalg.norm(sc.centres[index[d.a]] - sc.centres[index[d.b]]))
+        reason = checks.distance_at_nominal(d.a, d.b, d.metres, nominal)
+        if reason is not None:
+            raise DataError(f"known distance {d.a}-{d.b}: {reason}")
+
+
+def _check_plausible(setup: "_Setup", ml: Objective, u: np.ndarray, rejections: list[Rejection]) -> None:
+    """Refuse a data-only solution that is no plausible perturbation of nominal (degenerate)."""
+    phi = ml.phi(u)
+    nominal = np.concatenate([setup.chain.params.ravel(), setup.tcp_nominal])
+    names = identify.parameter_names(setup.chain)
+    worst = checks.implausible_change(names, setup.cols, phi[setup.cols] - nominal[setup.cols], 5 * setup.chain.n)
+    if worst is None:
+        return
+    name, change = worst
+    unit = f"{np.rad2deg(change):+.1f} deg" if not name.endswith((".d", ".a")) and not name.startswith("tcp") else f"{change * 1e3:+.0f} mm"
+    screened = f"; {len(rejections)} row(s) already left out" if rejections else ""
+    raise CalibrationError(
+        f"the fit moved {name} by {unit} from nominal: that is a degenerate model, not a plausible correction "
+        f"(the pivot criterion is also zero for arms whose tip does not move). Likely a gross error still in the "
+        f"data — a wrong point label, an encoder glitch, a far mis-touch — or the wrong URDF, frames or units{screened}"
+    )
 
 
 SELECTION_SAMPLES = 2000
@@ -236,11 +336,16 @@ class _Setup:
     base: np.ndarray
     u0: np.ndarray
     dof: int
+    tolerances: np.ndarray
+
+    def objective(self, counter: PassCounter, stage: str, prior_weight: float = 0.0) -> Objective:
+        return Objective(kin=self.kin, problem=self.problem, base=self.base, columns=self.cols, scales=self.scales,
+                         prior_rows=self.kinematic, prior_weight=prior_weight, stage=stage, counter=counter)
 
     @staticmethod
-    def prepare(robot, chain, dataset, prior, start) -> "_Setup":
+    def prepare(robot, chain, dataset, prior, start, kin: ChainKinematics | None = None) -> "_Setup":
         n = chain.n
-        kin = ChainKinematics(robot, chain, dataset.angles)
+        kin = ChainKinematics(robot, chain, dataset.angles) if kin is None else kin
         problem = PivotProblem.from_dataset(dataset)
         N, G = dataset.n_samples, dataset.n_points
         tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
@@ -276,26 +381,37 @@ class _Setup:
         return _Setup(
             chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal, tips_nominal=x0,
             selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
-            base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols),
+            base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols), tolerances=tol,
         )
 
 
-def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history, max_iterations) -> CalibrationResult:
-    """MAP stage from the data-only solution, then uncertainty and the result object."""
+def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
+            robot: Robot, rejections: list[Rejection], notes: list[str]) -> CalibrationResult:
+    """MAP stage from the data-only solution, the checks, uncertainty and the result object."""
     kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
     n = setup.chain.n
     sigma = float(np.sqrt(2.0 * sol.cost / setup.dof))
+    prior_check = None
+    if prior.enabled:
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x)
+        if not prior_check.passed:
+            raise CalibrationError(
+                f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "
+                f"would misfit the data by {prior_check.statistic:.0f} (noise units, bound {prior_check.bound:.0f} "
+                f"for {prior_check.dof} parameters). Widen the prior tolerances (length, twist, offset) to what "
+                "this arm's URDF can be trusted to, or check the URDF, frames and data"
+            )
     objective, final = ml, sol
     if prior.enabled and sigma > 0:
-        objective = _Objective(kin, problem, setup.base, cols, scales, kinematic, sigma, progress, "map", history)
-        objective.iterations = ml.iterations
-        final = _solve(objective, sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
+        objective = setup.objective(counter, "map", prior_weight=sigma)
+        final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
     crit_before, rms_before = problem.criterion(setup.tips_nominal)
     x1, J1 = kin.tips(params, tcp, columns=cols)  # memoised: the solver's last evaluation
-    Jr1 = final.jac[: len(sol.fun)]  # the data rows (the prior rows follow them)
+    n_data = len(sol.fun)
+    Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
     crit_after, rms_after = problem.criterion(x1)
 
     prior_info = np.zeros(len(cols))
@@ -305,12 +421,23 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
     cov_u = sigma**2 * np.linalg.pinv(H)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
-    Jx = J1 * scales
-    Jx = Jx.reshape(-1, len(cols))
+    Jx = (J1 * scales).reshape(-1, len(cols))
     tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
     col_norm = np.linalg.norm(Jr1, axis=0)
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)
+
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma)
+    for t in distance_checks:
+        if not t.passed:
+            raise DataError(
+                f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with the arm's own scale: without it the data "
+                f"and the nominal link lengths give {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring "
+                "slip or the wrong pair of points? Check it (or widen the length tolerance if the URDF's lengths "
+                "are not trusted)"
+            )
+    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, cov_u)
+    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes)
     return CalibrationResult(
         chain=setup.chain,
         dataset=setup.dataset,
@@ -325,7 +452,7 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
         jac=final.jac,
         status=int(final.status),
         message=str(final.message),
-        iterations=objective.iterations,
+        iterations=counter.passes,
         converged=bool(final.status > 0),
         sigma=sigma,
         criterion_before=crit_before,
@@ -334,9 +461,49 @@ def _finish(setup: _Setup, ml: _Objective, sol, prior: Prior, progress, history,
         rms_after=rms_after,
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
         predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
+        quality=quality,
         damped=_damped_directions(Jr1, sigma, kinematic, cols, names) if objective is not ml else [],
-        history=history,
+        history=counter.history,
+        rejections=sorted(rejections, key=lambda r: r.line),
     )
+
+
+def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray, x: np.ndarray,
+                    sigma: float) -> list[checks.DistanceTest]:
+    problem = setup.problem
+    if not len(problem.pairs):
+        return []
+    m = problem.n_tip_rows
+    G_dist = Jr[m:] / problem.pair_weights[:, None]
+    counts = problem.counts
+    mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]])
+    labels = setup.dataset.labels
+    pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
+    fields = setup.cols[setup.kinematic] % 5
+    length_rows = np.flatnonzero((fields == dh.D) | (fields == dh.A))
+    return checks.distance_tests(Jr[:m], r[:m], G_dist, problem.distances(x), u, setup.kinematic, sigma,
+                                 mean_var, pairs, problem.lengths, length_rows)
+
+
+def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray,
+                        cov_u: np.ndarray) -> tuple[float, float]:
+    """Predicted workspace RMS tip error [m] of the calibrated and of the nominal model."""
+    chain, cols = setup.chain, setup.cols
+    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
+    ext = np.concatenate([cols, held_scale]).astype(int)
+    kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    x, J = kin.tips(params, tcp, columns=ext)
+    Ju = (J * setup.tolerances[ext]).reshape(-1, len(ext))
+    cov = np.zeros((len(ext), len(ext)))
+    cov[: len(cols), : len(cols)] = cov_u
+    cov[len(cols):, len(cols):] = np.eye(len(held_scale))  # the held scale: tolerance only
+    Q = checks.alignment_basis(x, scale=False)
+    predicted = checks.projected_rms(Ju, cov, Q)
+    kinematic_ext = np.concatenate([setup.kinematic, np.arange(len(cols), len(ext))])
+    from_tolerances = checks.projected_rms(Ju[:, kinematic_ext], np.eye(len(kinematic_ext)), Q)
+    x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
+    correction = checks.aligned_rms(x_nominal, x)
+    return predicted, max(from_tolerances, correction)
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
@@ -345,13 +512,7 @@ def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
     The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's (the
     identity in tolerance units); eigen-directions with a ratio below 1 are reported.
     """
-    F = J.T @ J / sigma**2
-    k = kinematic
-    t = np.flatnonzero(~np.isin(np.arange(len(cols)), k, kind="table"))
-    Fk = F[np.ix_(k, k)]
-    if len(t):
-        Fk = Fk - F[np.ix_(k, t)] @ np.linalg.pinv(F[np.ix_(t, t)]) @ F[np.ix_(t, k)]
-    w, V = np.linalg.eigh(Fk)
+    w, V = np.linalg.eigh(checks.kinematic_information(J, sigma, kinematic))
     out = []
     for lam, v in zip(w, V.T):
         if lam >= 1.0:
@@ -360,7 +521,7 @@ def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
         out.append(
             {
                 "data_to_prior": float(max(lam, 0.0)),
-                "components": [{"name": names[cols[k[i]]], "weight": float(v[i])} for i in order],
+                "components": [{"name": names[cols[kinematic[i]]], "weight": float(v[i])} for i in order],
             }
         )
     return out

@@ -244,16 +244,34 @@ class PivotProblem:
     @staticmethod
     def from_dataset(ds: Dataset, weights: np.ndarray | None = None) -> "PivotProblem":
         """Residual structure of ``ds``; optional per-sample ``weights`` in [0, 1] (robust fits)."""
-        N, G = ds.n_samples, ds.n_points
-        w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
-        counts = np.bincount(ds.group, weights=w, minlength=G)
-        mean_op = np.zeros((G, N))
-        mean_op[ds.group, np.arange(N)] = w / counts[ds.group]
         index = {lab: i for i, lab in enumerate(ds.labels)}
         pairs = np.array([(index[d.a], index[d.b]) for d in ds.distances], dtype=int).reshape(-1, 2)
         lengths = np.array([d.metres for d in ds.distances], dtype=float)
+        return PivotProblem._build(ds.group, ds.n_points, pairs, lengths, weights)
+
+    def reweighted(self, weights: np.ndarray | None) -> "PivotProblem":
+        """The same samples and distances with per-sample ``weights`` (None: unweighted)."""
+        return PivotProblem._build(self.group, self.n_points, self.pairs, self.lengths, weights)
+
+    @staticmethod
+    def _build(group, n_points, pairs, lengths, weights) -> "PivotProblem":
+        N = len(group)
+        w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
+        counts = np.bincount(group, weights=w, minlength=n_points)
+        mean_op = np.zeros((n_points, N))
+        mean_op[group, np.arange(N)] = w / counts[group]
         pw = 1.0 / np.sqrt(1.0 / counts[pairs[:, 0]] + 1.0 / counts[pairs[:, 1]]) if len(pairs) else np.zeros(0)
-        return PivotProblem(ds.group, counts, mean_op, pairs, lengths, pw, None if weights is None else np.sqrt(w))
+        return PivotProblem(group, counts, mean_op, pairs, lengths, pw, None if weights is None else np.sqrt(w))
+
+    @property
+    def n_tip_rows(self) -> int:
+        """Number of tip residual rows (3N); the distance rows follow them."""
+        return 3 * len(self.group)
+
+    def distances(self, x: np.ndarray) -> np.ndarray:
+        """(D,) distances [m] between the point means of each known-distance pair at tips ``x``."""
+        xbar = self.means(x)
+        return np.linalg.norm(xbar[self.pairs[:, 0]] - xbar[self.pairs[:, 1]], axis=1)
 
     @property
     def n_points(self) -> int:

@@ -11,10 +11,11 @@ pull, rows beyond the threshold are rejected, and the caller refits plainly on t
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .cost import PivotProblem
+from .objective import ML_FTOL, Objective
 
 
 def chi2_3_survival(x: float) -> float:
@@ -51,7 +52,11 @@ def chi2_3_quantile(q: float) -> float:
 
 CHI3_MEDIAN = float(np.sqrt(chi2_3_quantile(0.5)))
 ALPHA = 0.01
+"""Probability that a clean session has any row rejected (Bonferroni over its rows)."""
 HUBER = 2.0
+"""Huber corner of the re-weighted fit, in robust scales."""
+WEIGHT_TOLERANCE = 1e-3
+"""Largest change of any Huber weight at which the re-weighting has converged."""
 MIN_THRESHOLD = 1e-5
 """m: no row closer than this to its point is a mis-touch (noise-free data has residuals at
 rounding level, whose robust scale would otherwise flag rows at random)."""
@@ -69,35 +74,48 @@ def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
     return max(float(sigma * np.sqrt(chi2_3_isf(alpha / max(n_samples, 1)))), MIN_THRESHOLD)
 
 
-def find_outliers(setup, objective, u: np.ndarray, max_iterations: int, alpha: float = ALPHA, rounds: int = 10):
-    """Boolean mask (N,) of rejected samples and the robust solution (solver units), starting
-    from a data-only solution ``u`` of ``objective``."""
-    from .calibrate import ML_FTOL, _Objective, _solve
+@dataclass(frozen=True)
+class Outliers:
+    """Rows rejected after the fit (N,), the robust solution (solver units), each row's distance
+    [m] to its point's (weighted) mean there, and the rejection threshold [m]."""
 
-    ds, kin = setup.dataset, setup.kin
-    n_link = 5 * setup.chain.n
+    rejected: np.ndarray
+    u: np.ndarray
+    distances: np.ndarray
+    threshold: float
+
+
+def find_outliers(objective: Objective, u: np.ndarray, max_passes: int, alpha: float = ALPHA, rounds: int = 10) -> Outliers:
+    """Mis-touches after a data-only fit ``u`` of ``objective`` (unweighted problem).
+
+    Returns the rejected rows, the robust solution (solver units) and each row's distance to its
+    point at that solution, with the threshold used. The robust stages' passes are counted in
+    ``objective.counter`` under the stage name ``robust``.
+    """
+    problem, group, n_points = objective.problem, objective.problem.group, objective.problem.n_points
+    n = len(group)
 
     def norms_at(u, problem):
-        phi = objective.phi(u)
-        x, _ = kin.tips(phi[:n_link].reshape(-1, 5), phi[n_link:], jacobian=False)
-        return np.linalg.norm(problem.offsets(x), axis=1)
+        return np.linalg.norm(problem.offsets(objective.tips(u)), axis=1)
 
-    norms = norms_at(u, setup.problem)
+    norms = norms_at(u, problem)
     sigma = robust_sigma(norms)
-    if sigma == 0.0 or norms.max() <= threshold(sigma, ds.n_samples, alpha):
-        return np.zeros(ds.n_samples, dtype=bool), u
-    weights = np.ones(ds.n_samples)
+    limit = threshold(sigma, n, alpha)
+    if sigma == 0.0 or norms.max() <= limit:
+        return Outliers(np.zeros(n, dtype=bool), u, norms, limit)
+    weights = np.ones(n)
     for _ in range(rounds):
         new = np.minimum(1.0, HUBER * sigma / np.maximum(norms, 1e-300))
-        problem = PivotProblem.from_dataset(ds, new)
-        robust = _Objective(kin, problem, setup.base, setup.cols, setup.scales, setup.kinematic, 0.0, None, "robust", [])
-        u = _solve(robust, u, max_iterations, ML_FTOL).x
+        problem = objective.problem.reweighted(new)
+        robust = replace(objective, problem=problem, prior_weight=0.0, stage="robust")
+        u = robust.solve(u, max_passes, ML_FTOL).x
         norms = norms_at(u, problem)
         sigma = robust_sigma(norms)
-        done = np.max(np.abs(new - weights)) < 1e-3
+        done = np.max(np.abs(new - weights)) < WEIGHT_TOLERANCE
         weights = new
         if done:
             break
-    rejected = norms > threshold(sigma, ds.n_samples, alpha)
-    kept = np.bincount(ds.group[~rejected], minlength=ds.n_points)
-    return rejected | (kept[ds.group] < 2), u
+    limit = threshold(sigma, n, alpha)
+    rejected = norms > limit
+    kept = np.bincount(group[~rejected], minlength=n_points)
+    return Outliers(rejected | (kept[group] < 2), u, norms, limit)

@@ -1,0 +1,246 @@
+"""Checks that keep a calibration honest: every given number against the data, every solution
+against the nominal arm, and the final result against the nominal model it replaces.
+
+A calibration is a claim about a real robot. Each check here either passes, or names what is
+wrong and how to fix it (the caller raises or reports). All functions are arrays in, values out;
+lengths in m, angles in rad, solver units as in :mod:`urdfcal.objective`.
+
+- :func:`distance_at_nominal`: a known distance must agree with the nominal model's distance
+  between the two points' (screened) centres to within the nominal model's few-millimetre error;
+  a factor of 1000 is a unit mistake.
+- :func:`implausible_change`: the fitted parameters must stay a plausible perturbation of nominal
+  (bounds ``MAX_LENGTH_CHANGE`` / ``MAX_ANGLE_CHANGE``); the pivot criterion has degenerate
+  zero-scatter solutions far from it (method notes §10).
+- :func:`prior_test`: the stated tolerances must not contradict the data: the misfit the prior
+  would force on the data, in noise units, must stay below the ``PRIOR_TEST_ALPHA`` quantile of
+  χ²_P (see the function).
+- :func:`distance_tests`: each known distance against what the data and the nominal lengths
+  (the prior) say without it (one Gauss–Newton step leaving the distance rows out, its
+  posterior variance); a tape-measure slip contradicts the arm's own scale.
+- :func:`workspace_accuracy`: expected tool-tip error over random configurations within the
+  limits, base frame aligned, of the calibrated model (posterior covariance) and of the nominal
+  one (the tolerances, or the correction the fit made, whichever is larger).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_LENGTH_CHANGE = 0.05
+"""m: largest change of a DH length (d, a) or of the tool tip from its pivot estimate that is
+still a plausible correction of a URDF; beyond it the fit found a degenerate model."""
+
+MAX_ANGLE_CHANGE = np.deg2rad(10.0)
+"""rad: largest change of a DH angle (θ offset, α, β) that is still a plausible correction."""
+
+MIN_KNOWN_DISTANCE = 0.01
+"""m: shortest known distance accepted; it sets the length scale and must separate two distinct
+points by much more than the touch noise."""
+
+NOMINAL_DISTANCE_SLACK = (0.25, 0.01)
+"""(relative, m): a known distance may differ from the nominal model's by at most
+0.25·D_nominal + 0.01 m before it is refused as a unit or label mistake."""
+
+PRIOR_TEST_ALPHA = 1e-6
+"""Tail probability of the prior-consistency test (a clean session is refused once in 10⁶)."""
+
+DISTANCE_Z_LIMIT = 4.5
+"""A known distance this many standard deviations from what the data and nominal lengths say
+without it is refused."""
+
+SIGMA_FLOOR = 1e-5
+"""m: noise level used in the tests when the data are (nearly) exact, so that they weigh the
+nominal lengths against the data at all."""
+
+WEAK_RATIO = 0.5
+"""The calibrated model must be expected to be at most this fraction of the nominal error."""
+
+WORKSPACE_SAMPLES = 200
+"""Random configurations (within the limits) over which workspace accuracy is predicted."""
+
+UNIT_HINTS = ((1000.0, "millimetres? give metres"), (100.0, "centimetres? give metres"),
+              (25.4, "inches? give metres"), (0.001, "kilometres? give metres"))
+
+
+def distance_at_nominal(a: str, b: str, given: float, nominal: float) -> str | None:
+    """None if ``given`` [m] agrees with the nominal model's distance, else the reason."""
+    if given < MIN_KNOWN_DISTANCE:
+        return (f"{given:g} m is below {MIN_KNOWN_DISTANCE} m: a known distance sets the length scale and must "
+                f"separate two distinct points (one physical point under two labels? use one label)")
+    rel, absolute = NOMINAL_DISTANCE_SLACK
+    if abs(given - nominal) <= rel * nominal + absolute:
+        return None
+    ratio = given / nominal if nominal > 0 else math.inf
+    hint = next((h for f, h in UNIT_HINTS if 0.8 * f <= ratio <= 1.25 * f), None)
+    what = f"{ratio:.4g}x the nominal distance {nominal:.4f} m" if math.isfinite(ratio) else "far from the nominal distance"
+    return f"{given:g} m is {what} between these points" + (f" — {hint}" if hint else
+                                                           " — wrong value or wrong point labels?")
+
+
+def implausible_change(names: list[str], columns: np.ndarray, delta: np.ndarray, n_link: int) -> tuple[str, float] | None:
+    """The identified parameter whose change ``delta`` (φ units, on ``columns``) is largest
+    relative to its bound, if any exceeds it: (name, change)."""
+    worst, worst_ratio = None, 1.0
+    for i, d in zip(columns, delta):
+        field = int(i) % 5 if i < n_link else None
+        bound = MAX_ANGLE_CHANGE if field in (0, 3, 4) else MAX_LENGTH_CHANGE
+        ratio = abs(float(d)) / bound
+        if ratio > worst_ratio:
+            worst, worst_ratio = (names[int(i)], float(d)), ratio
+    return worst
+
+
+def kinematic_information(J: np.ndarray, sigma: float, kinematic: np.ndarray) -> np.ndarray:
+    """Data information JᵀJ/σ² on the kinematic columns, the other (tool-tip) columns marginalised."""
+    F = J.T @ J / sigma**2
+    k = kinematic
+    t = np.setdiff1d(np.arange(J.shape[1]), k)
+    Fk = F[np.ix_(k, k)]
+    if len(t):
+        Fk = Fk - F[np.ix_(k, t)] @ np.linalg.pinv(F[np.ix_(t, t)]) @ F[np.ix_(t, k)]
+    return 0.5 * (Fk + Fk.T)
+
+
+def chi2_isf(p: float, dof: int) -> float:
+    """Approximate x with P(χ²_dof > x) = p (Wilson–Hilferty; within 1% for dof ≥ 3 at p ≥ 1e-8)."""
+    z = _normal_isf(p)
+    c = 2.0 / (9.0 * dof)
+    return dof * (1.0 - c + z * math.sqrt(c)) ** 3
+
+
+def _normal_isf(p: float) -> float:
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * math.erfc(mid / math.sqrt(2.0)) > p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class PriorTest:
+    """How much the tolerance prior forces the data to fit worse: statistic, dof, bound."""
+
+    statistic: float
+    dof: int
+    bound: float
+
+    @property
+    def passed(self) -> bool:
+        return self.statistic <= self.bound
+
+
+def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray) -> PriorTest:
+    """The data-misfit the prior imposes, in noise units, at the data-only estimate ``u``.
+
+    Linearised, the MAP estimate is u_map = (F + I)⁻¹ F u_k and it raises the data's sum of
+    squares by σ²·S with S = u_kᵀ (F + I)⁻¹ F (F + I)⁻¹ u_k = Σ_i λ_i/(λ_i + 1)² (v_iᵀu_k)²
+    (λ_i, v_i the eigenpairs of the data information F in tolerance units). When the arm is
+    within the tolerances, E[S] = Σ 1/(λ_i + 1) ≤ P and S is stochastically below χ²_P; a
+    larger S means the tolerances contradict the data (the fit would be pulled to nominal and
+    its predicted accuracy be wrong). Exact data (σ → 0) give S → 0: the prior has no weight.
+    """
+    Fk = kinematic_information(J, max(sigma, 1e-15), kinematic)
+    lam, V = np.linalg.eigh(Fk)
+    lam = np.clip(lam, 0.0, None)
+    proj = V.T @ u[kinematic]
+    S = float(np.sum(lam / (lam + 1.0) ** 2 * proj**2))
+    dof = len(kinematic)
+    return PriorTest(S, dof, chi2_isf(PRIOR_TEST_ALPHA, dof))
+
+
+@dataclass(frozen=True)
+class DistanceTest:
+    """A known distance [m] against the data and nominal lengths without it."""
+
+    a: str
+    b: str
+    given: float
+    predicted: float
+    std: float
+
+    @property
+    def z(self) -> float:
+        return (self.given - self.predicted) / self.std if self.std > 0 else math.inf
+
+    @property
+    def passed(self) -> bool:
+        return abs(self.z) <= DISTANCE_Z_LIMIT
+
+
+def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, G_dist: np.ndarray, d_now: np.ndarray, u: np.ndarray,
+                   kinematic: np.ndarray, sigma: float, mean_var: np.ndarray, pairs: list[tuple[str, str]],
+                   given: np.ndarray, length_rows: np.ndarray | None = None) -> list[DistanceTest]:
+    """Each known distance against the estimate without any distance rows.
+
+    From the solution ``u`` (solver units) one Gauss–Newton step of the tip rows (J_tips, r_tips)
+    plus the tolerance prior (rows w·u_k, w = σ) gives the distance-free estimate; the distances
+    then are ``d_now + G_dist δ`` (G_dist (D, P): ∂distance/∂u) with variance
+    σ² g (AᵀA)⁻¹ gᵀ + ``mean_var`` (the point means' own noise, m²).
+
+    The nominal lengths are what fixes the scale here, so their tolerance matters: when the
+    distance-free estimate moves the lengths (``length_rows``, indices into ``kinematic``) by
+    more than their stated tolerance on average, that larger spread is used (an arm further off
+    than stated is not evidence against the tape measure).
+    """
+    w = max(sigma, SIGMA_FLOOR)
+    P = J_tips.shape[1]
+    spread = np.ones(len(kinematic))
+    for _ in range(2):  # the second pass with the length tolerance the data show (>= stated)
+        Jp = np.zeros((len(kinematic), P))
+        Jp[np.arange(len(kinematic)), kinematic] = 1.0 / spread
+        A = np.vstack([J_tips / w, Jp])
+        b = np.concatenate([r_tips / w, u[kinematic] / spread])
+        delta = -np.linalg.lstsq(A, b, rcond=None)[0]
+        free = u + delta
+        if length_rows is None or not len(length_rows):
+            break
+        spread = np.ones(len(kinematic))
+        spread[length_rows] = max(1.0, float(np.sqrt(np.mean(free[kinematic][length_rows] ** 2))))
+    cov = np.linalg.pinv(A.T @ A)
+    out = []
+    for k, (a, bb) in enumerate(pairs):
+        g = G_dist[k]
+        var = float(g @ cov @ g) + float(mean_var[k])
+        out.append(DistanceTest(a, bb, float(given[k]), float(d_now[k] + g @ delta), math.sqrt(max(var, 0.0))))
+    return out
+
+
+def alignment_basis(x: np.ndarray, scale: bool) -> np.ndarray:
+    """Orthonormal basis (3K, 6 or 7) of the tip-space motions that aligning away the base frame
+    removes at tips ``x`` (K, 3): translations, small rotations about the centroid (and scale)."""
+    c = x - x.mean(axis=0)
+    K = len(x)
+    cols = [np.tile(e, K) for e in np.eye(3)]
+    for e in np.eye(3):
+        cols.append(np.cross(e, c).reshape(-1))
+    if scale:
+        cols.append(c.reshape(-1))
+    Q, _ = np.linalg.qr(np.column_stack(cols))
+    return Q
+
+
+def aligned_rms(estimate: np.ndarray, truth: np.ndarray, scale: bool = False) -> float:
+    """RMS distance [m] of tips (K, 3) after the best rigid (+ uniform scale) alignment of
+    ``estimate`` onto ``truth`` (Kabsch / Umeyama)."""
+    ce, ct = estimate.mean(axis=0), truth.mean(axis=0)
+    E, T = estimate - ce, truth - ct
+    U, s, Vt = np.linalg.svd(T.T @ E)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    E_rot = E @ R.T
+    k = float(np.sum(E_rot * T) / np.sum(E_rot * E_rot)) if scale else 1.0
+    return float(np.sqrt(np.mean(np.sum((k * E_rot - T) ** 2, axis=1))))
+
+
+def projected_rms(J: np.ndarray, cov: np.ndarray, Q: np.ndarray) -> float:
+    """RMS tip error [m] over K configurations of a parameter error with covariance ``cov``
+    (solver units), tip Jacobian J (3K, P), with the directions Q aligned away."""
+    Jp = J - Q @ (Q.T @ J)
+    K = J.shape[0] // 3
+    return float(np.sqrt(max(np.sum((Jp @ cov) * Jp), 0.0) / K))

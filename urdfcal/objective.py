@@ -1,0 +1,119 @@
+"""The calibration objective in solver units, and the Levenberg–Marquardt solve of it.
+
+Shared by every stage that fits (data-only, robust re-weighted, MAP): the stages differ only in
+the residual structure (:class:`urdfcal.cost.PivotProblem`, possibly weighted) and the prior
+weight, so they are one class with keyword arguments.
+
+Solver units: u = (φ − φ_base)[columns] / scales, with φ = params.ravel() ++ tcp (5n + 3), the
+identified ``columns`` and their tolerances as ``scales``. The prior rows are w·u on the
+kinematic columns (``prior_rows``), w the prior weight (σ̂ for the MAP fit, 0 for none).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import lm
+from .cost import ChainKinematics, PivotProblem
+
+ML_FTOL = 1e-2
+"""Relative cost decrease below which a data-only stage ends when a MAP stage follows (the
+Gauss–Newton step's predicted decrease, or an accepted step's): that stage only supplies the
+noise level and a start, and LM crawls along weakly observed valleys."""
+
+FINAL_FTOL = 1e-8
+"""Relative cost decrease that ends the final stage."""
+
+Progress = Callable[[str, int, float], None]
+"""``progress(stage, passes, cost)``: called at each stage's start and after each accepted step."""
+
+
+@dataclass
+class PassCounter:
+    """Kinematics passes (one FK + regressor over the samples each) of a whole calibration, and
+    the accepted points of every stage as ``(stage, passes, cost)``."""
+
+    passes: int = 0
+    history: list[tuple[str, int, float]] = field(default_factory=list)
+    progress: Progress | None = None
+
+    def record(self, stage: str, cost: float) -> None:
+        self.history.append((stage, self.passes, cost))
+        if self.progress is not None:
+            self.progress(stage, self.passes, cost)
+
+
+@dataclass
+class Objective:
+    """Residuals and Jacobian in solver units; one :meth:`evaluate` is one kinematics pass.
+
+    Attributes:
+        kin: kinematics at the samples.
+        problem: residual structure (point means, known distances, optional row weights).
+        base: (5n + 3,) φ at u = 0 outside the identified columns (held values).
+        columns: identified flat indices of φ.
+        scales: tolerances of those columns [m or rad per solver unit].
+        prior_rows: indices into u of the kinematic columns (which the prior acts on).
+        prior_weight: w of the prior rows w·u; 0 for a data-only fit.
+        stage: name under which accepted points are logged.
+        counter: shared pass counter and history (``None``: a private one).
+    """
+
+    kin: ChainKinematics
+    problem: PivotProblem
+    base: np.ndarray
+    columns: np.ndarray
+    scales: np.ndarray
+    prior_rows: np.ndarray
+    prior_weight: float = 0.0
+    stage: str = "fit"
+    counter: PassCounter = field(default_factory=PassCounter)
+
+    @property
+    def n_link(self) -> int:
+        return len(self.base) - 3
+
+    def phi(self, u: np.ndarray) -> np.ndarray:
+        phi = self.base.copy()
+        phi[self.columns] += self.scales * u
+        return phi
+
+    def split(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(params (n, 5), tcp (3,)) at ``u``."""
+        phi = self.phi(u)
+        return phi[: self.n_link].reshape(-1, 5), phi[self.n_link :]
+
+    def tips(self, u: np.ndarray) -> np.ndarray:
+        """Tips (N, 3) [m, base frame] at ``u`` without Jacobian (not counted as a pass)."""
+        return self.kin.tips(*self.split(u), jacobian=False)[0]
+
+    def data_rows(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Data residuals (M,) and their Jacobian (M, P) in solver units at ``u``."""
+        x, J = self.kin.tips(*self.split(u), columns=self.columns)
+        r, Jr = self.problem.residuals(x, J)
+        return r, Jr * self.scales
+
+    def with_prior(self, u: np.ndarray, r: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Append the prior rows to data rows (r, Jr) evaluated at ``u``."""
+        if self.prior_weight <= 0:
+            return r, Jr
+        k = self.prior_rows
+        Jp = np.zeros((len(k), len(u)))
+        Jp[np.arange(len(k)), k] = self.prior_weight
+        return np.concatenate([r, self.prior_weight * u[k]]), np.vstack([Jr, Jp])
+
+    def evaluate(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, J) at ``u``: one kinematics pass, counted."""
+        self.counter.passes += 1
+        return self.with_prior(u, *self.data_rows(u))
+
+    def solve(self, u0: np.ndarray, max_passes: int, ftol: float = FINAL_FTOL, first=None) -> lm.LeastSquaresResult:
+        """LM from ``u0`` (``first`` = its (r, J) if already known). Accepted points only are
+        logged, so the logged cost never rises (rejected trial steps still count as passes)."""
+        first = self.evaluate(u0) if first is None else first
+        self.counter.record(self.stage, 0.5 * float(first[0] @ first[0]))
+        return lm.least_squares(self.evaluate, u0, ftol=ftol, xtol=1e-8, gtol=1e-8, max_nfev=max_passes, first=first,
+                                callback=lambda _, cost: self.counter.record(self.stage, cost))
