@@ -59,8 +59,11 @@ CSV_CASES = {
     "single sample point": (lambda L: L + ["lonely," + L[1].split(",", 1)[1]], "point 'lonely' has a single sample"),
     "duplicate header": (lambda L: [L[0].replace("wrist_2_joint", "wrist_3_joint")] + L[1:], "duplicate column 'wrist_3_joint'"),
     "column count": (lambda L: L[:7] + [L[7] + ",0.1"] + L[8:], "bad.csv:8: 8 fields, header has 7"),
-    "outside limits": (lambda L: L[:4] + [L[4].split(",", 1)[0] + ",12.0," + L[4].split(",", 2)[2]] + L[5:],
-                       "bad.csv:5: joint 'shoulder_pan_joint' = 12 is outside its limits"),
+    "not an angle": (lambda L: L[:4] + [L[4].split(",", 1)[0] + ",13.0," + L[4].split(",", 2)[2]] + L[5:],
+                     "bad.csv:5: joint 'shoulder_pan_joint' = 13 cannot be a joint angle in radians"),
+    "hash label": (lambda L: L[:4] + ["#" + L[4]] + L[5:], "bad.csv:5: this line reads as a sample whose point label starts with '#'"),
+    "huge field": (lambda L: L[:4] + [L[4].split(",", 1)[0] + "," + "9" * 200000 + "," + L[4].split(",", 2)[2]] + L[5:],
+                   "bad.csv:5: unreadable CSV line"),
 }
 
 

@@ -40,6 +40,9 @@ from .screen import Screening, screen_rows
 TCP_SCALE = 0.01
 """m: solver unit for the tip coordinates (no prior on the tip)."""
 
+MIN_TOLERANCE = 1e-6
+"""Smallest prior tolerance accepted [m for lengths, rad for angles]."""
+
 
 @dataclass(frozen=True)
 class Prior:
@@ -59,6 +62,9 @@ class Prior:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise CalibrationError(f"prior tolerance '{name}' must be a positive finite number, got {value!r}")
+            if value < MIN_TOLERANCE:
+                raise CalibrationError(f"prior tolerance '{name}' = {value:g} is below {MIN_TOLERANCE:g} (m or rad): "
+                                       "no URDF is that exact, and it would freeze the parameters")
 
     def tolerances(self, n: int) -> np.ndarray:
         """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
@@ -474,15 +480,16 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     if not len(problem.pairs):
         return []
     m = problem.n_tip_rows
-    G_dist = Jr[m:] / problem.pair_weights[:, None]
     counts = problem.counts
-    mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]])
+    # the point means' noise, plus a systematic error of the residual scatter's size at each
+    # point (unmodelled effects of real arms: the formal precision alone is too optimistic)
+    mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]] + 2.0)
     labels = setup.dataset.labels
     pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
     fields = setup.cols[setup.kinematic] % 5
     length_rows = np.flatnonzero((fields == dh.D) | (fields == dh.A))
-    return checks.distance_tests(Jr[:m], r[:m], G_dist, problem.distances(x), u, setup.kinematic, sigma,
-                                 mean_var, pairs, problem.lengths, length_rows)
+    return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
+                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths, length_rows)
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray,

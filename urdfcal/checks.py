@@ -47,9 +47,13 @@ NOMINAL_DISTANCE_SLACK = (0.25, 0.01)
 PRIOR_TEST_ALPHA = 1e-6
 """Tail probability of the prior-consistency test (a clean session is refused once in 10⁶)."""
 
-DISTANCE_Z_LIMIT = 4.5
+DISTANCE_Z_LIMIT = 3.0
 """A known distance this many standard deviations from what the data and nominal lengths say
-without it is refused."""
+without it is refused (a correct one is refused about once in 400)."""
+
+SPREAD_TRIGGER = 2.0
+"""When the distance-free estimate moves the lengths by more than this many tolerances (RMS),
+the arm is further off than stated and that spread replaces the stated length tolerance."""
 
 SIGMA_FLOOR = 1e-5
 """m: noise level used in the tests when the data are (nearly) exact, so that they weigh the
@@ -173,40 +177,47 @@ class DistanceTest:
         return abs(self.z) <= DISTANCE_Z_LIMIT
 
 
-def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, G_dist: np.ndarray, d_now: np.ndarray, u: np.ndarray,
-                   kinematic: np.ndarray, sigma: float, mean_var: np.ndarray, pairs: list[tuple[str, str]],
-                   given: np.ndarray, length_rows: np.ndarray | None = None) -> list[DistanceTest]:
-    """Each known distance against the estimate without any distance rows.
+def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, J_dist: np.ndarray, r_dist: np.ndarray,
+                   pair_weights: np.ndarray, d_now: np.ndarray, u: np.ndarray, kinematic: np.ndarray, sigma: float,
+                   mean_var: np.ndarray, pairs: list[tuple[str, str]], given: np.ndarray,
+                   length_rows: np.ndarray | None = None) -> list[DistanceTest]:
+    """Each known distance against the estimate without it (leave-one-out).
 
-    From the solution ``u`` (solver units) one Gauss–Newton step of the tip rows (J_tips, r_tips)
-    plus the tolerance prior (rows w·u_k, w = σ) gives the distance-free estimate; the distances
-    then are ``d_now + G_dist δ`` (G_dist (D, P): ∂distance/∂u) with variance
-    σ² g (AᵀA)⁻¹ gᵀ + ``mean_var`` (the point means' own noise, m²).
+    From the solution ``u`` (solver units), one Gauss–Newton step of the tip rows (J_tips,
+    r_tips), the *other* distance rows (J_dist, r_dist, weighted by ``pair_weights``) and the
+    tolerance prior (rows w·u_k, w = σ) gives the estimate without distance k; its distance is
+    ``d_now[k] + g δ`` (g = ∂distance/∂u) with variance σ² g (AᵀA)⁻¹ gᵀ + ``mean_var[k]`` (the
+    point means' own error, m²). With one distance only the nominal lengths (the prior) carry
+    the scale it is checked against; with several, the others do too, so a scale that every
+    distance agrees on is not held against them.
 
-    The nominal lengths are what fixes the scale here, so their tolerance matters: when the
-    distance-free estimate moves the lengths (``length_rows``, indices into ``kinematic``) by
-    more than their stated tolerance on average, that larger spread is used (an arm further off
-    than stated is not evidence against the tape measure).
+    The nominal lengths matter for the scale, so their tolerance does: when the estimate moves
+    the lengths (``length_rows``, indices into ``kinematic``) by more than ``SPREAD_TRIGGER``
+    tolerances (RMS), that larger spread is used (an arm further off than stated is no evidence
+    against the tape measure).
     """
     w = max(sigma, SIGMA_FLOOR)
     P = J_tips.shape[1]
-    spread = np.ones(len(kinematic))
-    for _ in range(2):  # the second pass with the length tolerance the data show (>= stated)
-        Jp = np.zeros((len(kinematic), P))
-        Jp[np.arange(len(kinematic)), kinematic] = 1.0 / spread
-        A = np.vstack([J_tips / w, Jp])
-        b = np.concatenate([r_tips / w, u[kinematic] / spread])
-        delta = -np.linalg.lstsq(A, b, rcond=None)[0]
-        free = u + delta
-        if length_rows is None or not len(length_rows):
-            break
-        spread = np.ones(len(kinematic))
-        spread[length_rows] = max(1.0, float(np.sqrt(np.mean(free[kinematic][length_rows] ** 2))))
-    cov = np.linalg.pinv(A.T @ A)
+    G = J_dist / pair_weights[:, None]
     out = []
     for k, (a, bb) in enumerate(pairs):
-        g = G_dist[k]
-        var = float(g @ cov @ g) + float(mean_var[k])
+        others = np.arange(len(pairs)) != k
+        spread = np.ones(len(kinematic))
+        for _ in range(2):  # the second pass with the length spread the data show, if larger
+            Jp = np.zeros((len(kinematic), P))
+            Jp[np.arange(len(kinematic)), kinematic] = 1.0 / spread
+            A = np.vstack([J_tips / w, J_dist[others] / w, Jp])
+            b = np.concatenate([r_tips / w, r_dist[others] / w, u[kinematic] / spread])
+            delta = -np.linalg.lstsq(A, b, rcond=None)[0]
+            if length_rows is None or not len(length_rows):
+                break
+            rms = float(np.sqrt(np.mean((u + delta)[kinematic][length_rows] ** 2)))
+            if rms <= SPREAD_TRIGGER or np.any(spread > 1.0):
+                break
+            spread = np.ones(len(kinematic))
+            spread[length_rows] = rms
+        g = G[k]
+        var = float(g @ np.linalg.pinv(A.T @ A) @ g) + float(mean_var[k])
         out.append(DistanceTest(a, bb, float(given[k]), float(d_now[k] + g @ delta), math.sqrt(max(var, 0.0))))
     return out
 

@@ -76,6 +76,8 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+    p.add_argument("--accept-weak", action="store_true",
+                   help="write the result even when it is not clearly better than nominal (default: refuse, exit 2)")
 
 
 def _add_calibrated_args(p) -> None:
@@ -116,6 +118,8 @@ def _load_data(args, robot):
     ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
     given = _distances(args.distance) + (read_distances(args.distances) if args.distances else [])
     ds.distances = check_distances(ds, given)
+    for warning in ds.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return ds
 
 
@@ -138,19 +142,26 @@ def _distances(raw) -> list:
             metres = float(value)
         except ValueError:
             raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
-        out.append(Distance(a, b, metres))
+        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
     return out
 
 
 def _prior(args):
     from .calibrate import Prior
 
-    return Prior(
-        length=args.prior_length_mm * 1e-3,
-        twist=np.deg2rad(args.prior_twist_deg),
-        offset=np.deg2rad(args.prior_offset_deg),
-        enabled=not args.no_prior,
-    )
+    for flag, value in (("--prior-length-mm", args.prior_length_mm), ("--prior-twist-deg", args.prior_twist_deg),
+                        ("--prior-offset-deg", args.prior_offset_deg)):
+        if not (np.isfinite(value) and value > 0):
+            raise DataError(f"{flag} {value:g}: a tolerance must be a positive finite number")
+    try:
+        return Prior(
+            length=args.prior_length_mm * 1e-3,
+            twist=float(np.deg2rad(args.prior_twist_deg)),
+            offset=float(np.deg2rad(args.prior_offset_deg)),
+            enabled=not args.no_prior,
+        )
+    except UrdfcalError as exc:
+        raise DataError(f"--prior-*: {exc}") from None
 
 
 def _check_output(path: Path, inputs: list[Path], force: bool) -> None:
@@ -182,6 +193,8 @@ def cmd_calibrate(args) -> int:
     ds = _load_data(args, robot)
     result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
     report = build_report(robot, ds, result)
+    if result.quality.weak and not args.accept_weak:
+        raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
     write_calibrated_urdf(robot, result.chain, result.params, result.tcp, args.out, args.tcp_name, force=args.force)
     if args.report:
         write_text_atomically(args.report, json.dumps(report, indent=2) + "\n")

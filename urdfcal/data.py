@@ -2,7 +2,14 @@
 
 CSV format: header ``point,<joint name>,…`` (the chain's URDF joint names, any order), one row
 per touch, angles in radians (``degrees=True`` to read degrees; prismatic joints in metres),
-``point`` a label naming the fixed point. Lines starting with ``#`` are comments.
+``point`` a label naming the fixed point.
+
+Rules (as people save CSV files): a UTF-8 byte-order mark is ignored; the delimiter is a comma,
+or a semicolon or tab when the header uses one; CRLF line ends are fine. Labels are exact strings
+after stripping surrounding whitespace (``p0`` and `` p0 `` are one point, ``P0`` another). A line
+whose first non-blank character is ``#`` is a comment, except that after the header a ``#`` line
+that reads as a sample (the header's field count, numeric joint values) is refused: a label may
+not start with ``#``, and a sample is never dropped silently.
 """
 
 from __future__ import annotations
@@ -25,6 +32,8 @@ class Distance:
     a: str
     b: str
     metres: float
+    origin: str = field(default="--distance", compare=False)
+    """Where it was given (``--distance``, or ``file:line``), for error messages."""
 
 
 @dataclass
@@ -46,6 +55,7 @@ class Dataset:
     lines: np.ndarray
     distances: list[Distance] = field(default_factory=list)
     source: Path | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def n_samples(self) -> int:
@@ -68,7 +78,8 @@ class Dataset:
         remap[used] = np.arange(len(used))
         labels = [self.labels[i] for i in used]
         dist = [d for d in self.distances if d.a in labels and d.b in labels]
-        return Dataset(self.angles[keep], remap[self.group[keep]], labels, self.lines[keep], dist, self.source)
+        return Dataset(self.angles[keep], remap[self.group[keep]], labels, self.lines[keep], dist, self.source,
+                       list(self.warnings))
 
     @staticmethod
     def from_arrays(angles, point_labels, distances=(), lines=None) -> "Dataset":
@@ -90,64 +101,120 @@ class Dataset:
 
 
 LIMIT_MARGIN = np.deg2rad(2.0)
-"""How far [rad, or m/10 for prismatic] a value may lie outside the URDF limits before refusal."""
+"""How far [rad, or m/10 for prismatic] a value may lie outside the URDF limits before it is
+reported: URDF limits are often tighter than the real robot's, so values beyond are a warning."""
+
+MAX_ANGLE = 4.0 * np.pi
+"""rad: a revolute value beyond ±this cannot be a joint angle in radians (degrees, or a glitch)."""
+
+MAX_FIELD = 1000
+"""Characters of a field shown in an error message."""
 
 
 def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None, limits=None) -> Dataset:
     """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order).
 
-    ``limits`` = (lower, upper) arrays: values outside them by more than ``LIMIT_MARGIN`` are
-    refused (an encoder glitch, a wrong column, or degrees read as radians).
+    ``limits`` = (lower, upper) arrays: values that cannot be angles are refused, values outside
+    the limits by more than ``LIMIT_MARGIN`` are listed in ``Dataset.warnings``.
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8-sig")
     except FileNotFoundError:
         raise DataError(f"{path}: no such data file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: cannot read data ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read data ({exc.strerror or exc})") from None
     ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
     if limits is not None:
-        check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees)
+        ds.warnings.extend(check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))
     return ds
 
 
-def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees=False) -> None:
-    """Refuse samples outside the joint limits by more than ``LIMIT_MARGIN``; names line and joint."""
+def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees=False) -> list[str]:
+    """Refuse values that cannot be joint values; return warnings for values outside the limits.
+
+    Raises:
+        DataError: a revolute value beyond ±``MAX_ANGLE`` (names line and joint; says when the
+            file looks like degrees), or a prismatic value outside the limits by more than the
+            joint's whole range.
+    """
     prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    span = np.where(np.isfinite(upper - lower), upper - lower, np.inf)
+    impossible = np.where(prismatic, (ds.angles < lower - span) | (ds.angles > upper + span), np.abs(ds.angles) > MAX_ANGLE)
+    revolute = ds.angles[:, ~prismatic]
+    looks_degrees = not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5
+    if impossible.any():
+        row, k = map(int, np.argwhere(impossible)[0])
+        hint = " — the file looks like degrees: use --degrees" if looks_degrees else ""
+        what = "cannot be a joint angle in radians" if not prismatic[k] else (
+            f"is far outside its limits [{lower[k]:.6g}, {upper[k]:.6g}] m")
+        raise DataError(f"{_where(ds, row)}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} {what} "
+                        f"({int(impossible.sum())} value(s) in {int(impossible.any(axis=1).sum())} row(s)){hint}")
     margin = np.where(prismatic, LIMIT_MARGIN / 10.0, LIMIT_MARGIN)
     bad = (ds.angles < lower - margin) | (ds.angles > upper + margin)
-    if not bad.any():
-        return
-    row, k = map(int, np.argwhere(bad)[0])
-    where = f"{ds.source}:{ds.lines[row]}" if ds.source is not None else f"row {ds.lines[row]}"
-    hint = ""
-    revolute = ds.angles[:, ~prismatic]
-    if not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5:
-        hint = " — the file looks like degrees: use --degrees"
-    raise DataError(
-        f"{where}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} is outside its limits "
-        f"[{lower[k]:.6g}, {upper[k]:.6g}] ({int(bad.sum())} value(s) in {int(bad.any(axis=1).sum())} row(s)){hint}"
-    )
+    warnings = []
+    for k in np.flatnonzero(bad.any(axis=0)):
+        rows = np.flatnonzero(bad[:, k])
+        warnings.append(
+            f"{_where(ds, rows[0])}: joint '{joint_names[k]}' = {ds.angles[rows[0], k]:.6g} is outside its URDF limits "
+            f"[{lower[k]:.6g}, {upper[k]:.6g}] ({len(rows)} row(s)); kept — URDF limits are often tighter than the robot's"
+            + (" — the file looks like degrees: use --degrees" if looks_degrees else "")
+        )
+    return warnings
+
+
+def _where(ds: Dataset, row: int) -> str:
+    return f"{ds.source}:{ds.lines[row]}" if ds.source is not None else f"row {ds.lines[row]}"
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= MAX_FIELD else text[:MAX_FIELD] + f"... ({len(text)} characters)"
+
+
+def _delimiter(line: str) -> str:
+    """The header's delimiter: a comma, else a semicolon or a tab if the header uses one."""
+    if "," in line:
+        return ","
+    for d in (";", "\t"):
+        if d in line:
+            return d
+    return ","
+
+
+def _split(line: str, delimiter: str, where: str, lineno: int) -> list[str]:
+    try:
+        return [f.strip() for f in next(csv.reader([line], delimiter=delimiter))]
+    except csv.Error as exc:
+        raise DataError(f"{where}:{lineno}: unreadable CSV line ({_short(str(exc))})") from None
 
 
 def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None) -> Dataset:
     """Parse pivot CSV text (see module docstring); errors name the file and line."""
     where = str(source) if source is not None else "<data>"
     prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    text = text.lstrip("\ufeff")
     header = None
+    delimiter = ","
     rows, labels, lines = [], [], []
     for lineno, line in enumerate(io.StringIO(text), start=1):
         stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
+        if not stripped:
             continue
-        fields = next(csv.reader([stripped]))
-        fields = [f.strip() for f in fields]
+        if stripped.startswith("#"):
+            if header is not None and _reads_as_sample(stripped, delimiter, len(header), order):
+                raise DataError(f"{where}:{lineno}: this line reads as a sample whose point label starts with '#', "
+                                "which would make it a comment: rename the point (labels may not start with '#')")
+            continue
         if header is None:
-            header = fields
+            delimiter = _delimiter(stripped)
+            header = _split(stripped, delimiter, where, lineno)
             _check_header(header, joint_names, where, lineno)
             order = [header.index(j) for j in joint_names]
             continue
+        fields = _split(stripped, delimiter, where, lineno)
         if len(fields) != len(header):
             raise DataError(f"{where}:{lineno}: {len(fields)} fields, header has {len(header)}")
         values = []
@@ -155,7 +222,8 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
             try:
                 v = float(fields[col])
             except ValueError:
-                raise DataError(f"{where}:{lineno}: column '{header[col]}': '{fields[col]}' is not a number") from None
+                hint = " (decimal comma? use a point)" if delimiter != "," and "," in fields[col] else ""
+                raise DataError(f"{where}:{lineno}: column '{header[col]}': '{_short(fields[col])}' is not a number{hint}") from None
             if not math.isfinite(v):
                 raise DataError(f"{where}:{lineno}: column '{header[col]}': value {fields[col]} is not finite")
             values.append(v)
@@ -178,8 +246,22 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
     for g, c in enumerate(counts):
         if c < 2:
             line = ds.lines[ds.group == g][0]
-            raise DataError(f"{where}:{line}: point '{ds.labels[g]}' has a single sample; each point needs several orientations")
+            raise DataError(f"{where}:{line}: point '{_short(ds.labels[g])}' has a single sample; each point needs several orientations")
     return ds
+
+
+def _reads_as_sample(line: str, delimiter: str, n_fields: int, order: list[int]) -> bool:
+    try:
+        fields = next(csv.reader([line], delimiter=delimiter))
+    except csv.Error:
+        return False
+    if len(fields) != n_fields:
+        return False
+    try:
+        [float(fields[c]) for c in order]
+    except ValueError:
+        return False
+    return True
 
 
 def _check_header(header, joint_names, where, lineno):
@@ -189,10 +271,10 @@ def _check_header(header, joint_names, where, lineno):
             raise DataError(f"{where}:{lineno}: duplicate column '{name}'")
         seen.add(name)
     if "point" not in header:
-        raise DataError(f"{where}:{lineno}: no 'point' column in header")
+        raise DataError(f"{where}:{lineno}: no 'point' column in header (expected 'point,<joint names>', comma-separated)")
     unknown = [h for h in header if h != "point" and h not in joint_names]
     if unknown:
-        raise DataError(f"{where}:{lineno}: unknown column '{unknown[0]}' (chain joints: {', '.join(joint_names)})")
+        raise DataError(f"{where}:{lineno}: unknown column '{_short(unknown[0])}' (chain joints: {', '.join(joint_names)})")
     missing = [j for j in joint_names if j not in header]
     if missing:
         raise DataError(f"{where}:{lineno}: chain joint '{missing[0]}' has no column")
@@ -204,14 +286,14 @@ def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
     for d in distances:
         for lab in (d.a, d.b):
             if lab not in ds.labels:
-                raise DataError(f"--distance: unknown point label '{lab}' (points: {', '.join(ds.labels[:10])})")
+                raise DataError(f"{d.origin}: unknown point label '{_short(lab)}' (points: {', '.join(ds.labels[:10])})")
         if d.a == d.b:
-            raise DataError(f"--distance: '{d.a}' to itself")
+            raise DataError(f"{d.origin}: '{d.a}' to itself")
         if not (math.isfinite(d.metres) and d.metres > 0):
-            raise DataError(f"--distance {d.a} {d.b}: {d.metres} is not a positive finite length in metres")
+            raise DataError(f"{d.origin}: {d.a} {d.b} {d.metres} is not a positive finite length in metres")
         key = frozenset((d.a, d.b))
         if key in out and out[key].metres != d.metres:
-            raise DataError(f"--distance {d.a} {d.b}: given twice with different values ({out[key].metres}, {d.metres})")
+            raise DataError(f"{d.origin}: {d.a} {d.b} given twice with different values ({out[key].metres}, {d.metres})")
         out[key] = d
     return list(out.values())
 

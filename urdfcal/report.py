@@ -14,6 +14,7 @@ from .robot import Robot
 def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> dict:
     """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
     dataset = result.dataset  # the rows fitted: outliers (listed by line) are left out
+    q = result.quality
     problem = PivotProblem.from_dataset(dataset)
     counts = dataset.counts()
     total = counts.sum()
@@ -73,13 +74,22 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "damped": result.damped,
         "noise_sigma_mm": result.sigma * 1e3,
         "predicted_tip_rms_mm": result.predicted_tip_rms * 1e3,
+        "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
+        "nominal_workspace_rms_mm": q.nominal_workspace_rms * 1e3,
+        "verdict": {"weak": q.weak, "improvement": q.improvement, "text": q.verdict()},
+        "prior_test": None if q.prior_test is None else {
+            "statistic": q.prior_test.statistic, "dof": q.prior_test.dof, "bound": q.prior_test.bound},
+        "distance_tests": [{"a": t.a, "b": t.b, "metres": t.given, "predicted_without": t.predicted, "std": t.std,
+                            "z": t.z} for t in q.distance_tests],
+        "notes": list(q.notes),
         "iterations": result.iterations,
         "converged": result.converged,
         "message": result.message,
         "condition_number": result.condition_number,
         "samples": int(dataset.n_samples),
         "points": int(dataset.n_points),
-        "outliers": [int(x) for x in result.outliers],
+        "outliers": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
+                      "reason": r.reason} for r in result.rejections],
     }
 
 
@@ -103,5 +113,9 @@ def summary_lines(report: dict) -> list[str]:
     lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
                  f"condition number {report['condition_number']:.3g}")
     if report["outliers"]:
-        lines.append(f"rejected rows (CSV lines): {', '.join(map(str, report['outliers']))}")
+        lines.append(f"rejected rows (CSV lines): {', '.join(str(o['line']) for o in report['outliers'])}")
+        for o in report["outliers"]:
+            lines.append(f"  line {o['line']}: {o['reason']}")
+    lines.extend(f"note: {n}" for n in report["notes"])
+    lines.append(report["verdict"]["text"])
     return lines

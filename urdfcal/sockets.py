@@ -69,18 +69,25 @@ def read_distances(path: Path) -> list[Distance]:
     """Known distances from a CSV ``a,b,metres`` (header optional, ``#`` comments)."""
     out = []
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not UTF-8 text; save the distances file as UTF-8") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot read distances ({exc.strerror})") from None
-    for lineno, fields in enumerate(csv.reader(io.StringIO(text)), start=1):
-        if not fields or fields[0].lstrip().startswith("#") or fields == ["a", "b", "metres"]:
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:
+        raise DataError(f"{path}: unreadable CSV ({str(exc)[:200]})") from None
+    for lineno, fields in enumerate(rows, start=1):
+        fields = [f.strip() for f in fields]
+        if not fields or not any(fields) or fields[0].startswith("#") or fields == ["a", "b", "metres"]:
             continue
         if len(fields) != 3:
-            raise DataError(f"{path}:{lineno}: expected 'a,b,metres'")
+            raise DataError(f"{path}:{lineno}: expected 'a,b,metres' (comma-separated)")
         try:
-            out.append(Distance(fields[0].strip(), fields[1].strip(), float(fields[2])))
+            out.append(Distance(fields[0], fields[1], float(fields[2]), origin=f"{path}:{lineno}"))
         except ValueError:
-            raise DataError(f"{path}:{lineno}: '{fields[2]}' is not a number of metres") from None
+            raise DataError(f"{path}:{lineno}: '{fields[2][:200]}' is not a number of metres") from None
     return out
 
 
