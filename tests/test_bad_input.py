@@ -86,7 +86,9 @@ def test_degrees_hint(capsys, tmp_path, good_csv):
     rc, err = _calibrate(capsys, tmp_path, path)
     assert rc == 2 and "use --degrees" in err
     out = tmp_path / "deg.urdf"
-    assert main(["calibrate", "ur5", "--data", str(path), "--degrees", "--out", str(out)]) == 0 and out.exists()
+    # (a 3 x 10 session without a distance: weak, truthfully — written on request)
+    assert main(["calibrate", "ur5", "--data", str(path), "--degrees", "--out", str(out), "--accept-weak"]) == 0
+    assert out.exists()
 
 
 def test_missing_data_file(capsys, tmp_path):

@@ -92,8 +92,9 @@ class Quality:
     Attributes:
         predicted_workspace_rms: expected tool-tip error of the calibrated model over random
             configurations within the joint limits, base frame aligned (posterior covariance).
-        nominal_workspace_rms: the same for the nominal model: the larger of what the tolerances
-            predict and the correction the fit made.
+        nominal_workspace_rms: the nominal model's error over the same configurations as the
+            data show it: the RMS tip change the calibration makes (base aligned). A session that
+            cannot see an error does not count it.
         prior_test: misfit the tolerance prior imposes on the data (None without a prior).
         distance_tests: each known distance against the data and nominal lengths without it.
         notes: things the user should know (lines of text).
@@ -110,14 +111,22 @@ class Quality:
         """Predicted calibrated / nominal workspace error (below ``WEAK_RATIO`` is a clear gain)."""
         return self.predicted_workspace_rms / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
 
+    points: int = 0
+
     @property
     def weak(self) -> bool:
-        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`)."""
-        return not self.improvement <= checks.WEAK_RATIO
+        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`),
+        or rests on a single point (whose tips all lie in one place: nothing cross-checks how the
+        fit extrapolates to the rest of the workspace)."""
+        return self.points < checks.MIN_POINTS or not self.improvement <= checks.WEAK_RATIO
 
     def verdict(self) -> str:
         """One line: is the calibrated model clearly better than nominal, and by how much."""
         pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
+        if self.points < checks.MIN_POINTS:
+            return (f"WEAK: {self.points} fixed point only: nothing checks the fit away from it (expected "
+                    f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
+                    "points spread over the workspace")
         if self.weak:
             return (f"WEAK: the calibrated model is expected at {pred:.3f} mm over the workspace against "
                     f"{nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= {checks.WEAK_RATIO}x): "
@@ -442,8 +451,12 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                 "slip or the wrong pair of points? Check it (or widen the length tolerance if the URDF's lengths "
                 "are not trusted)"
             )
-    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, cov_u)
-    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes)
+    for t in distance_checks:
+        if abs(t.z) > checks.DISTANCE_Z_WARN:
+            notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
+                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — a wrong distance scales the whole arm")
+    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, objective is not ml)
+    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points)
     return CalibrationResult(
         chain=setup.chain,
         dataset=setup.dataset,
@@ -492,25 +505,30 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
                                  setup.kinematic, sigma, mean_var, pairs, problem.lengths, length_rows)
 
 
-def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray,
-                        cov_u: np.ndarray) -> tuple[float, float]:
-    """Predicted workspace RMS tip error [m] of the calibrated and of the nominal model."""
+def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
+                        sigma: float, with_prior: bool) -> tuple[float, float]:
+    """Predicted workspace RMS tip error [m] of the calibrated model, and the nominal model's
+    error as the data show it: how far the calibration moves the tips (base aligned).
+
+    The prediction is the posterior covariance σ̂²(JᵀJ + σ̂²/d²·I)⁻¹ propagated to the tips of
+    ``WORKSPACE_SAMPLES`` configurations, with the prior's standard deviation widened by
+    ``PRIOR_DOUBT`` (d): where only the stated tolerances hold a direction, the claim should not
+    rest on them being exact. The held scale length (no known distance) counts with its tolerance.
+    """
     chain, cols = setup.chain, setup.cols
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     ext = np.concatenate([cols, held_scale]).astype(int)
     kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
-    x, J = kin.tips(params, tcp, columns=ext)
-    Ju = (J * setup.tolerances[ext]).reshape(-1, len(ext))
+    x, Jw = kin.tips(params, tcp, columns=ext)
+    Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
+    prior_info = np.zeros(len(cols))
+    prior_info[setup.kinematic] = 1.0 / checks.PRIOR_DOUBT**2 if with_prior else 0.0
     cov = np.zeros((len(ext), len(ext)))
-    cov[: len(cols), : len(cols)] = cov_u
-    cov[len(cols):, len(cols):] = np.eye(len(held_scale))  # the held scale: tolerance only
-    Q = checks.alignment_basis(x, scale=False)
-    predicted = checks.projected_rms(Ju, cov, Q)
-    kinematic_ext = np.concatenate([setup.kinematic, np.arange(len(cols), len(ext))])
-    from_tolerances = checks.projected_rms(Ju[:, kinematic_ext], np.eye(len(kinematic_ext)), Q)
+    cov[: len(cols), : len(cols)] = sigma**2 * np.linalg.pinv(J.T @ J + sigma**2 * np.diag(prior_info))
+    cov[len(cols):, len(cols):] = checks.PRIOR_DOUBT**2 * np.eye(len(held_scale))
+    predicted = checks.projected_rms(Ju, cov, checks.alignment_basis(x, scale=False))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
-    correction = checks.aligned_rms(x_nominal, x)
-    return predicted, max(from_tolerances, correction)
+    return predicted, checks.aligned_rms(x_nominal, x)
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:

@@ -17,9 +17,9 @@ lengths in m, angles in rad, solver units as in :mod:`urdfcal.objective`.
 - :func:`distance_tests`: each known distance against what the data and the nominal lengths
   (the prior) say without it (one Gauss–Newton step leaving the distance rows out, its
   posterior variance); a tape-measure slip contradicts the arm's own scale.
-- :func:`workspace_accuracy`: expected tool-tip error over random configurations within the
-  limits, base frame aligned, of the calibrated model (posterior covariance) and of the nominal
-  one (the tolerances, or the correction the fit made, whichever is larger).
+- workspace accuracy (:func:`projected_rms`, :func:`aligned_rms`): expected tool-tip error over
+  random configurations within the limits, base frame aligned, of the calibrated model
+  (posterior covariance) against the nominal one's (the correction the fit made there).
 """
 
 from __future__ import annotations
@@ -51,6 +51,9 @@ DISTANCE_Z_LIMIT = 3.0
 """A known distance this many standard deviations from what the data and nominal lengths say
 without it is refused (a correct one is refused about once in 400)."""
 
+DISTANCE_Z_WARN = 2.0
+"""Beyond this many standard deviations a known distance is flagged in the notes."""
+
 SPREAD_TRIGGER = 2.0
 """When the distance-free estimate moves the lengths by more than this many tolerances (RMS),
 the arm is further off than stated and that spread replaces the stated length tolerance."""
@@ -59,8 +62,15 @@ SIGMA_FLOOR = 1e-5
 """m: noise level used in the tests when the data are (nearly) exact, so that they weigh the
 nominal lengths against the data at all."""
 
+MIN_POINTS = 2
+"""Fewest fixed points for a result that is not weak."""
+
 WEAK_RATIO = 0.5
 """The calibrated model must be expected to be at most this fraction of the nominal error."""
+
+PRIOR_DOUBT = 2.0
+"""Factor on the tolerances in the predicted accuracy: where only the prior holds a direction,
+the prediction assumes errors up to twice the stated tolerances."""
 
 WORKSPACE_SAMPLES = 200
 """Random configurations (within the limits) over which workspace accuracy is predicted."""
@@ -108,21 +118,52 @@ def kinematic_information(J: np.ndarray, sigma: float, kinematic: np.ndarray) ->
     return 0.5 * (Fk + Fk.T)
 
 
+def chi2_sf(x: float, dof: int) -> float:
+    """P(χ²_dof > x): the regularised upper incomplete gamma Q(dof/2, x/2) (series below a + 1,
+    Lentz's continued fraction above; Numerical Recipes §6.2)."""
+    a, z = 0.5 * dof, 0.5 * x
+    if z <= 0.0:
+        return 1.0
+    log_front = a * math.log(z) - z - math.lgamma(a)
+    if z < a + 1.0:
+        term = total = 1.0 / a
+        k = a
+        for _ in range(10000):
+            k += 1.0
+            term *= z / k
+            total += term
+            if abs(term) < abs(total) * 1e-16:
+                break
+        return max(0.0, 1.0 - total * math.exp(log_front))
+    tiny = 1e-300
+    b = z + 1.0 - a
+    c, d = 1.0 / tiny, 1.0 / b
+    h = d
+    for i in range(1, 10000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        step = d * c
+        h *= step
+        if abs(step - 1.0) < 1e-16:
+            break
+    return math.exp(log_front) * h
+
+
 def chi2_isf(p: float, dof: int) -> float:
-    """Approximate x with P(χ²_dof > x) = p (Wilson–Hilferty; within 1% for dof ≥ 3 at p ≥ 1e-8)."""
-    z = _normal_isf(p)
-    c = 2.0 / (9.0 * dof)
-    return dof * (1.0 - c + z * math.sqrt(c)) ** 3
-
-
-def _normal_isf(p: float) -> float:
-    lo, hi = 0.0, 40.0
+    """x with P(χ²_dof > x) = p, by bisection of :func:`chi2_sf` (scipy is not on this path)."""
+    lo, hi = 0.0, float(dof) + 10.0
+    while chi2_sf(hi, dof) > p:
+        lo, hi = hi, 2.0 * hi
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        if 0.5 * math.erfc(mid / math.sqrt(2.0)) > p:
-            lo = mid
-        else:
-            hi = mid
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if chi2_sf(mid, dof) > p else (lo, mid)
     return 0.5 * (lo + hi)
 
 
