@@ -58,6 +58,9 @@ def _cases(session, robot):
         glitch = angles.copy()
         glitch[17, 1] += 0.5  # one joint of one row off by 0.5 rad (dropped encoder packet)
         out.append(("encoder glitch" + tag, labels, glitch, dist, [], [17], dist))
+        small = angles.copy()
+        small[17, 4] += 0.05  # a small glitch on a wrist joint: millimetres at the tip
+        out.append(("glitch 0.05 rad wrist" + tag, labels, small, dist, [], [17], dist))
         spaced = list(labels)
         spaced[7] = "p0 "
         out.append(("label whitespace" + tag, spaced, angles, dist, [], [], dist))
@@ -73,9 +76,8 @@ def _cases(session, robot):
     return out
 
 
-def _far_mistouch(robot, seed):
-    s = simulate.simulate_session(robot, np.random.default_rng(seed), mistouches=1, mistouch_distance=0.2)
-    return s
+def _mistouch(robot, seed, metres):
+    return simulate.simulate_session(robot, np.random.default_rng(seed), mistouches=1, mistouch_distance=metres)
 
 
 def _held_out(robot, urdf: Path, truth, tcp_frame="tcp"):
@@ -105,7 +107,7 @@ def _run(robot, folder: Path, name, labels, angles, dist, extra):
 def margins(arms, seeds):
     from urdfcal.screen import screen_rows
 
-    print("screening statistic on clean sessions at nominal (largest tip distance / robust scale; flagged above 8)")
+    print("screening statistic on clean sessions at nominal (largest tip distance / robust scale; flagged above 10)")
     for name in arms:
         robot = load_robot(name)
         chain = dh.chain_from_robot(robot)
@@ -140,27 +142,32 @@ def main() -> None:
                 nominal_err = simulate.held_out_error(
                     robot, simulate.dh_tips(dh.chain_from_robot(robot), dh.chain_from_robot(robot).params, s.truth.tcp),
                     s.truth, np.random.default_rng(7))["rms"]
-                cases = _cases(s, robot)
-                far = _far_mistouch(robot, 1000 + seed)
-                fl = [far.dataset.labels[g] for g in far.dataset.group]
-                bad = int(far.mistouched[0])
-                cases.append(("far mis-touch 200 mm", fl, far.dataset.angles, [], [], [bad], []))
+                cases = [(*c, s) for c in _cases(s, robot)]
+                for metres in (0.2, 0.03):
+                    far = _mistouch(robot, 1000 + seed, metres)
+                    fl = [far.dataset.labels[g] for g in far.dataset.group]
+                    cases.append((f"mis-touch {metres * 1e3:.0f} mm", fl, far.dataset.angles, [], [], [int(far.mistouched[0])],
+                                  [], far))
                 clean_cache = {}
-                for name, labels, angles, dist, extra, drop, ref_dist in cases:
+                for name, labels, angles, dist, extra, drop, ref_dist, source in cases:
                     rc, urdf, report, msg = _run(robot, folder, name, labels, angles, dist, extra)
-                    err = _held_out(robot, urdf, s.truth if not name.startswith("far") else far.truth) if urdf else None
-                    truth = far.truth if name.startswith("far") else s.truth
-                    key = (name.startswith("far"), tuple(drop), tuple(ref_dist))
+                    truth = source.truth
+                    err = _held_out(robot, urdf, truth) if urdf else None
+                    key = (id(source), tuple(drop), tuple(ref_dist))
                     if key not in clean_cache:
                         keep = [i for i in range(len(labels)) if i not in drop]
-                        src_labels = fl if name.startswith("far") else [s.dataset.labels[g] for g in s.dataset.group]
-                        src_angles = far.dataset.angles if name.startswith("far") else s.dataset.angles
+                        src_labels = [source.dataset.labels[g] for g in source.dataset.group]
+                        src_angles = source.dataset.angles
                         rc0, urdf0, _, _ = _run(robot, folder, f"ref{key}", [src_labels[i] for i in keep], src_angles[keep],
                                                 ref_dist, ["--accept-weak"])
                         clean_cache[key] = _held_out(robot, urdf0, truth) if urdf0 else None
                     clean = clean_cache[key]
                     flagged = [o["line"] for o in report["outliers"]] if report else []
                     outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok")
+                    if source is not s:
+                        nominal_err = simulate.held_out_error(
+                            robot, simulate.dh_tips(dh.chain_from_robot(robot), dh.chain_from_robot(robot).params, truth.tcp),
+                            truth, np.random.default_rng(7))["rms"]
                     rows[(arm, name)].append((outcome, err, nominal_err, clean, msg))
                     if rc == 0 and err > 0.5 * nominal_err:
                         failures.append(f"{arm} {name} seed {seed}: exit 0 with {err * 1e3:.3f} mm (nominal {nominal_err * 1e3:.3f})")

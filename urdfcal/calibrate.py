@@ -525,7 +525,9 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     prior_info[setup.kinematic] = 1.0 / checks.PRIOR_DOUBT**2 if with_prior else 0.0
     cov = np.zeros((len(ext), len(ext)))
     cov[: len(cols), : len(cols)] = sigma**2 * np.linalg.pinv(J.T @ J + sigma**2 * np.diag(prior_info))
-    cov[len(cols):, len(cols):] = checks.PRIOR_DOUBT**2 * np.eye(len(held_scale))
+    # the held scale length with its tolerance, not doubled: one length's tolerance already
+    # overstates the scale uncertainty that all nominal lengths together leave
+    cov[len(cols):, len(cols):] = np.eye(len(held_scale))
     predicted = checks.projected_rms(Ju, cov, checks.alignment_basis(x, scale=False))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     return predicted, checks.aligned_rms(x_nominal, x)

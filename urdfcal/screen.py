@@ -29,9 +29,10 @@ import numpy as np
 
 from .pivot import group_means
 
-SCREEN_FACTOR = 8.0
+SCREEN_FACTOR = 10.0
 """A row farther from its point's centre than this many robust scales (median tip distance) is
-flagged. Clean sessions at nominal reach at most ~4 (``scripts/mistakes.py --margins``)."""
+flagged. Clean sessions at nominal reach at most 6.2 (UR5, Panda, Kinova, Z1, Bravo 7, errors 1x and
+5x the tolerances; ``python scripts/mistakes.py --margins --seeds 6 --arms ...``)."""
 
 SCREEN_SCALE_FLOOR = 2e-3
 """m: smallest robust scale used; at nominal, model errors alone spread tips by millimetres, and a
