@@ -499,10 +499,18 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]] + 2.0)
     labels = setup.dataset.labels
     pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
-    fields = setup.cols[setup.kinematic] % 5
-    length_rows = np.flatnonzero((fields == dh.D) | (fields == dh.A))
+    if len(pairs) == 1:
+        n_link = 5 * setup.chain.n
+        kin_cols = setup.cols[setup.cols < n_link]
+        lengths = kin_cols[np.isin(kin_cols % 5, (dh.D, dh.A))]
+        fitted = setup.base.copy()
+        fitted[setup.cols] += setup.scales * u
+        nominal = setup.chain.params.ravel()
+        (a, b), = pairs
+        return [checks.scale_test(a, b, float(problem.lengths[0]), fitted[lengths], nominal[lengths],
+                                  float(setup.tolerances[lengths][0]) if len(lengths) else 1.0, float(mean_var[0]))]
     return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
-                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths, length_rows)
+                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths)
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,

@@ -14,9 +14,9 @@ lengths in m, angles in rad, solver units as in :mod:`urdfcal.objective`.
 - :func:`prior_test`: the stated tolerances must not contradict the data: the misfit the prior
   would force on the data, in noise units, must stay below the ``PRIOR_TEST_ALPHA`` quantile of
   χ²_P (see the function).
-- :func:`distance_tests`: each known distance against what the data and the nominal lengths
-  (the prior) say without it (one Gauss–Newton step leaving the distance rows out, its
-  posterior variance); a tape-measure slip contradicts the arm's own scale.
+- :func:`scale_test` / :func:`distance_tests`: one known distance against the scale the nominal
+  link lengths imply; several, each against the others (leave-one-out); a tape-measure slip
+  contradicts the arm's own scale.
 - workspace accuracy (:func:`projected_rms`, :func:`aligned_rms`): expected tool-tip error over
   random configurations within the limits, base frame aligned, of the calibrated model
   (posterior covariance) against the nominal one's (the correction the fit made there).
@@ -55,8 +55,8 @@ DISTANCE_Z_WARN = 2.0
 """Beyond this many standard deviations a known distance is flagged in the notes."""
 
 SPREAD_TRIGGER = 2.0
-"""When the distance-free estimate moves the lengths by more than this many tolerances (RMS),
-the arm is further off than stated and that spread replaces the stated length tolerance."""
+"""When the fitted lengths (rescaled) miss the nominal ones by more than this many tolerances
+(RMS), the arm is further off than stated and that spread replaces the stated length tolerance."""
 
 SIGMA_FLOOR = 1e-5
 """m: noise level used in the tests when the data are (nearly) exact, so that they weigh the
@@ -218,45 +218,52 @@ class DistanceTest:
         return abs(self.z) <= DISTANCE_Z_LIMIT
 
 
+def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
+               extra_var: float) -> DistanceTest:
+    """The only known distance against the scale the nominal link lengths imply.
+
+    Pivot data see shape, not size: with one distance, the fitted arm takes its scale from it, so
+    a distance wrong by a factor k scales every fitted length by k. The nominal lengths L (each
+    within ``tolerance`` of the truth) estimate k from the fitted ``fitted`` lengths L':
+    k̂ = Σ L'L / Σ L², var k̂ = τ²·tolerance² / Σ L², τ the lengths' RMS misfit L'/k̂ − L in
+    tolerances when above ``SPREAD_TRIGGER`` (an arm further off than stated), else 1. The
+    distance the lengths predict is given / k̂, its variance given²·var k̂ / k̂⁴ + ``extra_var``.
+    """
+    L, Lp = np.asarray(nominal, dtype=float), np.asarray(fitted, dtype=float)
+    norm2 = float(L @ L)
+    k = float(Lp @ L) / norm2
+    misfit = float(np.sqrt(np.mean(((Lp / k - L) / tolerance) ** 2))) if len(L) else 0.0
+    spread = misfit if misfit > SPREAD_TRIGGER else 1.0
+    var_k = (spread * tolerance) ** 2 / norm2
+    predicted = given / k
+    std = math.sqrt(given**2 * var_k / k**4 + extra_var)
+    return DistanceTest(a, b, float(given), float(predicted), std)
+
+
 def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, J_dist: np.ndarray, r_dist: np.ndarray,
                    pair_weights: np.ndarray, d_now: np.ndarray, u: np.ndarray, kinematic: np.ndarray, sigma: float,
-                   mean_var: np.ndarray, pairs: list[tuple[str, str]], given: np.ndarray,
-                   length_rows: np.ndarray | None = None) -> list[DistanceTest]:
-    """Each known distance against the estimate without it (leave-one-out).
+                   mean_var: np.ndarray, pairs: list[tuple[str, str]], given: np.ndarray) -> list[DistanceTest]:
+    """Each of several known distances against the estimate without it (leave-one-out).
 
     From the solution ``u`` (solver units), one Gauss–Newton step of the tip rows (J_tips,
-    r_tips), the *other* distance rows (J_dist, r_dist, weighted by ``pair_weights``) and the
-    tolerance prior (rows w·u_k, w = σ) gives the estimate without distance k; its distance is
-    ``d_now[k] + g δ`` (g = ∂distance/∂u) with variance σ² g (AᵀA)⁻¹ gᵀ + ``mean_var[k]`` (the
-    point means' own error, m²). With one distance only the nominal lengths (the prior) carry
-    the scale it is checked against; with several, the others do too, so a scale that every
-    distance agrees on is not held against them.
-
-    The nominal lengths matter for the scale, so their tolerance does: when the estimate moves
-    the lengths (``length_rows``, indices into ``kinematic``) by more than ``SPREAD_TRIGGER``
-    tolerances (RMS), that larger spread is used (an arm further off than stated is no evidence
-    against the tape measure).
+    r_tips), the *other* distance rows (J_dist, r_dist, weighted by ``pair_weights``; they carry
+    the scale) and the tolerance prior (rows w·u_k, w = σ) gives the estimate without distance
+    k; its distance is ``d_now[k] + g δ`` (g = ∂distance/∂u) with variance
+    σ² g (AᵀA)⁻¹ gᵀ + ``mean_var[k]`` (the point means' own error, m²). A scale every distance
+    agrees on is thus not held against them; a single slip stands out. (One distance alone is
+    checked by :func:`scale_test`.)
     """
     w = max(sigma, SIGMA_FLOOR)
     P = J_tips.shape[1]
     G = J_dist / pair_weights[:, None]
+    Jp = np.zeros((len(kinematic), P))
+    Jp[np.arange(len(kinematic)), kinematic] = 1.0
     out = []
     for k, (a, bb) in enumerate(pairs):
         others = np.arange(len(pairs)) != k
-        spread = np.ones(len(kinematic))
-        for _ in range(2):  # the second pass with the length spread the data show, if larger
-            Jp = np.zeros((len(kinematic), P))
-            Jp[np.arange(len(kinematic)), kinematic] = 1.0 / spread
-            A = np.vstack([J_tips / w, J_dist[others] / w, Jp])
-            b = np.concatenate([r_tips / w, r_dist[others] / w, u[kinematic] / spread])
-            delta = -np.linalg.lstsq(A, b, rcond=None)[0]
-            if length_rows is None or not len(length_rows):
-                break
-            rms = float(np.sqrt(np.mean((u + delta)[kinematic][length_rows] ** 2)))
-            if rms <= SPREAD_TRIGGER or np.any(spread > 1.0):
-                break
-            spread = np.ones(len(kinematic))
-            spread[length_rows] = rms
+        A = np.vstack([J_tips / w, J_dist[others] / w, Jp])
+        b = np.concatenate([r_tips / w, r_dist[others] / w, u[kinematic]])
+        delta = -np.linalg.lstsq(A, b, rcond=None)[0]
         g = G[k]
         var = float(g @ np.linalg.pinv(A.T @ A) @ g) + float(mean_var[k])
         out.append(DistanceTest(a, bb, float(given[k]), float(d_now[k] + g @ delta), math.sqrt(max(var, 0.0))))
