@@ -1,4 +1,4 @@
-"""Held-out evaluation on the real Franka Panda socket recording (../shared/data/mukca-panda_2).
+"""Held-out evaluation on the real Franka Panda socket recording shipped in urdfcal/data/mukca-panda_2.
 
 Calibrate on some placements (default front_center + front_left), then on every held-out
 placement report consistency (mean over its two sockets of the RMS distance of the computed ball
@@ -22,18 +22,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
 
-from urdfcal import dh
+from urdfcal import dh, realdata
 from urdfcal.calibrate import Prior, calibrate
 from urdfcal.cost import ChainKinematics, PivotProblem
-from urdfcal.evaluate import consistency
 from urdfcal.robot import load_robot
-from urdfcal.sockets import read_socket_folders
-
-DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
-
-
-def tips(robot, chain, params, tcp, angles):
-    return ChainKinematics(robot, chain, angles).tips(params, tcp, jacobian=False)[0]
 
 
 def gravity_torques(robot, angles):
@@ -76,47 +68,39 @@ def fit_compliance(robot, result, prior_scale=1e-3):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--train", default="front_center,front_left")
+    ap.add_argument("--data", type=Path, default=realdata.DATA_DIR)
+    ap.add_argument("--train", default=",".join(realdata.DEFAULT_TRAIN))
     ap.add_argument("--compliance", action="store_true")
     args = ap.parse_args()
     robot = load_robot("panda")
     chain = dh.chain_from_robot(robot)
-    places = sorted(p.name for p in args.data.iterdir() if p.is_dir())
     train_names = args.train.split(",")
-    test_names = [p for p in places if p not in train_names]
-    n = robot.n_joints
-    train = read_socket_folders([args.data / p for p in train_names], n, 0.05)
+    test_names = [p for p in realdata.placements(args.data) if p not in train_names]
+    train = realdata.read_placements(train_names, args.data)
 
     t0 = time.perf_counter()
     result = calibrate(robot, train)
     wall = time.perf_counter() - t0
-    nominal_tcp = result.tcp_nominal
-    extra = fit_compliance(robot, result) if args.compliance else None
+    models = {
+        "nominal": realdata.dh_tips(robot, chain, chain.params, result.tcp_nominal),
+        "urdfcal": realdata.dh_tips(robot, chain, result.params, result.tcp),
+    }
+    if args.compliance:
+        params, tcp, c = fit_compliance(robot, result)
+        rigid = realdata.dh_tips(robot, chain, params, tcp)
+        models["+compl"] = lambda angles: rigid(angles + gravity_torques(robot, angles) * c)
+    rows = realdata.held_out(models, test_names, args.data)
 
-    header = f"{'held-out placement':<14} {'nominal cons':>12} {'urdfcal cons':>12} {'nominal dist':>12} {'urdfcal dist':>12}"
-    if extra:
-        header += f" {'+compl cons':>11} {'+compl dist':>11}"
     print(f"train: {', '.join(train_names)} ({train.n_samples} samples, {len(result.outliers)} rejected); "
           f"calibration wall time {wall:.2f} s")
     print("consistency / distortion in mm")
-    print(header)
-    rows = []
-    for name in test_names:
-        ds = read_socket_folders([args.data / name], n, 0.05)
-        nom = consistency(tips(robot, chain, chain.params, nominal_tcp, ds.angles), ds)
-        cal = consistency(tips(robot, chain, result.params, result.tcp, ds.angles), ds)
-        row = [nom.rms.mean(), cal.rms.mean(), abs(nom.distance_errors[0]), abs(cal.distance_errors[0])]
-        if extra:
-            params, tcp, c = extra
-            comp = consistency(tips(robot, chain, params, tcp, ds.angles + gravity_torques(robot, ds.angles) * c), ds)
-            row += [comp.rms.mean(), abs(comp.distance_errors[0])]
-        rows.append(np.array(row) * 1e3)
-        print(f"{name:<14} " + " ".join(f"{v:12.3f}" if i < 4 else f"{v:11.3f}" for i, v in enumerate(rows[-1])))
-    m = np.mean(rows, axis=0)
-    print(f"{'mean':<14} " + " ".join(f"{v:12.3f}" if i < 4 else f"{v:11.3f}" for i, v in enumerate(m)))
-    if extra:
-        print("compliance c [rad/Nm] per joint:", np.array2string(extra[2], precision=2))
+    print(f"{'held-out placement':<18} " + " ".join(f"{m + ' cons':>12} {m + ' dist':>12}" for m in models))
+    table = np.array([[v for m in models for v in (r.consistency[m], r.distortion[m])] for r in rows]) * 1e3
+    for r, values in zip(rows, table):
+        print(f"{r.placement:<18} " + " ".join(f"{v:12.3f}" for v in values))
+    print(f"{'mean':<18} " + " ".join(f"{v:12.3f}" for v in table.mean(axis=0)))
+    if args.compliance:
+        print("compliance c [rad/Nm] per joint:", np.array2string(c, precision=2))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from urdfcal import dh, simulate
+from urdfcal import dh, realdata, simulate
 from urdfcal.calibrate import calibrate
 from urdfcal.cli import main
 from urdfcal.cost import ChainKinematics
@@ -17,7 +17,7 @@ from urdfcal.evaluate import consistency
 from urdfcal.robot import load_robot
 from urdfcal.sockets import read_socket_folders
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
+DATA = realdata.DATA_DIR  # shipped as package data (urdfcal/data/mukca-panda_2)
 PANDA_JOINTS = ",".join(f"panda_joint{i}" for i in range(1, 8))
 
 
@@ -86,7 +86,6 @@ def test_evaluate_matches_library_and_truth(tmp_path, capsys):
     assert doc["nominal"]["mean_rms_mm"] == pytest.approx(nominal.rms.mean() * 1e3, rel=1e-9)
 
 
-@pytest.mark.skipif(not DATA.exists(), reason="shared real data not present")
 def test_real_panda_held_out_beats_published_tool():
     """Train on front_center + front_left, test on the other seven placements (MUKCa protocol).
 
@@ -110,3 +109,24 @@ def test_real_panda_held_out_beats_published_tool():
     assert len(cons) == 7
     assert np.mean(cons) < 0.526e-3 and np.mean(dist) < 0.162e-3
     assert np.mean(cons_nominal) > 5e-3  # the nominal model really is millimetres off
+
+
+def test_shipped_recording_is_the_published_one():
+    """The package data is the MUKCa recording with its licence: 9 placements, 7 joints."""
+    assert "MIT License" in (DATA / "LICENSE").read_text() and "platonics" in (DATA / "LICENSE").read_text()
+    assert realdata.placements() == ["back_left", "back_right", "front_center", "front_left", "front_right",
+                                     "high", "mid-high", "mid_left", "mid_right"]
+    ds = realdata.read_placements(realdata.placements())
+    assert ds.angles.shape[1] == 7 and ds.n_points == 18 and len(ds.distances) == 9
+
+
+def test_demo_real_prints_the_held_out_table(capsys):
+    assert main(["demo", "--real"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = {line.split()[0]: [float(v) for v in line.split()[1:]] for line in out
+            if line.split() and line.split()[0] in realdata.placements() + ["mean"]}
+    assert len(rows) == 8 and "front_left" not in rows  # 7 held-out placements + mean
+    nominal_cons, cal_cons, nominal_dist, cal_dist = rows["mean"]
+    assert cal_cons < 0.526 < 5.0 < nominal_cons  # below the dataset authors' tool, nominal mm off
+    assert cal_dist < 0.162 < nominal_dist
+    assert np.mean([v[1] for k, v in rows.items() if k != "mean"]) == pytest.approx(cal_cons, abs=1e-3)

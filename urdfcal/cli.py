@@ -7,6 +7,7 @@ Errors on bad input are one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import json
 import sys
 
@@ -15,9 +16,34 @@ from .errors import UrdfcalError
 
 
 def _add_robot_args(p: argparse.ArgumentParser, tool_required: bool = False) -> None:
-    p.add_argument("robot", help="URDF path, profile (robots/*.toml or its name) or example-robot-data name")
+    p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
     p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
     p.add_argument("--tool-frame", required=tool_required, help="frame the tool is fixed to (default: the profile's)")
+    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR",
+                   help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
+                   help="argument of a .xacro robot (repeatable)")
+    p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
+                   help="also inline meshes from DIR in an --html page (repeatable)")
+
+
+def robot_options(args):
+    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir and the ROS environment."""
+    import os
+
+    from .errors import RobotError
+    from .packages import parse_package_dir
+    from .robot import LoadOptions
+
+    xacro_args = []
+    for text in getattr(args, "xacro_arg", []):
+        name, sep, value = text.partition(":=")
+        if not sep or not name.strip():
+            raise RobotError(f"--xacro-arg '{text}': expected NAME:=VALUE")
+        xacro_args.append((name.strip(), value))
+    env = tuple((k, os.environ[k]) for k in ("ROS_PACKAGE_PATH", "AMENT_PREFIX_PATH") if k in os.environ)
+    return LoadOptions(tuple(parse_package_dir(t) for t in getattr(args, "package_dir", [])), tuple(xacro_args),
+                       tuple(getattr(args, "allow_mesh_dir", [])), env)
 
 
 def _fmt(v) -> str:
@@ -31,7 +57,7 @@ def cmd_dh(args) -> int:
     from . import dh
     from .robot import load_robot
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     chain = dh.chain_from_robot(robot)
     rows = dh.table(chain)
     if args.json:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import robot_options
 from .errors import DataError, UrdfcalError
 
 
@@ -63,6 +64,12 @@ def register(sub) -> None:
 
     p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
     p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
+    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
+    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR", help="folder of ROS package NAME (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE", help="argument of a .xacro robot (repeatable)")
+    p.add_argument("--real", action="store_true",
+                   help="instead: calibrate the shipped real Franka Panda recording (MUKCa) and print the held-out table")
     p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
     _add_simulation_args(p)
     p.set_defaults(func=cmd_demo)
@@ -89,7 +96,7 @@ def _load_calibrated(args, robot):
     """The calibrated URDF as a Robot whose tool frame is its TCP link, chain checked."""
     from .robot import load_robot
 
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame, robot_options(args))
     if calibrated.joint_names != robot.joint_names:
         raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
     return calibrated
@@ -173,7 +180,7 @@ def cmd_calibrate(args) -> int:
     from .robot import load_robot
     from .urdf_writer import write_calibrated_urdf, write_text_atomically
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     outputs = [args.out] + [p for p in (args.report, args.html) if p is not None]
     for out in outputs:
         _check_output(out, [robot.urdf_path, args.data], args.force)
@@ -215,7 +222,7 @@ def cmd_view(args) -> int:
 
     if not args.html and not args.serve:
         raise UrdfcalError("view: give --html FILE, --serve, or both")
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     if args.html:
         _check_output(args.html, [robot.urdf_path, args.data, args.calibrated], args.force)
     calibrated = _load_calibrated(args, robot)
@@ -263,7 +270,7 @@ def cmd_evaluate(args) -> int:
     from .evaluate import consistency, model_tips
     from .robot import load_robot
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     calibrated = _load_calibrated(args, robot)
     ds = _load_data(args, robot)
     results = {
@@ -298,7 +305,7 @@ def cmd_evaluate(args) -> int:
 def cmd_simulate(args) -> int:
     from .robot import load_robot
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     args.out.mkdir(parents=True, exist_ok=True)
     files = [args.out / "data.csv", args.out / "true.urdf", args.out / "truth.json"]
     for f in files:
@@ -356,7 +363,9 @@ def cmd_demo(args) -> int:
     from .robot import load_robot
     from .urdf_writer import write_calibrated_urdf, write_text_atomically
 
-    robot = load_robot(args.robot)
+    if args.real:
+        return cmd_demo_real(args)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
     folder.mkdir(parents=True, exist_ok=True)
     session, truth_doc = _simulate(robot, args)
@@ -381,4 +390,40 @@ def cmd_demo(args) -> int:
     write_calibrated_urdf(robot, result.chain, result.params, result.tcp, out, force=True)
     write_text_atomically(folder / "report.json", json.dumps(report, indent=2) + "\n")
     print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
+    return 0
+
+
+def cmd_demo_real(args) -> int:
+    """``demo --real``: the shipped real Panda recording, calibrated on two placements and
+    judged on the seven others (consistency / distortion, mm)."""
+    import time
+
+    from . import dh, realdata
+    from .calibrate import calibrate
+    from .robot import load_robot
+
+    robot = load_robot("panda", args.base_frame, args.tool_frame, robot_options(args))
+    chain = dh.chain_from_robot(robot)
+    train_names = list(realdata.DEFAULT_TRAIN)
+    test_names = [p for p in realdata.placements() if p not in train_names]
+    train = realdata.read_placements(train_names)
+    print(f"real Franka Panda recording ({realdata.DATA_DIR.name}, MUKCa, MIT): sockets {realdata.SOCKET_SPACING} m apart; "
+          f"train on {' + '.join(train_names)} ({train.n_samples} samples), hold out {len(test_names)} placements")
+    t0 = time.perf_counter()
+    result = calibrate(robot, train, progress=_progress)
+    wall = time.perf_counter() - t0
+    models = {
+        "nominal": realdata.dh_tips(robot, chain, chain.params, result.tcp_nominal),
+        "calibrated": realdata.dh_tips(robot, chain, result.params, result.tcp),
+    }
+    rows = realdata.held_out(models, test_names)
+    print(f"calibrated in {wall:.2f} s ({len(result.outliers)} rows rejected); held-out consistency / distortion in mm "
+          "(nominal = URDF + pivot TCP fitted on the training placements):")
+    print(f"{'placement':<14} {'nominal cons':>12} {'calib cons':>11} {'nominal dist':>12} {'calib dist':>11}")
+    table = np.array([[r.consistency["nominal"], r.consistency["calibrated"], r.distortion["nominal"], r.distortion["calibrated"]]
+                      for r in rows]) * 1e3
+    for r, v in zip(rows, table):
+        print(f"{r.placement:<14} {v[0]:12.3f} {v[1]:11.3f} {v[2]:12.3f} {v[3]:11.3f}")
+    m = table.mean(axis=0)
+    print(f"{'mean':<14} {m[0]:12.3f} {m[1]:11.3f} {m[2]:12.3f} {m[3]:11.3f}")
     return 0

@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from . import dh
 from .data import Dataset
-from .robot import Robot
+from .robot import Robot, reduced_chain_model
 
 _E = np.eye(3)
 
@@ -92,8 +92,7 @@ class ChainKinematics:
         self.robot, self.chain = robot, chain
         full = robot.model
         # Pinocchio model of the chain alone: joints outside it locked at their reference values
-        lock = [j for j in range(1, full.njoints) if j not in robot.joint_ids]
-        self.model = pin.buildReducedModel(full, lock, robot.q_reference) if lock else full.copy()
+        self.model = reduced_chain_model(robot)
         self.data = self.model.createData()
         self.joint_ids = [self.model.getJointId(name) for name in robot.joint_names]
         self.q = self._configurations(np.atleast_2d(angles))

@@ -1,9 +1,10 @@
 """Loading a robot and extracting the serial chain between a base frame and a tool frame.
 
 A ``ROBOT`` argument is one of
-- a path to a URDF file,
-- a path to a profile (TOML) or the name of a profile in the project's ``robots/`` folder,
+- a path to a URDF file, or a xacro file (``.xacro``; expanded with the ``xacro`` package),
+- a path to a profile (TOML) or the name of a profile shipped in ``urdfcal/robots/``,
 - the name of an example-robot-data robot (``ur5``, ``panda``, ...).
+Names match case-insensitively; an unknown name gets a "did you mean" hint.
 
 The chain is the ordered list of 1-DoF joints on the kinematic-tree path from the body that
 carries the base frame down to the body that carries the tool frame. Joints outside it are held
@@ -12,21 +13,30 @@ at a reference configuration (neutral, or the profile's values).
 
 from __future__ import annotations
 
+import difflib
+import re
 import tomllib
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import RobotError
+from .packages import PackageResolver
 from .xmlsafe import parse_urdf_tree, read_urdf_text
 
-PROFILES_DIR = Path(__file__).resolve().parent.parent / "robots"
+PROFILES_DIR = Path(str(resources.files("urdfcal") / "robots"))
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
 _PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+# example-robot-data names whose loader reads another robot's URDF (its ``ur3`` loader is the
+# UR5 one): the file that really describes the named robot, in the same folder.
+_BUNDLED_FILE_FIXES = {"ur3": "ur3_robot.urdf"}
 
 
 @dataclass(frozen=True)
@@ -40,14 +50,34 @@ class Profile:
     source: Path | None = None
 
 
+@dataclass(frozen=True)
+class LoadOptions:
+    """How to read the user's files: ``--package-dir``, ``--xacro-arg``, ``--allow-mesh-dir``.
+
+    Attributes:
+        package_dirs: (name, folder) pairs that resolve ``package://name`` and ``$(find name)``.
+        xacro_args: (name, value) pairs passed to xacro as ``name:=value``.
+        mesh_dirs: extra folders whose meshes the viewer may inline in a page.
+        environ: the ROS variables to use (``ROS_PACKAGE_PATH``, ``AMENT_PREFIX_PATH``).
+    """
+
+    package_dirs: tuple[tuple[str, Path], ...] = ()
+    xacro_args: tuple[tuple[str, str], ...] = ()
+    mesh_dirs: tuple[Path, ...] = ()
+    environ: tuple[tuple[str, str], ...] = ()
+
+
 @dataclass
 class Robot:
     """A Pinocchio model plus the description of its calibrated chain.
 
     Attributes:
         name: Display name (profile, bundled name or file stem).
-        urdf_path: The URDF file the model was built from.
-        package_dirs: Folders that resolve ``package://`` mesh URIs (for visualisation).
+        urdf_path: The URDF (or xacro) file the model was built from.
+        urdf_xml: The plain URDF text the model was built from (xacro expanded), UTF-8 bytes.
+        source_files: Every input file the robot was read from (URDF or xacro and its includes,
+            the profile TOML); outputs must never replace them.
+        packages: Resolves ``package://`` and relative file references of the URDF.
         model: Full Pinocchio model of the URDF (fixed base).
         base_frame, tool_frame: Frame names delimiting the chain.
         joint_ids: Pinocchio joint indices of the chain, base to tool.
@@ -58,7 +88,7 @@ class Robot:
 
     name: str
     urdf_path: Path
-    package_dirs: list[str]
+    packages: PackageResolver
     model: pin.Model
     base_frame: str
     tool_frame: str
@@ -66,6 +96,14 @@ class Robot:
     joint_names: list[str]
     joint_types: list[str]
     q_reference: np.ndarray
+    urdf_xml: bytes = b""
+    source_files: tuple[Path, ...] = ()
+
+    def urdf_tree(self) -> ET.ElementTree:
+        """The plain URDF as an ElementTree (comments kept)."""
+        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=True))
+        parser.feed(self.urdf_xml)
+        return ET.ElementTree(parser.close())
 
     @property
     def n_joints(self) -> int:
@@ -155,25 +193,37 @@ def carrying_link(model: pin.Model, frame_id: int) -> str:
     return carrying_link(model, frame.parentFrame)
 
 
-def bundled_urdf(name: str) -> tuple[Path, list[str]] | None:
-    """URDF path and package folders of an example-robot-data robot, or None if unknown."""
+def bundled_names() -> list[str]:
+    """Names of the example-robot-data robots that have a URDF."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    return sorted(name for name, loader in ROBOTS.items() if loader.urdf_filename)
+
+
+def bundled_urdf(name: str) -> Path | None:
+    """Path of the URDF of example-robot-data robot ``name`` (exact name), or None if unknown.
+
+    Resolved from the loader's folder and file name, except where the loader reads another
+    robot's file (``_BUNDLED_FILE_FIXES``: example-robot-data's ``ur3`` loads the UR5).
+    """
     from example_robot_data.robots_loader import ROBOTS, getModelPath
 
     loader = ROBOTS.get(name)
     if loader is None or not loader.urdf_filename:
         return None
-    sub = f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
-    root = Path(getModelPath(sub)).resolve()
-    return root / sub, [str(root.parent.parent), str(root.parent)]
+    folder = f"{loader.path}/{loader.urdf_subpath}"
+    filename = _BUNDLED_FILE_FIXES.get(name, loader.urdf_filename)
+    sub = f"{folder}/{filename}"
+    return Path(getModelPath(sub)).resolve() / sub
 
 
 def read_profile(path: Path) -> Profile:
     """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``)."""
     try:
-        raw = tomllib.loads(Path(path).read_text())
+        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise RobotError(f"{path}: cannot read profile ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise RobotError(f"{path}: malformed profile ({exc})") from None
     if "urdf" not in raw:
         raise RobotError(f"{path}: profile has no 'urdf' key")
@@ -190,50 +240,96 @@ def read_profile(path: Path) -> Profile:
 
 
 def list_profiles() -> list[str]:
-    """Names of the profiles shipped in ``robots/``."""
+    """Names of the profiles shipped in ``urdfcal/robots/``."""
     return sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
 
 
-def _resolve_urdf(spec: str, relative_to: Path | None) -> tuple[Path, list[str], str]:
-    path = Path(spec)
+def _match_name(spec: str, names: list[str]) -> str | None:
+    """``spec`` itself, or its case-insensitive match among ``names``."""
+    if spec in names:
+        return spec
+    folded = [n for n in names if n.lower() == spec.lower()]
+    return folded[0] if len(folded) == 1 else None
+
+
+def _unknown_robot(spec: str) -> RobotError:
+    names = list(dict.fromkeys(list_profiles() + bundled_names()))
+    by_lower = {n.lower(): n for n in names}
+    close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
+    return RobotError(
+        f"'{spec}' is neither a URDF file (.urdf, .xacro), a profile ({', '.join(list_profiles())}), "
+        f"nor an example-robot-data robot name{hint}"
+    )
+
+
+def _is_file_spec(spec: str) -> bool:
+    return Path(spec).exists() or Path(spec).suffix.lower() in {".urdf", ".xml", ".xacro", ".toml"} or "/" in spec
+
+
+def _resolve_urdf(spec: str, relative_to: Path | None) -> tuple[Path, str]:
+    """(URDF or xacro path, display name) of a profile's ``urdf`` value or a ROBOT argument."""
+    path = Path(spec).expanduser()
     if relative_to is not None and not path.is_absolute():
         candidate = relative_to.parent / path
         if candidate.exists():
             path = candidate
-    if path.suffix.lower() in {".urdf", ".xml"} or path.exists():
-        return path, [str(path.parent)], path.stem
-    bundled = bundled_urdf(spec)
-    if bundled is None:
-        raise RobotError(
-            f"'{spec}' is neither a URDF file, a profile in robots/ ({', '.join(list_profiles())}), "
-            "nor an example-robot-data robot"
-        )
-    return bundled[0], bundled[1], spec
+    if path.exists() or _is_file_spec(spec):
+        return path, Path(path.name.removesuffix(".xacro")).stem
+    name = _match_name(spec, bundled_names())
+    if name is None:
+        raise _unknown_robot(spec)
+    return bundled_urdf(name), name
 
 
-def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None) -> Robot:
-    """Load ``spec`` (URDF path, profile path or name, bundled robot name) and extract its chain.
+def _read_description(path: Path, options: LoadOptions, resolver: PackageResolver) -> tuple[bytes, tuple[Path, ...]]:
+    """Plain URDF bytes of a URDF or xacro file, and every file read for it."""
+    if path.suffix.lower() != ".xacro":
+        parse_urdf_tree(path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
+        return read_urdf_text(path), (path,)
+    from .xacro_input import expand_xacro
+
+    read_urdf_text(path)  # readable and DTD-free
+    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root)
+    data = text.encode("utf-8")
+    parser = ET.XMLParser()
+    try:
+        parser.feed(data)
+        root = parser.close()
+    except ET.ParseError as exc:
+        raise RobotError(f"{path}: xacro output is not well-formed XML ({exc})") from None
+    if root.tag != "robot":
+        raise RobotError(f"{path}: xacro output's root element is <{root.tag}>, expected <robot>")
+    return data, (path, *includes)
+
+
+def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None,
+               options: LoadOptions = LoadOptions()) -> Robot:
+    """Load ``spec`` (URDF/xacro path, profile path or name, bundled robot name) and extract its chain.
 
     ``base_frame`` / ``tool_frame`` override the profile's. The base frame defaults to the
     URDF's root link; the tool frame must come from the profile or the caller.
     """
     profile = None
     path = Path(spec)
+    profile_name = None if _is_file_spec(spec) else _match_name(spec, list_profiles())
     if path.suffix.lower() == ".toml":
         profile = read_profile(path)
-    elif not path.exists() and (PROFILES_DIR / f"{spec}.toml").exists():
-        profile = read_profile(PROFILES_DIR / f"{spec}.toml")
+    elif profile_name is not None:
+        profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
     if profile is not None:
-        urdf_path, package_dirs, _ = _resolve_urdf(profile.urdf, profile.source)
+        urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
         name = profile.source.stem
     else:
-        urdf_path, package_dirs, name = _resolve_urdf(spec, None)
+        urdf_path, name = _resolve_urdf(spec, None)
         profile = Profile(urdf=str(urdf_path))
-
-    parse_urdf_tree(urdf_path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
-    text = read_urdf_text(urdf_path).decode("utf-8", errors="replace")
+    resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
+    xml, files = _read_description(urdf_path, options, resolver)
+    if profile.source is not None:
+        files = files + (profile.source,)
+    _check_joint_elements(urdf_path, xml)
     try:
-        model = pin.buildModelFromXML(text)
+        model = pin.buildModelFromXML(xml.decode("utf-8", errors="replace"))
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
         raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
@@ -242,10 +338,44 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     tool = tool_frame or profile.tool_frame
     if tool is None:
         raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame)")
-    return _make_robot(name, urdf_path, package_dirs, model, base, tool, profile.joint_values)
+    robot = _make_robot(name, urdf_path, resolver, model, base, tool, profile.joint_values)
+    robot.urdf_xml, robot.source_files = xml, tuple(Path(f).resolve() for f in files)
+    _check_mimic(robot, xml)
+    return robot
 
 
-def _make_robot(name, urdf_path, package_dirs, model, base, tool, joint_values) -> Robot:
+def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
+    """Refuse moving joints whose axis is the zero vector (Pinocchio cannot normalise it)."""
+    root = ET.fromstring(xml)
+    for joint in root.iter("joint"):
+        if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
+            continue
+        axis = joint.find("axis")
+        if axis is None or axis.get("xyz") is None:
+            continue
+        try:
+            values = [float(v) for v in axis.get("xyz").split()]
+        except ValueError:
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three numbers") from None
+        if len(values) != 3 or not np.all(np.isfinite(values)):
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three finite numbers")
+        if np.linalg.norm(values) < 1e-12:
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+
+
+def _check_mimic(robot: Robot, xml: bytes) -> None:
+    """Refuse a chain whose joints mimic others: the recorded angles would not be independent."""
+    root = ET.fromstring(xml)
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None and joint.get("name") in robot.joint_names:
+            raise RobotError(
+                f"{robot.urdf_path}: chain joint '{joint.get('name')}' mimics '{mimic.get('joint')}'; "
+                "urdfcal calibrates independent joints only (choose a tool frame above it, or remove the <mimic>)"
+            )
+
+
+def _make_robot(name, urdf_path, packages, model, base, tool, joint_values) -> Robot:
     fb, ft = find_frame(model, base), find_frame(model, tool)
     jb, jt = model.frames[fb].parentJoint, model.frames[ft].parentJoint
     path = []
@@ -286,7 +416,7 @@ def _make_robot(name, urdf_path, package_dirs, model, base, tool, joint_values) 
     return Robot(
         name=name,
         urdf_path=Path(urdf_path),
-        package_dirs=package_dirs,
+        packages=packages,
         model=model,
         base_frame=base,
         tool_frame=tool,
@@ -316,3 +446,31 @@ def with_joint_placements(robot: Robot, joint_placements: np.ndarray) -> pin.Mod
     for jid, placement in zip(robot.joint_ids, joint_placements):
         model.jointPlacements[jid] = pin.SE3(placement[:3, :3], placement[:3, 3])
     return model
+
+
+def reduced_chain_model(robot: Robot) -> pin.Model:
+    """The chain alone: a Pinocchio model with every joint outside the chain locked at
+    ``q_reference``. Locked joints are renamed first (``NAME~locked``) where their name is also
+    another frame's (a link and a joint may share a name in a valid URDF), because
+    ``buildReducedModel`` looks the new fixed frames up by name alone."""
+    full = robot.model
+    lock = [j for j in range(1, full.njoints) if j not in robot.joint_ids]
+    if not lock:
+        return full.copy()
+    model = full.copy()
+    taken = [f.name for f in model.frames]
+    for j in lock:
+        old = model.names[j]
+        if taken.count(old) < 2:
+            continue
+        new = old + "~locked"
+        while new in taken:
+            new += "~"
+        taken.append(new)
+        model.names[j] = new
+        for i in range(len(model.frames)):
+            frame = model.frames[i]
+            if frame.type == pin.FrameType.JOINT and frame.parentJoint == j and frame.name == old:
+                frame.name = new
+                model.frames[i] = frame
+    return pin.buildReducedModel(model, lock, robot.q_reference)

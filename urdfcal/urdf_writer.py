@@ -18,7 +18,6 @@ import pinocchio as pin
 from . import dh
 from .errors import RobotError
 from .robot import Robot, carrying_link, with_joint_placements
-from .xmlsafe import parse_urdf_tree
 
 
 def calibrated_model(robot: Robot, chain: dh.DHChain, params: np.ndarray) -> tuple[pin.Model, np.ndarray]:
@@ -98,7 +97,7 @@ def write_model_urdf(
         raise RobotError(f"{out_path}: refusing to overwrite the input URDF")
     if out_path.exists() and not force:
         raise RobotError(f"{out_path}: exists (use --force to replace it)")
-    tree = parse_urdf_tree(robot.urdf_path)
+    tree = robot.urdf_tree()  # the plain URDF the model was read from (xacro expanded)
     root = tree.getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
     links = {l.get("name") for l in root.findall("link")}

@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import io
 import threading
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,8 +105,70 @@ class SceneData:
     tcp: np.ndarray  # (3,) calibrated tool tip at the displayed configuration
 
 
+MISSING_MESH_RADIUS = 0.03  # m: the sphere drawn for a link whose mesh cannot be shown
+
+
+@dataclass(frozen=True)
+class VisualDescription:
+    """The URDF text the viewer loads, and the mesh references it could not use.
+
+    ``xml`` has every usable mesh reference replaced by its absolute path and every other
+    ``<mesh>`` by a sphere of radius ``MISSING_MESH_RADIUS``. ``missing`` are references that
+    resolve to no file; ``outside`` resolve to files outside the URDF's folder tree, its package
+    and the resolved package roots (and ``--allow-mesh-dir``), which a page must not inline.
+    """
+
+    xml: str
+    missing: tuple[str, ...]
+    outside: tuple[str, ...]
+
+
+def visual_description(robot: Robot) -> VisualDescription:
+    """Resolve the visual meshes of ``robot`` (see :class:`VisualDescription`)."""
+    from .packages import is_inside
+
+    tree = robot.urdf_tree()
+    meshes = [(geometry, mesh) for visual in tree.getroot().iter("visual")
+              for geometry in visual.findall("geometry") for mesh in geometry.findall("mesh")]
+    uris = [mesh.get("filename", "") for _, mesh in meshes]
+    roots = robot.packages.mesh_roots(uris)
+    missing, outside = [], []
+    for (geometry, mesh), uri in zip(meshes, uris):
+        path = robot.packages.resolve(uri) if uri else None
+        if path is not None and path.is_file() and is_inside(path, roots):
+            mesh.set("filename", str(path.resolve()))
+            continue
+        (missing if path is None or not path.is_file() else outside).append(uri)
+        geometry.remove(mesh)
+        ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+    xml = ET.tostring(tree.getroot(), encoding="unicode")
+    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)))
+
+
+def mesh_notes(robot: Robot) -> list[str]:
+    """One line per kind of mesh the view cannot show (for the command to print), or none."""
+    desc = visual_description(robot)
+    notes = []
+    if desc.missing:
+        notes.append(f"view: {len(desc.missing)} mesh(es) not found, drawn as spheres "
+                     f"(give --package-dir NAME=DIR): {', '.join(desc.missing)}")
+    if desc.outside:
+        notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
+                     f"drawn as spheres (allow with --allow-mesh-dir DIR): {', '.join(desc.outside)}")
+    return notes
+
+
 def _geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
-    geom = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.VISUAL, package_dirs=robot.package_dirs)
+    desc = visual_description(robot)
+    try:
+        geom = pin.buildGeomFromUrdfString(model, desc.xml, pin.GeometryType.VISUAL)
+    except (RuntimeError, ValueError):  # a mesh file the loader cannot read: shapes only
+        root = ET.fromstring(desc.xml)
+        for geometry in root.iter("geometry"):
+            for mesh in geometry.findall("mesh"):
+                geometry.remove(mesh)
+                ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+        geom = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.VISUAL)
     if ghost:
         # .dae files ignore the colour: send the loaded triangles instead, with the ghost colour
         for obj in geom.geometryObjects:
