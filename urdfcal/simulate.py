@@ -5,6 +5,12 @@ rotation) and a joint offset added (scale 1 ≈ 1 mm and 0.1° per axis per plac
 offsets). Fixed points are reachable tip positions; for each, orientations tilted up to
 ``max_tilt`` from a reference and spun about the tool axis are reached by inverse kinematics on
 the *true* robot, with touch noise on the tip and encoder noise on the recorded angles.
+
+Arms with fewer than 6 joints cannot reach a demanded orientation at a point; for them each
+sample starts from a random configuration near the point's reference, moves the tip onto the
+point by position-only inverse kinematics, and keeps the orientation the arm ends up in (if
+within ``max_tilt``). A chain whose tool cannot turn about two axes with its tip held still
+(e.g. a planar arm) cannot make a pivot session: :func:`check_pivot_capable` refuses it.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from . import dh
 from .data import Dataset, Distance
+from .errors import CalibrationError
 from .robot import Robot
 
 ERROR_LENGTH = 1e-3  # m per axis per placement at scale 1
@@ -77,6 +84,30 @@ def perturb(robot: Robot, rng: np.random.Generator, scale: float = 1.0, tcp: np.
     return TrueRobot(model, np.asarray(tcp, dtype=float), errors)
 
 
+def off_axis_tcp(robot: Robot, tcp: np.ndarray, lateral: float = 0.05) -> np.ndarray:
+    """``tcp`` [m, tool frame] moved to at least ``lateral`` from the last joint's axis.
+
+    A tip on the last axis only spins when that joint turns, so an arm with few joints holding
+    it still has one turning direction fewer than it needs; a real pivot tool for such an arm is
+    bent sideways for the same reason.
+    """
+    if robot.joint_types[-1] == "prismatic":
+        return tcp
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, robot.q_reference)
+    T_joint_tool = data.oMi[robot.joint_ids[-1]].actInv(data.oMf[robot.tool_frame_id])
+    axis = T_joint_tool.rotation.T @ _local_axes(robot)[-1]  # last axis direction, tool frame
+    through = T_joint_tool.actInv(pin.SE3.Identity()).translation  # joint origin, tool frame
+    rel = tcp - through
+    radial = rel - (rel @ axis) * axis
+    if np.linalg.norm(radial) >= lateral:
+        return tcp
+    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    direction = radial if np.linalg.norm(radial) > 1e-6 else np.cross(axis, helper)
+    return tcp - radial + lateral * direction / np.linalg.norm(direction)
+
+
 def _local_axes(robot: Robot) -> np.ndarray:
     from .robot import joint_axes_local
 
@@ -121,6 +152,88 @@ def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.n
     return q
 
 
+def _tip_jacobian(robot: Robot, model: pin.Model, data, q: np.ndarray, tcp: np.ndarray):
+    """(tip [m, base frame], position Jacobian (3, n), angular Jacobian (3, n)) in the base frame."""
+    pin.framesForwardKinematics(model, data, q)
+    R_wb = data.oMf[robot.base_frame_id].rotation
+    oMt = data.oMf[robot.tool_frame_id]
+    cols = [model.joints[j].idx_v for j in robot.joint_ids]
+    J = pin.computeFrameJacobian(model, data, q, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)[:, cols]
+    lever = oMt.rotation @ tcp
+    Jv = J[:3] - pin.skew(lever) @ J[3:]
+    tip_world = oMt.translation + lever
+    base = data.oMf[robot.base_frame_id]
+    return R_wb.T @ (tip_world - base.translation), R_wb.T @ Jv, R_wb.T @ J[3:]
+
+
+def pivot_turn_rank(robot: Robot, model: pin.Model, tcp: np.ndarray, samples: int = 8) -> int:
+    """How many independent axes the tool can turn about with its tip held still (0–3), the
+    largest over ``samples`` spread configurations: the rank of the angular velocities of the
+    position Jacobian's null space."""
+    data = model.createData()
+    best = 0
+    for angles in robot.spread_angles(samples):
+        _, Jv, Jw = _tip_jacobian(robot, model, data, robot.configurations(angles)[0], tcp)
+        _, sv, vt = np.linalg.svd(Jv)
+        rank_v = int(np.sum(sv > 1e-9 * max(sv.max(), 1e-12)))
+        null = vt[rank_v:].T
+        if null.shape[1]:
+            sw = np.linalg.svd(Jw @ null, compute_uv=False)
+            best = max(best, int(np.sum(sw > 1e-6)))
+    return best
+
+
+def check_pivot_capable(robot: Robot, model: pin.Model, tcp: np.ndarray) -> None:
+    """Refuse a chain that cannot make a pivot session (tool turns about < 2 axes at a fixed tip)."""
+    rank = pivot_turn_rank(robot, model, tcp)
+    if rank < 2:
+        raise CalibrationError(
+            f"robot '{robot.name}': with its tip held on a point the chain {robot.base_frame} -> {robot.tool_frame} "
+            f"can turn the tool about {['no axis', 'one axis only'][rank]} (a planar arm?); a pivot session "
+            "needs turns about 2 axes, so this chain cannot be pivot-calibrated"
+        )
+
+
+def solve_position_ik(robot: Robot, model: pin.Model, target: np.ndarray, tcp: np.ndarray, q0: np.ndarray,
+                      iterations: int = 60, tolerance: float = 1e-10):
+    """Damped least-squares IK moving the tip (``tcp`` in the tool frame) to ``target`` [m, base
+    frame] on the chain joints, orientation free; returns q within the joint limits, or None."""
+    data = model.createData()
+    cols = [model.joints[j].idx_v for j in robot.joint_ids]
+    q = q0.copy()
+    for _ in range(iterations):
+        tip, Jv, _ = _tip_jacobian(robot, model, data, q, tcp)
+        err = target - tip
+        if np.linalg.norm(err) < tolerance:
+            break
+        step = Jv.T @ np.linalg.solve(Jv @ Jv.T + 1e-8 * np.eye(3), err)
+        v = np.zeros(model.nv)
+        v[cols] = step
+        q = pin.integrate(model, q, v)
+    else:
+        return None
+    angles = angles_from_configurations(robot, q)[0]
+    lo, hi = robot.joint_limits()
+    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
+        return None
+    return q
+
+
+def _reachable_rows(robot: Robot, truth: "TrueRobot", tip: np.ndarray, a_ref: np.ndarray, R_ref: np.ndarray,
+                    rng, max_tilt: float, spread: float = 0.6):
+    """One sample of a point for an arm with < 6 joints: a random start near ``a_ref`` moved onto
+    ``tip`` by position IK; its angles, or None (not reached, or tilted over ``max_tilt``)."""
+    start = a_ref + rng.normal(0.0, spread, robot.n_joints)
+    start = np.clip(start, *robot.joint_limits())
+    q = solve_position_ik(robot, truth.model, tip, truth.tcp, robot.configurations(start)[0])
+    if q is None:
+        return None
+    angles = angles_from_configurations(robot, q)[0]
+    R = truth.tool_poses(robot, angles[None])[0][:3, :3]
+    tilt = np.arccos(np.clip(R[:, 2] @ R_ref[:, 2], -1.0, 1.0))
+    return angles if tilt <= max_tilt + 1e-12 else None
+
+
 def _tilted(R_ref: np.ndarray, rng, max_tilt: float, max_spin: float) -> np.ndarray:
     approach = R_ref[:, 2]
     helper = np.array([1.0, 0, 0]) if abs(approach[0]) < 0.9 else np.array([0, 1.0, 0])
@@ -154,8 +267,13 @@ def simulate_session(
     no known distances; :func:`all_distances` gives the true ones. ``mistouches`` random samples
     touch ``mistouch_distance`` [m] off their point in a random direction (unseated ball).
     """
-    truth = perturb(robot, rng, error_scale) if truth is None else truth
+    few_joints = robot.n_joints < 6  # cannot reach a demanded orientation: keep the reachable ones
+    if truth is None:
+        truth = perturb(robot, rng, error_scale)
+        if few_joints:
+            truth.tcp = off_axis_tcp(robot, truth.tcp)
     p = truth.tcp
+    check_pivot_capable(robot, truth.model, p)
     chosen, angles, labels = [], [], []
     bad = set(rng.choice(points * orientations, size=mistouches, replace=False).tolist()) if mistouches else set()
     mistouched = []
@@ -163,7 +281,9 @@ def simulate_session(
     while len(chosen) < points:
         attempts += 1
         if attempts > 200 * points:
-            raise RuntimeError(f"could not find {points} reachable fixed points on {robot.name}")
+            raise CalibrationError(f"robot '{robot.name}': could not find {points} fixed points reachable in "
+                                   f"{orientations} orientations within {np.rad2deg(max_tilt):.0f} deg of tilt "
+                                   "(try fewer --points / --orientations, or a larger --max-tilt-deg)")
         a_ref = robot.random_angles(rng, 1, margin=0.4)[0]
         q_ref = robot.configurations(a_ref)[0]
         T_ref = truth.tool_poses(robot, a_ref[None])[0]
@@ -174,17 +294,21 @@ def simulate_session(
         rows, tries = [], 0
         while len(rows) < orientations and tries < 6 * orientations:
             tries += 1
-            R = _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
+            R = None if few_joints else _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
             tip = X + rng.normal(0.0, touch_sigma, 3)
             index = len(angles) + len(rows)
             if index in bad:
                 off = rng.normal(size=3)
                 tip = tip + mistouch_distance * off / np.linalg.norm(off)
-            T = np.eye(4)
-            T[:3, :3], T[:3, 3] = R, tip - R @ p
-            q = solve_ik(robot, truth.model, T, q_ref)
-            if q is not None:
-                rows.append(angles_from_configurations(robot, q)[0])
+            if few_joints:
+                row = _reachable_rows(robot, truth, tip, a_ref, T_ref[:3, :3], rng, max_tilt)
+            else:
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R, tip - R @ p
+                q = solve_ik(robot, truth.model, T, q_ref)
+                row = None if q is None else angles_from_configurations(robot, q)[0]
+            if row is not None:
+                rows.append(row)
                 if index in bad:
                     mistouched.append(index)
         if len(rows) < orientations:
