@@ -15,8 +15,9 @@ from .errors import RobotError
 
 
 @contextlib.contextmanager
-def _find_with(package_root: Callable[[str], Path | None], source: Path):
-    """Route xacro's ``$(find pkg)`` to ``package_root`` while expanding (restored after).
+def _find_with(package_root: Callable[[str], Path | None], unfound: list[str]):
+    """Route xacro's ``$(find pkg)`` to ``package_root`` while expanding (restored after);
+    names of packages not found are appended to ``unfound``.
 
     xacro evaluates ``$(find)`` through the module function ``substitution_args._eval_find``,
     its only hook for package lookup; it is swapped for the duration of one expansion.
@@ -26,7 +27,8 @@ def _find_with(package_root: Callable[[str], Path | None], source: Path):
     def find(pkg: str) -> str:
         root = package_root(pkg)
         if root is None:
-            raise RobotError(f"{source}: $(find {pkg}): package '{pkg}' not found (give --package-dir {pkg}=DIR)")
+            unfound.append(pkg)
+            raise LookupError(pkg)
         return str(root)
 
     original = substitution_args._eval_find
@@ -47,12 +49,14 @@ def expand_xacro(path: Path, args: dict[str, str], package_root: Callable[[str],
     import xacro
 
     xacro.all_includes = []
+    unfound: list[str] = []
     try:
-        with _find_with(package_root, path):
+        with _find_with(package_root, unfound):
             doc = xacro.process_file(str(path), mappings=dict(args))
-    except RobotError:
-        raise
-    except (xacro.XacroException, xacro.substitution_args.ArgException) as exc:
+    except (LookupError, xacro.XacroException, xacro.substitution_args.ArgException) as exc:
+        if unfound:
+            raise RobotError(f"{path}: $(find {unfound[0]}): package '{unfound[0]}' not found "
+                             f"(give --package-dir {unfound[0]}=DIR)") from None
         raise RobotError(f"{path}: xacro: {_one_line(exc)}") from None
     except xml.parsers.expat.ExpatError as exc:
         raise RobotError(f"{path}: xacro: malformed XML ({exc})") from None
