@@ -175,7 +175,7 @@ def pivot_turn_rank(robot: Robot, model: pin.Model, tcp: np.ndarray, samples: in
     for angles in robot.spread_angles(samples):
         _, Jv, Jw = _tip_jacobian(robot, model, data, robot.configurations(angles)[0], tcp)
         _, sv, vt = np.linalg.svd(Jv)
-        rank_v = int(np.sum(sv > 1e-9 * max(sv.max(), 1e-12)))
+        rank_v = int(np.sum(sv > 1e-6 * max(sv.max(), 1e-12)))
         null = vt[rank_v:].T
         if null.shape[1]:
             sw = np.linalg.svd(Jw @ null, compute_uv=False)
@@ -273,7 +273,7 @@ def simulate_session(
         if few_joints:
             truth.tcp = off_axis_tcp(robot, truth.tcp)
     p = truth.tcp
-    check_pivot_capable(robot, truth.model, p)
+    check_pivot_capable(robot, robot.model, p)  # a property of the design, not of its small errors
     chosen, angles, labels = [], [], []
     bad = set(rng.choice(points * orientations, size=mistouches, replace=False).tolist()) if mistouches else set()
     mistouched = []
