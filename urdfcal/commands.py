@@ -195,6 +195,8 @@ def cmd_calibrate(args) -> int:
     for line in summary_lines(report):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if robot.urdf_path.suffix.lower() == ".xacro":
+        print(f"note: {robot.urdf_path.name} is xacro; {args.out} is the expanded, corrected plain URDF")
     if args.html or args.plots:
         from . import viz
 
@@ -202,6 +204,8 @@ def cmd_calibrate(args) -> int:
         if args.html:
             write_text_atomically(args.html, viz.static_page(robot, model, scene))
             print(f"wrote {args.html} (open it in a browser; it needs no network)")
+            for note in viz.mesh_notes(robot):
+                print(note, file=sys.stderr)
         if args.plots:
             from .cost import ChainKinematics
             from .plots import write_plots
@@ -231,6 +235,8 @@ def cmd_view(args) -> int:
     if args.html:
         write_text_atomically(args.html, viz.static_page(robot, model, scene))
         print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    for note in viz.mesh_notes(robot):
+        print(note, file=sys.stderr)
     if args.serve:
         def ready(url):
             print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
