@@ -450,27 +450,31 @@ def with_joint_placements(robot: Robot, joint_placements: np.ndarray) -> pin.Mod
 
 def reduced_chain_model(robot: Robot) -> pin.Model:
     """The chain alone: a Pinocchio model with every joint outside the chain locked at
-    ``q_reference``. Locked joints are renamed first (``NAME~locked``) where their name is also
-    another frame's (a link and a joint may share a name in a valid URDF), because
-    ``buildReducedModel`` looks the new fixed frames up by name alone."""
+    ``q_reference``.
+
+    A valid URDF may give a link and a joint the same name; ``buildReducedModel`` looks frames up
+    by name alone and fails on such a pair. So in a copy, every frame that is not a link and
+    shares its name is renamed ``NAME~joint`` / ``NAME~fixed`` / ... (and a locked joint with its
+    joint frame). The chain joints keep their names, and links are never renamed.
+    """
     full = robot.model
     lock = [j for j in range(1, full.njoints) if j not in robot.joint_ids]
     if not lock:
         return full.copy()
     model = full.copy()
-    taken = [f.name for f in model.frames]
-    for j in lock:
-        old = model.names[j]
-        if taken.count(old) < 2:
+    names = [f.name for f in model.frames]
+    taken = set(names)
+    for i, frame in enumerate(model.frames):
+        if frame.type == pin.FrameType.BODY or names.count(frame.name) < 2:
             continue
-        new = old + "~locked"
+        if frame.type == pin.FrameType.JOINT and frame.parentJoint not in lock:
+            continue  # a chain joint: keeps its name (looked up by it)
+        new = f"{frame.name}~{str(frame.type).rsplit('.', 1)[-1].lower()}"
         while new in taken:
             new += "~"
-        taken.append(new)
-        model.names[j] = new
-        for i in range(len(model.frames)):
-            frame = model.frames[i]
-            if frame.type == pin.FrameType.JOINT and frame.parentJoint == j and frame.name == old:
-                frame.name = new
-                model.frames[i] = frame
+        taken.add(new)
+        if frame.type == pin.FrameType.JOINT and model.names[frame.parentJoint] == frame.name:
+            model.names[frame.parentJoint] = new
+        frame.name = new
+        model.frames[i] = frame
     return pin.buildReducedModel(model, lock, robot.q_reference)
