@@ -155,7 +155,7 @@ def test_page_inlines_only_meshes_under_the_urdf_or_its_packages(tmp_path):
     assert len(notes) == 2 and "--allow-mesh-dir" in notes[1] and "secret.stl" in notes[1]
     allowed = load_robot(str(path), tool_frame="l4", options=LoadOptions(mesh_dirs=(outside,)))
     assert viz.visual_description(allowed).outside == ()
-    geom = viz._geometry(allowed, allowed.model, ghost=False)  # Pinocchio loads what the page will show
+    geom = viz.visual_geometry(allowed, allowed.model, ghost=False)  # Pinocchio loads what the page will show
     assert len(geom.geometryObjects) == 5
 
 

@@ -14,8 +14,7 @@ from urdfcal import dh, simulate
 from urdfcal.calibrate import calibrate
 from urdfcal.cli import main
 from urdfcal.cost import ChainKinematics
-from urdfcal.data import write_csv
-from urdfcal.errors import CalibrationError, RobotError
+from urdfcal.errors import CalibrationError
 from urdfcal.robot import PROFILES_DIR, bundled_urdf, load_robot
 
 from conftest import SYNTHETIC_URDF

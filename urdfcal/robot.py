@@ -14,7 +14,6 @@ at a reference configuration (neutral, or the profile's values).
 from __future__ import annotations
 
 import difflib
-import re
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field

@@ -158,7 +158,9 @@ def mesh_notes(robot: Robot) -> list[str]:
     return notes
 
 
-def _geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
+def visual_geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
+    """Visual geometry of ``model`` from the resolved description (:func:`visual_description`);
+    with ``ghost``, every object in the ghost colour."""
     desc = visual_description(robot)
     try:
         geom = pin.buildGeomFromUrdfString(model, desc.xml, pin.GeometryType.VISUAL)
@@ -199,7 +201,7 @@ def build_scene(vis, robot: Robot, calibrated_model: pin.Model, scene: SceneData
     models = {"nominal": (robot.model, True), "calibrated": (calibrated_model, False)}
     bodies = []
     for name, (model, ghost) in models.items():
-        viz = MeshcatVisualizer(model, None, _geometry(robot, model, ghost))
+        viz = MeshcatVisualizer(model, None, visual_geometry(robot, model, ghost))
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=name)
         viz.display(scene.q)
