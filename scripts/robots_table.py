@@ -46,8 +46,17 @@ def longest_chain(name: str) -> tuple[str, str, int] | None:
     return best
 
 
+# chains worth a row of their own: the 5-joint arms without their gripper joint, a planar arm
+EXTRA = [
+    ("so100 (arm)", "so100", "base", "gripper"),  # link 'gripper' and joint 'gripper' share a name
+    ("so101 (arm)", "so101", "base_link", "gripper_frame_link"),
+    ("hextilt (arm)", "hextilt", "flying_arm_5__base_link", "flying_arm_5__gripper"),
+    ("double_pendulum", "double_pendulum", None, "link2"),  # planar: refused
+]
+
+
 def chains(min_joints: int, only: list[str] | None):
-    """(label, ROBOT spec, base, tool) for profiles and for bundled robots without one."""
+    """(label, ROBOT spec, base, tool) for profiles, bundled robots without one, and EXTRA."""
     profiled = {read_profile(PROFILES_DIR / f"{p}.toml").urdf for p in list_profiles()}
     for p in list_profiles():
         if not only or p in only:
@@ -62,6 +71,9 @@ def chains(min_joints: int, only: list[str] | None):
             continue
         if found is not None and found[2] >= min_joints:
             yield name, name, found[0], found[1]
+    for label, spec, base, tool in EXTRA:
+        if not only or spec in only:
+            yield label, spec, base, tool
 
 
 def main() -> None:
