@@ -51,6 +51,7 @@ EXTRA = [
     ("so100 (arm)", "so100", "base", "gripper"),  # link 'gripper' and joint 'gripper' share a name
     ("so101 (arm)", "so101", "base_link", "gripper_frame_link"),
     ("hextilt (arm)", "hextilt", "flying_arm_5__base_link", "flying_arm_5__gripper"),
+    ("baxter (arm)", "baxter", "base", "left_hand_link"),  # its longest chain ends in a finger
     ("double_pendulum", "double_pendulum", None, "link2"),  # planar: refused
 ]
 
