@@ -111,9 +111,22 @@ def test_copied_urdf_viewed_without_its_package(ur5_copy, tmp_path, capsys):
     assert "Traceback" not in err and page.exists() and out.exists()
 
 
-def test_copied_urdf_with_package_dir_finds_meshes(ur5_copy):
-    urdf, _, _ = ur5_copy
+def test_copied_urdf_with_package_dir_finds_meshes(ur5_copy, tmp_path, capsys):
+    urdf, data, dist = ur5_copy
     share = bundled_urdf("ur5").parents[3]  # …/share/example-robot-data
+    frames = ["--base-frame", "base", "--tool-frame", "tool0"]
+    cal = tmp_path / "cal.urdf"
+    assert main(["calibrate", str(urdf), *frames, "--data", str(data), *dist, "--out", str(cal)]) == 0
+    pages = {}
+    for name, extra in (("spheres", []), ("meshes", ["--package-dir", f"example-robot-data={share}"])):
+        capsys.readouterr()
+        pages[name] = tmp_path / f"{name}.html"
+        assert main(["view", str(urdf), *frames, *extra, "--data", str(data), "--calibrated", str(cal),
+                     "--html", str(pages[name])]) == 0
+        notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("view:")]
+        assert len(notes) == (1 if name == "spheres" else 0)
+    # the UR5's .dae meshes are inlined (megabytes) only when their package is found
+    assert pages["meshes"].stat().st_size > pages["spheres"].stat().st_size + 1_000_000
     robot = load_robot(str(urdf), "base", "tool0", LoadOptions(package_dirs=(("example-robot-data", share),)))
     desc = viz.visual_description(robot)
     assert desc.missing == () and desc.outside == () and "<sphere" not in desc.xml
