@@ -137,6 +137,14 @@ def test_mimic_joint_in_chain_is_refused(tmp_path, capsys):
 def test_zero_joint_axis_is_refused(tmp_path, capsys):
     path = _edited_synthetic(tmp_path, '<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>')
     _one_line_error(capsys, ["dh", path, "--tool-frame", "flange"], "joint 'j2' has axis '0 0 0'")
+    path = _edited_synthetic(tmp_path, '<axis xyz="0 1 0"/>', '<axis xyz="0 one 0"/>')
+    _one_line_error(capsys, ["dh", path, "--tool-frame", "flange"], "joint 'j2': axis xyz='0 one 0' is not three numbers")
+
+
+def test_bad_package_dir_and_xacro_arg_are_one_line(tmp_path, capsys):
+    _one_line_error(capsys, ["dh", "ur5", "--package-dir", "just_a_name"], "--package-dir 'just_a_name': expected NAME=DIR")
+    _one_line_error(capsys, ["dh", "ur5", "--package-dir", f"p={tmp_path / 'none'}"], "is not a folder")
+    _one_line_error(capsys, ["demo", "--robot", "ur5", "--xacro-arg", "x=1"], "--xacro-arg 'x=1': expected NAME:=VALUE")
 
 
 # --- small arms -----------------------------------------------------------------------------------
