@@ -86,7 +86,7 @@ def ur5_copy(tmp_path_factory):
     urdf = folder / "ur5_robot.urdf"
     shutil.copy(bundled_urdf("ur5"), urdf)
     robot = load_robot(str(urdf), "base", "tool0")
-    s = simulate.simulate_session(robot, np.random.default_rng(0), points=3, orientations=8)
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=4, orientations=10)
     write_csv(folder / "data.csv", s.dataset, robot.joint_names)
     d = simulate.all_distances(s)[0]
     return urdf, folder / "data.csv", ["--distance", d.a, d.b, repr(d.metres)]
