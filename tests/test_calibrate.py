@@ -170,7 +170,11 @@ def test_map_optimum_matches_scipy(name):
     s = _session(robot, 8)
     result = calibrate(robot, s.dataset, reject_outliers=False)
     setup = _Setup.prepare(robot, result.chain, s.dataset, Prior(), None)
-    objective = setup.objective(PassCounter(), "map", prior_weight=result.sigma)
+    from urdfcal import checks
+
+    family = np.array(checks.FAMILY_OF_FIELD)[setup.cols[setup.kinematic] % 5]
+    tau = np.array([result.quality.prior_scale[f] for f in checks.FAMILIES])[family]
+    objective = setup.objective(PassCounter(), "map", prior_weight=result.sigma / tau)
     ref = scipy.optimize.least_squares(lambda u: objective.evaluate(u)[0], setup.u0,
                                        jac=lambda u: objective.evaluate(u)[1], method="lm",
                                        xtol=1e-12, ftol=1e-12, gtol=1e-12)

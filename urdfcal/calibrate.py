@@ -49,13 +49,17 @@ class Prior:
     """Manufacturing tolerances (one standard deviation) of the nominal geometry.
 
     ``length`` for d and a [m], ``twist`` for α and β [rad], ``offset`` for θ [rad].
-    ``enabled=False`` gives the plain least-squares fit.
+    ``enabled=False`` gives the plain least-squares fit. With ``adaptive`` (the default) the
+    tolerances are the starting scale: the data widen each family's (:func:`checks.evidence_scales`)
+    when the arm is further off than stated; ``adaptive=False`` keeps them fixed (and refuses
+    data that contradict them).
     """
 
     length: float = 1e-3
     twist: float = float(np.deg2rad(0.1))
     offset: float = float(np.deg2rad(0.3))
     enabled: bool = True
+    adaptive: bool = True
 
     def __post_init__(self):
         for name in ("length", "twist", "offset"):
@@ -112,6 +116,8 @@ class Quality:
         return self.predicted_workspace_rms / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
 
     points: int = 0
+    prior_scale: dict[str, float] | None = None
+    """Evidence-chosen widening of the stated tolerances per family (None without a prior)."""
 
     @property
     def weak(self) -> bool:
@@ -407,18 +413,23 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     n = setup.chain.n
     sigma = float(np.sqrt(2.0 * sol.cost / setup.dof))
     prior_check = None
+    family = np.array(checks.FAMILY_OF_FIELD)[cols[kinematic] % 5]
+    tau = np.ones(len(checks.FAMILIES))
+    if prior.enabled and prior.adaptive and sigma > 0:
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, family, sol.x)
+    tau_k = tau[family]  # per kinematic column
     if prior.enabled:
-        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x)
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, tau_k)
         if not prior_check.passed:
             raise CalibrationError(
                 f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "
                 f"would misfit the data by {prior_check.statistic:.0f} (noise units, bound {prior_check.bound:.0f} "
                 f"for {prior_check.dof} parameters). Widen the prior tolerances (length, twist, offset) to what "
-                "this arm's URDF can be trusted to, or check the URDF, frames and data"
+                "this arm's URDF can be trusted to, or let the data choose them (no fixed prior)"
             )
     objective, final = ml, sol
     if prior.enabled and sigma > 0:
-        objective = setup.objective(counter, "map", prior_weight=sigma)
+        objective = setup.objective(counter, "map", prior_weight=sigma / tau_k)
         final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
 
     phi = objective.phi(final.x)
@@ -429,9 +440,9 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
     crit_after, rms_after = problem.criterion(x1)
 
-    prior_info = np.zeros(len(cols))
+    prior_info = np.zeros(len(cols))  # prior information per column, in tolerance units
     if objective is not ml:
-        prior_info[kinematic] = 1.0
+        prior_info[kinematic] = 1.0 / tau_k**2
     H = Jr1.T @ Jr1 + sigma**2 * np.diag(prior_info)
     cov_u = sigma**2 * np.linalg.pinv(H)
     std = np.zeros(5 * n + 3)
@@ -455,8 +466,9 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
         if abs(t.z) > checks.DISTANCE_Z_WARN:
             notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — a wrong distance scales the whole arm")
-    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, objective is not ml)
-    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points)
+    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
+    prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
+    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale)
     return CalibrationResult(
         chain=setup.chain,
         dataset=setup.dataset,
@@ -481,7 +493,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
         predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
         quality=quality,
-        damped=_damped_directions(Jr1, sigma, kinematic, cols, names) if objective is not ml else [],
+        damped=_damped_directions(Jr1, sigma, kinematic, cols, names, tau_k) if objective is not ml else [],
         history=counter.history,
         rejections=sorted(rejections, key=lambda r: r.line),
     )
@@ -514,14 +526,16 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
-                        sigma: float, with_prior: bool) -> tuple[float, float]:
+                        sigma: float, prior_info: np.ndarray, u: np.ndarray) -> tuple[float, float]:
     """Predicted workspace RMS tip error [m] of the calibrated model, and the nominal model's
     error as the data show it: how far the calibration moves the tips (base aligned).
 
-    The prediction is the posterior covariance σ̂²(JᵀJ + σ̂²/d²·I)⁻¹ propagated to the tips of
-    ``WORKSPACE_SAMPLES`` configurations, with the prior's standard deviation widened by
-    ``PRIOR_DOUBT`` (d): where only the stated tolerances hold a direction, the claim should not
-    rest on them being exact. The held scale length (no known distance) counts with its tolerance.
+    The prediction is the mean squared error of the estimate propagated to the tips of
+    ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ/d²)⁻¹ with the
+    prior information Λ (``prior_info``, solver units) weakened by ``PRIOR_DOUBT``² (where only
+    the tolerances hold a direction, the claim should not rest on them being exact), plus the
+    squared bias of the prior's pull, b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in
+    for the truth. The held scale length (no known distance) counts with its tolerance.
     """
     chain, cols = setup.chain, setup.cols
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
@@ -529,25 +543,27 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
     x, Jw = kin.tips(params, tcp, columns=ext)
     Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
-    prior_info = np.zeros(len(cols))
-    prior_info[setup.kinematic] = 1.0 / checks.PRIOR_DOUBT**2 if with_prior else 0.0
+    JtJ = J.T @ J
+    H = JtJ + sigma**2 * np.diag(prior_info)
+    bias = np.zeros(len(ext))
+    bias[: len(cols)] = -sigma**2 * np.linalg.pinv(H) @ (prior_info * u)
     cov = np.zeros((len(ext), len(ext)))
-    cov[: len(cols), : len(cols)] = sigma**2 * np.linalg.pinv(J.T @ J + sigma**2 * np.diag(prior_info))
+    cov[: len(cols), : len(cols)] = sigma**2 * np.linalg.pinv(JtJ + sigma**2 * np.diag(prior_info) / checks.PRIOR_DOUBT**2)
     # the held scale length with its tolerance, not doubled: one length's tolerance already
     # overstates the scale uncertainty that all nominal lengths together leave
     cov[len(cols):, len(cols):] = np.eye(len(held_scale))
-    predicted = checks.projected_rms(Ju, cov, checks.alignment_basis(x, scale=False))
+    predicted = checks.projected_rms(Ju, cov + np.outer(bias, bias), checks.alignment_basis(x, scale=False))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     return predicted, checks.aligned_rms(x_nominal, x)
 
 
-def _damped_directions(J, sigma, kinematic, cols, names, top=3) -> list[dict]:
+def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:
     """Directions of the kinematic parameters where the prior outweighs the data.
 
-    The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's (the
-    identity in tolerance units); eigen-directions with a ratio below 1 are reported.
+    The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's
+    (diag τ⁻² in tolerance units); eigen-directions with a ratio below 1 are reported.
     """
-    w, V = np.linalg.eigh(checks.kinematic_information(J, sigma, kinematic))
+    w, V = np.linalg.eigh(checks.kinematic_information(J, sigma, kinematic) * np.outer(tau, tau))
     out = []
     for lam, v in zip(w, V.T):
         if lam >= 1.0:

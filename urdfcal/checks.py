@@ -180,7 +180,8 @@ class PriorTest:
         return self.statistic <= self.bound
 
 
-def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray) -> PriorTest:
+def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray,
+               scale: np.ndarray | float = 1.0) -> PriorTest:
     """The data-misfit the prior imposes, in noise units, at the data-only estimate ``u``.
 
     Linearised, the MAP estimate is u_map = (F + I)⁻¹ F u_k and it raises the data's sum of
@@ -189,14 +190,71 @@ def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray
     within the tolerances, E[S] = Σ 1/(λ_i + 1) ≤ P and S is stochastically below χ²_P; a
     larger S means the tolerances contradict the data (the fit would be pulled to nominal and
     its predicted accuracy be wrong). Exact data (σ → 0) give S → 0: the prior has no weight.
+    ``scale`` (per kinematic column) widens the tolerances (the evidence's choice).
     """
-    Fk = kinematic_information(J, max(sigma, 1e-15), kinematic)
+    scale = np.broadcast_to(np.asarray(scale, dtype=float), (len(kinematic),))
+    Fk = kinematic_information(J, max(sigma, 1e-15), kinematic) * np.outer(scale, scale)
     lam, V = np.linalg.eigh(Fk)
     lam = np.clip(lam, 0.0, None)
-    proj = V.T @ u[kinematic]
+    proj = V.T @ (u[kinematic] / scale)
     S = float(np.sum(lam / (lam + 1.0) ** 2 * proj**2))
     dof = len(kinematic)
     return PriorTest(S, dof, chi2_isf(PRIOR_TEST_ALPHA, dof))
+
+
+FAMILIES = ("offset", "length", "twist")
+"""Parameter families whose prior scale the evidence chooses: θ offsets; d, a; α, β."""
+
+FAMILY_OF_FIELD = (0, 1, 1, 2, 2)
+"""Family index of each DH field (θ, d, a, α, β)."""
+
+MAX_PRIOR_SCALE = 1000.0
+"""Largest evidence-chosen widening of a tolerance (beyond it the prior has no weight anyway)."""
+
+MIN_GAMMA = 1.0
+"""A family whose parameters the data determine less than this in all (γ) keeps its stated scale."""
+
+
+def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: np.ndarray, u: np.ndarray,
+                    rounds: int = 100) -> np.ndarray:
+    """Prior scale τ_f ≥ 1 of each family (multiplying the stated tolerances) that maximises the
+    linearised evidence, by MacKay's fixed point (method notes §12).
+
+    Around the data-only estimate u (solver units = stated tolerances; u_k its kinematic part)
+    the data term is (v − u_k)ᵀF(v − u_k), F the information with the tool tip marginalised.
+    With prior v ~ N(0, diag τ²): A = F + diag(τ⁻²), posterior mean m = A⁻¹F u_k, and per family
+    γ_f = Σ_{i∈f} (1 − (A⁻¹)_ii / τ_f²) (the parameters the data determine), τ_f² = ‖m_f‖² / γ_f.
+    A family with γ_f < ``MIN_GAMMA`` keeps τ = 1; τ is kept within [1, ``MAX_PRIOR_SCALE``]: the
+    stated tolerances are how exact the user says the URDF is at best.
+
+    Args:
+        family: (k,) family index of each kinematic column (see ``FAMILY_OF_FIELD``).
+    Returns:
+        (len(FAMILIES),) τ per family.
+    """
+    F = kinematic_information(J, max(sigma, 1e-15), kinematic)
+    uk = u[kinematic]
+    Fu = F @ uk
+    tau = np.ones(len(FAMILIES))
+    for _ in range(rounds):
+        A = F + np.diag(1.0 / tau[family] ** 2)
+        cov = np.linalg.pinv(A)
+        m = cov @ Fu
+        new = tau.copy()
+        for f in range(len(FAMILIES)):
+            idx = family == f
+            if not idx.any():
+                continue
+            gamma = float(np.sum(1.0 - np.diag(cov)[idx] / tau[f] ** 2))
+            if gamma < MIN_GAMMA:
+                new[f] = 1.0
+                continue
+            new[f] = float(np.clip(np.sqrt(np.sum(m[idx] ** 2) / gamma), 1.0, MAX_PRIOR_SCALE))
+        if np.max(np.abs(np.log(new) - np.log(tau))) < 1e-6:
+            tau = new
+            break
+        tau = new
+    return tau
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,8 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+    p.add_argument("--fixed-prior", action="store_true",
+                   help="hold the tolerances as stated (default: the data may widen them, per family)")
     p.add_argument("--accept-weak", action="store_true",
                    help="write the result even when it is not clearly better than nominal (default: refuse, exit 2)")
 
@@ -166,6 +168,7 @@ def _prior(args):
             twist=float(np.deg2rad(args.prior_twist_deg)),
             offset=float(np.deg2rad(args.prior_offset_deg)),
             enabled=not args.no_prior,
+            adaptive=not args.fixed_prior,
         )
     except UrdfcalError as exc:
         raise DataError(f"--prior-*: {exc}") from None

@@ -57,7 +57,8 @@ class Objective:
         columns: identified flat indices of φ.
         scales: tolerances of those columns [m or rad per solver unit].
         prior_rows: indices into u of the kinematic columns (which the prior acts on).
-        prior_weight: w of the prior rows w·u; 0 for a data-only fit.
+        prior_weight: w of the prior rows w·u (a scalar, or one per prior row); 0 for a
+            data-only fit.
         stage: name under which accepted points are logged.
         counter: shared pass counter and history (``None``: a private one).
     """
@@ -68,7 +69,7 @@ class Objective:
     columns: np.ndarray
     scales: np.ndarray
     prior_rows: np.ndarray
-    prior_weight: float = 0.0
+    prior_weight: float | np.ndarray = 0.0
     stage: str = "fit"
     counter: PassCounter = field(default_factory=PassCounter)
 
@@ -98,12 +99,13 @@ class Objective:
 
     def with_prior(self, u: np.ndarray, r: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Append the prior rows to data rows (r, Jr) evaluated at ``u``."""
-        if self.prior_weight <= 0:
-            return r, Jr
         k = self.prior_rows
+        w = np.broadcast_to(np.asarray(self.prior_weight, dtype=float), (len(k),))
+        if not np.any(w > 0):
+            return r, Jr
         Jp = np.zeros((len(k), len(u)))
-        Jp[np.arange(len(k)), k] = self.prior_weight
-        return np.concatenate([r, self.prior_weight * u[k]]), np.vstack([Jr, Jp])
+        Jp[np.arange(len(k)), k] = w
+        return np.concatenate([r, w * u[k]]), np.vstack([Jr, Jp])
 
     def evaluate(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(r, J) at ``u``: one kinematics pass, counted."""

@@ -82,6 +82,7 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "distance_tests": [{"a": t.a, "b": t.b, "metres": t.given, "predicted_without": t.predicted, "std": t.std,
                             "z": t.z} for t in q.distance_tests],
         "notes": list(q.notes),
+        "prior_scale": q.prior_scale,
         "iterations": result.iterations,
         "converged": result.converged,
         "message": result.message,
@@ -108,6 +109,10 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(f"  point {p['label']:<16} {p['samples']:4d} samples  {p['rms_before_mm']:8.4f} -> {p['rms_after_mm']:8.4f} mm")
     for d in report["distances"]:
         lines.append(f"  distance {d['a']}-{d['b']} {d['metres']:.4f} m: error {d['error_before_mm']:+.4f} -> {d['error_after_mm']:+.4f} mm")
+    if report.get("prior_scale"):
+        ps = report["prior_scale"]
+        lines.append("prior scale (chosen by the data, x the stated tolerances): "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in ps.items()))
     if report["damped"]:
         lines.append(f"{len(report['damped'])} weakly observed direction(s) held near nominal by the prior (see report 'damped')")
     lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
