@@ -43,7 +43,7 @@ def test_wheel_install_runs_demo_from_elsewhere(tmp_path):
         assert Path(line).is_relative_to(site) and Path(line).exists(), where.stdout
     assert not any(Path(p).is_relative_to(CHECKOUT) for p in where.stdout.split())
 
-    demo = _run([sys.executable, str(site / "bin" / "urdfcal"), "demo", "--points", "3", "--orientations", "10"], elsewhere, env)
+    demo = _run([sys.executable, str(site / "bin" / "urdfcal"), "demo"], elsewhere, env)
     assert demo.returncode == 0, demo.stderr[-2000:]
     rms = dict(re.findall(r"^\s+(nominal|calibrated)\s+RMS\s+([0-9.]+) mm", demo.stdout, flags=re.M))
     assert float(rms["calibrated"]) < float(rms["nominal"]), demo.stdout
