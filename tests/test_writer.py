@@ -9,7 +9,7 @@ import pytest
 import yourdfpy
 
 from urdfcal import dh
-from urdfcal.errors import RobotError
+from urdfcal.errors import OutputError, RobotError
 from urdfcal.robot import load_robot
 from urdfcal.urdf_writer import write_calibrated_urdf
 
@@ -115,7 +115,7 @@ def test_refuses_input_existing_and_taken_names(rich_ur5, tmp_path):
     robot = load_robot(str(rich_ur5), "base", "tool0")
     chain = dh.chain_from_robot(robot)
     original = rich_ur5.read_text()
-    with pytest.raises(RobotError, match="input URDF"):
+    with pytest.raises(OutputError, match="refusing to overwrite an input file"):
         write_calibrated_urdf(robot, chain, chain.params, np.zeros(3), rich_ur5, force=True)
     assert rich_ur5.read_text() == original
     with pytest.raises(RobotError, match="already used"):
@@ -123,7 +123,7 @@ def test_refuses_input_existing_and_taken_names(rich_ur5, tmp_path):
     assert not (tmp_path / "x.urdf").exists()
     existing = tmp_path / "exists.urdf"
     existing.write_text("keep me")
-    with pytest.raises(RobotError, match="--force"):
+    with pytest.raises(OutputError, match="--force"):
         write_calibrated_urdf(robot, chain, chain.params, np.zeros(3), existing)
     assert existing.read_text() == "keep me"
     write_calibrated_urdf(robot, chain, chain.params, np.zeros(3), existing, force=True, tcp_name="probe")

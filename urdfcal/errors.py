@@ -15,3 +15,7 @@ class DataError(UrdfcalError):
 
 class CalibrationError(UrdfcalError):
     """The session cannot determine what was asked (TCP, parameters)."""
+
+
+class OutputError(UrdfcalError):
+    """An output path cannot be written as asked (exists, is an input, not a regular file...)."""

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import RobotError
-from .xmlsafe import parse_urdf_tree, read_urdf_text
+from .xmlsafe import parse_urdf_tree, read_urdf
 
 PROFILES_DIR = Path(__file__).resolve().parent.parent / "robots"
 
@@ -54,6 +54,7 @@ class Robot:
         joint_names: URDF names of the chain joints.
         joint_types: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per chain joint.
         q_reference: Full Pinocchio configuration used for joints outside the chain.
+        source_files: Files the robot was read from (URDF, profile): inputs no output may replace.
     """
 
     name: str
@@ -66,6 +67,7 @@ class Robot:
     joint_names: list[str]
     joint_types: list[str]
     q_reference: np.ndarray
+    source_files: tuple[Path, ...] = ()
 
     @property
     def n_joints(self) -> int:
@@ -170,7 +172,9 @@ def bundled_urdf(name: str) -> tuple[Path, list[str]] | None:
 def read_profile(path: Path) -> Profile:
     """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``)."""
     try:
-        raw = tomllib.loads(Path(path).read_text())
+        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RobotError(f"{path}: profile is not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise RobotError(f"{path}: cannot read profile ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
@@ -231,7 +235,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         profile = Profile(urdf=str(urdf_path))
 
     parse_urdf_tree(urdf_path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
-    text = read_urdf_text(urdf_path).decode("utf-8", errors="replace")
+    text = read_urdf(urdf_path).text  # decoded by its BOM / XML declaration (ISO-8859-1 too)
     try:
         model = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
@@ -242,7 +246,9 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     tool = tool_frame or profile.tool_frame
     if tool is None:
         raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame)")
-    return _make_robot(name, urdf_path, package_dirs, model, base, tool, profile.joint_values)
+    robot = _make_robot(name, urdf_path, package_dirs, model, base, tool, profile.joint_values)
+    robot.source_files = tuple(p for p in (Path(urdf_path), profile.source) if p is not None)
+    return robot
 
 
 def _make_robot(name, urdf_path, package_dirs, model, base, tool, joint_values) -> Robot:
