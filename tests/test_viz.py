@@ -92,21 +92,21 @@ def test_offline_page_in_headless_chromium(calibrated_ur5, tmp_path):
     assert requested == []
 
 
-def test_plots_are_written(calibrated_ur5, tmp_path):
+def test_plots_are_rendered_with_literal_labels(calibrated_ur5):
     from PIL import Image
 
     from urdfcal.cost import ChainKinematics
-    from urdfcal.plots import write_plots
+    from urdfcal.plots import render_plots
 
     robot, s, result = calibrated_ur5
     kin = ChainKinematics(robot, result.chain, result.dataset.angles)
     before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
     after = kin.tips(result.params, result.tcp, jacobian=False)[0]
-    paths = write_plots(tmp_path, result.dataset.labels, result.rms_before, result.rms_after, before, after,
-                        result.dataset.group, result.history)
-    assert [p.name for p in paths] == ["scatter.png", "clouds.png", "convergence.png"]
-    for p in paths:
-        w, h = Image.open(p).size
+    labels = [r"$\foo{$", "p1", "50% $x"]  # not typesettable as mathtext: shown literally
+    pngs = render_plots(labels, result.rms_before, result.rms_after, before, after, result.dataset.group, result.history)
+    assert list(pngs) == ["scatter.png", "clouds.png", "convergence.png"]
+    for png in pngs.values():
+        w, h = Image.open(io.BytesIO(png)).size
         assert w > 300 and h > 200
 
 

@@ -118,7 +118,7 @@ def test_refuses_input_existing_and_taken_names(rich_ur5, tmp_path):
     with pytest.raises(OutputError, match="refusing to overwrite an input file"):
         write_calibrated_urdf(robot, chain, chain.params, np.zeros(3), rich_ur5, force=True)
     assert rich_ur5.read_text() == original
-    with pytest.raises(RobotError, match="already used"):
+    with pytest.raises(RobotError, match="already a link or joint"):
         write_calibrated_urdf(robot, chain, chain.params, np.zeros(3), tmp_path / "x.urdf", tcp_name="tool0")
     assert not (tmp_path / "x.urdf").exists()
     existing = tmp_path / "exists.urdf"

@@ -5,6 +5,8 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
+import argparse
+import datetime
 import json
 import sys
 import tempfile
@@ -13,6 +15,30 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DataError, UrdfcalError
+
+PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
+
+
+def _number(kind, test, what):
+    """An argparse ``type=``: parse with ``kind``, accept only values passing ``test``."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not {what}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"'{text}' is not {what}")
+        return value
+
+    parse.__name__ = what  # argparse names the type in its message
+    return parse
+
+
+positive_float = _number(float, lambda v: np.isfinite(v) and v > 0, "a positive finite number")
+nonnegative_float = _number(float, lambda v: np.isfinite(v) and v >= 0, "a finite number >= 0")
+positive_int = _number(int, lambda v: v > 0, "a positive integer")
+nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
 
 def register(sub) -> None:
@@ -25,9 +51,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
     p.add_argument("--report", type=Path, help="JSON report to write")
     p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
-    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
     _add_view_args(p)
-    p.add_argument("--plots", type=Path, help="folder for PNG plots (scatter, clouds, convergence)")
+    p.add_argument("--plots", type=Path, help=PLOTS_HELP)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
@@ -64,6 +90,7 @@ def register(sub) -> None:
     p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
     p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
     p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
+    p.add_argument("--force", action="store_true", help="replace existing files in the --out folder")
     _add_simulation_args(p)
     p.set_defaults(func=cmd_demo)
 
@@ -72,9 +99,9 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     _add_distance_args(p)
-    p.add_argument("--prior-length-mm", type=float, default=1.0, help="tolerance of d and a (default 1 mm)")
-    p.add_argument("--prior-twist-deg", type=float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
-    p.add_argument("--prior-offset-deg", type=float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
+    p.add_argument("--prior-length-mm", type=positive_float, default=1.0, help="tolerance of d and a (default 1 mm)")
+    p.add_argument("--prior-twist-deg", type=positive_float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
+    p.add_argument("--prior-offset-deg", type=positive_float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
 
 
@@ -97,7 +124,7 @@ def _load_calibrated(args, robot):
 
 def _add_view_args(p) -> None:
     p.add_argument("--html", type=Path, help="write a self-contained before/after page (meshcat, offline)")
-    p.add_argument("--sample", type=int, default=0, help="sample whose configuration the robots show (default 0)")
+    p.add_argument("--sample", type=nonnegative_int, default=0, help="sample whose configuration the robots show (default 0)")
 
 
 def _add_distance_args(p) -> None:
@@ -120,13 +147,13 @@ def _load_data(args, robot):
 
 
 def _add_simulation_args(p) -> None:
-    p.add_argument("--points", type=int, default=4, help="fixed points (default 4)")
-    p.add_argument("--orientations", type=int, default=12, help="orientations per point (default 12)")
-    p.add_argument("--touch-mm", type=float, default=0.1, help="touch noise per axis (default 0.1 mm)")
-    p.add_argument("--encoder-urad", type=float, default=20.0, help="encoder noise (default 20 urad)")
-    p.add_argument("--errors", type=float, default=1.0, help="geometric error scale (1: 1 mm, 0.1 deg, 0.3 deg offsets)")
-    p.add_argument("--max-tilt-deg", type=float, default=40.0, help="largest tool tilt (default 40 deg)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--points", type=positive_int, default=4, help="fixed points (default 4)")
+    p.add_argument("--orientations", type=positive_int, default=12, help="orientations per point (default 12)")
+    p.add_argument("--touch-mm", type=nonnegative_float, default=0.1, help="touch noise per axis (default 0.1 mm)")
+    p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (default 20 urad)")
+    p.add_argument("--errors", type=nonnegative_float, default=1.0, help="geometric error scale (1: 1 mm, 0.1 deg, 0.3 deg offsets)")
+    p.add_argument("--max-tilt-deg", type=positive_float, default=40.0, help="largest tool tilt (default 40 deg)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
 
 
 def _distances(raw) -> list:
@@ -153,14 +180,45 @@ def _prior(args):
     )
 
 
-def _check_output(path: Path, inputs: list[Path], force: bool) -> None:
-    for inp in inputs:
-        if path.exists() and inp is not None and Path(inp).exists() and path.resolve() == Path(inp).resolve():
-            raise UrdfcalError(f"{path}: refusing to overwrite an input file")
-    if path.exists() and not force:
-        raise UrdfcalError(f"{path}: exists (use --force to replace it)")
-    if not path.parent.exists():
-        raise UrdfcalError(f"{path}: folder {path.parent} does not exist")
+def _inputs(robot, *paths) -> list:
+    """Every file a command reads: the robot's source files and the given paths (None skipped)."""
+    return [*robot.source_files, *(p for p in paths if p is not None)]
+
+
+def _declare_plots(plan, folder: Path | None) -> list[Path]:
+    """Declare the PNG files of ``--plots FOLDER`` (the folder is created if missing)."""
+    if folder is None:
+        return []
+    from .plots import PLOT_FILES
+
+    plan.folder(folder, "--plots")
+    return [plan.file(folder / name, "--plots") for name in PLOT_FILES]
+
+
+def _check_sample(sample: int, ds) -> None:
+    if not 0 <= sample < ds.n_samples:
+        raise DataError(f"--sample {sample}: the data has {ds.n_samples} samples (give 0 to {ds.n_samples - 1})")
+
+
+def _static_page(robot, model, scene) -> str:
+    """The offline page, any failure to build it (meshes, viewer) as one UrdfcalError line."""
+    from . import viz
+
+    try:
+        return viz.static_page(robot, model, scene)
+    except (RuntimeError, ValueError, OSError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UrdfcalError(f"--html: cannot build the page for {robot.urdf_path} ({first})") from None
+
+
+def _provenance(data_name: str, report: dict) -> str:
+    """One line for the corrected URDF: who wrote it, when, from what, and how good it is."""
+    from . import __version__
+
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return (f"urdfcal {__version__}, {now}; data {data_name}: {report['samples']} samples on {report['points']} points; "
+            f"RMS scatter {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm; "
+            f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm RMS")
 
 
 def _progress(stage: str, iteration: int, cost: float) -> None:
@@ -169,61 +227,76 @@ def _progress(stage: str, iteration: int, cost: float) -> None:
 
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
+    from .outputs import OutputPlan
     from .report import build_report, summary_lines
     from .robot import load_robot
-    from .urdf_writer import write_calibrated_urdf, write_text_atomically
+    from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
-    outputs = [args.out] + [p for p in (args.report, args.html) if p is not None]
-    for out in outputs:
-        _check_output(out, [robot.urdf_path, args.data], args.force)
-    if len({p.resolve() for p in outputs}) != len(outputs):
-        raise UrdfcalError(f"{args.out}: --out, --report and --html must name different files")
-    ds = _load_data(args, robot)
-    result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
-    report = build_report(robot, ds, result)
-    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, args.out, args.tcp_name, force=args.force)
-    if args.report:
-        write_text_atomically(args.report, json.dumps(report, indent=2) + "\n")
-    for line in summary_lines(report):
-        print(line)
-    print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
-    if args.html or args.plots:
-        from . import viz
-
-        scene, model = viz.scene_data(robot, result.dataset, result=result, sample=min(args.sample, result.dataset.n_samples - 1))
+    check_tcp_name(args.tcp_name, robot)
+    with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
+        plan.file(args.out, "--out")
+        for path, what in ((args.report, "--report"), (args.html, "--html")):
+            if path is not None:
+                plan.file(path, what)
+        plot_paths = _declare_plots(plan, args.plots)
+        ds = _load_data(args, robot)
+        if args.html or args.plots:
+            _check_sample(args.sample, ds)
+        result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
+        report = build_report(robot, ds, result)
+        model, T_jointn_tool = calibrated_model(robot, result.chain, result.params)
+        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.tcp, args.out, args.tcp_name,
+                                               provenance=_provenance(args.data.name, report)))
+        if args.report:
+            plan.stage(args.report, json.dumps(report, indent=2) + "\n")
         if args.html:
-            write_text_atomically(args.html, viz.static_page(robot, model, scene))
-            print(f"wrote {args.html} (open it in a browser; it needs no network)")
+            from . import viz
+
+            sample = min(args.sample, result.dataset.n_samples - 1)  # outlier rows may have gone
+            scene, model = viz.scene_data(robot, result.dataset, result=result, sample=sample)
+            plan.stage(args.html, _static_page(robot, model, scene))
         if args.plots:
             from .cost import ChainKinematics
-            from .plots import write_plots
+            from .plots import render_plots
 
             kin = ChainKinematics(robot, result.chain, result.dataset.angles)
             before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
             after = kin.tips(result.params, result.tcp, jacobian=False)[0]
-            paths = write_plots(args.plots, result.dataset.labels, result.rms_before, result.rms_after,
+            pngs = render_plots(result.dataset.labels, result.rms_before, result.rms_after,
                                 before, after, result.dataset.group, result.history)
-            print(f"wrote {', '.join(str(p) for p in paths)}")
+            for path in plot_paths:
+                plan.stage(path, pngs[path.name])
+        plan.publish()
+    for line in summary_lines(report):
+        print(line)
+    print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if args.html:
+        print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    if plot_paths:
+        print(f"wrote {', '.join(str(p) for p in plot_paths)}")
     return 0
 
 
 def cmd_view(args) -> int:
     from . import viz
+    from .outputs import OutputPlan
     from .robot import load_robot
-    from .urdf_writer import write_text_atomically
 
     if not args.html and not args.serve:
         raise UrdfcalError("view: give --html FILE, --serve, or both")
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
-    if args.html:
-        _check_output(args.html, [robot.urdf_path, args.data, args.calibrated], args.force)
-    calibrated = _load_calibrated(args, robot)
-    ds = _load_data(args, robot)
-    scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
-    if args.html:
-        write_text_atomically(args.html, viz.static_page(robot, model, scene))
-        print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    with OutputPlan(_inputs(robot, args.data, args.calibrated), force=args.force) as plan:
+        if args.html:
+            plan.file(args.html, "--html")
+        calibrated = _load_calibrated(args, robot)
+        ds = _load_data(args, robot)
+        _check_sample(args.sample, ds)
+        scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
+        if args.html:
+            plan.stage(args.html, _static_page(robot, model, scene))
+            plan.publish()
+            print(f"wrote {args.html} (open it in a browser; it needs no network)")
     if args.serve:
         def ready(url):
             print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
@@ -235,21 +308,26 @@ def cmd_view(args) -> int:
 
 def cmd_import_sockets(args) -> int:
     from .data import write_csv
+    from .outputs import OutputPlan
     from .sockets import distances_csv, read_socket_folders
-    from .urdf_writer import write_text_atomically
 
     joints = [j.strip() for j in args.joints.split(",") if j.strip()]
+    if not joints:
+        raise DataError(f"--joints: no joint names in '{args.joints}'")
     if len(set(joints)) != len(joints):
         raise DataError(f"--joints: duplicate joint name in '{args.joints}'")
-    outputs = [args.out] + ([args.distances_out] if args.distances_out else [])
-    for out in outputs:
-        _check_output(out, list(args.folders), args.force)
     if args.distance is not None and not (np.isfinite(args.distance) and args.distance > 0):
         raise DataError(f"--distance: {args.distance} is not a positive finite length in metres")
-    ds = read_socket_folders(args.folders, len(joints), args.distance)
-    write_csv(args.out, ds, joints)
-    if args.distances_out:
-        write_text_atomically(args.distances_out, distances_csv(ds.distances))
+    recordings = [p for f in args.folders if f.is_dir() for p in f.iterdir()]  # every file there is protected
+    with OutputPlan(recordings, force=args.force) as plan:
+        plan.file(args.out, "--out")
+        if args.distances_out:
+            plan.file(args.distances_out, "--distances-out")
+        ds = read_socket_folders(args.folders, len(joints), args.distance)
+        plan.stage_with(args.out, lambda tmp: write_csv(tmp, ds, joints))
+        if args.distances_out:
+            plan.stage(args.distances_out, distances_csv(ds.distances))
+        plan.publish()
     print(f"wrote {args.out}: {ds.n_samples} samples on {ds.n_points} points from {len(args.folders)} placement(s)")
     if ds.distances:
         print("known distances to pass to calibrate / evaluate:")
@@ -295,16 +373,17 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+
 def cmd_simulate(args) -> int:
+    from .outputs import OutputPlan
     from .robot import load_robot
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
-    args.out.mkdir(parents=True, exist_ok=True)
-    files = [args.out / "data.csv", args.out / "true.urdf", args.out / "truth.json"]
-    for f in files:
-        _check_output(f, [robot.urdf_path], args.force)
-    session, truth_doc = _simulate(robot, args)
-    _write_session(robot, session, truth_doc, args.out, force=args.force)
+    with OutputPlan(_inputs(robot), force=args.force) as plan:
+        files = _declare_session(plan, args.out)
+        session, truth_doc = _simulate(robot, args)
+        _stage_session(plan, robot, session, truth_doc, args.out)
+        plan.publish()
     d = truth_doc["distances"][0] if truth_doc["distances"] else None
     print(f"wrote {', '.join(str(f) for f in files)}: {session.dataset.n_samples} samples on {session.dataset.n_points} points")
     if d:
@@ -338,47 +417,67 @@ def _simulate(robot, args):
     return session, truth_doc
 
 
-def _write_session(robot, session, truth_doc, folder: Path, force: bool) -> None:
-    from .data import write_csv
-    from .urdf_writer import write_model_urdf, write_text_atomically
+SESSION_FILES = ("data.csv", "true.urdf", "truth.json")
 
-    write_csv(folder / "data.csv", session.dataset, robot.joint_names)
+
+def _declare_session(plan, folder: Path) -> list[Path]:
+    plan.folder(folder, "--out")
+    return [plan.file(folder / name, "--out") for name in SESSION_FILES]
+
+
+def _stage_session(plan, robot, session, truth_doc, folder: Path) -> None:
+    from . import __version__
+    from .data import write_csv
+    from .urdf_writer import render_model_urdf
+
+    plan.stage_with(folder / "data.csv", lambda tmp: write_csv(tmp, session.dataset, robot.joint_names))
     tool = session.truth.model.frames[robot.tool_frame_id].placement.homogeneous
-    write_model_urdf(robot, session.truth.model, tool, session.truth.tcp, folder / "true.urdf", force=force)
-    write_text_atomically(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
+    note = f"urdfcal {__version__} simulate: the simulated true robot (seed {truth_doc['seed']})"
+    plan.stage(folder / "true.urdf", render_model_urdf(robot, session.truth.model, tool, session.truth.tcp,
+                                                       folder / "true.urdf", provenance=note))
+    plan.stage(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
 
 
 def cmd_demo(args) -> int:
     from . import simulate
     from .calibrate import calibrate
     from .data import Distance
+    from .outputs import OutputPlan
     from .report import build_report, summary_lines
     from .robot import load_robot
-    from .urdf_writer import write_calibrated_urdf, write_text_atomically
+    from .urdf_writer import calibrated_model, render_model_urdf
 
     robot = load_robot(args.robot)
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
-    folder.mkdir(parents=True, exist_ok=True)
-    session, truth_doc = _simulate(robot, args)
-    _write_session(robot, session, truth_doc, folder, force=True)
-    d = truth_doc["distances"][0]
-    ds = session.dataset
-    ds.distances = [Distance(d["a"], d["b"], d["metres"])]
-    print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
-          f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
-    result = calibrate(robot, ds, progress=_progress)
-    report = build_report(robot, ds, result)
-    for line in summary_lines(report):
-        print(line)
-    rng = np.random.default_rng(12345)
-    nominal = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal), session.truth, rng)
-    rng = np.random.default_rng(12345)
-    calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.params, result.tcp), session.truth, rng)
-    print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
-    print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
-    print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
-    out = folder / "calibrated.urdf"
-    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, out, force=True)
-    write_text_atomically(folder / "report.json", json.dumps(report, indent=2) + "\n")
+    try:
+        with OutputPlan(_inputs(robot), force=args.force) as plan:
+            _declare_session(plan, folder)
+            out, report_path = plan.file(folder / "calibrated.urdf"), plan.file(folder / "report.json")
+            session, truth_doc = _simulate(robot, args)
+            _stage_session(plan, robot, session, truth_doc, folder)
+            d = truth_doc["distances"][0]
+            ds = session.dataset
+            ds.distances = [Distance(d["a"], d["b"], d["metres"])]
+            print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
+                  f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
+            result = calibrate(robot, ds, progress=_progress)
+            report = build_report(robot, ds, result)
+            for line in summary_lines(report):
+                print(line)
+            rng = np.random.default_rng(12345)
+            nominal = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal), session.truth, rng)
+            rng = np.random.default_rng(12345)
+            calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.params, result.tcp), session.truth, rng)
+            print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
+            print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
+            print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
+            model, T_jointn_tool = calibrated_model(robot, result.chain, result.params)
+            plan.stage(out, render_model_urdf(robot, model, T_jointn_tool, result.tcp, out,
+                                              provenance=_provenance("data.csv (simulated)", report)))
+            plan.stage(report_path, json.dumps(report, indent=2) + "\n")
+            plan.publish()
+    finally:
+        if args.out is None and not any(folder.iterdir()):
+            folder.rmdir()  # the temporary folder we made, left empty by a failure
     print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
     return 0

@@ -1,22 +1,30 @@
 """PNG plots of a calibration (matplotlib, imported only here): per-point scatter before and
-after, each point's tip cloud in 2-D, and the LM convergence curve."""
+after, each point's tip cloud in 2-D, and the LM convergence curve.
+
+The plots are rendered to bytes; the caller writes them (see :mod:`urdfcal.outputs`). Point
+labels are shown as literal text: matplotlib's math parsing is off, so a label like ``$\\foo{$``
+cannot break the rendering.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import io
 
 import numpy as np
 
+PLOT_FILES = ("scatter.png", "clouds.png", "convergence.png")
 
-def _save(plt, fig, path: Path) -> Path:
+
+def _png(plt, fig) -> bytes:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    return path
+    return buf.getvalue()
 
 
-def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_after, group, history) -> list[Path]:
-    """Write scatter.png, clouds.png and convergence.png into ``folder``; returns the paths.
+def render_plots(labels, rms_before, rms_after, tips_before, tips_after, group, history) -> dict[str, bytes]:
+    """PNG bytes of scatter.png, clouds.png and convergence.png (keys: :data:`PLOT_FILES`).
 
     rms_* per point [m]; tips_* (N, 3) [m, base frame]; history of (stage, iteration, cost).
     """
@@ -25,9 +33,12 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
+    with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
+        return _render(plt, [str(lab) for lab in labels], rms_before, rms_after, tips_before, tips_after, group, history)
+
+
+def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, history) -> dict[str, bytes]:
+    pngs = []
 
     fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(labels) + 2), 4))
     idx = np.arange(len(labels))
@@ -37,7 +48,7 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
     ax.set_ylabel("RMS distance to point mean [mm]")
     ax.set_title("Tip scatter per fixed point")
     ax.legend()
-    paths.append(_save(plt, fig, folder / "scatter.png"))
+    pngs.append(_png(plt, fig))
 
     cols = min(len(labels), 4)
     rows = int(np.ceil(len(labels) / cols))
@@ -48,7 +59,7 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
             cloud = tips[group == g]
             d = (cloud - cloud.mean(axis=0)) * 1e3  # each model around its own point estimate
             ax.scatter(d[:, 0], d[:, 1], s=10, color=color, label=name, alpha=0.8)
-        ax.set_title(str(lab), fontsize=9)
+        ax.set_title(lab, fontsize=9)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_aspect("equal", adjustable="datalim")
@@ -56,7 +67,7 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
         axes[k // cols][k % cols].axis("off")
     axes[0][0].legend(fontsize=8)
     fig.suptitle("Computed tips around each point estimate (x-y projection, base frame)")
-    paths.append(_save(plt, fig, folder / "clouds.png"))
+    pngs.append(_png(plt, fig))
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for stage in dict.fromkeys(s for s, _, _ in history):
@@ -66,5 +77,5 @@ def write_plots(folder: Path, labels, rms_before, rms_after, tips_before, tips_a
     ax.set_ylabel("sum of squared residuals")
     ax.set_title("Convergence")
     ax.legend()
-    paths.append(_save(plt, fig, folder / "convergence.png"))
-    return paths
+    pngs.append(_png(plt, fig))
+    return dict(zip(PLOT_FILES, pngs))
