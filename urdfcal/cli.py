@@ -8,10 +8,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
-
+import threading
 
 from .errors import UrdfcalError
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so every ``with`` block (temporary outputs) unwinds."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the house error format: one line, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"urdfcal: error: {message} (see {self.prog} --help)\n")
 
 
 def _add_robot_args(p: argparse.ArgumentParser, tool_required: bool = False) -> None:
@@ -48,7 +61,7 @@ def cmd_dh(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="urdfcal", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="urdfcal", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
@@ -62,17 +75,54 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def _say(message: str) -> None:
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except (BrokenPipeError, ValueError):
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After a closed pipe (``... | head``): send what is left in stdout's buffer nowhere."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):  # a name a C locale cannot print must not crash the run
+            stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except UrdfcalError as exc:
-        print(f"urdfcal: error: {exc}", file=sys.stderr)
+        _say("urdfcal: error: " + " ".join(str(exc).splitlines()))
         return 2
     except KeyboardInterrupt:
-        print("urdfcal: interrupted", file=sys.stderr)
+        _say("urdfcal: interrupted")
         return 130
+    except Terminated:
+        _say("urdfcal: terminated")
+        return 128 + signal.SIGTERM
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 128 + signal.SIGPIPE
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

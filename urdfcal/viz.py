@@ -31,8 +31,30 @@ TCP = 0xFFBF00
 MAX_SPHERES = 400
 
 
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
+
+
+def loopback_request(host: str | None, origin: str | None, port: int) -> bool:
+    """Whether a request's ``Host`` (and ``Origin``, when sent) name this loopback server.
+
+    A DNS-rebinding page reaches 127.0.0.1 under its own name (``Host: evil.example:PORT``,
+    same-origin for the browser, so tornado's own origin check passes): only the loopback
+    names with the server's port are served.
+    """
+    allowed = {f"{name}:{port}" for name in LOOPBACK_NAMES}
+    if (host or "").strip().lower() not in allowed:
+        return False
+    if origin is None:
+        return True
+    return origin.strip().lower() in {f"http://{a}" for a in allowed}
+
+
 class LocalServer:
-    """meshcat's ZMQ/websocket bridge, bound to 127.0.0.1, running in a daemon thread."""
+    """meshcat's ZMQ/websocket bridge, bound to 127.0.0.1, running in a daemon thread.
+
+    Every HTTP and websocket request whose ``Host`` / ``Origin`` is not a loopback name with
+    this server's port is answered 403 (see :func:`loopback_request`).
+    """
 
     def __init__(self):
         import tornado.web
@@ -41,7 +63,14 @@ class LocalServer:
         class _LocalApplication(tornado.web.Application):
             def listen(self, port, address="", **kwargs):
                 self.http_server = super().listen(port, address="127.0.0.1", **kwargs)
+                self.loopback_port = port
                 return self.http_server
+
+            def find_handler(self, request, **kwargs):
+                port = getattr(self, "loopback_port", None)
+                if port is None or not loopback_request(request.headers.get("Host"), request.headers.get("Origin"), port):
+                    return self.get_handler_delegate(request, tornado.web.ErrorHandler, {"status_code": 403})
+                return super().find_handler(request, **kwargs)
 
         class _LocalBridge(ZMQWebSocketBridge):
             def make_app(self):
