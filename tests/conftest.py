@@ -81,3 +81,16 @@ def ur5():
 @pytest.fixture(scope="session")
 def panda():
     return load_robot("panda")
+
+
+@pytest.fixture(scope="session")
+def sim_csv(tmp_path_factory):
+    """A small simulated UR5 pivot session (3 points x 10 orientations) as a CSV file."""
+    from urdfcal import simulate
+    from urdfcal.data import write_csv
+
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(7), points=3, orientations=10)
+    path = tmp_path_factory.mktemp("sim") / "data.csv"
+    write_csv(path, s.dataset, robot.joint_names)
+    return path
