@@ -241,7 +241,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
         raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
-    model.name = name
+    model.name = name.encode("utf-8", "surrogateescape").decode("utf-8", "replace")  # C locale: undecoded file names
     base = base_frame or profile.base_frame or model.frames[1].name
     tool = tool_frame or profile.tool_frame
     if tool is None:

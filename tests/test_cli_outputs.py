@@ -1,0 +1,268 @@
+"""Commands end to end: inputs never touched, failures after the fit leave nothing, one line
+and exit status 2 for every bad argument, quiet on a closed pipe, C locale, DTDs in any encoding."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from urdfcal.cli import main
+from urdfcal.robot import load_robot
+
+JOINTS = "shoulder_pan_joint,shoulder_lift_joint,elbow_joint,wrist_1_joint,wrist_2_joint,wrist_3_joint"
+
+
+def _tree(folder):
+    """Every path under ``folder`` with its bytes (or kind): a snapshot to compare."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        st = os.lstat(p)
+        out[str(p.relative_to(folder))] = p.read_bytes() if stat.S_ISREG(st.st_mode) else stat.S_IFMT(st.st_mode)
+    return out
+
+
+def _run(capsys, argv):
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    captured = capsys.readouterr()
+    return rc, captured.err
+
+
+def _one_error(err):
+    errors = [line for line in err.splitlines() if "error" in line.lower()]
+    assert "Traceback" not in err and len(errors) == 1 and errors[0].startswith("urdfcal: error: "), err
+    return errors[0]
+
+
+@pytest.fixture
+def work(tmp_path, sim_csv):
+    """A folder with the inputs a user has: data, distances, a profile, socket recordings."""
+    shutil.copy(sim_csv, tmp_path / "data.csv")
+    (tmp_path / "d.csv").write_text("a,b,metres\np0,p1,0.1\n")
+    urdf = load_robot("ur5").urdf_path
+    (tmp_path / "prof.toml").write_text(f'urdf = "{urdf}"\nbase_frame = "base_link"\ntool_frame = "tool0"\n')
+    plate = tmp_path / "plate"
+    plate.mkdir()
+    rows = np.loadtxt(sim_csv, delimiter=",", skiprows=1, usecols=range(1, 7))
+    for k in range(2):
+        np.savetxt(plate / f"hole_{k}.csv", rows[10 * k : 10 * k + 10], delimiter=",")
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "plain.txt").write_text("not a folder")
+    (tmp_path / "data_link.csv").symlink_to(tmp_path / "data.csv")
+    return tmp_path
+
+
+def _cal(work, *extra):
+    return ["calibrate", work / "prof.toml", "--data", work / "data.csv", *extra]
+
+
+def _battery(w):
+    """(argv, message) per case: every sub-command with bad arguments."""
+    cal = lambda *extra: _cal(w, "--out", w / "o.urdf", *extra)  # noqa: E731
+    view = ["view", w / "prof.toml", "--data", w / "data.csv", "--calibrated", w / "nope.urdf"]
+    sim = ["simulate", "ur5", "--out"]
+    imp = ["import-sockets", w / "plate", "--joints", JOINTS, "--out"]
+    ev = ["evaluate", w / "prof.toml", "--data", w / "data.csv", "--calibrated"]
+    return {
+        "dh missing urdf": (["dh", w / "missing.urdf", "--tool-frame", "x"], "no such URDF file"),
+        "dh unknown robot": (["dh", "ur55"], "is neither a URDF file"),
+        "dh unknown tool frame": (["dh", w / "prof.toml", "--tool-frame", "nowhere"], "unknown frame 'nowhere'"),
+        "dh urdf is a folder": (["dh", w / "adir", "--tool-frame", "x"], "adir"),
+        "calibrate prior nan": (cal("--prior-length-mm", "nan"), "'nan' is not a positive finite number"),
+        "calibrate prior negative": (cal("--prior-twist-deg", "-1"), "'-1' is not a positive finite number"),
+        "calibrate prior inf": (cal("--prior-offset-deg", "inf"), "not a positive finite number"),
+        "calibrate sample negative": (cal("--html", w / "v.html", "--sample", "-5"), "'-5' is not an integer >= 0"),
+        "calibrate sample too large": (cal("--html", w / "v.html", "--sample", "999"), "--sample 999: the data has 30 samples"),
+        "calibrate empty tcp name": (cal("--tcp-name", ""), "non-empty name"),
+        "calibrate tcp name taken": (cal("--tcp-name", "tool0"), "'tool0' is already a link or joint"),
+        "calibrate out is a folder": (_cal(w, "--out", w / "adir", "--force"), "is a folder; only a regular file"),
+        "calibrate out is a FIFO": (_cal(w, "--out", w / "fifo", "--force"), "is a FIFO"),
+        "calibrate out folder missing": (_cal(w, "--out", w / "no" / "o.urdf"), "does not exist"),
+        "calibrate out exists": (_cal(w, "--out", w / "plain.txt"), "exists (use --force"),
+        "calibrate report = distances": (cal("--distances", w / "d.csv", "--report", w / "d.csv", "--force"), "input file"),
+        "calibrate report = profile": (cal("--report", w / "prof.toml", "--force"), "input file"),
+        "calibrate out = data via symlink": (_cal(w, "--out", w / "data_link.csv", "--force"), "symbolic link"),
+        "calibrate out = data via ..": (_cal(w, "--out", w / "adir" / ".." / "data.csv", "--force"), "input file"),
+        "calibrate out = report": (cal("--report", w / "o.urdf"), "the same file as --out"),
+        "calibrate html is a folder": (cal("--html", w / "adir", "--force"), "is a folder"),
+        "calibrate plots onto a file": (cal("--plots", w / "plain.txt"), "plain.txt is not a folder"),
+        "calibrate missing data": (["calibrate", "ur5", "--data", w / "nope.csv", "--out", w / "o.urdf"], "no such data file"),
+        "calibrate missing distances": (cal("--distances", w / "nope.csv"), "nope.csv"),
+        "calibrate bad distance": (cal("--distance", "p0", "p1", "x"), "'x' is not a number"),
+        "calibrate no --out": (_cal(w), "--out"),
+        "view neither html nor serve": (view, "give --html FILE, --serve, or both"),
+        "view missing calibrated": (view + ["--html", w / "v.html"], "nope.urdf: no such URDF file"),
+        "view html is a folder": (view + ["--html", w / "adir", "--force"], "is a folder"),
+        "view html = data": (view + ["--html", w / "data.csv", "--force"], "input file"),
+        "view sample negative": (view + ["--html", w / "v.html", "--sample", "-1"], "is not an integer >= 0"),
+        "simulate out is a file": (sim + [w / "plain.txt"], "is not a folder"),
+        "simulate out has files": (sim + [w], "exists (use --force"),
+        "simulate points zero": (sim + [w / "new", "--points", "0"], "is not a positive integer"),
+        "simulate noise nan": (sim + [w / "new", "--touch-mm", "nan"], "is not a finite number >= 0"),
+        "simulate negative seed": (sim + [w / "new", "--seed", "-3"], "is not an integer >= 0"),
+        "simulate tilt zero": (sim + [w / "new", "--max-tilt-deg", "0"], "is not a positive finite number"),
+        "import-sockets over a recording": (imp + [w / "plate" / "hole_0.csv", "--force"], "input file"),
+        "import-sockets no joints": (["import-sockets", w / "plate", "--joints", ",", "--out", w / "s.csv"], "no joint names"),
+        "import-sockets duplicate joints": (["import-sockets", w / "plate", "--joints", "a,a", "--out", w / "s.csv"], "duplicate"),
+        "import-sockets missing folder": (["import-sockets", w / "nowhere", "--joints", JOINTS, "--out", w / "s.csv"], "not a folder"),
+        "import-sockets same outputs": (imp + [w / "s.csv", "--distances-out", w / "s.csv"], "the same file as --out"),
+        "import-sockets distance nan": (imp + [w / "s.csv", "--distance", "nan"], "not a positive finite length"),
+        "evaluate missing calibrated": (ev + [w / "nope.urdf"], "no such URDF file"),
+        "evaluate calibrated is a FIFO": (ev + [w / "fifo"], "fifo"),
+        "demo out is a file": (["demo", "--out", w / "plain.txt"], "is not a folder"),
+        "demo out has files": (["demo", "--out", w, "--points", "3"], "exists (use --force"),
+        "demo unknown robot": (["demo", "--robot", "ur55"], "is neither a URDF file"),
+        "demo orientations zero": (["demo", "--orientations", "0"], "is not a positive integer"),
+        "unknown sub-command": (["calibrat"], "invalid choice"),
+    }
+
+
+def test_battery_of_bad_arguments(work, capsys):
+    before = _tree(work)
+    cases = _battery(work)
+    outcomes = {}
+    for name, (argv, message) in cases.items():
+        rc, err = _run(capsys, argv)
+        assert err.strip(), (name, rc)
+        line = _one_error(err)
+        outcomes[name] = line
+        assert rc == 2, (name, rc, err)
+        assert message in line, (name, line)
+        assert _tree(work) == before, f"{name}: files changed or appeared"
+    print("\n".join(f"{k}: {v}" for k, v in outcomes.items()))
+
+
+def test_refusals_come_before_the_fit(work, capsys):
+    for extra in (["--tcp-name", ""], ["--plots", work / "plain.txt"], ["--html", work / "adir", "--force"],
+                  ["--html", work / "v.html", "--sample", "999"]):
+        rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", *extra))
+        assert rc == 2 and "[fit]" not in err and "[map]" not in err, err
+
+
+@pytest.fixture
+def no_meshes_urdf(tmp_path):
+    """The UR5 URDF copied where its package:// meshes do not resolve."""
+    path = tmp_path / "ur5_copy.urdf"
+    path.write_bytes(load_robot("ur5").urdf_path.read_bytes())
+    return path
+
+
+def test_failures_after_the_fit_leave_no_output(work, no_meshes_urdf, capsys, monkeypatch):
+    outputs = lambda: [p for p in ("o.urdf", "r.json", "v.html", "plots") if (work / p).exists()]  # noqa: E731
+    before = _tree(work)
+    argv = ["calibrate", no_meshes_urdf, "--tool-frame", "tool0", "--data", work / "data.csv", "--out", work / "o.urdf",
+            "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots"]
+    rc, err = _run(capsys, argv)
+    assert rc == 2 and "[fit]" in err and "--html: cannot build the page" in _one_error(err) and "could not be found" in err
+    assert outputs() == [] and _tree(work) == before
+
+    from urdfcal import plots
+
+    def broken(*args, **kwargs):
+        raise ValueError("matplotlib exploded")
+
+    monkeypatch.setattr(plots, "render_plots", broken)
+    with pytest.raises(ValueError):  # an unexpected error still leaves nothing behind
+        main([str(a) for a in _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--plots", work / "plots")])
+    capsys.readouterr()
+    assert outputs() == [] and _tree(work) == before
+
+
+def test_plots_obey_the_output_rules(work, capsys):
+    plots = work / "plots"
+    plots.mkdir()
+    (plots / "scatter.png").write_bytes(b"mine")
+    (plots / "clouds.png").symlink_to(work / "data.csv")
+    data = (work / "data.csv").read_bytes()
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots))
+    assert rc == 2 and "scatter.png: exists (use --force" in _one_error(err)
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots, "--force"))
+    assert rc == 2 and "clouds.png: is a symbolic link" in _one_error(err)
+    assert (plots / "scatter.png").read_bytes() == b"mine" and (work / "data.csv").read_bytes() == data
+    assert not (work / "o.urdf").exists()
+    (plots / "clouds.png").unlink()
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots, "--force"))
+    assert rc == 0, err
+    assert all((plots / n).read_bytes().startswith(b"\x89PNG") for n in ("scatter.png", "clouds.png", "convergence.png"))
+    assert sorted(p.name for p in plots.iterdir()) == ["clouds.png", "convergence.png", "scatter.png"]
+
+
+def test_labels_matplotlib_cannot_typeset(work, capsys):
+    text = (work / "data.csv").read_text().replace("p0,", "$\\foo{$,")
+    (work / "data.csv").write_text(text)
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", work / "plots"))
+    assert rc == 0, err
+    assert (work / "plots" / "clouds.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_provenance_comment_and_simulate_folder(work, capsys):
+    rc, _ = _run(capsys, _cal(work, "--out", work / "o.urdf", "--report", work / "r.json"))
+    assert rc == 0
+    report = json.loads((work / "r.json").read_text())
+    text = (work / "o.urdf").read_text()
+    comment = re.search(r"<!-- urdfcal: calibrated tool tip.*?-->", text, re.S).group(0)
+    assert re.search(r"urdfcal 0\.1\.0, 20\d\d-\d\d-\d\dT\d\d:\d\d:\d\dZ; data data\.csv: 30 samples on 3 points", comment)
+    assert f"RMS scatter {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm" in comment
+    assert f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm" in comment
+    # simulate creates a missing folder (with parents) only when it writes
+    rc, _ = _run(capsys, ["simulate", "ur5", "--out", work / "a" / "b", "--points", "3", "--orientations", "8"])
+    assert rc == 0 and sorted(p.name for p in (work / "a" / "b").iterdir()) == ["data.csv", "true.urdf", "truth.json"]
+
+
+def test_closed_stdout_pipe_exits_quietly(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal.cli", "dh", "ur5", "--tool-frame", "tool0", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    proc.stdout.close()  # like `| head` that has already exited
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 128 + signal.SIGPIPE
+    assert err == ""
+
+
+def test_c_locale_and_non_ascii_comments(tmp_path, sim_csv):
+    src = load_robot("ur5").urdf_path.read_text(encoding="utf-8")
+    urdf = tmp_path / "ur5_é.urdf"
+    urdf.write_text(src.replace("<robot", "<!-- Größe: µm, © Ünïcödé -->\n<robot", 1), encoding="utf-8")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "LANG", "PYTHONIO"))}
+    env.update(LC_ALL="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0")
+    out = tmp_path / "cal_é.urdf"
+    proc = subprocess.run([sys.executable, "-m", "urdfcal.cli", "calibrate", str(urdf), "--tool-frame", "tool0",
+                           "--data", str(sim_csv), "--out", str(out), "--report", str(tmp_path / "r.json")],
+                          capture_output=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode(errors="replace")[-2000:]
+    assert "<!-- Größe: µm, © Ünïcödé -->".encode() in out.read_bytes()
+
+
+DTD_DOC = '<?xml version="1.0" encoding="{enc}"?><!DOCTYPE r [<!ENTITY x "y">]><robot name="&x;"><link name="a"/></robot>'
+PLAIN_DOC = ('<?xml version="1.0" encoding="{enc}"?>\n<robot name="r"><link name="a"/><link name="b"/>'
+             '<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>'
+             '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>\n')
+
+
+@pytest.mark.parametrize("codec, declared, bom", [
+    ("utf-16-le", "UTF-16", True), ("utf-16-be", "UTF-16", True), ("utf-16-le", "UTF-16", False),
+    ("utf-16-be", "UTF-16", False), ("utf-16-le", "UTF-16LE", False), ("utf-16-be", "UTF-16BE", False),
+    ("utf-32-le", "UTF-32", True), ("utf-8", "UTF-8", True), ("iso-8859-1", "ISO-8859-1", False),
+])
+def test_dtd_refused_in_any_encoding_and_plain_files_load(codec, declared, bom, tmp_path, capsys):
+    boms = {"utf-16-le": b"\xff\xfe", "utf-16-be": b"\xfe\xff", "utf-32-le": b"\xff\xfe\x00\x00", "utf-8": b"\xef\xbb\xbf"}
+    prefix = boms.get(codec, b"") if bom else b""
+    bad = tmp_path / "dtd.urdf"
+    bad.write_bytes(prefix + DTD_DOC.format(enc=declared).encode(codec))
+    rc, err = _run(capsys, ["dh", bad, "--tool-frame", "a"])
+    assert rc == 2 and "DTD or entity declaration; refused" in _one_error(err)
+    good = tmp_path / "plain.urdf"
+    good.write_bytes(prefix + PLAIN_DOC.format(enc=declared).encode(codec))
+    robot = load_robot(str(good), "a", "b")
+    assert robot.joint_names == ["j"]
