@@ -134,3 +134,33 @@ def test_view_serve_stops_cleanly_on_ctrl_c(calibrated_ur5, tmp_path):
         out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
     assert "viewer stopped" in out and "Traceback" not in err
+
+
+def _status(port: int, path: str, headers: dict) -> int:
+    """HTTP status of a raw GET (the Host header is ours to choose, as a rebinding page's is)."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall((f"GET {path} HTTP/1.1\r\n" + "".join(f"{k}: {v}\r\n" for k, v in headers.items()) + "\r\n").encode())
+        return int(s.recv(100).split(b" ", 2)[1])
+
+
+def test_local_server_refuses_dns_rebinding():
+    import re
+
+    ws = {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
+          "Sec-WebSocket-Version": "13"}
+    with viz.LocalServer() as server:
+        port = int(re.search(r":(\d+)/", server.web_url).group(1))
+        assert _status(port, "/static/", {"Host": f"127.0.0.1:{port}"}) == 200
+        assert _status(port, "/static/", {"Host": f"localhost:{port}"}) == 200
+        assert _status(port, "/static/", {"Host": "evil.example"}) == 403
+        assert _status(port, "/static/", {"Host": f"evil.example:{port}"}) == 403
+        assert _status(port, "/static/", {"Host": f"127.0.0.1:{port + 1}"}) == 403
+        assert _status(port, "/static/", {}) in (400, 403)  # tornado itself rejects HTTP/1.1 without Host
+        assert _status(port, "/", {**ws, "Host": f"evil.example:{port}", "Origin": f"http://evil.example:{port}"}) == 403
+        assert _status(port, "/", {**ws, "Host": f"127.0.0.1:{port}", "Origin": f"http://evil.example:{port}"}) == 403
+        assert _status(port, "/", {**ws, "Host": f"127.0.0.1:{port}", "Origin": "null"}) == 403
+        assert _status(port, "/", {**ws, "Host": f"127.0.0.1:{port}", "Origin": f"http://127.0.0.1:{port}"}) == 101
+    assert not viz.loopback_request("127.0.0.1.evil.example:80", None, 80)
+    assert viz.loopback_request("[::1]:80", "http://[::1]:80", 80)
