@@ -57,6 +57,8 @@ def work(tmp_path, sim_csv):
     rows = np.loadtxt(sim_csv, delimiter=",", skiprows=1, usecols=range(1, 7))
     for k in range(2):
         np.savetxt(plate / f"hole_{k}.csv", rows[10 * k : 10 * k + 10], delimiter=",")
+    (plate / "photos").mkdir()  # an unrelated folder beside the recordings is fine
+    (tmp_path / "plate2" / "hole_0.csv").mkdir(parents=True)
     os.mkfifo(tmp_path / "fifo")
     (tmp_path / "adir").mkdir()
     (tmp_path / "plain.txt").write_text("not a folder")
@@ -99,6 +101,8 @@ def _battery(w):
         "calibrate html is a folder": (cal("--html", w / "adir", "--force"), "is a folder"),
         "calibrate plots onto a file": (cal("--plots", w / "plain.txt"), "plain.txt is not a folder"),
         "calibrate missing data": (["calibrate", "ur5", "--data", w / "nope.csv", "--out", w / "o.urdf"], "no such data file"),
+"calibrate data is a FIFO": (["calibrate", "ur5", "--data", w / "fifo", "--out", w / "o.urdf"], "fifo: is a FIFO"),
+        "calibrate distances is a folder": (cal("--distances", w / "adir"), "adir: is a folder"),
         "calibrate missing distances": (cal("--distances", w / "nope.csv"), "nope.csv"),
         "calibrate bad distance": (cal("--distance", "p0", "p1", "x"), "'x' is not a number"),
         "calibrate no --out": (_cal(w), "--out"),
@@ -114,6 +118,8 @@ def _battery(w):
         "simulate negative seed": (sim + [w / "new", "--seed", "-3"], "is not an integer >= 0"),
         "simulate tilt zero": (sim + [w / "new", "--max-tilt-deg", "0"], "is not a positive finite number"),
         "import-sockets over a recording": (imp + [w / "plate" / "hole_0.csv", "--force"], "input file"),
+        "import-sockets bad recording folder": (["import-sockets", w / "plate2", "--joints", JOINTS, "--out", w / "s.csv"],
+                                                "hole_0.csv: is a folder"),
         "import-sockets no joints": (["import-sockets", w / "plate", "--joints", ",", "--out", w / "s.csv"], "no joint names"),
         "import-sockets duplicate joints": (["import-sockets", w / "plate", "--joints", "a,a", "--out", w / "s.csv"], "duplicate"),
         "import-sockets missing folder": (["import-sockets", w / "nowhere", "--joints", JOINTS, "--out", w / "s.csv"], "not a folder"),
@@ -266,3 +272,10 @@ def test_dtd_refused_in_any_encoding_and_plain_files_load(codec, declared, bom, 
     good.write_bytes(prefix + PLAIN_DOC.format(enc=declared).encode(codec))
     robot = load_robot(str(good), "a", "b")
     assert robot.joint_names == ["j"]
+
+
+def test_import_sockets_writes_beside_unrelated_folders(work, capsys):
+    rc, err = _run(capsys, ["import-sockets", work / "plate", "--joints", JOINTS, "--distance", "0.05",
+                            "--out", work / "s.csv", "--distances-out", work / "sd.csv"])
+    assert rc == 0, err
+    assert (work / "s.csv").read_text().count("\n") == 21 and "plate/0,plate/1,0.05" in (work / "sd.csv").read_text()

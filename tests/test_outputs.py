@@ -145,3 +145,25 @@ def test_sigterm_after_staging_leaves_no_temporary_or_output_files(tmp_path, sim
     assert proc.returncode == 128 + signal.SIGTERM, proc.stderr
     assert proc.stderr.strip().splitlines()[-1] == "urdfcal: terminated" and "Traceback" not in proc.stderr
     assert _listing(work) == []
+
+
+def test_without_hard_links_publish_still_refuses_a_file_created_meanwhile(tmp_path, monkeypatch):
+    import errno
+
+    def no_links(src, dst):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "link", no_links)
+    out, late = tmp_path / "out.txt", tmp_path / "late.txt"
+    with OutputPlan([]) as plan:
+        plan.file(out)
+        plan.stage(out, "mine")
+        plan.publish()
+    assert out.read_text() == "mine"
+    with pytest.raises(OutputError, match="someone else"):
+        with OutputPlan([]) as plan:
+            plan.file(late)
+            plan.stage(late, "mine")
+            late.write_text("theirs")
+            plan.publish()
+    assert late.read_text() == "theirs" and _listing(tmp_path) == ["late.txt", "out.txt"]

@@ -318,7 +318,8 @@ def cmd_import_sockets(args) -> int:
         raise DataError(f"--joints: duplicate joint name in '{args.joints}'")
     if args.distance is not None and not (np.isfinite(args.distance) and args.distance > 0):
         raise DataError(f"--distance: {args.distance} is not a positive finite length in metres")
-    recordings = [p for f in args.folders if f.is_dir() for p in f.iterdir()]  # every file there is protected
+    # every file in the recording folders is protected (and a folder named like a recording refused)
+    recordings = [p for f in args.folders if f.is_dir() for p in f.iterdir() if p.suffix == ".csv" or not p.is_dir()]
     with OutputPlan(recordings, force=args.force) as plan:
         plan.file(args.out, "--out")
         if args.distances_out:

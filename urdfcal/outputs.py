@@ -87,7 +87,8 @@ class OutputPlan:
     """The outputs of one command run; see the module docstring.
 
     Args:
-        inputs: every file the command reads (missing ones are ignored).
+        inputs: every file the command reads (missing ones are ignored here; an existing one
+            must be a regular file: reading a FIFO or device would block or never end).
         force: replace existing regular files that are not inputs.
     """
 
@@ -99,9 +100,13 @@ class OutputPlan:
             if p is None:
                 continue
             self._inputs.append((Path(os.path.realpath(p)), str(p)))
-            ident = _identity(Path(p))
-            if ident is not None:
-                self._input_ids[ident] = str(p)
+            try:
+                st = os.stat(p)
+            except OSError:
+                continue
+            if not stat.S_ISREG(st.st_mode):
+                raise OutputError(f"{p}: is {_kind(st.st_mode)}; give a regular file as input")
+            self._input_ids[(st.st_dev, st.st_ino)] = str(p)
         self._targets: dict[Path, _Target] = {}
         self._folders: list[Path] = []  # declared folders to create, parents first
         self._created: list[Path] = []  # folders this plan made
