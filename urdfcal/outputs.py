@@ -200,7 +200,7 @@ class OutputPlan:
         self._make_folders(t.path.parent)
         with _blocked_signals():
             try:
-                fd, tmp = tempfile.mkstemp(prefix=f".{t.path.name}.", suffix=".urdfcal-tmp", dir=t.path.parent)
+                fd, tmp = tempfile.mkstemp(prefix=f".{t.path.name[:80]}.", suffix=".urdfcal-tmp", dir=t.path.parent)
             except OSError as exc:
                 raise OutputError(f"{t.what} {t.path}: cannot write in {t.path.parent} ({exc.strerror})") from None
             os.close(fd)
@@ -257,7 +257,7 @@ class OutputPlan:
             _unlink(t.tmp)
         else:
             self._check_target(t.path, t.real, t.what)  # still a regular file, not an input
-            fd, backup = tempfile.mkstemp(prefix=f".{t.path.name}.", suffix=".urdfcal-old", dir=t.path.parent)
+            fd, backup = tempfile.mkstemp(prefix=f".{t.path.name[:80]}.", suffix=".urdfcal-old", dir=t.path.parent)
             os.close(fd)
             os.unlink(backup)
             try:

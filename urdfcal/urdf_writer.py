@@ -220,7 +220,7 @@ def check_tcp_name(name: str, robot: Robot) -> None:
 
 
 def _mesh_path(value: str, source_dir: str, out_dir: str) -> str:
-    if _SCHEME.match(value) or os.path.isabs(value) or source_dir == out_dir:
+    if not value.strip() or _SCHEME.match(value) or os.path.isabs(value) or source_dir == out_dir:
         return value
     target = os.path.realpath(os.path.join(source_dir, value))
     try:
