@@ -378,8 +378,10 @@ def cmd_evaluate(args) -> int:
 def cmd_simulate(args) -> int:
     from .outputs import OutputPlan
     from .robot import load_robot
+    from .urdf_writer import check_tcp_name
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    check_tcp_name("tcp", robot)  # true.urdf gets a tcp link
     with OutputPlan(_inputs(robot), force=args.force) as plan:
         files = _declare_session(plan, args.out)
         session, truth_doc = _simulate(robot, args)
@@ -446,9 +448,10 @@ def cmd_demo(args) -> int:
     from .outputs import OutputPlan
     from .report import build_report, summary_lines
     from .robot import load_robot
-    from .urdf_writer import calibrated_model, render_model_urdf
+    from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
     robot = load_robot(args.robot)
+    check_tcp_name("tcp", robot)
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
     try:
         with OutputPlan(_inputs(robot), force=args.force) as plan:
