@@ -50,8 +50,7 @@ def work(tmp_path, sim_csv):
     """A folder with the inputs a user has: data, distances, a profile, socket recordings."""
     shutil.copy(sim_csv, tmp_path / "data.csv")
     (tmp_path / "d.csv").write_text("a,b,metres\np0,p1,0.1\n")
-    urdf = load_robot("ur5").urdf_path
-    (tmp_path / "prof.toml").write_text(f'urdf = "{urdf}"\nbase_frame = "base_link"\ntool_frame = "tool0"\n')
+    (tmp_path / "prof.toml").write_text('urdf = "ur5"\nbase_frame = "base_link"\ntool_frame = "tool0"\n')
     plate = tmp_path / "plate"
     plate.mkdir()
     rows = np.loadtxt(sim_csv, delimiter=",", skiprows=1, usecols=range(1, 7))
@@ -279,3 +278,15 @@ def test_import_sockets_writes_beside_unrelated_folders(work, capsys):
                             "--out", work / "s.csv", "--distances-out", work / "sd.csv"])
     assert rc == 0, err
     assert (work / "s.csv").read_text().count("\n") == 21 and "plate/0,plate/1,0.05" in (work / "sd.csv").read_text()
+
+
+def test_html_pages_from_calibrate_and_view(work, capsys):
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--html", work / "v.html", "--sample", "29"))
+    assert rc == 0, err
+    page = (work / "v.html").read_bytes()
+    assert b"<html" in page[:2000].lower() and len(page) > 1_000_000
+    view = ["view", work / "prof.toml", "--data", work / "data.csv", "--calibrated", work / "o.urdf", "--html", work / "v.html"]
+    rc, err = _run(capsys, view)
+    assert rc == 2 and "exists (use --force" in _one_error(err) and (work / "v.html").read_bytes() == page
+    rc, err = _run(capsys, view + ["--force"])
+    assert rc == 0 and (work / "v.html").read_bytes() != page
