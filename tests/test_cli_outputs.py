@@ -156,22 +156,21 @@ def test_refusals_come_before_the_fit(work, capsys):
         assert rc == 2 and "[fit]" not in err and "[map]" not in err, err
 
 
-@pytest.fixture
-def no_meshes_urdf(tmp_path):
-    """The UR5 URDF copied where its package:// meshes do not resolve."""
-    path = tmp_path / "ur5_copy.urdf"
-    path.write_bytes(load_robot("ur5").urdf_path.read_bytes())
-    return path
+def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
+    from urdfcal import viz
 
-
-def test_failures_after_the_fit_leave_no_output(work, no_meshes_urdf, capsys, monkeypatch):
     outputs = lambda: [p for p in ("o.urdf", "r.json", "v.html", "plots") if (work / p).exists()]  # noqa: E731
     before = _tree(work)
-    argv = ["calibrate", no_meshes_urdf, "--tool-frame", "tool0", "--data", work / "data.csv", "--out", work / "o.urdf",
-            "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots"]
+
+    def broken_page(*args, **kwargs):
+        raise RuntimeError("mesh loader crashed\nsecond line")
+
+    monkeypatch.setattr(viz, "static_page", broken_page)
+    argv = _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots")
     rc, err = _run(capsys, argv)
-    assert rc == 2 and "[fit]" in err and "--html: cannot build the page" in _one_error(err) and "could not be found" in err
+    assert rc == 2 and "[fit]" in err and "--html: cannot build the page" in _one_error(err) and "mesh loader crashed" in err
     assert outputs() == [] and _tree(work) == before
+    monkeypatch.undo()
 
     from urdfcal import plots
 

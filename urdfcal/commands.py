@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import robot_options
 from .errors import DataError, UrdfcalError
 
 PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
@@ -89,6 +90,12 @@ def register(sub) -> None:
 
     p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
     p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
+    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
+    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR", help="folder of ROS package NAME (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE", help="argument of a .xacro robot (repeatable)")
+    p.add_argument("--real", action="store_true",
+                   help="instead: calibrate the shipped real Franka Panda recording (MUKCa) and print the held-out table")
     p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
     p.add_argument("--force", action="store_true", help="replace existing files in the --out folder")
     _add_simulation_args(p)
@@ -103,6 +110,8 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=positive_float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=positive_float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+    p.add_argument("--accept-weak", action="store_true",
+                   help="write the result even when it is not clearly better than nominal (default: refuse, exit 2)")
 
 
 def _add_calibrated_args(p) -> None:
@@ -116,7 +125,7 @@ def _load_calibrated(args, robot):
     """The calibrated URDF as a Robot whose tool frame is its TCP link, chain checked."""
     from .robot import load_robot
 
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame)
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame, robot_options(args))
     if calibrated.joint_names != robot.joint_names:
         raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
     return calibrated
@@ -143,6 +152,8 @@ def _load_data(args, robot):
     ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
     given = _distances(args.distance) + (read_distances(args.distances) if args.distances else [])
     ds.distances = check_distances(ds, given)
+    for warning in ds.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return ds
 
 
@@ -165,19 +176,26 @@ def _distances(raw) -> list:
             metres = float(value)
         except ValueError:
             raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
-        out.append(Distance(a, b, metres))
+        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
     return out
 
 
 def _prior(args):
     from .calibrate import Prior
 
-    return Prior(
-        length=args.prior_length_mm * 1e-3,
-        twist=np.deg2rad(args.prior_twist_deg),
-        offset=np.deg2rad(args.prior_offset_deg),
-        enabled=not args.no_prior,
-    )
+    for flag, value in (("--prior-length-mm", args.prior_length_mm), ("--prior-twist-deg", args.prior_twist_deg),
+                        ("--prior-offset-deg", args.prior_offset_deg)):
+        if not (np.isfinite(value) and value > 0):
+            raise DataError(f"{flag} {value:g}: a tolerance must be a positive finite number")
+    try:
+        return Prior(
+            length=args.prior_length_mm * 1e-3,
+            twist=float(np.deg2rad(args.prior_twist_deg)),
+            offset=float(np.deg2rad(args.prior_offset_deg)),
+            enabled=not args.no_prior,
+        )
+    except UrdfcalError as exc:
+        raise DataError(f"--prior-*: {exc}") from None
 
 
 def _inputs(robot, *paths) -> list:
@@ -232,7 +250,7 @@ def cmd_calibrate(args) -> int:
     from .robot import load_robot
     from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name(args.tcp_name, robot)
     with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
         plan.file(args.out, "--out")
@@ -245,6 +263,8 @@ def cmd_calibrate(args) -> int:
             _check_sample(args.sample, ds)
         result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
         report = build_report(robot, ds, result)
+        if result.quality.weak and not args.accept_weak:
+            raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
         model, T_jointn_tool = calibrated_model(robot, result.chain, result.params)
         plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.tcp, args.out, args.tcp_name,
                                                provenance=_provenance(args.data.name, report)))
@@ -271,8 +291,14 @@ def cmd_calibrate(args) -> int:
     for line in summary_lines(report):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if robot.urdf_path.suffix.lower() == ".xacro":
+        print(f"note: {robot.urdf_path.name} is xacro; {args.out} is the expanded, corrected plain URDF")
     if args.html:
+        from . import viz
+
         print(f"wrote {args.html} (open it in a browser; it needs no network)")
+        for note in viz.mesh_notes(robot):
+            print(note, file=sys.stderr)
     if plot_paths:
         print(f"wrote {', '.join(str(p) for p in plot_paths)}")
     return 0
@@ -285,7 +311,7 @@ def cmd_view(args) -> int:
 
     if not args.html and not args.serve:
         raise UrdfcalError("view: give --html FILE, --serve, or both")
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     with OutputPlan(_inputs(robot, args.data, args.calibrated), force=args.force) as plan:
         if args.html:
             plan.file(args.html, "--html")
@@ -297,6 +323,8 @@ def cmd_view(args) -> int:
             plan.stage(args.html, _static_page(robot, model, scene))
             plan.publish()
             print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    for note in viz.mesh_notes(robot):
+        print(note, file=sys.stderr)
     if args.serve:
         def ready(url):
             print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
@@ -342,7 +370,7 @@ def cmd_evaluate(args) -> int:
     from .evaluate import consistency, model_tips
     from .robot import load_robot
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     calibrated = _load_calibrated(args, robot)
     ds = _load_data(args, robot)
     results = {
@@ -380,7 +408,7 @@ def cmd_simulate(args) -> int:
     from .robot import load_robot
     from .urdf_writer import check_tcp_name
 
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name("tcp", robot)  # true.urdf gets a tcp link
     with OutputPlan(_inputs(robot), force=args.force) as plan:
         files = _declare_session(plan, args.out)
@@ -450,7 +478,9 @@ def cmd_demo(args) -> int:
     from .robot import load_robot
     from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
-    robot = load_robot(args.robot)
+    if args.real:
+        return cmd_demo_real(args)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name("tcp", robot)
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
     try:
@@ -484,4 +514,40 @@ def cmd_demo(args) -> int:
         if args.out is None and not any(folder.iterdir()):
             folder.rmdir()  # the temporary folder we made, left empty by a failure
     print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
+    return 0
+
+
+def cmd_demo_real(args) -> int:
+    """``demo --real``: the shipped real Panda recording, calibrated on two placements and
+    judged on the seven others (consistency / distortion, mm)."""
+    import time
+
+    from . import dh, realdata
+    from .calibrate import calibrate
+    from .robot import load_robot
+
+    robot = load_robot("panda", args.base_frame, args.tool_frame, robot_options(args))
+    chain = dh.chain_from_robot(robot)
+    train_names = list(realdata.DEFAULT_TRAIN)
+    test_names = [p for p in realdata.placements() if p not in train_names]
+    train = realdata.read_placements(train_names)
+    print(f"real Franka Panda recording ({realdata.DATA_DIR.name}, MUKCa, MIT): sockets {realdata.SOCKET_SPACING} m apart; "
+          f"train on {' + '.join(train_names)} ({train.n_samples} samples), hold out {len(test_names)} placements")
+    t0 = time.perf_counter()
+    result = calibrate(robot, train, progress=_progress)
+    wall = time.perf_counter() - t0
+    models = {
+        "nominal": realdata.dh_tips(robot, chain, chain.params, result.tcp_nominal),
+        "calibrated": realdata.dh_tips(robot, chain, result.params, result.tcp),
+    }
+    rows = realdata.held_out(models, test_names)
+    print(f"calibrated in {wall:.2f} s ({len(result.outliers)} rows rejected); held-out consistency / distortion in mm "
+          "(nominal = URDF + pivot TCP fitted on the training placements):")
+    print(f"{'placement':<14} {'nominal cons':>12} {'calib cons':>11} {'nominal dist':>12} {'calib dist':>11}")
+    table = np.array([[r.consistency["nominal"], r.consistency["calibrated"], r.distortion["nominal"], r.distortion["calibrated"]]
+                      for r in rows]) * 1e3
+    for r, v in zip(rows, table):
+        print(f"{r.placement:<14} {v[0]:12.3f} {v[1]:11.3f} {v[2]:12.3f} {v[3]:11.3f}")
+    m = table.mean(axis=0)
+    print(f"{'mean':<14} {m[0]:12.3f} {m[1]:11.3f} {m[2]:12.3f} {m[3]:11.3f}")
     return 0

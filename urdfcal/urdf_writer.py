@@ -1,7 +1,7 @@
 """Writing a corrected URDF: only the chain's moving-joint origins change, plus a TCP link.
 
-The output is the input file's text with targeted edits, so it is byte-identical everywhere
-else: XML declaration and encoding (ISO-8859-1 stays ISO-8859-1), byte-order mark, comments and
+The output is the input file's text (for a xacro robot: the expanded plain URDF) with targeted
+edits, so it is byte-identical everywhere else: XML declaration and encoding (ISO-8859-1 stays ISO-8859-1), byte-order mark, comments and
 processing instructions before ``<robot>``, namespace prefixes and declarations, transmissions,
 gazebo / ros2_control blocks, unknown tags, whitespace and line endings. The edits are
 
@@ -32,7 +32,7 @@ from . import dh
 from .errors import RobotError
 from .outputs import write_atomically
 from .robot import Robot, carrying_link, with_joint_placements
-from .xmlsafe import read_urdf
+from .xmlsafe import XmlText, read_urdf
 
 _ATTRIBUTE = re.compile(r"""\s+([^\s=/>]+)\s*=\s*("[^"]*"|'[^']*')""")
 _NOT_XML_CHAR = re.compile("[^\u0009\u000a\u000d\u0020-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
@@ -207,11 +207,19 @@ def _comment(text: str) -> str:
     return text + " " if text.endswith("-") else text
 
 
+def source_text(robot: Robot) -> XmlText:
+    """The text the corrected URDF is made from: the URDF file itself (bytes, encoding and all),
+    or for a xacro robot the expanded plain URDF the model was built from (UTF-8)."""
+    if Path(robot.urdf_path).suffix.lower() == ".xacro":
+        return XmlText(robot.urdf_xml.decode("utf-8"), "utf-8")
+    return read_urdf(robot.urdf_path)
+
+
 def check_tcp_name(name: str, robot: Robot) -> None:
     """Refuse a TCP link name that is empty, not XML text, or already a link or joint (also ``<name>_joint``)."""
     if not name or name.strip() != name or _NOT_XML_CHAR.search(name):
         raise RobotError(f"--tcp-name '{name}': give a non-empty name without surrounding spaces or control characters")
-    layout = _layout(read_urdf(robot.urdf_path).text, str(robot.urdf_path))
+    layout = _layout(source_text(robot).text, str(robot.urdf_path))
     taken = layout.links | set(layout.joints)
     for candidate in (name, f"{name}_joint"):
         if candidate in taken:
@@ -250,7 +258,7 @@ def render_model_urdf(
         provenance: free text for the comment before the TCP link (made comment-safe here).
     """
     check_tcp_name(tcp_name, robot)
-    doc = read_urdf(robot.urdf_path)
+    doc = source_text(robot)
     where = str(robot.urdf_path)
     layout = _layout(doc.text, where)
     src = layout.source

@@ -120,6 +120,16 @@ def read_urdf(path: Path) -> XmlText:
     return doc
 
 
+_DECLARED_TEXT = re.compile(r"""^(<\?xml[^>]*?\sencoding\s*=\s*)(["'])[^"']*\2""")
+
+
+def read_urdf_utf8(path: Path) -> bytes:
+    """A checked URDF file as UTF-8 bytes (whatever its encoding): BOM dropped and the XML
+    declaration's encoding, if any, set to UTF-8, for parsers that read bytes."""
+    text = read_urdf(path).text.removeprefix("\ufeff")
+    return _DECLARED_TEXT.sub(r"\1\2UTF-8\2", text, count=1).encode("utf-8")
+
+
 def read_urdf_text(path: Path) -> bytes:
     """Return the bytes of a URDF file after checking it is readable, DTD-free XML."""
     doc = read_urdf(path)
