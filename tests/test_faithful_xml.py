@@ -130,6 +130,7 @@ def test_namespaces_header_and_encoding_survive(encoding, newline, tmp_path):
         before, after = decoded_before.encode("utf-8"), decoded_after.encode("utf-8")
     # j1 had no <origin>: one is inserted; j2, j3 origins edited in place
     tail = _assert_only_origins_and_tcp_changed(before, after, 3, inserted_origins=1)
+    assert b'<parent link="tool--x"/>' in tail and b'<child link="tcp"/>' in tail
     assert decoded_after.startswith(f'<?xml version="1.0" encoding="{encoding}"?>')
     assert "Größe: 5 µm, © tous droits." in decoded_after
     assert "<controller:gazebo_ros_controller_manager" in decoded_after and 'xmlns:xacro="http://ros.org/wiki/xacro"' in decoded_after
