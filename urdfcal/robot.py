@@ -25,7 +25,7 @@ import pinocchio as pin
 
 from .errors import RobotError
 from .packages import PackageResolver
-from .xmlsafe import parse_urdf_tree, read_urdf_text
+from .xmlsafe import parse_urdf_tree, read_urdf_text, read_urdf_utf8
 
 PROFILES_DIR = Path(str(resources.files("urdfcal") / "robots"))
 
@@ -285,7 +285,7 @@ def _read_description(path: Path, options: LoadOptions, resolver: PackageResolve
     """Plain URDF bytes of a URDF or xacro file, and every file read for it."""
     if path.suffix.lower() != ".xacro":
         parse_urdf_tree(path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
-        return read_urdf_text(path), (path,)
+        return read_urdf_utf8(path), (path,)  # any encoding (ISO-8859-1, UTF-16) as UTF-8
     from .xacro_input import expand_xacro
 
     read_urdf_text(path)  # readable and DTD-free
@@ -332,7 +332,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
         raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
-    model.name = name
+    model.name = name.encode("utf-8", "surrogateescape").decode("utf-8", "replace")  # C locale: undecoded file names
     base = base_frame or profile.base_frame or model.frames[1].name
     tool = tool_frame or profile.tool_frame
     if tool is None:
