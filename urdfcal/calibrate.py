@@ -453,7 +453,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)
 
-    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma)
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_u)
     for t in distance_checks:
         if not t.passed:
             raise DataError(
@@ -500,7 +500,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
 
 
 def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray, x: np.ndarray,
-                    sigma: float) -> list[checks.DistanceTest]:
+                    sigma: float, cov_u: np.ndarray) -> list[checks.DistanceTest]:
     problem = setup.problem
     if not len(problem.pairs):
         return []
@@ -513,14 +513,16 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
     if len(pairs) == 1:
         n_link = 5 * setup.chain.n
-        kin_cols = setup.cols[setup.cols < n_link]
-        lengths = kin_cols[np.isin(kin_cols % 5, (dh.D, dh.A))]
+        where = np.flatnonzero((setup.cols < n_link) & np.isin(setup.cols % 5, (dh.D, dh.A)))  # into u
+        lengths = setup.cols[where]
         fitted = setup.base.copy()
         fitted[setup.cols] += setup.scales * u
         nominal = setup.chain.params.ravel()
+        cov_lengths = cov_u[np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
         (a, b), = pairs
         return [checks.scale_test(a, b, float(problem.lengths[0]), fitted[lengths], nominal[lengths],
-                                  float(setup.tolerances[lengths][0]) if len(lengths) else 1.0, float(mean_var[0]))]
+                                  float(setup.tolerances[lengths][0]) if len(lengths) else 1.0, float(mean_var[0]),
+                                  cov_lengths)]
     return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
                                  setup.kinematic, sigma, mean_var, pairs, problem.lengths)
 

@@ -277,15 +277,17 @@ class DistanceTest:
 
 
 def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
-               extra_var: float) -> DistanceTest:
+               extra_var: float, fitted_cov: np.ndarray | None = None) -> DistanceTest:
     """The only known distance against the scale the nominal link lengths imply.
 
     Pivot data see shape, not size: with one distance, the fitted arm takes its scale from it, so
     a distance wrong by a factor k scales every fitted length by k. The nominal lengths L (each
     within ``tolerance`` of the truth) estimate k from the fitted ``fitted`` lengths L':
-    k̂ = Σ L'L / Σ L², var k̂ = τ²·tolerance² / Σ L², τ the lengths' RMS misfit L'/k̂ − L in
-    tolerances when above ``SPREAD_TRIGGER`` (an arm further off than stated), else 1. The
-    distance the lengths predict is given / k̂, its variance given²·var k̂ / k̂⁴ + ``extra_var``.
+    k̂ = Σ L'L / Σ L², var k̂ = τ²·tolerance² / Σ L² + Lᵀ C L / (Σ L²)², τ the lengths' RMS
+    misfit L'/k̂ − L in tolerances when above ``SPREAD_TRIGGER`` (an arm further off than stated),
+    else 1, and C the fitted lengths' posterior covariance ``fitted_cov`` (a short session leaves
+    them, and so the scale they imply, uncertain). The distance the lengths predict is given / k̂,
+    its variance given²·var k̂ / k̂⁴ + ``extra_var``.
     """
     L, Lp = np.asarray(nominal, dtype=float), np.asarray(fitted, dtype=float)
     norm2 = float(L @ L)
@@ -293,6 +295,8 @@ def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.nda
     misfit = float(np.sqrt(np.mean(((Lp / k - L) / tolerance) ** 2))) if len(L) else 0.0
     spread = misfit if misfit > SPREAD_TRIGGER else 1.0
     var_k = (spread * tolerance) ** 2 / norm2
+    if fitted_cov is not None:
+        var_k += float(L @ fitted_cov @ L) / norm2**2
     predicted = given / k
     std = math.sqrt(given**2 * var_k / k**4 + extra_var)
     return DistanceTest(a, b, float(given), float(predicted), std)
