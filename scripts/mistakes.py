@@ -162,7 +162,7 @@ def main() -> None:
                                                 ref_dist, ["--accept-weak"])
                         clean_cache[key] = _held_out(robot, urdf0, truth) if urdf0 else None
                     clean = clean_cache[key]
-                    flagged = [o["line"] for o in report["outliers"]] if report else []
+                    flagged = report["outliers"] if report else []
                     outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok")
                     if source is not s:
                         nominal_err = simulate.held_out_error(

@@ -109,7 +109,7 @@ def test_hook_smoke_case_cli(capsys, tmp_path, ur5):
     rep = tmp_path / "r.json"
     assert main(["calibrate", "ur5", "--data", str(bad), "--out", str(tmp_path / "c.urdf"), "--report", str(rep)]) == 0
     report = json.loads(rep.read_text())
-    assert [o["line"] for o in report["outliers"]] == [6]
+    assert report["outliers"] == [6] and report["rejections"][0]["line"] == 6
     assert report["noise_sigma_mm"] > 0.05  # the 0.1 mm touch noise, not a collapsed zero
     assert "line 6:" in capsys.readouterr().out
 

@@ -60,9 +60,9 @@ def test_outlier_lines_are_csv_line_numbers(tmp_path, capsys):
     assert main(["calibrate", "ur5", "--data", str(path), "--distance", d.a, d.b, str(d.metres),
                  "--out", str(tmp_path / "c.urdf"), "--report", str(rep)]) == 0
     report = json.loads(rep.read_text())
-    lines = [o["line"] for o in report["outliers"]]
+    lines = report["outliers"]
     assert set((s.mistouched + 2).tolist()) <= set(lines)  # header is line 1
-    assert all(o["stage"] == "fit" and "mis-touch" in o["reason"] for o in report["outliers"])
+    assert all(o["stage"] == "fit" and "mis-touch" in o["reason"] for o in report["rejections"])
     assert "rejected rows (CSV lines)" in capsys.readouterr().out
     assert sum(p["samples"] for p in report["per_point"]) == 48 - len(report["outliers"])
 

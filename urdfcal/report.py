@@ -89,7 +89,8 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "condition_number": result.condition_number,
         "samples": int(dataset.n_samples),
         "points": int(dataset.n_points),
-        "outliers": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
+        "outliers": result.outliers,
+        "rejections": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
                       "reason": r.reason} for r in result.rejections],
     }
 
@@ -118,8 +119,8 @@ def summary_lines(report: dict) -> list[str]:
     lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
                  f"condition number {report['condition_number']:.3g}")
     if report["outliers"]:
-        lines.append(f"rejected rows (CSV lines): {', '.join(str(o['line']) for o in report['outliers'])}")
-        for o in report["outliers"]:
+        lines.append(f"rejected rows (CSV lines): {', '.join(map(str, report['outliers']))}")
+        for o in report["rejections"]:
             lines.append(f"  line {o['line']}: {o['reason']}")
     lines.extend(f"note: {n}" for n in report["notes"])
     lines.append(report["verdict"]["text"])
