@@ -152,15 +152,35 @@ def test_bad_prior_refused(capsys, tmp_path, ur5, ur5_session, value):
     assert rc == 2 and "--prior" in err
 
 
-def test_tolerances_the_data_contradict_are_refused(ur5, ur5_session):
-    """0.01 mm on the lengths: the data demand millimetres; keeping to it would misfit them."""
+def test_tolerances_the_data_contradict(ur5, ur5_session):
+    """0.01 mm on the lengths while the arm is millimetres off: the data widen them (evidence),
+    and the result is as accurate as with honest tolerances; held fixed, they are refused."""
     ds = ur5_session.dataset
     data = Dataset.from_arrays(ds.angles, _labels(ds), simulate.all_distances(ur5_session)[:1])
+    honest = _held_out(ur5, calibrate(ur5, data), ur5_session.truth)
+    widened = calibrate(ur5, data, prior=Prior(length=1e-5))
+    assert widened.quality.prior_scale["length"] > 20
+    assert _held_out(ur5, widened, ur5_session.truth) <= 1.1 * honest
     with pytest.raises(CalibrationError, match="Widen the prior tolerances"):
-        calibrate(ur5, data, prior=Prior(length=1e-5))
+        calibrate(ur5, data, prior=Prior(length=1e-5, adaptive=False))
     for bad in (0.0, -1e-3, math.nan, math.inf, 1e-9):
         with pytest.raises(CalibrationError, match="prior tolerance"):
             Prior(length=bad)
+
+
+def test_evidence_widens_for_an_arm_five_times_out_of_tolerance(panda):
+    """True errors 5x the tolerances: the evidence widens the prior and the fit is within 1.1x of
+    the maximum-likelihood fit started from the truth; an in-tolerance arm keeps the stated scale."""
+    s = simulate.simulate_session(panda, np.random.default_rng(1001), error_scale=5.0)
+    s.dataset.distances = simulate.all_distances(s)[:1]
+    result = calibrate(panda, s.dataset)
+    assert max(result.quality.prior_scale.values()) > 2
+    start = simulate.truth_parameters(panda, s.truth, np.random.default_rng(1))
+    truth_ml = calibrate(panda, s.dataset, prior=Prior(enabled=False), start=start)
+    assert _held_out(panda, result, s.truth) <= 1.1 * _held_out(panda, truth_ml, s.truth)
+    inside = simulate.simulate_session(panda, np.random.default_rng(1001))
+    inside.dataset.distances = simulate.all_distances(inside)[:1]
+    assert calibrate(panda, inside.dataset).quality.prior_scale == {"offset": 1.0, "length": 1.0, "twist": 1.0}
 
 
 def test_prior_test_statistic_matches_monte_carlo():

@@ -211,6 +211,9 @@ FAMILY_OF_FIELD = (0, 1, 1, 2, 2)
 MAX_PRIOR_SCALE = 1000.0
 """Largest evidence-chosen widening of a tolerance (beyond it the prior has no weight anyway)."""
 
+EVIDENCE_MARGIN = 3.0
+"""Log-evidence gain needed before the data's prior scales replace the stated tolerances."""
+
 MIN_GAMMA = 1.0
 """A family whose parameters the data determine less than this in all (γ) keeps its stated scale."""
 
@@ -225,7 +228,10 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: 
     With prior v ~ N(0, diag τ²): A = F + diag(τ⁻²), posterior mean m = A⁻¹F u_k, and per family
     γ_f = Σ_{i∈f} (1 − (A⁻¹)_ii / τ_f²) (the parameters the data determine), τ_f² = ‖m_f‖² / γ_f.
     A family with γ_f < ``MIN_GAMMA`` keeps τ = 1; τ is kept within [1, ``MAX_PRIOR_SCALE``]: the
-    stated tolerances are how exact the user says the URDF is at best.
+    stated tolerances are how exact the user says the URDF is at best. The widened scales are
+    used only when they raise the log evidence log p(u_k | τ), u_k ~ N(0, F⁻¹ + diag τ²), by at
+    least ``EVIDENCE_MARGIN`` over the stated ones (a Bayes factor of e³ ≈ 20, "strong"):
+    a noisy fixed point on an arm within tolerance must not loosen the prior.
 
     Args:
         family: (k,) family index of each kinematic column (see ``FAMILY_OF_FIELD``).
@@ -235,6 +241,16 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: 
     F = kinematic_information(J, max(sigma, 1e-15), kinematic)
     uk = u[kinematic]
     Fu = F @ uk
+
+    def log_evidence(t: np.ndarray) -> float:
+        # u_k ~ N(0, F⁻¹ + T), T = diag τ²: up to a constant, with A = F + T⁻¹ (Woodbury and the
+        # determinant lemma, no inverse of a possibly singular F)
+        Tk = t[family] ** 2
+        A = F + np.diag(1.0 / Tk)
+        sign, logdet = np.linalg.slogdet(A)
+        quad = float(uk @ Fu - Fu @ np.linalg.lstsq(A, Fu, rcond=None)[0])
+        return -0.5 * (float(np.sum(np.log(Tk))) + logdet + quad)
+
     tau = np.ones(len(FAMILIES))
     for _ in range(rounds):
         A = F + np.diag(1.0 / tau[family] ** 2)
@@ -246,14 +262,18 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: 
             if not idx.any():
                 continue
             gamma = float(np.sum(1.0 - np.diag(cov)[idx] / tau[f] ** 2))
-            if gamma < MIN_GAMMA:
-                new[f] = 1.0
-                continue
-            new[f] = float(np.clip(np.sqrt(np.sum(m[idx] ** 2) / gamma), 1.0, MAX_PRIOR_SCALE))
+            new[f] = float(np.clip(np.sqrt(np.sum(m[idx] ** 2) / gamma), 1.0, MAX_PRIOR_SCALE)) if gamma > 1e-12 else 1.0
         if np.max(np.abs(np.log(new) - np.log(tau))) < 1e-6:
             tau = new
             break
         tau = new
+    cov = np.linalg.pinv(F + np.diag(1.0 / tau[family] ** 2))
+    for f in range(len(FAMILIES)):  # families the data barely determine keep their stated scale
+        idx = family == f
+        if idx.any() and float(np.sum(1.0 - np.diag(cov)[idx] / tau[f] ** 2)) < MIN_GAMMA:
+            tau[f] = 1.0
+    if log_evidence(tau) - log_evidence(np.ones(len(FAMILIES))) < EVIDENCE_MARGIN:
+        return np.ones(len(FAMILIES))  # the data do not clearly say the arm is further off
     return tau
 
 
