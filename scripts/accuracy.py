@@ -25,7 +25,7 @@ import numpy as np
 
 from plain_lm import plain_calibrate
 from urdfcal import simulate
-from urdfcal.calibrate import Prior, calibrate
+from urdfcal.calibration import Prior, calibrate
 from urdfcal.robot import load_robot
 
 ARMS = ["ur5", "panda", "kinova", "z1", "bravo7_no_ee"]
@@ -50,7 +50,7 @@ def main() -> None:
         for seed in range(args.seeds):
             rng = np.random.default_rng(1000 + seed)
             s = simulate.simulate_session(robot, rng, error_scale=args.errors, **kw)
-            s.dataset.distances = simulate.all_distances(s)[:1]
+            s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
             ev = lambda tips: simulate.held_out_error(robot, tips, s.truth, np.random.default_rng(7))["rms"] * 1e3  # noqa: E731
             t0 = time.perf_counter()
             res = calibrate(robot, s.dataset)
@@ -65,17 +65,17 @@ def main() -> None:
             t_plain = time.perf_counter() - t0
             clean = simulate.simulate_session(robot, np.random.default_rng(2000 + seed), touch_sigma=0.0, encoder_sigma=0.0,
                                               error_scale=args.errors, **kw)
-            clean.dataset.distances = simulate.all_distances(clean)[:1]
+            clean.dataset = clean.dataset.with_distances(simulate.all_distances(clean)[:1])
             cres = calibrate(robot, clean.dataset)
-            noisefree = simulate.held_out_error(robot, simulate.dh_tips(cres.chain, cres.params, cres.tcp), clean.truth, np.random.default_rng(7))["rms"] * 1e6
-            ours = ev(simulate.dh_tips(res.chain, res.params, res.tcp))
+            noisefree = simulate.held_out_error(robot, simulate.dh_tips(cres.model.chain, cres.model.params, cres.model.tcp), clean.truth, np.random.default_rng(7))["rms"] * 1e6
+            ours = ev(simulate.dh_tips(res.model.chain, res.model.params, res.model.tcp))
             rows.append([
-                ev(simulate.dh_tips(res.chain, res.chain.params, res.tcp_nominal)),
+                ev(simulate.dh_tips(res.model.chain, res.model.chain.params, res.model.tcp_nominal)),
                 ours,
-                ev(simulate.dh_tips(fixed.chain, fixed.params, fixed.tcp)),
-                ev(simulate.dh_tips(ml.chain, ml.params, ml.tcp)),
-                ev(simulate.dh_tips(tml.chain, tml.params, tml.tcp)),
-                ev(simulate.dh_tips(floor.chain, floor.params, floor.tcp)),
+                ev(simulate.dh_tips(fixed.model.chain, fixed.model.params, fixed.model.tcp)),
+                ev(simulate.dh_tips(ml.model.chain, ml.model.params, ml.model.tcp)),
+                ev(simulate.dh_tips(tml.model.chain, tml.model.params, tml.model.tcp)),
+                ev(simulate.dh_tips(floor.model.chain, floor.model.params, floor.model.tcp)),
                 ev(lambda a: plain.tips(robot, a)),
                 res.quality.predicted_workspace_rms * 1e3 / ours,
                 noisefree, t_ours, t_plain,

@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from plain_lm import plain_calibrate
 from urdfcal import simulate
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.data import Dataset, write_csv
 from urdfcal.robot import load_robot
 
@@ -73,7 +73,7 @@ def main() -> None:
         robot = load_robot(name)
         rng = np.random.default_rng(0)
         session = simulate.simulate_session(robot, rng)
-        session.dataset.distances = simulate.all_distances(session)[:1]
+        session.dataset = session.dataset.with_distances(simulate.all_distances(session)[:1])
         print(f"\n## {name}")
         print(f"{'samples':>8} {'wall s':>8} {'iters':>6} {'s/iter':>8} {'peak MB':>8}")
         times = []
@@ -87,7 +87,7 @@ def main() -> None:
             peak = tracemalloc.get_traced_memory()[1] / 2**20
             tracemalloc.stop()
             times.append(wall)
-            print(f"{ds.n_samples:8d} {wall:8.3f} {res.iterations:6d} {wall / res.iterations:8.4f} {peak:8.1f}")
+            print(f"{ds.n_samples:8d} {wall:8.3f} {res.solve.passes:6d} {wall / res.solve.passes:8.4f} {peak:8.1f}")
         slope = np.polyfit(np.log(sizes[1:]), np.log(times[1:]), 1)[0] if len(sizes) > 2 else float("nan")
         print(f"log-log slope of time vs samples (from {sizes[1] if len(sizes) > 1 else sizes[0]} up): {slope:.3f}")
 

@@ -23,7 +23,7 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 
 from urdfcal import dh, realdata
-from urdfcal.calibrate import Prior, calibrate
+from urdfcal.calibration import Prior, calibrate
 from urdfcal.cost import ChainKinematics, PivotProblem
 from urdfcal.robot import load_robot
 
@@ -36,13 +36,13 @@ def gravity_torques(robot, angles):
 
 def fit_compliance(robot, result, prior_scale=1e-3):
     """ML fit of geometry (identified set) + per-joint compliance [rad/Nm], from the calibration."""
-    chain, ds = result.chain, result.dataset
+    chain, ds = result.model.chain, result.dataset
     n, cols = chain.n, result.selection.identified
     joints = np.arange(1, n - 1)
     tau = gravity_torques(robot, ds.angles)
     problem = PivotProblem.from_dataset(ds)
     scales = Prior().tolerances(n)[cols]
-    phi0 = result.phi
+    phi0 = result.model.phi
 
     def unpack(z):
         phi = phi0.copy()
@@ -82,8 +82,8 @@ def main() -> None:
     result = calibrate(robot, train)
     wall = time.perf_counter() - t0
     models = {
-        "nominal": realdata.dh_tips(robot, chain, chain.params, result.tcp_nominal),
-        "urdfcal": realdata.dh_tips(robot, chain, result.params, result.tcp),
+        "nominal": realdata.dh_tips(robot, chain, chain.params, result.model.tcp_nominal),
+        "urdfcal": realdata.dh_tips(robot, chain, result.model.params, result.model.tcp),
     }
     if args.compliance:
         params, tcp, c = fit_compliance(robot, result)

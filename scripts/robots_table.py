@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from urdfcal import simulate
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.errors import UrdfcalError
 from urdfcal.robot import PROFILES_DIR, bundled_names, bundled_urdf, list_profiles, load_robot, read_profile
 
@@ -94,7 +94,7 @@ def main() -> None:
             robot = load_robot(spec, base, tool)
             frames = f"{robot.base_frame} -> {robot.tool_frame}"
             s = simulate.simulate_session(robot, np.random.default_rng(args.seed))
-            s.dataset.distances = simulate.all_distances(s)[:1]
+            s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
             result = calibrate(robot, s.dataset)
         except UrdfcalError as exc:
             n = "" if robot is None else str(robot.n_joints)
@@ -102,8 +102,8 @@ def main() -> None:
                   f"{time.perf_counter() - t0:6.2f}  refused: {str(exc).rsplit('.urdf: ', 1)[-1][:100]}")
             continue
         elapsed = time.perf_counter() - t0
-        errs = [simulate.held_out_error(robot, simulate.dh_tips(result.chain, p, tcp), s.truth, np.random.default_rng(1))["rms"]
-                for p, tcp in ((result.chain.params, result.tcp_nominal), (result.params, result.tcp))]
+        errs = [simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, p, tcp), s.truth, np.random.default_rng(1))["rms"]
+                for p, tcp in ((result.model.chain.params, result.model.tcp_nominal), (result.model.params, result.model.tcp))]
         n = robot.n_joints
         print(f"{label:<26} {frames:<58} {n:>2} {len(result.selection.identified):>5} {4 * n - 3:>4} "
               f"{errs[0] * 1e3:8.3f} {errs[1] * 1e3:7.3f} {elapsed:6.2f}  {len(result.outliers)} rejected")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from urdfcal import dh, simulate
-from urdfcal.calibrate import Prior, calibrate
+from urdfcal.calibration import Prior, calibrate
 from urdfcal.errors import CalibrationError
 from urdfcal.identify import REASON_SCALE
 from urdfcal.robot import load_robot
@@ -20,14 +20,14 @@ ARMS = ["ur5", "panda", "kinova", "z1", "bravo7_no_ee"]
 
 def _session(robot, seed, distances=1, **kw):
     s = simulate.simulate_session(robot, np.random.default_rng(seed), **kw)
-    s.dataset.distances = simulate.all_distances(s)[:distances]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:distances])
     return s
 
 
 def _held_out(robot, result, truth, params=None, tcp=None, similarity=False):
-    params = result.params if params is None else params
-    tcp = result.tcp if tcp is None else tcp
-    tips = simulate.dh_tips(result.chain, params, tcp)
+    params = result.model.params if params is None else params
+    tcp = result.model.tcp if tcp is None else tcp
+    tips = simulate.dh_tips(result.model.chain, params, tcp)
     return simulate.held_out_error(robot, tips, truth, np.random.default_rng(99), 400, similarity)["rms"]
 
 
@@ -37,7 +37,7 @@ def test_identified_counts(name):
     n = robot.n_joints
     s = _session(robot, 0, points=3, orientations=8)
     with_distance = calibrate(robot, s.dataset)
-    s.dataset.distances = []
+    s.dataset = s.dataset.with_distances([])
     without = calibrate(robot, s.dataset)
     assert len(with_distance.selection.identified) == 4 * n - 3
     assert len(without.selection.identified) == 4 * n - 4
@@ -54,11 +54,11 @@ def test_end_to_end_against_truth(name):
     robot = load_robot(name)
     s = _session(robot, 1)
     result = calibrate(robot, s.dataset)
-    assert result.converged
-    nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+    assert result.solve.converged
+    nominal = _held_out(robot, result, s.truth, result.model.chain.params, result.model.tcp_nominal)
     calibrated = _held_out(robot, result, s.truth)
     assert calibrated < nominal / 3
-    assert result.criterion_after < result.criterion_before / 10
+    assert result.scatter.criterion_after < result.scatter.criterion_before / 10
     # the fit from nominal reaches the same optimum as one started from the truth
     start = simulate.truth_parameters(robot, s.truth, np.random.default_rng(7))
     from_truth = calibrate(robot, s.dataset, start=start)
@@ -66,7 +66,7 @@ def test_end_to_end_against_truth(name):
     ml = calibrate(robot, s.dataset, prior=Prior(enabled=False))
     ml_truth = calibrate(robot, s.dataset, prior=Prior(enabled=False), start=start)
     assert _held_out(robot, ml, s.truth) == pytest.approx(_held_out(robot, ml_truth, s.truth), rel=0.01)
-    assert result.predicted_tip_rms > 0 and np.all(result.std[result.selection.identified] > 0)
+    assert result.uncertainty.predicted_tip_rms > 0 and np.all(result.uncertainty.std[result.selection.identified] > 0)
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda", "xarm7", "talos_arm"])
@@ -75,7 +75,7 @@ def test_noise_free_is_exact(name):
     s = _session(robot, 2, touch_sigma=0.0, encoder_sigma=0.0)
     result = calibrate(robot, s.dataset)
     assert _held_out(robot, result, s.truth) <= 1e-6
-    assert result.rms_after.max() <= 1e-9 and result.sigma <= 1e-9
+    assert result.scatter.rms_after.max() <= 1e-9 and result.uncertainty.sigma <= 1e-9
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
@@ -87,13 +87,13 @@ def test_converges_from_large_errors(name, monkeypatch):
     chain = dh.chain_from_robot(robot)
     tcp_start = s.truth.tcp + np.array([0.05, 0.0, 0.0])
     result = calibrate(robot, s.dataset, start=(chain.params, tcp_start))
-    assert _held_out(robot, result, s.truth, chain.params, result.tcp_nominal) > 5e-3  # really far off
+    assert _held_out(robot, result, s.truth, chain.params, result.model.tcp_nominal) > 5e-3  # really far off
     assert _held_out(robot, result, s.truth) <= 1e-6
     # progress is reported at accepted points only: within a stage the cost never rises
-    for stage in {h[0] for h in result.history}:
-        costs = [c for st, _, c in result.history if st == stage]
+    for stage in {h[0] for h in result.solve.history}:
+        costs = [c for st, _, c in result.solve.history if st == stage]
         assert all(b <= a for a, b in itertools.pairwise(costs)), (stage, costs)
-    assert result.history[-1][1] <= result.iterations  # a last, rejected trial still counts as a pass
+    assert result.solve.history[-1][1] <= result.solve.passes  # a last, rejected trial still counts as a pass
 
 
 def test_without_distance_the_scale_is_held():
@@ -103,13 +103,13 @@ def test_without_distance_the_scale_is_held():
     held = [i for i, why in result.selection.fixed.items() if why == REASON_SCALE]
     assert len(held) == 1
     i = held[0]
-    nominal = result.chain.params.ravel()[i]
-    assert abs(nominal) == pytest.approx(0.425) and result.params.ravel()[i] == nominal  # UR5's a2
+    nominal = result.model.chain.params.ravel()[i]
+    assert abs(nominal) == pytest.approx(0.425) and result.model.params.ravel()[i] == nominal  # UR5's a2
     assert "elbow" not in result.selection.scale and "0.425" in result.selection.scale
     # no collapse: the arm keeps its size, and is accurate up to the unobservable scale
     lengths = lambda P: np.abs(P[:, [dh.D, dh.A]]).sum()  # noqa: E731
-    assert lengths(result.params) == pytest.approx(lengths(result.chain.params), rel=0.01)
-    nominal_err = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal, similarity=True)
+    assert lengths(result.model.params) == pytest.approx(lengths(result.model.chain.params), rel=0.01)
+    nominal_err = _held_out(robot, result, s.truth, result.model.chain.params, result.model.tcp_nominal, similarity=True)
     assert _held_out(robot, result, s.truth, similarity=True) < nominal_err / 3
     assert np.isfinite(_held_out(robot, result, s.truth)) and _held_out(robot, result, s.truth) < 5e-3
 
@@ -123,11 +123,11 @@ def test_short_sessions_never_worse_than_nominal():
         result = calibrate(robot, s.dataset)
         start = simulate.truth_parameters(robot, s.truth, np.random.default_rng(seed))
         from_truth = calibrate(robot, s.dataset, start=start)
-        nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+        nominal = _held_out(robot, result, s.truth, result.model.chain.params, result.model.tcp_nominal)
         ours = _held_out(robot, result, s.truth)
         rows.append((nominal, ours))
         ratios.append(ours / _held_out(robot, from_truth, s.truth))
-        assert result.damped  # weak directions were reported
+        assert result.uncertainty.damped  # weak directions were reported
     nominal, ours = np.array(rows).T
     assert np.all(ours < nominal)
     assert np.mean(ratios) <= 1.25
@@ -152,7 +152,7 @@ def test_prismatic_continuous_and_skewed_axes_chain(synthetic_urdf):
     robot = load_robot(str(synthetic_urdf), tool_frame="flange")
     s = _session(robot, 0, touch_sigma=0.0, encoder_sigma=0.0)
     result = calibrate(robot, s.dataset)
-    nominal = _held_out(robot, result, s.truth, result.chain.params, result.tcp_nominal)
+    nominal = _held_out(robot, result, s.truth, result.model.chain.params, result.model.tcp_nominal)
     assert nominal > 1e-3 and _held_out(robot, result, s.truth) < 1e-9
     # the prismatic joint's axis position is unobservable: fewer than the all-revolute 4n − 3
     assert len(result.selection.identified) < 4 * robot.n_joints - 3
@@ -163,22 +163,22 @@ def test_map_optimum_matches_scipy(name):
     """urdfcal's LM reaches the minimum scipy's MINPACK LM finds for the same MAP objective."""
     import scipy.optimize
 
-    from urdfcal.calibrate import _Setup
+    from urdfcal.calibration import _Setup
     from urdfcal.objective import PassCounter
 
     robot = load_robot(name)
     s = _session(robot, 8)
     result = calibrate(robot, s.dataset, reject_outliers=False)
-    setup = _Setup.prepare(robot, result.chain, s.dataset, Prior(), None)
+    setup = _Setup.prepare(robot, result.model.chain, s.dataset, Prior(), None)
     from urdfcal import checks
 
     family = np.array(checks.FAMILY_OF_FIELD)[setup.cols[setup.kinematic] % 5]
     tau = np.array([result.quality.prior_scale[f] for f in checks.FAMILIES])[family]
-    objective = setup.objective(PassCounter(), "map", prior_weight=result.sigma / tau)
+    objective = setup.objective(PassCounter(), "map", prior_weight=result.uncertainty.sigma / tau)
     ref = scipy.optimize.least_squares(lambda u: objective.evaluate(u)[0], setup.u0,
                                        jac=lambda u: objective.evaluate(u)[1], method="lm",
                                        xtol=1e-12, ftol=1e-12, gtol=1e-12)
     assert ref.success
-    std_u = result.std[setup.cols] / setup.scales  # posterior standard deviations in solver units
-    assert np.max(np.abs(result.x - ref.x) / std_u) < 1e-4
-    assert result.cost == pytest.approx(ref.cost, rel=1e-10)
+    std_u = result.uncertainty.std[setup.cols] / setup.scales  # posterior standard deviations in solver units
+    assert np.max(np.abs(result.solve.x - ref.x) / std_u) < 1e-4
+    assert result.solve.cost == pytest.approx(ref.cost, rel=1e-10)

@@ -18,7 +18,7 @@ from urdfcal.robot import load_robot
 def _session(name, seed=0, points=3, orientations=6):
     robot = load_robot(name)
     s = simulate.simulate_session(robot, np.random.default_rng(seed), points=points, orientations=orientations)
-    s.dataset.distances = simulate.all_distances(s)[:2]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:2])
     return robot, s
 
 

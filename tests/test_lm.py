@@ -167,6 +167,6 @@ def test_calibrate_command_does_not_import_scipy(tmp_path):
            str(tmp_path / "data.csv"), "--distance", d.a, d.b, repr(d.metres), "--out", str(tmp_path / "cal.urdf")]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
     imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")}
-    assert "urdfcal.calibrate" in imported and "pinocchio" in imported  # the trace is real
+    assert "urdfcal.calibration" in imported and "pinocchio" in imported  # the trace is real
     heavy = sorted(m for m in imported if m.split(".")[0] in ("scipy", "matplotlib", "meshcat", "trimesh", "yourdfpy"))
     assert heavy == [], heavy

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from urdfcal import checks, dh, simulate
-from urdfcal.calibrate import Prior, calibrate
+from urdfcal.calibration import Prior, calibrate
 from urdfcal.cli import main
 from urdfcal.cost import ChainKinematics
 from urdfcal.data import Dataset, Distance, parse_csv, read_csv, write_csv
@@ -34,7 +34,7 @@ def _labels(ds):
 
 
 def _held_out(robot, result, truth):
-    tips = simulate.dh_tips(result.chain, result.params, result.tcp)
+    tips = simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp)
     return simulate.held_out_error(robot, tips, truth, np.random.default_rng(7), 400)["rms"]
 
 
@@ -172,14 +172,14 @@ def test_evidence_widens_for_an_arm_five_times_out_of_tolerance(panda):
     """True errors 5x the tolerances: the evidence widens the prior and the fit is within 1.1x of
     the maximum-likelihood fit started from the truth; an in-tolerance arm keeps the stated scale."""
     s = simulate.simulate_session(panda, np.random.default_rng(1001), error_scale=5.0)
-    s.dataset.distances = simulate.all_distances(s)[:1]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
     result = calibrate(panda, s.dataset)
     assert max(result.quality.prior_scale.values()) > 2
     start = simulate.truth_parameters(panda, s.truth, np.random.default_rng(1))
     truth_ml = calibrate(panda, s.dataset, prior=Prior(enabled=False), start=start)
     assert _held_out(panda, result, s.truth) <= 1.1 * _held_out(panda, truth_ml, s.truth)
     inside = simulate.simulate_session(panda, np.random.default_rng(1001))
-    inside.dataset.distances = simulate.all_distances(inside)[:1]
+    inside.dataset = inside.dataset.with_distances(simulate.all_distances(inside)[:1])
     assert calibrate(panda, inside.dataset).quality.prior_scale == {"offset": 1.0, "length": 1.0, "twist": 1.0}
 
 
@@ -235,10 +235,10 @@ def test_predicted_accuracy_is_honest(name):
     calibrated, nominal = [], []
     for seed in range(4):
         s = simulate.simulate_session(robot, np.random.default_rng(2000 + seed))
-        s.dataset.distances = simulate.all_distances(s)[:1]
+        s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
         result = calibrate(robot, s.dataset)
         calibrated.append(result.quality.predicted_workspace_rms / _held_out(robot, result, s.truth))
-        tips = simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal)
+        tips = simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal)
         actual_nominal = simulate.held_out_error(robot, tips, s.truth, np.random.default_rng(7), 400)["rms"]
         nominal.append(result.quality.nominal_workspace_rms / actual_nominal)
         assert not result.quality.weak
@@ -253,9 +253,9 @@ def test_short_sessions_that_do_not_help_are_weak(panda, seed):
     for points, orientations, tilt in ((1, 40, 40), (2, 10, 25)):
         s = simulate.simulate_session(panda, np.random.default_rng(seed), points=points, orientations=orientations,
                                       max_tilt=np.deg2rad(tilt))
-        s.dataset.distances = simulate.all_distances(s)[:1]
+        s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
         result = calibrate(panda, s.dataset)
-        tips = simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal)
+        tips = simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal)
         nominal = simulate.held_out_error(panda, tips, s.truth, np.random.default_rng(7), 400)["rms"]
         if _held_out(panda, result, s.truth) > 0.5 * nominal:
             assert result.quality.weak, (points, seed)
@@ -304,7 +304,7 @@ def test_csv_as_people_save_it(tmp_path, ur5, ur5_session):
     assert read_distances(tmp_path / "d.csv") == [Distance("p0", "p1", 0.5)]
     (tmp_path / "d2.csv").write_text("p0,nope,0.5\n")
     with pytest.raises(DataError, match=r"d2.csv:1: unknown point label 'nope'"):
-        reference.distances = []
+        reference = reference.with_distances([])
         from urdfcal.data import check_distances
 
         check_distances(reference, read_distances(tmp_path / "d2.csv"))
@@ -339,6 +339,6 @@ def test_real_data_distances_pass_and_a_slip_is_caught():
     ds = read_socket_folders(folders, 7, 0.05)
     result = calibrate(robot, ds)
     assert all(abs(t.z) < checks.DISTANCE_Z_LIMIT for t in result.quality.distance_tests)
-    ds.distances = [Distance(d.a, d.b, 0.051 if k == 1 else d.metres) for k, d in enumerate(ds.distances)]
+    ds = ds.with_distances([Distance(d.a, d.b, 0.051 if k == 1 else d.metres) for k, d in enumerate(ds.distances)])
     with pytest.raises(DataError, match="front_left/0-front_left/1 = 0.051 m disagrees"):
         calibrate(robot, ds)

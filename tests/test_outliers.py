@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from urdfcal import simulate
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.robot import load_robot
 
 
 def _held_out(robot, result, truth):
-    tips = simulate.dh_tips(result.chain, result.params, result.tcp)
+    tips = simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp)
     return simulate.held_out_error(robot, tips, truth, np.random.default_rng(1), 400)["rms"]
 
 
@@ -21,7 +21,7 @@ def test_four_mistouches_found(seed):
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(seed), mistouches=4)
     ds = s.dataset
-    ds.distances = simulate.all_distances(s)[:1]
+    ds = ds.with_distances(simulate.all_distances(s)[:1])
     assert len(s.mistouched) == 4
     result = calibrate(robot, ds)
     flagged = set(np.flatnonzero(np.isin(ds.lines, result.outliers)).tolist())
@@ -38,11 +38,11 @@ def test_four_mistouches_found(seed):
 def test_clean_data_is_untouched():
     robot = load_robot("panda")
     s = simulate.simulate_session(robot, np.random.default_rng(5))
-    s.dataset.distances = simulate.all_distances(s)[:1]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
     with_rejection = calibrate(robot, s.dataset)
     without = calibrate(robot, s.dataset, reject_outliers=False)
     assert with_rejection.outliers == []
-    np.testing.assert_allclose(with_rejection.params, without.params, atol=1e-12)
+    np.testing.assert_allclose(with_rejection.model.params, without.model.params, atol=1e-12)
 
 
 def test_outlier_lines_are_csv_line_numbers(tmp_path, capsys):
@@ -72,7 +72,7 @@ def test_noise_free_rows_are_never_flagged(name):
     """At rounding-level residuals the robust scale is meaningless: nothing may be rejected."""
     robot = load_robot(name)
     s = simulate.simulate_session(robot, np.random.default_rng(3), touch_sigma=0.0, encoder_sigma=0.0, error_scale=5.0)
-    s.dataset.distances = simulate.all_distances(s)[:1]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
     result = calibrate(robot, s.dataset)
     assert result.outliers == []
     assert _held_out(robot, result, s.truth) < 1e-9

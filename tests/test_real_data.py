@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from urdfcal import dh, realdata, simulate
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.cli import main
 from urdfcal.cost import ChainKinematics
 from urdfcal.data import read_csv
@@ -82,7 +82,7 @@ def test_evaluate_matches_library_and_truth(tmp_path, capsys):
     assert abs(doc["calibrated"]["distances"][0]["error_mm"]) < 0.05
     # and the printed figures are the library's
     kin = ChainKinematics(robot, dh.chain_from_robot(robot), s.dataset.angles)
-    nominal = consistency(kin.tips(kin.chain.params, calibrate(robot, s.dataset).tcp_nominal, jacobian=False)[0], s.dataset)
+    nominal = consistency(kin.tips(kin.chain.params, calibrate(robot, s.dataset).model.tcp_nominal, jacobian=False)[0], s.dataset)
     assert doc["nominal"]["mean_rms_mm"] == pytest.approx(nominal.rms.mean() * 1e3, rel=1e-9)
 
 
@@ -101,8 +101,8 @@ def test_real_panda_held_out_beats_published_tool():
             continue
         ds = read_socket_folders([DATA / name], 7, 0.05)
         kin = ChainKinematics(robot, chain, ds.angles)
-        c = consistency(kin.tips(result.params, result.tcp, jacobian=False)[0], ds)
-        cn = consistency(kin.tips(chain.params, result.tcp_nominal, jacobian=False)[0], ds)
+        c = consistency(kin.tips(result.model.params, result.model.tcp, jacobian=False)[0], ds)
+        cn = consistency(kin.tips(chain.params, result.model.tcp_nominal, jacobian=False)[0], ds)
         cons.append(c.rms.mean())
         dist.append(abs(c.distance_errors[0]))
         cons_nominal.append(cn.rms.mean())

@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 
 from urdfcal import dh, simulate
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.cli import main
 from urdfcal.cost import ChainKinematics
 from urdfcal.errors import CalibrationError
@@ -156,13 +156,13 @@ def test_five_joint_arm_simulated_and_calibrated_quickly(spec):
     robot = load_robot(*spec)
     assert robot.n_joints == 5
     s = simulate.simulate_session(robot, np.random.default_rng(0))
-    s.dataset.distances = simulate.all_distances(s)[:1]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
     result = calibrate(robot, s.dataset)
     elapsed = time.perf_counter() - t0
     assert len(result.selection.identified) == 4 * 5 - 3
-    nominal = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal),
+    nominal = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal),
                                       s.truth, np.random.default_rng(7))
-    calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.params, result.tcp),
+    calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp),
                                          s.truth, np.random.default_rng(7))
     assert calibrated["rms"] < 0.5 * nominal["rms"]
     assert elapsed < 10.0

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from urdfcal import simulate, viz
-from urdfcal.calibrate import calibrate
+from urdfcal.calibration import calibrate
 from urdfcal.robot import load_robot
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -22,7 +22,7 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swi
 def calibrated_ur5():
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(0), points=3, orientations=10)
-    s.dataset.distances = simulate.all_distances(s)[:1]
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
     return robot, s, calibrate(robot, s.dataset)
 
 
@@ -99,11 +99,11 @@ def test_plots_are_rendered_with_literal_labels(calibrated_ur5):
     from urdfcal.plots import render_plots
 
     robot, s, result = calibrated_ur5
-    kin = ChainKinematics(robot, result.chain, result.dataset.angles)
-    before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
-    after = kin.tips(result.params, result.tcp, jacobian=False)[0]
+    kin = ChainKinematics(robot, result.model.chain, result.dataset.angles)
+    before = kin.tips(result.model.chain.params, result.model.tcp_nominal, jacobian=False)[0]
+    after = kin.tips(result.model.params, result.model.tcp, jacobian=False)[0]
     labels = [r"$\foo{$", "p1", "50% $x"]  # not typesettable as mathtext: shown literally
-    pngs = render_plots(labels, result.rms_before, result.rms_after, before, after, result.dataset.group, result.history)
+    pngs = render_plots(labels, result.scatter.rms_before, result.scatter.rms_after, before, after, result.dataset.group, result.solve.history)
     assert list(pngs) == ["scatter.png", "clouds.png", "convergence.png"]
     for png in pngs.values():
         w, h = Image.open(io.BytesIO(png)).size
@@ -121,7 +121,7 @@ def test_view_serve_stops_cleanly_on_ctrl_c(calibrated_ur5, tmp_path):
     robot, s, result = calibrated_ur5
     data, cal = tmp_path / "data.csv", tmp_path / "cal.urdf"
     write_csv(data, s.dataset, robot.joint_names)
-    write_calibrated_urdf(robot, result.chain, result.params, result.tcp, cal)
+    write_calibrated_urdf(robot, result.model.chain, result.model.params, result.model.tcp, cal)
     proc = subprocess.Popen([sys.executable, "-m", "urdfcal.cli", "view", "ur5", "--data", str(data),
                              "--calibrated", str(cal), "--serve"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -1,6 +1,75 @@
 """urdfcal: kinematic calibration of serial arms from pivot (fixed-point) touches.
 
-Lengths are in metres and angles in radians throughout the library.
+Five lines from a URDF and a pivot CSV to a corrected URDF::
+
+    import urdfcal
+    robot = urdfcal.load_robot("ur5_robot.urdf", base_frame="base_link", tool_frame="tool0")
+    session = urdfcal.read_session("pivots.csv", robot, distances=[("p0", "p1", 0.05)])
+    result = urdfcal.calibrate(robot, session)
+    result.write_urdf("ur5_calibrated.urdf")
+    print(result.summary())
+
+Conventions, once for the whole library: lengths in metres, angles in radians; ``T_a_b`` is the
+4×4 homogeneous pose of frame b expressed in frame a (``T_a_c = T_a_b @ T_b_c``); tips and fixed
+points are in the robot's base frame, the tool tip (TCP) in the tool frame; arrays of samples
+are (N, ...) with N the number of samples, chain angles (N, n) in the chain's joint order.
+
+The names in ``__all__`` are the public API; they are imported on first use, so ``import
+urdfcal`` stays cheap.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    # robots
+    "load_robot": "robot", "Robot": "robot", "LoadOptions": "robot", "list_profiles": "robot",
+    # sessions
+    "read_session": "data", "Dataset": "data", "Distance": "data", "read_csv": "data", "write_csv": "data",
+    "read_socket_folders": "sockets",
+    # calibration
+    "calibrate": "calibration", "Prior": "calibration",
+    "CalibrationResult": "result", "CalibratedModel": "result", "Uncertainty": "result", "SolveSummary": "result",
+    "Scatter": "result", "Quality": "result", "Rejection": "result",
+    # kinematics and DH
+    "DHChain": "dh", "chain_from_robot": "dh", "dh_table": "dh", "model_tips": "cost",
+    # judging a model
+    "consistency": "evaluate", "Consistency": "evaluate",
+    "simulate_session": "simulate", "held_out_error": "simulate",
+    # errors
+    "UrdfcalError": "errors", "RobotError": "errors", "DataError": "errors", "CalibrationError": "errors",
+}
+_RENAMED = {"dh_table": "table"}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time names load lazily
+    from .calibration import Prior, calibrate
+    from .cost import model_tips
+    from .data import Dataset, Distance, read_csv, read_session, write_csv
+    from .dh import DHChain, chain_from_robot
+    from .dh import table as dh_table
+    from .errors import CalibrationError, DataError, RobotError, UrdfcalError
+    from .evaluate import Consistency, consistency
+    from .result import (CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary,
+                         Uncertainty)
+    from .robot import LoadOptions, Robot, list_profiles, load_robot
+    from .simulate import held_out_error, simulate_session
+    from .sockets import read_socket_folders
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'urdfcal' has no attribute '{name}'")
+    value = getattr(importlib.import_module(f".{module}", __name__), _RENAMED.get(name, name))
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

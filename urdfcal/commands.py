@@ -153,7 +153,7 @@ def _load_data(args, robot):
 
     ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
     given = _distances(args.distance) + (read_distances(args.distances) if args.distances else [])
-    ds.distances = check_distances(ds, given)
+    ds = ds.with_distances(check_distances(ds, given))
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return ds
@@ -183,7 +183,7 @@ def _distances(raw) -> list:
 
 
 def _prior(args):
-    from .calibrate import Prior
+    from .calibration import Prior
 
     for flag, value in (("--prior-length-mm", args.prior_length_mm), ("--prior-twist-deg", args.prior_twist_deg),
                         ("--prior-offset-deg", args.prior_offset_deg)):
@@ -247,7 +247,7 @@ def _progress(stage: str, iteration: int, cost: float) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import calibrate
+    from .calibration import calibrate
     from .outputs import OutputPlan
     from .report import build_report, summary_lines
     from .robot import load_robot
@@ -268,8 +268,8 @@ def cmd_calibrate(args) -> int:
         report = build_report(robot, ds, result)
         if result.quality.weak and not args.accept_weak:
             raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
-        model, T_jointn_tool = calibrated_model(robot, result.chain, result.params)
-        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.tcp, args.out, args.tcp_name,
+        model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
+        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_name,
                                                provenance=_provenance(args.data.name, report)))
         if args.report:
             plan.stage(args.report, json.dumps(report, indent=2) + "\n")
@@ -283,11 +283,11 @@ def cmd_calibrate(args) -> int:
             from .cost import ChainKinematics
             from .plots import render_plots
 
-            kin = ChainKinematics(robot, result.chain, result.dataset.angles)
-            before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
-            after = kin.tips(result.params, result.tcp, jacobian=False)[0]
-            pngs = render_plots(result.dataset.labels, result.rms_before, result.rms_after,
-                                before, after, result.dataset.group, result.history)
+            kin = ChainKinematics(robot, result.model.chain, result.dataset.angles)
+            before = kin.tips(result.model.chain.params, result.model.tcp_nominal, jacobian=False)[0]
+            after = kin.tips(result.model.params, result.model.tcp, jacobian=False)[0]
+            pngs = render_plots(result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after,
+                                before, after, result.dataset.group, result.solve.history)
             for path in plot_paths:
                 plan.stage(path, pngs[path.name])
         plan.publish()
@@ -474,7 +474,7 @@ def _stage_session(plan, robot, session, truth_doc, folder: Path) -> None:
 
 def cmd_demo(args) -> int:
     from . import simulate
-    from .calibrate import calibrate
+    from .calibration import calibrate
     from .data import Distance
     from .outputs import OutputPlan
     from .report import build_report, summary_lines
@@ -494,7 +494,7 @@ def cmd_demo(args) -> int:
             _stage_session(plan, robot, session, truth_doc, folder)
             d = truth_doc["distances"][0]
             ds = session.dataset
-            ds.distances = [Distance(d["a"], d["b"], d["metres"])]
+            ds = ds.with_distances([Distance(d["a"], d["b"], d["metres"])])
             print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
                   f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
             result = calibrate(robot, ds, progress=_progress)
@@ -502,14 +502,14 @@ def cmd_demo(args) -> int:
             for line in summary_lines(report):
                 print(line)
             rng = np.random.default_rng(12345)
-            nominal = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.chain.params, result.tcp_nominal), session.truth, rng)
+            nominal = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal), session.truth, rng)
             rng = np.random.default_rng(12345)
-            calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.chain, result.params, result.tcp), session.truth, rng)
+            calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp), session.truth, rng)
             print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
             print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
             print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
-            model, T_jointn_tool = calibrated_model(robot, result.chain, result.params)
-            plan.stage(out, render_model_urdf(robot, model, T_jointn_tool, result.tcp, out,
+            model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
+            plan.stage(out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, out,
                                               provenance=_provenance("data.csv (simulated)", report)))
             plan.stage(report_path, json.dumps(report, indent=2) + "\n")
             plan.publish()
@@ -526,7 +526,7 @@ def cmd_demo_real(args) -> int:
     import time
 
     from . import dh, realdata
-    from .calibrate import calibrate
+    from .calibration import calibrate
     from .robot import load_robot
 
     robot = load_robot("panda", args.base_frame, args.tool_frame, robot_options(args))
@@ -540,8 +540,8 @@ def cmd_demo_real(args) -> int:
     result = calibrate(robot, train, progress=_progress)
     wall = time.perf_counter() - t0
     models = {
-        "nominal": realdata.dh_tips(robot, chain, chain.params, result.tcp_nominal),
-        "calibrated": realdata.dh_tips(robot, chain, result.params, result.tcp),
+        "nominal": realdata.dh_tips(robot, chain, chain.params, result.model.tcp_nominal),
+        "calibrated": realdata.dh_tips(robot, chain, result.model.params, result.model.tcp),
     }
     rows = realdata.held_out(models, test_names)
     print(f"calibrated in {wall:.2f} s ({len(result.outliers)} rows rejected); held-out consistency / distortion in mm "

@@ -319,3 +319,9 @@ class PivotProblem:
         per_point = np.bincount(self.group, weights=sq, minlength=self.n_points)
         J = float(np.sum(self.counts * per_point))  # Σ_{j<l} ‖x_j − x_l‖² = m Σ_j ‖x_j − x̄‖²
         return J, np.sqrt(per_point / self.counts)
+
+
+def model_tips(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Tool tips (N, 3) [m, base frame] of ``robot`` with DH parameters ``params`` (n, 5) and tip
+    ``tcp`` [m, tool frame] at chain angles (N, n): the one helper for "a model's tips at the data"."""
+    return ChainKinematics(robot, chain, np.atleast_2d(angles)).tips(params, np.asarray(tcp, dtype=float), jacobian=False)[0]

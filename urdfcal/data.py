@@ -17,7 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,17 +36,23 @@ class Distance:
     """Where it was given (``--distance``, or ``file:line``), for error messages."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Dataset:
-    """Pivot samples.
+    """Pivot samples (a session), validated on construction and immutable.
 
     Attributes:
         angles: (N, n) chain joint values in the robot's chain order [rad, or m for prismatic].
         group: (N,) index of the fixed point each sample touched (into ``labels``).
         labels: fixed-point labels, in order of first appearance.
         lines: (N,) line number of each sample in its CSV file (header is line 1), or row index.
-        distances: known distances between fixed points.
+        distances: known distances between fixed points (validated, de-duplicated).
         source: the file the data came from, if any.
+        warnings: things the reader noticed but accepted (e.g. values beyond URDF limits).
+
+    Raises:
+        DataError: non-finite or mis-shaped angles, groups out of range or unused, empty,
+            duplicate or space-padded labels, or a known distance that names no point, joins a
+            point to itself, or is not a positive finite length.
     """
 
     angles: np.ndarray
@@ -56,6 +62,33 @@ class Dataset:
     distances: list[Distance] = field(default_factory=list)
     source: Path | None = None
     warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        angles = np.asarray(self.angles, dtype=float)
+        group = np.asarray(self.group, dtype=int)
+        lines = np.asarray(self.lines)
+        where = str(self.source) if self.source is not None else "dataset"
+        if angles.ndim != 2 or len(angles) != len(group) or group.ndim != 1 or len(lines) != len(group):
+            raise DataError(f"{where}: angles (N, n), group (N,) and lines (N,) must agree in N")
+        if not np.all(np.isfinite(angles)):
+            row = int(np.argwhere(~np.isfinite(angles))[0][0])
+            raise DataError(f"{where}: row {lines[row]}: joint values must be finite")
+        labels = list(self.labels)
+        for lab in labels:
+            if not isinstance(lab, str) or not lab or lab != lab.strip():
+                raise DataError(f"{where}: point label {lab!r} must be a non-empty string without surrounding spaces")
+        if len(set(labels)) != len(labels):
+            raise DataError(f"{where}: duplicate point labels")
+        if len(group) and (group.min() < 0 or group.max() >= len(labels)):
+            raise DataError(f"{where}: group index outside the {len(labels)} labels")
+        if len(labels) and np.any(np.bincount(group, minlength=len(labels)) == 0):
+            raise DataError(f"{where}: a label has no samples")
+        object.__setattr__(self, "angles", angles)
+        object.__setattr__(self, "group", group)
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "lines", lines)
+        object.__setattr__(self, "warnings", list(self.warnings))
+        object.__setattr__(self, "distances", check_distances(self, list(self.distances)))
 
     @property
     def n_samples(self) -> int:
@@ -67,6 +100,10 @@ class Dataset:
 
     def counts(self) -> np.ndarray:
         return np.bincount(self.group, minlength=self.n_points)
+
+    def with_distances(self, distances) -> "Dataset":
+        """The same samples with these known distances (``Distance`` or ``(a, b, metres)``), validated."""
+        return replace(self, distances=list(distances))
 
     def subset(self, keep: np.ndarray) -> "Dataset":
         """The samples where ``keep`` (bool mask or indices) holds, with groups re-indexed."""
@@ -82,22 +119,35 @@ class Dataset:
                        list(self.warnings))
 
     @staticmethod
-    def from_arrays(angles, point_labels, distances=(), lines=None) -> "Dataset":
-        """Build a dataset from (N, n) angles and N point labels."""
+    def from_arrays(angles, point_labels, distances=(), lines=None, source=None) -> "Dataset":
+        """Build a dataset from (N, n) angles and N point labels (stripped of surrounding spaces)."""
         labels: list[str] = []
         index: dict[str, int] = {}
         group = []
         for lab in point_labels:
-            lab = str(lab)
+            lab = str(lab).strip()
             if lab not in index:
                 index[lab] = len(labels)
                 labels.append(lab)
             group.append(index[lab])
         angles = np.asarray(angles, dtype=float)
         lines = np.arange(len(group)) if lines is None else np.asarray(lines)
-        ds = Dataset(angles, np.array(group, dtype=int), labels, lines, [])
-        ds.distances = check_distances(ds, list(distances))
-        return ds
+        return Dataset(angles, np.array(group, dtype=int), labels, lines, list(distances),
+                       Path(source) if source is not None else None)
+
+
+def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
+    """A pivot CSV for ``robot``'s chain, fully checked: columns, numbers, labels, values that
+    cannot be joint values (refused), values beyond the URDF limits (``Dataset.warnings``), and
+    the known ``distances`` (``Distance`` or ``(a, b, metres)``) against the labels.
+
+    Args:
+        path: CSV file (see the module docstring for the format).
+        robot: a :class:`urdfcal.robot.Robot`; its chain's joint names are the columns.
+        degrees: the revolute columns are in degrees.
+    """
+    ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
+    return ds.with_distances(distances)
 
 
 LIMIT_MARGIN = np.deg2rad(2.0)
@@ -128,7 +178,7 @@ def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismati
         raise DataError(f"{path}: cannot read data ({exc.strerror or exc})") from None
     ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
     if limits is not None:
-        ds.warnings.extend(check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))
+        ds = replace(ds, warnings=ds.warnings + check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))
     return ds
 
 
@@ -240,8 +290,7 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
     angles = np.array(rows)
     if degrees:
         angles[:, ~prismatic] = np.deg2rad(angles[:, ~prismatic])
-    ds = Dataset.from_arrays(angles, labels, lines=np.array(lines))
-    ds.source = Path(source) if source is not None else None
+    ds = Dataset.from_arrays(angles, labels, lines=np.array(lines), source=source)
     counts = ds.counts()
     for g, c in enumerate(counts):
         if c < 2:
@@ -284,6 +333,12 @@ def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
     """Validate known distances against the dataset's labels; returns them de-duplicated."""
     out: dict[frozenset, Distance] = {}
     for d in distances:
+        if not isinstance(d, Distance):
+            try:
+                a, b, metres = d
+                d = Distance(str(a), str(b), float(metres))
+            except (TypeError, ValueError):
+                raise DataError(f"known distance {d!r}: expected (a, b, metres)") from None
         for lab in (d.a, d.b):
             if lab not in ds.labels:
                 raise DataError(f"{d.origin}: unknown point label '{_short(lab)}' (points: {', '.join(ds.labels[:10])})")

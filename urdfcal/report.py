@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibrate import CalibrationResult
+from .calibration import CalibrationResult
 from .cost import PivotProblem
 from .data import Dataset
 from .identify import REASON_STRUCTURE
@@ -19,11 +19,11 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
     counts = dataset.counts()
     total = counts.sum()
     rms_all = lambda per_point: float(np.sqrt(np.sum(counts * per_point**2) / total))  # noqa: E731
-    nominal_phi = np.concatenate([result.chain.params.ravel(), result.tcp_nominal])
-    phi = result.phi
+    nominal_phi = np.concatenate([result.model.chain.params.ravel(), result.model.tcp_nominal])
+    phi = result.model.phi
     held = result.selection.fixed
     parameters = [
-        {"name": result.names[i], "nominal": float(nominal_phi[i]), "estimate": float(phi[i]), "std": float(result.std[i])}
+        {"name": result.names[i], "nominal": float(nominal_phi[i]), "estimate": float(phi[i]), "std": float(result.uncertainty.std[i])}
         for i in range(len(phi))
         if held.get(i) != REASON_STRUCTURE
     ]
@@ -31,9 +31,9 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
     if dataset.distances:
         from .cost import ChainKinematics
 
-        kin = ChainKinematics(robot, result.chain, dataset.angles)
-        before = problem.means(kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0])
-        after = problem.means(kin.tips(result.params, result.tcp, jacobian=False)[0])
+        kin = ChainKinematics(robot, result.model.chain, dataset.angles)
+        before = problem.means(kin.tips(result.model.chain.params, result.model.tcp_nominal, jacobian=False)[0])
+        after = problem.means(kin.tips(result.model.params, result.model.tcp, jacobian=False)[0])
         index = {lab: i for i, lab in enumerate(dataset.labels)}
         for d in dataset.distances:
             a, b = index[d.a], index[d.b]
@@ -51,12 +51,12 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "urdf": str(robot.urdf_path),
         "base_frame": robot.base_frame,
         "tool_frame": robot.tool_frame,
-        "tcp": result.tcp.tolist(),
-        "tcp_pivot_nominal": result.tcp_nominal.tolist(),
-        "criterion_before": result.criterion_before,
-        "criterion_after": result.criterion_after,
-        "rms_scatter_before_mm": rms_all(result.rms_before) * 1e3,
-        "rms_scatter_after_mm": rms_all(result.rms_after) * 1e3,
+        "tcp": result.model.tcp.tolist(),
+        "tcp_pivot_nominal": result.model.tcp_nominal.tolist(),
+        "criterion_before": result.scatter.criterion_before,
+        "criterion_after": result.scatter.criterion_after,
+        "rms_scatter_before_mm": rms_all(result.scatter.rms_before) * 1e3,
+        "rms_scatter_after_mm": rms_all(result.scatter.rms_after) * 1e3,
         "per_point": [
             {
                 "label": lab,
@@ -64,16 +64,16 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
                 "rms_before_mm": float(b * 1e3),
                 "rms_after_mm": float(a * 1e3),
             }
-            for lab, c, b, a in zip(dataset.labels, counts, result.rms_before, result.rms_after)
+            for lab, c, b, a in zip(dataset.labels, counts, result.scatter.rms_before, result.scatter.rms_after)
         ],
         "distances": distances,
         "identified": result.identified_names,
         "fixed": [{"name": result.names[i], "reason": why} for i, why in held.items() if why != REASON_STRUCTURE],
         "scale": result.selection.scale,
         "parameters": parameters,
-        "damped": result.damped,
-        "noise_sigma_mm": result.sigma * 1e3,
-        "predicted_tip_rms_mm": result.predicted_tip_rms * 1e3,
+        "damped": result.uncertainty.damped,
+        "noise_sigma_mm": result.uncertainty.sigma * 1e3,
+        "predicted_tip_rms_mm": result.uncertainty.predicted_tip_rms * 1e3,
         "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
         "nominal_workspace_rms_mm": q.nominal_workspace_rms * 1e3,
         "verdict": {"weak": q.weak, "improvement": q.improvement, "text": q.verdict()},
@@ -83,10 +83,10 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
                             "z": t.z} for t in q.distance_tests],
         "notes": list(q.notes),
         "prior_scale": q.prior_scale,
-        "iterations": result.iterations,
-        "converged": result.converged,
-        "message": result.message,
-        "condition_number": result.condition_number,
+        "iterations": result.solve.passes,
+        "converged": result.solve.converged,
+        "message": result.solve.message,
+        "condition_number": result.uncertainty.condition_number,
         "samples": int(dataset.n_samples),
         "points": int(dataset.n_points),
         "outliers": result.outliers,

@@ -372,9 +372,9 @@ def truth_parameters(robot: Robot, truth: TrueRobot, rng: np.random.Generator) -
     Found by calibrating a large noise-free session of the true arm, which reproduces it to
     within numerical precision (up to the unobservable base frame).
     """
-    from .calibrate import Prior, calibrate
+    from .calibration import Prior, calibrate
 
     session = simulate_session(robot, rng, points=6, orientations=12, touch_sigma=0.0, encoder_sigma=0.0, truth=truth)
-    session.dataset.distances = all_distances(session)[:1]
+    session.dataset = session.dataset.with_distances(all_distances(session)[:1])
     result = calibrate(robot, session.dataset, prior=Prior(enabled=False))
-    return result.params, result.tcp
+    return result.model.params, result.model.tcp

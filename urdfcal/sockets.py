@@ -42,7 +42,7 @@ def read_socket_folders(folders: list[Path], n_joints: int, spacing: float | Non
         if spacing is not None and 0 in ks and 1 in ks:
             distances.append(Distance(f"{folder.name}/0", f"{folder.name}/1", float(spacing)))
     ds = Dataset.from_arrays(np.array(angles), labels, lines=np.arange(2, len(labels) + 2))
-    ds.distances = check_distances(ds, distances)
+    ds = ds.with_distances(check_distances(ds, distances))
     return ds
 
 

@@ -272,9 +272,9 @@ def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int 
     chain = dh.chain_from_robot(robot)
     kin = ChainKinematics(robot, chain, dataset.angles)
     if result is not None:
-        model, _ = calibrated_model(robot, result.chain, result.params)
-        tcp_nominal = result.tcp_nominal
-        cal_chain, cal_params, cal_tcp = result.chain, result.params, result.tcp
+        model, _ = calibrated_model(robot, result.model.chain, result.model.params)
+        tcp_nominal = result.model.tcp_nominal
+        cal_chain, cal_params, cal_tcp = result.model.chain, result.model.params, result.model.tcp
         cal_kin = kin
     else:
         model = calibrated.model

@@ -35,7 +35,10 @@ from .objective import FINAL_FTOL, ML_FTOL, Objective, PassCounter, Progress
 from .outliers import find_outliers
 from .pivot import pivot_tcp
 from .robot import Robot
+from .result import CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary, Uncertainty
 from .screen import Screening, screen_rows
+
+__all__ = ["Prior", "calibrate", "CalibrationResult", "Rejection", "Quality"]
 
 TCP_SCALE = 0.01
 """m: solver unit for the tip coordinates (no prior on the tip)."""
@@ -74,121 +77,6 @@ class Prior:
         """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
         per_link = np.array([self.offset, self.length, self.length, self.twist, self.twist])
         return np.concatenate([np.tile(per_link, n), np.full(3, TCP_SCALE)])
-
-
-@dataclass(frozen=True)
-class Rejection:
-    """A row left out of the fit: CSV ``line``, its ``point`` label, the ``stage`` that found it
-    (``screen``: at nominal, before the fit; ``fit``: after the data-only fit), its tip's distance
-    [m] to the point, and the reason in words."""
-
-    line: int
-    point: str
-    stage: str
-    distance: float
-    reason: str
-
-
-@dataclass(frozen=True)
-class Quality:
-    """What the checks found. Lengths in m.
-
-    Attributes:
-        predicted_workspace_rms: expected tool-tip error of the calibrated model over random
-            configurations within the joint limits, base frame aligned (posterior covariance).
-        nominal_workspace_rms: the nominal model's error over the same configurations as the
-            data show it: the RMS tip change the calibration makes (base aligned). A session that
-            cannot see an error does not count it.
-        prior_test: misfit the tolerance prior imposes on the data (None without a prior).
-        distance_tests: each known distance against the data and nominal lengths without it.
-        notes: things the user should know (lines of text).
-    """
-
-    predicted_workspace_rms: float
-    nominal_workspace_rms: float
-    prior_test: checks.PriorTest | None
-    distance_tests: list[checks.DistanceTest]
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def improvement(self) -> float:
-        """Predicted calibrated / nominal workspace error (below ``WEAK_RATIO`` is a clear gain)."""
-        return self.predicted_workspace_rms / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
-
-    points: int = 0
-    prior_scale: dict[str, float] | None = None
-    """Evidence-chosen widening of the stated tolerances per family (None without a prior)."""
-
-    @property
-    def weak(self) -> bool:
-        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`),
-        or rests on a single point (whose tips all lie in one place: nothing cross-checks how the
-        fit extrapolates to the rest of the workspace)."""
-        return self.points < checks.MIN_POINTS or not self.improvement <= checks.WEAK_RATIO
-
-    def verdict(self) -> str:
-        """One line: is the calibrated model clearly better than nominal, and by how much."""
-        pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
-        if self.points < checks.MIN_POINTS:
-            return (f"WEAK: {self.points} fixed point only: nothing checks the fit away from it (expected "
-                    f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
-                    "points spread over the workspace")
-        if self.weak:
-            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm over the workspace against "
-                    f"{nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= {checks.WEAK_RATIO}x): "
-                    "record more points and orientations, tilted in several directions")
-        return (f"expected tool-tip error over the workspace {pred:.3f} mm (nominal {nom:.3f} mm, "
-                f"{self.improvement:.2f}x)")
-
-
-@dataclass
-class CalibrationResult:
-    """Outcome of :func:`calibrate`. Lengths in m, angles in rad, criteria in m².
-
-    ``x`` is the solution in solver units (identified parameters / tolerance), ``cost`` half the
-    final sum of squared residuals (scipy's convention), ``jac`` the final residual Jacobian in
-    those units. ``iterations`` counts kinematics passes of all stages.
-    """
-
-    chain: dh.DHChain
-    dataset: Dataset  # the rows fitted (rejected rows left out)
-    params: np.ndarray
-    tcp: np.ndarray
-    tcp_nominal: np.ndarray
-    names: list[str]
-    selection: identify.Selection
-    std: np.ndarray  # (5n + 3,) standard deviation, 0 where held
-    x: np.ndarray
-    cost: float
-    jac: np.ndarray
-    status: int
-    message: str
-    iterations: int
-    converged: bool
-    sigma: float  # noise level of the data-only fit [m per axis]
-    criterion_before: float
-    criterion_after: float
-    rms_before: np.ndarray  # per point [m]
-    rms_after: np.ndarray
-    condition_number: float
-    predicted_tip_rms: float  # [m], over the session's configurations
-    quality: Quality
-    damped: list[dict] = field(default_factory=list)
-    history: list[tuple[str, int, float]] = field(default_factory=list)
-    rejections: list[Rejection] = field(default_factory=list)
-
-    @property
-    def outliers(self) -> list[int]:
-        """CSV line numbers of the rejected rows, sorted."""
-        return sorted(r.line for r in self.rejections)
-
-    @property
-    def identified_names(self) -> list[str]:
-        return [self.names[i] for i in self.selection.identified]
-
-    @property
-    def phi(self) -> np.ndarray:
-        return np.concatenate([self.params.ravel(), self.tcp])
 
 
 def calibrate(
@@ -469,32 +357,18 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
     quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale)
-    return CalibrationResult(
-        chain=setup.chain,
-        dataset=setup.dataset,
-        params=params,
-        tcp=tcp,
-        tcp_nominal=setup.tcp_nominal,
-        names=names,
-        selection=setup.selection,
-        std=std,
-        x=final.x,
-        cost=float(final.cost),
-        jac=final.jac,
-        status=int(final.status),
-        message=str(final.message),
-        iterations=counter.passes,
-        converged=bool(final.status > 0),
-        sigma=sigma,
-        criterion_before=crit_before,
-        criterion_after=crit_after,
-        rms_before=rms_before,
-        rms_after=rms_after,
+    model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal)
+    uncertainty = Uncertainty(
+        std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
-        predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
-        quality=quality,
         damped=_damped_directions(Jr1, sigma, kinematic, cols, names, tau_k) if objective is not ml else [],
-        history=counter.history,
+    )
+    solve = SolveSummary(x=final.x, cost=float(final.cost), jac=final.jac, status=int(final.status),
+                         message=str(final.message), passes=counter.passes, history=counter.history)
+    return CalibrationResult(
+        model=model, uncertainty=uncertainty, solve=solve,
+        scatter=Scatter(crit_before, crit_after, rms_before, rms_after), quality=quality,
+        dataset=setup.dataset, selection=setup.selection, names=names,
         rejections=sorted(rejections, key=lambda r: r.line),
     )
 
