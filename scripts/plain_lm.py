@@ -22,24 +22,15 @@ def _model(robot: Robot, delta: np.ndarray) -> pin.Model:
     return model
 
 
-def _tool_poses(robot: Robot, model: pin.Model, Q: np.ndarray) -> np.ndarray:
-    data = model.createData()
-    out = np.empty((len(Q), 4, 4))
-    for i, q in enumerate(Q):
-        pin.framesForwardKinematics(model, data, q)
-        out[i] = (data.oMf[robot.base_frame_id].inverse() * data.oMf[robot.tool_frame_id]).homogeneous
-    return out
-
-
 def plain_calibrate(robot: Robot, ds: Dataset, max_nfev: int | None = None):
     """Fit; returns (TrueRobot-like estimate with .tips(robot, angles), scipy result)."""
     Q = robot.configurations(ds.angles)
     problem = PivotProblem.from_dataset(ds)
     n = robot.n_joints
-    tcp0, _, _ = pivot_tcp(_tool_poses(robot, robot.model, Q), ds.group, ds.n_points)
+    tcp0, _, _ = pivot_tcp(robot.frame_poses(ds.angles), ds.group, ds.n_points)
 
     def residuals(z):
-        T = _tool_poses(robot, _model(robot, z[: 6 * n].reshape(n, 6)), Q)
+        T = robot.frame_poses(ds.angles, _model(robot, z[: 6 * n].reshape(n, 6)))
         x = T[:, :3, :3] @ z[6 * n :] + T[:, :3, 3]
         return problem.residuals(x)[0]
 

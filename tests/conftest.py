@@ -61,16 +61,8 @@ def synthetic_urdf(tmp_path):
 
 
 def tool_poses_pinocchio(robot: Robot, angles: np.ndarray, model: pin.Model | None = None, frame: str | None = None):
-    """T_base_tool (N, 4, 4) computed by Pinocchio (the reference kinematics)."""
-    model = robot.model if model is None else model
-    data = model.createData()
-    fid = model.getFrameId(frame or robot.tool_frame)
-    bid = model.getFrameId(robot.base_frame)
-    out = []
-    for q in robot.configurations(angles):
-        pin.framesForwardKinematics(model, data, q)
-        out.append((data.oMf[bid].inverse() * data.oMf[fid]).homogeneous)
-    return np.array(out)
+    """T_base_tool (N, 4, 4) computed by Pinocchio on the full model (the reference kinematics)."""
+    return robot.frame_poses(angles, model, frame)
 
 
 @pytest.fixture(scope="session")

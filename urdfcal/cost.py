@@ -280,8 +280,9 @@ class PivotProblem:
         """Per-point mean tips (G, 3)."""
         return self.mean_op @ x
 
-    def residuals(self, x: np.ndarray, J: np.ndarray | None = None, columns: np.ndarray | None = None):
-        """Stacked residuals (3N + D,) and, if J is given, their Jacobian on ``columns`` of J."""
+    def residuals(self, x: np.ndarray, J: np.ndarray | None = None):
+        """Stacked residuals (3N + D,) at tips x (N, 3) and, if J (N, 3, P) is given, their
+        Jacobian (3N + D, P)."""
         xbar = self.means(x)
         r_pts = x - xbar[self.group]
         if self.row_weights is not None:
@@ -293,7 +294,7 @@ class PivotProblem:
         r = np.concatenate([r_pts, r_dist])
         if J is None:
             return r, None
-        Jc = J if columns is None else J[:, :, columns]
+        Jc = J
         N, _, P = Jc.shape
         Jbar = (self.mean_op @ Jc.reshape(N, 3 * P)).reshape(-1, 3, P)
         J_pts = Jc - Jbar[self.group]

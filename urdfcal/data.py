@@ -150,9 +150,12 @@ def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
     return ds.with_distances(distances)
 
 
-LIMIT_MARGIN = np.deg2rad(2.0)
-"""How far [rad, or m/10 for prismatic] a value may lie outside the URDF limits before it is
-reported: URDF limits are often tighter than the real robot's, so values beyond are a warning."""
+LIMIT_MARGIN = float(np.deg2rad(2.0))
+"""rad: how far a revolute value may lie outside the URDF limits before it is reported: URDF
+limits are often tighter than the real robot's, so values beyond are a warning."""
+
+PRISMATIC_LIMIT_MARGIN = 0.0035
+"""m: the same for a prismatic joint."""
 
 MAX_ANGLE = 4.0 * np.pi
 """rad: a revolute value beyond ±this cannot be a joint angle in radians (degrees, or a glitch)."""
@@ -203,7 +206,7 @@ def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees
             f"is far outside its limits [{lower[k]:.6g}, {upper[k]:.6g}] m")
         raise DataError(f"{_where(ds, row)}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} {what} "
                         f"({int(impossible.sum())} value(s) in {int(impossible.any(axis=1).sum())} row(s)){hint}")
-    margin = np.where(prismatic, LIMIT_MARGIN / 10.0, LIMIT_MARGIN)
+    margin = np.where(prismatic, PRISMATIC_LIMIT_MARGIN, LIMIT_MARGIN)
     bad = (ds.angles < lower - margin) | (ds.angles > upper + margin)
     warnings = []
     for k in np.flatnonzero(bad.any(axis=0)):

@@ -38,7 +38,6 @@ class Selection:
     identified: np.ndarray
     fixed: dict[int, str]
     scale: str
-    rank_values: np.ndarray  # |R_ii| / |R_11| of the pivoted QR, in pivot order
 
 
 def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +147,7 @@ def select(
         else:
             reason = REASON_OTHER
         fixed[int(i)] = reason
-    return Selection(identified, dict(sorted(fixed.items())), scale, rel)
+    return Selection(identified, dict(sorted(fixed.items())), scale)
 
 
 def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool) -> int:

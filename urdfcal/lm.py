@@ -32,6 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+ACCEPT_RATIO = 1e-4
+"""A trial step is accepted when its actual decrease is at least this fraction of the predicted one."""
+
 LAMBDA_FIRST = 1e-2
 """λ after the first failed Gauss–Newton step, relative to D² (Marquardt's classic start)."""
 
@@ -136,7 +139,7 @@ def least_squares(
             cost_new = 0.5 * float(r_new @ r_new)
             actual = cost - cost_new
             rho = actual / predicted if predicted > 0 and np.isfinite(cost_new) else -np.inf
-            if rho > 1e-4:
+            if rho > ACCEPT_RATIO:
                 small_decrease = actual <= ftol * cost and predicted <= ftol * cost
                 x, r, J, cost = x + delta, r_new, J_new, cost_new
                 iterations += 1

@@ -142,6 +142,20 @@ class Robot:
                 q[:, iq] = angles[:, k]
         return q
 
+    def frame_poses(self, angles: np.ndarray, model: pin.Model | None = None, frame: str | None = None) -> np.ndarray:
+        """T_base_frame (N, 4, 4) by Pinocchio's forward kinematics of the full ``model`` (default
+        the robot's; any model with the same joints, e.g. a perturbed true arm) at chain angles
+        (N, n); ``frame`` defaults to the tool frame. The one base→frame loop of the project."""
+        model = self.model if model is None else model
+        data = model.createData()
+        fid = self.tool_frame_id if frame is None else find_frame(model, frame)
+        bid = self.base_frame_id
+        out = np.empty((len(np.atleast_2d(angles)), 4, 4))
+        for i, q in enumerate(self.configurations(angles)):
+            pin.framesForwardKinematics(model, data, q)
+            out[i] = (data.oMf[bid].inverse() * data.oMf[fid]).homogeneous
+        return out
+
     def random_angles(self, rng: np.random.Generator, count: int, margin: float = 0.0) -> np.ndarray:
         """Uniform random chain angles within the joint limits less ``margin`` (±π for unbounded joints)."""
         return self.angles_in_limits(rng.uniform(size=(count, self.n_joints)), margin)

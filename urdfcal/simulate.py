@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 from . import dh
 from .data import Dataset, Distance
 from .errors import CalibrationError
-from .robot import Robot
+from .robot import Robot, joint_axes_local
 
 ERROR_LENGTH = 1e-3  # m per axis per placement at scale 1
 ERROR_TWIST = np.deg2rad(0.1)  # rad per axis per placement
@@ -41,12 +41,7 @@ class TrueRobot:
 
     def tool_poses(self, robot: Robot, angles: np.ndarray) -> np.ndarray:
         """T_base_tool (N, 4, 4) of the true arm at chain angles (N, n)."""
-        data = self.model.createData()
-        out = np.empty((len(angles), 4, 4))
-        for i, q in enumerate(robot.configurations(angles)):
-            pin.framesForwardKinematics(self.model, data, q)
-            out[i] = (data.oMf[robot.base_frame_id].inverse() * data.oMf[robot.tool_frame_id]).homogeneous
-        return out
+        return robot.frame_poses(angles, self.model)
 
     def tips(self, robot: Robot, angles: np.ndarray) -> np.ndarray:
         T = self.tool_poses(robot, angles)
@@ -66,7 +61,7 @@ class Session:
 def perturb(robot: Robot, rng: np.random.Generator, scale: float = 1.0, tcp: np.ndarray | None = None) -> TrueRobot:
     """A true robot: nominal placements × (translation, small rotation, joint offset) errors."""
     model = robot.model.copy()
-    axes = _local_axes(robot)
+    axes = joint_axes_local(robot)
     errors = {}
     for jid, name, axis, kind in zip(robot.joint_ids, robot.joint_names, axes, robot.joint_types):
         dt = rng.normal(0.0, ERROR_LENGTH * scale, 3)
@@ -97,7 +92,7 @@ def off_axis_tcp(robot: Robot, tcp: np.ndarray, lateral: float = 0.05) -> np.nda
     data = model.createData()
     pin.framesForwardKinematics(model, data, robot.q_reference)
     T_joint_tool = data.oMi[robot.joint_ids[-1]].actInv(data.oMf[robot.tool_frame_id])
-    axis = T_joint_tool.rotation.T @ _local_axes(robot)[-1]  # last axis direction, tool frame
+    axis = T_joint_tool.rotation.T @ joint_axes_local(robot)[-1]  # last axis direction, tool frame
     through = T_joint_tool.actInv(pin.SE3.Identity()).translation  # joint origin, tool frame
     rel = tcp - through
     radial = rel - (rel @ axis) * axis
@@ -106,12 +101,6 @@ def off_axis_tcp(robot: Robot, tcp: np.ndarray, lateral: float = 0.05) -> np.nda
     helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
     direction = radial if np.linalg.norm(radial) > 1e-6 else np.cross(axis, helper)
     return tcp - radial + lateral * direction / np.linalg.norm(direction)
-
-
-def _local_axes(robot: Robot) -> np.ndarray:
-    from .robot import joint_axes_local
-
-    return joint_axes_local(robot)
 
 
 def angles_from_configurations(robot: Robot, Q: np.ndarray) -> np.ndarray:
