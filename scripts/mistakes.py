@@ -188,6 +188,7 @@ def main() -> None:
     print("targets violated:" if failures else "targets met: no exit 0 worse than half nominal; repaired within 1.3x clean")
     for f in failures:
         print("  " + f)
+    raise SystemExit(1 if failures else 0)
 
 
 if __name__ == "__main__":

@@ -65,3 +65,11 @@ def test_session_is_frozen_and_validated(ur5):
     with pytest.raises(urdfcal.DataError, match="finite"):
         urdfcal.Dataset.from_arrays(np.full((2, 6), np.nan), ["p0", "p0"])
     assert ds.with_distances([("p0", "p1", 0.5)]).distances == [urdfcal.Distance("p0", "p1", 0.5)]
+
+
+def test_api_reference_is_current():
+    """docs/api.md is what scripts/api_docs.py generates from today's docstrings."""
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "api_docs.py"
+    assert subprocess.run([sys.executable, str(script), "--check"]).returncode == 0, "run python scripts/api_docs.py"

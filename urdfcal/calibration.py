@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from . import checks, dh, identify
-from .cost import ChainKinematics, PivotProblem
+from .cost import ChainKinematics, PivotProblem, model_tips
 from .data import Dataset
 from .errors import CalibrationError, DataError
 from .objective import FINAL_FTOL, ML_FTOL, Objective, PassCounter, Progress
@@ -350,10 +350,14 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                 "slip or the wrong pair of points? Check it (or widen the length tolerance if the URDF's lengths "
                 "are not trusted)"
             )
+    reach = _workspace_spread(robot, setup.chain, params, tcp)
     for t in distance_checks:
         if abs(t.z) > checks.DISTANCE_Z_WARN:
+            rel = (t.given - t.predicted) / t.predicted
             notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
-                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — a wrong distance scales the whole arm")
+                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
+                         "predicted accuracy does not include")
     workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
     quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale)
@@ -399,6 +403,13 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
                                   cov_lengths)]
     return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
                                  setup.kinematic, sigma, mean_var, pairs, problem.lengths)
+
+
+def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray) -> float:
+    """RMS distance [m] of the tips from their centroid over the workspace configurations: a
+    uniform scale error s moves the tips by s times this (base aligned)."""
+    x = model_tips(robot, chain, params, tcp, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,

@@ -200,7 +200,7 @@ def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees
     revolute = ds.angles[:, ~prismatic]
     looks_degrees = not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5
     if impossible.any():
-        row, k = map(int, np.argwhere(impossible)[0])
+        row, k = (int(v) for v in np.argwhere(impossible)[0])
         hint = " — the file looks like degrees: use --degrees" if looks_degrees else ""
         what = "cannot be a joint angle in radians" if not prismatic[k] else (
             f"is far outside its limits [{lower[k]:.6g}, {upper[k]:.6g}] m")
@@ -208,8 +208,8 @@ def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees
                         f"({int(impossible.sum())} value(s) in {int(impossible.any(axis=1).sum())} row(s)){hint}")
     margin = np.where(prismatic, PRISMATIC_LIMIT_MARGIN, LIMIT_MARGIN)
     bad = (ds.angles < lower - margin) | (ds.angles > upper + margin)
-    warnings = []
-    for k in np.flatnonzero(bad.any(axis=0)):
+    warnings: list[str] = []
+    for k in map(int, np.flatnonzero(bad.any(axis=0))):
         rows = np.flatnonzero(bad[:, k])
         warnings.append(
             f"{_where(ds, rows[0])}: joint '{joint_names[k]}' = {ds.angles[rows[0], k]:.6g} is outside its URDF limits "

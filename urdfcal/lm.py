@@ -71,7 +71,7 @@ class LeastSquaresResult:
 def _triangular(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """R (P, P) and q = Qᵀr (P,) of J = QR, from one QR of [J | r] (Q is never formed)."""
     P = J.shape[1]
-    Ra = np.linalg.qr(np.column_stack([J, r]), mode="r")
+    Ra: np.ndarray = np.asarray(np.linalg.qr(np.column_stack([J, r]), mode="r"))
     if Ra.shape[0] < P:  # fewer residuals than unknowns
         Ra = np.vstack([Ra, np.zeros((P - Ra.shape[0], P + 1))])
     return Ra[:P, :P], Ra[:P, P]

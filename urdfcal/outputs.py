@@ -166,9 +166,9 @@ class OutputPlan:
                               "(name the file itself)")
         if not stat.S_ISREG(st.st_mode):
             raise OutputError(f"{what} {path}: is {_kind(st.st_mode)}; only a regular file can be replaced")
-        given = self._input_ids.get((st.st_dev, st.st_ino))
-        if given is not None:
-            raise OutputError(f"{what} {path}: refusing to overwrite an input file ({given}, same file)")
+        same = self._input_ids.get((st.st_dev, st.st_ino))
+        if same is not None:
+            raise OutputError(f"{what} {path}: refusing to overwrite an input file ({same}, same file)")
         if not self.force:
             raise OutputError(f"{what} {path}: exists (use --force to replace it)")
 
@@ -218,7 +218,10 @@ class OutputPlan:
     def stage(self, path: Path | str, data: bytes | str) -> Path:
         """Stage ``data`` (str is written as UTF-8) for the output ``path``."""
         raw = data.encode("utf-8") if isinstance(data, str) else data
-        return self.stage_with(path, lambda tmp: tmp.write_bytes(raw))
+        def fill(tmp: Path) -> None:
+            tmp.write_bytes(raw)
+
+        return self.stage_with(path, fill)
 
     # -- publishing ------------------------------------------------------------------------
     def publish(self) -> list[Path]:
@@ -240,6 +243,7 @@ class OutputPlan:
         return self.paths
 
     def _publish_one(self, t: _Target) -> None:
+        assert t.tmp is not None, "published before it was staged"
         try:
             st = os.lstat(t.path)
         except FileNotFoundError:
@@ -274,6 +278,7 @@ class OutputPlan:
 
     def _publish_exclusive(self, t: _Target) -> None:
         """Fallback where hard links are unsupported: create the target exclusively and copy."""
+        assert t.tmp is not None, "published before it was staged"
         try:
             fd = os.open(t.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o666)
         except FileExistsError:

@@ -200,7 +200,7 @@ class Scatter:
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """Outcome of :func:`urdfcal.calibration` (see the module docstring for the groups)."""
+    """Outcome of :func:`urdfcal.calibrate` (see the module docstring for the groups)."""
 
     model: CalibratedModel
     uncertainty: Uncertainty
@@ -219,6 +219,7 @@ class CalibrationResult:
 
     @property
     def identified_names(self) -> list[str]:
+        """Names (e.g. ``elbow_joint.a``) of the identified parameters, in φ order."""
         return [self.names[i] for i in self.selection.identified]
 
     def report(self) -> dict:

@@ -290,9 +290,10 @@ def _resolve_urdf(spec: str, relative_to: Path | None) -> tuple[Path, str]:
     if path.exists() or _is_file_spec(spec):
         return path, Path(path.name.removesuffix(".xacro")).stem
     name = _match_name(spec, bundled_names())
-    if name is None:
+    urdf = bundled_urdf(name) if name is not None else None
+    if name is None or urdf is None:
         raise _unknown_robot(spec)
-    return bundled_urdf(name), name
+    return urdf, name
 
 
 def _read_description(path: Path, options: LoadOptions, resolver: PackageResolver) -> tuple[bytes, tuple[Path, ...]]:
@@ -332,7 +333,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
     if profile is not None:
         urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
-        name = profile.source.stem
+        name = profile.source.stem if profile.source is not None else profile.urdf
     else:
         urdf_path, name = _resolve_urdf(spec, None)
         profile = Profile(urdf=str(urdf_path))
@@ -364,10 +365,11 @@ def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
         if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
             continue
         axis = joint.find("axis")
-        if axis is None or axis.get("xyz") is None:
+        xyz = None if axis is None else axis.get("xyz")
+        if axis is None or xyz is None:
             continue
         try:
-            values = [float(v) for v in axis.get("xyz").split()]
+            values = [float(v) for v in xyz.split()]
         except ValueError:
             raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three numbers") from None
         if len(values) != 3 or not np.all(np.isfinite(values)):

@@ -263,7 +263,9 @@ def simulate_session(
             truth.tcp = off_axis_tcp(robot, truth.tcp)
     p = truth.tcp
     check_pivot_capable(robot, robot.model, p)  # a property of the design, not of its small errors
-    chosen, angles, labels = [], [], []
+    chosen: list[np.ndarray] = []
+    rows_all: list[np.ndarray] = []
+    labels: list[str] = []
     bad = set(rng.choice(points * orientations, size=mistouches, replace=False).tolist()) if mistouches else set()
     mistouched = []
     attempts = 0
@@ -280,12 +282,13 @@ def simulate_session(
         sep = min_separation if attempts < 100 * points else 0.0
         if chosen and min(np.linalg.norm(X - c) for c in chosen) < sep:
             continue
-        rows, tries = [], 0
+        rows: list[np.ndarray] = []
+        tries = 0
         while len(rows) < orientations and tries < 6 * orientations:
             tries += 1
             R = None if few_joints else _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
             tip = X + rng.normal(0.0, touch_sigma, 3)
-            index = len(angles) + len(rows)
+            index = len(rows_all) + len(rows)
             if index in bad:
                 off = rng.normal(size=3)
                 tip = tip + mistouch_distance * off / np.linalg.norm(off)
@@ -301,13 +304,13 @@ def simulate_session(
                 if index in bad:
                     mistouched.append(index)
         if len(rows) < orientations:
-            mistouched = [i for i in mistouched if i < len(angles)]
+            mistouched = [i for i in mistouched if i < len(rows_all)]
             continue
         label = f"p{len(chosen)}"
         chosen.append(X)
-        angles.extend(rows)
+        rows_all.extend(rows)
         labels.extend([label] * orientations)
-    angles = np.array(angles)
+    angles = np.array(rows_all)
     angles = angles + rng.normal(0.0, encoder_sigma, angles.shape) * ~robot.prismatic
     ds = Dataset.from_arrays(angles, labels)
     return Session(ds, truth, np.array(chosen), np.array(sorted(set(mistouched)), dtype=int))

@@ -24,7 +24,7 @@ _HOLE = re.compile(r"^hole_(\d+)\.csv$")
 def read_socket_folders(folders: list[Path], n_joints: int, spacing: float | None = None) -> Dataset:
     """Dataset of all folders' sockets (angles in the files' column order), with known spacings."""
     angles, labels, distances = [], [], []
-    seen = {}
+    seen: dict[str, Path] = {}
     for folder in map(Path, folders):
         if not folder.is_dir():
             raise DataError(f"{folder}: not a folder")

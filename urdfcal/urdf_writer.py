@@ -176,6 +176,7 @@ def _layout(text: str, where: str) -> _Layout:
 def _set_attributes(tag: str, values: dict[str, str]) -> str:
     """A start tag's text with attribute values replaced (or added after the last attribute)."""
     m = re.match(r"<[^\s/>]+", tag)
+    assert m is not None, "not a start tag"
     pos, found = m.end(), {}
     out, last = [tag[: m.end()]], m.end()
     while True:
