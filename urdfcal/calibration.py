@@ -24,18 +24,19 @@ scaled for LM whatever the mix of metres and radians.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from . import checks, dh, identify
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .data import Dataset
 from .errors import CalibrationError, DataError
-from .objective import FINAL_FTOL, ML_FTOL, Objective, PassCounter, Progress
+from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
 from .outliers import find_outliers
 from .pivot import pivot_tcp
 from .robot import Robot
-from .result import CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary, Uncertainty
+from .result import (CalibratedModel, CalibrationResult, ComplianceChoice, Quality, Rejection, Scatter, SolveSummary,
+                     Uncertainty)
 from .screen import Screening, screen_rows
 
 __all__ = ["Prior", "calibrate", "CalibrationResult", "Rejection", "Quality"]
@@ -88,6 +89,7 @@ def calibrate(
     chain: dh.DHChain | None = None,
     start: tuple[np.ndarray, np.ndarray] | None = None,
     reject_outliers: bool = True,
+    compliance: bool = False,
 ) -> CalibrationResult:
     """Calibrate ``robot``'s chain from a pivot ``dataset``.
 
@@ -100,6 +102,8 @@ def calibrate(
             stays centred on nominal); used to compare with fits started from the truth.
         reject_outliers: screen rows at nominal and find mis-touches after the fit
             (:mod:`urdfcal.screen`, :mod:`urdfcal.outliers`), and fit without them.
+        compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
+            used only if the evidence favours it (``result.quality.compliance`` says).
 
     Raises:
         DataError: a known distance contradicts the data (unit, slip, labels).
@@ -138,8 +142,47 @@ def calibrate(
             u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
     _check_plausible(setup, ml, sol.x, rejections)
-    result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes)
-    return result
+    choice = None
+    if compliance:
+        ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
+    return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
+
+
+COMPLIANCE_SCALE = 1e-4
+"""rad/Nm: the compliance prior's standard deviation (and solver unit): industrial and
+collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
+
+COMPLIANCE_MIN_TORQUE_SPREAD = 0.5
+"""Nm: a joint whose gravity torque varies less than this (standard deviation over the samples)
+gets no compliance: a constant torque only shifts its offset θ (e.g. a vertical first axis)."""
+
+
+def _compliance_unknowns(robot: Robot, setup: "_Setup") -> Compliance | None:
+    angles = setup.dataset.angles
+    torques = robot.gravity_torques(angles)
+    spread = torques.std(axis=0)
+    joints = np.flatnonzero((spread > COMPLIANCE_MIN_TORQUE_SPREAD) & ~robot.prismatic)
+    if not len(joints):
+        return None
+    return Compliance(angles=angles, torques=torques, joints=joints, scale=COMPLIANCE_SCALE,
+                      theta_columns=5 * joints + dh.THETA)
+
+
+def _try_compliance(setup: "_Setup", robot: Robot, ml: Objective, sol, max_iterations: int, ftol: float):
+    """Fit geometry and compliance together; keep the compliance only if the evidence says so."""
+    comp = _compliance_unknowns(robot, setup)
+    if comp is None:
+        return ml, sol, ComplianceChoice(False, None, {}, "no joint's gravity torque varies over the session")
+    trial = replace(ml, compliance=comp, stage="compliance")
+    P, m = len(sol.x), len(comp.joints)
+    fit = trial.solve(np.concatenate([sol.x, np.zeros(m)]), max_iterations, ftol)
+    sigma = float(np.sqrt(2.0 * fit.cost / max(setup.dof - m, 1)))
+    log_bf = checks.extra_log_bayes_factor(fit.jac, sigma, np.arange(P, P + m), fit.x)
+    values = {robot.joint_names[k]: float(v) for k, v in zip(comp.joints, comp.scale * fit.x[P:])}
+    if log_bf > checks.EVIDENCE_MARGIN:
+        return trial, fit, ComplianceChoice(True, log_bf, values, "the evidence favours it")
+    setup.kin.set_angles(comp.angles)  # back to the recorded angles for the geometric model
+    return ml, sol, ComplianceChoice(False, log_bf, values, "the evidence does not favour it")
 
 
 def _left_out(ds: Dataset, flagged: np.ndarray) -> np.ndarray:
@@ -295,11 +338,13 @@ class _Setup:
 
 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
-            robot: Robot, rejections: list[Rejection], notes: list[str]) -> CalibrationResult:
+            robot: Robot, rejections: list[Rejection], notes: list[str],
+            choice: ComplianceChoice | None = None) -> CalibrationResult:
     """MAP stage from the data-only solution, the checks, uncertainty and the result object."""
     kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
     n = setup.chain.n
-    sigma = float(np.sqrt(2.0 * sol.cost / setup.dof))
+    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
+    sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
     prior_check = None
     family = np.array(checks.FAMILY_OF_FIELD)[cols[kinematic] % 5]
     tau = np.ones(len(checks.FAMILIES))
@@ -316,32 +361,46 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                 "this arm's URDF can be trusted to, or let the data choose them (no fixed prior)"
             )
     objective, final = ml, sol
+    extra = np.arange(P, P + m)
     if prior.enabled and sigma > 0:
-        objective = setup.objective(counter, "map", prior_weight=sigma / tau_k)
+        objective = replace(ml, stage="map", prior_rows=np.concatenate([kinematic, extra]),
+                            prior_weight=np.concatenate([sigma / tau_k, np.full(m, sigma)]))
         final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
     crit_before, rms_before = problem.criterion(setup.tips_nominal)
-    x1, J1 = kin.tips(params, tcp, columns=cols)  # memoised: the solver's last evaluation
+    x1 = objective.tips(final.x)  # at the compliance-deflected angles, if any
+    _, J1 = kin.tips(params, tcp, columns=cols)
     n_data = len(sol.fun)
     Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
     crit_after, rms_after = problem.criterion(x1)
 
-    prior_info = np.zeros(len(cols))  # prior information per column, in tolerance units
+    prior_info = np.zeros(P + m)  # prior information per unknown, in solver units
     if objective is not ml:
         prior_info[kinematic] = 1.0 / tau_k**2
+        prior_info[extra] = 1.0
     H = Jr1.T @ Jr1 + sigma**2 * np.diag(prior_info)
-    cov_u = sigma**2 * np.linalg.pinv(H)
+    cov_all = sigma**2 * np.linalg.pinv(H)
+    cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
+    compliance_values = None
+    comp = objective.compliance
+    if comp is not None and choice is not None:
+        compliance_values = np.zeros(n)
+        compliance_values[comp.joints] = comp.scale * final.x[P:]
+        choice = replace(choice, values={robot.joint_names[k]: float(v) for k, v in
+                                         zip(comp.joints, compliance_values[comp.joints])},
+                         std={robot.joint_names[k]: float(comp.scale * np.sqrt(max(cov_all[P + i, P + i], 0.0)))
+                              for i, k in enumerate(comp.joints)})
     Jx = (J1 * scales).reshape(-1, len(cols))
     tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
     col_norm = np.linalg.norm(Jr1, axis=0)
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)
 
-    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_u)
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all)
     for t in distance_checks:
         if not t.passed:
             raise DataError(
@@ -359,9 +418,15 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                          f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
                          "predicted accuracy does not include")
     workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
+    if choice is not None:
+        notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
+                     + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
+                     + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
+                        "in the report" if choice.used else ""))
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
-    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale)
-    model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal)
+    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale,
+                      choice)
+    model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
     uncertainty = Uncertainty(
         std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
@@ -394,7 +459,7 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
         where = np.flatnonzero((setup.cols < n_link) & np.isin(setup.cols % 5, (dh.D, dh.A)))  # into u
         lengths = setup.cols[where]
         fitted = setup.base.copy()
-        fitted[setup.cols] += setup.scales * u
+        fitted[setup.cols] += setup.scales * u[: len(setup.cols)]
         nominal = setup.chain.params.ravel()
         cov_lengths = cov_u[np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
         (a, b), = pairs
@@ -432,10 +497,11 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
     JtJ = J.T @ J
     H = JtJ + sigma**2 * np.diag(prior_info)
+    P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
     bias = np.zeros(len(ext))
-    bias[: len(cols)] = -sigma**2 * np.linalg.pinv(H) @ (prior_info * u)
+    bias[:P] = (-sigma**2 * np.linalg.pinv(H) @ (prior_info * u))[:P]
     cov = np.zeros((len(ext), len(ext)))
-    cov[: len(cols), : len(cols)] = sigma**2 * np.linalg.pinv(JtJ + sigma**2 * np.diag(prior_info) / checks.PRIOR_DOUBT**2)
+    cov[:P, :P] = (sigma**2 * np.linalg.pinv(JtJ + sigma**2 * np.diag(prior_info) / checks.PRIOR_DOUBT**2))[:P, :P]
     # the held scale length with its tolerance, not doubled: one length's tolerance already
     # overstates the scale uncertainty that all nominal lengths together leave
     cov[len(cols):, len(cols):] = np.eye(len(held_scale))

@@ -277,6 +277,23 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: 
     return tau
 
 
+def extra_log_bayes_factor(J: np.ndarray, sigma: float, extra: np.ndarray, u: np.ndarray) -> float:
+    """Log evidence for a model with the ``extra`` columns of J (solver units, prior N(0, 1)
+    each) against the same model without them, linearised at the estimate ``u`` of the larger one.
+
+    The data measure the extra unknowns with precision F (the information on them, the other
+    columns marginalised) and estimate û = u[extra]. Under the larger model û ~ N(0, I + F⁻¹),
+    under the smaller û ~ N(0, F⁻¹); so log BF = Σ_i −½ log(1 + λ_i) + ½ λ_i²/(1 + λ_i)·(v_iᵀû)²
+    with λ_i, v_i the eigenpairs of F. Positive favours the extra unknowns; their cost in
+    evidence (the first term) grows with how precisely the data pin them down.
+    """
+    F = kinematic_information(J, max(sigma, 1e-15), extra)
+    lam, V = np.linalg.eigh(F)
+    lam = np.clip(lam, 0.0, None)
+    p = V.T @ u[extra]
+    return float(np.sum(-0.5 * np.log1p(lam) + 0.5 * lam**2 / (1.0 + lam) * p**2))
+
+
 @dataclass(frozen=True)
 class DistanceTest:
     """A known distance [m] against the data and nominal lengths without it."""

@@ -110,6 +110,8 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--prior-twist-deg", type=positive_float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
     p.add_argument("--prior-offset-deg", type=positive_float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+    p.add_argument("--compliance", action="store_true",
+                   help="also consider joint compliance under gravity (used only if the evidence favours it)")
     p.add_argument("--fixed-prior", action="store_true",
                    help="hold the tolerances as stated (default: the data may widen them, per family)")
     p.add_argument("--accept-weak", action="store_true",
@@ -264,7 +266,7 @@ def cmd_calibrate(args) -> int:
         ds = _load_data(args, robot)
         if args.html or args.plots:
             _check_sample(args.sample, ds)
-        result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
+        result = calibrate(robot, ds, prior=_prior(args), progress=_progress, compliance=args.compliance)
         report = build_report(robot, ds, result)
         if result.quality.weak and not args.accept_weak:
             raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")

@@ -115,6 +115,17 @@ class ChainKinematics:
         self._poses: dict[bytes, np.ndarray] = {}
         self._regressor: tuple = (None, None)
         self._last_tips: tuple = (None, None)
+        self._angles_token = (np.atleast_2d(np.asarray(angles, dtype=float)) + 0.0).tobytes()
+
+    def set_angles(self, angles: np.ndarray) -> None:
+        """Move the samples to new chain angles (N, n) (e.g. compliance-corrected); clears the caches."""
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        token = (angles + 0.0).tobytes()
+        if token == self._angles_token:
+            return
+        self.q = self._configurations(angles)
+        self._angles_token = token
+        self._poses, self._regressor, self._last_tips = {}, (None, None), (None, None)
 
     def _configurations(self, angles: np.ndarray) -> np.ndarray:
         q = np.zeros((len(angles), self.model.nq))

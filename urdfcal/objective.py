@@ -46,6 +46,31 @@ class PassCounter:
             self.progress(stage, self.passes, cost)
 
 
+@dataclass(frozen=True)
+class Compliance:
+    """Joint compliance as extra unknowns: the joints deflect under gravity, q_eff = q + c ⊙ τ_g(q).
+
+    Attributes:
+        angles: (N, n) recorded chain angles [rad].
+        torques: (N, n) gravity torques at the recorded configurations [Nm].
+        joints: chain joint indices that get a compliance c_k [rad/Nm] (those under load).
+        scale: rad/Nm per solver unit (also the prior's standard deviation).
+        theta_columns: flat φ index of θ_k for each joint in ``joints``: ∂x/∂c_k = ∂x/∂θ_k · τ_k.
+    """
+
+    angles: np.ndarray
+    torques: np.ndarray
+    joints: np.ndarray
+    scale: float
+    theta_columns: np.ndarray
+
+    def deflected(self, c: np.ndarray) -> np.ndarray:
+        """Chain angles (N, n) with compliances ``c`` (len(joints),) [rad/Nm] applied."""
+        angles = self.angles.copy()
+        angles[:, self.joints] += self.torques[:, self.joints] * c
+        return angles
+
+
 @dataclass
 class Objective:
     """Residuals and Jacobian in solver units; one :meth:`evaluate` is one kinematics pass.
@@ -61,6 +86,7 @@ class Objective:
             data-only fit.
         stage: name under which accepted points are logged.
         counter: shared pass counter and history (``None``: a private one).
+        compliance: joint compliance unknowns appended to u after the identified columns.
     """
 
     kin: ChainKinematics
@@ -72,15 +98,31 @@ class Objective:
     prior_weight: float | np.ndarray = 0.0
     stage: str = "fit"
     counter: PassCounter = field(default_factory=PassCounter)
+    compliance: Compliance | None = None
 
     @property
     def n_link(self) -> int:
         return len(self.base) - 3
 
+    @property
+    def n_geometric(self) -> int:
+        """Unknowns of the geometry and tool tip (the compliances, if any, follow them in u)."""
+        return len(self.columns)
+
     def phi(self, u: np.ndarray) -> np.ndarray:
         phi = self.base.copy()
-        phi[self.columns] += self.scales * u
+        phi[self.columns] += self.scales * u[: self.n_geometric]
         return phi
+
+    def compliances(self, u: np.ndarray) -> np.ndarray | None:
+        """Joint compliances [rad/Nm] of the ``compliance.joints`` at ``u`` (None without)."""
+        if self.compliance is None:
+            return None
+        return self.compliance.scale * u[self.n_geometric :]
+
+    def _deflect(self, u: np.ndarray) -> None:
+        if self.compliance is not None:
+            self.kin.set_angles(self.compliance.deflected(self.compliance.scale * u[self.n_geometric :]))
 
     def split(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(params (n, 5), tcp (3,)) at ``u``."""
@@ -89,13 +131,22 @@ class Objective:
 
     def tips(self, u: np.ndarray) -> np.ndarray:
         """Tips (N, 3) [m, base frame] at ``u`` without Jacobian (not counted as a pass)."""
+        self._deflect(u)
         return self.kin.tips(*self.split(u), jacobian=False)[0]
 
     def data_rows(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Data residuals (M,) and their Jacobian (M, P) in solver units at ``u``."""
-        x, J = self.kin.tips(*self.split(u), columns=self.columns)
-        r, Jr = self.problem.residuals(x, J)
-        return r, Jr * self.scales
+        """Data residuals (M,) and their Jacobian (M, len(u)) in solver units at ``u``."""
+        self._deflect(u)
+        comp = self.compliance
+        if comp is None:
+            x, J = self.kin.tips(*self.split(u), columns=self.columns)
+            r, Jr = self.problem.residuals(x, J)
+            return r, Jr * self.scales
+        P = self.n_geometric
+        x, J = self.kin.tips(*self.split(u), columns=np.concatenate([self.columns, comp.theta_columns]))
+        Jc = J[:, :, P:] * (comp.torques[:, None, comp.joints] * comp.scale)
+        r, Jr = self.problem.residuals(x, np.concatenate([J[:, :, :P] * self.scales, Jc], axis=2))
+        return r, Jr
 
     def with_prior(self, u: np.ndarray, r: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Append the prior rows to data rows (r, Jr) evaluated at ``u``."""

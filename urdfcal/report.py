@@ -83,6 +83,9 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
                             "z": t.z} for t in q.distance_tests],
         "notes": list(q.notes),
         "prior_scale": q.prior_scale,
+        "compliance": None if q.compliance is None else {
+            "used": q.compliance.used, "log_bayes_factor": q.compliance.log_bayes_factor,
+            "rad_per_nm": q.compliance.values, "std": q.compliance.std, "reason": q.compliance.reason},
         "iterations": result.solve.passes,
         "converged": result.solve.converged,
         "message": result.solve.message,

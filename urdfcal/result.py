@@ -41,6 +41,19 @@ class Rejection:
 
 
 @dataclass(frozen=True)
+class ComplianceChoice:
+    """Whether joint compliance (q + c·τ_gravity) earned its parameters: ``used``, the log Bayes
+    factor for it (None if not fitted), the fitted compliances [rad/Nm] per joint and their
+    standard deviations (when used), and the reason in words."""
+
+    used: bool
+    log_bayes_factor: float | None
+    values: dict[str, float]
+    reason: str
+    std: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class Quality:
     """What the checks found. Lengths in m.
 
@@ -69,6 +82,8 @@ class Quality:
     points: int = 0
     prior_scale: dict[str, float] | None = None
     """Evidence-chosen widening of the stated tolerances per family (None without a prior)."""
+    compliance: ComplianceChoice | None = None
+    """The compliance decision, when compliance was considered."""
 
     @property
     def weak(self) -> bool:
@@ -103,6 +118,9 @@ class CalibratedModel:
     params: np.ndarray
     tcp: np.ndarray
     tcp_nominal: np.ndarray
+    compliance: np.ndarray | None = None
+    """(n,) joint compliances [rad/Nm] (q_eff = q + c·τ_gravity), None if not used. A URDF
+    cannot carry them: the written URDF is the geometry; use :meth:`tips` for the full model."""
 
     @property
     def phi(self) -> np.ndarray:
@@ -110,9 +128,13 @@ class CalibratedModel:
         return np.concatenate([self.params.ravel(), self.tcp])
 
     def tips(self, angles: np.ndarray) -> np.ndarray:
-        """Tool tips (N, 3) [m, base frame] of the calibrated model at chain angles (N, n)."""
+        """Tool tips (N, 3) [m, base frame] of the calibrated model at chain angles (N, n)
+        (with the joint compliance under gravity, if the model has it)."""
         from .cost import model_tips
 
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        if self.compliance is not None:
+            angles = angles + self.compliance * self.robot.gravity_torques(angles)
         return model_tips(self.robot, self.chain, self.params, self.tcp, angles)
 
     def nominal_tips(self, angles: np.ndarray) -> np.ndarray:

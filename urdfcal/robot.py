@@ -156,6 +156,14 @@ class Robot:
             out[i] = (data.oMf[bid].inverse() * data.oMf[fid]).homogeneous
         return out
 
+    def gravity_torques(self, angles: np.ndarray) -> np.ndarray:
+        """Gravity torques (N, n) [Nm, or N for prismatic joints] on the chain joints at chain
+        angles (N, n), from the URDF's inertias (Pinocchio's ``computeGeneralizedGravity``; the
+        base frame's parent as mounted in the URDF, gravity along its −z)."""
+        model, data = self.model, self.model.createData()
+        cols = [model.joints[j].idx_v for j in self.joint_ids]
+        return np.array([pin.computeGeneralizedGravity(model, data, q)[cols] for q in self.configurations(angles)])
+
     def random_angles(self, rng: np.random.Generator, count: int, margin: float = 0.0) -> np.ndarray:
         """Uniform random chain angles within the joint limits less ``margin`` (±π for unbounded joints)."""
         return self.angles_in_limits(rng.uniform(size=(count, self.n_joints)), margin)
