@@ -417,7 +417,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
                          f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
                          "predicted accuracy does not include")
-    workspace, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
+    workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
@@ -425,7 +425,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                         "in the report" if choice.used else ""))
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
     quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale,
-                      choice)
+                      choice, bound)
     model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
     uncertainty = Uncertainty(
         std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
@@ -478,16 +478,19 @@ def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: 
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
-                        sigma: float, prior_info: np.ndarray, u: np.ndarray) -> tuple[float, float]:
-    """Predicted workspace RMS tip error [m] of the calibrated model, and the nominal model's
-    error as the data show it: how far the calibration moves the tips (base aligned).
+                        sigma: float, prior_info: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
+    """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
+    verdict uses), and the nominal model's error as the data show it: how far the calibration
+    moves the tips (base aligned).
 
     The prediction is the mean squared error of the estimate propagated to the tips of
-    ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ/d²)⁻¹ with the
-    prior information Λ (``prior_info``, solver units) weakened by ``PRIOR_DOUBT``² (where only
-    the tolerances hold a direction, the claim should not rest on them being exact), plus the
-    squared bias of the prior's pull, b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in
-    for the truth. The held scale length (no known distance) counts with its tolerance.
+    ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ with the
+    prior information Λ (``prior_info``, solver units), plus the squared bias of the prior's pull,
+    b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in for the truth. The bound weakens the
+    prior by ``PRIOR_DOUBT``² (Λ/d²): where only the tolerances hold a direction, a claim should
+    not rest on them being exact. The held scale length (no known distance) counts with its
+    tolerance (not doubled: one length's tolerance already overstates the scale uncertainty that
+    all nominal lengths together leave).
     """
     chain, cols = setup.chain, setup.cols
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
@@ -496,18 +499,20 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     x, Jw = kin.tips(params, tcp, columns=ext)
     Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
     JtJ = J.T @ J
-    H = JtJ + sigma**2 * np.diag(prior_info)
     P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
-    bias = np.zeros(len(ext))
-    bias[:P] = (-sigma**2 * np.linalg.pinv(H) @ (prior_info * u))[:P]
-    cov = np.zeros((len(ext), len(ext)))
-    cov[:P, :P] = (sigma**2 * np.linalg.pinv(JtJ + sigma**2 * np.diag(prior_info) / checks.PRIOR_DOUBT**2))[:P, :P]
-    # the held scale length with its tolerance, not doubled: one length's tolerance already
-    # overstates the scale uncertainty that all nominal lengths together leave
-    cov[len(cols):, len(cols):] = np.eye(len(held_scale))
-    predicted = checks.projected_rms(Ju, cov + np.outer(bias, bias), checks.alignment_basis(x, scale=False))
+    Q = checks.alignment_basis(x, scale=False)
+    out = []
+    for doubt in (1.0, checks.PRIOR_DOUBT):
+        H = JtJ + sigma**2 * np.diag(prior_info) / doubt**2
+        H_inv = np.linalg.pinv(H)
+        bias = np.zeros(len(ext))
+        bias[:P] = (-sigma**2 * H_inv @ (prior_info / doubt**2 * u))[:P]
+        cov = np.zeros((len(ext), len(ext)))
+        cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
+        cov[P:, P:] = np.eye(len(held_scale))
+        out.append(checks.projected_rms(Ju, cov + np.outer(bias, bias), Q))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
-    return predicted, checks.aligned_rms(x_nominal, x)
+    return out[0], out[1], checks.aligned_rms(x_nominal, x)
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:

@@ -75,6 +75,7 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "noise_sigma_mm": result.uncertainty.sigma * 1e3,
         "predicted_tip_rms_mm": result.uncertainty.predicted_tip_rms * 1e3,
         "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
+        "predicted_workspace_bound_mm": None if q.predicted_workspace_bound is None else q.predicted_workspace_bound * 1e3,
         "nominal_workspace_rms_mm": q.nominal_workspace_rms * 1e3,
         "verdict": {"weak": q.weak, "improvement": q.improvement, "text": q.verdict()},
         "prior_test": None if q.prior_test is None else {

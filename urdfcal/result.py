@@ -59,7 +59,10 @@ class Quality:
 
     Attributes:
         predicted_workspace_rms: expected tool-tip error of the calibrated model over random
-            configurations within the joint limits, base frame aligned (posterior covariance).
+            configurations within the joint limits, base frame aligned (posterior mean squared
+            error: covariance plus the prior's pull).
+        predicted_workspace_bound: the same with the tolerances taken twice as loose where only
+            they hold a direction; the verdict compares this with nominal.
         nominal_workspace_rms: the nominal model's error over the same configurations as the
             data show it: the RMS tip change the calibration makes (base aligned). A session that
             cannot see an error does not count it.
@@ -74,16 +77,18 @@ class Quality:
     distance_tests: list[checks.DistanceTest]
     notes: list[str] = field(default_factory=list)
 
-    @property
-    def improvement(self) -> float:
-        """Predicted calibrated / nominal workspace error (below ``WEAK_RATIO`` is a clear gain)."""
-        return self.predicted_workspace_rms / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
-
     points: int = 0
     prior_scale: dict[str, float] | None = None
     """Evidence-chosen widening of the stated tolerances per family (None without a prior)."""
     compliance: ComplianceChoice | None = None
     """The compliance decision, when compliance was considered."""
+    predicted_workspace_bound: float | None = None
+
+    @property
+    def improvement(self) -> float:
+        """Bound on the calibrated / nominal workspace error (below ``WEAK_RATIO``: a clear gain)."""
+        bound = self.predicted_workspace_rms if self.predicted_workspace_bound is None else self.predicted_workspace_bound
+        return bound / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
 
     @property
     def weak(self) -> bool:
@@ -95,16 +100,17 @@ class Quality:
     def verdict(self) -> str:
         """One line: is the calibrated model clearly better than nominal, and by how much."""
         pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
+        bound = pred if self.predicted_workspace_bound is None else self.predicted_workspace_bound * 1e3
         if self.points < checks.MIN_POINTS:
             return (f"WEAK: {self.points} fixed point only: nothing checks the fit away from it (expected "
                     f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
                     "points spread over the workspace")
         if self.weak:
-            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm over the workspace against "
-                    f"{nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= {checks.WEAK_RATIO}x): "
-                    "record more points and orientations, tilted in several directions")
-        return (f"expected tool-tip error over the workspace {pred:.3f} mm (nominal {nom:.3f} mm, "
-                f"{self.improvement:.2f}x)")
+            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm (up to {bound:.3f} mm) over the "
+                    f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
+                    f"{checks.WEAK_RATIO}x): record more points and orientations, tilted in several directions")
+        return (f"expected tool-tip error over the workspace {pred:.3f} mm (up to {bound:.3f} mm; nominal "
+                f"{nom:.3f} mm, {self.improvement:.2f}x)")
 
 
 @dataclass(frozen=True)
