@@ -5,9 +5,9 @@ placement report consistency (mean over its two sockets of the RMS distance of t
 centres to the socket mean, mm) and distortion (|distance between the socket means − 0.050 m|,
 mm), for the nominal model (URDF + pivot TCP fitted on the training placements) and urdfcal.
 
---compliance adds the classic joint-compliance experiment: q_eff = q + c·τ_g(q) with τ_g from
-Pinocchio's computeGeneralizedGravity on the URDF inertias, one c per joint (not joint 1, whose
-axis is vertical, nor the last), fitted jointly with the identified geometry on the kept rows.
+--compliance adds the columns of ``calibrate(..., compliance=True)``: q_eff = q + c·τ_g(q) with
+τ_g from Pinocchio's computeGeneralizedGravity on the URDF inertias, one c per loaded joint,
+fitted with the geometry and kept when the evidence favours it (the decision is printed).
 
 Usage: python scripts/real_data.py [--data DIR] [--train a,b] [--compliance]
 """
@@ -19,51 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
-from scipy.optimize import least_squares
 
-from urdfcal import dh, realdata
-from urdfcal.calibration import Prior, calibrate
-from urdfcal.cost import ChainKinematics, PivotProblem
+from urdfcal import realdata
+from urdfcal.calibration import calibrate
 from urdfcal.robot import load_robot
-
-
-def gravity_torques(robot, angles):
-    model, data = robot.model, robot.model.createData()
-    cols = [model.joints[j].idx_v for j in robot.joint_ids]
-    return np.array([pin.computeGeneralizedGravity(model, data, q)[cols] for q in robot.configurations(angles)])
-
-
-def fit_compliance(robot, result, prior_scale=1e-3):
-    """ML fit of geometry (identified set) + per-joint compliance [rad/Nm], from the calibration."""
-    chain, ds = result.model.chain, result.dataset
-    n, cols = chain.n, result.selection.identified
-    joints = np.arange(1, n - 1)
-    tau = gravity_torques(robot, ds.angles)
-    problem = PivotProblem.from_dataset(ds)
-    scales = Prior().tolerances(n)[cols]
-    phi0 = result.model.phi
-
-    def unpack(z):
-        phi = phi0.copy()
-        phi[cols] += scales * z[: len(cols)]
-        c = np.zeros(n)
-        c[joints] = z[len(cols) :] * prior_scale
-        return phi, c
-
-    def evaluate(z, jacobian):
-        phi, c = unpack(z)
-        kin = ChainKinematics(robot, chain, ds.angles + tau * c)
-        x, J = kin.tips(phi[: 5 * n].reshape(n, 5), phi[5 * n :], jacobian)
-        if not jacobian:
-            return problem.residuals(x)[0]
-        Jc = J[:, :, 5 * joints] * tau[:, None, joints] * prior_scale  # ∂x/∂c_k = τ_k ∂x/∂θ_k
-        return problem.residuals(x, np.concatenate([J[:, :, cols] * scales, Jc], axis=2))[1]
-
-    z0 = np.zeros(len(cols) + len(joints))
-    sol = least_squares(lambda z: evaluate(z, False), z0, jac=lambda z: evaluate(z, True), method="lm")
-    phi, c = unpack(sol.x)
-    return phi[: 5 * n].reshape(n, 5), phi[5 * n :], c
 
 
 def main() -> None:
@@ -73,7 +32,6 @@ def main() -> None:
     ap.add_argument("--compliance", action="store_true")
     args = ap.parse_args()
     robot = load_robot("panda")
-    chain = dh.chain_from_robot(robot)
     train_names = args.train.split(",")
     test_names = [p for p in realdata.placements(args.data) if p not in train_names]
     train = realdata.read_placements(train_names, args.data)
@@ -81,14 +39,10 @@ def main() -> None:
     t0 = time.perf_counter()
     result = calibrate(robot, train)
     wall = time.perf_counter() - t0
-    models = {
-        "nominal": realdata.dh_tips(robot, chain, chain.params, result.model.tcp_nominal),
-        "urdfcal": realdata.dh_tips(robot, chain, result.model.params, result.model.tcp),
-    }
+    models = {"nominal": result.model.nominal_tips, "urdfcal": result.model.tips}
     if args.compliance:
-        params, tcp, c = fit_compliance(robot, result)
-        rigid = realdata.dh_tips(robot, chain, params, tcp)
-        models["+compl"] = lambda angles: rigid(angles + gravity_torques(robot, angles) * c)
+        compliant = calibrate(robot, train, compliance=True)
+        models["+compl"] = compliant.model.tips
     rows = realdata.held_out(models, test_names, args.data)
 
     print(f"train: {', '.join(train_names)} ({train.n_samples} samples, {len(result.outliers)} rejected); "
@@ -100,7 +54,10 @@ def main() -> None:
         print(f"{r.placement:<18} " + " ".join(f"{v:12.3f}" for v in values))
     print(f"{'mean':<18} " + " ".join(f"{v:12.3f}" for v in table.mean(axis=0)))
     if args.compliance:
-        print("compliance c [rad/Nm] per joint:", np.array2string(c, precision=2))
+        choice = compliant.quality.compliance
+        print(f"compliance {'used' if choice.used else 'not used'} ({choice.reason}, log Bayes factor "
+              f"{choice.log_bayes_factor:+.1f}); c [rad/Nm]: "
+              + ", ".join(f"{k} {v:+.2e} ± {choice.std.get(k, float('nan')):.1e}" for k, v in choice.values.items()))
 
 
 if __name__ == "__main__":

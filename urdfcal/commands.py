@@ -527,12 +527,11 @@ def cmd_demo_real(args) -> int:
     judged on the seven others (consistency / distortion, mm)."""
     import time
 
-    from . import dh, realdata
+    from . import realdata
     from .calibration import calibrate
     from .robot import load_robot
 
     robot = load_robot("panda", args.base_frame, args.tool_frame, robot_options(args))
-    chain = dh.chain_from_robot(robot)
     train_names = list(realdata.DEFAULT_TRAIN)
     test_names = [p for p in realdata.placements() if p not in train_names]
     train = realdata.read_placements(train_names)
@@ -542,8 +541,8 @@ def cmd_demo_real(args) -> int:
     result = calibrate(robot, train, progress=_progress)
     wall = time.perf_counter() - t0
     models = {
-        "nominal": realdata.dh_tips(robot, chain, chain.params, result.model.tcp_nominal),
-        "calibrated": realdata.dh_tips(robot, chain, result.model.params, result.model.tcp),
+        "nominal": result.model.nominal_tips,
+        "calibrated": result.model.tips,
     }
     rows = realdata.held_out(models, test_names)
     print(f"calibrated in {wall:.2f} s ({len(result.outliers)} rows rejected); held-out consistency / distortion in mm "

@@ -19,10 +19,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from . import dh
-from .cost import ChainKinematics
 from .evaluate import consistency
-from .robot import Robot
 from .sockets import read_socket_folders
 
 DATA_DIR = Path(str(resources.files("urdfcal") / "data" / "mukca-panda_2"))
@@ -40,11 +37,6 @@ def read_placements(names, folder: Path = DATA_DIR):
     """The pivot dataset of the given placements (labels ``placement/0``, ``placement/1``,
     one known distance of ``SOCKET_SPACING`` per placement)."""
     return read_socket_folders([Path(folder) / n for n in names], JOINTS, SOCKET_SPACING)
-
-
-def dh_tips(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """Tip function angles (N, n) [rad] → ball centres (N, 3) [m, base frame] of a DH model."""
-    return lambda angles: ChainKinematics(robot, chain, angles).tips(params, tcp, jacobian=False)[0]
 
 
 @dataclass
