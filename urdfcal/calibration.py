@@ -512,7 +512,7 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
         cov[P:, P:] = np.eye(len(held_scale))
         out.append(checks.projected_rms(Ju, cov + np.outer(bias, bias), Q))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
-    return out[0], out[1], checks.aligned_rms(x_nominal, x)
+    return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:

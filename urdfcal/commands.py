@@ -185,22 +185,20 @@ def _distances(raw) -> list:
 
 
 def _prior(args):
-    from .calibration import Prior
+    from .calibration import MIN_TOLERANCE, Prior
 
-    for flag, value in (("--prior-length-mm", args.prior_length_mm), ("--prior-twist-deg", args.prior_twist_deg),
-                        ("--prior-offset-deg", args.prior_offset_deg)):
+    values = {"--prior-length-mm": args.prior_length_mm * 1e-3, "--prior-twist-deg": float(np.deg2rad(args.prior_twist_deg)),
+              "--prior-offset-deg": float(np.deg2rad(args.prior_offset_deg))}
+    given = {"--prior-length-mm": args.prior_length_mm, "--prior-twist-deg": args.prior_twist_deg,
+             "--prior-offset-deg": args.prior_offset_deg}
+    for flag, value in values.items():
         if not (np.isfinite(value) and value > 0):
-            raise DataError(f"{flag} {value:g}: a tolerance must be a positive finite number")
-    try:
-        return Prior(
-            length=args.prior_length_mm * 1e-3,
-            twist=float(np.deg2rad(args.prior_twist_deg)),
-            offset=float(np.deg2rad(args.prior_offset_deg)),
-            enabled=not args.no_prior,
-            adaptive=not args.fixed_prior,
-        )
-    except UrdfcalError as exc:
-        raise DataError(f"--prior-*: {exc}") from None
+            raise DataError(f"{flag} {given[flag]:g}: a tolerance must be a positive finite number")
+        if value < MIN_TOLERANCE:
+            raise DataError(f"{flag} {given[flag]:g}: below {MIN_TOLERANCE:g} m or rad — no URDF is that exact, "
+                            "and it would freeze the parameters")
+    return Prior(length=values["--prior-length-mm"], twist=values["--prior-twist-deg"],
+                 offset=values["--prior-offset-deg"], enabled=not args.no_prior, adaptive=not args.fixed_prior)
 
 
 def _inputs(robot, *paths) -> list:
