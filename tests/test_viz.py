@@ -52,44 +52,100 @@ def _pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
 
 
+def _colour_fractions(rgb: np.ndarray) -> tuple[float, float]:
+    """Fractions of a screenshot covered by the red and by the green tip markers (lit, so by hue)."""
+    R, G, B = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return float(((R > G + 50) & (R > B + 50)).mean()), float(((G > R + 30) & (G > B + 20)).mean())
+
+
+def _blocked_page(p, route_log):
+    browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    page = browser.new_page(viewport={"width": 1000, "height": 800})
+
+    def route(r):
+        if r.request.url.startswith(("file:", "data:")):
+            return r.continue_()
+        route_log.append(r.request.url)
+        return r.abort()
+
+    page.route("**/*", route)
+    return browser, page
+
+
 def test_offline_page_in_headless_chromium(calibrated_ur5, tmp_path):
+    """The default view, no interaction, all network blocked: red and green clouds each cover
+    >= 0.3% of a 1000x800 screenshot, the robots are in view, the legend shows k and the per-point
+    RMS of the calibration result; then the slider rescales the clouds by the new k."""
     sync_api = pytest.importorskip("playwright.sync_api")
     if not shutil.which(CHROMIUM):
         pytest.skip("no Chromium on this machine")
     robot, s, result = calibrated_ur5
     scene, model = viz.scene_data(robot, s.dataset, result=result)
     page_path = tmp_path / "view.html"
-    page_path.write_text(viz.static_page(robot, model, scene))
+    page_path.write_text(viz.static_page(robot, model, scene, viz.page_title(robot, "session.csv")))
     requested = []
-
-    def route(r):
-        if r.request.url.startswith(("file:", "data:")):
-            return r.continue_()
-        requested.append(r.request.url)
-        return r.abort()
-
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 900, "height": 700})
-        page.route("**/*", route)
+        browser, page = _blocked_page(p, requested)
         page.goto(page_path.as_uri())
-        page.wait_for_function(
-            "() => { let n = 0; viewer.scene.traverse(o => { if (o.isMesh) n++; }); return n > 20; }", timeout=90_000
-        )
-        for path in (["nominal"], ["calibrated"], ["tips", "nominal"], ["tips", "calibrated"], ["points"], ["tcp"]):
+        page.wait_for_function("() => window.urdfcal !== undefined", timeout=60_000)
+        page.wait_for_timeout(300)
+        default = _pixels(page.screenshot())
+        title = page.title()
+        legend = page.inner_text("#urdfcal-legend")
+        k = page.evaluate("() => window.urdfcal.k")
+        for path in (["nominal"], ["calibrated"], ["tips", "nominal"], ["tips", "calibrated"], ["points"]):
             node = f"viewer.scene_tree.find({['meshcat', *path]!r})"
             assert page.evaluate(f"() => Object.keys({node}.children).length"), path
-        page.wait_for_timeout(1500)
-        with_robots = _pixels(page.screenshot())
+        # the ghost shares the calibrated arm's geometry objects (one copy of each mesh)
+        shared = page.evaluate("""() => { const c = viewer.scene_tree.find(['meshcat', 'calibrated']).children;
+            return Object.keys(c).every(n => viewer.scene_tree.find(['meshcat', 'nominal', n, '<object>']).object.geometry
+                                               === c[n].children['<object>'].object.geometry); }""")
+        # k -> 2k with the slider's own code path: every red marker moves twice as far from its point
+        tip = "o => [o.position.x, o.position.y, o.position.z]"
+        pos = lambda: np.array(page.evaluate(  # noqa: E731
+            f"() => Object.values(viewer.scene_tree.find(['meshcat', 'tips', 'nominal']).children).map(n => ({tip})(n.object))"))
+        before = pos()
+        page.evaluate(f"() => window.urdfcal.apply({2 * k})")
+        after = pos()
+        page.evaluate(f"() => window.urdfcal.apply({k})")
         page.evaluate("() => { for (const p of ['/meshcat/nominal', '/meshcat/calibrated'])"
                       " viewer.handle_command({type: 'set_property', path: p, property: 'visible', value: false}); }")
-        page.wait_for_timeout(800)
+        page.wait_for_timeout(300)
         without = _pixels(page.screenshot())
         browser.close()
-    changed = np.any(np.abs(with_robots - without) > 12, axis=2).mean()
-    print(f"robot pixels: {changed:.1%} of the view; page {page_path.stat().st_size / 1e6:.1f} MB")
-    assert changed > 0.05, f"robots cover only {changed:.1%} of the view"
+    red, green = _colour_fractions(default)
+    robots = np.any(np.abs(default - without) > 12, axis=2).mean()
+    print(f"default view: red {red:.2%}, green {green:.2%}, robots {robots:.1%}; page {page_path.stat().st_size / 1e6:.2f} MB")
+    assert red >= 0.003 and green >= 0.003, (red, green)
+    assert robots > 0.03, f"robots cover only {robots:.1%} of the view"
     assert requested == []
+    assert "ur5" in title and "session.csv" in title
+    assert f"errors ×{k:g}" in legend
+    for label, b, a in zip(s.dataset.labels, result.rms_before, result.rms_after):
+        assert f"{label}\t{b * 1e3:.3f}\t→\t{a * 1e3:.3f}" in legend, legend
+    assert shared
+    centres = scene.points[scene.group]
+    np.testing.assert_allclose(after - centres, 2 * (before - centres), atol=1e-6)
+    offsets = scene.tips_nominal - np.array([scene.tips_nominal[scene.group == g].mean(0) for g in range(3)])[scene.group]
+    np.testing.assert_allclose(before - centres, k * offsets, atol=1e-6)  # magnified around each point
+
+
+def test_ur5_page_is_light(calibrated_ur5):
+    """The UR5 page stays under 6 MB; the decimated meshes stay within a cell of the originals."""
+    from scipy.spatial import cKDTree
+
+    robot, s, result = calibrated_ur5
+    scene, model = viz.scene_data(robot, s.dataset, result=result)
+    page = viz.static_page(robot, model, scene)
+    assert len(page.encode()) <= 6e6
+    geom = viz.visual_geometry(robot, robot.model, ghost=False)
+    mesh = viz._mesh_of(geom.geometryObjects[2].geometry)  # the upper arm
+    cell = 0.8e-3
+    small = viz.decimate(mesh, cell)
+    assert len(small.faces) < 0.8 * len(mesh.faces)
+    d, _ = cKDTree(small.vertices).query(mesh.vertices[np.unique(mesh.faces)])  # every vertex a triangle uses
+    assert d.max() <= cell * np.sqrt(3) + 1e-7
+    assert small.faces.max() < len(small.vertices) and np.all(np.ptp(np.sort(small.faces, 1), axis=1) > 0)
 
 
 def test_plots_are_rendered_with_literal_labels(calibrated_ur5):

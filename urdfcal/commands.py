@@ -55,6 +55,7 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
+    p.add_argument("--report-html", type=Path, help="one self-contained HTML report: numbers, plots and the 3-D view")
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
@@ -221,12 +222,12 @@ def _check_sample(sample: int, ds) -> None:
         raise DataError(f"--sample {sample}: the data has {ds.n_samples} samples (give 0 to {ds.n_samples - 1})")
 
 
-def _static_page(robot, model, scene) -> str:
+def _static_page(robot, model, scene, data_name: str) -> str:
     """The offline page, any failure to build it (meshes, viewer) as one UrdfcalError line."""
     from . import viz
 
     try:
-        return viz.static_page(robot, model, scene)
+        return viz.static_page(robot, model, scene, viz.page_title(robot, data_name))
     except (RuntimeError, ValueError, OSError) as exc:
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise UrdfcalError(f"--html: cannot build the page for {robot.urdf_path} ({first})") from None
@@ -257,12 +258,12 @@ def cmd_calibrate(args) -> int:
     check_tcp_name(args.tcp_name, robot)
     with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
         plan.file(args.out, "--out")
-        for path, what in ((args.report, "--report"), (args.html, "--html")):
+        for path, what in ((args.report, "--report"), (args.html, "--html"), (args.report_html, "--report-html")):
             if path is not None:
                 plan.file(path, what)
         plot_paths = _declare_plots(plan, args.plots)
         ds = _load_data(args, robot)
-        if args.html or args.plots:
+        if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
         result = calibrate(robot, ds, prior=_prior(args), progress=_progress)
         report = build_report(robot, ds, result)
@@ -273,23 +274,23 @@ def cmd_calibrate(args) -> int:
                                                provenance=_provenance(args.data.name, report)))
         if args.report:
             plan.stage(args.report, json.dumps(report, indent=2) + "\n")
-        if args.html:
+        if args.html or args.report_html:
             from . import viz
 
             sample = min(args.sample, result.dataset.n_samples - 1)  # outlier rows may have gone
             scene, model = viz.scene_data(robot, result.dataset, result=result, sample=sample)
-            plan.stage(args.html, _static_page(robot, model, scene))
-        if args.plots:
-            from .cost import ChainKinematics
-            from .plots import render_plots
-
-            kin = ChainKinematics(robot, result.chain, result.dataset.angles)
-            before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
-            after = kin.tips(result.params, result.tcp, jacobian=False)[0]
-            pngs = render_plots(result.dataset.labels, result.rms_before, result.rms_after,
-                                before, after, result.dataset.group, result.history)
+            page = _static_page(robot, model, scene, args.data.name)
+            if args.html:
+                plan.stage(args.html, page)
+        if args.plots or args.report_html:
+            pngs = _plot_pngs(robot, result)
             for path in plot_paths:
                 plan.stage(path, pngs[path.name])
+        if args.report_html:
+            from .report_page import render_report_page
+            from .viz import page_title
+
+            plan.stage(args.report_html, render_report_page(report, pngs, page, page_title(robot, args.data.name)))
         plan.publish()
     for line in summary_lines(report):
         print(line)
@@ -304,7 +305,26 @@ def cmd_calibrate(args) -> int:
             print(note, file=sys.stderr)
     if plot_paths:
         print(f"wrote {', '.join(str(p) for p in plot_paths)}")
+    if args.report_html:
+        from . import viz
+
+        print(f"wrote {args.report_html} (one self-contained report page)")
+        if not args.html:
+            for note in viz.mesh_notes(robot):
+                print(note, file=sys.stderr)
     return 0
+
+
+def _plot_pngs(robot, result) -> dict[str, bytes]:
+    """The PNG plots of a calibration result (the one place the plots read result fields)."""
+    from .cost import ChainKinematics
+    from .plots import render_plots
+
+    kin = ChainKinematics(robot, result.chain, result.dataset.angles)
+    before = kin.tips(result.chain.params, result.tcp_nominal, jacobian=False)[0]
+    after = kin.tips(result.params, result.tcp, jacobian=False)[0]
+    return render_plots(result.dataset.labels, result.rms_before, result.rms_after,
+                        before, after, result.dataset.group, result.history)
 
 
 def cmd_view(args) -> int:
@@ -323,7 +343,7 @@ def cmd_view(args) -> int:
         _check_sample(args.sample, ds)
         scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
         if args.html:
-            plan.stage(args.html, _static_page(robot, model, scene))
+            plan.stage(args.html, _static_page(robot, model, scene, args.data.name))
             plan.publish()
             print(f"wrote {args.html} (open it in a browser; it needs no network)")
     for note in viz.mesh_notes(robot):
@@ -332,7 +352,7 @@ def cmd_view(args) -> int:
         def ready(url):
             print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
 
-        viz.serve(robot, model, scene, ready)
+        viz.serve(robot, model, scene, ready, viz.page_title(robot, args.data.name))
         print("viewer stopped")
     return 0
 
