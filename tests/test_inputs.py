@@ -125,8 +125,8 @@ def test_copied_urdf_with_package_dir_finds_meshes(ur5_copy, tmp_path, capsys):
                      "--html", str(pages[name])]) == 0
         notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("view:")]
         assert len(notes) == (1 if name == "spheres" else 0)
-    # the UR5's .dae meshes are inlined (megabytes) only when their package is found
-    assert pages["meshes"].stat().st_size > pages["spheres"].stat().st_size + 1_000_000
+    # the UR5's meshes are inlined (~1 MB once decimated) only when their package is found
+    assert pages["meshes"].stat().st_size > pages["spheres"].stat().st_size + 500_000
     robot = load_robot(str(urdf), "base", "tool0", LoadOptions(package_dirs=(("example-robot-data", share),)))
     desc = viz.visual_description(robot)
     assert desc.missing == () and desc.outside == () and "<sphere" not in desc.xml

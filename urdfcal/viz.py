@@ -274,15 +274,18 @@ def decimate(mesh: MeshData, cell: float) -> MeshData:
     v = np.asarray(mesh.vertices, dtype=float)
     if len(v) == 0 or cell <= 0:
         return mesh
-    keys = np.floor(v / cell).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    cells = np.floor(v / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    keys = np.ravel_multi_index(cells.T, cells.max(axis=0) + 1)  # one integer per cell
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
     merged = np.zeros((len(counts), 3))
     np.add.at(merged, inverse, v)
     merged /= counts[:, None]
     f = inverse[np.asarray(mesh.faces, dtype=np.int64)]
     f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    fs = np.sort(f, axis=1)
+    _, first = np.unique((fs[:, 0] * len(merged) + fs[:, 1]) * len(merged) + fs[:, 2], return_index=True)
     f = f[np.sort(first)]
     used = np.unique(f)
     remap = np.full(len(merged), -1, dtype=np.int64)
@@ -332,10 +335,14 @@ def _primitive_object(geometry_object, color: int) -> dict | None:
 
 
 def _sphere(color: int, opacity: float = 1.0) -> dict:
-    import meshcat.geometry as mg
-
-    material = mg.MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1)
-    return mg.Mesh(mg.Sphere(1.0), material).lower()
+    """three.js JSON of a unit sphere (scaled by its node's transform)."""
+    name = f"sphere-{color:06x}-{opacity:g}"
+    geometry = {"uuid": name + "-geometry", "type": "SphereGeometry", "radius": 1.0, "widthSegments": 20, "heightSegments": 14}
+    material = {"uuid": name + "-material", "type": "MeshLambertMaterial", "color": color,
+                "transparent": opacity < 1, "opacity": opacity}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [geometry], "materials": [material],
+            "object": {"uuid": name, "type": "Mesh", "geometry": geometry["uuid"], "material": material["uuid"],
+                       "matrix": list(np.eye(4).ravel())}}
 
 
 CALIBRATED_COLOR = 0x8C959E  # solid grey
@@ -647,12 +654,11 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     the magnification slider; no network needed or requested."""
     import base64
     import html
-    import importlib.resources
 
     import umsgpack
 
     built = build_scene(robot, calibrated_model, scene, magnification)
-    viewer_js = (importlib.resources.files("meshcat") / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+    viewer_js = _viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
     legend = _legend(scene, built.magnification, title, len(built.data["clouds"]["nominal"]["index"]) < len(scene.group))
     return f"""<!DOCTYPE html>
@@ -665,6 +671,16 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
 <script>{PAGE_JS}</script>
 </body></html>
 """
+
+
+def _viewer_js() -> str:
+    """meshcat's viewer bundle (three.js included), found without importing meshcat (IPython)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("meshcat")
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    return (folder / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 
 
 def page_title(robot: Robot, data_name: str) -> str:
