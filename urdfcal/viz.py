@@ -609,7 +609,9 @@ PAGE_JS = r"""
     const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.92, tanH = tanV * cam.aspect;
     const legend = document.getElementById("urdfcal-legend");
     const f = Math.min(0.45, (legend.offsetLeft + legend.offsetWidth + 8) / Math.max(1, window.innerWidth));
-    const rel = D.camera.frame.map(v3).concat(tipPositions("nominal", k)).map((p) => p.sub(t0));
+    const tips = tipPositions("nominal", k), r = D.marker * k * D.spread;
+    const rel = D.camera.frame.map(v3).concat(tips).map((p) => p.sub(t0));
+    const pad = rel.map((_, j) => (j < D.camera.frame.length ? 0 : r));  // a marker's radius
     const X = rel.map((r) => r.dot(right)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
     const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
     let best = [Infinity, 0];
@@ -618,7 +620,8 @@ PAGE_JS = r"""
       let dist = 0;
       for (let j = 0; j < rel.length; j++) {
         const x = X[j] - s;  // screen x in [-(1 - 2f), 1] * tanH * depth
-        dist = Math.max(dist, Z[j] + Math.max(x / tanH, -x / (tanH * (1 - 2 * f)), Math.abs(Y[j]) / tanV));
+        dist = Math.max(dist, Z[j] + Math.max((x + pad[j]) / tanH, (pad[j] - x) / (tanH * (1 - 2 * f)),
+                                              (Math.abs(Y[j]) + pad[j]) / tanV));
       }
       if (dist < best[0]) best = [dist, s];
     }
