@@ -184,7 +184,11 @@ def test_view_serve_stops_cleanly_on_ctrl_c(calibrated_ur5, tmp_path):
         line = proc.stdout.readline()
         assert "http://127.0.0.1:" in line and "127.0.0.1 only" in line
         url = line.split()[3]
-        assert urllib.request.urlopen(url, timeout=5).status == 200
+        reply = urllib.request.urlopen(url, timeout=5)
+        body = reply.read().decode()
+        assert reply.status == 200 and url.endswith("/view")
+        # the same page as --html: legend, title naming robot and data, the scene's data
+        assert 'id="urdfcal-legend"' in body and "<title>urdfcal: ur5 calibrated on data.csv</title>" in body
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=20)
@@ -206,8 +210,11 @@ def test_local_server_refuses_dns_rebinding():
 
     ws = {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
           "Sec-WebSocket-Version": "13"}
-    with viz.LocalServer() as server:
+    with viz.LocalServer(page="<p>the page</p>") as server:
         port = int(re.search(r":(\d+)/", server.web_url).group(1))
+        assert server.page_url == f"http://127.0.0.1:{port}/view"
+        assert _status(port, "/view", {"Host": f"127.0.0.1:{port}"}) == 200
+        assert _status(port, "/view", {"Host": f"evil.example:{port}"}) == 403
         assert _status(port, "/static/", {"Host": f"127.0.0.1:{port}"}) == 200
         assert _status(port, "/static/", {"Host": f"localhost:{port}"}) == 200
         assert _status(port, "/static/", {"Host": "evil.example"}) == 403
