@@ -43,6 +43,7 @@ td:first-child, th:first-child { text-align: left; }
 img { max-width: 100%; border: 1px solid #eee; margin: 4px 0; }
 iframe { width: 100%; height: 640px; border: 1px solid #ccc; }
 .small { font-size: 12px; color: #555; }
+table.left td, table.left th { text-align: left; }
 """
 
 
@@ -78,8 +79,8 @@ def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, tit
     out.append("<h2>Parameters</h2>")
     out.append(f"<p>scale: {_e(r['scale'])}; identified ({len(r['identified'])}): {_e(', '.join(r['identified']))}</p>")
     if r["fixed"]:
-        out.append(_table(["held parameter", "reason"], [[_e(f["name"]), _e(f["reason"])] for f in r["fixed"]]))
-    out.append(_table(["parameter", "nominal", "estimate", "std"],
+        out.append(_table(["held parameter", "reason"], [[_e(f["name"]), _e(f["reason"])] for f in r["fixed"]], "left"))
+    out.append(_table(["parameter", "nominal [m or rad]", "estimate", "std"],
                       [[_e(p["name"]), f"{p['nominal']:.6g}", f"{p['estimate']:.6g}", f"{p['std']:.3g}"] for p in r["parameters"]]))
     if r.get("prior_scale"):
         out.append("<p>prior scale (chosen by the data, &times; the stated tolerances): "
@@ -91,7 +92,7 @@ def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, tit
     if r["rejections"]:
         out.append(_table(["CSV line", "point", "stage", "distance [mm]", "reason"],
                           [[o["line"], _e(o["point"]), _e(o["stage"]), f"{o['distance_mm']:.4f}", _e(o["reason"])]
-                           for o in r["rejections"]]))
+                           for o in r["rejections"]], "left"))
     else:
         out.append("<p>none</p>")
     if r["notes"]:
