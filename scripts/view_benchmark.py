@@ -4,7 +4,8 @@ For each arm: a simulated default session (4 points x 12 orientations, seed 0, o
 distance). Prints the in-process calibration time (best of 3), the in-process page build
 (scene + meshes + HTML, best of 3), their ratio, the page size, the mesh triangles sent
 (after decimation) against the URDF's, and the whole ``urdfcal calibrate`` process with and
-without ``--html`` (best of 3 each) and the time ``--html`` adds over the calibration's own.
+without ``--html`` (best of 3 each) and the time ``--html`` adds, over the command's own time
+(added/CLI) and over the in-process fit alone (added/fit).
 Target (issue 15, UR5): page <= 6 MB, ``--html`` adds <= 3x the calibration's time.
 
 Usage: python scripts/view_benchmark.py [--arms ur5,panda]
@@ -36,7 +37,7 @@ def best(fn, n=3):
     return min(times), out
 
 
-def triangles(robot, cell=None):
+def triangles(robot):
     geom = viz.visual_geometry(robot, robot.model, ghost=False)
     meshes = [viz._mesh_of(o.geometry) for o in geom.geometryObjects]
     return sum(len(m.faces) for m in meshes if m is not None), meshes
@@ -47,7 +48,7 @@ def main() -> None:
     ap.add_argument("--arms", default="ur5,panda")
     args = ap.parse_args()
     print(f"{'arm':<8} {'calib s':>8} {'page s':>7} {'ratio':>6} {'MB':>6} {'tris sent':>10} {'tris URDF':>10} "
-          f"{'CLI s':>6} {'CLI+html s':>10} {'added/calib':>11}")
+          f"{'CLI s':>6} {'CLI+html s':>10} {'added/CLI':>9} {'added/fit':>9}")
     for arm in args.arms.split(","):
         robot = load_robot(arm)
         s = simulate.simulate_session(robot, np.random.default_rng(0))
@@ -60,9 +61,6 @@ def main() -> None:
 
         t_page, html = best(page)
         built = viz.build_scene(robot, *reversed(viz.scene_data(robot, result.dataset, result=result)))
-        import base64
-        import umsgpack
-
         sent = 0
         for c in built.commands:
             obj = c.get("object", {})
@@ -81,7 +79,7 @@ def main() -> None:
             t_cli, _ = best(lambda: run([]))
             t_html, _ = best(lambda: run(["--html", str(Path(tmp) / "v.html")]))
         print(f"{arm:<8} {t_cal:8.3f} {t_page:7.3f} {t_page / t_cal:6.2f} {len(html.encode()) / 1e6:6.2f} {sent:10d} "
-              f"{urdf_tris:10d} {t_cli:6.2f} {t_html:10.2f} {(t_html - t_cli) / t_cal:11.2f}")
+              f"{urdf_tris:10d} {t_cli:6.2f} {t_html:10.2f} {(t_html - t_cli) / t_cli:9.2f} {(t_html - t_cli) / t_cal:9.1f}")
 
 
 if __name__ == "__main__":

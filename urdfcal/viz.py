@@ -187,12 +187,19 @@ def mesh_notes(robot: Robot) -> list[str]:
     return notes
 
 
+def _mesh_loader():
+    import coal
+
+    return coal.MeshLoader(coal.NODE_TYPE.BV_OBB)
+
+
 def visual_geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
     """Visual geometry of ``model`` from the resolved description (:func:`visual_description`);
     with ``ghost``, every object in the ghost colour."""
     desc = visual_description(robot)
     try:
-        geom = pin.buildGeomFromUrdfString(model, desc.xml, pin.GeometryType.VISUAL)
+        # OBB trees: the cheapest bounding volumes whose meshes Python can read back (~30% faster)
+        geom = pin.buildGeomFromUrdfString(model, desc.xml, pin.GeometryType.VISUAL, None, [], _mesh_loader())
     except (RuntimeError, ValueError):  # a mesh file the loader cannot read: shapes only
         root = ET.fromstring(desc.xml)
         for geometry in root.iter("geometry"):
@@ -521,8 +528,8 @@ def _legend(scene: SceneData, k: float, title: str, subsampled: bool) -> str:
 {swatch(CALIBRATED_COLOR, "calibrated arm")}
 <div class="small">each point's tips drawn around it, their scatter magnified &times;k; marker radius
 {MARKER_FRACTION:g} &times; the magnified nominal RMS</div>{note}
-<table><tr><th>point</th><th colspan="3">RMS scatter [mm] before &rarr; after</th></tr>{rows}
-<tr class="all"><td>all</td><td>{total_b:.3f}</td><td>&rarr;</td><td>{total_a:.3f}</td></tr></table>
+<div class="rows"><table><tr><th>point</th><th colspan="3">RMS scatter [mm] before &rarr; after</th></tr>{rows}
+<tr class="all"><td>all</td><td>{total_b:.3f}</td><td>&rarr;</td><td>{total_a:.3f}</td></tr></table></div>
 </div>"""
 
 
@@ -536,6 +543,7 @@ body { margin: 0; font-family: sans-serif; }
 #urdfcal-legend input { width: 130px; vertical-align: middle; }
 #urdfcal-legend .sw { display: inline-block; width: 12px; height: 12px; border-radius: 6px; margin-right: 6px; vertical-align: middle; }
 #urdfcal-legend .small { font-size: 11px; color: #444; margin: 3px 0; }
+#urdfcal-legend .rows { max-height: 40vh; overflow-y: auto; }
 #urdfcal-legend table { border-collapse: collapse; font-size: 12px; margin-top: 4px; }
 #urdfcal-legend td, #urdfcal-legend th { padding: 0 4px; text-align: right; }
 #urdfcal-legend td:first-child { text-align: left; max-width: 120px; overflow: hidden; text-overflow: ellipsis; white-space: nowrap; }
