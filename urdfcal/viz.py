@@ -1,13 +1,17 @@
-"""Before/after scene in meshcat: nominal ghost, calibrated robot, tip clouds, fixed points.
+"""Before/after scene in meshcat: calibrated arm, nominal ghost, magnified tip clouds, points.
 
-Scene paths (each toggles in the viewer): ``nominal`` (semi-transparent ghost), ``calibrated``
-(solid), ``tips/nominal`` (red: each sample's tip under the nominal model + pivot TCP),
-``tips/calibrated`` (green), ``points`` (blue: estimated fixed points), ``tcp`` (yellow: the
-calibrated tool tip at the displayed sample). Positions are in the URDF world frame [m].
+Scene paths (each toggles in the viewer's controls): ``calibrated`` (solid grey), ``nominal``
+(violet semi-transparent ghost, built in the page from the calibrated arm's meshes and posed with
+its link-pose errors magnified), ``tips/nominal`` (red: each sample's tip under the nominal model
++ pivot TCP), ``tips/calibrated`` (green), ``points`` (blue: estimated fixed points), ``tcp``
+(yellow: the calibrated tool tip at the displayed sample). Each point's tips are drawn around it
+with their scatter magnified by k (:func:`default_magnification`; a slider in the page changes
+it). Positions are in the URDF world frame [m].
 
+:func:`page_html` builds the self-contained page directly (meshcat's viewer bundle inlined, the
+scene as msgpack commands, a legend and a small script) without starting a server.
 meshcat's own server listens on every interface; :class:`LocalServer` runs the same bridge
-bound to 127.0.0.1 only, in a background thread, for both the live viewer and the offline page
-(``static_html``, which inlines three.js and the viewer: no network needed).
+bound to 127.0.0.1 only, in a background thread, and serves the page for ``view --serve``.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import pinocchio as pin
 
 from .robot import Robot
 
-GHOST_RGBA = np.array([0.55, 0.6, 0.7, 0.35])
+GHOST_RGBA = np.array([0.56, 0.27, 0.68, 0.35])  # visual_geometry(ghost=True): the ghost tint
 NOMINAL_TIP = 0xD62728
 CALIBRATED_TIP = 0x2CA02C
 POINT = 0x1F77B4
@@ -507,7 +511,7 @@ def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int 
 # --- the page --------------------------------------------------------------------------------------
 
 
-def _legend(scene: SceneData, k: float, title: str, subsampled: bool) -> str:
+def _legend(scene: SceneData, k: float, title: str, step: int) -> str:
     import html
 
     G = len(scene.labels)
@@ -517,7 +521,7 @@ def _legend(scene: SceneData, k: float, title: str, subsampled: bool) -> str:
     total_b = overall_rms(scene.tips_nominal, scene.group, G) * 1e3
     total_a = overall_rms(scene.tips_calibrated, scene.group, G) * 1e3
     swatch = lambda c, text, extra="": (f'<div><span class="sw" style="background:#{c:06x};{extra}"></span>{text}</div>')  # noqa: E731
-    note = "<div class='small'>(every other sample drawn)</div>" if subsampled else ""
+    note = f"<div class='small'>(one sample in {step} drawn)</div>" if step > 1 else ""
     return f"""<div id="urdfcal-legend">
 <div class="title">{html.escape(title)}</div>
 <div class="k">errors &times;<span id="urdfcal-k">{k:g}</span>
@@ -671,7 +675,8 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     built = build_scene(robot, calibrated_model, scene, magnification)
     viewer_js = _viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
-    legend = _legend(scene, built.magnification, title, len(built.data["clouds"]["nominal"]["index"]) < len(scene.group))
+    shown = built.data["clouds"]["nominal"]["index"]
+    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1)
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
 <body><div id="meshcat-pane"></div>
