@@ -72,6 +72,10 @@ def cmd_dh(args) -> int:
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     chain = dh.chain_from_robot(robot)
+    if args.convention == "craig":
+        from .export_commands import cmd_dh_convention
+
+        return cmd_dh_convention(args, robot, chain)
     rows = dh.table(chain)
     if args.json:
         print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
@@ -93,11 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
     _add_robot_args(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--convention", choices=("standard", "craig"), default="standard",
+                   help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
     p.set_defaults(func=cmd_dh)
 
-    from . import commands
+    from . import commands, export_commands
 
     commands.register(sub)
+    export_commands.register(sub)
     return parser
 
 
