@@ -233,34 +233,47 @@ def nominal_ur_frames(robot: Robot) -> tuple[np.ndarray, str]:
     return C, prefix
 
 
-def calibrated_ur_frames(nominal: Robot, calibrated: Robot) -> np.ndarray:
-    """The calibrated arm's frames C_1 … C_6 (6, 4, 4), base_link_inertia coordinates: each nominal
-    C_k (k ≤ 5) moved onto the calibrated axis k (nearest point; x projected), C_6 its tool0."""
+def calibrated_ur_origins(nominal: Robot, calibrated: Robot) -> np.ndarray:
+    """The calibrated arm's joint origins O_1 … O_6 (6, 4, 4), each as near the nominal one as
+    the calibrated axes allow.
+
+    Built joint by joint in the previous joint's (already chosen) frame C_{k−1}: the calibrated
+    axis k expressed there, C_k's origin its point nearest the nominal origin translation, its x
+    the nominal x projected perpendicular to the axis; C_6 is the calibrated tool0. Working
+    in the local frames (not in base coordinates) keeps an error upstream, which moves every
+    downstream axis by centimetres, out of the downstream origins.
+    """
     C_nom, prefix = nominal_ur_frames(nominal)
+    O_nom = _origins_from_frames(C_nom)
     if _check_ur_chain(calibrated) != prefix:
         raise RobotError(f"robot '{calibrated.name}': its UR joints have another prefix than {nominal.name}'s")
     base, tool = ur_reference_frames(calibrated, prefix)
     T_inertia_tool = dh.inverse_transform(base) @ tool
     points, directions = _axes(calibrated, base)
     _check_on_axis(calibrated, T_inertia_tool, points[-1], directions[-1])
-    C = np.empty_like(C_nom)
+    O = np.empty_like(O_nom)
+    C = np.eye(4)
     for k in range(5):
-        z, p, o_nom, x_nom = directions[k], points[k], C_nom[k][:3, 3], C_nom[k][:3, 0]
-        o = p + np.dot(o_nom - p, z) * z
+        Cinv = dh.inverse_transform(C)
+        z = Cinv[:3, :3] @ directions[k]
+        p = Cinv[:3, :3] @ points[k] + Cinv[:3, 3]
+        t_nom, x_nom = O_nom[k][:3, 3], O_nom[k][:3, 0]
         x = x_nom - np.dot(x_nom, z) * z
         x /= np.linalg.norm(x)
-        C[k] = np.eye(4)
-        C[k][:3, 0], C[k][:3, 1], C[k][:3, 2], C[k][:3, 3] = x, np.cross(z, x), z, o
-    C[5] = T_inertia_tool @ dh.inverse_transform(T_WRIST3_TOOL0)
-    return C
+        O[k] = np.eye(4)
+        O[k][:3, 0], O[k][:3, 1], O[k][:3, 2], O[k][:3, 3] = x, np.cross(z, x), z, p + np.dot(t_nom - p, z) * z
+        C = C @ O[k]
+    O[5] = dh.inverse_transform(C) @ T_inertia_tool @ dh.inverse_transform(T_WRIST3_TOOL0)
+    return O
 
 
-def _origins_from_frames(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _origins_from_frames(C: np.ndarray) -> np.ndarray:
+    """O_k = C_{k−1}^{-1}·C_k (C_0 = base_link_inertia, the identity here)."""
     O = np.empty_like(C)
     O[0] = C[0]
     for k in range(1, 6):
         O[k] = dh.inverse_transform(C[k - 1]) @ C[k]
-    return O[:, :3, 3].copy(), O[:, :3, :3].copy()
+    return O
 
 
 def ur_kinematics(nominal: Robot, calibrated: Robot | None = None) -> URKinematics:
@@ -270,13 +283,13 @@ def ur_kinematics(nominal: Robot, calibrated: Robot | None = None) -> URKinemati
     calibrated ones on the branch nearest the nominal values.
     """
     C_nom, prefix = nominal_ur_frames(nominal)
-    xyz, R = _origins_from_frames(C_nom)
-    rpy = tidy([rpy_ur(R[k]) for k in range(6)])
+    O = _origins_from_frames(C_nom)
+    rpy = tidy([rpy_ur(O[k][:3, :3]) for k in range(6)])
     if calibrated is None:
-        return URKinematics(tidy(xyz), rpy, prefix)
-    xyz_c, R_c = _origins_from_frames(calibrated_ur_frames(nominal, calibrated))
-    rpy_c = np.array([rpy_near(R_c[k], rpy[k]) for k in range(6)])
-    return URKinematics(tidy(xyz_c), tidy(rpy_c), prefix)
+        return URKinematics(tidy(O[:, :3, 3]), rpy, prefix)
+    O_c = calibrated_ur_origins(nominal, calibrated)
+    rpy_c = np.array([rpy_near(O_c[k][:3, :3], rpy[k]) for k in range(6)])
+    return URKinematics(tidy(O_c[:, :3, 3]), tidy(rpy_c), prefix)
 
 
 def ur_macro_forward(kin: URKinematics, angles: np.ndarray) -> np.ndarray:
@@ -401,7 +414,7 @@ def _parse_triple(text: str | None, where: str) -> np.ndarray:
 def urdf_joint_origins(robot: Robot, names: list[str]) -> dict[str, tuple[str, str, np.ndarray, np.ndarray]]:
     """``name -> (parent, child, xyz, rpy)`` of the named joints of the robot's plain URDF."""
     found = {}
-    for joint in robot.urdf_tree().getroot().iter("joint"):
+    for joint in robot.urdf_tree().getroot().findall("joint"):
         name = joint.get("name")
         if name not in names or name in found:
             continue
@@ -422,9 +435,9 @@ def joint_origins(nominal: Robot, calibrated: Robot, extra: tuple[str, ...] = ()
     """The calibrated URDF's origins of the chain joints (and of ``extra`` joints it has, e.g. the
     TCP joint, nominal None when the nominal URDF lacks them), with the nominal ones."""
     names = list(calibrated.joint_names)
-    cal_extra = [e for e in extra if e in {j.get("name") for j in calibrated.urdf_tree().getroot().iter("joint")}]
+    cal_extra = [e for e in extra if e in {j.get("name") for j in calibrated.urdf_tree().getroot().findall("joint")}]
     cal = urdf_joint_origins(calibrated, names + cal_extra)
-    nom_names = {j.get("name") for j in nominal.urdf_tree().getroot().iter("joint")}
+    nom_names = {j.get("name") for j in nominal.urdf_tree().getroot().findall("joint")}
     nom = urdf_joint_origins(nominal, [n for n in names + cal_extra if n in nom_names])
     out = []
     for name in names + cal_extra:
