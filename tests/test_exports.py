@@ -165,6 +165,11 @@ def test_nominal_ur_reproduces_the_published_files(robot, frames, tmp_path, caps
     text = out.read_text()
     assert text.startswith("# urdfcal ") and "kinematics_params_file" in text
     assert_published(read_kinematics(out), PUBLISHED[robot])
+    # the mapping of example-robot-data's base_link / tool0 onto ur_description's, independently:
+    # the macro built from UR's published values is example-robot-data's arm
+    urdf = load_robot(robot, "base", "tool0").urdf_path
+    for q in np.random.default_rng(1).uniform(-PI, PI, size=(20, 6)):
+        assert np.allclose(macro_tool0(_published_as_kin(robot), q), pinocchio_tool0(urdf, q), atol=1e-6)
 
 
 def test_ros2_layout_e_series_from_base_link_and_flange(tmp_path, capsys):

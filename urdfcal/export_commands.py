@@ -157,7 +157,9 @@ def _origins_xml(header: list[str], origins) -> str:
 
     from . import exports
 
-    body = " ".join(header).replace("--", "- -")
+    body = " ".join(header)
+    while "--" in body:  # not allowed inside an XML comment
+        body = body.replace("--", "- -")
     out = ['<?xml version="1.0" encoding="UTF-8"?>', f"<!-- {body} -->",
            "<!-- paste each <origin> into the joint of the same name in your URDF / xacro -->", "<origins>"]
     for o in origins:

@@ -18,10 +18,12 @@ chain exactly (a rotation about an axis commutes with a frame on that axis); wha
 each frame's origin along its axis and its turn about it. UR's own files take C_k on axis k at
 the foot of the common normal to axis k+1, x along that normal (the UR DH frame k−1 moved by
 d_k: C_k = F_{k−1}·Rz(θ_k)·Tz(d_k)), which gives the shipped values. For a calibrated arm the
-common normal of the near-parallel axes 2–4 can move by metres, so here each C_k (k ≤ 5) is the
-nominal one moved onto the calibrated axis: origin the point of the calibrated axis nearest the
-nominal origin, x the nominal x projected perpendicular to the calibrated axis. The values then
-stay within the calibration's changes of UR's defaults, and C_6 is the calibrated tool0.
+common normal of the near-parallel axes 2–4 can move by metres, so here the frames are chosen
+joint by joint, each in the previous chosen frame: C_k's origin is the point of the calibrated
+axis k nearest the nominal O_k translation, its x the nominal O_k x projected perpendicular to
+the axis. Each O_k is then as near UR's default as the calibrated axes allow (an upstream
+error, which moves all downstream axes in base coordinates, does not leak into their origins),
+and C_6 is the calibrated tool0.
 
 **Craig (modified) DH** and **joint origins** for xacro users are here too.
 """
