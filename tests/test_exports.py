@@ -349,3 +349,25 @@ def test_dh_of_a_calibrated_urdf(convention, session, capsys):
     if convention == "craig":  # near-parallel axes 2-4 keep small numbers (Hayati rows carry beta)
         assert all(abs(r["d"]) < 0.2 and abs(r["a"]) < 0.5 for r in doc["joints"])
         assert [r["beta"] is not None for r in doc["joints"]] == [False, False, True, True, False, False]
+
+
+def test_craig_table_of_skewed_prismatic_continuous_chain(synthetic_urdf, capsys):
+    """Axes along x, y, -z, skewed, a prismatic (q into d) and a continuous joint: the Craig table
+    rebuilds Pinocchio's base -> flange transform."""
+    rc, out, err = run(["dh", synthetic_urdf, "--base-frame", "base", "--tool-frame", "flange", "--json",
+                        "--convention", "craig"], capsys)
+    assert rc == 0, err
+    doc = json.loads(out)
+    robot = load_robot(str(synthetic_urdf), "base", "flange")
+    model, data = robot.model, robot.model.createData()
+    angles = robot.random_angles(np.random.default_rng(2), 10)
+    for q, config in zip(angles, robot.configurations(angles)):
+        T = np.array(doc["base"])
+        for r, qk in zip(doc["joints"], q):
+            slide = qk if r["type"] == "prismatic" else 0.0
+            T = (T @ tf(rx(r["alpha"])) @ tf(t=(r["a"], 0, 0)) @ tf(ry(r["beta"] or 0.0))
+                 @ tf(rz(r["theta"] + qk - slide)) @ tf(t=(0, 0, r["d"] + slide)))
+        T = T @ np.array(doc["tool"])
+        pin.framesForwardKinematics(model, data, config)
+        ref = np.linalg.inv(data.oMf[robot.base_frame_id].homogeneous) @ data.oMf[robot.tool_frame_id].homogeneous
+        assert np.allclose(T, ref, atol=1e-9)
