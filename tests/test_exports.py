@@ -371,3 +371,27 @@ def test_craig_table_of_skewed_prismatic_continuous_chain(synthetic_urdf, capsys
         pin.framesForwardKinematics(model, data, config)
         ref = np.linalg.inv(data.oMf[robot.base_frame_id].homogeneous) @ data.oMf[robot.tool_frame_id].homogeneous
         assert np.allclose(T, ref, atol=1e-9)
+
+
+def test_calibrated_e_series_in_the_ros2_layout(tmp_path, capsys):
+    """A UR5e as ur_description (ROS 2) expands it, simulated and calibrated from base_link: the
+    exported file through the macro is the calibrated URDF (base_link -> tool0)."""
+    urdf = tmp_path / "ur5e.urdf"
+    urdf.write_text(ros2_ur_urdf(PUBLISHED["ur5e"]))
+    frames = ["--base-frame", "base_link", "--tool-frame", "tool0"]
+    assert run(["simulate", urdf, *frames, "--seed", "4", "--out", tmp_path / "sim"], capsys)[0] == 0
+    d = json.loads((tmp_path / "sim" / "truth.json").read_text())["distances"][0]
+    rc, _, err = run(["calibrate", urdf, *frames, "--data", tmp_path / "sim" / "data.csv", "--distance", d["a"], d["b"],
+                      repr(d["metres"]), "--out", tmp_path / "cal.urdf"], capsys)
+    assert rc == 0, err
+    out = tmp_path / "k.yaml"
+    rc, _, err = run(["export", urdf, *frames, "--calibrated", tmp_path / "cal.urdf", "--format", "ur-kinematics",
+                      "--out", out], capsys)
+    assert rc == 0, err
+    kin = read_kinematics(out)
+    moved = 0.0
+    for q in np.random.default_rng(8).uniform(-PI, PI, size=(50, 6)):
+        B = pinocchio_tool0(tmp_path / "cal.urdf", q)
+        assert np.allclose(macro_tool0(kin, q), B, atol=1e-6)
+        moved = max(moved, np.linalg.norm(macro_tool0(_published_as_kin("ur5e"), q)[:3, 3] - B[:3, 3]))
+    assert moved > 1e-3
