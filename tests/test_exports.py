@@ -395,3 +395,53 @@ def test_calibrated_e_series_in_the_ros2_layout(tmp_path, capsys):
         assert np.allclose(macro_tool0(kin, q), B, atol=1e-6)
         moved = max(moved, np.linalg.norm(macro_tool0(_published_as_kin("ur5e"), q)[:3, 3] - B[:3, 3]))
     assert moved > 1e-3
+
+
+MACRO_XACRO = """<?xml version="1.0"?>
+<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="ur">
+  <!-- the chain of ur_description's ur_macro.xacro, reading the file as its ur_common.xacro does -->
+  <xacro:arg name="kinematics_params" default=""/>
+  <xacro:property name="kin" value="${xacro.load_yaml('$(arg kinematics_params)')['kinematics']}"/>
+  <xacro:macro name="ur_joint" params="name seg parent child">
+    <joint name="${name}" type="revolute">
+      <parent link="${parent}"/><child link="${child}"/>
+      <origin xyz="${kin[seg]['x']} ${kin[seg]['y']} ${kin[seg]['z']}" rpy="${kin[seg]['roll']} ${kin[seg]['pitch']} ${kin[seg]['yaw']}"/>
+      <axis xyz="0 0 1"/><limit lower="-6.28" upper="6.28" effort="1" velocity="1"/>
+    </joint>
+  </xacro:macro>
+  <link name="base_link"/><link name="base_link_inertia"/><link name="shoulder_link"/><link name="upper_arm_link"/>
+  <link name="forearm_link"/><link name="wrist_1_link"/><link name="wrist_2_link"/><link name="wrist_3_link"/>
+  <link name="flange"/><link name="tool0"/>
+  <joint name="base_link-base_link_inertia" type="fixed">
+    <parent link="base_link"/><child link="base_link_inertia"/><origin xyz="0 0 0" rpy="0 0 ${pi}"/>
+  </joint>
+  <xacro:ur_joint name="shoulder_pan_joint" seg="shoulder" parent="base_link_inertia" child="shoulder_link"/>
+  <xacro:ur_joint name="shoulder_lift_joint" seg="upper_arm" parent="shoulder_link" child="upper_arm_link"/>
+  <xacro:ur_joint name="elbow_joint" seg="forearm" parent="upper_arm_link" child="forearm_link"/>
+  <xacro:ur_joint name="wrist_1_joint" seg="wrist_1" parent="forearm_link" child="wrist_1_link"/>
+  <xacro:ur_joint name="wrist_2_joint" seg="wrist_2" parent="wrist_1_link" child="wrist_2_link"/>
+  <xacro:ur_joint name="wrist_3_joint" seg="wrist_3" parent="wrist_2_link" child="wrist_3_link"/>
+  <joint name="wrist_3-flange" type="fixed">
+    <parent link="wrist_3_link"/><child link="flange"/><origin xyz="0 0 0" rpy="0 ${-pi/2.0} ${-pi/2.0}"/>
+  </joint>
+  <joint name="flange-tool0" type="fixed">
+    <parent link="flange"/><child link="tool0"/><origin xyz="0 0 0" rpy="${pi/2.0} 0 ${pi/2.0}"/>
+  </joint>
+</robot>
+"""
+
+
+def test_xacro_reads_the_file_as_ur_description_does(session, tmp_path, capsys):
+    """The written YAML through the real xacro processor (load_yaml, as ur_common.xacro reads it)
+    gives a URDF whose arm is the calibrated one."""
+    import xacro
+
+    out = tmp_path / "cal.yaml"
+    assert run(["export", "ur5", "--calibrated", session / "cal.urdf", "--format", "ur-kinematics", "--out", out],
+               capsys)[0] == 0
+    macro = tmp_path / "ur_macro.xacro"
+    macro.write_text(MACRO_XACRO)
+    expanded = tmp_path / "expanded.urdf"
+    expanded.write_text(xacro.process_file(str(macro), mappings={"kinematics_params": str(out)}).toxml())
+    for q in np.random.default_rng(9).uniform(-PI, PI, size=(30, 6)):
+        assert np.allclose(pinocchio_tool0(expanded, q), pinocchio_tool0(session / "cal.urdf", q), atol=1e-6)
