@@ -231,7 +231,10 @@ def _nominal_file(tmp_path, capsys):
 def test_export_refusals_and_output_rules(session, tmp_path, capsys):
     cal = session / "cal.urdf"
     before = cal.read_bytes()
+    other = session / "ros2_ur5e.urdf"  # same joint names, other links: its origins do not paste into ur5
+    other.write_text(ros2_ur_urdf(PUBLISHED["ur5e"]))
     cases = [
+        (["export", "ur5", "--calibrated", other, "--format", "origins", "--out", tmp_path / "o.yaml"], "not the same robot"),
         (["export", "panda", "--format", "ur-kinematics", "--out", tmp_path / "p.yaml"], "ur-kinematics needs"),
         (["export", "ur5", "--format", "origins", "--out", tmp_path / "o.yaml"], "--calibrated"),
         (["export", "ur5", "--calibrated", cal, "--format", "origins", "--out", tmp_path / "o.txt"], ".yaml"),

@@ -445,6 +445,9 @@ def joint_origins(nominal: Robot, calibrated: Robot, extra: tuple[str, ...] = ()
     for name in names + cal_extra:
         parent, child, xyz, rpy = cal[name]
         nominal_values = nom.get(name)
+        if nominal_values is not None and nominal_values[:2] != (parent, child):
+            raise RobotError(f"{calibrated.urdf_path}: joint '{name}' joins {parent} -> {child}, but in "
+                             f"{nominal.urdf_path} {nominal_values[0]} -> {nominal_values[1]}: not the same robot")
         out.append(JointOrigin(name, parent, child, xyz, rpy,
                                None if nominal_values is None else nominal_values[2],
                                None if nominal_values is None else nominal_values[3]))
