@@ -29,7 +29,6 @@ import numpy as np
 from urdfcal import dh, simulate
 from urdfcal.cli import main as cli
 from urdfcal.cost import ChainKinematics
-from urdfcal.data import write_csv
 from urdfcal.robot import load_robot
 
 

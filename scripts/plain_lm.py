@@ -24,7 +24,6 @@ def _model(robot: Robot, delta: np.ndarray) -> pin.Model:
 
 def plain_calibrate(robot: Robot, ds: Dataset, max_nfev: int | None = None):
     """Fit; returns (TrueRobot-like estimate with .tips(robot, angles), scipy result)."""
-    Q = robot.configurations(ds.angles)
     problem = PivotProblem.from_dataset(ds)
     n = robot.n_joints
     tcp0, _, _ = pivot_tcp(robot.frame_poses(ds.angles), ds.group, ds.n_points)

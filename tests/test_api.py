@@ -73,3 +73,14 @@ def test_api_reference_is_current():
 
     script = Path(__file__).resolve().parents[1] / "scripts" / "api_docs.py"
     assert subprocess.run([sys.executable, str(script), "--check"]).returncode == 0, "run python scripts/api_docs.py"
+
+
+def test_package_is_clean_under_mypy():
+    """The package type-checks with the configuration in pyproject.toml (and ships py.typed)."""
+    from pathlib import Path
+
+    pytest.importorskip("mypy")
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "urdfcal" / "py.typed").exists()
+    run = subprocess.run([sys.executable, "-m", "mypy"], cwd=root, capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-3000:]

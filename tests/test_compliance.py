@@ -4,7 +4,6 @@ leaves it out when it does not, and the compliant model is judged against simula
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from urdfcal import simulate
 from urdfcal.calibration import calibrate

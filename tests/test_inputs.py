@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from urdfcal import dh, simulate, viz
-from urdfcal.cli import main, robot_options
+from urdfcal.arguments import robot_options
+from urdfcal.cli import main
 from urdfcal.data import write_csv
 from urdfcal.errors import RobotError
 from urdfcal.packages import PackageResolver, is_inside, parse_package_dir

@@ -17,7 +17,6 @@ import pytest
 from urdfcal import checks, dh, simulate
 from urdfcal.calibration import Prior, calibrate
 from urdfcal.cli import main
-from urdfcal.cost import ChainKinematics
 from urdfcal.data import Dataset, Distance, parse_csv, read_csv, write_csv
 from urdfcal.errors import CalibrationError, DataError
 from urdfcal.robot import load_robot

@@ -24,7 +24,7 @@ scaled for LM whatever the mix of metres and radians.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from . import checks, dh, identify

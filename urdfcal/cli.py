@@ -1,14 +1,13 @@
-"""Command-line interface: ``urdfcal dh | calibrate | simulate | demo``.
+"""Command-line interface: the parser and ``main`` (one-line errors, exit codes, signals).
 
-All I/O lives here: the library functions take and return arrays and dataclasses.
+The sub-commands live in :mod:`urdfcal.commands` and :mod:`urdfcal.export_commands` (arguments
+shared by them in :mod:`urdfcal.arguments`); they call the library and do all files and printing.
 Errors on bad input are one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-import json
 import os
 import signal
 import sys
@@ -28,78 +27,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see {self.prog} --help)\n")
 
 
-def _add_robot_args(p: argparse.ArgumentParser, tool_required: bool = False) -> None:
-    p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
-    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
-    p.add_argument("--tool-frame", required=tool_required, help="frame the tool is fixed to (default: the profile's)")
-    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR",
-                   help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
-    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
-                   help="argument of a .xacro robot (repeatable)")
-    p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
-                   help="also inline meshes from DIR in an --html page (repeatable)")
-
-
-def robot_options(args):
-    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir and the ROS environment."""
-    import os
-
-    from .errors import RobotError
-    from .packages import parse_package_dir
-    from .robot import LoadOptions
-
-    xacro_args = []
-    for text in getattr(args, "xacro_arg", []):
-        name, sep, value = text.partition(":=")
-        if not sep or not name.strip():
-            raise RobotError(f"--xacro-arg '{text}': expected NAME:=VALUE")
-        xacro_args.append((name.strip(), value))
-    env = tuple((k, os.environ[k]) for k in ("ROS_PACKAGE_PATH", "AMENT_PREFIX_PATH") if k in os.environ)
-    return LoadOptions(tuple(parse_package_dir(t) for t in getattr(args, "package_dir", [])), tuple(xacro_args),
-                       tuple(getattr(args, "allow_mesh_dir", [])), env)
-
-
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    v = 0.0 if abs(v) < 5e-7 else v
-    return f"{v: .6f}"
-
-
-def cmd_dh(args) -> int:
-    from . import dh
-    from .robot import load_robot
-
-    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
-    chain = dh.chain_from_robot(robot)
-    if args.convention == "craig":
-        from .export_commands import cmd_dh_convention
-
-        return cmd_dh_convention(args, robot, chain)
-    rows = dh.table(chain)
-    if args.json:
-        print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
-        return 0
-    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (m, rad; beta on Hayati links)")
-    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a':>10} {'alpha':>10} {'beta':>10}")
-    for r in rows:
-        print(
-            f"{r['name']:<24} {r['type']:<9} {_fmt(r['theta']):>10} {_fmt(r['d']):>10} "
-            f"{_fmt(r['a']):>10} {_fmt(r['alpha']):>10} {_fmt(r['beta']):>10}"
-        )
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="urdfcal", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
-    _add_robot_args(p)
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.add_argument("--convention", choices=("standard", "craig"), default="standard",
-                   help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
-    p.set_defaults(func=cmd_dh)
 
     from . import commands, export_commands
 

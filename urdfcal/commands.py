@@ -5,7 +5,6 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import sys
@@ -14,40 +13,25 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import robot_options
+from .arguments import (add_robot_args, format_cell, nonnegative_float, nonnegative_int, positive_float,
+                        positive_int, robot_options)
 from .errors import DataError, UrdfcalError
 
 PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
 
 
-def _number(kind, test, what):
-    """An argparse ``type=``: parse with ``kind``, accept only values passing ``test``."""
-
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"'{text}' is not {what}") from None
-        if not test(value):
-            raise argparse.ArgumentTypeError(f"'{text}' is not {what}")
-        return value
-
-    parse.__name__ = what  # argparse names the type in its message
-    return parse
-
-
-positive_float = _number(float, lambda v: np.isfinite(v) and v > 0, "a positive finite number")
-nonnegative_float = _number(float, lambda v: np.isfinite(v) and v >= 0, "a finite number >= 0")
-positive_int = _number(int, lambda v: v > 0, "a positive integer")
-nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
-
-
 def register(sub) -> None:
-    """Add the calibration sub-commands to an argparse sub-parser collection."""
-    from .cli import _add_robot_args
+    """Add the sub-commands to an argparse sub-parser collection."""
+    p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
+    add_robot_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--convention", choices=("standard", "craig"), default="standard",
+                   help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
+    p.set_defaults(func=cmd_dh)
 
+    """Add the calibration sub-commands to an argparse sub-parser collection."""
     p = sub.add_parser("calibrate", help="calibrate a robot from a pivot CSV and write the corrected URDF")
-    _add_robot_args(p)
+    add_robot_args(p)
     _add_calibration_args(p)
     p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
     p.add_argument("--report", type=Path, help="JSON report to write")
@@ -59,7 +43,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
-    _add_robot_args(p)
+    add_robot_args(p)
     _add_calibrated_args(p)
     _add_view_args(p)
     p.add_argument("--serve", action="store_true", help="serve the live viewer on 127.0.0.1 until Ctrl-C")
@@ -67,7 +51,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_view, distance=[], distances=None)
 
     p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
-    _add_robot_args(p)
+    add_robot_args(p)
     p.add_argument("--out", required=True, type=Path, help="output folder")
     _add_simulation_args(p)
     p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
@@ -83,7 +67,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_import_sockets)
 
     p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
-    _add_robot_args(p)
+    add_robot_args(p)
     _add_calibrated_args(p)
     _add_distance_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -570,4 +554,28 @@ def cmd_demo_real(args) -> int:
         print(f"{r.placement:<14} {v[0]:12.3f} {v[1]:11.3f} {v[2]:12.3f} {v[3]:11.3f}")
     m = table.mean(axis=0)
     print(f"{'mean':<14} {m[0]:12.3f} {m[1]:11.3f} {m[2]:12.3f} {m[3]:11.3f}")
+    return 0
+
+
+def cmd_dh(args) -> int:
+    from . import dh
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    chain = dh.chain_from_robot(robot)
+    if args.convention == "craig":
+        from .export_commands import cmd_dh_convention
+
+        return cmd_dh_convention(args, robot, chain)
+    rows = dh.table(chain)
+    if args.json:
+        print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
+        return 0
+    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (m, rad; beta on Hayati links)")
+    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a':>10} {'alpha':>10} {'beta':>10}")
+    for r in rows:
+        print(
+            f"{r['name']:<24} {r['type']:<9} {format_cell(r['theta']):>10} {format_cell(r['d']):>10} "
+            f"{format_cell(r['a']):>10} {format_cell(r['alpha']):>10} {format_cell(r['beta']):>10}"
+        )
     return 0

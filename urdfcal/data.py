@@ -251,6 +251,7 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
     text = text.lstrip("\ufeff")
     header = None
     delimiter = ","
+    order: list[int] = []  # column of each chain joint, from the header
     rows, labels, lines = [], [], []
     for lineno, line in enumerate(io.StringIO(text), start=1):
         stripped = line.strip()

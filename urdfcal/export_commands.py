@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import robot_options
+from .arguments import add_robot_args, format_cell, robot_options
 from .errors import RobotError, UrdfcalError
 
 FORMATS = ("ur-kinematics", "origins")
@@ -22,10 +22,8 @@ CHECK_TOLERANCE = 1e-6
 
 def register(sub) -> None:
     """Add ``export`` to an argparse sub-parser collection."""
-    from .cli import _add_robot_args
-
     p = sub.add_parser("export", help="write the (calibrated) chain for UR's driver (kinematics YAML) or xacro users (origins)")
-    _add_robot_args(p)
+    add_robot_args(p)
     p.add_argument("--calibrated", type=Path, help="URDF written by urdfcal calibrate (default: export the nominal ROBOT)")
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
@@ -172,14 +170,6 @@ def _origins_xml(header: list[str], origins) -> str:
 
 # --- dh --convention craig ---------------------------------------------------------------------
 
-def format_cell(v) -> str:
-    """A table cell: 6 decimals, '-' for None, |v| < 5e-7 as 0 (the format of ``urdfcal dh``)."""
-    if v is None:
-        return "-"
-    v = 0.0 if abs(v) < 5e-7 else v
-    return f"{v: .6f}"
-
-
 def _xyz_rpy(T: np.ndarray) -> str:
     import pinocchio as pin
 
@@ -213,7 +203,7 @@ def dh_json_craig(chain) -> dict:
 
 
 def cmd_dh_convention(args, robot, chain) -> int:
-    """``dh --convention craig`` (text or --json), called from cli.cmd_dh."""
+    """``dh --convention craig`` (text or --json), called from commands.cmd_dh."""
     if args.json:
         print(json.dumps(dh_json_craig(chain), indent=2))
         return 0

@@ -90,12 +90,8 @@ def rpy_ur(R: np.ndarray) -> np.ndarray:
 
 def rpy_near(R: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """rpy of R on the branch, and with the 2π multiples, nearest to ``reference`` (3,)."""
-    best = None
-    for cand in rpy_branches(R):
-        cand = reference + np.mod(cand - reference + np.pi, 2.0 * np.pi) - np.pi
-        if best is None or np.max(np.abs(cand - reference)) < np.max(np.abs(best - reference)):
-            best = cand
-    return best
+    candidates = [reference + np.mod(c - reference + np.pi, 2.0 * np.pi) - np.pi for c in rpy_branches(R)]
+    return min(candidates, key=lambda c: float(np.max(np.abs(c - reference))))
 
 
 # --- UR kinematics -----------------------------------------------------------------------------
@@ -286,7 +282,7 @@ def ur_kinematics(nominal: Robot, calibrated: Robot | None = None) -> URKinemati
     """
     C_nom, prefix = nominal_ur_frames(nominal)
     O = _origins_from_frames(C_nom)
-    rpy = tidy([rpy_ur(O[k][:3, :3]) for k in range(6)])
+    rpy = tidy(np.array([rpy_ur(O[k][:3, :3]) for k in range(6)]))
     if calibrated is None:
         return URKinematics(tidy(O[:, :3, 3]), rpy, prefix)
     O_c = calibrated_ur_origins(nominal, calibrated)
@@ -415,9 +411,9 @@ def _parse_triple(text: str | None, where: str) -> np.ndarray:
 
 def urdf_joint_origins(robot: Robot, names: list[str]) -> dict[str, tuple[str, str, np.ndarray, np.ndarray]]:
     """``name -> (parent, child, xyz, rpy)`` of the named joints of the robot's plain URDF."""
-    found = {}
-    for joint in robot.urdf_tree().getroot().findall("joint"):
-        name = joint.get("name")
+    found: dict[str, tuple[str, str, np.ndarray, np.ndarray]] = {}
+    for joint in robot.urdf_root().findall("joint"):
+        name = joint.get("name", "")
         if name not in names or name in found:
             continue
         origin = joint.find("origin")
@@ -425,7 +421,7 @@ def urdf_joint_origins(robot: Robot, names: list[str]) -> dict[str, tuple[str, s
         xyz = _parse_triple(None if origin is None else origin.get("xyz"), where + " xyz")
         rpy = _parse_triple(None if origin is None else origin.get("rpy"), where + " rpy")
         parent, child = joint.find("parent"), joint.find("child")
-        found[name] = (parent.get("link") if parent is not None else "", child.get("link") if child is not None else "",
+        found[name] = (parent.get("link", "") if parent is not None else "", child.get("link", "") if child is not None else "",
                        xyz, rpy)
     missing = [n for n in names if n not in found]
     if missing:
@@ -437,9 +433,9 @@ def joint_origins(nominal: Robot, calibrated: Robot, extra: tuple[str, ...] = ()
     """The calibrated URDF's origins of the chain joints (and of ``extra`` joints it has, e.g. the
     TCP joint, nominal None when the nominal URDF lacks them), with the nominal ones."""
     names = list(calibrated.joint_names)
-    cal_extra = [e for e in extra if e in {j.get("name") for j in calibrated.urdf_tree().getroot().findall("joint")}]
+    cal_extra = [e for e in extra if e in {j.get("name") for j in calibrated.urdf_root().findall("joint")}]
     cal = urdf_joint_origins(calibrated, names + cal_extra)
-    nom_names = {j.get("name") for j in nominal.urdf_tree().getroot().findall("joint")}
+    nom_names = {j.get("name") for j in nominal.urdf_root().findall("joint")}
     nom = urdf_joint_origins(nominal, [n for n in names + cal_extra if n in nom_names])
     out = []
     for name in names + cal_extra:
@@ -467,13 +463,13 @@ def origin_element(xyz: np.ndarray, rpy: np.ndarray) -> str:
 def origins_document(origins: list[JointOrigin]) -> dict:
     """The YAML/JSON content: joint name → parent, child, xyz / rpy strings (the attribute
     texts), x y z roll pitch yaw numbers, origin (the element), nominal_xyz / nominal_rpy."""
-    doc = {}
+    doc: dict[str, dict] = {}
     for o in origins:
         xyz, rpy = origin_attributes(o.xyz, o.rpy)
-        entry = {"parent": o.parent, "child": o.child, "xyz": xyz, "rpy": rpy}
+        entry: dict[str, str | float] = {"parent": o.parent, "child": o.child, "xyz": xyz, "rpy": rpy}
         entry.update({k: float(v) for k, v in zip(("x", "y", "z", "roll", "pitch", "yaw"), (*o.xyz, *o.rpy))})
         entry["origin"] = origin_element(o.xyz, o.rpy)
-        if o.nominal_xyz is not None:
+        if o.nominal_xyz is not None and o.nominal_rpy is not None:
             entry["nominal_xyz"], entry["nominal_rpy"] = origin_attributes(o.nominal_xyz, o.nominal_rpy)
         doc[o.name] = entry
     return doc

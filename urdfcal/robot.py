@@ -100,9 +100,13 @@ class Robot:
 
     def urdf_tree(self) -> ET.ElementTree:
         """The plain URDF as an ElementTree (comments kept)."""
+        return ET.ElementTree(self.urdf_root())
+
+    def urdf_root(self) -> ET.Element:
+        """The plain URDF's ``<robot>`` element (comments kept)."""
         parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=True))
         parser.feed(self.urdf_xml)
-        return ET.ElementTree(parser.close())
+        return parser.close()
 
     @property
     def n_joints(self) -> int:

@@ -70,7 +70,7 @@ class LocalServer:
             def get(self):
                 self.set_header("Content-Type", "text/html; charset=utf-8")
                 self.set_header("Cache-Control", "no-store")
-                self.write(page)
+                self.write(page or "")
 
         class _LocalApplication(tornado.web.Application):
             def listen(self, port, address="", **kwargs):
@@ -160,12 +160,13 @@ def visual_description(robot: Robot) -> VisualDescription:
     """Resolve the visual meshes of ``robot`` (see :class:`VisualDescription`)."""
     from .packages import is_inside
 
-    tree = robot.urdf_tree()
-    meshes = [(geometry, mesh) for visual in tree.getroot().iter("visual")
+    root = robot.urdf_root()
+    meshes = [(geometry, mesh) for visual in root.iter("visual")
               for geometry in visual.findall("geometry") for mesh in geometry.findall("mesh")]
     uris = [mesh.get("filename", "") for _, mesh in meshes]
     roots = robot.packages.mesh_roots(uris)
-    missing, outside = [], []
+    missing: list[str] = []
+    outside: list[str] = []
     for (geometry, mesh), uri in zip(meshes, uris):
         path = robot.packages.resolve(uri) if uri else None
         if path is not None and path.is_file() and is_inside(path, roots):
@@ -174,7 +175,7 @@ def visual_description(robot: Robot) -> VisualDescription:
         (missing if path is None or not path.is_file() else outside).append(uri)
         geometry.remove(mesh)
         ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
-    xml = ET.tostring(tree.getroot(), encoding="unicode")
+    xml = ET.tostring(root, encoding="unicode")
     return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)))
 
 
@@ -385,14 +386,14 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
     pin.forwardKinematics(robot.model, nominal_data, scene.q)
     pin.forwardKinematics(calibrated_model, calibrated_data, scene.q)
     meshes = [(obj, _mesh_of(obj.geometry)) for obj in geom.geometryObjects]
-    world = []  # world-frame vertex boxes of the calibrated arm, for framing and decimation
+    boxes = []  # world-frame vertex boxes of the calibrated arm, for framing and decimation
     for obj, mesh in meshes:
         M = calibrated_data.oMi[obj.parentJoint] * obj.placement
         local = mesh.vertices if mesh is not None and len(mesh.vertices) else np.zeros((1, 3))
         lo, hi = local.min(axis=0), local.max(axis=0)
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        world.append(corners @ M.rotation.T + M.translation)
-    world = np.vstack([*world, scene.points, scene.tcp[None]])
+        boxes.append(corners @ M.rotation.T + M.translation)
+    world = np.vstack([*boxes, scene.points, scene.tcp[None]])
     lo, hi = world.min(axis=0), world.max(axis=0)
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.05)
     cell = 2 * radius / 1500  # ~0.8 mm on a UR5: well below a pixel of the framed view
@@ -408,12 +409,10 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
     ghost = []
     for i, (obj, mesh) in enumerate(meshes):
         name = f"{i:02d}_{obj.name}".replace("/", "_")
-        if mesh is not None:
-            lowered = _mesh_object(decimate(mesh, cell), CALIBRATED_COLOR, f"mesh-{i}")
-        else:
-            lowered = _primitive_object(obj, CALIBRATED_COLOR)
-            if lowered is None:
-                continue
+        lowered = (_mesh_object(decimate(mesh, cell), CALIBRATED_COLOR, f"mesh-{i}") if mesh is not None
+                   else _primitive_object(obj, CALIBRATED_COLOR))
+        if lowered is None:
+            continue
         M_cal = calibrated_data.oMi[obj.parentJoint] * obj.placement
         M_nom = nominal_data.oMi[obj.parentJoint] * obj.placement
         add("set_object", f"/meshcat/calibrated/{name}", object=lowered)
@@ -422,15 +421,15 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
 
     # the ghost's own factor: its largest link displacement about an eighth of the scene radius
     # (rotation errors magnified by the tips' k would fling it out of view); the slider scales both
-    offsets = [np.linalg.norm(np.subtract(g["nominal"][:3], g["calibrated"][:3])) for g in ghost]
-    ghost_k = min(k, default_magnification(max(offsets, default=0.0), 1.25 * radius)) if offsets else 1.0
+    displacements = [float(np.linalg.norm(np.subtract(g["nominal"][:3], g["calibrated"][:3]))) for g in ghost]
+    ghost_k = min(k, default_magnification(max(displacements), 1.25 * radius)) if displacements else 1.0
     n = len(scene.group)
     shown = np.arange(0, n, int(np.ceil(n / MAX_SPHERES)))  # every m-th sample past MAX_SPHERES
     clouds = {}
     for model, tips, color in (("nominal", scene.tips_nominal, NOMINAL_TIP), ("calibrated", scene.tips_calibrated, CALIBRATED_TIP)):
         means = np.array([tips[scene.group == g].mean(axis=0) for g in range(G)])
         offsets = tips - means[scene.group]  # each model around its own point estimate
-        for i in shown:
+        for i in map(int, shown):
             add("set_object", f"/meshcat/tips/{model}/{i}",
                 object=_sphere(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
         clouds[model] = {"index": shown.tolist(), "offset": offsets[shown].tolist()}
@@ -695,6 +694,8 @@ def _viewer_js() -> str:
     from pathlib import Path
 
     spec = importlib.util.find_spec("meshcat")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError("meshcat is not installed")
     folder = Path(next(iter(spec.submodule_search_locations)))
     return (folder / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 
