@@ -95,3 +95,15 @@ def test_demo_runs_and_reports_held_out_error(tmp_path, capsys):
             rms[parts[0]] = float(parts[2])
     assert rms["calibrated"] < rms["nominal"] / 3
     assert {p.name for p in tmp_path.iterdir()} >= {"data.csv", "true.urdf", "truth.json", "calibrated.urdf", "report.json"}
+
+
+def test_report_json_keeps_value_lists_on_one_line():
+    """``report.dumps`` is plain JSON (round trip equal) with lists of values on one line."""
+    import json
+
+    from urdfcal.report import dumps
+
+    doc = {"outliers": [6, 9], "tcp": [0.1, -2e-05, 0.3], "labels": ["a, b", "c"], "nested": [{"x": [1, 2]}], "e": []}
+    text = dumps(doc)
+    assert json.loads(text) == doc
+    assert '"outliers": [6, 9]' in text and '"labels": ["a, b", "c"]' in text and '"x": [1, 2]' in text

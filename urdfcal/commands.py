@@ -235,6 +235,7 @@ def cmd_calibrate(args) -> int:
     from .calibration import calibrate
     from .outputs import OutputPlan
     from .report import build_report, summary_lines
+    from .report import dumps as report_dumps
     from .robot import load_robot
     from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
@@ -257,7 +258,7 @@ def cmd_calibrate(args) -> int:
         plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_name,
                                                provenance=_provenance(args.data.name, report)))
         if args.report:
-            plan.stage(args.report, json.dumps(report, indent=2) + "\n")
+            plan.stage(args.report, report_dumps(report))
         if args.html or args.report_html:
             from . import viz
 
@@ -480,6 +481,7 @@ def cmd_demo(args) -> int:
     from .data import Distance
     from .outputs import OutputPlan
     from .report import build_report, summary_lines
+    from .report import dumps as report_dumps
     from .robot import load_robot
     from .urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
@@ -513,7 +515,7 @@ def cmd_demo(args) -> int:
             model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
             plan.stage(out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, out,
                                               provenance=_provenance("data.csv (simulated)", report)))
-            plan.stage(report_path, json.dumps(report, indent=2) + "\n")
+            plan.stage(report_path, report_dumps(report))
             plan.publish()
     finally:
         if args.out is None and not any(folder.iterdir()):

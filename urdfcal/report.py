@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 
 from .calibration import CalibrationResult
@@ -97,6 +100,17 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "rejections": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
                       "reason": r.reason} for r in result.rejections],
     }
+
+
+_SCALAR_LIST = re.compile(r"\[\s*((?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\")(?:,\s*(?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\"))*)\s*\]")
+
+
+def dumps(report: dict) -> str:
+    """The report as indented JSON, with lists of plain values (line numbers, vectors) kept on
+    one line so that they read, and grep, as one line."""
+    text = json.dumps(report, indent=2)
+    return _SCALAR_LIST.sub(lambda m: re.sub(r"\[\s+", "[", re.sub(r"\s+\]", "]", re.sub(r",\n\s*", ", ", m.group(0)))),
+                            text) + "\n"
 
 
 def summary_lines(report: dict) -> list[str]:
