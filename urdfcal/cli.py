@@ -98,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import commands
 
     commands.register(sub)
+    from . import bag_commands; bag_commands.register(sub)
     return parser
 
 
