@@ -49,8 +49,9 @@ def _add_import_args(p) -> None:
                         "(or give --tcp)")
     p.add_argument("--tcp", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="rough tool tip in the tool frame [m] (a CAD guess within a few cm): cluster the tips, any order")
-    p.add_argument("--tol-mm", type=positive_float, default=5.0,
-                   help="largest nominal tip distance from its point (default 5 mm)")
+    p.add_argument("--tol-mm", type=positive_float, default=20.0,
+                   help="largest distance of a hold's nominal tip from its point's own pivot fit (default 20 mm; "
+                        "points must lie farther apart than about 3x this)")
     p.add_argument("--min-poses", type=positive_int, default=4, help="fewest holds per point (default 4)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the --order any search (default 0)")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")

@@ -233,13 +233,15 @@ BAG_KINDS = ("mcap", "sqlite3", "ros1")
 
 
 def write_joint_states(path: Path, kind: str, topic: str, times_ns: np.ndarray, names: list[str],
-                       positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
+                       positions: np.ndarray, velocities: np.ndarray | None = None,
+                       orders: np.ndarray | None = None) -> None:
     """Write sensor_msgs/JointState messages to a new bag.
 
     Args:
         path: a new folder for ``kind`` 'mcap' / 'sqlite3' (ROS 2), a new ``.bag`` file for 'ros1'.
         times_ns: (T,) integer time stamps [ns] (header stamp and recording time).
         names: joint names of every message; positions, velocities: (T, len(names)).
+        orders: (T, len(names)) column order of each message (a permutation), or None.
     """
     from rosbags.typesys import Stores, get_typestore
 
@@ -266,6 +268,7 @@ def write_joint_states(path: Path, kind: str, topic: str, times_ns: np.ndarray, 
         header_kw = {"seq": 0} if ros1 else {}
         for k, ns in enumerate(np.asarray(times_ns, dtype=np.int64).tolist()):
             header = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id="", **header_kw)
-            msg = JointState(header=header, name=list(names), position=positions[k],
-                             velocity=velocities[k] if velocities is not None else empty, effort=empty)
+            o = orders[k] if orders is not None else slice(None)
+            msg = JointState(header=header, name=[str(x) for x in np.asarray(names)[o]], position=positions[k][o],
+                             velocity=velocities[k][o] if velocities is not None else empty, effort=empty)
             writer.write(conn, ns, serialize(msg, JointState.__msgtype__))

@@ -11,9 +11,10 @@ Pure functions, arrays in and out (no files, no printing):
 - :func:`label_by_search`: any order, no TCP — hypothesise the TCP from triples of holds that
   are pivot-consistent (RANSAC), and keep the hypothesis that explains the most holds.
 
-Every labelling ends in the same check (:func:`_finish`): one TCP is fitted to all points jointly,
-and a hold whose nominal tip lies more than ``tol`` from its point's centre, or a point with
-fewer than ``min_poses`` holds, is left out (label -1).
+Every labelling ends in the same check (:func:`_finish`): each point is judged by its own linear
+pivot fit (own TCP and point, so the nominal model's errors between distant points do not count);
+a hold more than ``tol`` off its point's fit, or a point with fewer than ``min_poses`` holds, is
+left out (label -1), and a left-out hold within ``tol`` of a point's fit joins it.
 
 Units: times in s, joint values in rad (m for prismatic joints), poses T_base_tool (H, 4, 4)
 in the base frame [m], tolerances in m.
@@ -32,6 +33,9 @@ WINDOW_S = 0.1
 
 MEDIAN_SAMPLES = 5
 """Samples of the running median applied before differencing (removes 1–2 sample glitches)."""
+
+SETTLE_SIGMAS = 8.0
+"""A hold's ends are trimmed to samples within this many jitter sigmas of the hold's median."""
 
 SPEED_FLOOR = 2e-3
 """rad/s (or m/s): the default ``max_speed`` is 10x the speed the jitter alone shows over the
@@ -161,6 +165,8 @@ def find_holds(times, values, velocities=None, min_hold_s: float = 0.5, max_spee
             velocities = None
     still = joint_speed(times, values, velocities, window_s) <= max_speed
     edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(np.int8), [0]])))
+    filtered = _running_median(values, MEDIAN_SAMPLES)
+    band = np.maximum(SETTLE_SIGMAS * jitter, 1e-6)
     holds = []
     for a, b in zip(edges[::2], edges[1::2] - 1):  # runs [a, b] inclusive
         if times[b] - times[a] < min_hold_s:
@@ -169,6 +175,12 @@ def find_holds(times, values, velocities=None, min_hold_s: float = 0.5, max_spee
         j = int(np.searchsorted(times, times[b] - trim_s, side="right")) - 1
         if j < i:
             continue
+        # a move that starts (or ends) very slowly passes the speed test: keep the samples whose
+        # filtered values stay within the jitter band of the hold's median, from each end inwards
+        settled = np.all(np.abs(filtered[i:j + 1] - np.median(values[i:j + 1], axis=0)) <= band, axis=1)
+        if settled.any():
+            inside = np.flatnonzero(settled)
+            i, j = i + int(inside[0]), i + int(inside[-1])
         holds.append(Hold(float(times[i]), float(times[j]), i, j, np.median(values[i:j + 1], axis=0)))
     return HoldSearch(holds, float(max_speed), worst)
 
@@ -209,7 +221,7 @@ def _max_residuals_from(R, t, i: int, min_poses: int) -> np.ndarray:
     return out
 
 
-def label_sequential(T: np.ndarray, tol: float = 5e-3, min_poses: int = 4) -> Labels:
+def label_sequential(T: np.ndarray, tol: float = 20e-3, min_poses: int = 4) -> Labels:
     """Labels of holds visited point after point, from nominal tool poses alone.
 
     The holds (in time order) are split into runs, each run one point: a run is acceptable when
@@ -293,8 +305,9 @@ def _joint_pivot(T: np.ndarray, group: np.ndarray) -> np.ndarray | None:
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def _assign(tips: np.ndarray, radius: float, tol: float, min_poses: int, T: np.ndarray, rounds: int = 5):
-    """Cluster tips at ``radius``, then alternately refit the TCP and reassign within ``tol``."""
+def _assign(tips: np.ndarray, radius: float, refine_radius: float, min_poses: int, T: np.ndarray, rounds: int = 5):
+    """Cluster tips at ``radius``, then alternately refit the TCP jointly to the clusters and
+    re-cluster the new tips at ``refine_radius``."""
     group = _cluster(tips, radius)
     group = _drop_small(group, min_poses)
     for _ in range(rounds):
@@ -302,7 +315,7 @@ def _assign(tips: np.ndarray, radius: float, tol: float, min_poses: int, T: np.n
         if tcp is None:
             break
         tips = _tips(T, tcp)
-        new = _drop_small(_cluster(tips, tol), min_poses)
+        new = _drop_small(_cluster(tips, refine_radius), min_poses)
         if np.array_equal(new, group):
             break
         group = new
@@ -326,26 +339,28 @@ def _drop_small(group: np.ndarray, min_poses: int) -> np.ndarray:
     return out
 
 
-def label_by_tcp(T: np.ndarray, tcp_guess, tol: float = 5e-3, min_poses: int = 4, radius: float = 0.04) -> Labels:
+def label_by_tcp(T: np.ndarray, tcp_guess, tol: float = 20e-3, min_poses: int = 4, radius: float | None = None) -> Labels:
     """Labels of holds in any order, from a rough TCP guess (within a few cm).
 
     The nominal tips with the guessed TCP are clustered by single linkage at ``radius`` [m]
-    (a wrong TCP spreads one point's tips over about twice its error); then the TCP is refitted
-    jointly to the clusters, tips recomputed, and clustered again at ``tol`` until stable.
-    Points must lie farther apart than ``radius`` plus the guessed TCP's spread.
+    (default ``2 tol``; a wrong TCP spreads one point's tips over about twice its error); then the
+    TCP is refitted jointly to the clusters, tips recomputed, and clustered again until stable;
+    :func:`_finish` then judges each point by its own pivot fit within ``tol``. Points must lie
+    farther apart than ``radius`` plus the spread the guessed TCP's error gives one point's tips.
     """
     T = np.asarray(T, dtype=float)
-    group = _assign(_tips(T, np.asarray(tcp_guess, dtype=float)), radius, tol, min_poses, T)
+    radius = 2 * tol if radius is None else radius
+    group = _assign(_tips(T, np.asarray(tcp_guess, dtype=float)), radius, radius, min_poses, T)
     reasons = ["" if g >= 0 else "near no point" for g in group]
     return _finish(T, group, reasons, tol, min_poses)
 
 
-def label_by_search(T: np.ndarray, rng: np.random.Generator, tol: float = 5e-3, min_poses: int = 4,
+def label_by_search(T: np.ndarray, rng: np.random.Generator, tol: float = 20e-3, min_poses: int = 4,
                     trials: int = 300) -> Labels:
     """Labels of holds in any order without a TCP: a RANSAC search for the TCP.
 
     Each trial draws 3 holds, fits one point and TCP to them (9 equations, 6 unknowns), and if
-    their tips agree within ``tol`` clusters all nominal tips with that TCP at ``4 tol`` and
+    their tips agree within ``tol`` clusters all nominal tips with that TCP at ``2 tol`` and
     refines as :func:`label_by_tcp`. The trial labelling most holds (then with the smallest
     scatter) wins. A triple from one point is drawn with probability ≈ 1/G² per trial for G
     equally visited points, so 300 trials fail with probability below 1e-8 for G ≤ 4
@@ -367,7 +382,7 @@ def label_by_search(T: np.ndarray, rng: np.random.Generator, tol: float = 5e-3, 
                 continue
             if np.linalg.norm(R[idx] @ x[:3] + t[idx] - x[3:], axis=1).max() > tol:
                 continue
-            group = _assign(_tips(T, x[:3]), 4 * tol, tol, min_poses, T)
+            group = _assign(_tips(T, x[:3]), 2 * tol, 2 * tol, min_poses, T)
             key_groups = tuple(group.tolist())
             if key_groups in seen:
                 continue
@@ -396,39 +411,72 @@ def _scatter(T, group, tcp) -> float:
     return float(np.sqrt(d2 / max(keep.sum(), 1)))
 
 
+def _point_fit(T: np.ndarray, members: np.ndarray):
+    """One-point linear pivot fit (own TCP p and point X) of poses ``members``: (p, X), or None
+    when fewer than 3 poses or too little rotation to determine p."""
+    if len(members) < 3:
+        return None
+    R, t = T[members, :3, :3], T[members, :3, 3]
+    m = len(members)
+    A = np.zeros((3 * m, 6))
+    A[:, :3] = R.reshape(-1, 3)
+    A[:, 3:] = -np.tile(np.eye(3), (m, 1))
+    s = np.linalg.svd(A, compute_uv=False)
+    if s[-1] < 1e-3 * s[0]:
+        return None
+    x = np.linalg.lstsq(A, -t.reshape(-1), rcond=None)[0]
+    return x[:3], x[3:]
+
+
+def _distance_to(T: np.ndarray, fit, index) -> np.ndarray:
+    p, X = fit
+    return np.linalg.norm(T[index, :3, :3] @ p + T[index, :3, 3] - X, axis=-1)
+
+
 def _finish(T, group, reasons, tol, min_poses, merge=False) -> Labels:
-    """Shared check: joint TCP fit; holds beyond ``tol`` from their point and points with fewer
-    than ``min_poses`` holds left out; with ``merge``, runs at one place become one point."""
-    group = np.array(group, dtype=int)
+    """Shared check of any labelling, each point judged by its own pivot fit (own TCP and point,
+    so the nominal model's errors between points do not count): while a point's worst hold lies
+    beyond ``tol`` it is left out and the point refitted; a left-out hold within ``tol`` of a
+    point's fit joins it; points with fewer than ``min_poses`` holds are left out; with ``merge``,
+    two points whose union still fits within ``tol`` become one (a point visited twice)."""
+    T = np.asarray(T, dtype=float)
+    group = _drop_small(np.array(group, dtype=int), 1)
     reasons = list(reasons)
-    for _ in range(4):
-        tcp = _joint_pivot(T, group)
-        if tcp is None:
-            break
-        tips = _tips(T, tcp)
-        G = group.max() + 1
-        centres = np.array([tips[group == g].mean(axis=0) if np.any(group == g) else np.full(3, np.nan)
-                            for g in range(G)])
+    H = len(group)
+    for _ in range(10):
         changed = False
-        # a left-out hold whose tip lies within tol of a point joins it (e.g. a run cut by a pause)
-        for k in np.flatnonzero(group < 0):
-            d = np.linalg.norm(centres - tips[k], axis=1)
-            if G and np.nanmin(d) <= tol / 2:
-                group[k] = int(np.nanargmin(d))
-                reasons[k] = ""
+        G = int(group.max() + 1) if H else 0
+        fits = {}
+        for g in range(G):
+            while True:
+                members = np.flatnonzero(group == g)
+                fit = _point_fit(T, members)
+                if fit is None:
+                    break
+                d = _distance_to(T, fit, members)
+                if d.max() <= tol:
+                    fits[g] = fit
+                    break
+                worst = members[int(d.argmax())]
+                group[worst] = -1
+                reasons[worst] = f"off its point's pivot by {d.max() * 1e3:.1f} mm (tolerance {tol * 1e3:.1f} mm)"
                 changed = True
-        if merge and G > 1:
-            for g in range(G):
-                for h in range(g):
-                    if np.all(np.isfinite(centres[[g, h]])) and np.linalg.norm(centres[g] - centres[h]) < tol:
+        if merge:
+            for g in sorted(fits):
+                for h in sorted(fits):
+                    if h >= g or g not in fits or h not in fits:
+                        continue
+                    union = np.flatnonzero((group == g) | (group == h))
+                    fit = _point_fit(T, union)
+                    if fit is not None and _distance_to(T, fit, union).max() <= tol:
                         group[group == g] = h
+                        fits.pop(g)
                         changed = True
-                        break
-        for k in np.flatnonzero(group >= 0):
-            d = np.linalg.norm(tips[k] - centres[group[k]])
-            if d > tol:
-                group[k] = -1
-                reasons[k] = f"tip {d * 1e3:.1f} mm from its point (tolerance {tol * 1e3:.1f} mm)"
+        for k in np.flatnonzero(group < 0):
+            best = min(((float(_distance_to(T, fit, k)), g) for g, fit in fits.items()), default=(np.inf, -1))
+            if best[0] <= tol:
+                group[k] = best[1]
+                reasons[k] = ""
                 changed = True
         before = group.copy()
         group = _drop_small(group, min_poses)
@@ -438,16 +486,16 @@ def _finish(T, group, reasons, tol, min_poses, merge=False) -> Labels:
         if not changed:
             break
     tcp = _joint_pivot(T, group)
-    G = int(group.max() + 1) if len(group) else 0
+    G = int(group.max() + 1) if H else 0
     if tcp is None:
         group[:] = -1
         reasons = [r or "the holds do not determine a TCP" for r in reasons]
-        return Labels(group, reasons, np.full(3, np.nan), np.zeros((0, 3)), np.zeros(0), np.full(len(group), np.nan))
+        return Labels(group, reasons, np.full(3, np.nan), np.zeros((0, 3)), np.zeros(0), np.full(H, np.nan))
     tips = _tips(T, tcp)
     points = np.array([tips[group == g].mean(axis=0) for g in range(G)]).reshape(G, 3)
     scatter = np.array([np.sqrt(np.mean(np.sum((tips[group == g] - points[g]) ** 2, axis=1))) for g in range(G)])
-    distance = np.full(len(group), np.nan)
+    distance = np.full(H, np.nan)
     if G:
         nearest = np.linalg.norm(tips[:, None, :] - points[None], axis=2)
-        distance = np.where(group >= 0, nearest[np.arange(len(group)), np.maximum(group, 0)], nearest.min(axis=1))
+        distance = np.where(group >= 0, nearest[np.arange(H), np.maximum(group, 0)], nearest.min(axis=1))
     return Labels(group, reasons, tcp, points, scatter, distance)
