@@ -162,20 +162,13 @@ def test_random_order_without_tcp_by_pivot_search(robot, shuffled, tmp_path, cap
     _check_import(robot, shuffled, tmp_path / "d.csv")
 
 
-def test_sequential_split_of_shuffled_visits_is_not_claimed(robot, shuffled, tmp_path, capsys):
-    """Out-of-order holds read as sequential must not come out as confident points."""
+def test_sequential_split_of_shuffled_visits_is_refused(robot, shuffled, tmp_path, capsys):
+    """Out-of-order holds read as sequential: no run of 4 fits one pivot, so no points are
+    claimed; the one-line error says what to do."""
     bag = shuffled.write_bag(tmp_path / "session_mcap", "mcap")
-    code = main(["import-bag", "ur5", str(bag), "--out", str(tmp_path / "d.csv")])
-    out, err = capsys.readouterr()
-    if code == 0:  # whatever runs it found must still be real points: every kept row at its true point
-        ds = read_csv(tmp_path / "d.csv", robot.joint_names)
-        dist = np.abs(ds.angles[:, None, :] - shuffled.angles[None]).max(axis=2)
-        truth = shuffled.labels[dist.argmin(axis=1)]
-        for g in range(ds.n_points):
-            assert len(set(truth[ds.group == g].tolist())) == 1
-    else:
-        assert code == 2 and len(err.strip().splitlines()) == 1 and "--tcp" in err
-        assert not (tmp_path / "d.csv").exists()
+    line = _refused(capsys, ["import-bag", "ur5", str(bag), "--out", str(tmp_path / "d.csv")],
+                    "41 holds found", "--order any", "--tcp")
+    assert not (tmp_path / "d.csv").exists(), line
 
 
 def test_stream_csv(robot, in_order, tmp_path, capsys):
@@ -221,6 +214,33 @@ def test_sequential_revisit_becomes_one_point(robot, in_order):
     labels = holds.label_sequential(T[order])
     assert labels.n_points == 2
     np.testing.assert_array_equal(labels.group, (np.concatenate([g[a[:5]], g[b], g[a[5:]]]) == 1).astype(int))
+
+
+def test_sequential_pause_inside_a_visit_is_left_out(robot):
+    """A stop between two orientations of one point touches nothing: it is left out, and the
+    point's holds on both sides of it stay one point. (Without the run cost and the TCP
+    agreement check, 2 of these 98 stops were fitted into a short run of their own.) A stop
+    whose tip happens to pass within 4 cm of a point is not drawn: at nominal it is a touch."""
+    from urdfcal import dh
+
+    chain = dh.chain_from_robot(robot)
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=5, orientations=12)
+    angles, labels = s.dataset.angles, s.dataset.group
+    rng = np.random.default_rng(1)
+    tested = 0
+    for _ in range(100):
+        k = int(rng.integers(1, len(angles) - 1))
+        pause = 0.5 * (angles[k - 1] + angles[k]) + rng.normal(0, 0.2, robot.n_joints)
+        if np.linalg.norm(s.points - s.truth.tips(robot, pause[None])[0], axis=1).min() < 0.04:
+            continue
+        tested += 1
+        found = holds.label_sequential(dh.forward_kinematics(chain, chain.params, np.insert(angles, k, pause, axis=0)))
+        truth = np.insert(labels, k, -1)
+        assert found.group[k] == -1 and found.reasons[k]
+        kept = truth >= 0
+        pairs = set(zip(found.group[kept].tolist(), truth[kept].tolist()))
+        assert len(pairs) == found.n_points == 5 and len({a for a, _ in pairs}) == 5
+    assert tested >= 90
 
 
 # --- bad input: one line, exit 2, no output --------------------------------------------------

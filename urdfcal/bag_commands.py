@@ -114,10 +114,10 @@ def _find(robot, stream, args):
     else:
         labels = holds.label_sequential(T, tol=tol, min_poses=args.min_poses)
     if labels.n_points == 0:
-        hint = ("give a rough --tcp X Y Z, or check --tol-mm" if args.tcp is None and args.order == "sequential"
-                else "check --tcp and --tol-mm")
+        hint = ("if the points were visited out of order, use --order any or a rough --tcp X Y Z; else check --tol-mm"
+                if args.tcp is None and args.order == "sequential" else "check --tcp and --tol-mm")
         raise DataError(f"{where}: {len(found.holds)} holds found, but no {args.min_poses} of them touch one point "
-                        f"within {args.tol_mm:g} mm ({hint}; points visited out of order need --order any or --tcp)")
+                        f"within {args.tol_mm:g} mm ({hint})")
     return found, labels
 
 

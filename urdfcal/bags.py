@@ -60,8 +60,7 @@ def _bag_errors() -> tuple:
     from rosbags.rosbag2 import ReaderError as Reader2Error
     from rosbags.serde import SerdeError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError,
-            OSError, UnicodeDecodeError, KeyError, IndexError, ValueError, AssertionError)
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError, OSError)
 
 
 def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
@@ -134,6 +133,9 @@ def _collect(reader, conns, path: Path, topic: str, joint_names: list[str]) -> J
         stamp = msg.header.stamp
         stamps.append(stamp.sec + stamp.nanosec * 1e-9)
         recorded.append(timestamp * 1e-9)
+    expected = sum(c.msgcount for c in conns)
+    if messages < expected:
+        raise DataError(f"{where}: {messages} messages read, the bag's index lists {expected} (truncated?)")
     if not rows:
         if messages == 0:
             raise DataError(f"{where}: no messages (an empty recording)")

@@ -42,6 +42,12 @@ SPEED_FLOOR = 2e-3
 window, but never below this (a noise-free or coarsely quantised stream)."""
 
 
+TCP_AGREEMENT = 3.0
+"""A point whose own pivot TCP lies farther than this x ``tol`` from the median of the points'
+is dissolved (its holds may still join other points): a stop in transit fitted with a few real
+holds needs a TCP of its own."""
+
+
 @dataclass(frozen=True)
 class Hold:
     """One stationary segment, after trimming.
@@ -227,9 +233,11 @@ def label_sequential(T: np.ndarray, tol: float = 20e-3, min_poses: int = 4) -> L
     The holds (in time order) are split into runs, each run one point: a run is acceptable when
     the one-point linear pivot fit of its poses (own TCP and point) leaves every pose's tip within
     ``tol`` [m] of the point; a hold may also be left out. Among all splits, dynamic programming
-    picks the one leaving out the fewest holds, then with the fewest runs (a new point starts
-    exactly where adding the next hold would break the fit). Runs that turn out to touch the same
-    place (a point visited twice) are merged in :func:`_finish`.
+    picks the cheapest, a left-out hold costing 1 and a run ``min_poses - 0.5`` (so a run of
+    ``min_poses`` holds beats leaving them out, and a pause in the middle of a visit is left out
+    instead of being fitted into a short run with its neighbours): a new point starts where
+    adding the next hold would break the fit. Runs that touch the same place (a point visited
+    twice) are merged in :func:`_finish`.
 
     Args:
         T: (H, 4, 4) nominal T_base_tool of each hold, in time order.
@@ -242,16 +250,16 @@ def label_sequential(T: np.ndarray, tol: float = 20e-3, min_poses: int = 4) -> L
     ok = np.zeros((H + 1, H + 1), dtype=bool)  # ok[i, j]: run i..j-1 is consistent
     for i in range(H):
         ok[i] = _max_residuals_from(R, t, i, min_poses) <= tol
-    # cost = (left out, runs); back pointers
-    INF = (H + 1, H + 1)
-    cost = [INF] * (H + 1)
+    # cost = holds left out + RUN_COST x runs: a run is worth keeping when it has min_poses holds,
+    # and a pause inside a point's visit is left out rather than fitted into a run of its own
+    run_cost = min_poses - 0.5
+    cost = np.full(H + 1, np.inf)
     back = [(-1, False)] * (H + 1)
-    cost[0] = (0, 0)
+    cost[0] = 0.0
     for j in range(1, H + 1):
-        best = (cost[j - 1][0] + 1, cost[j - 1][1])
-        choice = (j - 1, False)
+        best, choice = cost[j - 1] + 1.0, (j - 1, False)
         for i in np.flatnonzero(ok[:j, j]):
-            c = (cost[i][0], cost[i][1] + 1)
+            c = cost[i] + run_cost
             if c < best:
                 best, choice = c, (int(i), True)
         cost[j], back[j] = best, choice
@@ -461,6 +469,16 @@ def _finish(T, group, reasons, tol, min_poses, merge=False) -> Labels:
                 group[worst] = -1
                 reasons[worst] = f"off its point's pivot by {d.max() * 1e3:.1f} mm (tolerance {tol * 1e3:.1f} mm)"
                 changed = True
+        if len(fits) >= 3:  # a point whose own TCP disagrees with the others' is no point
+            consensus = np.median(np.array([f[0] for f in fits.values()]), axis=0)
+            for g in list(fits):
+                off = float(np.linalg.norm(fits[g][0] - consensus))
+                if off > TCP_AGREEMENT * tol:
+                    for k in np.flatnonzero(group == g):
+                        group[k] = -1
+                        reasons[k] = f"its run's pivot TCP is {off * 1e3:.0f} mm from the other points'"
+                    fits.pop(g)
+                    changed = True
         if merge:
             for g in sorted(fits):
                 for h in sorted(fits):
