@@ -199,7 +199,7 @@ def test_find_holds_glitches_and_velocities(in_order):
             assert a - 0.3 <= h.start <= a + 0.2 and b - 0.2 <= h.end <= b + 0.3
             if pose >= 0:  # median of the jittered hold: glitches ignored
                 assert np.abs(h.angles - in_order.angles[pose]).max() < 5 * JITTER
-        assert 15e-6 < found.jitter < 25e-6  # the jitter estimate is the simulated one
+        assert 18e-6 < found.jitter < 22e-6  # the jitter estimate is the simulated 20 urad
 
 
 def test_sequential_revisit_becomes_one_point(robot, in_order):

@@ -109,12 +109,13 @@ def _running_median(values: np.ndarray, width: int) -> np.ndarray:
 
 
 def jitter_estimate(values: np.ndarray) -> np.ndarray:
-    """(n,) robust per-sample noise [rad] of each joint: MAD of second differences / sqrt(6)."""
-    if len(values) < 3:
+    """(n,) robust per-sample noise [rad] of each joint: the MAD of third differences / sqrt(20)
+    (third differences of smooth motion are tiny, so moves barely bias it)."""
+    if len(values) < 4:
         return np.zeros(values.shape[1])
-    d2 = values[2:] - 2 * values[1:-1] + values[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    return 1.4826 * mad / np.sqrt(6.0)
+    d3 = np.diff(values, n=3, axis=0)
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return 1.4826 * mad / np.sqrt(20.0)
 
 
 def joint_speed(times: np.ndarray, values: np.ndarray, velocities: np.ndarray | None = None,
@@ -372,7 +373,7 @@ def label_by_search(T: np.ndarray, rng: np.random.Generator, tol: float = 20e-3,
     refines as :func:`label_by_tcp`. The trial labelling most holds (then with the smallest
     scatter) wins. A triple from one point is drawn with probability ≈ 1/G² per trial for G
     equally visited points, so 300 trials fail with probability below 1e-8 for G ≤ 4
-    (about 0.5 % for G = 8: pass more ``trials`` for many points).
+    (about 2e-4 for G = 6, 1 % for G = 8: pass more ``trials`` for many points).
     """
     T = np.asarray(T, dtype=float)
     H = len(T)
