@@ -243,6 +243,25 @@ def test_sequential_pause_inside_a_visit_is_left_out(robot):
     assert tested >= 90
 
 
+def test_sequential_labels_of_the_real_panda_recording():
+    """Real data: the shipped MUKCa Panda recording (18 sockets, 5 cm apart in pairs, 559 rows in
+    file order, socket after socket) is split into exactly its 18 sockets, no row lost, with the
+    default tolerance and no TCP."""
+    from pathlib import Path
+
+    import urdfcal
+    from urdfcal import dh
+    from urdfcal.sockets import read_socket_folders
+
+    panda = load_robot("panda")
+    chain = dh.chain_from_robot(panda)
+    root = Path(urdfcal.__file__).parent / "data" / "mukca-panda_2"
+    ds = read_socket_folders(sorted(p for p in root.iterdir() if p.is_dir()), panda.n_joints)
+    labels = holds.label_sequential(dh.forward_kinematics(chain, chain.params, ds.angles))
+    assert labels.n_points == ds.n_points == 18
+    np.testing.assert_array_equal(labels.group, ds.group)  # both number points by first row
+
+
 # --- bad input: one line, exit 2, no output --------------------------------------------------
 
 def _refused(capsys, args, *words):

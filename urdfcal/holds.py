@@ -42,6 +42,9 @@ SPEED_FLOOR = 2e-3
 window, but never below this (a noise-free or coarsely quantised stream)."""
 
 
+GIVE_UP = 5.0
+"""A run of holds is not grown further once 32 longer runs in a row are all off by > this x tol."""
+
 TCP_AGREEMENT = 3.0
 """A point whose own pivot TCP lies farther than this x ``tol`` from the median of the points'
 is dissolved (its holds may still join other points): a stop in transit fitted with a few real
@@ -194,9 +197,11 @@ def find_holds(times, values, velocities=None, min_hold_s: float = 0.5, max_spee
 
 # --- labels ---------------------------------------------------------------------------------
 
-def _max_residuals_from(R, t, i: int, min_poses: int) -> np.ndarray:
+def _max_residuals_from(R, t, i: int, min_poses: int, give_up: float = np.inf, block: int = 32) -> np.ndarray:
     """Largest tip distance [m] of the one-point pivot fit of poses i..j-1, for every j (nan
-    where j - i < min_poses). Vectorised over j by cumulative normal equations."""
+    where j - i < min_poses, or beyond the first block of ``block`` consecutive j whose runs all
+    exceed ``give_up``: a run that contains a hold of another point stays inconsistent when it
+    grows). Vectorised over j by cumulative normal equations."""
     H = len(R)
     out = np.full(H + 1, np.nan)
     js = np.arange(i + min_poses, H + 1)
@@ -219,12 +224,16 @@ def _max_residuals_from(R, t, i: int, min_poses: int) -> np.ndarray:
     N += 1e-12 * np.eye(6)
     x = np.linalg.solve(N, rhs[..., None])[..., 0]
     p, X = x[:, :3], x[:, 3:]
-    # distances of every pose of the longest prefix to every fit: (J, L)
-    tips = np.einsum("lab,jb->jla", Rs, p) + ts[None] - X[:, None, :]
-    d = np.linalg.norm(tips, axis=2)
-    L = np.arange(len(Rs))
-    d[L[None, :] > k[:, None]] = 0.0
-    out[js] = d.max(axis=1)
+    for start in range(0, len(js), block):
+        sl = slice(start, start + block)
+        L = int(k[sl][-1]) + 1  # poses i..i+L-1 cover the block's longest run
+        tips = np.einsum("lab,jb->jla", Rs[:L], p[sl]) + ts[None, :L] - X[sl, None, :]
+        d = np.linalg.norm(tips, axis=2)
+        d[np.arange(L)[None, :] > k[sl][:, None]] = 0.0
+        worst = d.max(axis=1)
+        out[js[sl]] = worst
+        if np.all(worst > give_up):
+            break
     return out
 
 
@@ -250,7 +259,7 @@ def label_sequential(T: np.ndarray, tol: float = 20e-3, min_poses: int = 4) -> L
     R, t = T[:, :3, :3], T[:, :3, 3]
     ok = np.zeros((H + 1, H + 1), dtype=bool)  # ok[i, j]: run i..j-1 is consistent
     for i in range(H):
-        ok[i] = _max_residuals_from(R, t, i, min_poses) <= tol
+        ok[i] = _max_residuals_from(R, t, i, min_poses, give_up=GIVE_UP * tol) <= tol
     # cost = holds left out + RUN_COST x runs: a run is worth keeping when it has min_poses holds,
     # and a pause inside a point's visit is left out rather than fitted into a run of its own
     run_cost = min_poses - 0.5
