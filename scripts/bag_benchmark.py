@@ -106,8 +106,8 @@ def scale_table(robot, args, tmp: Path) -> None:
     print(f"scale: {len(rec.times)} messages, {rec.times[-1] / 60:.1f} min at {args.rate:g} Hz, "
           f"{len(rec.holds)} holds ({n_true} on {s.dataset.n_points} points, {len(rec.holds) - n_true} pauses), "
           f"{args.cpus} CPU(s) visible")
-    print(f"| recording | write s | size MB | import s | peak MB | holds found | poses kept | label accuracy |")
-    print(f"|---|---|---|---|---|---|---|---|")
+    print("| recording | write s | size MB | import s | peak MB | holds found | poses kept | label accuracy |")
+    print("|---|---|---|---|---|---|---|---|")
     for kind in (*bags.BAG_KINDS, "stream-csv"):
         path = tmp / ("big.bag" if kind == "ros1" else "big.csv" if kind == "stream-csv" else "big_" + kind)
         t0 = time.perf_counter()

@@ -9,7 +9,6 @@ labels. Ground truth: the session's held angles, labels and true robot.
 from __future__ import annotations
 
 import csv
-import shutil
 
 import numpy as np
 import pytest

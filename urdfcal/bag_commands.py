@@ -8,7 +8,6 @@ hold's time span, and left-out holds are listed as comments.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,7 @@ def cmd_import_bag(args) -> int:
     from .bags import read_bag
 
     inputs = sorted(p for p in args.bag.rglob("*") if p.is_file()) if args.bag.is_dir() else [args.bag]
-    return _import(args, inputs, lambda names: read_bag(args.bag, args.topic, names), f"on {args.topic}")
+    return _import(args, inputs, lambda names: read_bag(args.bag, args.topic, names), f"messages on {args.topic}")
 
 
 def cmd_import_stream(args) -> int:
@@ -71,7 +70,6 @@ def cmd_import_stream(args) -> int:
 
 
 def _import(args, recording_files, read, what: str) -> int:
-    from .commands import _inputs
     from .outputs import OutputPlan
     from .robot import load_robot
     from .cli import robot_options
@@ -79,7 +77,7 @@ def _import(args, recording_files, read, what: str) -> int:
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     if args.min_poses < 3:
         raise DataError(f"--min-poses {args.min_poses}: a point needs at least 3 holds for a pivot fit")
-    with OutputPlan(_inputs(robot, *recording_files), force=args.force) as plan:
+    with OutputPlan([*robot.source_files, *recording_files], force=args.force) as plan:
         plan.file(args.out, "--out")
         stream = read(robot.joint_names)
         found, labels = _find(robot, stream, args)
@@ -143,7 +141,7 @@ def _csv_text(joint_names, stream, hold_list, labels) -> str:
 def _review(stream, found, labels, what: str) -> list[str]:
     duration = float(stream.times[-1]) if len(stream.times) else 0.0
     rate = (len(stream.times) - 1) / duration if duration > 0 else 0.0
-    out = [f"read {stream.messages} messages {what} ({duration:.1f} s, {rate:.0f} Hz) from {stream.source}",
+    out = [f"read {stream.messages} {what} ({duration:.1f} s, {rate:.0f} Hz) from {stream.source}",
            f"holds: {len(found.holds)} (speed threshold {found.max_speed:.4g} rad/s; jitter {found.jitter * 1e6:.1f} urad)",
            f"nominal TCP of the pivot fit: {' '.join(f'{v:.4f}' for v in labels.tcp)} m",
            f"{'point':<6} {'poses':>5} {'scatter mm':>10}  first-last hold [s]"]

@@ -97,7 +97,6 @@ def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
 
 def _collect(reader, conns, path: Path, topic: str, joint_names: list[str]) -> JointStream:
     n = len(joint_names)
-    wanted = {name: k for k, name in enumerate(joint_names)}
     orders: dict[tuple, np.ndarray | None] = {}
     stamps, recorded, rows, vels = [], [], [], []
     has_velocity = True
