@@ -130,7 +130,7 @@ def accuracy_table(robot, args, tmp: Path) -> None:
     print()
     print(f"accuracy: UR5, 4 points x 12 orientations, 100 Hz, {args.seeds} seeds per scenario "
           "(jitter 20 urad, 5 one-sample glitches, one pause in transit, gripper joint)")
-    print("| scenario | holds found | label accuracy | calibration ratio (import / hand-labelled), worst | import s |")
+    print("| scenario | held poses found | label accuracy | calibration ratio (import / hand-labelled), worst | import s |")
     print("|---|---|---|---|---|")
     scenarios = [("in order, no hint", False, []), ("random order, --tcp 2.5 cm off", True, ["--tcp"]),
                  ("random order, --order any (no TCP)", True, ["--order", "any"])]

@@ -126,7 +126,8 @@ def _span(stream, hold) -> str:
 def _csv_text(joint_names, stream, hold_list, labels) -> str:
     """The pivot CSV: header, then per kept hold a time-span comment and its row (time order);
     left-out holds as comments at the end."""
-    lines = ["# urdfcal import from " + str(stream.source).replace("\n", " "), "point," + ",".join(joint_names)]
+    source = str(stream.source).replace("\n", " ").replace("\r", " ").replace(",", " ")  # a comment, never a sample
+    lines = ["# urdfcal import from " + source, "point," + ",".join(joint_names)]
     for hold, g in zip(hold_list, labels.group):
         if g < 0:
             continue
