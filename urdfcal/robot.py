@@ -25,7 +25,7 @@ import pinocchio as pin
 
 from .errors import RobotError
 from .packages import PackageResolver
-from .xmlsafe import parse_urdf_tree, read_urdf_text, read_urdf_utf8
+from .xmlsafe import check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8
 
 PROFILES_DIR = Path(str(resources.files("urdfcal") / "robots"))
 
@@ -104,9 +104,7 @@ class Robot:
 
     def urdf_root(self) -> ET.Element:
         """The plain URDF's ``<robot>`` element (comments kept)."""
-        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=True))
-        parser.feed(self.urdf_xml)
-        return parser.close()
+        return parse_robot_xml(self.urdf_xml, str(self.urdf_path))
 
     @property
     def n_joints(self) -> int:
@@ -317,16 +315,9 @@ def _read_description(path: Path, options: LoadOptions, resolver: PackageResolve
 
     read_urdf_text(path)  # readable and DTD-free
     text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root)
-    data = text.encode("utf-8")
-    parser = ET.XMLParser()
-    try:
-        parser.feed(data)
-        root = parser.close()
-    except ET.ParseError as exc:
-        raise RobotError(f"{path}: xacro output is not well-formed XML ({exc})") from None
-    if root.tag != "robot":
-        raise RobotError(f"{path}: xacro output's root element is <{root.tag}>, expected <robot>")
-    return data, (path, *includes)
+    check_no_dtd(text, f"{path} (xacro output)")  # an include may carry what the top file did not
+    parse_robot_xml(text, str(path), "xacro output:")
+    return text.encode("utf-8"), (path, *includes)
 
 
 def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None,

@@ -136,15 +136,21 @@ def read_urdf_text(path: Path) -> bytes:
     return doc.text.encode(doc.codec)
 
 
-def parse_urdf_tree(path: Path) -> ET.ElementTree:
-    """Parse a URDF into an ElementTree that keeps comments, refusing DTDs and bad XML."""
-    text = read_urdf(path).text
+def parse_robot_xml(text: str | bytes, where: str, what: str = "") -> ET.Element:
+    """The ``<robot>`` element of checked URDF text (comments and processing instructions kept);
+    ``what`` names the text in errors (e.g. "xacro output")."""
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=True))
+    label = f"{what} " if what else ""
     try:
         parser.feed(text)
         root = parser.close()
     except ET.ParseError as exc:
-        raise RobotError(f"{path}: malformed XML ({exc})") from None
+        raise RobotError(f"{where}: {label}malformed XML ({exc})") from None
     if root.tag != "robot":
-        raise RobotError(f"{path}: root element is <{root.tag}>, expected <robot>")
-    return ET.ElementTree(root)
+        raise RobotError(f"{where}: {label}root element is <{root.tag}>, expected <robot>")
+    return root
+
+
+def parse_urdf_tree(path: Path) -> ET.ElementTree:
+    """Parse a URDF into an ElementTree that keeps comments, refusing DTDs and bad XML."""
+    return ET.ElementTree(parse_robot_xml(read_urdf(path).text, str(path)))
