@@ -41,6 +41,9 @@ nearly exact nominal model must not make millimetre touches look gross."""
 MAX_CANDIDATES = 64
 """Subset pivot fits tried per session (spread over the points)."""
 
+MAX_SCORE_ROWS = 2000
+"""Candidates are scored on at most this many rows, spread evenly within each point."""
+
 REFINE_ROUNDS = 5
 
 
@@ -111,6 +114,16 @@ def _median(v: np.ndarray) -> float:
     return float(_median_rows(np.asarray(v, dtype=float).reshape(-1, 1))[0])
 
 
+def _spread_rows(group: np.ndarray, n_groups: int, count: int) -> np.ndarray:
+    """All rows, or about ``count`` of them spread evenly within each point (sorted)."""
+    if len(group) <= count:
+        return np.arange(len(group))
+    per_point = max(3, count // max(n_groups, 1))
+    rows = [m[np.linspace(0, len(m) - 1, min(per_point, len(m))).astype(int)]
+            for m in (np.flatnonzero(group == g) for g in range(n_groups))]
+    return np.sort(np.concatenate(rows))
+
+
 def _candidate_subsets(group: np.ndarray, n_groups: int) -> list[np.ndarray]:
     """Each point alone, then evenly spread triples within points, ``MAX_CANDIDATES`` in all."""
     members = [np.flatnonzero(group == g) for g in range(n_groups)]
@@ -143,10 +156,12 @@ def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, facto
         p = _pivot_lstsq(R, t, group, n_groups, rows)
         if p is not None and np.all(np.isfinite(p)):
             candidates.append(p)
+    scored = _spread_rows(group, n_groups, MAX_SCORE_ROWS)
+    Rs, ts, gs = R[scored], t[scored], group[scored]
     best, best_score = None, np.inf
     for p in candidates:
-        y = R @ p + t
-        score = _median(np.linalg.norm(y - _median_centres(y, group, n_groups)[group], axis=1))
+        y = Rs @ p + ts
+        score = _median(np.linalg.norm(y - _median_centres(y, gs, n_groups)[gs], axis=1))
         if score < best_score:
             best, best_score = p, score
     p = best if best is not None else np.zeros(3)
