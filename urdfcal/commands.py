@@ -432,14 +432,11 @@ def _simulate(robot, args):
     from . import simulate
 
     rng = np.random.default_rng(args.seed)
-    try:
-        session = simulate.simulate_session(
-            robot, rng, points=args.points, orientations=args.orientations,
-            touch_sigma=args.touch_mm * 1e-3, encoder_sigma=args.encoder_urad * 1e-6,
-            error_scale=args.errors, max_tilt=np.deg2rad(args.max_tilt_deg),
-        )
-    except RuntimeError as exc:
-        raise UrdfcalError(str(exc)) from None
+    session = simulate.simulate_session(
+        robot, rng, points=args.points, orientations=args.orientations,
+        touch_sigma=args.touch_mm * 1e-3, encoder_sigma=args.encoder_urad * 1e-6,
+        error_scale=args.errors, max_tilt=np.deg2rad(args.max_tilt_deg),
+    )
     truth_doc = {
         "robot": robot.name,
         "base_frame": robot.base_frame,

@@ -8,7 +8,6 @@ import re
 import numpy as np
 
 from .calibration import CalibrationResult
-from .cost import PivotProblem
 from .data import Dataset
 from .identify import REASON_STRUCTURE
 from .robot import Robot
@@ -18,7 +17,6 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
     """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
     dataset = result.dataset  # the rows fitted: outliers (listed by line) are left out
     q = result.quality
-    problem = PivotProblem.from_dataset(dataset)
     counts = dataset.counts()
     total = counts.sum()
     rms_all = lambda per_point: float(np.sqrt(np.sum(counts * per_point**2) / total))  # noqa: E731
@@ -32,23 +30,12 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
     ]
     distances = []
     if dataset.distances:
-        from .cost import ChainKinematics
+        from .evaluate import consistency
 
-        kin = ChainKinematics(robot, result.model.chain, dataset.angles)
-        before = problem.means(kin.tips(result.model.chain.params, result.model.tcp_nominal, jacobian=False)[0])
-        after = problem.means(kin.tips(result.model.params, result.model.tcp, jacobian=False)[0])
-        index = {lab: i for i, lab in enumerate(dataset.labels)}
-        for d in dataset.distances:
-            a, b = index[d.a], index[d.b]
-            distances.append(
-                {
-                    "a": d.a,
-                    "b": d.b,
-                    "metres": d.metres,
-                    "error_before_mm": float((np.linalg.norm(before[a] - before[b]) - d.metres) * 1e3),
-                    "error_after_mm": float((np.linalg.norm(after[a] - after[b]) - d.metres) * 1e3),
-                }
-            )
+        before = consistency(result.model.nominal_tips(dataset.angles), dataset).distance_errors
+        after = consistency(result.model.tips(dataset.angles), dataset).distance_errors
+        distances = [{"a": d.a, "b": d.b, "metres": d.metres, "error_before_mm": float(b * 1e3),
+                      "error_after_mm": float(a * 1e3)} for d, b, a in zip(dataset.distances, before, after)]
     return {
         "robot": robot.name,
         "urdf": str(robot.urdf_path),

@@ -219,13 +219,13 @@ def source_text(robot: Robot) -> XmlText:
 def check_tcp_name(name: str, robot: Robot) -> None:
     """Refuse a TCP link name that is empty, not XML text, or already a link or joint (also ``<name>_joint``)."""
     if not name or name.strip() != name or _NOT_XML_CHAR.search(name):
-        raise RobotError(f"--tcp-name '{name}': give a non-empty name without surrounding spaces or control characters")
+        raise RobotError(f"TCP link name '{name}': give a non-empty name without surrounding spaces or control characters")
     layout = _layout(source_text(robot).text, str(robot.urdf_path))
     taken = layout.links | set(layout.joints)
     for candidate in (name, f"{name}_joint"):
         if candidate in taken:
             raise RobotError(f"TCP name '{name}': '{candidate}' is already a link or joint in {robot.urdf_path} "
-                             "(choose another with --tcp-name)")
+                             "(choose another TCP link name)")
 
 
 def _mesh_path(value: str, source_dir: str, out_dir: str) -> str:
