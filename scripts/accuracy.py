@@ -44,7 +44,7 @@ def main() -> None:
     print(f"held-out tip error, RMS mm (mean over seeds), {what}, true errors x{args.errors:g}; "
           "ratio = urdfcal / truth-ML (short: / floor)")
     print(f"{'arm':<13} {'nominal':>8} {'urdfcal':>8} {'fixed':>8} {'urdf-ML':>8} {'truth-ML':>8} {'floor':>8} {'plain':>8} "
-          f"{'ratio':>6} {'pred/act':>8} {'noisefree um':>12} {'t_urdfcal s':>11} {'t_plain s':>9} {'worse':>5}")
+          f"{'ratio':>6} {'pred/act mean (range)':>21} {'noisefree um':>12} {'t_urdfcal s':>11} {'t_plain s':>9} {'worse':>5}")
     for name in args.arms.split(","):
         robot = load_robot(name)
         rows = []
@@ -84,10 +84,10 @@ def main() -> None:
         R = np.array(rows)
         m = R.mean(axis=0)
         ref = m[5] if args.short else m[4]
-        pa = f"{R[:, 7].min():.2f}-{R[:, 7].max():.2f}"
+        pa = f"{R[:, 7].mean():.2f} ({R[:, 7].min():.2f}-{R[:, 7].max():.2f})"
         worse = int(np.sum(R[:, 1] >= R[:, 0]))  # sessions where the calibration is not below nominal
         print(f"{name:<13} {m[0]:8.3f} {m[1]:8.3f} {m[2]:8.3f} {m[3]:8.3f} {m[4]:8.3f} {m[5]:8.3f} {m[6]:8.3f} "
-              f"{m[1] / ref:6.3f} {pa:>8} {R[:, 8].max():12.2e} {m[9]:11.3f} {m[10]:9.2f} {worse:>5}")
+              f"{m[1] / ref:6.3f} {pa:>17} {R[:, 8].max():12.2e} {m[9]:11.3f} {m[10]:9.2f} {worse:>5}")
 
 
 if __name__ == "__main__":

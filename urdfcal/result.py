@@ -109,7 +109,8 @@ class Quality:
             return (f"WEAK: the calibrated model is expected at {pred:.3f} mm (up to {bound:.3f} mm) over the "
                     f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
                     f"{checks.WEAK_RATIO}x): record more points and orientations, tilted in several directions")
-        return (f"expected tool-tip error over the workspace {pred:.3f} mm (up to {bound:.3f} mm; nominal "
+        upto = f"up to {bound:.3f} mm; " if bound > 1.01 * pred else ""
+        return (f"expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
                 f"{nom:.3f} mm, {self.improvement:.2f}x)")
 
 
