@@ -31,10 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="urdfcal", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    from . import commands, export_commands
+    from . import commands, export_commands, plan_commands
 
     commands.register(sub)
     export_commands.register(sub)
+    plan_commands.register(sub)
     return parser
 
 

@@ -32,7 +32,7 @@ points and tips, tool frame for the TCP.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -63,6 +63,10 @@ SEED_TRIES = 40
 
 MIN_ORIENTATIONS = 3
 """Fewest feasible orientations a point must offer to be planned at all."""
+
+MIN_HEIGHT = 0.05
+"""m: points the planner chooses lie at least this far above the base frame's xy plane (the
+fixture stands on the table the arm is mounted on, the tool points down at it)."""
 
 
 @dataclass(frozen=True)
@@ -286,11 +290,14 @@ def theta_jacobian(J: np.ndarray, chain: dh.DHChain) -> np.ndarray:
 
 
 def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior = Prior(),
-           sigma: float | None = None, tcp: np.ndarray | None = None) -> tuple[Assessment, np.ndarray]:
+           sigma: float | None = None, tcp: np.ndarray | None = None,
+           max_tilt: float = float(np.deg2rad(40.0))) -> Assessment:
     """Judge ``dataset`` at the nominal model before fitting it.
 
-    ``sigma`` [m] overrides the per-axis tip noise from ``noise`` (e.g. a fit's σ̂). Returns the
-    assessment and the posterior information H (estimated columns, tolerance units).
+    ``sigma`` [m] overrides the per-axis tip noise from ``noise`` (e.g. a fit's σ̂); ``tcp``
+    [m, tool frame] the pivot estimate. Each weak direction carries advice: at which point an
+    extra orientation, the point's first recorded orientation tilted about the base frame's x or
+    y axis by ``max_tilt``·¾, adds most information to it.
     """
     chain = dh.chain_from_robot(robot)
     has_distance = len(dataset.distances) > 0
@@ -307,12 +314,36 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
     Jc = Jr[:, design.columns] * tol[design.columns]
     Jc[:m] -= gauge @ (gauge.T @ Jc[:m])
     F = Jc.T @ Jc / s**2
-    H = F + np.diag(design.prior)
     ws = Workspace.of(robot, design, tcp)
-    weak = [w for w, _ in weak_directions(F, design, observable_basis(robot, design))]
-    result = Assessment(dataset.n_samples, dataset.n_points, identified, structural, s,
-                        ws.rms(np.linalg.inv(H)), ws.nominal_rms(design), weak)
-    return result, H
+    weak = []
+    for w, v in weak_directions(F, design, observable_basis(robot, design)):
+        weak.append(replace(w, advice=_advice(robot, dataset, design, x, design.scaled(J), tcp, v, s, 0.75 * max_tilt)))
+    return Assessment(dataset.n_samples, dataset.n_points, identified, structural, s,
+                      ws.rms(np.linalg.inv(F + np.diag(design.prior))), ws.nominal_rms(design), weak)
+
+
+def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.ndarray, tcp: np.ndarray,
+            v: np.ndarray, sigma: float, tilt: float) -> str:
+    """Which extra pose (point, tilt axis) adds most information along ``v``, in words."""
+    best = (0.0, "")
+    for g, label in enumerate(ds.labels):
+        rows = np.flatnonzero(ds.group == g)
+        X = x[rows].mean(axis=0)
+        starts = list(robot.configurations(ds.angles[rows[:3]]))
+        R0 = robot.frame_poses(ds.angles[rows[:1]])[0][:3, :3]
+        mean, count = Js[rows].mean(axis=0), len(rows)
+        for name, axis in (("x", np.array([1.0, 0, 0])), ("y", np.array([0, 1.0, 0]))):
+            for sign in (1.0, -1.0):
+                a = pose_at(robot, robot.model, X, tcp, pin.exp3(sign * tilt * axis) @ R0, starts)
+                if a is None:
+                    continue
+                _, Ja = ChainKinematics(robot, design.chain, a[None]).tips(design.chain.params, tcp)
+                d = design.scaled(Ja)[0] - mean
+                gain = count / (count + 1.0) * float(np.sum((d @ v) ** 2)) / sigma**2
+                if gain > best[0]:
+                    best = (gain, f"add orientations at {label} tilted about {name} "
+                                  f"({'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; one adds {gain:.2f})")
+    return best[1] or "add points elsewhere in the workspace (no extra orientation at these points helps)"
 
 
 # --- planning --------------------------------------------------------------------------------
@@ -469,6 +500,10 @@ def _choose_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[lis
     angles = robot.random_angles(rng, 40 * req.n_points, margin=0.4)
     T = robot.frame_poses(angles)
     tips = T[:, :3, :3] @ req.tcp + T[:, :3, 3]
+    tips = tips[tips[:, 2] >= MIN_HEIGHT]
+    if not len(tips):
+        raise UrdfcalError(f"no tip position of random configurations lies {MIN_HEIGHT} m above the base frame's xy "
+                           "plane: give the fixture points with --point")
     order = [int(rng.integers(len(tips)))]
     remaining = set(range(len(tips))) - set(order)
     tried = 0
