@@ -43,7 +43,7 @@ from .cost import ChainKinematics, PivotProblem
 from .data import Dataset
 from .errors import UrdfcalError
 from .robot import Robot
-from .simulate import angles_from_configurations, solve_ik
+from .simulate import angles_from_configurations, solve_ik, solve_position_ik
 
 TCP_PRIOR = 1e-6
 """Prior information on the tool tip (solver units of 1 cm): practically none, but it keeps
@@ -383,7 +383,7 @@ def _pose(R: np.ndarray, point: np.ndarray, tcp: np.ndarray) -> np.ndarray:
 
 
 def pose_at(robot: Robot, model: pin.Model, point: np.ndarray, tcp: np.ndarray, R: np.ndarray,
-            starts: list[np.ndarray]) -> np.ndarray | None:
+            starts: list[np.ndarray], margin: float = LIMIT_MARGIN) -> np.ndarray | None:
     """Chain angles (n,) putting the tip ``tcp`` on ``point`` in orientation ``R`` (base frame),
     inside the limits by the margin, by IK from each of ``starts`` (Pinocchio q) in turn; or None."""
     for q0 in starts:
@@ -391,19 +391,32 @@ def pose_at(robot: Robot, model: pin.Model, point: np.ndarray, tcp: np.ndarray, 
         if q is None:
             continue
         a = angles_from_configurations(robot, q)[0]
-        if within_margin(robot, a[None])[0]:
+        if within_margin(robot, a[None], margin)[0]:
             return a
     return None
 
 
 def seeds_at(robot: Robot, point: np.ndarray, tcp: np.ndarray, rng: np.random.Generator,
              count: int = SEEDS_PER_POINT, tries: int = SEED_TRIES) -> list[np.ndarray]:
-    """Up to ``count`` tool-down configurations (Pinocchio q) with the nominal tip on ``point``."""
+    """Up to ``count`` tool-down configurations (Pinocchio q) with the nominal tip on ``point``:
+    from random starts, the tip moved onto the point first (position IK, which converges from
+    far), then the tool turned down about it (pose IK) keeping its spin."""
     out = []
     for _ in range(tries):
         start = robot.configurations(robot.random_angles(rng, 1, margin=0.3))[0]
-        a = pose_at(robot, robot.model, point, tcp, tool_down(rng.uniform(-np.pi, np.pi)), [start])
-        if a is not None:
+        q1 = solve_position_ik(robot, robot.model, point, tcp, start, iterations=100, tolerance=1e-6)
+        if q1 is None:
+            continue
+        R1 = robot.frame_poses(angles_from_configurations(robot, q1))[0][:3, :3]
+        spin = float(np.arctan2(-R1[1, 0], R1[0, 0]))  # tool x's azimuth, as tool_down(spin) has it
+        turn = pin.log3(tool_down(spin) @ R1.T)  # turned down in steps (continuation)
+        a = None
+        for t in (0.25, 0.5, 0.75, 1.0):
+            a = pose_at(robot, robot.model, point, tcp, pin.exp3(t * turn) @ R1, [q1], margin=0.0)
+            if a is None:
+                break
+            q1 = robot.configurations(a)[0]
+        if a is not None and within_margin(robot, a[None])[0]:
             out.append(robot.configurations(a)[0])
             if len(out) >= count:
                 break
@@ -494,44 +507,63 @@ def candidate_pool(robot: Robot, point: np.ndarray, tcp: np.ndarray, seeds: list
     return np.array(rows).reshape(-1, robot.n_joints), tried
 
 
-def _choose_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list, list, list[str]]:
-    """Fixed points within reach, spread (farthest-first), each with its pool."""
-    points, pools, seeds_all, notes = [], [], [], []
-    angles = robot.random_angles(rng, 40 * req.n_points, margin=0.4)
+POINT_CANDIDATES = 3
+"""The planner considers this many times the asked number of points (reachable, spread) and
+keeps the subset whose greedy plan predicts the smallest workspace error."""
+
+POINT_SUBSETS = 60
+"""At most this many subsets of the candidate points are planned and compared."""
+
+
+def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list]:
+    """Up to ``POINT_CANDIDATES`` × ``n_points`` fixed points within reach, above the base plane,
+    spread (farthest-first), each with its pool of at least 2 × orientations configurations."""
+    want = POINT_CANDIDATES * req.n_points
+    points: list[np.ndarray] = []
+    pools: list[np.ndarray] = []
+    angles = robot.random_angles(rng, 40 * want, margin=0.4)
     T = robot.frame_poses(angles)
     tips = T[:, :3, :3] @ req.tcp + T[:, :3, 3]
     tips = tips[tips[:, 2] >= MIN_HEIGHT]
     if not len(tips):
         raise UrdfcalError(f"no tip position of random configurations lies {MIN_HEIGHT} m above the base frame's xy "
                            "plane: give the fixture points with --point")
-    order = [int(rng.integers(len(tips)))]
-    remaining = set(range(len(tips))) - set(order)
-    tried = 0
-    while len(points) < req.n_points and order:
-        idx = order.pop()
-        tried += 1
-        X = tips[idx]
+    remaining = list(range(len(tips)))
+    nxt = int(rng.integers(len(tips)))
+    for tried in range(4 * want):
+        remaining.remove(nxt)
+        X = tips[nxt]
         seeds = seeds_at(robot, X, req.tcp, rng, tries=8)
         if seeds:
             pool, _ = candidate_pool(robot, X, req.tcp, seeds, rng, req.max_tilt, req.pool, collisions)
             if len(pool) >= max(2 * req.orientations, MIN_ORIENTATIONS):
                 points.append(X)
                 pools.append(pool)
-                seeds_all.append(seeds)
-        if len(points) >= req.n_points or not remaining:
+        if len(points) >= want or not remaining:
             break
-        # next: the candidate farthest from the chosen points (or from the last tried one)
         ref = np.array(points) if points else X[None]
-        rem = np.array(sorted(remaining))
+        rem = np.array(remaining)
         dist = np.min(np.linalg.norm(tips[rem][:, None] - ref[None], axis=2), axis=1)
-        nxt = int(rem[np.argmax(dist)]) if tried % 3 else int(rng.choice(rem))
-        remaining.discard(nxt)
-        order.append(nxt)
+        ok = rem[dist >= req.min_separation]
+        nxt = int(rng.choice(ok)) if len(ok) and tried % 2 else int(rem[np.argmax(dist)])
     if len(points) < req.n_points:
         raise UrdfcalError(f"could find only {len(points)} of {req.n_points} fixed points reachable in "
                            f"{2 * req.orientations} orientations within {np.rad2deg(req.max_tilt):.0f} deg of -z: "
                            "ask for fewer points or orientations, or a larger --max-tilt-deg")
-    return points, pools, seeds_all, notes
+    return points, pools
+
+
+def _subsets(n: int, k: int, rng) -> list[tuple[int, ...]]:
+    """All k-subsets of range(n), or ``POINT_SUBSETS`` random ones (the first k always included)."""
+    from itertools import combinations
+    from math import comb
+
+    if comb(n, k) <= POINT_SUBSETS:
+        return list(combinations(range(n), k))
+    out = {tuple(range(k))}
+    while len(out) < POINT_SUBSETS:
+        out.add(tuple(sorted(rng.choice(n, size=k, replace=False).tolist())))
+    return sorted(out)
 
 
 def distance_information(points: np.ndarray, means: list[np.ndarray], counts: list[int], sigma: float) -> np.ndarray:
@@ -543,12 +575,12 @@ def distance_information(points: np.ndarray, means: list[np.ndarray], counts: li
     return np.outer(row, row) / sigma**2
 
 
-def greedy_d_optimal(pools: list[np.ndarray], Js: list[np.ndarray], quota: int, sigma: float,
+def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
                      prior: np.ndarray, start: np.ndarray | None = None) -> list[list[int]]:
     """Greedy log-det selection of ``quota`` rows per point from candidate Jacobians ``Js[g]``
     (K_g, 3, P) (tolerance units), noise ``sigma`` [m], prior information (P,), and a fixed
     information ``start`` (P, P) (a known distance's) added to it. Returns the chosen indices per point, in pick order."""
-    G = len(pools)
+    G = len(Js)
     P = len(prior)
     H = np.diag(prior).astype(float) + (0.0 if start is None else start)
     chosen: list[list[int]] = [[] for _ in range(G)]
@@ -638,8 +670,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
             points.append(X)
             pools.append(pool)
     else:
-        points, pools, _, notes = _choose_points(robot, req, rng, collisions)
-        infeasible += notes
+        points, pools = _candidate_points(robot, req, rng, collisions)
     Jfull, thetas = [], []
     for X, pool in zip(points, pools):
         kin = ChainKinematics(robot, chain, pool)
@@ -647,17 +678,25 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
         Jfull.append(J)
         thetas.append(theta_jacobian(J, chain))
     sigma = req.noise.tip_sigma(np.concatenate(thetas))
-    Js = [design.scaled(J) for J in Jfull]
-    pts = np.array(points) if req.known_distance and len(points) > 1 else None
-    start = None if pts is None else distance_information(pts, [J.mean(axis=0) for J in Js[:2]],
-                                                           [req.orientations] * 2, sigma)
-    picks = greedy_d_optimal(pools, Js, req.orientations, sigma, design.prior, start)
+    Js_all = [design.scaled(J) for J in Jfull]
+    ws = Workspace.of(robot, design, tcp)
+    subsets = [tuple(range(len(points)))] if req.points is not None else _subsets(len(points), req.n_points, rng)
+    best = None
+    for subset in subsets:
+        Js = [Js_all[i] for i in subset]
+        pts = np.array([points[i] for i in subset]) if req.known_distance and len(subset) > 1 else None
+        start = None if pts is None else distance_information(pts, [J.mean(axis=0) for J in Js[:2]],
+                                                               [req.orientations] * 2, sigma)
+        picks = greedy_d_optimal(Js, req.orientations, sigma, design.prior, start)
+        F = information_of(Js, picks, sigma, pts)
+        predicted = ws.rms(np.linalg.inv(F + np.diag(design.prior)))
+        if best is None or predicted < best[0]:
+            best = (predicted, subset, picks, F, pts)
+    predicted, subset, picks, F, pts = best
+    points, pools, Js = [points[i] for i in subset], [pools[i] for i in subset], [Js_all[i] for i in subset]
     for g, idx in enumerate(picks):
         if len(idx) < req.orientations:
             infeasible.append(f"p{g}: only {len(idx)} of {req.orientations} orientations feasible")
-    ws = Workspace.of(robot, design, tcp)
-    F = information_of(Js, picks, sigma, pts)
-    predicted = ws.rms(np.linalg.inv(F + np.diag(design.prior)))
     randoms = []
     for _ in range(RANDOM_DRAWS):
         rp = [list(rng.choice(len(J), size=min(req.orientations, len(J)), replace=False)) for J in Js]

@@ -1,0 +1,137 @@
+"""urdfcal plan / urdfcal assess (issue 16): planned rows against independent kinematics
+(yourdfpy), the planner's promises against a simulated truth calibrated by urdfcal.calibrate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yourdfpy
+
+import urdfcal
+from urdfcal.cli import main
+from urdfcal.data import Distance, read_csv
+from urdfcal.plan import LIMIT_MARGIN, PlanRequest, assess, plan_session
+from urdfcal.simulate import (all_distances, angles_from_configurations, held_out_error, perturb, simulate_session,
+                              solve_position_ik)
+
+TCP = [0.02, 0.01, 0.1]
+
+
+@pytest.fixture(scope="module")
+def ur5_plan(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("plan")
+    out = folder / "plan.csv"
+    assert main(["plan", "ur5", "--points", "3", "--orientations", "8", "--tcp", *map(str, TCP),
+                 "--seed", "4", "--out", str(out)]) == 0
+    return out
+
+
+def _yourdfpy_tips(robot, angles, tcp):
+    """Tips and tool z axes [base frame] by yourdfpy, a second URDF kinematics library."""
+    urdf = yourdfpy.URDF.load(str(robot.urdf_path), load_meshes=False, load_collision_meshes=False)
+    tips, z = [], []
+    for q in angles:
+        urdf.update_cfg(dict(zip(robot.joint_names, q)))
+        T = urdf.get_transform(robot.tool_frame, robot.base_frame)
+        tips.append(T[:3, :3] @ tcp + T[:3, 3])
+        z.append(T[:3, 2])
+    return np.array(tips), np.array(z)
+
+
+def test_plan_rows_within_limits_tilt_and_on_their_points(ur5_plan, ur5):
+    ds = read_csv(ur5_plan, ur5.joint_names)
+    assert ds.n_samples == 24 and ds.labels == ["p0", "p1", "p2"]
+    lo, hi = ur5.joint_limits()
+    inset = np.minimum(LIMIT_MARGIN, 0.25 * (hi - lo))
+    assert np.all(ds.angles >= lo + inset - 1e-12) and np.all(ds.angles <= hi - inset + 1e-12)
+    tips, z = _yourdfpy_tips(ur5, ds.angles, np.array(TCP))
+    tilt = np.rad2deg(np.arccos(np.clip(-z[:, 2], -1, 1)))
+    assert tilt.max() <= 40.0 + 1e-6 and tilt.max() > 20.0  # tilted, within the limit
+    for g in range(3):
+        members = tips[ds.group == g]
+        assert np.abs(members - members.mean(axis=0)).max() < 1e-6
+        assert members.mean(axis=0)[2] >= 0.05  # above the table
+    # the points are spread, not one cluster
+    centres = np.array([tips[ds.group == g].mean(axis=0) for g in range(3)])
+    assert min(np.linalg.norm(centres[i] - centres[j]) for i in range(3) for j in range(i)) > 0.15
+
+
+def test_plan_given_point_deterministic_with_seed(tmp_path, panda):
+    point = ["0.45", "0.1", "0.25"]
+    runs = []
+    for seed, name in (("1", "a.csv"), ("1", "b.csv"), ("2", "c.csv")):
+        out = tmp_path / name
+        assert main(["plan", "panda", "--point", *point, "--point", "0.3", "-0.35", "0.35", "--orientations", "6",
+                     "--tcp", *map(str, TCP), "--seed", seed, "--no-collision", "--out", str(out)]) == 0
+        runs.append(out.read_bytes())
+    assert runs[0] == runs[1] and runs[0] != runs[2]
+    ds = read_csv(tmp_path / "a.csv", panda.joint_names)
+    tips, _ = _yourdfpy_tips(panda, ds.angles[ds.group == 0], np.array(TCP))
+    assert np.abs(tips - np.array(point, dtype=float)).max() < 1e-6
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--point", "2.0", "0", "0.1"], "--point 2 0 0.1: not reachable"),
+    (["--max-tilt-deg", "0"], "--max-tilt-deg 0"),
+    (["--points", "0"], "--points: '0' is not a positive integer"),
+    (["--orientations", "0"], "--orientations: '0' is not a positive integer"),
+])
+def test_plan_bad_input_one_line_exit_2(tmp_path, capsys, argv, words):
+    out = tmp_path / "plan.csv"
+    assert main(["plan", "ur5", "--tcp", *map(str, TCP), "--no-collision", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("urdfcal: error:") and words in err
+    assert not out.exists()
+
+
+def test_assess_cli_prints_verdict_and_advice(ur5_plan, capsys):
+    assert main(["assess", "ur5", "--data", str(ur5_plan)]) == 0
+    text = capsys.readouterr().out
+    assert "identifiable parameters: 20 of 20" in text and "verdict: GOOD" in text
+
+
+def test_assess_one_point_session_is_weak(tmp_path, ur5, capsys):
+    session = simulate_session(ur5, np.random.default_rng(2), points=1, orientations=12)
+    a = assess(ur5, session.dataset)
+    assert a.verdict().startswith("WEAK") and a.weak
+    assert "1 fixed point only" in a.verdict()
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_assess_predicts_held_out_error(name):
+    """The assessment's expected workspace error matches the RMS held-out error of calibrating
+    simulated sessions (one known distance) against their truth, over several seeds."""
+    robot = urdfcal.load_robot(name)
+    predicted, actual = [], []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        s = simulate_session(robot, rng, 3, 8)
+        ds = s.dataset.with_distances(all_distances(s)[:1])
+        predicted.append(assess(robot, ds).predicted_rms)
+        result = urdfcal.calibrate(robot, ds)
+        actual.append(held_out_error(robot, result.model.tips, s.truth, rng)["rms"])
+    ratio = np.sqrt(np.mean(np.square(predicted))) / np.sqrt(np.mean(np.square(actual)))
+    assert 0.5 < ratio < 2.0, (predicted, actual)
+
+
+def test_planned_ur5_session_beats_random_on_simulated_truth(ur5):
+    """Planned (executed on the true arm: true tip on the point) vs random sessions of 3 x 8."""
+    planned, random = [], []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        truth = perturb(ur5, rng)
+        s = simulate_session(ur5, rng, 3, 8, truth=truth)
+        plan = plan_session(ur5, PlanRequest(tcp=truth.tcp, orientations=8, n_points=3, known_distance=True),
+                            np.random.default_rng(100 + seed))
+        rows = []
+        for a, label in zip(plan.angles, plan.labels):
+            X = plan.points[int(label[1:])] + rng.normal(0, 1e-4, 3)
+            q = solve_position_ik(ur5, truth.model, X, truth.tcp, ur5.configurations(a)[0])
+            rows.append(angles_from_configurations(ur5, q)[0] + rng.normal(0, 20e-6, ur5.n_joints))
+        d01 = float(np.linalg.norm(plan.points[0] - plan.points[1]))
+        ds_p = urdfcal.Dataset.from_arrays(np.array(rows), plan.labels, [Distance("p0", "p1", d01)])
+        ds_r = s.dataset.with_distances(all_distances(s)[:1])
+        for ds, out in ((ds_p, planned), (ds_r, random)):
+            result = urdfcal.calibrate(ur5, ds)
+            out.append(held_out_error(ur5, result.model.tips, truth, rng)["rms"])
+    assert np.median(planned) < 0.8 * np.median(random), (planned, random)
