@@ -495,7 +495,8 @@ def candidate_pool(robot: Robot, point: np.ndarray, tcp: np.ndarray, seeds: list
                    count: int, collisions: CollisionChecker | None = None) -> tuple[np.ndarray, int]:
     """Up to ``count`` feasible configurations (K, n) with the nominal tip on ``point`` and the tool
     within ``max_tilt`` of −z; also how many orientations were tried."""
-    rows, tried = [], 0
+    rows: list[np.ndarray] = []
+    tried = 0
     while len(rows) < count and tried < 3 * count:
         tried += 1
         R = tilted(rng, max_tilt)
@@ -692,6 +693,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
         predicted = ws.rms(np.linalg.inv(F + np.diag(design.prior)))
         if best is None or predicted < best[0]:
             best = (predicted, subset, picks, F, pts)
+    assert best is not None  # subsets is never empty
     predicted, subset, picks, F, pts = best
     points, pools, Js = [points[i] for i in subset], [pools[i] for i in subset], [Js_all[i] for i in subset]
     for g, idx in enumerate(picks):
