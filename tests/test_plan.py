@@ -90,7 +90,7 @@ def test_assess_cli_prints_verdict_and_advice(ur5_plan, capsys):
     assert "identifiable parameters: 20 of 20" in text and "verdict: GOOD" in text
 
 
-def test_assess_one_point_session_is_weak(tmp_path, ur5, capsys):
+def test_assess_one_point_session_is_weak(ur5):
     session = simulate_session(ur5, np.random.default_rng(2), points=1, orientations=12)
     a = assess(ur5, session.dataset)
     assert a.verdict().startswith("WEAK") and a.weak

@@ -81,15 +81,15 @@ def _load_robot(args):
     return load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
 
 
-def _print_weak(weak, out=sys.stdout) -> None:
+def _print_weak(weak) -> None:
     if not weak:
-        print("weak directions: none (the data outweigh the tolerances in every observable direction)", file=out)
+        print("weak directions: none (the data outweigh the tolerances in every observable direction)")
         return
-    print(f"weak directions ({len(weak)}; data/prior < 1, weakest first):", file=out)
+    print(f"weak directions ({len(weak)}; data/prior < 1, weakest first):")
     for w in weak[:WEAK_SHOWN]:
-        print(f"  - {w.describe()}", file=out)
+        print(f"  - {w.describe()}")
     if len(weak) > WEAK_SHOWN:
-        print(f"  ... and {len(weak) - WEAK_SHOWN} more", file=out)
+        print(f"  ... and {len(weak) - WEAK_SHOWN} more")
 
 
 def cmd_assess(args) -> int:
@@ -169,7 +169,10 @@ def cmd_plan(args) -> int:
     print(f"noise: {plan.sigma * 1e3:.3f} mm per axis at the tip (touch + encoders)")
     print(f"predicted workspace error after calibrating: planned {plan.predicted_rms * 1e3:.3f} mm, random session "
           f"of the same size {plan.random_rms * 1e3:.3f} mm (median), nominal {plan.nominal_rms * 1e3:.3f} mm")
-    if not args.known_distance:
+    if args.known_distance:
+        d01 = float(np.linalg.norm(plan.points[0] - plan.points[1]))
+        print(f"  measure the distance p0-p1 (nominal {d01:.4f} m) and give it as --distance p0 p1 METRES")
+    else:
         print("  (no known distance: the held length scale floors both; --known-distance if you can measure p0-p1)")
     _print_weak(plan.weak)
     for note in plan.infeasible:
