@@ -135,3 +135,15 @@ def test_planned_ur5_session_beats_random_on_simulated_truth(ur5):
             result = urdfcal.calibrate(ur5, ds)
             out.append(held_out_error(ur5, result.model.tips, truth, rng)["rms"])
     assert np.median(planned) < 0.8 * np.median(random), (planned, random)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--data", "missing.csv"], "missing.csv: no such data file"),
+    (["--distance", "p0", "p9", "0.5"], "unknown point label 'p9'"),
+])
+def test_assess_bad_input_one_line_exit_2(ur5_plan, tmp_path, monkeypatch, capsys, argv, words):
+    monkeypatch.chdir(tmp_path)
+    base = [] if argv[0] == "--data" else ["--data", str(ur5_plan)]
+    assert main(["assess", "ur5", *base, *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("urdfcal: error:") and words in err

@@ -342,7 +342,8 @@ def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.nda
                 gain = count / (count + 1.0) * float(np.sum((d @ v) ** 2)) / sigma**2
                 if gain > best[0]:
                     best = (gain, f"add orientations at {label} tilted about {name} "
-                                  f"({'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; one adds {gain:.2f})")
+                                  f"({'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; each such pose raises data/prior by "
+                                  f"about {gain:.2f})")
     return best[1] or "add points elsewhere in the workspace (no extra orientation at these points helps)"
 
 

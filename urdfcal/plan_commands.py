@@ -14,6 +14,9 @@ from .errors import DataError, UrdfcalError
 WEAK_SHOWN = 3
 """Weak directions printed (weakest first)."""
 
+SIGMA_FLOOR = 1e-5
+"""m: the noise level ``assess --fit`` uses at least (a fit of exact data has σ̂ → 0)."""
+
 
 def register(sub) -> None:
     """Add ``plan`` and ``assess`` to an argparse sub-parser collection."""
@@ -103,18 +106,19 @@ def cmd_assess(args) -> int:
     ds = ds.with_distances(check_distances(ds, _distances(args.distance)))
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
-    sigma, fitted = None, None
+    sigma, fitted, refused = None, None, None
     if args.fit:
         try:
             fitted = calibrate(robot, ds)
-            sigma = max(fitted.uncertainty.sigma, 1e-6)
+            sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
         except CalibrationError as exc:
-            print(f"calibration refused: {' '.join(str(exc).splitlines())}")
+            refused = " ".join(str(exc).splitlines())
     a = assess(robot, ds, _noise(args), sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
     print(f"session {args.data}: {a.n_samples} samples on {a.n_points} points, "
           f"{len(ds.distances)} known distance(s)")
     print(f"identifiable parameters: {a.identified} of {a.structural} (a rich session's)")
-    source = "the data's own, after a fit" if sigma is not None else "--touch-mm and --encoder-urad"
+    source = (f"the data's own after a fit, at least {SIGMA_FLOOR * 1e3:g} mm" if sigma is not None
+              else "--touch-mm and --encoder-urad")
     print(f"noise assumed: {a.sigma * 1e3:.3f} mm per axis ({source})")
     print(f"predicted workspace error after calibrating: {a.predicted_rms * 1e3:.3f} mm RMS "
           f"(nominal from the tolerances: {a.nominal_rms * 1e3:.3f} mm)")
@@ -122,6 +126,8 @@ def cmd_assess(args) -> int:
     print(f"verdict: {a.verdict()}")
     if fitted is not None:
         print(f"calibrate's verdict: {fitted.quality.verdict()}")
+    if refused is not None:
+        print(f"calibrate would refuse this session: {refused}")
     return 0
 
 
