@@ -598,7 +598,7 @@ def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
                 continue
             D = Js[g] - means[g]
             w = (counts[g] / (counts[g] + 1.0) if counts[g] else 1.0) / sigma**2
-            M = np.eye(3) + w * np.einsum("kip,pq,kjq->kij", D, Hinv, D)
+            M = np.eye(3) + w * (D @ Hinv) @ D.transpose(0, 2, 1)
             gain = np.linalg.slogdet(M)[1]
             gain[~alive[g]] = -np.inf
             k = int(np.argmax(gain))
