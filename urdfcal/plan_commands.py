@@ -122,6 +122,9 @@ def cmd_assess(args) -> int:
     print(f"noise assumed: {a.sigma * 1e3:.3f} mm per axis ({source})")
     print(f"predicted workspace error after calibrating: {a.predicted_rms * 1e3:.3f} mm RMS "
           f"(nominal from the tolerances: {a.nominal_rms * 1e3:.3f} mm)")
+    if not ds.distances:
+        print("  no known distance: the length scale rests on one nominal length being right to its tolerance; "
+              "in simulation the real scale error is often several times larger (see README) — give one --distance")
     _print_weak(a.weak)
     print(f"verdict: {a.verdict()}")
     if fitted is not None:
@@ -179,7 +182,8 @@ def cmd_plan(args) -> int:
         d01 = float(np.linalg.norm(plan.points[0] - plan.points[1]))
         print(f"  measure the distance p0-p1 (nominal {d01:.4f} m) and give it as --distance p0 p1 METRES")
     else:
-        print("  (no known distance: the held length scale floors both; --known-distance if you can measure p0-p1)")
+        print("  (no known distance: the held length scale floors both, and the prediction trusts one nominal length "
+              "to its tolerance; --known-distance if you can measure p0-p1)")
     _print_weak(plan.weak)
     for note in plan.infeasible:
         print(f"infeasible: {note}")
