@@ -517,9 +517,10 @@ POINT_SUBSETS = 60
 """At most this many subsets of the candidate points are planned and compared."""
 
 
-def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list]:
+def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list, int]:
     """Up to ``POINT_CANDIDATES`` × ``n_points`` fixed points within reach, above the base plane,
-    spread (farthest-first), each with its pool of at least 2 × orientations configurations."""
+    spread (farthest-first), each with its pool of at least 2 × orientations configurations;
+    also how many tried points were skipped (not reachable tool-down, or too few orientations)."""
     want = POINT_CANDIDATES * req.n_points
     points: list[np.ndarray] = []
     pools: list[np.ndarray] = []
@@ -532,6 +533,7 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
                            "plane: give the fixture points with --point")
     remaining = list(range(len(tips)))
     nxt = int(rng.integers(len(tips)))
+    skipped = 0
     for tried in range(4 * want):
         remaining.remove(nxt)
         X = tips[nxt]
@@ -541,6 +543,10 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
             if len(pool) >= max(2 * req.orientations, MIN_ORIENTATIONS):
                 points.append(X)
                 pools.append(pool)
+            else:
+                skipped += 1
+        else:
+            skipped += 1
         if len(points) >= want or not remaining:
             break
         ref = np.array(points) if points else X[None]
@@ -551,8 +557,9 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
     if len(points) < req.n_points:
         raise UrdfcalError(f"could find only {len(points)} of {req.n_points} fixed points reachable in "
                            f"{2 * req.orientations} orientations within {np.rad2deg(req.max_tilt):.0f} deg of -z: "
-                           "ask for fewer points or orientations, or a larger --max-tilt-deg")
-    return points, pools
+                           "ask for fewer points or orientations, or a larger --max-tilt-deg (the planner "
+                           "takes the tool's z axis as its approach direction)")
+    return points, pools, skipped
 
 
 def _subsets(n: int, k: int, rng) -> list[tuple[int, ...]]:
@@ -672,7 +679,10 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
             points.append(X)
             pools.append(pool)
     else:
-        points, pools = _candidate_points(robot, req, rng, collisions)
+        points, pools, skipped = _candidate_points(robot, req, rng, collisions)
+        if skipped:
+            infeasible.append(f"{skipped} candidate point(s) skipped: not reachable tool-down within the limits, or "
+                              f"fewer than {2 * req.orientations} feasible orientations there")
     Jfull, thetas = [], []
     for X, pool in zip(points, pools):
         kin = ChainKinematics(robot, chain, pool)
