@@ -97,6 +97,8 @@ def test_converges_from_large_errors(name, monkeypatch):
 
 
 def test_without_distance_the_scale_is_held():
+    """The fit holds the longest length (UR5's a2) for the scale; the result then takes its scale
+    from all the nominal lengths (a scale no pivot residual can see), and says so."""
     robot = load_robot("ur5")
     s = _session(robot, 4, distances=0)
     result = calibrate(robot, s.dataset)
@@ -104,9 +106,13 @@ def test_without_distance_the_scale_is_held():
     assert len(held) == 1
     i = held[0]
     nominal = result.model.chain.params.ravel()[i]
-    assert abs(nominal) == pytest.approx(0.425) and result.model.params.ravel()[i] == nominal  # UR5's a2
+    assert abs(nominal) == pytest.approx(0.425)  # UR5's a2
     assert "elbow" not in result.selection.scale and "0.425" in result.selection.scale
-    # no collapse: the arm keeps its size, and is accurate up to the unobservable scale
+    # the calibrated lengths have the nominal lengths' scale: sum L'L / sum L^2 = 1 over the fitted lengths
+    idx = [j for j in list(result.selection.identified) + held if j < 5 * robot.n_joints and j % 5 in (dh.D, dh.A)]
+    fitted, nom = result.model.params.ravel()[idx], result.model.chain.params.ravel()[idx]
+    assert float(fitted @ nom / (nom @ nom)) == pytest.approx(1.0, abs=1e-12)
+    assert any("no known distance" in note for note in result.quality.notes)
     lengths = lambda P: np.abs(P[:, [dh.D, dh.A]]).sum()  # noqa: E731
     assert lengths(result.model.params) == pytest.approx(lengths(result.model.chain.params), rel=0.01)
     nominal_err = _held_out(robot, result, s.truth, result.model.chain.params, result.model.tcp_nominal, similarity=True)

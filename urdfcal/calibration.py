@@ -148,6 +148,11 @@ def calibrate(
     return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
 
 
+SCALE_DOUBT = 2.0
+"""Without a known distance, the bound takes the scale uncertainty of the nominal lengths this many
+times larger (the one uncertainty no session reduces; on simulated arms 1.5 still let one session
+in 48 through at 0.55x nominal)."""
+
 COMPLIANCE_SCALE = 1e-4
 """rad/Nm: the compliance prior's standard deviation (and solver unit): industrial and
 collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
@@ -417,15 +422,26 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
                          f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
                          "predicted accuracy does not include")
-    workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x)
+    scale_std = 0.0
+    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
+    if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
+        params, tcp, scale_std = _scale_to_nominal_lengths(setup, params, tcp, held_scale, cov_all, tau)
+        x1 = kin.tips(params, tcp, jacobian=False)[0]
+        crit_after, rms_after = problem.criterion(x1)
+        notes.append(f"no known distance: the length scale is that of the nominal link lengths (±{scale_std * 100:.2f}%, "
+                     f"{scale_std * reach * 1e3:.2f} mm RMS over the workspace, included in the prediction); "
+                     "measure one distance between two points for an absolute scale")
+    workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
+                                                       scale_std)
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
                      + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
                         "in the report" if choice.used else ""))
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
+    scale_share = (SCALE_DOUBT * scale_std * reach / bound) ** 2 if bound > 0 else 0.0
     quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale,
-                      choice, bound)
+                      choice, bound, scale_share)
     model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
     uncertainty = Uncertainty(
         std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
@@ -470,6 +486,29 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
                                  setup.kinematic, sigma, mean_var, pairs, problem.lengths)
 
 
+def _scale_to_nominal_lengths(setup: "_Setup", params: np.ndarray, tcp: np.ndarray, held: list[int],
+                              cov_all: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Rescale the arm (every DH length and the tool tip) so that its lengths best match all the
+    nominal ones, instead of the one length held during the fit; returns (params, tcp, relative
+    standard deviation of the scale). The pivot criterion cannot see a uniform scale, so this
+    changes no residual but their size; with one held length the scale error is that length's
+    error, averaged over all of them it is smaller (method notes §5)."""
+    n_link = 5 * setup.chain.n
+    cols = setup.cols
+    where = np.flatnonzero((cols < n_link) & np.isin(cols % 5, (dh.D, dh.A)))  # into u
+    lengths = np.concatenate([cols[where], held]).astype(int)
+    fitted, nominal = params.ravel()[lengths], setup.chain.params.ravel()[lengths]
+    P = len(cols)
+    cov = np.zeros((len(lengths), len(lengths)))
+    cov[: len(where), : len(where)] = cov_all[:P, :P][np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
+    tol = float(setup.tolerances[lengths][0]) * float(tau[checks.FAMILIES.index("length")])
+    k, var_k = checks.length_scale(fitted, nominal, tol, cov, trigger=1.0)
+    out = params.copy()
+    out[:, dh.D] /= k
+    out[:, dh.A] /= k
+    return out, tcp / k, float(np.sqrt(var_k) / k)
+
+
 def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray) -> float:
     """RMS distance [m] of the tips from their centroid over the workspace configurations: a
     uniform scale error s moves the tips by s times this (base aligned)."""
@@ -478,7 +517,7 @@ def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: 
 
 
 def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
-                        sigma: float, prior_info: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
+                        sigma: float, prior_info: np.ndarray, u: np.ndarray, scale_std: float = 0.0) -> tuple[float, float, float]:
     """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
     verdict uses), and the nominal model's error as the data show it: how far the calibration
     moves the tips (base aligned).
@@ -488,19 +527,18 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     prior information Λ (``prior_info``, solver units), plus the squared bias of the prior's pull,
     b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in for the truth. The bound weakens the
     prior by ``PRIOR_DOUBT``² (Λ/d²): where only the tolerances hold a direction, a claim should
-    not rest on them being exact. The held scale length (no known distance) counts with its
-    tolerance (not doubled: one length's tolerance already overstates the scale uncertainty that
-    all nominal lengths together leave).
+    not rest on them being exact. Without a known distance the scale's relative uncertainty
+    ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound).
     """
     chain, cols = setup.chain, setup.cols
-    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
-    ext = np.concatenate([cols, held_scale]).astype(int)
+    ext = np.asarray(cols, dtype=int)
     kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
     x, Jw = kin.tips(params, tcp, columns=ext)
     Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
     JtJ = J.T @ J
     P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
     Q = checks.alignment_basis(x, scale=False)
+    spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
     out = []
     for doubt in (1.0, checks.PRIOR_DOUBT):
         H = JtJ + sigma**2 * np.diag(prior_info) / doubt**2
@@ -509,8 +547,8 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
         bias[:P] = (-sigma**2 * H_inv @ (prior_info / doubt**2 * u))[:P]
         cov = np.zeros((len(ext), len(ext)))
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
-        cov[P:, P:] = np.eye(len(held_scale))
-        out.append(checks.projected_rms(Ju, cov + np.outer(bias, bias), Q))
+        geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+        out.append(float(np.hypot(geometric, (1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std * spread)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
 

@@ -313,27 +313,36 @@ class DistanceTest:
         return abs(self.z) <= DISTANCE_Z_LIMIT
 
 
-def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
-               extra_var: float, fitted_cov: np.ndarray | None = None) -> DistanceTest:
-    """The only known distance against the scale the nominal link lengths imply.
+def length_scale(fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
+                 fitted_cov: np.ndarray | None = None, trigger: float = SPREAD_TRIGGER) -> tuple[float, float]:
+    """The scale k of fitted lengths L' relative to the nominal L, and its variance.
 
-    Pivot data see shape, not size: with one distance, the fitted arm takes its scale from it, so
-    a distance wrong by a factor k scales every fitted length by k. The nominal lengths L (each
-    within ``tolerance`` of the truth) estimate k from the fitted ``fitted`` lengths L':
-    k̂ = Σ L'L / Σ L², var k̂ = τ²·tolerance² / Σ L² + Lᵀ C L / (Σ L²)², τ the lengths' RMS
-    misfit L'/k̂ − L in tolerances when above ``SPREAD_TRIGGER`` (an arm further off than stated),
-    else 1, and C the fitted lengths' posterior covariance ``fitted_cov`` (a short session leaves
-    them, and so the scale they imply, uncertain). The distance the lengths predict is given / k̂,
-    its variance given²·var k̂ / k̂⁴ + ``extra_var``.
+    Each nominal length is within ``tolerance`` of the truth, so k̂ = Σ L'L / Σ L², var k̂ =
+    τ²·tolerance² / Σ L² + Lᵀ C L / (Σ L²)², with τ the lengths' RMS misfit L'/k̂ − L in
+    tolerances when above ``trigger`` (an arm further off than stated), else 1, and C the fitted
+    lengths' posterior covariance ``fitted_cov`` (a short session leaves them uncertain).
     """
     L, Lp = np.asarray(nominal, dtype=float), np.asarray(fitted, dtype=float)
     norm2 = float(L @ L)
     k = float(Lp @ L) / norm2
     misfit = float(np.sqrt(np.mean(((Lp / k - L) / tolerance) ** 2))) if len(L) else 0.0
-    spread = misfit if misfit > SPREAD_TRIGGER else 1.0
+    spread = misfit if misfit > trigger else 1.0
     var_k = (spread * tolerance) ** 2 / norm2
     if fitted_cov is not None:
         var_k += float(L @ fitted_cov @ L) / norm2**2
+    return k, var_k
+
+
+def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
+               extra_var: float, fitted_cov: np.ndarray | None = None) -> DistanceTest:
+    """The only known distance against the scale the nominal link lengths imply.
+
+    Pivot data see shape, not size: with one distance, the fitted arm takes its scale from it, so
+    a distance wrong by a factor k scales every fitted length by k; :func:`length_scale` estimates
+    k from the fitted and nominal lengths. The distance the lengths predict is given / k̂, its
+    variance given²·var k̂ / k̂⁴ + ``extra_var``.
+    """
+    k, var_k = length_scale(fitted, nominal, tolerance, fitted_cov)
     predicted = given / k
     std = math.sqrt(given**2 * var_k / k**4 + extra_var)
     return DistanceTest(a, b, float(given), float(predicted), std)

@@ -590,7 +590,6 @@ def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
     (K_g, 3, P) (tolerance units), noise ``sigma`` [m], prior information (P,), and a fixed
     information ``start`` (P, P) (a known distance's) added to it. Returns the chosen indices per point, in pick order."""
     G = len(Js)
-    P = len(prior)
     H = np.diag(prior).astype(float) + (0.0 if start is None else start)
     chosen: list[list[int]] = [[] for _ in range(G)]
     means = [J.mean(axis=0) for J in Js]  # before a point's first pick: the pool's mean

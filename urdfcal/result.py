@@ -83,6 +83,8 @@ class Quality:
     compliance: ComplianceChoice | None = None
     """The compliance decision, when compliance was considered."""
     predicted_workspace_bound: float | None = None
+    scale_share: float = 0.0
+    """Fraction of the bound's variance that is the length scale (no known distance)."""
 
     @property
     def improvement(self) -> float:
@@ -106,9 +108,12 @@ class Quality:
                     f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
                     "points spread over the workspace")
         if self.weak:
+            advice = ("most of it is the length scale, which no session without a known distance can check: "
+                      "measure one distance between two points" if self.scale_share > 0.5 else
+                      "record more points and orientations, tilted in several directions")
             return (f"WEAK: the calibrated model is expected at {pred:.3f} mm (up to {bound:.3f} mm) over the "
                     f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
-                    f"{checks.WEAK_RATIO}x): record more points and orientations, tilted in several directions")
+                    f"{checks.WEAK_RATIO}x): {advice}")
         upto = f"up to {bound:.3f} mm; " if bound > 1.01 * pred else ""
         return (f"expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
                 f"{nom:.3f} mm, {self.improvement:.2f}x)")
