@@ -28,7 +28,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="urdfcal", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="urdfcal", description="Calibrate a serial arm's kinematics (URDF) from pivot touches recorded by its joint encoders.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     from . import bag_commands, commands, export_commands, plan_commands
