@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from . import checks, dh, identify
+from . import checks, dh, identify, lm
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .data import Dataset
 from .errors import CalibrationError, DataError
@@ -342,20 +342,32 @@ class _Setup:
         )
 
 
-def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
-            robot: Robot, rejections: list[Rejection], notes: list[str],
-            choice: ComplianceChoice | None = None) -> CalibrationResult:
-    """MAP stage from the data-only solution, the checks, uncertainty and the result object."""
-    kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
-    n = setup.chain.n
+@dataclass(frozen=True)
+class _MapStage:
+    """The MAP fit and what it was built from: noise level, prior scales per family and per
+    kinematic column, the prior test, the objective solved and its solution."""
+
+    sigma: float
+    tau: np.ndarray
+    tau_k: np.ndarray
+    prior_check: checks.PriorTest | None
+    objective: Objective
+    solution: lm.LeastSquaresResult
+
+
+def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: int) -> _MapStage:
+    """Noise level from the data-only fit, the prior scales the evidence chooses (or the stated
+    ones), the prior test, and the MAP fit from the data-only solution (none for ``--no-prior``
+    or exact data)."""
+    cols, kinematic = setup.cols, setup.kinematic
     P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
     sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
-    prior_check = None
     family = np.array(checks.FAMILY_OF_FIELD)[cols[kinematic] % 5]
     tau = np.ones(len(checks.FAMILIES))
     if prior.enabled and prior.adaptive and sigma > 0:
         tau = checks.evidence_scales(sol.jac, sigma, kinematic, family, sol.x)
     tau_k = tau[family]  # per kinematic column
+    prior_check = None
     if prior.enabled:
         prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, tau_k)
         if not prior_check.passed:
@@ -365,12 +377,25 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                 f"for {prior_check.dof} parameters). Widen the prior tolerances (length, twist, offset) to what "
                 "this arm's URDF can be trusted to, or let the data choose them (no fixed prior)"
             )
-    objective, final = ml, sol
+    if not (prior.enabled and sigma > 0):
+        return _MapStage(sigma, tau, tau_k, prior_check, ml, sol)
+    objective = replace(ml, stage="map", prior_rows=np.concatenate([kinematic, np.arange(P, P + m)]),
+                        prior_weight=np.concatenate([sigma / tau_k, np.full(m, sigma)]))
+    final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
+    return _MapStage(sigma, tau, tau_k, prior_check, objective, final)
+
+
+def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
+            robot: Robot, rejections: list[Rejection], notes: list[str],
+            choice: ComplianceChoice | None = None) -> CalibrationResult:
+    """The MAP stage, then uncertainty, the checks and the result object."""
+    kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
+    n = setup.chain.n
+    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
     extra = np.arange(P, P + m)
-    if prior.enabled and sigma > 0:
-        objective = replace(ml, stage="map", prior_rows=np.concatenate([kinematic, extra]),
-                            prior_weight=np.concatenate([sigma / tau_k, np.full(m, sigma)]))
-        final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
+    stage = _map_stage(setup, ml, sol, prior, max_iterations)
+    sigma, tau, tau_k, prior_check = stage.sigma, stage.tau, stage.tau_k, stage.prior_check
+    objective, final = stage.objective, stage.solution
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
