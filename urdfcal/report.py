@@ -128,5 +128,5 @@ def summary_lines(report: dict) -> list[str]:
         for o in report["rejections"]:
             lines.append(f"  line {o['line']}: {o['reason']}")
     lines.extend(f"note: {n}" for n in report["notes"])
-    lines.append(report["verdict"]["text"])
+    lines.append("verdict: " + report["verdict"]["text"])  # the form of `urdfcal assess`
     return lines

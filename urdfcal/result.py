@@ -115,7 +115,7 @@ class Quality:
                     f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
                     f"{checks.WEAK_RATIO}x): {advice}")
         upto = f"up to {bound:.3f} mm; " if bound > 1.01 * pred else ""
-        return (f"expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
+        return (f"GOOD: expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
                 f"{nom:.3f} mm, {self.improvement:.2f}x)")
 
 
