@@ -141,7 +141,6 @@ def calibrate(
             ml = setup.objective(counter, "refit")
             u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
-    _check_plausible(setup, ml, sol.x, rejections)
     choice = None
     if compliance:
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
@@ -243,9 +242,9 @@ def _check_distances_at_nominal(ds: Dataset, sc: Screening) -> None:
             raise DataError(f"known distance {d.a}-{d.b}: {reason}")
 
 
-def _check_plausible(setup: "_Setup", ml: Objective, u: np.ndarray, rejections: list[Rejection]) -> None:
-    """Refuse a data-only solution that is no plausible perturbation of nominal (degenerate)."""
-    phi = ml.phi(u)
+def _check_plausible(setup: "_Setup", objective: Objective, u: np.ndarray, rejections: list[Rejection]) -> None:
+    """Refuse a solution that is no plausible perturbation of nominal (a degenerate model)."""
+    phi = objective.phi(u)
     nominal = np.concatenate([setup.chain.params.ravel(), setup.tcp_nominal])
     names = identify.parameter_names(setup.chain)
     worst = checks.implausible_change(names, setup.cols, phi[setup.cols] - nominal[setup.cols], 5 * setup.chain.n)
@@ -396,6 +395,9 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     stage = _map_stage(setup, ml, sol, prior, max_iterations)
     sigma, tau, tau_k, prior_check = stage.sigma, stage.tau, stage.tau_k, stage.prior_check
     objective, final = stage.objective, stage.solution
+    # on the final estimate: the data-only one may wander in weakly observed directions that the
+    # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
+    _check_plausible(setup, objective, final.x, rejections)
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
