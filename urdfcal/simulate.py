@@ -26,6 +26,11 @@ from .data import Dataset, Distance
 from .errors import CalibrationError
 from .robot import Robot, joint_axes_local
 
+EARLY_GIVE_UP = 60
+"""Candidate points after which a chain that has not reached all the orientations at any of them
+is refused (instead of trying 200 per point: a gripper-finger chain took 34 s to fail; the arms
+in the benchmarks find their first point within a few candidates)."""
+
 ERROR_LENGTH = 1e-3  # m per axis per placement at scale 1
 ERROR_TWIST = np.deg2rad(0.1)  # rad per axis per placement
 ERROR_OFFSET = np.deg2rad(0.3)  # rad joint offset
@@ -269,12 +274,15 @@ def simulate_session(
     bad = set(rng.choice(points * orientations, size=mistouches, replace=False).tolist()) if mistouches else set()
     mistouched = []
     attempts = 0
+    best = 0  # most orientations reached at one candidate point so far
     while len(chosen) < points:
         attempts += 1
-        if attempts > 200 * points:
+        hopeless = not chosen and attempts > EARLY_GIVE_UP
+        if attempts > 200 * points or hopeless:
             raise CalibrationError(f"robot '{robot.name}': could not find {points} fixed points reachable in "
                                    f"{orientations} orientations within {np.rad2deg(max_tilt):.0f} deg of tilt "
-                                   "(try fewer --points / --orientations, or a larger --max-tilt-deg)")
+                                   f"(the best of {attempts - 1} candidate points took {best}; try fewer --points / "
+                                   "--orientations, a larger --max-tilt-deg, or a tool frame on the arm's last link)")
         a_ref = robot.random_angles(rng, 1, margin=0.4)[0]
         q_ref = robot.configurations(a_ref)[0]
         T_ref = truth.tool_poses(robot, a_ref[None])[0]
@@ -303,6 +311,7 @@ def simulate_session(
                 rows.append(row)
                 if index in bad:
                     mistouched.append(index)
+        best = max(best, len(rows))
         if len(rows) < orientations:
             mistouched = [i for i in mistouched if i < len(rows_all)]
             continue
