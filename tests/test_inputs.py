@@ -278,7 +278,7 @@ def test_xacro_calibrated_output_is_plain_urdf(xacro_files, tmp_path, capsys):
     (('<xacro:link_joint n="6"', '<xacro:link_jont n="6"'), "unknown macro name: xacro:link_jont"),
     (("$(arg tool_length)", "$(arg tool_len)"), "Undefined substitution argument tool_len"),
     (('<link name="base"/>', '<link name="base">'), "xacro: malformed XML"),
-    (("$(find arm_macros)", "$(find other_macros)"), "package 'other_macros' not found (give --package-dir other_macros=DIR)"),
+    (("$(find arm_macros)", "$(find other_macros)"), "package 'other_macros' not found (give --package-dir other_macros=DIR"),
 ])
 def test_xacro_errors_are_one_line(xacro_files, capsys, edit, expected):
     arm, macros, _ = xacro_files

@@ -209,7 +209,7 @@ def test_demo_takes_frames_like_every_command(capsys):
 
 
 def test_demo_without_tool_frame_says_how(capsys):
-    _one_line_error(capsys, ["demo", "--robot", "so101"], "no tool frame given (use --tool-frame)")
+    _one_line_error(capsys, ["demo", "--robot", "so101"], "no tool frame given (use --tool-frame")
 
 
 def test_source_files_name_the_inputs(synthetic_urdf):

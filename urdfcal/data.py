@@ -201,7 +201,7 @@ def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees
     looks_degrees = not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5
     if impossible.any():
         row, k = (int(v) for v in np.argwhere(impossible)[0])
-        hint = " — the file looks like degrees: use --degrees" if looks_degrees else ""
+        hint = " — the file looks like degrees: use --degrees (degrees=True)" if looks_degrees else ""
         what = "cannot be a joint angle in radians" if not prismatic[k] else (
             f"is far outside its limits [{lower[k]:.6g}, {upper[k]:.6g}] m")
         raise DataError(f"{_where(ds, row)}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} {what} "
@@ -214,7 +214,7 @@ def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees
         warnings.append(
             f"{_where(ds, rows[0])}: joint '{joint_names[k]}' = {ds.angles[rows[0], k]:.6g} is outside its URDF limits "
             f"[{lower[k]:.6g}, {upper[k]:.6g}] ({len(rows)} row(s)); kept — URDF limits are often tighter than the robot's"
-            + (" — the file looks like degrees: use --degrees" if looks_degrees else "")
+            + (" — the file looks like degrees: use --degrees (degrees=True)" if looks_degrees else "")
         )
     return warnings
 

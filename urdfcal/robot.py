@@ -354,7 +354,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     base = base_frame or profile.base_frame or model.frames[1].name
     tool = tool_frame or profile.tool_frame
     if tool is None:
-        raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame)")
+        raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame, tool_frame= in Python)")
     robot = _make_robot(name, urdf_path, resolver, model, base, tool, profile.joint_values)
     robot.urdf_xml, robot.source_files = xml, tuple(Path(f).resolve() for f in files)
     _check_mimic(robot, xml)

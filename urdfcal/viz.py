@@ -185,10 +185,10 @@ def mesh_notes(robot: Robot) -> list[str]:
     notes = []
     if desc.missing:
         notes.append(f"view: {len(desc.missing)} mesh(es) not found, drawn as spheres "
-                     f"(give --package-dir NAME=DIR): {', '.join(desc.missing)}")
+                     f"(give --package-dir NAME=DIR, LoadOptions.package_dirs in Python): {', '.join(desc.missing)}")
     if desc.outside:
         notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
-                     f"drawn as spheres (allow with --allow-mesh-dir DIR): {', '.join(desc.outside)}")
+                     f"drawn as spheres (allow with --allow-mesh-dir DIR, LoadOptions.mesh_dirs in Python): {', '.join(desc.outside)}")
     return notes
 
 
@@ -481,7 +481,7 @@ def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int 
     if not 0 <= sample < dataset.n_samples:
         from .errors import DataError
 
-        raise DataError(f"--sample {sample}: the data has {dataset.n_samples} samples")
+        raise DataError(f"sample {sample} (--sample): the data has {dataset.n_samples} samples")
     chain = dh.chain_from_robot(robot)
     kin = ChainKinematics(robot, chain, dataset.angles)
     if result is not None:

@@ -56,7 +56,7 @@ def expand_xacro(path: Path, args: dict[str, str], package_root: Callable[[str],
     except (LookupError, xacro.XacroException, xacro.substitution_args.ArgException) as exc:
         if unfound:
             raise RobotError(f"{path}: $(find {unfound[0]}): package '{unfound[0]}' not found "
-                             f"(give --package-dir {unfound[0]}=DIR)") from None
+                             f"(give --package-dir {unfound[0]}=DIR, LoadOptions.package_dirs in Python)") from None
         raise RobotError(f"{path}: xacro: {_one_line(exc)}") from None
     except xml.parsers.expat.ExpatError as exc:
         raise RobotError(f"{path}: xacro: malformed XML ({exc})") from None
