@@ -72,3 +72,35 @@ def format_cell(v) -> str:
         return "-"
     v = 0.0 if abs(v) < 5e-7 else v
     return f"{v: .6f}"
+
+
+def distances_from_args(raw) -> list:
+    """``--distance A B METRES`` triples as :class:`urdfcal.data.Distance` (metres parsed here)."""
+    from .data import Distance
+    from .errors import DataError
+
+    out = []
+    for a, b, value in raw:
+        try:
+            metres = float(value)
+        except ValueError:
+            raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
+        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
+    return out
+
+
+def load_session(args, robot):
+    """The session of ``--data`` (``--degrees``) with ``--distance`` / ``--distances``, fully checked
+    for ``robot`` (:func:`urdfcal.data.read_session`); its warnings go to stderr."""
+    import sys
+
+    from .data import read_session
+    from .sockets import read_distances
+
+    given = distances_from_args(getattr(args, "distance", []))
+    if getattr(args, "distances", None):
+        given += read_distances(args.distances)
+    ds = read_session(args.data, robot, distances=given, degrees=args.degrees)
+    for warning in ds.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    return ds

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .arguments import (add_robot_args, format_cell, nonnegative_float, nonnegative_int, positive_float,
+from .arguments import (add_robot_args, format_cell, load_session, nonnegative_float, nonnegative_int, positive_float,
                         positive_int, robot_options)
 from .errors import DataError, UrdfcalError
 
@@ -133,19 +133,6 @@ def _add_distance_args(p) -> None:
     p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
 
 
-def _load_data(args, robot):
-    """The dataset of --data with --distance / --distances, validated against the robot."""
-    from .data import check_distances, read_csv
-    from .sockets import read_distances
-
-    ds = read_csv(args.data, robot.joint_names, degrees=args.degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
-    given = _distances(args.distance) + (read_distances(args.distances) if args.distances else [])
-    ds = ds.with_distances(check_distances(ds, given))
-    for warning in ds.warnings:
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
-    return ds
-
-
 def _add_simulation_args(p) -> None:
     p.add_argument("--points", type=positive_int, default=4, help="fixed points (default 4)")
     p.add_argument("--orientations", type=positive_int, default=12, help="orientations per point (default 12)")
@@ -154,19 +141,6 @@ def _add_simulation_args(p) -> None:
     p.add_argument("--errors", type=nonnegative_float, default=1.0, help="geometric error scale (1: 1 mm, 0.1 deg, 0.3 deg offsets)")
     p.add_argument("--max-tilt-deg", type=positive_float, default=40.0, help="largest tool tilt (default 40 deg)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-
-
-def _distances(raw) -> list:
-    from .data import Distance
-
-    out = []
-    for a, b, value in raw:
-        try:
-            metres = float(value)
-        except ValueError:
-            raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
-        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
-    return out
 
 
 def _prior(args):
@@ -247,7 +221,7 @@ def cmd_calibrate(args) -> int:
             if path is not None:
                 plan.file(path, what)
         plot_paths = _declare_plots(plan, args.plots)
-        ds = _load_data(args, robot)
+        ds = load_session(args, robot)
         if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
         result = calibrate(robot, ds, prior=_prior(args), progress=_progress, compliance=args.compliance)
@@ -322,7 +296,7 @@ def cmd_view(args) -> int:
         if args.html:
             plan.file(args.html, "--html")
         calibrated = _load_calibrated(args, robot)
-        ds = _load_data(args, robot)
+        ds = load_session(args, robot)
         _check_sample(args.sample, ds)
         scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
         if args.html:
@@ -378,7 +352,7 @@ def cmd_evaluate(args) -> int:
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     calibrated = _load_calibrated(args, robot)
-    ds = _load_data(args, robot)
+    ds = load_session(args, robot)
     results = {
         "nominal": consistency(model_tips(robot, ds), ds),
         "calibrated": consistency(model_tips(calibrated, ds, np.zeros(3)), ds),

@@ -3,13 +3,12 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
-from .errors import DataError, UrdfcalError
+from .errors import UrdfcalError
 
 WEAK_SHOWN = 3
 """Weak directions printed (weakest first)."""
@@ -65,19 +64,6 @@ def _noise(args):
     return Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
 
 
-def _distances(raw) -> list:
-    from .data import Distance
-
-    out = []
-    for a, b, value in raw:
-        try:
-            metres = float(value)
-        except ValueError:
-            raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
-        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
-    return out
-
-
 def _load_robot(args):
     from .robot import load_robot
 
@@ -97,15 +83,12 @@ def _print_weak(weak) -> None:
 
 def cmd_assess(args) -> int:
     from .calibration import calibrate
-    from .data import check_distances, read_session
+    from .arguments import load_session
     from .errors import CalibrationError
     from .plan import assess
 
     robot = _load_robot(args)
-    ds = read_session(args.data, robot, degrees=args.degrees)
-    ds = ds.with_distances(check_distances(ds, _distances(args.distance)))
-    for warning in ds.warnings:
-        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    ds = load_session(args, robot)
     sigma, fitted, refused = None, None, None
     if args.fit:
         try:
