@@ -170,16 +170,10 @@ def _stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messa
 def read_stream_csv(path: Path, joint_names: list[str]) -> JointStream:
     """A joint stream CSV: header ``time,<joint names>`` (extra columns ignored, any order),
     time in seconds, ``#`` lines are comments. Errors name the file and line."""
+    from .data import read_text
+
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such stream file") from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    lines = text.splitlines()
+    lines = read_text(path, "stream").splitlines()
     head = next((k for k, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")), None)
     if head is None:
         raise DataError(f"{path}: empty file (expected a header 'time,<joint names>')")

@@ -136,6 +136,20 @@ class Dataset:
                        Path(source) if source is not None else None)
 
 
+def read_text(path: Path, what: str) -> str:
+    """A UTF-8 text input (a byte-order mark dropped); one-line errors naming the file and
+    ``what`` it is (``data``, ``stream``, ``distances``)."""
+    path = Path(path)
+    try:
+        return path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such {what} file") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text (byte {exc.start}); save the {what} file as UTF-8") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+
+
 def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
     """A pivot CSV for ``robot``'s chain, fully checked: columns, numbers, labels, values that
     cannot be joint values (refused), values beyond the URDF limits (``Dataset.warnings``), and
@@ -171,14 +185,7 @@ def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismati
     the limits by more than ``LIMIT_MARGIN`` are listed in ``Dataset.warnings``.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such data file") from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read data ({exc.strerror or exc})") from None
+    text = read_text(path, "data")
     ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
     if limits is not None:
         ds = replace(ds, warnings=ds.warnings + check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import Dataset, Distance, check_distances
+from .data import Dataset, Distance, check_distances, read_text
 from .errors import DataError
 
 _HOLE = re.compile(r"^hole_(\d+)\.csv$")
@@ -68,12 +68,7 @@ def _read_rows(path: Path, n_joints: int) -> list[list[float]]:
 def read_distances(path: Path) -> list[Distance]:
     """Known distances from a CSV ``a,b,metres`` (header optional, ``#`` comments)."""
     out = []
-    try:
-        text = Path(path).read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not UTF-8 text; save the distances file as UTF-8") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read distances ({exc.strerror})") from None
+    text = read_text(Path(path), "distances")
     try:
         rows = list(csv.reader(io.StringIO(text)))
     except csv.Error as exc:
