@@ -23,11 +23,11 @@ import argparse
 import time
 
 import numpy as np
-
 from plain_lm import plain_calibrate
-from urdfcal import simulate
-from urdfcal.calibration import Prior, calibrate
-from urdfcal.robot import load_robot
+
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import Prior, calibrate
+from urdfcal.model.robot import load_robot
 
 ARMS = ["ur5", "panda", "kinova", "z1", "bravo7_no_ee"]
 

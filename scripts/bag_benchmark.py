@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import bags, recording, simulate
-from urdfcal.calibration import calibrate
-from urdfcal.data import Dataset, read_csv
-from urdfcal.robot import load_robot
+from urdfcal.design import recording, simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.session import bags
+from urdfcal.session.data import Dataset, read_csv
 
 GRIPPER = "robotiq_finger_joint"
 
@@ -60,7 +61,7 @@ def write_stream_csv(path: Path, names, rec) -> None:
 
 def run_cli(args: list[str]) -> tuple[float, float, str]:
     """Wall time [s], peak RSS [MB] and stdout of ``urdfcal ARGS`` in a fresh process."""
-    code = ("import resource, sys; from urdfcal.cli import main; rc = main(sys.argv[1:]); "
+    code = ("import resource, sys; from urdfcal.cli.main import main; rc = main(sys.argv[1:]); "
             "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)")
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
@@ -151,7 +152,7 @@ def accuracy_table(robot, args, tmp: Path) -> None:
                 off = rng.normal(size=3)
                 opts = ["--tcp", *map(str, s.truth.tcp + 0.025 * off / np.linalg.norm(off))]
             out = tmp / f"acc_{seed}_{shuffle}_{len(extra)}.csv"
-            from urdfcal.cli import main
+            from urdfcal.cli.main import main
 
             t0 = time.perf_counter()
             with open(os.devnull, "w") as devnull:

@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-
 from plain_lm import plain_calibrate
-from urdfcal import simulate
-from urdfcal.calibration import calibrate
-from urdfcal.data import Dataset, write_csv
-from urdfcal.robot import load_robot
+
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import Dataset, write_csv
 
 
 def streamed(session, repeats: int, rng, encoder_sigma=20e-6) -> Dataset:
@@ -103,7 +103,7 @@ def main() -> None:
             csv = Path(tmp) / "data.csv"
             write_csv(csv, session.dataset, robot.joint_names)
             d = session.dataset.distances[0]
-            cmd = [sys.executable, "-m", "urdfcal.cli", "calibrate", name, "--data", str(csv),
+            cmd = [sys.executable, "-m", "urdfcal", "calibrate", name, "--data", str(csv),
                    "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "cal.urdf"), "--force"]
             subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
             t_proc = best_of(3, lambda: subprocess.run(cmd, check=True, capture_output=True))

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import exports
-from urdfcal.cli import main as cli
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main as cli
+from urdfcal.model.robot import load_robot
+from urdfcal.outputs import exports
 
 # ur_description config/<type>/default_kinematics.yaml (d1, a2, a3, d4, d5, d6 of UR's DH tables)
 PUBLISHED = {"ur3": (0.1519, -0.24365, -0.21325, 0.11235, 0.08535, 0.0819),

@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import dh, simulate
-from urdfcal.cli import main as cli
-from urdfcal.cost import ChainKinematics
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main as cli
+from urdfcal.design import simulate
+from urdfcal.fit.cost import ChainKinematics
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
 
 
 def _write(path: Path, labels, angles, names):
@@ -104,7 +105,7 @@ def _run(robot, folder: Path, name, labels, angles, dist, extra):
 
 
 def margins(arms, seeds):
-    from urdfcal.screen import screen_rows
+    from urdfcal.fit.screen import screen_rows
 
     print("screening statistic on clean sessions at nominal (largest tip distance / robust scale; flagged above 10)")
     for name in arms:

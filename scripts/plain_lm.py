@@ -8,11 +8,11 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
 
-from urdfcal.cost import PivotProblem
-from urdfcal.data import Dataset
-from urdfcal.pivot import pivot_tcp
-from urdfcal.robot import Robot
-from urdfcal.simulate import TrueRobot
+from urdfcal.design.simulate import TrueRobot
+from urdfcal.fit.cost import PivotProblem
+from urdfcal.fit.pivot import pivot_tcp
+from urdfcal.model.robot import Robot
+from urdfcal.session.data import Dataset
 
 
 def _model(robot: Robot, delta: np.ndarray) -> pin.Model:

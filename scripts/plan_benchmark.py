@@ -1,8 +1,8 @@
 """Planned vs random pivot sessions against a simulated truth (issue 16).
 
-For each arm and seed: a true arm (``urdfcal.simulate.perturb``, its tool tip the user's TCP);
+For each arm and seed: a true arm (``urdfcal.design.simulate.perturb``, its tool tip the user's TCP);
 (a) a random session of P points x M orientations (``simulate_session``), (b) the session
-``urdfcal.plan.plan_session`` plans on the nominal model, executed on the TRUE arm: each planned
+``urdfcal.design.plan.plan_session`` plans on the nominal model, executed on the TRUE arm: each planned
 configuration moved to the nearest one that puts the true tip on its point (position IK on the
 true model from the planned configuration), with touch and encoder noise. Both are calibrated
 by ``urdfcal.calibrate`` (with the true distance p0-p1 when ``--distance``) and scored by the
@@ -19,11 +19,17 @@ import time
 import numpy as np
 
 import urdfcal
-from urdfcal.data import Dataset, Distance
+from urdfcal.design.plan import PlanRequest, plan_session, tilt_of, within_margin
+from urdfcal.design.simulate import (
+    all_distances,
+    angles_from_configurations,
+    held_out_error,
+    perturb,
+    simulate_session,
+    solve_position_ik,
+)
 from urdfcal.errors import CalibrationError
-from urdfcal.plan import PlanRequest, plan_session, tilt_of, within_margin
-from urdfcal.simulate import (all_distances, angles_from_configurations, held_out_error, perturb, simulate_session,
-                              solve_position_ik)
+from urdfcal.session.data import Dataset, Distance
 
 TOUCH, ENCODER = 1e-4, 20e-6
 

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import realdata
-from urdfcal.calibration import calibrate
-from urdfcal.robot import load_robot
+from urdfcal.fit import realdata
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
 
 
 def main() -> None:

@@ -19,10 +19,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 
-from urdfcal import simulate
-from urdfcal.calibration import calibrate
+from urdfcal.design import simulate
 from urdfcal.errors import UrdfcalError
-from urdfcal.robot import PROFILES_DIR, bundled_names, bundled_urdf, list_profiles, load_robot, read_profile
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import PROFILES_DIR, bundled_names, bundled_urdf, list_profiles, load_robot, read_profile
 
 
 def longest_chain(name: str) -> tuple[str, str, int] | None:

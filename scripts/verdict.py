@@ -12,9 +12,9 @@ import argparse
 
 import numpy as np
 
-from urdfcal import simulate
-from urdfcal.calibration import calibrate
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
 
 SHAPES = ((2, 10, 25.0), (3, 8, 40.0), (4, 12, 40.0))
 

@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from urdfcal import simulate, viz
-from urdfcal.calibration import calibrate
-from urdfcal.data import write_csv
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.outputs import viz
+from urdfcal.session.data import write_csv
 
 
 def best(fn, n=3):
@@ -73,7 +74,7 @@ def main() -> None:
             data = Path(tmp) / "data.csv"
             write_csv(data, s.dataset, robot.joint_names)
             d = s.dataset.distances[0]
-            base = [sys.executable, "-m", "urdfcal.cli", "calibrate", arm, "--data", str(data),
+            base = [sys.executable, "-m", "urdfcal", "calibrate", arm, "--data", str(data),
                     "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "o.urdf"), "--force"]
             run = lambda extra: subprocess.run(base + extra, check=True, capture_output=True)  # noqa: E731
             t_cli, _ = best(lambda: run([]))

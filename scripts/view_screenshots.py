@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from urdfcal import simulate, viz
-from urdfcal.calibration import calibrate
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.outputs import viz
 
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 

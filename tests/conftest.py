@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from urdfcal.robot import Robot, load_robot
+from urdfcal.model.robot import Robot, load_robot
 
 BUNDLED = ["ur5", "ur10", "panda", "kinova", "xarm7", "z1", "bravo7_no_ee", "talos_arm"]
 
@@ -78,8 +78,8 @@ def panda():
 @pytest.fixture(scope="session")
 def sim_csv(tmp_path_factory):
     """A small simulated UR5 pivot session (3 points x 10 orientations) as a CSV file."""
-    from urdfcal import simulate
-    from urdfcal.data import write_csv
+    from urdfcal.design import simulate
+    from urdfcal.session.data import write_csv
 
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(7), points=3, orientations=10)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import urdfcal
-from urdfcal import simulate
+from urdfcal.design import simulate
 
 
 def test_every_public_name_resolves():

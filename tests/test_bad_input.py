@@ -9,10 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from urdfcal import simulate
-from urdfcal.cli import main
-from urdfcal.data import write_csv
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import write_csv
 
 JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
 

@@ -13,11 +13,12 @@ import csv
 import numpy as np
 import pytest
 
-from urdfcal import bags, holds, recording, simulate
-from urdfcal.calibration import calibrate
-from urdfcal.cli import main
-from urdfcal.data import Dataset, read_csv, write_csv
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main
+from urdfcal.design import recording, simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.session import bags, holds
+from urdfcal.session.data import Dataset, read_csv, write_csv
 
 TOPIC = "/joint_states"
 GRIPPER = "robotiq_finger_joint"
@@ -203,7 +204,7 @@ def test_find_holds_glitches_and_velocities(in_order):
 
 def test_sequential_revisit_becomes_one_point(robot, in_order):
     """A -> B -> A: the second visit to A joins the first (same place within tol)."""
-    from urdfcal import dh
+    from urdfcal.model import dh
 
     chain = dh.chain_from_robot(robot)
     T = dh.forward_kinematics(chain, chain.params, in_order.angles)
@@ -220,7 +221,7 @@ def test_sequential_pause_inside_a_visit_is_left_out(robot):
     point's holds on both sides of it stay one point. (Without the run cost and the TCP
     agreement check, 2 of these 98 stops were fitted into a short run of their own.) A stop
     whose tip happens to pass within 4 cm of a point is not drawn: at nominal it is a touch."""
-    from urdfcal import dh
+    from urdfcal.model import dh
 
     chain = dh.chain_from_robot(robot)
     s = simulate.simulate_session(robot, np.random.default_rng(0), points=5, orientations=12)
@@ -249,8 +250,8 @@ def test_sequential_labels_of_the_real_panda_recording():
     from pathlib import Path
 
     import urdfcal
-    from urdfcal import dh
-    from urdfcal.sockets import read_socket_folders
+    from urdfcal.model import dh
+    from urdfcal.session.sockets import read_socket_folders
 
     panda = load_robot("panda")
     chain = dh.chain_from_robot(panda)

@@ -6,14 +6,14 @@ import itertools
 
 import numpy as np
 import pytest
-
-from urdfcal import dh, simulate
-from urdfcal.calibration import Prior, calibrate
-from urdfcal.errors import CalibrationError
-from urdfcal.identify import REASON_SCALE
-from urdfcal.robot import load_robot
-
 from conftest import BUNDLED
+
+from urdfcal.design import simulate
+from urdfcal.errors import CalibrationError
+from urdfcal.fit.calibration import Prior, calibrate
+from urdfcal.fit.identify import REASON_SCALE
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
 
 ARMS = ["ur5", "panda", "kinova", "z1", "bravo7_no_ee"]
 
@@ -169,14 +169,14 @@ def test_map_optimum_matches_scipy(name):
     """urdfcal's LM reaches the minimum scipy's MINPACK LM finds for the same MAP objective."""
     import scipy.optimize
 
-    from urdfcal.calibration import _Setup
-    from urdfcal.objective import PassCounter
+    from urdfcal.fit.calibration import _Setup
+    from urdfcal.fit.objective import PassCounter
 
     robot = load_robot(name)
     s = _session(robot, 8)
     result = calibrate(robot, s.dataset, reject_outliers=False)
     setup = _Setup.prepare(robot, result.model.chain, s.dataset, Prior(), None)
-    from urdfcal import checks
+    from urdfcal.fit import checks
 
     family = np.array(checks.FAMILY_OF_FIELD)[setup.cols[setup.kinematic] % 5]
     tau = np.array([result.quality.prior_scale[f] for f in checks.FAMILIES])[family]

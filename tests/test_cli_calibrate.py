@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
-
-from urdfcal import simulate
-from urdfcal.cli import main
-from urdfcal.robot import load_robot
-
 from conftest import tool_poses_pinocchio
+
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
+from urdfcal.model.robot import load_robot
 
 REPORT_KEYS = {
     "tcp", "criterion_before", "criterion_after", "rms_scatter_before_mm", "rms_scatter_after_mm",
@@ -31,7 +30,7 @@ def test_simulate_writes_consistent_truth(simulated):
     truth = json.loads((simulated / "truth.json").read_text())
     robot = load_robot("ur5")
     true_robot = load_robot(str(simulated / "true.urdf"), "base", "tcp")
-    from urdfcal.data import read_csv
+    from urdfcal.session.data import read_csv
 
     ds = read_csv(simulated / "data.csv", robot.joint_names)
     assert ds.n_samples == 48 and ds.labels == ["p0", "p1", "p2", "p3"]
@@ -101,7 +100,7 @@ def test_report_json_keeps_value_lists_on_one_line():
     """``report.dumps`` is plain JSON (round trip equal) with lists of values on one line."""
     import json
 
-    from urdfcal.report import dumps
+    from urdfcal.fit.report import dumps
 
     doc = {"outliers": [6, 9], "tcp": [0.1, -2e-05, 0.3], "labels": ["a, b", "c"], "nested": [{"x": [1, 2]}], "e": []}
     text = dumps(doc)

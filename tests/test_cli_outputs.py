@@ -15,8 +15,8 @@ import sys
 import numpy as np
 import pytest
 
-from urdfcal.cli import main
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main
+from urdfcal.model.robot import load_robot
 
 JOINTS = "shoulder_pan_joint,shoulder_lift_joint,elbow_joint,wrist_1_joint,wrist_2_joint,wrist_3_joint"
 
@@ -157,7 +157,7 @@ def test_refusals_come_before_the_fit(work, capsys):
 
 
 def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
-    from urdfcal import viz
+    from urdfcal.outputs import viz
 
     outputs = lambda: [p for p in ("o.urdf", "r.json", "v.html", "plots") if (work / p).exists()]  # noqa: E731
     before = _tree(work)
@@ -172,7 +172,7 @@ def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
     assert outputs() == [] and _tree(work) == before
     monkeypatch.undo()
 
-    from urdfcal import plots
+    from urdfcal.outputs import plots
 
     def broken(*args, **kwargs):
         raise ValueError("matplotlib exploded")
@@ -226,7 +226,7 @@ def test_provenance_comment_and_simulate_folder(work, capsys):
 
 
 def test_closed_stdout_pipe_exits_quietly(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "urdfcal.cli", "dh", "ur5", "--tool-frame", "tool0", "--json"],
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal", "dh", "ur5", "--tool-frame", "tool0", "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
     proc.stdout.close()  # like `| head` that has already exited
     err = proc.stderr.read().decode()
@@ -241,7 +241,7 @@ def test_c_locale_and_non_ascii_comments(tmp_path, sim_csv):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "LANG", "PYTHONIO"))}
     env.update(LC_ALL="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0")
     out = tmp_path / "cal_é.urdf"
-    proc = subprocess.run([sys.executable, "-m", "urdfcal.cli", "calibrate", str(urdf), "--tool-frame", "tool0",
+    proc = subprocess.run([sys.executable, "-m", "urdfcal", "calibrate", str(urdf), "--tool-frame", "tool0",
                            "--data", str(sim_csv), "--out", str(out), "--report", str(tmp_path / "r.json")],
                           capture_output=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr.decode(errors="replace")[-2000:]

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from urdfcal import simulate
-from urdfcal.calibration import calibrate
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
 
 C_TRUE = {1: 8e-5, 2: -1.2e-4, 3: 1.0e-4}  # rad/Nm on panda_joint2..4 (index into the chain)
 
@@ -62,8 +62,8 @@ def test_no_compliance_when_the_arm_is_stiff(panda):
 def test_real_panda_with_compliance_no_worse():
     """Shipped MUKCa recording: held-out consistency / distortion with --compliance no worse than
     without (0.488 / 0.151 mm); the published tool reaches 0.526 / 0.162 mm."""
-    from urdfcal import realdata
-    from urdfcal.robot import load_robot
+    from urdfcal.fit import realdata
+    from urdfcal.model.robot import load_robot
 
     robot = load_robot("panda")
     train = realdata.read_placements(list(realdata.DEFAULT_TRAIN))

@@ -8,11 +8,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from urdfcal import dh, simulate
-from urdfcal.cost import ChainKinematics, PivotProblem
-from urdfcal.data import Dataset
-from urdfcal.pivot import pivot_tcp
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.cost import ChainKinematics, PivotProblem
+from urdfcal.fit.pivot import pivot_tcp
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import Dataset
 
 
 def _session(name, seed=0, points=3, orientations=6):

@@ -9,13 +9,12 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-
-from urdfcal import dh
-from urdfcal.cli import main
-from urdfcal.errors import RobotError
-from urdfcal.robot import load_robot
-
 from conftest import BUNDLED, tool_poses_pinocchio
+
+from urdfcal.cli.main import main
+from urdfcal.errors import RobotError
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
 
 
 @pytest.mark.parametrize("name", BUNDLED)
@@ -112,5 +111,5 @@ def test_unknown_frame_and_wrong_order_are_named():
 
 
 def test_console_script_dh():
-    out = subprocess.run([sys.executable, "-m", "urdfcal.cli", "dh", "panda"], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-m", "urdfcal", "dh", "panda"], capture_output=True, text=True, check=True)
     assert "panda_joint7" in out.stdout and "0.107000" in out.stdout

@@ -12,8 +12,8 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from urdfcal.cli import main
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main
+from urdfcal.model.robot import load_robot
 
 PI, HALF = np.pi, np.pi / 2
 SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")

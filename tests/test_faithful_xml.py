@@ -11,13 +11,12 @@ import xml.parsers.expat
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from urdfcal import dh
-from urdfcal.errors import RobotError
-from urdfcal.robot import load_robot
-from urdfcal.urdf_writer import write_calibrated_urdf
-
 from conftest import tool_poses_pinocchio
+
+from urdfcal.errors import RobotError
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
+from urdfcal.model.urdf_writer import write_calibrated_urdf
 
 NS_URDF = """<?xml version="1.0" encoding="{encoding}"?>
 <!-- =================================================================================== -->

@@ -11,13 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from urdfcal import dh, simulate, viz
-from urdfcal.arguments import robot_options
-from urdfcal.cli import main
-from urdfcal.data import write_csv
+from urdfcal.cli.arguments import robot_options
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
 from urdfcal.errors import RobotError
-from urdfcal.packages import PackageResolver, is_inside, parse_package_dir
-from urdfcal.robot import LoadOptions, bundled_urdf, load_robot
+from urdfcal.model import dh
+from urdfcal.model.packages import PackageResolver, is_inside, parse_package_dir
+from urdfcal.model.robot import LoadOptions, bundled_urdf, load_robot
+from urdfcal.outputs import viz
+from urdfcal.session.data import write_csv
 
 STL = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.05 0 0\nvertex 0 0.05 0\nendloop\nendfacet\nendsolid t\n"
 

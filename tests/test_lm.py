@@ -1,4 +1,4 @@
-"""urdfcal.lm against scipy.optimize.least_squares (MINPACK's LM) on the same problems, and the
+"""urdfcal.fit.lm against scipy.optimize.least_squares (MINPACK's LM) on the same problems, and the
 scipy-free helpers of the calibration path against scipy."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import scipy.linalg
 import scipy.optimize
 import scipy.stats
 
-from urdfcal import lm
-from urdfcal.identify import pivoted_qr
-from urdfcal.outliers import chi2_3_isf, chi2_3_quantile
+from urdfcal.fit import lm
+from urdfcal.fit.identify import pivoted_qr
+from urdfcal.fit.outliers import chi2_3_isf, chi2_3_quantile
 
 
 def rosenbrock(x):
@@ -155,18 +155,18 @@ def test_chi2_3_tail_matches_scipy(p):
 def test_calibrate_command_does_not_import_scipy(tmp_path):
     """Importing scipy costs 0.25–0.5 s here, more than calibrating a hand-recorded session; nor
     should the command load plotting or viewer packages."""
-    from urdfcal import simulate
-    from urdfcal.data import write_csv
-    from urdfcal.robot import load_robot
+    from urdfcal.design import simulate
+    from urdfcal.model.robot import load_robot
+    from urdfcal.session.data import write_csv
 
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(0))
     write_csv(tmp_path / "data.csv", s.dataset, robot.joint_names)
     d = simulate.all_distances(s)[0]
-    cmd = [sys.executable, "-X", "importtime", "-m", "urdfcal.cli", "calibrate", "ur5", "--data",
+    cmd = [sys.executable, "-X", "importtime", "-m", "urdfcal", "calibrate", "ur5", "--data",
            str(tmp_path / "data.csv"), "--distance", d.a, d.b, repr(d.metres), "--out", str(tmp_path / "cal.urdf")]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
     imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")}
-    assert "urdfcal.calibration" in imported and "pinocchio" in imported  # the trace is real
+    assert "urdfcal.fit.calibration" in imported and "pinocchio" in imported  # the trace is real
     heavy = sorted(m for m in imported if m.split(".")[0] in ("scipy", "matplotlib", "meshcat", "trimesh", "yourdfpy"))
     assert heavy == [], heavy

@@ -14,13 +14,15 @@ import math
 import numpy as np
 import pytest
 
-from urdfcal import checks, dh, simulate
-from urdfcal.calibration import Prior, calibrate
-from urdfcal.cli import main
-from urdfcal.data import Dataset, Distance, parse_csv, read_csv, write_csv
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
 from urdfcal.errors import CalibrationError, DataError
-from urdfcal.robot import load_robot
-from urdfcal.sockets import read_distances
+from urdfcal.fit import checks
+from urdfcal.fit.calibration import Prior, calibrate
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import Dataset, Distance, parse_csv, read_csv, write_csv
+from urdfcal.session.sockets import read_distances
 
 
 @pytest.fixture(scope="module")
@@ -304,7 +306,7 @@ def test_csv_as_people_save_it(tmp_path, ur5, ur5_session):
     (tmp_path / "d2.csv").write_text("p0,nope,0.5\n")
     with pytest.raises(DataError, match=r"d2.csv:1: unknown point label 'nope'"):
         reference = reference.with_distances([])
-        from urdfcal.data import check_distances
+        from urdfcal.session.data import check_distances
 
         check_distances(reference, read_distances(tmp_path / "d2.csv"))
 
@@ -328,7 +330,7 @@ def test_real_data_distances_pass_and_a_slip_is_caught():
     0.051 m (a 1 mm slip) among three placements is refused."""
     from pathlib import Path
 
-    from urdfcal.sockets import read_socket_folders
+    from urdfcal.session.sockets import read_socket_folders
 
     data = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
     if not data.exists():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from urdfcal import simulate
-from urdfcal.calibration import calibrate
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
 
 
 def _held_out(robot, result, truth):
@@ -48,8 +48,8 @@ def test_clean_data_is_untouched():
 def test_outlier_lines_are_csv_line_numbers(tmp_path, capsys):
     import json
 
-    from urdfcal.cli import main
-    from urdfcal.data import write_csv
+    from urdfcal.cli.main import main
+    from urdfcal.session.data import write_csv
 
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(0), mistouches=4)

@@ -12,7 +12,7 @@ import textwrap
 import pytest
 
 from urdfcal.errors import OutputError
-from urdfcal.outputs import OutputPlan
+from urdfcal.files import OutputPlan
 
 
 def _listing(folder):
@@ -122,8 +122,8 @@ def test_failure_before_publish_leaves_nothing_and_removes_created_folders(tmp_p
 SIGTERM_SCRIPT = textwrap.dedent(
     """
     import os, signal, sys, time
-    from urdfcal import plots
-    from urdfcal.cli import main
+    from urdfcal.outputs import plots
+    from urdfcal.cli.main import main
 
     def killed(*args, **kwargs):  # the URDF and report are staged by now
         os.kill(os.getpid(), signal.SIGTERM)

@@ -8,11 +8,17 @@ import pytest
 import yourdfpy
 
 import urdfcal
-from urdfcal.cli import main
-from urdfcal.data import Distance, read_csv
-from urdfcal.plan import LIMIT_MARGIN, PlanRequest, assess, plan_session
-from urdfcal.simulate import (all_distances, angles_from_configurations, held_out_error, perturb, simulate_session,
-                              solve_position_ik)
+from urdfcal.cli.main import main
+from urdfcal.design.plan import LIMIT_MARGIN, PlanRequest, assess, plan_session
+from urdfcal.design.simulate import (
+    all_distances,
+    angles_from_configurations,
+    held_out_error,
+    perturb,
+    simulate_session,
+    solve_position_ik,
+)
+from urdfcal.session.data import Distance, read_csv
 
 TCP = [0.02, 0.01, 0.1]
 

@@ -8,14 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from urdfcal import dh, realdata, simulate
-from urdfcal.calibration import calibrate
-from urdfcal.cli import main
-from urdfcal.cost import ChainKinematics
-from urdfcal.data import read_csv
-from urdfcal.evaluate import consistency
-from urdfcal.robot import load_robot
-from urdfcal.sockets import read_socket_folders
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
+from urdfcal.fit import realdata
+from urdfcal.fit.calibration import calibrate
+from urdfcal.fit.cost import ChainKinematics
+from urdfcal.fit.evaluate import consistency
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import read_csv
+from urdfcal.session.sockets import read_socket_folders
 
 DATA = realdata.DATA_DIR  # shipped as package data (urdfcal/data/mukca-panda_2)
 PANDA_JOINTS = ",".join(f"panda_joint{i}" for i in range(1, 8))
@@ -66,7 +68,7 @@ def test_import_sockets_bad_file(tmp_path, capsys):
 def test_evaluate_matches_library_and_truth(tmp_path, capsys):
     robot = load_robot("ur5")
     s = simulate.simulate_session(robot, np.random.default_rng(8))
-    from urdfcal.data import write_csv
+    from urdfcal.session.data import write_csv
 
     data = tmp_path / "data.csv"
     write_csv(data, s.dataset, robot.joint_names)

@@ -9,10 +9,10 @@ import re
 
 import numpy as np
 
-from urdfcal import simulate
-from urdfcal.cli import main
-from urdfcal.data import write_csv
-from urdfcal.robot import load_robot
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
+from urdfcal.model.robot import load_robot
+from urdfcal.session.data import write_csv
 
 
 def test_report_page_carries_the_json_report(tmp_path, capsys):

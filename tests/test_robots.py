@@ -9,15 +9,15 @@ import time
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from urdfcal import dh, simulate
-from urdfcal.calibration import calibrate
-from urdfcal.cli import main
-from urdfcal.cost import ChainKinematics
-from urdfcal.errors import CalibrationError
-from urdfcal.robot import PROFILES_DIR, bundled_urdf, load_robot
-
 from conftest import SYNTHETIC_URDF
+
+from urdfcal.cli.main import main
+from urdfcal.design import simulate
+from urdfcal.errors import CalibrationError
+from urdfcal.fit.calibration import calibrate
+from urdfcal.fit.cost import ChainKinematics
+from urdfcal.model import dh
+from urdfcal.model.robot import PROFILES_DIR, bundled_urdf, load_robot
 
 
 def tool_poses_pinocchio(robot, angles):
@@ -48,9 +48,10 @@ def _one_line_error(capsys, argv, expected: str):
 
 
 def test_profiles_are_package_data():
-    import urdfcal
+    import urdfcal.robots
 
-    assert PROFILES_DIR.parent == __import__("pathlib").Path(urdfcal.__file__).parent
+    # the top-level robots/ folder is the package urdfcal.robots (mapped by pyproject's package-dir)
+    assert PROFILES_DIR == __import__("pathlib").Path(urdfcal.robots.__file__).parent
     assert {"ur5", "panda", "kinova"} <= {p.stem for p in PROFILES_DIR.glob("*.toml")}
     robot = load_robot("ur5")
     assert (PROFILES_DIR / "ur5.toml").resolve() in robot.source_files

@@ -9,9 +9,10 @@ import urllib.request
 import numpy as np
 import pytest
 
-from urdfcal import simulate, viz
-from urdfcal.calibration import calibrate
-from urdfcal.robot import load_robot
+from urdfcal.design import simulate
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+from urdfcal.outputs import viz
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -151,8 +152,8 @@ def test_ur5_page_is_light(calibrated_ur5):
 def test_plots_are_rendered_with_literal_labels(calibrated_ur5):
     from PIL import Image
 
-    from urdfcal.cost import ChainKinematics
-    from urdfcal.plots import render_plots
+    from urdfcal.fit.cost import ChainKinematics
+    from urdfcal.outputs.plots import render_plots
 
     robot, s, result = calibrated_ur5
     kin = ChainKinematics(robot, result.model.chain, result.dataset.angles)
@@ -171,14 +172,14 @@ def test_view_serve_stops_cleanly_on_ctrl_c(calibrated_ur5, tmp_path):
     import subprocess
     import sys
 
-    from urdfcal.data import write_csv
-    from urdfcal.urdf_writer import write_calibrated_urdf
+    from urdfcal.model.urdf_writer import write_calibrated_urdf
+    from urdfcal.session.data import write_csv
 
     robot, s, result = calibrated_ur5
     data, cal = tmp_path / "data.csv", tmp_path / "cal.urdf"
     write_csv(data, s.dataset, robot.joint_names)
     write_calibrated_urdf(robot, result.model.chain, result.model.params, result.model.tcp, cal)
-    proc = subprocess.Popen([sys.executable, "-m", "urdfcal.cli", "view", "ur5", "--data", str(data),
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal", "view", "ur5", "--data", str(data),
                              "--calibrated", str(cal), "--serve"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

@@ -22,7 +22,8 @@ def test_wheel_install_runs_demo_from_elsewhere(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(CHECKOUT / name, src / name)
-    shutil.copytree(CHECKOUT / "urdfcal", src / "urdfcal", ignore=shutil.ignore_patterns("__pycache__"))
+    for folder in ("urdfcal", "robots"):  # robots/ travels in the wheel as urdfcal.robots
+        shutil.copytree(CHECKOUT / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__"))
     dist, site, elsewhere = tmp_path / "dist", tmp_path / "site", tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
@@ -36,7 +37,7 @@ def test_wheel_install_runs_demo_from_elsewhere(tmp_path):
     shutil.rmtree(src)  # nothing of a source tree is left to fall back on
 
     env["PYTHONPATH"] = str(site)  # ahead of the editable install's finder (appended to sys.meta_path)
-    where = _run([sys.executable, "-c", "import urdfcal, urdfcal.robot as r, urdfcal.realdata as d; "
+    where = _run([sys.executable, "-c", "import urdfcal, urdfcal.model.robot as r, urdfcal.fit.realdata as d; "
                   "print(urdfcal.__file__); print(r.PROFILES_DIR); print(d.DATA_DIR)"], elsewhere, env)
     assert where.returncode == 0, where.stderr
     for line in where.stdout.split():

@@ -7,13 +7,12 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 import yourdfpy
-
-from urdfcal import dh
-from urdfcal.errors import OutputError, RobotError
-from urdfcal.robot import load_robot
-from urdfcal.urdf_writer import write_calibrated_urdf
-
 from conftest import tool_poses_pinocchio
+
+from urdfcal.errors import OutputError, RobotError
+from urdfcal.model import dh
+from urdfcal.model.robot import load_robot
+from urdfcal.model.urdf_writer import write_calibrated_urdf
 
 EXTRA_BLOCKS = """
   <!-- a comment the writer must keep -->

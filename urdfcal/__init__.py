@@ -27,19 +27,19 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     # robots
-    "load_robot": "robot", "Robot": "robot", "LoadOptions": "robot", "list_profiles": "robot",
+    "load_robot": "model.robot", "Robot": "model.robot", "LoadOptions": "model.robot", "list_profiles": "model.robot",
     # sessions
-    "read_session": "data", "Dataset": "data", "Distance": "data", "read_csv": "data", "write_csv": "data",
-    "read_socket_folders": "sockets",
+    "read_session": "session.data", "Dataset": "session.data", "Distance": "session.data", "read_csv": "session.data", "write_csv": "session.data",
+    "read_socket_folders": "session.sockets",
     # calibration
-    "calibrate": "calibration", "Prior": "calibration",
-    "CalibrationResult": "result", "CalibratedModel": "result", "Uncertainty": "result", "SolveSummary": "result",
-    "Scatter": "result", "Quality": "result", "Rejection": "result",
+    "calibrate": "fit.calibration", "Prior": "fit.calibration",
+    "CalibrationResult": "fit.result", "CalibratedModel": "fit.result", "Uncertainty": "fit.result", "SolveSummary": "fit.result",
+    "Scatter": "fit.result", "Quality": "fit.result", "Rejection": "fit.result",
     # kinematics and DH
-    "DHChain": "dh", "chain_from_robot": "dh", "dh_table": "dh", "model_tips": "cost",
+    "DHChain": "model.dh", "chain_from_robot": "model.dh", "dh_table": "model.dh", "model_tips": "fit.cost",
     # judging a model
-    "consistency": "evaluate", "Consistency": "evaluate",
-    "simulate_session": "simulate", "held_out_error": "simulate",
+    "consistency": "fit.evaluate", "Consistency": "fit.evaluate",
+    "simulate_session": "design.simulate", "held_out_error": "design.simulate",
     # errors
     "UrdfcalError": "errors", "RobotError": "errors", "DataError": "errors", "CalibrationError": "errors",
 }
@@ -48,18 +48,17 @@ _RENAMED = {"dh_table": "table"}
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time names load lazily
-    from .calibration import Prior, calibrate
-    from .cost import model_tips
-    from .data import Dataset, Distance, read_csv, read_session, write_csv
-    from .dh import DHChain, chain_from_robot
-    from .dh import table as dh_table
+    from .design.simulate import held_out_error, simulate_session
     from .errors import CalibrationError, DataError, RobotError, UrdfcalError
-    from .evaluate import Consistency, consistency
-    from .result import (CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary,
-                         Uncertainty)
-    from .robot import LoadOptions, Robot, list_profiles, load_robot
-    from .simulate import held_out_error, simulate_session
-    from .sockets import read_socket_folders
+    from .fit.calibration import Prior, calibrate
+    from .fit.cost import model_tips
+    from .fit.evaluate import Consistency, consistency
+    from .fit.result import CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary, Uncertainty
+    from .model.dh import DHChain, chain_from_robot
+    from .model.dh import table as dh_table
+    from .model.robot import LoadOptions, Robot, list_profiles, load_robot
+    from .session.data import Dataset, Distance, read_csv, read_session, write_csv
+    from .session.sockets import read_socket_folders
 
 
 def __getattr__(name: str) -> Any:

@@ -1,0 +1,106 @@
+"""Command-line arguments shared by the sub-commands, and their parsing into library objects.
+
+Only the command modules (:mod:`urdfcal.commands`, :mod:`urdfcal.export_commands`, …) use this;
+the library itself takes plain values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RobotError
+
+
+def _number(kind, test, what):
+    """An argparse ``type=``: parse with ``kind``, accept only values passing ``test``."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not {what}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"'{text}' is not {what}")
+        return value
+
+    parse.__name__ = what  # argparse names the type in its message
+    return parse
+
+
+positive_float = _number(float, lambda v: np.isfinite(v) and v > 0, "a positive finite number")
+nonnegative_float = _number(float, lambda v: np.isfinite(v) and v >= 0, "a finite number >= 0")
+positive_int = _number(int, lambda v: v > 0, "a positive integer")
+nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
+
+
+def add_robot_args(p: argparse.ArgumentParser) -> None:
+    """The robot positional argument, its frames and the file-resolution options."""
+    p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
+    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
+    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR",
+                   help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
+                   help="argument of a .xacro robot (repeatable)")
+    p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
+                   help="also inline meshes from DIR in an --html page (repeatable)")
+
+
+def robot_options(args):
+    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir and the ROS environment."""
+    from ..model.packages import parse_package_dir
+    from ..model.robot import LoadOptions
+
+    xacro_args = []
+    for text in getattr(args, "xacro_arg", []):
+        name, sep, value = text.partition(":=")
+        if not sep or not name.strip():
+            raise RobotError(f"--xacro-arg '{text}': expected NAME:=VALUE")
+        xacro_args.append((name.strip(), value))
+    env = tuple((k, os.environ[k]) for k in ("ROS_PACKAGE_PATH", "AMENT_PREFIX_PATH") if k in os.environ)
+    return LoadOptions(tuple(parse_package_dir(t) for t in getattr(args, "package_dir", [])), tuple(xacro_args),
+                       tuple(getattr(args, "allow_mesh_dir", [])), env)
+
+
+def format_cell(v) -> str:
+    """A table cell: 6 decimals, '-' for None, |v| < 5e-7 as 0."""
+    if v is None:
+        return "-"
+    v = 0.0 if abs(v) < 5e-7 else v
+    return f"{v: .6f}"
+
+
+def distances_from_args(raw) -> list:
+    """``--distance A B METRES`` triples as :class:`urdfcal.data.Distance` (metres parsed here)."""
+    from ..errors import DataError
+    from ..session.data import Distance
+
+    out = []
+    for a, b, value in raw:
+        try:
+            metres = float(value)
+        except ValueError:
+            raise DataError(f"--distance {a} {b}: '{value}' is not a number of metres") from None
+        out.append(Distance(a, b, metres, origin=f"--distance {a} {b} {value}"))
+    return out
+
+
+def load_session(args, robot):
+    """The session of ``--data`` (``--degrees``) with ``--distance`` / ``--distances``, fully checked
+    for ``robot`` (:func:`urdfcal.data.read_session`); its warnings go to stderr."""
+    import sys
+
+    from ..session.data import read_session
+    from ..session.sockets import read_distances
+
+    given = distances_from_args(getattr(args, "distance", []))
+    if getattr(args, "distances", None):
+        given += read_distances(args.distances)
+    ds = read_session(args.data, robot, distances=given, degrees=args.degrees)
+    for warning in ds.warnings:
+        print(f"urdfcal: warning: {warning}", file=sys.stderr)
+    return ds

@@ -1,0 +1,562 @@
+"""Sub-commands ``calibrate``, ``simulate`` and ``demo``: argument parsing, files and printing.
+
+The library calls they wrap return plain results; everything written or printed happens here.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError, UrdfcalError
+from .arguments import (
+    add_robot_args,
+    format_cell,
+    load_session,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    robot_options,
+)
+
+PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
+
+
+def register(sub) -> None:
+    """Add the sub-commands to an argparse sub-parser collection."""
+    p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
+    add_robot_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--convention", choices=("standard", "craig"), default="standard",
+                   help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
+    p.set_defaults(func=cmd_dh)
+
+    """Add the calibration sub-commands to an argparse sub-parser collection."""
+    p = sub.add_parser("calibrate", help="calibrate a robot from a pivot CSV and write the corrected URDF")
+    add_robot_args(p)
+    _add_calibration_args(p)
+    p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
+    p.add_argument("--report", type=Path, help="JSON report to write")
+    p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
+    p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
+    _add_view_args(p)
+    p.add_argument("--plots", type=Path, help=PLOTS_HELP)
+    p.add_argument("--report-html", type=Path, help="one self-contained HTML report: numbers, plots and the 3-D view")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
+    add_robot_args(p)
+    _add_calibrated_args(p)
+    _add_view_args(p)
+    p.add_argument("--serve", action="store_true", help="serve the live viewer on 127.0.0.1 until Ctrl-C")
+    p.add_argument("--force", action="store_true", help="replace an existing --html file")
+    p.set_defaults(func=cmd_view, distance=[], distances=None)
+
+    p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
+    add_robot_args(p)
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    _add_simulation_args(p)
+    p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("import-sockets", help="turn folders of hole_<k>.csv socket recordings into a pivot CSV")
+    p.add_argument("folders", nargs="+", type=Path, help="one folder per placement of the socket plate")
+    p.add_argument("--joints", required=True, help="comma-separated URDF joint names, in the files' column order")
+    p.add_argument("--distance", type=float, help="known spacing of sockets 0 and 1 [m] (e.g. 0.05)")
+    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write")
+    p.add_argument("--distances-out", type=Path, help="also write the known distances as CSV (for --distances)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.set_defaults(func=cmd_import_sockets)
+
+    p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
+    add_robot_args(p)
+    _add_calibrated_args(p)
+    _add_distance_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
+    p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
+    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
+    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR", help="folder of ROS package NAME (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE", help="argument of a .xacro robot (repeatable)")
+    p.add_argument("--real", action="store_true",
+                   help="instead: calibrate the shipped real Franka Panda recording (MUKCa) and print the held-out table")
+    p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
+    p.add_argument("--force", action="store_true", help="replace existing files in the --out folder")
+    _add_simulation_args(p)
+    p.set_defaults(func=cmd_demo)
+
+
+def _add_calibration_args(p) -> None:
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    _add_distance_args(p)
+    p.add_argument("--prior-length-mm", type=positive_float, default=1.0, help="tolerance of d and a (default 1 mm)")
+    p.add_argument("--prior-twist-deg", type=positive_float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
+    p.add_argument("--prior-offset-deg", type=positive_float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
+    p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
+    p.add_argument("--compliance", action="store_true",
+                   help="also consider joint compliance under gravity (used only if the evidence favours it)")
+    p.add_argument("--fixed-prior", action="store_true",
+                   help="hold the tolerances as stated (default: the data may widen them, per family)")
+    p.add_argument("--accept-weak", action="store_true",
+                   help="write the result even when it is not clearly better than nominal (default: refuse, exit 2)")
+
+
+def _add_calibrated_args(p) -> None:
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
+    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+
+
+def _load_calibrated(args, robot):
+    """The calibrated URDF as a Robot whose tool frame is its TCP link, chain checked."""
+    from ..model.robot import load_robot
+
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, args.tcp_frame, robot_options(args))
+    if calibrated.joint_names != robot.joint_names:
+        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from {robot.name}'s")
+    return calibrated
+
+
+def _add_view_args(p) -> None:
+    p.add_argument("--html", type=Path, help="write a self-contained before/after page (meshcat, offline)")
+    p.add_argument("--sample", type=nonnegative_int, default=0, help="sample whose configuration the robots show (default 0)")
+
+
+def _add_distance_args(p) -> None:
+    p.add_argument(
+        "--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
+        help="known distance between fixed points A and B (repeatable)",
+    )
+    p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
+
+
+def _add_simulation_args(p) -> None:
+    p.add_argument("--points", type=positive_int, default=4, help="fixed points (default 4)")
+    p.add_argument("--orientations", type=positive_int, default=12, help="orientations per point (default 12)")
+    p.add_argument("--touch-mm", type=nonnegative_float, default=0.1, help="touch noise per axis (default 0.1 mm)")
+    p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (default 20 urad)")
+    p.add_argument("--errors", type=nonnegative_float, default=1.0, help="geometric error scale (1: 1 mm, 0.1 deg, 0.3 deg offsets)")
+    p.add_argument("--max-tilt-deg", type=positive_float, default=40.0, help="largest tool tilt (default 40 deg)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+
+
+def _prior(args):
+    from ..fit.calibration import MIN_TOLERANCE, Prior
+
+    values = {"--prior-length-mm": args.prior_length_mm * 1e-3, "--prior-twist-deg": float(np.deg2rad(args.prior_twist_deg)),
+              "--prior-offset-deg": float(np.deg2rad(args.prior_offset_deg))}
+    given = {"--prior-length-mm": args.prior_length_mm, "--prior-twist-deg": args.prior_twist_deg,
+             "--prior-offset-deg": args.prior_offset_deg}
+    for flag, value in values.items():
+        if not (np.isfinite(value) and value > 0):
+            raise DataError(f"{flag} {given[flag]:g}: a tolerance must be a positive finite number")
+        if value < MIN_TOLERANCE:
+            raise DataError(f"{flag} {given[flag]:g}: below {MIN_TOLERANCE:g} m or rad — no URDF is that exact, "
+                            "and it would freeze the parameters")
+    return Prior(length=values["--prior-length-mm"], twist=values["--prior-twist-deg"],
+                 offset=values["--prior-offset-deg"], enabled=not args.no_prior, adaptive=not args.fixed_prior)
+
+
+def _inputs(robot, *paths) -> list:
+    """Every file a command reads: the robot's source files and the given paths (None skipped)."""
+    return [*robot.source_files, *(p for p in paths if p is not None)]
+
+
+def _declare_plots(plan, folder: Path | None) -> list[Path]:
+    """Declare the PNG files of ``--plots FOLDER`` (the folder is created if missing)."""
+    if folder is None:
+        return []
+    from ..outputs.plots import PLOT_FILES
+
+    plan.folder(folder, "--plots")
+    return [plan.file(folder / name, "--plots") for name in PLOT_FILES]
+
+
+def _check_sample(sample: int, ds) -> None:
+    if not 0 <= sample < ds.n_samples:
+        raise DataError(f"--sample {sample}: the data has {ds.n_samples} samples (give 0 to {ds.n_samples - 1})")
+
+
+def _static_page(robot, model, scene, data_name: str) -> str:
+    """The offline page, any failure to build it (meshes, viewer) as one UrdfcalError line."""
+    from ..outputs import viz
+
+    try:
+        return viz.static_page(robot, model, scene, viz.page_title(robot, data_name))
+    except (RuntimeError, ValueError, OSError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UrdfcalError(f"--html: cannot build the page for {robot.urdf_path} ({first})") from None
+
+
+def _provenance(data_name: str, report: dict) -> str:
+    """One line for the corrected URDF: who wrote it, when, from what, and how good it is."""
+    from .. import __version__
+
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return (f"urdfcal {__version__}, {now}; data {data_name}: {report['samples']} samples on {report['points']} points; "
+            f"RMS scatter {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm; "
+            f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm RMS")
+
+
+def _progress(stage: str, iteration: int, cost: float) -> None:
+    print(f"[{stage}] iteration {iteration:3d}  cost {cost:.6e}", file=sys.stderr)
+
+
+def cmd_calibrate(args) -> int:
+    from ..files import OutputPlan
+    from ..fit.calibration import calibrate
+    from ..fit.report import build_report, summary_lines
+    from ..fit.report import dumps as report_dumps
+    from ..model.robot import load_robot
+    from ..model.urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    check_tcp_name(args.tcp_name, robot)
+    with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
+        plan.file(args.out, "--out")
+        for path, what in ((args.report, "--report"), (args.html, "--html"), (args.report_html, "--report-html")):
+            if path is not None:
+                plan.file(path, what)
+        plot_paths = _declare_plots(plan, args.plots)
+        ds = load_session(args, robot)
+        if args.html or args.plots or args.report_html:
+            _check_sample(args.sample, ds)
+        result = calibrate(robot, ds, prior=_prior(args), progress=_progress, compliance=args.compliance)
+        report = build_report(robot, ds, result)
+        if result.quality.weak and not args.accept_weak:
+            raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
+        model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
+        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_name,
+                                               provenance=_provenance(args.data.name, report)))
+        if args.report:
+            plan.stage(args.report, report_dumps(report))
+        if args.html or args.report_html:
+            from ..outputs import viz
+
+            sample = min(args.sample, result.dataset.n_samples - 1)  # outlier rows may have gone
+            scene, model = viz.scene_data(robot, result.dataset, result=result, sample=sample)
+            page = _static_page(robot, model, scene, args.data.name)
+            if args.html:
+                plan.stage(args.html, page)
+        if args.plots or args.report_html:
+            pngs = _plot_pngs(robot, result)
+            for path in plot_paths:
+                plan.stage(path, pngs[path.name])
+        if args.report_html:
+            from ..outputs.report_page import render_report_page
+            from ..outputs.viz import page_title
+
+            plan.stage(args.report_html, render_report_page(report, pngs, page, page_title(robot, args.data.name)))
+        plan.publish()
+    for line in summary_lines(report):
+        print(line)
+    print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if robot.urdf_path.suffix.lower() == ".xacro":
+        print(f"note: {robot.urdf_path.name} is xacro; {args.out} is the expanded, corrected plain URDF")
+    if args.html:
+        from ..outputs import viz
+
+        print(f"wrote {args.html} (open it in a browser; it needs no network)")
+        for note in viz.mesh_notes(robot):
+            print(note, file=sys.stderr)
+    if plot_paths:
+        print(f"wrote {', '.join(str(p) for p in plot_paths)}")
+    if args.report_html:
+        from ..outputs import viz
+
+        print(f"wrote {args.report_html} (one self-contained report page)")
+        if not args.html:
+            for note in viz.mesh_notes(robot):
+                print(note, file=sys.stderr)
+    return 0
+
+
+def _plot_pngs(robot, result) -> dict[str, bytes]:
+    """The PNG plots of a calibration result (the one place the plots read result fields)."""
+    from ..outputs.plots import render_plots
+
+    angles = result.dataset.angles
+    return render_plots(result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after,
+                        result.model.nominal_tips(angles), result.model.tips(angles), result.dataset.group,
+                        result.solve.history)
+
+
+def cmd_view(args) -> int:
+    from ..files import OutputPlan
+    from ..model.robot import load_robot
+    from ..outputs import viz
+
+    if not args.html and not args.serve:
+        raise UrdfcalError("view: give --html FILE, --serve, or both")
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    with OutputPlan(_inputs(robot, args.data, args.calibrated), force=args.force) as plan:
+        if args.html:
+            plan.file(args.html, "--html")
+        calibrated = _load_calibrated(args, robot)
+        ds = load_session(args, robot)
+        _check_sample(args.sample, ds)
+        scene, model = viz.scene_data(robot, ds, calibrated=calibrated, sample=args.sample)
+        if args.html:
+            plan.stage(args.html, _static_page(robot, model, scene, args.data.name))
+            plan.publish()
+            print(f"wrote {args.html} (open it in a browser; it needs no network)")
+    for note in viz.mesh_notes(robot):
+        print(note, file=sys.stderr)
+    if args.serve:
+        def ready(url):
+            print(f"meshcat viewer at {url} (listening on 127.0.0.1 only; Ctrl-C to stop)", flush=True)
+
+        viz.serve(robot, model, scene, ready, viz.page_title(robot, args.data.name))
+        print("viewer stopped")
+    return 0
+
+
+def cmd_import_sockets(args) -> int:
+    from ..files import OutputPlan
+    from ..session.data import write_csv
+    from ..session.sockets import distances_csv, read_socket_folders
+
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()]
+    if not joints:
+        raise DataError(f"--joints: no joint names in '{args.joints}'")
+    if len(set(joints)) != len(joints):
+        raise DataError(f"--joints: duplicate joint name in '{args.joints}'")
+    if args.distance is not None and not (np.isfinite(args.distance) and args.distance > 0):
+        raise DataError(f"--distance: {args.distance} is not a positive finite length in metres")
+    # every file in the recording folders is protected (and a folder named like a recording refused)
+    recordings = [p for f in args.folders if f.is_dir() for p in f.iterdir() if p.suffix == ".csv" or not p.is_dir()]
+    with OutputPlan(recordings, force=args.force) as plan:
+        plan.file(args.out, "--out")
+        if args.distances_out:
+            plan.file(args.distances_out, "--distances-out")
+        ds = read_socket_folders(args.folders, len(joints), args.distance)
+        plan.stage_with(args.out, lambda tmp: write_csv(tmp, ds, joints))
+        if args.distances_out:
+            plan.stage(args.distances_out, distances_csv(ds.distances))
+        plan.publish()
+    print(f"wrote {args.out}: {ds.n_samples} samples on {ds.n_points} points from {len(args.folders)} placement(s)")
+    if ds.distances:
+        print("known distances to pass to calibrate / evaluate:")
+        print(" ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in ds.distances))
+        if args.distances_out:
+            print(f"(or --distances {args.distances_out})")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from ..fit.evaluate import consistency, model_tips
+    from ..model.robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    calibrated = _load_calibrated(args, robot)
+    ds = load_session(args, robot)
+    results = {
+        "nominal": consistency(model_tips(robot, ds), ds),
+        "calibrated": consistency(model_tips(calibrated, ds, np.zeros(3)), ds),
+    }
+    doc = {
+        name: {
+            "points": [{"label": lab, "samples": int(c), "rms_mm": float(v * 1e3)}
+                       for lab, c, v in zip(ds.labels, ds.counts(), res.rms)],
+            "mean_rms_mm": float(res.rms.mean() * 1e3),
+            "distances": [{"a": d.a, "b": d.b, "metres": d.metres, "error_mm": float(e * 1e3)}
+                          for d, e in zip(ds.distances, res.distance_errors)],
+            "mean_abs_distance_error_mm": float(np.abs(res.distance_errors).mean() * 1e3) if ds.distances else None,
+        }
+        for name, res in results.items()
+    }
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(f"{ds.n_samples} samples on {ds.n_points} points (nominal: URDF + pivot TCP fitted on this data)")
+    print(f"{'point':<24} {'samples':>7} {'nominal mm':>11} {'calibrated mm':>14}")
+    for g, lab in enumerate(ds.labels):
+        print(f"{lab:<24} {ds.counts()[g]:7d} {results['nominal'].rms[g] * 1e3:11.4f} {results['calibrated'].rms[g] * 1e3:14.4f}")
+    print(f"{'mean':<24} {'':7} {doc['nominal']['mean_rms_mm']:11.4f} {doc['calibrated']['mean_rms_mm']:14.4f}")
+    for k, d in enumerate(ds.distances):
+        print(f"distance {d.a}-{d.b} {d.metres:.4f} m: error {results['nominal'].distance_errors[k] * 1e3:+.4f} mm nominal, "
+              f"{results['calibrated'].distance_errors[k] * 1e3:+.4f} mm calibrated")
+    return 0
+
+
+
+def cmd_simulate(args) -> int:
+    from ..files import OutputPlan
+    from ..model.robot import load_robot
+    from ..model.urdf_writer import check_tcp_name
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    check_tcp_name("tcp", robot)  # true.urdf gets a tcp link
+    with OutputPlan(_inputs(robot), force=args.force) as plan:
+        files = _declare_session(plan, args.out)
+        session, truth_doc = _simulate(robot, args)
+        _stage_session(plan, robot, session, truth_doc, args.out)
+        plan.publish()
+    d = truth_doc["distances"][0] if truth_doc["distances"] else None
+    print(f"wrote {', '.join(str(f) for f in files)}: {session.dataset.n_samples} samples on {session.dataset.n_points} points")
+    if d:
+        print(f"known distance to pass: --distance {d['a']} {d['b']} {d['metres']!r}")
+    return 0
+
+
+def _simulate(robot, args):
+    from ..design import simulate
+
+    rng = np.random.default_rng(args.seed)
+    session = simulate.simulate_session(
+        robot, rng, points=args.points, orientations=args.orientations,
+        touch_sigma=args.touch_mm * 1e-3, encoder_sigma=args.encoder_urad * 1e-6,
+        error_scale=args.errors, max_tilt=np.deg2rad(args.max_tilt_deg),
+    )
+    truth_doc = {
+        "robot": robot.name,
+        "base_frame": robot.base_frame,
+        "tool_frame": robot.tool_frame,
+        "tcp": session.truth.tcp.tolist(),
+        "points": {lab: X.tolist() for lab, X in zip(session.dataset.labels, session.points)},
+        "distances": [{"a": d.a, "b": d.b, "metres": d.metres} for d in simulate.all_distances(session)],
+        "errors": session.truth.errors,
+        "noise": {"touch_m": args.touch_mm * 1e-3, "encoder_rad": args.encoder_urad * 1e-6},
+        "seed": args.seed,
+    }
+    return session, truth_doc
+
+
+SESSION_FILES = ("data.csv", "true.urdf", "truth.json")
+
+
+def _declare_session(plan, folder: Path) -> list[Path]:
+    plan.folder(folder, "--out")
+    return [plan.file(folder / name, "--out") for name in SESSION_FILES]
+
+
+def _stage_session(plan, robot, session, truth_doc, folder: Path) -> None:
+    from .. import __version__
+    from ..model.urdf_writer import render_model_urdf
+    from ..session.data import write_csv
+
+    plan.stage_with(folder / "data.csv", lambda tmp: write_csv(tmp, session.dataset, robot.joint_names))
+    tool = session.truth.model.frames[robot.tool_frame_id].placement.homogeneous
+    note = f"urdfcal {__version__} simulate: the simulated true robot (seed {truth_doc['seed']})"
+    plan.stage(folder / "true.urdf", render_model_urdf(robot, session.truth.model, tool, session.truth.tcp,
+                                                       folder / "true.urdf", provenance=note))
+    plan.stage(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
+
+
+def cmd_demo(args) -> int:
+    from ..design import simulate
+    from ..files import OutputPlan
+    from ..fit.calibration import calibrate
+    from ..fit.report import build_report, summary_lines
+    from ..fit.report import dumps as report_dumps
+    from ..model.robot import load_robot
+    from ..model.urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
+    from ..session.data import Distance
+
+    if args.real:
+        return cmd_demo_real(args)
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    check_tcp_name("tcp", robot)
+    folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))
+    try:
+        with OutputPlan(_inputs(robot), force=args.force) as plan:
+            _declare_session(plan, folder)
+            out, report_path = plan.file(folder / "calibrated.urdf"), plan.file(folder / "report.json")
+            session, truth_doc = _simulate(robot, args)
+            _stage_session(plan, robot, session, truth_doc, folder)
+            d = truth_doc["distances"][0]
+            ds = session.dataset
+            ds = ds.with_distances([Distance(d["a"], d["b"], d["metres"])])
+            print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
+                  f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
+            result = calibrate(robot, ds, progress=_progress)
+            report = build_report(robot, ds, result)
+            for line in summary_lines(report):
+                print(line)
+            rng = np.random.default_rng(12345)
+            nominal = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal), session.truth, rng)
+            rng = np.random.default_rng(12345)
+            calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp), session.truth, rng)
+            print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
+            print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
+            print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
+            model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
+            plan.stage(out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, out,
+                                              provenance=_provenance("data.csv (simulated)", report)))
+            plan.stage(report_path, report_dumps(report))
+            plan.publish()
+    finally:
+        if args.out is None and not any(folder.iterdir()):
+            folder.rmdir()  # the temporary folder we made, left empty by a failure
+    print(f"files in {folder}: data.csv, true.urdf, truth.json, calibrated.urdf, report.json")
+    return 0
+
+
+def cmd_demo_real(args) -> int:
+    """``demo --real``: the shipped real Panda recording, calibrated on two placements and
+    judged on the seven others (consistency / distortion, mm)."""
+    import time
+
+    from ..fit import realdata
+    from ..fit.calibration import calibrate
+    from ..model.robot import load_robot
+
+    robot = load_robot("panda", args.base_frame, args.tool_frame, robot_options(args))
+    train_names = list(realdata.DEFAULT_TRAIN)
+    test_names = [p for p in realdata.placements() if p not in train_names]
+    train = realdata.read_placements(train_names)
+    print(f"real Franka Panda recording ({realdata.DATA_DIR.name}, MUKCa, MIT): sockets {realdata.SOCKET_SPACING} m apart; "
+          f"train on {' + '.join(train_names)} ({train.n_samples} samples), hold out {len(test_names)} placements")
+    t0 = time.perf_counter()
+    result = calibrate(robot, train, progress=_progress)
+    wall = time.perf_counter() - t0
+    models = {
+        "nominal": result.model.nominal_tips,
+        "calibrated": result.model.tips,
+    }
+    rows = realdata.held_out(models, test_names)
+    print(f"calibrated in {wall:.2f} s ({len(result.outliers)} rows rejected); held-out consistency / distortion in mm "
+          "(nominal = URDF + pivot TCP fitted on the training placements):")
+    print(f"{'placement':<14} {'nominal cons':>12} {'calib cons':>11} {'nominal dist':>12} {'calib dist':>11}")
+    table = np.array([[r.consistency["nominal"], r.consistency["calibrated"], r.distortion["nominal"], r.distortion["calibrated"]]
+                      for r in rows]) * 1e3
+    for r, v in zip(rows, table):
+        print(f"{r.placement:<14} {v[0]:12.3f} {v[1]:11.3f} {v[2]:12.3f} {v[3]:11.3f}")
+    m = table.mean(axis=0)
+    print(f"{'mean':<14} {m[0]:12.3f} {m[1]:11.3f} {m[2]:12.3f} {m[3]:11.3f}")
+    return 0
+
+
+def cmd_dh(args) -> int:
+    from ..model import dh
+    from ..model.robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    chain = dh.chain_from_robot(robot)
+    if args.convention == "craig":
+        from .export_commands import cmd_dh_convention
+
+        return cmd_dh_convention(args, robot, chain)
+    rows = dh.table(chain)
+    if args.json:
+        print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
+        return 0
+    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (m, rad; beta on Hayati links)")
+    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a':>10} {'alpha':>10} {'beta':>10}")
+    for r in rows:
+        print(
+            f"{r['name']:<24} {r['type']:<9} {format_cell(r['theta']):>10} {format_cell(r['d']):>10} "
+            f"{format_cell(r['a']):>10} {format_cell(r['alpha']):>10} {format_cell(r['beta']):>10}"
+        )
+    return 0

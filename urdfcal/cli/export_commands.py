@@ -1,0 +1,212 @@
+"""Sub-command ``export`` (UR kinematics YAML, joint origins) and ``dh --convention craig``:
+argument parsing, files and printing. The conversions are in :mod:`urdfcal.exports`."""
+
+from __future__ import annotations
+
+import datetime
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RobotError, UrdfcalError
+from .arguments import add_robot_args, format_cell, robot_options
+
+FORMATS = ("ur-kinematics", "origins")
+ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
+CHECK_CONFIGURATIONS = 200
+"""Configurations on which the written UR file is checked against the robot it describes."""
+CHECK_TOLERANCE = 1e-6
+"""[m, rad] largest tool0 position / axis difference allowed between the macro and the URDF."""
+
+
+def register(sub) -> None:
+    """Add ``export`` to an argparse sub-parser collection."""
+    p = sub.add_parser("export", help="write the (calibrated) chain for UR's driver (kinematics YAML) or xacro users (origins)")
+    add_robot_args(p)
+    p.add_argument("--calibrated", type=Path, help="URDF written by urdfcal calibrate (default: export the nominal ROBOT)")
+    p.add_argument("--format", required=True, choices=FORMATS,
+                   help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
+                        "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
+    p.add_argument("--out", required=True, type=Path, help="file to write")
+    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF, exported with origins (default tcp)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
+    p.set_defaults(func=cmd_export)
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _load_calibrated(args, robot):
+    """The --calibrated URDF with the nominal robot's base and tool frames, same chain."""
+    from ..model.robot import load_robot
+
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
+    if calibrated.joint_names != robot.joint_names:
+        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from "
+                           f"{robot.name}'s ({', '.join(robot.joint_names)})")
+    return calibrated
+
+
+def _urdfcal_comment(robot) -> str | None:
+    """The provenance comment urdfcal calibrate left in a URDF (its text), if any."""
+    for node in robot.urdf_tree().getroot().iter():
+        if callable(node.tag) and node.text and node.text.strip().startswith("urdfcal:"):
+            return " ".join(node.text.split())
+    return None
+
+
+def cmd_export(args) -> int:
+    from ..files import OutputPlan
+    from ..model.robot import load_robot
+
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    if args.format == "origins" and args.calibrated is None:
+        raise UrdfcalError("export --format origins: give --calibrated CAL.urdf (the origins it corrected)")
+    if args.format == "origins" and args.out.suffix.lower() not in ORIGIN_SUFFIXES:
+        raise UrdfcalError(f"--out {args.out}: give a .yaml, .yml, .json, .xml or .xacro file for --format origins")
+    inputs = list(robot.source_files) + ([args.calibrated] if args.calibrated else [])
+    with OutputPlan(inputs, force=args.force) as plan:
+        plan.file(args.out, "--out")
+        calibrated = _load_calibrated(args, robot) if args.calibrated else None
+        if args.format == "ur-kinematics":
+            text, lines = _ur_kinematics(args, robot, calibrated)
+        else:
+            text, lines = _origins(args, robot, calibrated)
+        plan.stage(args.out, text)
+        plan.publish()
+    for line in lines:
+        print(line)
+    return 0
+
+
+def _ur_kinematics(args, robot, calibrated) -> tuple[str, list[str]]:
+    from .. import __version__
+    from ..outputs import exports
+
+    kin = exports.ur_kinematics(robot, calibrated)
+    target = calibrated or robot
+    angles = target.random_angles(np.random.default_rng(0), CHECK_CONFIGURATIONS)
+    pos, ang = exports.ur_chain_error(target, kin, angles)
+    if not (pos <= CHECK_TOLERANCE and ang <= CHECK_TOLERANCE):  # never write a file that misdescribes the arm
+        raise RobotError(f"{args.calibrated or robot.urdf_path}: the ur_description chain from the exported values is "
+                         f"{pos * 1e3:.4f} mm / {ang:.2e} rad off the URDF's tool0; nothing written")
+    source = f"calibrated URDF {args.calibrated.name}" if calibrated else f"nominal {robot.urdf_path.name}"
+    comment = [
+        f"urdfcal {__version__} export (format ur-kinematics), {_now()}",
+        f"robot {robot.name} ({robot.base_frame} -> {robot.tool_frame}); values from the {source}",
+    ]
+    note = _urdfcal_comment(calibrated) if calibrated else None
+    if note:
+        comment.append(f"calibration: {note}")
+    comment += [
+        f"checked: ur_description's macro with these values matches the URDF's tool0 within {pos:.1e} m / {ang:.1e} rad",
+        f"  over {CHECK_CONFIGURATIONS} random configurations (base_link_inertia aligned)",
+        "hash: calib_ + SHA-256 of the 36 values (repr, space-separated, file order), first 16 hex digits as decimal;",
+        "  it is not the controller's checksum, so ur_robot_driver logs a calibration mismatch (expected)",
+        "use: ros2 launch ur_robot_driver ur_control.launch.py ... kinematics_params_file:=<this file>",
+    ]
+    text = exports.render_ur_kinematics(kin, comment)
+    lines = [f"wrote {args.out}: ur_description kinematics ({source}); macro vs URDF tool0 within {pos:.1e} m, "
+             f"hash {kin.hash()}",
+             f"pass it as kinematics_params_file:={args.out} (ur_robot_driver / ur_description)"]
+    return text, lines
+
+
+def _origins(args, robot, calibrated) -> tuple[str, list[str]]:
+    from .. import __version__
+    from ..outputs import exports
+
+    extra = (args.tcp_frame + "_joint",) if args.tcp_frame else ()
+    origins = exports.joint_origins(robot, calibrated, extra)
+    doc = exports.origins_document(origins)
+    note = _urdfcal_comment(calibrated)
+    header = [f"urdfcal {__version__} export (format origins), {_now()}",
+              f"robot {robot.name}: corrected joint origins from {args.calibrated.name}"]
+    if note:
+        header.append(f"calibration: {note}")
+    kind = ORIGIN_SUFFIXES[args.out.suffix.lower()]
+    if kind == "json":
+        text = json.dumps({"comment": header, "joints": doc}, indent=2) + "\n"
+    elif kind == "yaml":
+        text = _origins_yaml(header, doc)
+    else:
+        text = _origins_xml(header, origins)
+    lines = [f"wrote {args.out}: the <origin> of {len(origins)} joints"]
+    lines += [f'  <joint name="{o.name}">  {exports.origin_element(o.xyz, o.rpy)}' for o in origins]
+    return text, lines
+
+
+def _origins_yaml(header: list[str], doc: dict) -> str:
+    """YAML written by hand (keys in chain order; strings JSON-quoted, which YAML reads as is)."""
+    from ..outputs.exports import number_text
+
+    out = [f"# {line}" for line in header]
+    out += ["# xacro: <xacro:property name=\"cal\" value=\"${xacro.load_yaml('THIS_FILE')}\"/> then",
+            "#   <origin xyz=\"${cal['JOINT']['xyz']}\" rpy=\"${cal['JOINT']['rpy']}\"/>"]
+    for name, entry in doc.items():
+        out.append(f"{json.dumps(name)}:")
+        for key, value in entry.items():
+            out.append(f"  {key}: {json.dumps(value) if isinstance(value, str) else number_text(value)}")
+    return "\n".join(out) + "\n"
+
+
+def _origins_xml(header: list[str], origins) -> str:
+    from xml.sax.saxutils import quoteattr
+
+    from ..outputs import exports
+
+    body = " ".join(header)
+    while "--" in body:  # not allowed inside an XML comment
+        body = body.replace("--", "- -")
+    out = ['<?xml version="1.0" encoding="UTF-8"?>', f"<!-- {body} -->",
+           "<!-- paste each <origin> into the joint of the same name in your URDF / xacro -->", "<origins>"]
+    for o in origins:
+        out.append(f"  <joint name={quoteattr(o.name)} parent={quoteattr(o.parent)} child={quoteattr(o.child)}>")
+        out.append(f"    {exports.origin_element(o.xyz, o.rpy)}")
+        out.append("  </joint>")
+    out.append("</origins>")
+    return "\n".join(out) + "\n"
+
+
+# --- dh --convention craig ---------------------------------------------------------------------
+
+def _xyz_rpy(T: np.ndarray) -> str:
+    import pinocchio as pin
+
+    xyz = " ".join(format_cell(v).strip() for v in T[:3, 3])
+    rpy = " ".join(format_cell(v).strip() for v in pin.rpy.matrixToRpy(T[:3, :3]))
+    return f"xyz {xyz}  rpy {rpy}"
+
+
+def print_dh_craig(robot, chain) -> int:
+    """Print the Craig table of the robot's chain (text); see :func:`urdfcal.exports.craig_table`."""
+    from ..outputs.exports import craig_table
+
+    t = craig_table(chain)
+    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (Craig / modified DH: row k holds a(k-1), "
+          "alpha(k-1), beta(k-1) with theta(k), d(k); m, rad)")
+    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a(k-1)':>10} {'alpha(k-1)':>10} {'beta(k-1)':>10}")
+    for r in t.rows:
+        print(f"{r['name']:<24} {r['type']:<9} {format_cell(r['theta']):>10} {format_cell(r['d']):>10} "
+              f"{format_cell(r['a']):>10} {format_cell(r['alpha']):>10} {format_cell(r['beta']):>10}")
+    print(f"# base ({robot.base_frame} -> frame 0): {_xyz_rpy(t.base)}")
+    print(f"# tool (frame {chain.n} -> {robot.tool_frame}): {_xyz_rpy(t.tool)}")
+    return 0
+
+
+def dh_json_craig(chain) -> dict:
+    """The ``dh --json --convention craig`` document (same keys as the standard one, plus convention)."""
+    from ..outputs.exports import craig_table
+
+    t = craig_table(chain)
+    return {"convention": "craig", "joints": t.rows, "base": t.base.tolist(), "tool": t.tool.tolist()}
+
+
+def cmd_dh_convention(args, robot, chain) -> int:
+    """``dh --convention craig`` (text or --json), called from commands.cmd_dh."""
+    if args.json:
+        print(json.dumps(dh_json_craig(chain), indent=2))
+        return 0
+    return print_dh_craig(robot, chain)

@@ -1,0 +1,97 @@
+"""Command-line interface: the parser and ``main`` (one-line errors, exit codes, signals).
+
+The sub-commands live in :mod:`urdfcal.commands` and :mod:`urdfcal.export_commands` (arguments
+shared by them in :mod:`urdfcal.arguments`); they call the library and do all files and printing.
+Errors on bad input are one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+
+from ..errors import UrdfcalError
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so every ``with`` block (temporary outputs) unwinds."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the house error format: one line, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"urdfcal: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="urdfcal", description="Calibrate a serial arm's kinematics (URDF) from pivot touches recorded by its joint encoders.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    from . import bag_commands, commands, export_commands, plan_commands
+
+    commands.register(sub)
+    export_commands.register(sub)
+    bag_commands.register(sub)
+    plan_commands.register(sub)
+    return parser
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def _say(message: str) -> None:
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except (BrokenPipeError, ValueError):
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After a closed pipe (``... | head``): send what is left in stdout's buffer nowhere."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):  # a name a C locale cannot print must not crash the run
+            stream.reconfigure(errors="backslashreplace")
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
+        return exc.code if isinstance(exc.code, int) else 0
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
+    except UrdfcalError as exc:
+        _say("urdfcal: error: " + " ".join(str(exc).splitlines()))
+        return 2
+    except KeyboardInterrupt:
+        _say("urdfcal: interrupted")
+        return 130
+    except Terminated:
+        _say("urdfcal: terminated")
+        return 128 + signal.SIGTERM
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 128 + signal.SIGPIPE
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""Sub-commands ``plan`` and ``assess``: argument parsing, files and printing around
+:mod:`urdfcal.plan` (the experiment-design math)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UrdfcalError
+from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+
+WEAK_SHOWN = 3
+"""Weak directions printed (weakest first)."""
+
+SIGMA_FLOOR = 1e-5
+"""m: the noise level ``assess --fit`` uses at least (a fit of exact data has σ̂ → 0)."""
+
+
+def register(sub) -> None:
+    """Add ``plan`` and ``assess`` to an argparse sub-parser collection."""
+    p = sub.add_parser("assess", help="before fitting: what calibrating a recorded pivot session can be expected to give")
+    add_robot_args(p)
+    p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
+    p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
+    p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
+                   help="known distance between fixed points A and B (repeatable)")
+    _add_noise_args(p)
+    p.add_argument("--max-tilt-deg", type=positive_float, default=40.0,
+                   help="tilt of the extra orientations suggested is 3/4 of this (default 40 deg)")
+    p.add_argument("--fit", action="store_true",
+                   help="also run the calibration: use the data's own noise level and print its verdict")
+    p.set_defaults(func=cmd_assess)
+
+    p = sub.add_parser("plan", help="plan a pivot session: configurations to record, chosen for observability")
+    add_robot_args(p)
+    p.add_argument("--points", type=positive_int, default=3, help="fixed points to choose within reach, above the base frame's xy plane (default 3)")
+    p.add_argument("--point", nargs=3, action="append", default=[], type=float, metavar=("X", "Y", "Z"),
+                   help="a fixed point in the base frame [m] (repeatable; replaces --points)")
+    p.add_argument("--orientations", type=positive_int, default=8, help="orientations per point (default 8)")
+    p.add_argument("--tcp", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"),
+                   help="tool tip in the tool frame [m] (the pointer's design value)")
+    p.add_argument("--max-tilt-deg", type=float, default=40.0,
+                   help="tool z axis within this angle of -z of the base frame (default 40 deg)")
+    p.add_argument("--known-distance", action="store_true",
+                   help="the distance between p0 and p1 will be measured (it fixes the length scale)")
+    p.add_argument("--pool", type=positive_int, default=60, help="candidate orientations per point (default 60)")
+    p.add_argument("--no-collision", action="store_true", help="skip the self-collision check")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    _add_noise_args(p)
+    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write (rows to record)")
+    p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
+    p.set_defaults(func=cmd_plan)
+
+
+def _add_noise_args(p) -> None:
+    p.add_argument("--touch-mm", type=positive_float, default=0.1, help="touch noise per axis (default 0.1 mm)")
+    p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (default 20 urad)")
+
+
+def _noise(args):
+    from ..design.plan import Noise
+
+    return Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
+
+
+def _load_robot(args):
+    from ..model.robot import load_robot
+
+    return load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+
+
+def _print_weak(weak) -> None:
+    if not weak:
+        print("weak directions: none (the data outweigh the tolerances in every observable direction)")
+        return
+    print(f"weak directions ({len(weak)}; data/prior < 1, weakest first):")
+    for w in weak[:WEAK_SHOWN]:
+        print(f"  - {w.describe()}")
+    if len(weak) > WEAK_SHOWN:
+        print(f"  ... and {len(weak) - WEAK_SHOWN} more")
+
+
+def cmd_assess(args) -> int:
+    from ..design.plan import assess
+    from ..errors import CalibrationError
+    from ..fit.calibration import calibrate
+    from .arguments import load_session
+
+    robot = _load_robot(args)
+    ds = load_session(args, robot)
+    sigma, fitted, refused = None, None, None
+    if args.fit:
+        try:
+            fitted = calibrate(robot, ds)
+            sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
+        except CalibrationError as exc:
+            refused = " ".join(str(exc).splitlines())
+    a = assess(robot, ds, _noise(args), sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
+    print(f"session {args.data}: {a.n_samples} samples on {a.n_points} points, "
+          f"{len(ds.distances)} known distance(s)")
+    print(f"identifiable parameters: {a.identified} of {a.structural} (a rich session's)")
+    source = (f"the data's own after a fit, at least {SIGMA_FLOOR * 1e3:g} mm" if sigma is not None
+              else "--touch-mm and --encoder-urad")
+    print(f"noise assumed: {a.sigma * 1e3:.3f} mm per axis ({source})")
+    print(f"predicted workspace error after calibrating: {a.predicted_rms * 1e3:.3f} mm RMS "
+          f"(nominal from the tolerances: {a.nominal_rms * 1e3:.3f} mm)")
+    if not ds.distances:
+        print("  no known distance: the length scale rests on one nominal length being right to its tolerance; "
+              "in simulation the real scale error is often several times larger (see README) — give one --distance")
+    _print_weak(a.weak)
+    print(f"verdict: {a.verdict()}")
+    if fitted is not None:
+        print(f"calibrate's verdict: {fitted.quality.verdict()}")
+    if refused is not None:
+        print(f"calibrate would refuse this session: {refused}")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from ..design.plan import PlanRequest, plan_session
+    from ..files import OutputPlan
+    from ..fit.calibration import Prior
+    from ..session.data import write_csv
+
+    if not (0.0 < args.max_tilt_deg <= 90.0) or not np.isfinite(args.max_tilt_deg):
+        raise UrdfcalError(f"--max-tilt-deg {args.max_tilt_deg:g}: give an angle in (0, 90] deg (the tool must be "
+                           "able to tilt to turn about the point)")
+    tcp = np.array(args.tcp, dtype=float)
+    if not np.all(np.isfinite(tcp)):
+        raise UrdfcalError(f"--tcp {' '.join(map(str, args.tcp))}: give three finite numbers [m]")
+    points = np.array(args.point, dtype=float) if args.point else None
+    if points is not None and not np.all(np.isfinite(points)):
+        raise UrdfcalError("--point: give three finite numbers [m] per point")
+    n_points = len(points) if points is not None else args.points
+    if args.known_distance and n_points < 2:
+        raise UrdfcalError("--known-distance needs at least 2 points (it is the distance p0-p1)")
+    robot = _load_robot(args)
+    import time
+
+    with OutputPlan(list(robot.source_files), force=args.force) as out:
+        out.file(args.out, "--out")
+        t0 = time.perf_counter()
+        collisions = None if args.no_collision else _collision_checker(robot)
+        req = PlanRequest(tcp=tcp, orientations=args.orientations, n_points=n_points, points=points,
+                          max_tilt=float(np.deg2rad(args.max_tilt_deg)), noise=_noise(args), prior=Prior(),
+                          pool=args.pool, known_distance=args.known_distance)
+        plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions)
+        elapsed = time.perf_counter() - t0
+        ds = plan.dataset()
+        out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
+        out.publish()
+    print(f"planned {len(plan.angles)} rows on {len(plan.points)} points in {elapsed:.1f} s -> {args.out}")
+    for g, X in enumerate(plan.points):
+        print(f"  p{g}: {X[0]: .4f} {X[1]: .4f} {X[2]: .4f} m (base frame {robot.base_frame}), "
+              f"{plan.labels.count(f'p{g}')} orientations from {plan.pool_sizes[g]} feasible candidates")
+    coll = ("not checked (--no-collision)" if args.no_collision else
+            "no collision geometry in the URDF: not checked" if plan.collision_pairs is None else
+            f"checked ({plan.collision_pairs} link pairs)")
+    print(f"self-collision: {coll}")
+    print(f"noise: {plan.sigma * 1e3:.3f} mm per axis at the tip (touch + encoders)")
+    print(f"predicted workspace error after calibrating: planned {plan.predicted_rms * 1e3:.3f} mm, random session "
+          f"of the same size {plan.random_rms * 1e3:.3f} mm (median), nominal {plan.nominal_rms * 1e3:.3f} mm")
+    if args.known_distance:
+        d01 = float(np.linalg.norm(plan.points[0] - plan.points[1]))
+        print(f"  measure the distance p0-p1 (nominal {d01:.4f} m) and give it as --distance p0 p1 METRES")
+    else:
+        print("  (no known distance: the held length scale floors both, and the prediction trusts one nominal length "
+              "to its tolerance; --known-distance if you can measure p0-p1)")
+    _print_weak(plan.weak)
+    for note in plan.infeasible:
+        print(f"infeasible: {note}")
+    return 0
+
+
+def _collision_checker(robot):
+    """Self-collision checker of the robot's collision geometry, or None if the URDF has none or
+    a collision mesh cannot be found or read (the summary then says it was not checked)."""
+    import xml.etree.ElementTree as ET
+
+    import pinocchio as pin
+
+    from ..design.plan import CollisionChecker
+
+    root = robot.urdf_root()
+    collisions = list(root.iter("collision"))
+    if not collisions:
+        return None
+    for collision in collisions:
+        for mesh in collision.iter("mesh"):
+            uri = mesh.get("filename", "")
+            path = robot.packages.resolve(uri) if uri else None
+            if path is None or not Path(path).is_file():
+                return None
+            mesh.set("filename", str(path))
+    for visual in list(root.iter("visual")):  # only collision geometry is loaded
+        for parent in root.iter():
+            if visual in list(parent):
+                parent.remove(visual)
+    try:
+        geom = pin.buildGeomFromUrdfString(robot.model, ET.tostring(root, encoding="unicode"), pin.GeometryType.COLLISION)
+    except (RuntimeError, ValueError):
+        return None
+    if not geom.ngeoms:
+        return None
+    return CollisionChecker(robot, geom)

@@ -1,0 +1,602 @@
+"""The calibration: screening, pivot TCP, identifiable set, Levenberg–Marquardt ML then MAP fit,
+and the checks that keep the result honest.
+
+0. Screening at nominal (:mod:`urdfcal.screen`): rows centimetres off their point (wrong label,
+   encoder glitch, far mis-touch) are left out and reported; known distances are checked against
+   the nominal model (:func:`urdfcal.checks.distance_at_nominal`).
+1. TCP by linear pivot calibration on the nominal model.
+2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
+3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.lm`, analytic Jacobian) of the
+   identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
+4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
+   (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
+   session it holds the weak combinations near nominal instead of fitting noise into them.
+5. Uncertainty σ̂²(JᵀJ + prior)⁻¹ and the tip error it predicts, in the session and over the
+   workspace.
+6. Checks (:mod:`urdfcal.checks`): a plausible perturbation of nominal (else a degenerate model:
+   refused), tolerances consistent with the data, known distances consistent with the arm's own
+   scale, and a verdict whether the result is clearly better than nominal.
+
+Variables are solved in units of their tolerance (u = (φ − φ_nominal)/σ), so the problem is well
+scaled for LM whatever the mix of metres and radians.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import CalibrationError, DataError
+from ..model import dh
+from ..model.robot import Robot
+from ..session.data import Dataset
+from . import checks, identify, lm
+from .cost import ChainKinematics, PivotProblem, model_tips
+from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
+from .outliers import find_outliers
+from .pivot import pivot_tcp
+from .result import CalibratedModel, CalibrationResult, ComplianceChoice, Quality, Rejection, Scatter, SolveSummary, Uncertainty
+from .screen import Screening, screen_rows
+
+__all__ = ["Prior", "calibrate", "CalibrationResult", "Rejection", "Quality"]
+
+TCP_SCALE = 0.01
+"""m: solver unit for the tip coordinates (no prior on the tip)."""
+
+MIN_TOLERANCE = 1e-6
+"""Smallest prior tolerance accepted [m for lengths, rad for angles]."""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Manufacturing tolerances (one standard deviation) of the nominal geometry.
+
+    ``length`` for d and a [m], ``twist`` for α and β [rad], ``offset`` for θ [rad].
+    ``enabled=False`` gives the plain least-squares fit. With ``adaptive`` (the default) the
+    tolerances are the starting scale: the data widen each family's (:func:`checks.evidence_scales`)
+    when the arm is further off than stated; ``adaptive=False`` keeps them fixed (and refuses
+    data that contradict them).
+    """
+
+    length: float = 1e-3
+    twist: float = float(np.deg2rad(0.1))
+    offset: float = float(np.deg2rad(0.3))
+    enabled: bool = True
+    adaptive: bool = True
+
+    def __post_init__(self):
+        for name in ("length", "twist", "offset"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise CalibrationError(f"prior tolerance '{name}' must be a positive finite number, got {value!r}")
+            if value < MIN_TOLERANCE:
+                raise CalibrationError(f"prior tolerance '{name}' = {value:g} is below {MIN_TOLERANCE:g} (m or rad): "
+                                       "no URDF is that exact, and it would freeze the parameters")
+
+    def tolerances(self, n: int) -> np.ndarray:
+        """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
+        per_link = np.array([self.offset, self.length, self.length, self.twist, self.twist])
+        return np.concatenate([np.tile(per_link, n), np.full(3, TCP_SCALE)])
+
+
+def calibrate(
+    robot: Robot,
+    dataset: Dataset,
+    prior: Prior = Prior(),
+    progress: Progress | None = None,
+    max_iterations: int = 100,
+    chain: dh.DHChain | None = None,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+    reject_outliers: bool = True,
+    compliance: bool = False,
+) -> CalibrationResult:
+    """Calibrate ``robot``'s chain from a pivot ``dataset``.
+
+    Args:
+        prior: manufacturing tolerances (MAP); ``Prior(enabled=False)`` for plain least squares.
+        progress: called as ``progress(stage, passes, cost)`` at each stage's start and after
+            each accepted LM step; ``passes`` counts kinematics passes so far (all stages).
+        max_iterations: kinematics passes allowed per LM stage.
+        start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
+            stays centred on nominal); used to compare with fits started from the truth.
+        reject_outliers: screen rows at nominal and find mis-touches after the fit
+            (:mod:`urdfcal.screen`, :mod:`urdfcal.outliers`), and fit without them.
+        compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
+            used only if the evidence favours it (``result.quality.compliance`` says).
+
+    Raises:
+        DataError: a known distance contradicts the data (unit, slip, labels).
+        CalibrationError: the session cannot determine the TCP or the parameters, the fit found
+            a degenerate model, or the tolerances contradict the data.
+    """
+    chain = dh.chain_from_robot(robot) if chain is None else chain
+    kin = ChainKinematics(robot, chain, dataset.angles)
+    T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
+    pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
+    _check_distances_at_nominal(dataset, screening)
+    rejections: list[Rejection] = []
+    notes: list[str] = []
+    working = dataset
+    if reject_outliers and screening.flagged.any():
+        rejected = _left_out(dataset, screening.flagged)
+        rejections += _screen_rejections(dataset, screening, rejected)
+        working = _subset(dataset, ~rejected, notes)
+        kin = ChainKinematics(robot, chain, working.angles)
+
+    counter = PassCounter(progress=progress)
+    setup = _Setup.prepare(robot, chain, working, prior, start, kin)
+    ml = setup.objective(counter, "fit")
+    ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
+    sol = ml.solve(setup.u0, max_iterations, ml_ftol)
+    if reject_outliers:
+        found = find_outliers(ml, sol.x, max_iterations)
+        if found.rejected.any():
+            rejected = _left_out(working, found.rejected)
+            rejections += _fit_rejections(working, found, rejected)
+            previous = setup.cols
+            working = _subset(working, ~rejected, notes)
+            setup = _Setup.prepare(robot, chain, working, prior, start)
+            ml = setup.objective(counter, "refit")
+            u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
+            sol = ml.solve(u_start, max_iterations, ml_ftol)
+    choice = None
+    if compliance:
+        ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
+    return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
+
+
+SCALE_DOUBT = 2.0
+"""Without a known distance, the bound takes the scale uncertainty of the nominal lengths this many
+times larger (the one uncertainty no session reduces; on simulated arms 1.5 still let one session
+in 48 through at 0.55x nominal)."""
+
+COMPLIANCE_SCALE = 1e-4
+"""rad/Nm: the compliance prior's standard deviation (and solver unit): industrial and
+collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
+
+COMPLIANCE_MIN_TORQUE_SPREAD = 0.5
+"""Nm: a joint whose gravity torque varies less than this (standard deviation over the samples)
+gets no compliance: a constant torque only shifts its offset θ (e.g. a vertical first axis)."""
+
+
+def _compliance_unknowns(robot: Robot, setup: "_Setup") -> Compliance | None:
+    angles = setup.dataset.angles
+    torques = robot.gravity_torques(angles)
+    spread = torques.std(axis=0)
+    joints = np.flatnonzero((spread > COMPLIANCE_MIN_TORQUE_SPREAD) & ~robot.prismatic)
+    if not len(joints):
+        return None
+    return Compliance(angles=angles, torques=torques, joints=joints, scale=COMPLIANCE_SCALE,
+                      theta_columns=5 * joints + dh.THETA)
+
+
+def _try_compliance(setup: "_Setup", robot: Robot, ml: Objective, sol, max_iterations: int, ftol: float):
+    """Fit geometry and compliance together; keep the compliance only if the evidence says so."""
+    comp = _compliance_unknowns(robot, setup)
+    if comp is None:
+        return ml, sol, ComplianceChoice(False, None, {}, "no joint's gravity torque varies over the session")
+    trial = replace(ml, compliance=comp, stage="compliance")
+    P, m = len(sol.x), len(comp.joints)
+    fit = trial.solve(np.concatenate([sol.x, np.zeros(m)]), max_iterations, ftol)
+    sigma = float(np.sqrt(2.0 * fit.cost / max(setup.dof - m, 1)))
+    log_bf = checks.extra_log_bayes_factor(fit.jac, sigma, np.arange(P, P + m), fit.x)
+    values = {robot.joint_names[k]: float(v) for k, v in zip(comp.joints, comp.scale * fit.x[P:])}
+    if log_bf > checks.EVIDENCE_MARGIN:
+        return trial, fit, ComplianceChoice(True, log_bf, values, "the evidence favours it")
+    setup.kin.set_angles(comp.angles)  # back to the recorded angles for the geometric model
+    return ml, sol, ComplianceChoice(False, log_bf, values, "the evidence does not favour it")
+
+
+def _left_out(ds: Dataset, flagged: np.ndarray) -> np.ndarray:
+    """Flagged rows plus the rows of points that would keep fewer than two samples."""
+    kept = np.bincount(ds.group[~flagged], minlength=ds.n_points)
+    return flagged | (kept[ds.group] < 2)
+
+
+def _subset(ds: Dataset, keep: np.ndarray, notes: list[str]) -> Dataset:
+    sub = ds.subset(keep)
+    lost = [d for d in ds.distances if d not in sub.distances]
+    for d in lost:
+        notes.append(f"known distance {d.a}-{d.b} not used: one of its points has fewer than two samples left")
+    for lab in ds.labels:
+        if lab not in sub.labels:
+            notes.append(f"point {lab} left out: fewer than two usable samples")
+    return sub
+
+
+def _screen_rejections(ds: Dataset, sc: Screening, rejected: np.ndarray) -> list[Rejection]:
+    out = []
+    swapped = sc.likely_swapped(ds.group)
+    for j in np.flatnonzero(rejected):
+        label, dist = ds.labels[ds.group[j]], float(sc.distances[j])
+        if not sc.flagged[j]:
+            reason = f"its point {label} keeps fewer than two samples after screening"
+        elif swapped[j]:
+            reason = (f"{dist * 1e3:.0f} mm from its point {label} at nominal — wrong label? "
+                      f"(it sits on point {ds.labels[sc.nearest[j]]})")
+        else:
+            reason = (f"{dist * 1e3:.0f} mm from its point {label} at nominal (limit {sc.radius * 1e3:.0f} mm) — "
+                      "encoder glitch, far mis-touch or wrong label?")
+        out.append(Rejection(int(ds.lines[j]), label, "screen", dist, reason))
+    return out
+
+
+def _fit_rejections(ds: Dataset, found, rejected: np.ndarray) -> list[Rejection]:
+    out = []
+    for j in np.flatnonzero(rejected):
+        label, dist = ds.labels[ds.group[j]], float(found.distances[j])
+        reason = (f"{dist * 1e3:.2f} mm from its point {label} after the fit (limit {found.threshold * 1e3:.2f} mm) — "
+                  "mis-touch?" if found.rejected[j] else f"its point {label} keeps fewer than two samples")
+        out.append(Rejection(int(ds.lines[j]), label, "fit", dist, reason))
+    return out
+
+
+def _check_distances_at_nominal(ds: Dataset, sc: Screening) -> None:
+    index = {lab: i for i, lab in enumerate(ds.labels)}
+    for d in ds.distances:
+        nominal = float(np.linalg.norm(sc.centres[index[d.a]] - sc.centres[index[d.b]]))
+        reason = checks.distance_at_nominal(d.a, d.b, d.metres, nominal)
+        if reason is not None:
+            raise DataError(f"known distance {d.a}-{d.b}: {reason}")
+
+
+def _check_plausible(setup: "_Setup", objective: Objective, u: np.ndarray, rejections: list[Rejection]) -> None:
+    """Refuse a solution that is no plausible perturbation of nominal (a degenerate model)."""
+    phi = objective.phi(u)
+    nominal = np.concatenate([setup.chain.params.ravel(), setup.tcp_nominal])
+    names = identify.parameter_names(setup.chain)
+    worst = checks.implausible_change(names, setup.cols, phi[setup.cols] - nominal[setup.cols], 5 * setup.chain.n)
+    if worst is None:
+        return
+    name, change = worst
+    unit = f"{np.rad2deg(change):+.1f} deg" if not name.endswith((".d", ".a")) and not name.startswith("tcp") else f"{change * 1e3:+.0f} mm"
+    screened = f"; {len(rejections)} row(s) already left out" if rejections else ""
+    raise CalibrationError(
+        f"the fit moved {name} by {unit} from nominal: that is a degenerate model, not a plausible correction "
+        f"(the pivot criterion is also zero for arms whose tip does not move). Likely a gross error still in the "
+        f"data — a wrong point label, an encoder glitch, a far mis-touch — or the wrong URDF, frames or units{screened}"
+    )
+
+
+SELECTION_SAMPLES = 2000
+"""The identifiable set is chosen on at most this many samples, spread over every point."""
+
+
+def _spread_subset(dataset: Dataset, count: int) -> np.ndarray:
+    """Indices of about ``count`` samples, evenly spread within each point."""
+    per_point = max(2, int(np.ceil(count / dataset.n_points)))
+    idx = []
+    for g in range(dataset.n_points):
+        members = np.flatnonzero(dataset.group == g)
+        take = np.linspace(0, len(members) - 1, min(per_point, len(members))).astype(int)  # increasing, distinct
+        idx.append(members[take])
+    return np.sort(np.concatenate(idx))
+
+
+@dataclass
+class _Setup:
+    """Everything fixed before the solve: kinematics, residual structure, identified set, start."""
+
+    chain: dh.DHChain
+    dataset: Dataset
+    kin: ChainKinematics
+    problem: PivotProblem
+    tcp_nominal: np.ndarray
+    tips_nominal: np.ndarray
+    selection: identify.Selection
+    cols: np.ndarray
+    scales: np.ndarray
+    kinematic: np.ndarray
+    base: np.ndarray
+    u0: np.ndarray
+    dof: int
+    tolerances: np.ndarray
+
+    def objective(self, counter: PassCounter, stage: str, prior_weight: float = 0.0) -> Objective:
+        return Objective(kin=self.kin, problem=self.problem, base=self.base, columns=self.cols, scales=self.scales,
+                         prior_rows=self.kinematic, prior_weight=prior_weight, stage=stage, counter=counter)
+
+    @staticmethod
+    def prepare(robot, chain, dataset, prior, start, kin: ChainKinematics | None = None) -> "_Setup":
+        n = chain.n
+        kin = ChainKinematics(robot, chain, dataset.angles) if kin is None else kin
+        problem = PivotProblem.from_dataset(dataset)
+        N, G = dataset.n_samples, dataset.n_points
+        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
+        phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
+        phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
+        tol = prior.tolerances(n)
+        has_distance = len(dataset.distances) > 0
+        # one pass with Jacobian at nominal (for the TCP, the selection and the fit's first
+        # iteration); the rank structure needs no more than a few thousand of its rows
+        x0, J0 = kin.tips(chain.params, tcp_nominal)
+        rows = _spread_subset(dataset, SELECTION_SAMPLES) if N > SELECTION_SAMPLES else np.arange(N)
+        sub = dataset.subset(rows) if len(rows) < N else dataset
+        r0, Jr0 = PivotProblem.from_dataset(sub).residuals(x0[rows], J0[rows])
+        selection = identify.select(chain, Jr0, r0, 3 * sub.n_samples, tol, has_distance)
+        cols = selection.identified
+        expected = identify.structural_count(robot, chain, tol, has_distance)
+        equations = 3 * N + len(problem.pairs) - 3 * G
+        if equations <= expected:
+            raise CalibrationError(
+                f"{N} samples on {G} points give {equations} independent equations, fewer than the "
+                f"{expected} identifiable parameters (plus noise estimate): record more orientations "
+                f"per point (at least {int(np.ceil((expected + 1 + 3 * G - len(problem.pairs)) / 3))} samples in all)"
+            )
+        if len(cols) < expected:
+            raise CalibrationError(
+                f"this session determines only {len(cols)} of the {expected} identifiable parameter "
+                "combinations: touch more points spread over the workspace, each in orientations tilted "
+                "in several directions"
+            )
+        scales = tol[cols]
+        base = phi_start.copy()  # nominal geometry with the start point's held values
+        base[cols] = phi_nominal[cols]
+        return _Setup(
+            chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal, tips_nominal=x0,
+            selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
+            base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols), tolerances=tol,
+        )
+
+
+@dataclass(frozen=True)
+class _MapStage:
+    """The MAP fit and what it was built from: noise level, prior scales per family and per
+    kinematic column, the prior test, the objective solved and its solution."""
+
+    sigma: float
+    tau: np.ndarray
+    tau_k: np.ndarray
+    prior_check: checks.PriorTest | None
+    objective: Objective
+    solution: lm.LeastSquaresResult
+
+
+def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: int) -> _MapStage:
+    """Noise level from the data-only fit, the prior scales the evidence chooses (or the stated
+    ones), the prior test, and the MAP fit from the data-only solution (none for ``--no-prior``
+    or exact data)."""
+    cols, kinematic = setup.cols, setup.kinematic
+    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
+    sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
+    family = np.array(checks.FAMILY_OF_FIELD)[cols[kinematic] % 5]
+    tau = np.ones(len(checks.FAMILIES))
+    if prior.enabled and prior.adaptive and sigma > 0:
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, family, sol.x)
+    tau_k = tau[family]  # per kinematic column
+    prior_check = None
+    if prior.enabled:
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, tau_k)
+        if not prior_check.passed:
+            raise CalibrationError(
+                f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "
+                f"would misfit the data by {prior_check.statistic:.0f} (noise units, bound {prior_check.bound:.0f} "
+                f"for {prior_check.dof} parameters). Widen the prior tolerances (length, twist, offset) to what "
+                "this arm's URDF can be trusted to, or let the data choose them (no fixed prior)"
+            )
+    if not (prior.enabled and sigma > 0):
+        return _MapStage(sigma, tau, tau_k, prior_check, ml, sol)
+    objective = replace(ml, stage="map", prior_rows=np.concatenate([kinematic, np.arange(P, P + m)]),
+                        prior_weight=np.concatenate([sigma / tau_k, np.full(m, sigma)]))
+    final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
+    return _MapStage(sigma, tau, tau_k, prior_check, objective, final)
+
+
+def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
+            robot: Robot, rejections: list[Rejection], notes: list[str],
+            choice: ComplianceChoice | None = None) -> CalibrationResult:
+    """The MAP stage, then uncertainty, the checks and the result object."""
+    kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
+    n = setup.chain.n
+    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
+    extra = np.arange(P, P + m)
+    stage = _map_stage(setup, ml, sol, prior, max_iterations)
+    sigma, tau, tau_k, prior_check = stage.sigma, stage.tau, stage.tau_k, stage.prior_check
+    objective, final = stage.objective, stage.solution
+    # on the final estimate: the data-only one may wander in weakly observed directions that the
+    # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
+    _check_plausible(setup, objective, final.x, rejections)
+
+    phi = objective.phi(final.x)
+    params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
+    crit_before, rms_before = problem.criterion(setup.tips_nominal)
+    x1 = objective.tips(final.x)  # at the compliance-deflected angles, if any
+    _, J1 = kin.tips(params, tcp, columns=cols)
+    n_data = len(sol.fun)
+    Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
+    crit_after, rms_after = problem.criterion(x1)
+
+    prior_info = np.zeros(P + m)  # prior information per unknown, in solver units
+    if objective is not ml:
+        prior_info[kinematic] = 1.0 / tau_k**2
+        prior_info[extra] = 1.0
+    H = Jr1.T @ Jr1 + sigma**2 * np.diag(prior_info)
+    cov_all = sigma**2 * np.linalg.pinv(H)
+    cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
+    std = np.zeros(5 * n + 3)
+    std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
+    compliance_values = None
+    comp = objective.compliance
+    if comp is not None and choice is not None:
+        compliance_values = np.zeros(n)
+        compliance_values[comp.joints] = comp.scale * final.x[P:]
+        choice = replace(choice, values={robot.joint_names[k]: float(v) for k, v in
+                                         zip(comp.joints, compliance_values[comp.joints])},
+                         std={robot.joint_names[k]: float(comp.scale * np.sqrt(max(cov_all[P + i, P + i], 0.0)))
+                              for i, k in enumerate(comp.joints)})
+    Jx = (J1 * scales).reshape(-1, len(cols))
+    tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
+    col_norm = np.linalg.norm(Jr1, axis=0)
+    sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
+    names = identify.parameter_names(setup.chain)
+
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all)
+    for t in distance_checks:
+        if not t.passed:
+            raise DataError(
+                f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with the arm's own scale: without it the data "
+                f"and the nominal link lengths give {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring "
+                "slip or the wrong pair of points? Check it (or widen the length tolerance if the URDF's lengths "
+                "are not trusted)"
+            )
+    reach = _workspace_spread(robot, setup.chain, params, tcp)
+    for t in distance_checks:
+        if abs(t.z) > checks.DISTANCE_Z_WARN:
+            rel = (t.given - t.predicted) / t.predicted
+            notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
+                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
+                         "predicted accuracy does not include")
+    scale_std = 0.0
+    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
+    if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
+        params, tcp, scale_std = _scale_to_nominal_lengths(setup, params, tcp, held_scale, cov_all, tau)
+        x1 = kin.tips(params, tcp, jacobian=False)[0]
+        crit_after, rms_after = problem.criterion(x1)
+        notes.append(f"no known distance: the length scale is that of the nominal link lengths (±{scale_std * 100:.2f}%, "
+                     f"{scale_std * reach * 1e3:.2f} mm RMS over the workspace, included in the prediction); "
+                     "measure one distance between two points for an absolute scale")
+    workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
+                                                       scale_std)
+    if choice is not None:
+        notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
+                     + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
+                     + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
+                        "in the report" if choice.used else ""))
+    prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
+    scale_share = (SCALE_DOUBT * scale_std * reach / bound) ** 2 if bound > 0 else 0.0
+    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale,
+                      choice, bound, scale_share)
+    model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
+    uncertainty = Uncertainty(
+        std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
+        condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+        damped=_damped_directions(Jr1, sigma, kinematic, cols, names, tau_k) if objective is not ml else [],
+    )
+    solve = SolveSummary(x=final.x, cost=float(final.cost), jac=final.jac, status=int(final.status),
+                         message=str(final.message), passes=counter.passes, history=counter.history)
+    return CalibrationResult(
+        model=model, uncertainty=uncertainty, solve=solve,
+        scatter=Scatter(crit_before, crit_after, rms_before, rms_after), quality=quality,
+        dataset=setup.dataset, selection=setup.selection, names=names,
+        rejections=sorted(rejections, key=lambda r: r.line),
+    )
+
+
+def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray, x: np.ndarray,
+                    sigma: float, cov_u: np.ndarray) -> list[checks.DistanceTest]:
+    problem = setup.problem
+    if not len(problem.pairs):
+        return []
+    m = problem.n_tip_rows
+    counts = problem.counts
+    # the point means' noise, plus a systematic error of the residual scatter's size at each
+    # point (unmodelled effects of real arms: the formal precision alone is too optimistic)
+    mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]] + 2.0)
+    labels = setup.dataset.labels
+    pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
+    if len(pairs) == 1:
+        n_link = 5 * setup.chain.n
+        where = np.flatnonzero((setup.cols < n_link) & np.isin(setup.cols % 5, (dh.D, dh.A)))  # into u
+        lengths = setup.cols[where]
+        fitted = setup.base.copy()
+        fitted[setup.cols] += setup.scales * u[: len(setup.cols)]
+        nominal = setup.chain.params.ravel()
+        cov_lengths = cov_u[np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
+        (a, b), = pairs
+        return [checks.scale_test(a, b, float(problem.lengths[0]), fitted[lengths], nominal[lengths],
+                                  float(setup.tolerances[lengths][0]) if len(lengths) else 1.0, float(mean_var[0]),
+                                  cov_lengths)]
+    return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
+                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths)
+
+
+def _scale_to_nominal_lengths(setup: "_Setup", params: np.ndarray, tcp: np.ndarray, held: list[int],
+                              cov_all: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Rescale the arm (every DH length and the tool tip) so that its lengths best match all the
+    nominal ones, instead of the one length held during the fit; returns (params, tcp, relative
+    standard deviation of the scale). The pivot criterion cannot see a uniform scale, so this
+    changes no residual but their size; with one held length the scale error is that length's
+    error, averaged over all of them it is smaller (method notes §5)."""
+    n_link = 5 * setup.chain.n
+    cols = setup.cols
+    where = np.flatnonzero((cols < n_link) & np.isin(cols % 5, (dh.D, dh.A)))  # into u
+    lengths = np.concatenate([cols[where], held]).astype(int)
+    fitted, nominal = params.ravel()[lengths], setup.chain.params.ravel()[lengths]
+    P = len(cols)
+    cov = np.zeros((len(lengths), len(lengths)))
+    cov[: len(where), : len(where)] = cov_all[:P, :P][np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
+    tol = float(setup.tolerances[lengths][0]) * float(tau[checks.FAMILIES.index("length")])
+    k, var_k = checks.length_scale(fitted, nominal, tol, cov, trigger=1.0)
+    out = params.copy()
+    out[:, dh.D] /= k
+    out[:, dh.A] /= k
+    return out, tcp / k, float(np.sqrt(var_k) / k)
+
+
+def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray) -> float:
+    """RMS distance [m] of the tips from their centroid over the workspace configurations: a
+    uniform scale error s moves the tips by s times this (base aligned)."""
+    x = model_tips(robot, chain, params, tcp, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
+
+
+def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
+                        sigma: float, prior_info: np.ndarray, u: np.ndarray, scale_std: float = 0.0) -> tuple[float, float, float]:
+    """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
+    verdict uses), and the nominal model's error as the data show it: how far the calibration
+    moves the tips (base aligned).
+
+    The prediction is the mean squared error of the estimate propagated to the tips of
+    ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ with the
+    prior information Λ (``prior_info``, solver units), plus the squared bias of the prior's pull,
+    b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in for the truth. The bound weakens the
+    prior by ``PRIOR_DOUBT``² (Λ/d²): where only the tolerances hold a direction, a claim should
+    not rest on them being exact. Without a known distance the scale's relative uncertainty
+    ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound).
+    """
+    chain, cols = setup.chain, setup.cols
+    ext = np.asarray(cols, dtype=int)
+    kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    x, Jw = kin.tips(params, tcp, columns=ext)
+    Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
+    JtJ = J.T @ J
+    P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
+    Q = checks.alignment_basis(x, scale=False)
+    spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
+    out = []
+    for doubt in (1.0, checks.PRIOR_DOUBT):
+        H = JtJ + sigma**2 * np.diag(prior_info) / doubt**2
+        H_inv = np.linalg.pinv(H)
+        bias = np.zeros(len(ext))
+        bias[:P] = (-sigma**2 * H_inv @ (prior_info / doubt**2 * u))[:P]
+        cov = np.zeros((len(ext), len(ext)))
+        cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
+        geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+        out.append(float(np.hypot(geometric, (1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std * spread)))
+    x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
+    return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
+
+
+def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:
+    """Directions of the kinematic parameters where the prior outweighs the data.
+
+    The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's
+    (diag τ⁻² in tolerance units); eigen-directions with a ratio below 1 are reported.
+    """
+    w, V = np.linalg.eigh(checks.kinematic_information(J, sigma, kinematic) * np.outer(tau, tau))
+    out = []
+    for lam, v in zip(w, V.T):
+        if lam >= 1.0:
+            break
+        order = np.argsort(-np.abs(v))[:top]
+        out.append(
+            {
+                "data_to_prior": float(max(lam, 0.0)),
+                "components": [{"name": names[cols[kinematic[i]]], "weight": float(v[i])} for i in order],
+            }
+        )
+    return out

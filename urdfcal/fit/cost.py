@@ -1,0 +1,339 @@
+"""Computed tool tips, the pivot residuals, and their analytic Jacobians.
+
+Pinocchio is the kinematics engine. A DH parameter change is a screw motion of a joint
+placement: θ_k turns joint k's placement about DH axis z_{k−1}; d_k, a_k, α_k, β_k displace the
+next joint's placement along / about the DH axes of link k (the last link's displace the tool
+frame). Each is a constant twist of a Pinocchio joint placement (:func:`placement_twists`), and
+Pinocchio's kinematic regressor (``computeJointKinematicRegressor``) gives the tool frame's
+response to every placement twist at a sample. So one evaluation with Jacobian is, per sample,
+one ``forwardKinematics`` and one regressor; the rest (shifting to the tip, the parameter
+map, centring) is batched numpy. In the notation of the method notes this is
+
+    ∂x/∂θ_k = z_{k−1} × (x − o_{k−1})   (joint k's Jacobian column at the tip)
+    ∂x/∂d_k = z_{k−1}      ∂x/∂a_k = x'_k
+    ∂x/∂α_k = x'_k × (x − o_k)          ∂x/∂β_k = y_k × (x − o_k)
+    ∂x/∂p   = R_tool
+
+Residuals (the solver's form): for sample j of point g, r_j = x_j − x̄_g (3 rows). Their sum of
+squares is Σ_g J_g / m_g, where J_g = Σ_{j<l∈g} ‖x_j − x_l‖² is the seed's criterion for point g
+(m_g samples); with equal m_g this is J/m. A known distance D between points a and b adds
+(‖x̄_a − x̄_b‖ − D) / √(1/m_a + 1/m_b), which has the noise level of a tip residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..model import dh
+from ..model.robot import Robot, reduced_chain_model
+from ..session.data import Dataset
+
+_E = np.eye(3)
+
+
+def _adjoint(M: np.ndarray) -> np.ndarray:
+    """6×6 adjoint of a rigid transform, for twists ordered (v, ω) as in Pinocchio."""
+    return pin.SE3(M[:3, :3], M[:3, 3]).action
+
+
+def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twists (6, ·) that each DH parameter applies, per unit, to a Pinocchio placement.
+
+    Returns:
+        Xi (6n, 5n): column 5k+f is the twist of the joint placements (joint slot blocks of 6,
+            right-local: P ← P·exp(ξ)) caused by parameter f of link k; zero for last-link
+            d, a, α, β, which move the tool frame instead;
+        Z (6, 5n): the tool frame's own local twist per parameter (non-zero only for the last
+            link's d, a, α, β).
+    """
+    n = chain.n
+    K, E = chain.T_dh_joint, chain.T_dhn_tool
+    K_inv = dh.inverse_transform(K)
+    J = dh.joint_part(params, chain.prismatic)
+    Xi = np.zeros((6 * n, 5 * n))
+    Z = np.zeros((6, 5 * n))
+    for k in range(n):
+        p = params[k]
+        Ad_K = _adjoint(K_inv[k])
+        Xi[6 * k : 6 * k + 6, 5 * k + dh.THETA] = Ad_K @ np.r_[0, 0, 0, _E[2]]
+        # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end
+        Ry, Rx = dh.rot_y(p[dh.BETA]), dh.rot_x(p[dh.ALPHA])
+        local = {
+            dh.A: _adjoint(dh.inverse_transform(Rx @ Ry)) @ np.r_[_E[0], 0, 0, 0],
+            dh.ALPHA: _adjoint(dh.inverse_transform(Ry)) @ np.r_[0, 0, 0, _E[0]],
+            dh.BETA: np.r_[0, 0, 0, _E[1]],
+        }
+        if chain.prismatic[k]:
+            Xi[6 * k : 6 * k + 6, 5 * k + dh.D] = Ad_K @ np.r_[_E[2], 0, 0, 0]
+        else:
+            local[dh.D] = _adjoint(dh.inverse_transform(dh.trans_x(p[dh.A]) @ Rx @ Ry)) @ np.r_[_E[2], 0, 0, 0]
+        if k < n - 1:
+            Ad = _adjoint(dh.inverse_transform(J[k + 1] @ K[k + 1]))
+            for f, xi in local.items():
+                Xi[6 * (k + 1) : 6 * (k + 2), 5 * k + f] = Ad @ xi
+        else:
+            Ad = _adjoint(dh.inverse_transform(E))
+            for f, xi in local.items():
+                Z[:, 5 * k + f] = Ad @ xi
+    return Xi, Z
+
+
+class ChainKinematics:
+    """Tool poses, tips and ∂tip/∂φ of a robot's chain at a fixed set of joint samples.
+
+    φ is ``params.ravel()`` (n × 5: θ, d, a, α, β per link) followed by the tip p (3), so the
+    full Jacobian has 5n + 3 columns. All results are in the base frame.
+    """
+
+    def __init__(self, robot: Robot, chain: dh.DHChain, angles: np.ndarray):
+        self.robot, self.chain = robot, chain
+        full = robot.model
+        # Pinocchio model of the chain alone: joints outside it locked at their reference values
+        self.model = reduced_chain_model(robot)
+        self.data = self.model.createData()
+        self.joint_ids = [self.model.getJointId(name) for name in robot.joint_names]
+        self.q = self._configurations(np.atleast_2d(angles))
+        # the first placement also carries what the locked joints above the chain contribute
+        j1 = self.joint_ids[0]
+        self._first_offset = self.model.jointPlacements[j1].homogeneous @ dh.inverse_transform(
+            full.jointPlacements[robot.joint_ids[0]].homogeneous
+        )
+        root = full.frames[robot.base_frame_id].parentJoint
+        data_full = full.createData()
+        pin.forwardKinematics(full, data_full, robot.q_reference)
+        T_world_root = data_full.oMi[root].homogeneous
+        pin.forwardKinematics(self.model, self.data, self.q[0])
+        T_parent = self.data.oMi[self.model.parents[j1]].homogeneous  # world pose of j1's parent (fixed)
+        # base ← reduced world: base ← root (chain) ← full world ← reduced parent frame
+        T_root_parent = dh.inverse_transform(T_world_root) @ data_full.oMi[full.parents[robot.joint_ids[0]]].homogeneous
+        self.T_base_world = chain.T_base_root @ T_root_parent @ dh.inverse_transform(T_parent)
+        # the last few tool poses, and the regressor of the last pass that had one (it is the
+        # bulk of the memory: 6 × 6n doubles per sample)
+        self._poses: dict[bytes, np.ndarray] = {}
+        self._regressor: tuple = (None, None)
+        self._last_tips: tuple = (None, None)
+        self._angles_token = (np.atleast_2d(np.asarray(angles, dtype=float)) + 0.0).tobytes()
+
+    def set_angles(self, angles: np.ndarray) -> None:
+        """Move the samples to new chain angles (N, n) (e.g. compliance-corrected); clears the caches."""
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        token = (angles + 0.0).tobytes()
+        if token == self._angles_token:
+            return
+        self.q = self._configurations(angles)
+        self._angles_token = token
+        self._poses, self._regressor, self._last_tips = {}, (None, None), (None, None)
+
+    def _configurations(self, angles: np.ndarray) -> np.ndarray:
+        q = np.zeros((len(angles), self.model.nq))
+        for k, (jid, kind) in enumerate(zip(self.joint_ids, self.robot.joint_types)):
+            iq = self.model.joints[jid].idx_q
+            if kind == "continuous":
+                q[:, iq], q[:, iq + 1] = np.cos(angles[:, k]), np.sin(angles[:, k])
+            else:
+                q[:, iq] = angles[:, k]
+        return q
+
+    @property
+    def n_params(self) -> int:
+        return 5 * self.chain.n + 3
+
+    def _frames(self, params: np.ndarray, jacobian: bool):
+        """(T_base_tool (N, 4, 4), tool regressor (N, 6, 6n) in LOCAL_WORLD_ALIGNED or None)."""
+        token = (params + 0.0).tobytes()  # + 0.0 folds −0.0 into 0.0
+        if token in self._poses and (not jacobian or self._regressor[0] == token):
+            return self._poses[token], self._regressor[1] if self._regressor[0] == token else None
+        placements, T_jn_tool = dh.joint_placements(self.chain, params)
+        placements[0] = self._first_offset @ placements[0]
+        model, data = self.model, self.data
+        for jid, M in zip(self.joint_ids, placements):
+            model.jointPlacements[jid] = pin.SE3(M[:3, :3], M[:3, 3])
+        jn = self.joint_ids[-1]
+        tool = pin.SE3(T_jn_tool[:3, :3], T_jn_tool[:3, 3])
+        oMi = data.oMi
+        N = len(self.q)
+        T = np.empty((N, 4, 4))
+        fk = pin.forwardKinematics
+        if jacobian:
+            reg = np.empty((N, 6, 6 * (model.njoints - 1)))
+            regressor, lwa = pin.computeJointKinematicRegressor, pin.LOCAL_WORLD_ALIGNED
+            for i, q in enumerate(self.q):
+                fk(model, data, q)
+                T[i] = oMi[jn].homogeneous
+                reg[i] = regressor(model, data, jn, lwa, tool)
+            if model.njoints - 1 != len(self.joint_ids):
+                reg = reg[:, :, np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])]
+            R_bw = self.T_base_world[:3, :3]
+            if not np.array_equal(R_bw, _E):
+                reg[:, :3] = R_bw @ reg[:, :3]
+                reg[:, 3:] = R_bw @ reg[:, 3:]
+        else:
+            reg = None
+            for i, q in enumerate(self.q):
+                fk(model, data, q)
+                T[i] = oMi[jn].homogeneous
+        T = self.T_base_world @ T @ T_jn_tool
+        if len(self._poses) >= 4:
+            self._poses.pop(next(iter(self._poses)))
+        self._poses[token] = T
+        if jacobian:
+            self._regressor = (token, reg)
+        return T, reg
+
+    def tool_poses(self, params: np.ndarray, keep_jacobian: bool = False) -> np.ndarray:
+        """T_base_tool (N, 4, 4) at the samples; ``keep_jacobian`` also computes the regressor in
+        the same pass, for a following :meth:`tips` at these parameters."""
+        return self._frames(params, jacobian=keep_jacobian)[0]
+
+    def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True, columns: np.ndarray | None = None):
+        """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3).
+
+        ``columns`` restricts the Jacobian to those columns of φ (in that order). The last result
+        with a Jacobian is kept, so asking again at the same point costs nothing.
+        """
+        key = None
+        if jacobian:
+            point = ((params + 0.0).tobytes(), (np.asarray(tcp, dtype=float) + 0.0).tobytes())
+            key = (point, None if columns is None else np.asarray(columns).tobytes())
+            last_key, last = self._last_tips
+            if last_key == key:
+                return last
+            if last_key == (point, None):  # the full Jacobian at this point is at hand
+                return last[0], last[1][:, :, np.asarray(columns)]
+        T, reg = self._frames(params, jacobian)
+        R_tool = T[:, :3, :3]
+        lever = R_tool @ tcp  # tool origin → tip
+        x = lever + T[:, :3, 3]
+        if not jacobian:
+            return x, None
+        cols = np.arange(self.n_params) if columns is None else np.asarray(columns)
+        n_link = 5 * self.chain.n
+        kin_cols, tcp_cols = cols[cols < n_link], cols[cols >= n_link] - n_link
+        Xi, Z = placement_twists(self.chain, params)
+        # tip response to each placement twist: v + ω × lever, mapped to the parameters
+        N = len(x)
+        VW = (reg.reshape(N * 6, -1) @ Xi[:, kin_cols]).reshape(N, 6, -1)
+        times_lever = _skew(-lever)  # times_lever @ w = w × lever
+        Jk = VW[:, :3] + times_lever @ VW[:, 3:]
+        tool = np.flatnonzero(np.any(Z[:, kin_cols] != 0, axis=0))
+        if len(tool):  # the last link's d, a, α, β twist the tool frame itself
+            z = Z[:, kin_cols[tool]]
+            Jk[:, :, tool] += R_tool @ z[:3] + times_lever @ (R_tool @ z[3:])
+        J = np.empty((N, 3, len(cols)))
+        J[:, :, cols < n_link] = Jk
+        J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
+        x.setflags(write=False)
+        J.setflags(write=False)
+        self._last_tips = (key, (x, J))
+        return x, J
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices: ``_skew(v)[i] @ w = v[i] × w``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
+
+
+@dataclass
+class PivotProblem:
+    """Residual structure of a dataset: group averaging and known-distance pairs."""
+
+    group: np.ndarray
+    counts: np.ndarray
+    mean_op: np.ndarray  # (G, N): row g averages the samples of point g (weighted)
+    pairs: np.ndarray  # (D, 2) point indices
+    lengths: np.ndarray  # (D,) known distances [m]
+    pair_weights: np.ndarray  # (D,) 1/√(1/m_a + 1/m_b)
+    row_weights: np.ndarray | None = None  # (N,) √w_j on the tip rows, None for w ≡ 1
+
+    @staticmethod
+    def from_dataset(ds: Dataset, weights: np.ndarray | None = None) -> "PivotProblem":
+        """Residual structure of ``ds``; optional per-sample ``weights`` in [0, 1] (robust fits)."""
+        index = {lab: i for i, lab in enumerate(ds.labels)}
+        pairs = np.array([(index[d.a], index[d.b]) for d in ds.distances], dtype=int).reshape(-1, 2)
+        lengths = np.array([d.metres for d in ds.distances], dtype=float)
+        return PivotProblem._build(ds.group, ds.n_points, pairs, lengths, weights)
+
+    def reweighted(self, weights: np.ndarray | None) -> "PivotProblem":
+        """The same samples and distances with per-sample ``weights`` (None: unweighted)."""
+        return PivotProblem._build(self.group, self.n_points, self.pairs, self.lengths, weights)
+
+    @staticmethod
+    def _build(group, n_points, pairs, lengths, weights) -> "PivotProblem":
+        N = len(group)
+        w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
+        counts = np.bincount(group, weights=w, minlength=n_points)
+        mean_op = np.zeros((n_points, N))
+        mean_op[group, np.arange(N)] = w / counts[group]
+        pw = 1.0 / np.sqrt(1.0 / counts[pairs[:, 0]] + 1.0 / counts[pairs[:, 1]]) if len(pairs) else np.zeros(0)
+        return PivotProblem(group, counts, mean_op, pairs, lengths, pw, None if weights is None else np.sqrt(w))
+
+    @property
+    def n_tip_rows(self) -> int:
+        """Number of tip residual rows (3N); the distance rows follow them."""
+        return 3 * len(self.group)
+
+    def distances(self, x: np.ndarray) -> np.ndarray:
+        """(D,) distances [m] between the point means of each known-distance pair at tips ``x``."""
+        xbar = self.means(x)
+        return np.linalg.norm(xbar[self.pairs[:, 0]] - xbar[self.pairs[:, 1]], axis=1)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.counts)
+
+    def means(self, x: np.ndarray) -> np.ndarray:
+        """Per-point mean tips (G, 3)."""
+        return self.mean_op @ x
+
+    def residuals(self, x: np.ndarray, J: np.ndarray | None = None):
+        """Stacked residuals (3N + D,) at tips x (N, 3) and, if J (N, 3, P) is given, their
+        Jacobian (3N + D, P)."""
+        xbar = self.means(x)
+        r_pts = x - xbar[self.group]
+        if self.row_weights is not None:
+            r_pts = r_pts * self.row_weights[:, None]
+        r_pts = r_pts.reshape(-1)
+        delta = xbar[self.pairs[:, 0]] - xbar[self.pairs[:, 1]]
+        dist = np.linalg.norm(delta, axis=1)
+        r_dist = self.pair_weights * (dist - self.lengths)
+        r = np.concatenate([r_pts, r_dist])
+        if J is None:
+            return r, None
+        Jc = J
+        N, _, P = Jc.shape
+        Jbar = (self.mean_op @ Jc.reshape(N, 3 * P)).reshape(-1, 3, P)
+        J_pts = Jc - Jbar[self.group]
+        if self.row_weights is not None:
+            J_pts = J_pts * self.row_weights[:, None, None]
+        J_pts = J_pts.reshape(3 * N, P)
+        if len(self.pairs):
+            u = delta / dist[:, None]
+            dJ = Jbar[self.pairs[:, 0]] - Jbar[self.pairs[:, 1]]
+            J_dist = self.pair_weights[:, None] * np.einsum("di,dip->dp", u, dJ)
+        else:
+            J_dist = np.zeros((0, P))
+        return r, np.vstack([J_pts, J_dist])
+
+    def offsets(self, x: np.ndarray) -> np.ndarray:
+        """Unweighted tip offsets x_j − x̄_g (N, 3) from the (weighted) point means [m]."""
+        return x - self.means(x)[self.group]
+
+    def criterion(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """The seed's J = Σ_g Σ_{j<l∈g} ‖x_j − x_l‖² [m²] and per-point RMS distance to the mean [m]."""
+        xbar = self.means(x)
+        sq = np.sum((x - xbar[self.group]) ** 2, axis=1)
+        per_point = np.bincount(self.group, weights=sq, minlength=self.n_points)
+        J = float(np.sum(self.counts * per_point))  # Σ_{j<l} ‖x_j − x_l‖² = m Σ_j ‖x_j − x̄‖²
+        return J, np.sqrt(per_point / self.counts)
+
+
+def model_tips(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Tool tips (N, 3) [m, base frame] of ``robot`` with DH parameters ``params`` (n, 5) and tip
+    ``tcp`` [m, tool frame] at chain angles (N, n): the one helper for "a model's tips at the data"."""
+    return ChainKinematics(robot, chain, np.atleast_2d(angles)).tips(params, np.asarray(tcp, dtype=float), jacobian=False)[0]

@@ -1,0 +1,168 @@
+"""Which parameters a pivot session can identify; the rest are held at nominal.
+
+Pivot data cannot see the base frame (only relative positions enter the residuals) nor,
+without a known distance, the length scale. The rotation part of the base gauge is subtle
+numerically: rotating the whole arm leaves every ‖r_j‖ unchanged but turns the residual vectors,
+so at an inconsistent (nominal) model its Jacobian column is ω × r_j, small but not zero. Those
+three directions of residual space are projected out before the rank test, which then sees the
+structural nulls exactly. Scale without a known distance is fixed by holding the longest nominal
+length (θ_1, d_1 and the last link, which are never identifiable, are not candidates).
+
+Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
+``scipy.linalg.qr(..., pivoting=True)``, which the calibration path does not import: see
+:mod:`urdfcal.lm`) on the Jacobian with columns scaled by the parameter tolerances; rank r where
+|R_ii| > tol·|R_11|; the first r pivots are identified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import dh
+
+RANK_TOLERANCE = 1e-8
+
+REASON_BASE = "base frame gauge: pivot data sees only relative positions"
+REASON_TCP = "redundant with the tool tip (TCP)"
+REASON_SCALE = "holds the length scale (no known distance)"
+REASON_OTHER = "not identifiable from this session"
+REASON_STRUCTURE = "not part of this link's parametrisation"
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Identified columns of φ (indices into params.ravel() ++ tcp) and why the others are held."""
+
+    identified: np.ndarray
+    fixed: dict[int, str]
+    scale: str
+
+
+def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R and column order ``piv`` of A[:, piv] = QR with column pivoting (Q is not formed).
+
+    Businger–Golub: at step k the remaining column of largest norm is moved to position k and
+    reduced by a Householder reflection. A is first reduced to its triangular factor by an
+    unpivoted QR (LAPACK, through numpy); pivoting that small factor gives the same R and pivots
+    as pivoting A, since Q preserves the column norms and inner products the pivots depend on.
+    """
+    R = np.array(np.linalg.qr(A, mode="r"), dtype=float)
+    m, P = R.shape
+    piv = np.arange(P)
+    for k in range(min(m, P)):
+        j = k + int(np.argmax(np.linalg.norm(R[k:, k:], axis=0)))
+        if j != k:
+            R[:, [k, j]] = R[:, [j, k]]
+            piv[[k, j]] = piv[[j, k]]
+        x = R[k:, k]
+        norm = np.linalg.norm(x)
+        if norm == 0.0:
+            break  # the remaining columns are all zero
+        v = x.copy()
+        v[0] += np.copysign(norm, x[0])
+        R[k:, k:] -= np.outer(v, (2.0 / (v @ v)) * (v @ R[k:, k:]))
+        R[k + 1 :, k] = 0.0
+    return np.triu(R), piv
+
+
+def parameter_names(chain: dh.DHChain) -> list[str]:
+    return chain.parameter_names() + ["tcp.x", "tcp.y", "tcp.z"]
+
+
+def gauge_directions(r_points: np.ndarray, n_extra_rows: int) -> np.ndarray:
+    """Orthonormal basis (M, ≤3) of the residual-space directions ω × r_j of a global rotation."""
+    r = r_points.reshape(-1, 3)
+    cols = []
+    for axis in np.eye(3):
+        g = np.cross(axis, r).reshape(-1)
+        cols.append(np.concatenate([g, np.zeros(n_extra_rows)]))
+    G = np.column_stack(cols)
+    if np.linalg.norm(G) == 0:
+        return np.zeros((G.shape[0], 0))
+    U, s, _ = np.linalg.svd(G, full_matrices=False)
+    return U[:, s > 1e-12 * s[0]]
+
+
+def scale_length(chain: dh.DHChain) -> int:
+    """Flat index of the longest nominal length that can carry the scale (not d_1, not link n)."""
+    mask = chain.structural_mask()
+    best, best_len = -1, -1.0
+    for k in range(chain.n - 1):
+        for f in (dh.D, dh.A):
+            if not mask[k, f] or (k == 0 and f == dh.D):
+                continue
+            length = abs(chain.params[k, f])
+            if length > best_len:
+                best, best_len = 5 * k + f, length
+    return best
+
+
+def select(
+    chain: dh.DHChain,
+    jacobian: np.ndarray,
+    residuals: np.ndarray,
+    n_points_rows: int,
+    tolerances: np.ndarray,
+    has_distance: bool,
+    rank_tolerance: float = RANK_TOLERANCE,
+) -> Selection:
+    """Choose the identified parameters from the full residual Jacobian at the start point.
+
+    Args:
+        jacobian: (M, 5n + 3) residual Jacobian on every column of φ.
+        residuals: (M,) residuals at the same point (their first ``n_points_rows`` are tip rows).
+        tolerances: (5n + 3,) parameter scales used to weigh the columns (m or rad).
+        has_distance: a known distance fixes the scale.
+    """
+    n = chain.n
+    structural = np.concatenate([chain.structural_mask().ravel(), np.ones(3, dtype=bool)])
+    candidates = np.flatnonzero(structural)
+    fixed: dict[int, str] = {int(i): REASON_STRUCTURE for i in np.flatnonzero(~structural)}
+    if has_distance:
+        scale = "known distance(s) between fixed points"
+    else:
+        held = scale_length(chain)
+        fixed[held] = REASON_SCALE
+        candidates = candidates[candidates != held]
+        scale = f"held {parameter_names(chain)[held]} at its nominal {chain.params.ravel()[held]:.6g} m (no known distance)"
+
+    Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
+    Jc = jacobian[:, candidates] * tolerances[candidates]
+    Jc = Jc - Q @ (Q.T @ Jc)
+    R, piv = pivoted_qr(Jc)
+    diag = np.abs(np.diag(R))
+    rel = diag / diag[0] if diag[0] > 0 else diag
+    rank = int(np.sum(rel > rank_tolerance))
+    identified = np.sort(candidates[piv[:rank]])
+    for i in candidates[piv[rank:]]:
+        k, f = divmod(int(i), 5)
+        if i >= 5 * n:
+            reason = REASON_OTHER
+        elif k == 0 and f in (dh.THETA, dh.D):
+            reason = REASON_BASE
+        elif k == n - 1:
+            reason = REASON_TCP
+        else:
+            reason = REASON_OTHER
+        fixed[int(i)] = reason
+    return Selection(identified, dict(sorted(fixed.items())), scale)
+
+
+def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool) -> int:
+    """How many parameters a rich session would identify: the selection on generic configurations.
+
+    Six pseudo-points of eight configurations each (:meth:`Robot.spread_angles`); at such an inconsistent model the
+    gauge projection of :func:`select` still sees the structural nulls exactly.
+    """
+    from ..session.data import Dataset, Distance
+    from .cost import ChainKinematics, PivotProblem
+
+    angles = robot.spread_angles(48)
+    labels = [f"g{i // 8}" for i in range(48)]
+    ds = Dataset.from_arrays(angles, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
+    kin = ChainKinematics(robot, chain, ds.angles)
+    x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+    r, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
+    return len(select(chain, Jr, r, 3 * len(angles), tolerances, has_distance).identified)

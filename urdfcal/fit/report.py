@@ -1,0 +1,140 @@
+"""The calibration report: a JSON-ready dict built from a result, and its printed summary.
+
+Built from a :class:`~urdfcal.fit.result.CalibrationResult` (``result.report()`` and
+``result.summary()`` call it); it names that type for annotations only, so nothing here imports
+the result or the calibration at run time.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..model.robot import Robot
+from ..session.data import Dataset
+from .identify import REASON_STRUCTURE
+
+if TYPE_CHECKING:  # the report is built from a result; the result module builds it on request
+    from .result import CalibrationResult
+
+
+def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> dict:
+    """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
+    dataset = result.dataset  # the rows fitted: outliers (listed by line) are left out
+    q = result.quality
+    counts = dataset.counts()
+    total = counts.sum()
+    rms_all = lambda per_point: float(np.sqrt(np.sum(counts * per_point**2) / total))  # noqa: E731
+    nominal_phi = np.concatenate([result.model.chain.params.ravel(), result.model.tcp_nominal])
+    phi = result.model.phi
+    held = result.selection.fixed
+    parameters = [
+        {"name": result.names[i], "nominal": float(nominal_phi[i]), "estimate": float(phi[i]), "std": float(result.uncertainty.std[i])}
+        for i in range(len(phi))
+        if held.get(i) != REASON_STRUCTURE
+    ]
+    distances = []
+    if dataset.distances:
+        from .evaluate import consistency
+
+        before = consistency(result.model.nominal_tips(dataset.angles), dataset).distance_errors
+        after = consistency(result.model.tips(dataset.angles), dataset).distance_errors
+        distances = [{"a": d.a, "b": d.b, "metres": d.metres, "error_before_mm": float(b * 1e3),
+                      "error_after_mm": float(a * 1e3)} for d, b, a in zip(dataset.distances, before, after)]
+    return {
+        "robot": robot.name,
+        "urdf": str(robot.urdf_path),
+        "base_frame": robot.base_frame,
+        "tool_frame": robot.tool_frame,
+        "tcp": result.model.tcp.tolist(),
+        "tcp_pivot_nominal": result.model.tcp_nominal.tolist(),
+        "criterion_before": result.scatter.criterion_before,
+        "criterion_after": result.scatter.criterion_after,
+        "rms_scatter_before_mm": rms_all(result.scatter.rms_before) * 1e3,
+        "rms_scatter_after_mm": rms_all(result.scatter.rms_after) * 1e3,
+        "per_point": [
+            {
+                "label": lab,
+                "samples": int(c),
+                "rms_before_mm": float(b * 1e3),
+                "rms_after_mm": float(a * 1e3),
+            }
+            for lab, c, b, a in zip(dataset.labels, counts, result.scatter.rms_before, result.scatter.rms_after)
+        ],
+        "distances": distances,
+        "identified": result.identified_names,
+        "fixed": [{"name": result.names[i], "reason": why} for i, why in held.items() if why != REASON_STRUCTURE],
+        "scale": result.selection.scale,
+        "parameters": parameters,
+        "damped": result.uncertainty.damped,
+        "noise_sigma_mm": result.uncertainty.sigma * 1e3,
+        "predicted_tip_rms_mm": result.uncertainty.predicted_tip_rms * 1e3,
+        "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
+        "predicted_workspace_bound_mm": None if q.predicted_workspace_bound is None else q.predicted_workspace_bound * 1e3,
+        "nominal_workspace_rms_mm": q.nominal_workspace_rms * 1e3,
+        "verdict": {"weak": q.weak, "improvement": q.improvement, "text": q.verdict()},
+        "prior_test": None if q.prior_test is None else {
+            "statistic": q.prior_test.statistic, "dof": q.prior_test.dof, "bound": q.prior_test.bound},
+        "distance_tests": [{"a": t.a, "b": t.b, "metres": t.given, "predicted_without": t.predicted, "std": t.std,
+                            "z": t.z} for t in q.distance_tests],
+        "notes": list(q.notes),
+        "prior_scale": q.prior_scale,
+        "compliance": None if q.compliance is None else {
+            "used": q.compliance.used, "log_bayes_factor": q.compliance.log_bayes_factor,
+            "rad_per_nm": q.compliance.values, "std": q.compliance.std, "reason": q.compliance.reason},
+        "iterations": result.solve.passes,
+        "converged": result.solve.converged,
+        "message": result.solve.message,
+        "condition_number": result.uncertainty.condition_number,
+        "samples": int(dataset.n_samples),
+        "points": int(dataset.n_points),
+        "outliers": result.outliers,
+        "rejections": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
+                      "reason": r.reason} for r in result.rejections],
+    }
+
+
+_SCALAR_LIST = re.compile(r"\[\s*((?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\")(?:,\s*(?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\"))*)\s*\]")
+
+
+def dumps(report: dict) -> str:
+    """The report as indented JSON, with lists of plain values (line numbers, vectors) kept on
+    one line so that they read, and grep, as one line."""
+    text = json.dumps(report, indent=2)
+    return _SCALAR_LIST.sub(lambda m: re.sub(r"\[\s+", "[", re.sub(r"\s+\]", "]", re.sub(r",\n\s*", ", ", m.group(0)))),
+                            text) + "\n"
+
+
+def summary_lines(report: dict) -> list[str]:
+    """A short human-readable before/after summary of a report."""
+    lines = [
+        f"{report['samples']} samples on {report['points']} points; "
+        f"{len(report['identified'])} parameters identified; scale: {report['scale']}",
+        f"TCP in {report['tool_frame']}: [{', '.join(f'{v:.6f}' for v in report['tcp'])}] m",
+        f"criterion J: {report['criterion_before']:.6e} -> {report['criterion_after']:.6e} m^2",
+        f"RMS scatter: {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm "
+        f"(noise estimate {report['noise_sigma_mm']:.4f} mm per axis, predicted tip error "
+        f"{report['predicted_tip_rms_mm']:.4f} mm)",
+    ]
+    for p in report["per_point"]:
+        lines.append(f"  point {p['label']:<16} {p['samples']:4d} samples  {p['rms_before_mm']:8.4f} -> {p['rms_after_mm']:8.4f} mm")
+    for d in report["distances"]:
+        lines.append(f"  distance {d['a']}-{d['b']} {d['metres']:.4f} m: error {d['error_before_mm']:+.4f} -> {d['error_after_mm']:+.4f} mm")
+    if report.get("prior_scale"):
+        ps = report["prior_scale"]
+        lines.append("prior scale (chosen by the data, x the stated tolerances): "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in ps.items()))
+    if report["damped"]:
+        lines.append(f"{len(report['damped'])} weakly observed direction(s) held near nominal by the prior (see report 'damped')")
+    lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
+                 f"condition number {report['condition_number']:.3g}")
+    if report["outliers"]:
+        lines.append(f"rejected rows (CSV lines): {', '.join(map(str, report['outliers']))}")
+        for o in report["rejections"]:
+            lines.append(f"  line {o['line']}: {o['reason']}")
+    lines.extend(f"note: {n}" for n in report["notes"])
+    lines.append("verdict: " + report["verdict"]["text"])  # the form of `urdfcal assess`
+    return lines

@@ -1,0 +1,274 @@
+"""What a calibration returns: the calibrated model, its uncertainty, the solve, and the checks.
+
+Conventions (the whole library): lengths in metres, angles in radians; ``T_a_b`` is the 4×4 pose
+of frame b in frame a (so ``T_a_c = T_a_b @ T_b_c``); tips are in the robot's base frame.
+
+:class:`CalibrationResult` groups
+
+- ``model`` (:class:`CalibratedModel`): the corrected chain and tool tip, with ``tips(angles)``,
+  ``write_urdf(path)`` and ``dh_table()``;
+- ``uncertainty`` (:class:`Uncertainty`): parameter standard deviations, noise level, predicted
+  tip error, conditioning, prior-dominated directions;
+- ``solve`` (:class:`SolveSummary`): the solver's state and history;
+- ``scatter`` (:class:`Scatter`): the pivot criterion and per-point scatter before and after;
+- ``quality`` (:class:`Quality`): the checks and the verdict; ``rejections``: rows left out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..model import dh
+from ..model.robot import Robot
+from ..session.data import Dataset
+from . import checks, identify
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A row left out of the fit: CSV ``line``, its ``point`` label, the ``stage`` that found it
+    (``screen``: at nominal, before the fit; ``fit``: after the data-only fit), its tip's distance
+    [m] to the point, and the reason in words."""
+
+    line: int
+    point: str
+    stage: str
+    distance: float
+    reason: str
+
+
+@dataclass(frozen=True)
+class ComplianceChoice:
+    """Whether joint compliance (q + c·τ_gravity) earned its parameters: ``used``, the log Bayes
+    factor for it (None if not fitted), the fitted compliances [rad/Nm] per joint and their
+    standard deviations (when used), and the reason in words."""
+
+    used: bool
+    log_bayes_factor: float | None
+    values: dict[str, float]
+    reason: str
+    std: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Quality:
+    """What the checks found. Lengths in m.
+
+    Attributes:
+        predicted_workspace_rms: expected tool-tip error of the calibrated model over random
+            configurations within the joint limits, base frame aligned (posterior mean squared
+            error: covariance plus the prior's pull).
+        predicted_workspace_bound: the same with the tolerances taken twice as loose where only
+            they hold a direction; the verdict compares this with nominal.
+        nominal_workspace_rms: the nominal model's error over the same configurations as the
+            data show it: the RMS tip change the calibration makes (base aligned). A session that
+            cannot see an error does not count it.
+        prior_test: misfit the tolerance prior imposes on the data (None without a prior).
+        distance_tests: each known distance against the data and nominal lengths without it.
+        notes: things the user should know (lines of text).
+    """
+
+    predicted_workspace_rms: float
+    nominal_workspace_rms: float
+    prior_test: checks.PriorTest | None
+    distance_tests: list[checks.DistanceTest]
+    notes: list[str] = field(default_factory=list)
+
+    points: int = 0
+    prior_scale: dict[str, float] | None = None
+    """Evidence-chosen widening of the stated tolerances per family (None without a prior)."""
+    compliance: ComplianceChoice | None = None
+    """The compliance decision, when compliance was considered."""
+    predicted_workspace_bound: float | None = None
+    scale_share: float = 0.0
+    """Fraction of the bound's variance that is the length scale (no known distance)."""
+
+    @property
+    def improvement(self) -> float:
+        """Bound on the calibrated / nominal workspace error (below ``WEAK_RATIO``: a clear gain)."""
+        bound = self.predicted_workspace_rms if self.predicted_workspace_bound is None else self.predicted_workspace_bound
+        return bound / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
+
+    @property
+    def weak(self) -> bool:
+        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`),
+        or rests on a single point (whose tips all lie in one place: nothing cross-checks how the
+        fit extrapolates to the rest of the workspace)."""
+        return self.points < checks.MIN_POINTS or not self.improvement <= checks.WEAK_RATIO
+
+    def verdict(self) -> str:
+        """One line: is the calibrated model clearly better than nominal, and by how much."""
+        pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
+        bound = pred if self.predicted_workspace_bound is None else self.predicted_workspace_bound * 1e3
+        if self.points < checks.MIN_POINTS:
+            return (f"WEAK: {self.points} fixed point only: nothing checks the fit away from it (expected "
+                    f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
+                    "points spread over the workspace")
+        if self.weak:
+            advice = ("most of it is the length scale, which no session without a known distance can check: "
+                      "measure one distance between two points" if self.scale_share > 0.5 else
+                      "record more points and orientations, tilted in several directions")
+            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm (up to {bound:.3f} mm) over the "
+                    f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
+                    f"{checks.WEAK_RATIO}x): {advice}")
+        upto = f"up to {bound:.3f} mm; " if bound > 1.01 * pred else ""
+        return (f"GOOD: expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
+                f"{nom:.3f} mm, {self.improvement:.2f}x)")
+
+
+@dataclass(frozen=True)
+class CalibratedModel:
+    """The calibrated chain of ``robot``: DH parameters ``params`` (n, 5) and the tool tip
+    ``tcp`` [m, tool frame]; ``tcp_nominal`` is the pivot tip of the nominal model (the nominal
+    model a user has without calibrating is ``chain.params`` with ``tcp_nominal``)."""
+
+    robot: Robot
+    chain: dh.DHChain
+    params: np.ndarray
+    tcp: np.ndarray
+    tcp_nominal: np.ndarray
+    compliance: np.ndarray | None = None
+    """(n,) joint compliances [rad/Nm] (q_eff = q + c·τ_gravity), None if not used. A URDF
+    cannot carry them: the written URDF is the geometry; use :meth:`tips` for the full model."""
+
+    @property
+    def phi(self) -> np.ndarray:
+        """(5n + 3,) all parameters: params.ravel() followed by the tip."""
+        return np.concatenate([self.params.ravel(), self.tcp])
+
+    def tips(self, angles: np.ndarray) -> np.ndarray:
+        """Tool tips (N, 3) [m, base frame] of the calibrated model at chain angles (N, n)
+        (with the joint compliance under gravity, if the model has it)."""
+        from .cost import model_tips
+
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        if self.compliance is not None:
+            angles = angles + self.compliance * self.robot.gravity_torques(angles)
+        return model_tips(self.robot, self.chain, self.params, self.tcp, angles)
+
+    def nominal_tips(self, angles: np.ndarray) -> np.ndarray:
+        """Tool tips (N, 3) [m, base frame] of the nominal model with its pivot tip."""
+        from .cost import model_tips
+
+        return model_tips(self.robot, self.chain, self.chain.params, self.tcp_nominal, angles)
+
+    def dh_table(self) -> list[dict]:
+        """Rows ``{name, type, theta, d, a, alpha, beta}`` of the calibrated chain (m, rad)."""
+        return dh.table(self.chain, self.params)
+
+    def urdf(self, out_path: Path | str = "calibrated.urdf", tcp_name: str = "tcp", provenance: str | None = None) -> bytes:
+        """The corrected URDF's bytes (mesh paths relative to ``out_path``'s folder)."""
+        from ..model.urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
+
+        check_tcp_name(tcp_name, self.robot)
+        model, T_jointn_tool = calibrated_model(self.robot, self.chain, self.params)
+        return render_model_urdf(self.robot, model, T_jointn_tool, self.tcp, Path(out_path), tcp_name,
+                                 provenance=provenance)
+
+    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False,
+                   provenance: str | None = None) -> Path:
+        """Write the corrected URDF (atomically; the robot's files are never overwritten, an
+        existing file only with ``force``). Returns the path."""
+        from ..files import OutputPlan
+
+        path = Path(path)
+        with OutputPlan(list(self.robot.source_files), force=force) as plan:
+            plan.file(path, str(path))
+            plan.stage(path, self.urdf(path, tcp_name, provenance))
+            plan.publish()
+        return path
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """How well the session determines the result.
+
+    Attributes:
+        std: (5n + 3,) standard deviation of each parameter [m or rad], 0 where held.
+        sigma: noise level of the data-only fit [m per axis].
+        predicted_tip_rms: RMS tip error [m] the covariance predicts at the session's samples.
+        condition_number: of the column-normalised data Jacobian at the solution.
+        damped: kinematic directions where the prior outweighs the data.
+    """
+
+    std: np.ndarray
+    sigma: float
+    predicted_tip_rms: float
+    condition_number: float
+    damped: list[dict] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SolveSummary:
+    """The final Levenberg–Marquardt stage: solution ``x`` (solver units: identified parameters
+    / tolerance), ``cost`` (half the sum of squared residuals), Jacobian ``jac``, status and
+    message (scipy's codes), kinematics ``passes`` of all stages, and the accepted points of
+    every stage as ``(stage, passes, cost)``."""
+
+    x: np.ndarray
+    cost: float
+    jac: np.ndarray
+    status: int
+    message: str
+    passes: int
+    history: list[tuple[str, int, float]] = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.status > 0
+
+
+@dataclass(frozen=True)
+class Scatter:
+    """The pivot criterion J = Σ_g Σ_{j<l} ‖x_j − x_l‖² [m²] and each point's RMS distance to its
+    mean [m], at nominal (with the pivot tip) and calibrated, on the fitted rows."""
+
+    criterion_before: float
+    criterion_after: float
+    rms_before: np.ndarray
+    rms_after: np.ndarray
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Outcome of :func:`urdfcal.calibrate` (see the module docstring for the groups)."""
+
+    model: CalibratedModel
+    uncertainty: Uncertainty
+    solve: SolveSummary
+    scatter: Scatter
+    quality: Quality
+    dataset: Dataset  # the rows fitted (rejected rows left out)
+    selection: identify.Selection
+    names: list[str]
+    rejections: list[Rejection] = field(default_factory=list)
+
+    @property
+    def outliers(self) -> list[int]:
+        """CSV line numbers of the rejected rows, sorted."""
+        return sorted(r.line for r in self.rejections)
+
+    @property
+    def identified_names(self) -> list[str]:
+        """Names (e.g. ``elbow_joint.a``) of the identified parameters, in φ order."""
+        return [self.names[i] for i in self.selection.identified]
+
+    def report(self) -> dict:
+        """The JSON-ready report (keys: README, "Report")."""
+        from .report import build_report
+
+        return build_report(self.model.robot, self.dataset, self)
+
+    def summary(self) -> str:
+        """A short human-readable before/after summary, with the verdict."""
+        from .report import summary_lines
+
+        return "\n".join(summary_lines(self.report()))
+
+    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False) -> Path:
+        """Write the corrected URDF (see :meth:`CalibratedModel.write_urdf`)."""
+        return self.model.write_urdf(path, tcp_name, force)

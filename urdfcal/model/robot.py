@@ -1,0 +1,498 @@
+"""Loading a robot and extracting the serial chain between a base frame and a tool frame.
+
+A ``ROBOT`` argument is one of
+- a path to a URDF file, or a xacro file (``.xacro``; expanded with the ``xacro`` package),
+- a path to a profile (TOML) or the name of a profile shipped in ``urdfcal/robots/``,
+- the name of an example-robot-data robot (``ur5``, ``panda``, ...).
+Names match case-insensitively; an unknown name gets a "did you mean" hint.
+
+The chain is the ordered list of 1-DoF joints on the kinematic-tree path from the body that
+carries the base frame down to the body that carries the tool frame. Joints outside it are held
+at a reference configuration (neutral, or the profile's values).
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import RobotError
+from .packages import PackageResolver
+from .xmlsafe import check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8
+
+PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
+
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+_CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
+_PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+# example-robot-data names whose loader reads another robot's URDF (its ``ur3`` loader is the
+# UR5 one): the file that really describes the named robot, in the same folder.
+_BUNDLED_FILE_FIXES = {"ur3": "ur3_robot.urdf"}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """What a profile file says: where the URDF is and which frames delimit the chain."""
+
+    urdf: str
+    base_frame: str | None = None
+    tool_frame: str | None = None
+    joint_values: dict[str, float] = field(default_factory=dict)
+    source: Path | None = None
+
+
+@dataclass(frozen=True)
+class LoadOptions:
+    """How to read the user's files: ``--package-dir``, ``--xacro-arg``, ``--allow-mesh-dir``.
+
+    Attributes:
+        package_dirs: (name, folder) pairs that resolve ``package://name`` and ``$(find name)``.
+        xacro_args: (name, value) pairs passed to xacro as ``name:=value``.
+        mesh_dirs: extra folders whose meshes the viewer may inline in a page.
+        environ: the ROS variables to use (``ROS_PACKAGE_PATH``, ``AMENT_PREFIX_PATH``).
+    """
+
+    package_dirs: tuple[tuple[str, Path], ...] = ()
+    xacro_args: tuple[tuple[str, str], ...] = ()
+    mesh_dirs: tuple[Path, ...] = ()
+    environ: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass
+class Robot:
+    """A Pinocchio model plus the description of its calibrated chain.
+
+    Attributes:
+        name: Display name (profile, bundled name or file stem).
+        urdf_path: The URDF (or xacro) file the model was built from.
+        urdf_xml: The plain URDF text the model was built from (xacro expanded), UTF-8 bytes.
+        source_files: Every input file the robot was read from (URDF or xacro and its includes,
+            the profile TOML); outputs must never replace them.
+        packages: Resolves ``package://`` and relative file references of the URDF.
+        model: Full Pinocchio model of the URDF (fixed base).
+        base_frame, tool_frame: Frame names delimiting the chain.
+        joint_ids: Pinocchio joint indices of the chain, base to tool.
+        joint_names: URDF names of the chain joints.
+        joint_types: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per chain joint.
+        q_reference: Full Pinocchio configuration used for joints outside the chain.
+    """
+
+    name: str
+    urdf_path: Path
+    packages: PackageResolver
+    model: pin.Model
+    base_frame: str
+    tool_frame: str
+    joint_ids: list[int]
+    joint_names: list[str]
+    joint_types: list[str]
+    q_reference: np.ndarray
+    urdf_xml: bytes = b""
+    source_files: tuple[Path, ...] = ()
+
+    def urdf_tree(self) -> ET.ElementTree:
+        """The plain URDF as an ElementTree (comments kept)."""
+        return ET.ElementTree(self.urdf_root())
+
+    def urdf_root(self) -> ET.Element:
+        """The plain URDF's ``<robot>`` element (comments kept)."""
+        return parse_robot_xml(self.urdf_xml, str(self.urdf_path))
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_ids)
+
+    @property
+    def base_frame_id(self) -> int:
+        return find_frame(self.model, self.base_frame)
+
+    @property
+    def tool_frame_id(self) -> int:
+        return find_frame(self.model, self.tool_frame)
+
+    @property
+    def prismatic(self) -> np.ndarray:
+        return np.array([t == "prismatic" for t in self.joint_types])
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits of the chain joints (rad or m); ±inf for continuous joints."""
+        lo, hi = np.full(self.n_joints, -np.inf), np.full(self.n_joints, np.inf)
+        for k, (jid, kind) in enumerate(zip(self.joint_ids, self.joint_types)):
+            if kind != "continuous":
+                iq = self.model.joints[jid].idx_q
+                lo[k], hi[k] = self.model.lowerPositionLimit[iq], self.model.upperPositionLimit[iq]
+        return lo, hi
+
+    def configurations(self, angles: np.ndarray) -> np.ndarray:
+        """Map chain angles (N, n) [rad, or m for prismatic] to Pinocchio configurations (N, nq)."""
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        q = np.tile(self.q_reference, (angles.shape[0], 1))
+        for k, (jid, kind) in enumerate(zip(self.joint_ids, self.joint_types)):
+            iq = self.model.joints[jid].idx_q
+            if kind == "continuous":
+                q[:, iq] = np.cos(angles[:, k])
+                q[:, iq + 1] = np.sin(angles[:, k])
+            else:
+                q[:, iq] = angles[:, k]
+        return q
+
+    def frame_poses(self, angles: np.ndarray, model: pin.Model | None = None, frame: str | None = None) -> np.ndarray:
+        """T_base_frame (N, 4, 4) by Pinocchio's forward kinematics of the full ``model`` (default
+        the robot's; any model with the same joints, e.g. a perturbed true arm) at chain angles
+        (N, n); ``frame`` defaults to the tool frame. The one base→frame loop of the project."""
+        model = self.model if model is None else model
+        data = model.createData()
+        fid = self.tool_frame_id if frame is None else find_frame(model, frame)
+        bid = self.base_frame_id
+        out = np.empty((len(np.atleast_2d(angles)), 4, 4))
+        for i, q in enumerate(self.configurations(angles)):
+            pin.framesForwardKinematics(model, data, q)
+            out[i] = (data.oMf[bid].inverse() * data.oMf[fid]).homogeneous
+        return out
+
+    def gravity_torques(self, angles: np.ndarray) -> np.ndarray:
+        """Gravity torques (N, n) [Nm, or N for prismatic joints] on the chain joints at chain
+        angles (N, n), from the URDF's inertias (Pinocchio's ``computeGeneralizedGravity``; the
+        base frame's parent as mounted in the URDF, gravity along its −z)."""
+        model, data = self.model, self.model.createData()
+        cols = [model.joints[j].idx_v for j in self.joint_ids]
+        return np.array([pin.computeGeneralizedGravity(model, data, q)[cols] for q in self.configurations(angles)])
+
+    def random_angles(self, rng: np.random.Generator, count: int, margin: float = 0.0) -> np.ndarray:
+        """Uniform random chain angles within the joint limits less ``margin`` (±π for unbounded joints)."""
+        return self.angles_in_limits(rng.uniform(size=(count, self.n_joints)), margin)
+
+    def spread_angles(self, count: int) -> np.ndarray:
+        """``count`` deterministic configurations spread over the joint ranges (Roberts' R_d
+        low-discrepancy sequence), generic enough for rank tests and free of numpy.random."""
+        d = self.n_joints
+        g = 2.0
+        for _ in range(60):  # the unique positive root of g^(d+1) = g + 1
+            g = (1.0 + g) ** (1.0 / (d + 1))
+        alpha = g ** -np.arange(1.0, d + 1.0)
+        return self.angles_in_limits(np.mod(0.5 + np.outer(np.arange(1, count + 1), alpha), 1.0))
+
+    def angles_in_limits(self, unit: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Map (count, n_joints) values in [0, 1) affinely onto the joint ranges less ``margin``."""
+        lo, hi = self.joint_limits()
+        lo = np.where(np.isfinite(lo), lo, -np.pi)
+        hi = np.where(np.isfinite(hi), hi, np.pi)
+        inset = np.minimum(margin, 0.25 * (hi - lo))  # short (e.g. prismatic) ranges keep half their span
+        return lo + inset + (hi - lo - 2.0 * inset) * unit
+
+
+def find_frame(model: pin.Model, name: str) -> int:
+    """Index of frame ``name`` (a link preferred over a same-named joint frame)."""
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise RobotError(f"unknown frame '{name}' in robot '{model.name}'")
+    bodies = [i for i in matches if model.frames[i].type == pin.FrameType.BODY]
+    return (bodies or matches)[0]
+
+
+def carrying_link(model: pin.Model, frame_id: int) -> str:
+    """Name of the URDF link rigidly carrying a frame (the frame itself if it is a link)."""
+    frame = model.frames[frame_id]
+    if frame.type == pin.FrameType.BODY:
+        return frame.name
+    if frame.type == pin.FrameType.FIXED_JOINT:
+        # the child link of a fixed joint shares its frame; Pinocchio adds it right after
+        for i in range(frame_id + 1, len(model.frames)):
+            f = model.frames[i]
+            if f.type == pin.FrameType.BODY and f.parentFrame == frame_id:
+                return f.name
+    if frame.type == pin.FrameType.JOINT:
+        for f in model.frames:
+            if f.type == pin.FrameType.BODY and f.parentFrame == frame_id:
+                return f.name
+    return carrying_link(model, frame.parentFrame)
+
+
+def bundled_names() -> list[str]:
+    """Names of the example-robot-data robots that have a URDF."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    return sorted(name for name, loader in ROBOTS.items() if loader.urdf_filename)
+
+
+def bundled_urdf(name: str) -> Path | None:
+    """Path of the URDF of example-robot-data robot ``name`` (exact name), or None if unknown.
+
+    Resolved from the loader's folder and file name, except where the loader reads another
+    robot's file (``_BUNDLED_FILE_FIXES``: example-robot-data's ``ur3`` loads the UR5).
+    """
+    from example_robot_data.robots_loader import ROBOTS, getModelPath
+
+    loader = ROBOTS.get(name)
+    if loader is None or not loader.urdf_filename:
+        return None
+    folder = f"{loader.path}/{loader.urdf_subpath}"
+    filename = _BUNDLED_FILE_FIXES.get(name, loader.urdf_filename)
+    sub = f"{folder}/{filename}"
+    return Path(getModelPath(sub)).resolve() / sub
+
+
+def read_profile(path: Path) -> Profile:
+    """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``)."""
+    try:
+        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise RobotError(f"{path}: cannot read profile ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise RobotError(f"{path}: malformed profile ({exc})") from None
+    if "urdf" not in raw:
+        raise RobotError(f"{path}: profile has no 'urdf' key")
+    joints = raw.get("joints", {})
+    if not all(isinstance(v, (int, float)) for v in joints.values()):
+        raise RobotError(f"{path}: [joints] values must be numbers")
+    return Profile(
+        urdf=str(raw["urdf"]),
+        base_frame=raw.get("base_frame"),
+        tool_frame=raw.get("tool_frame"),
+        joint_values={k: float(v) for k, v in joints.items()},
+        source=Path(path),
+    )
+
+
+def list_profiles() -> list[str]:
+    """Names of the profiles shipped in ``urdfcal/robots/``."""
+    return sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
+
+
+def _match_name(spec: str, names: list[str]) -> str | None:
+    """``spec`` itself, or its case-insensitive match among ``names``."""
+    if spec in names:
+        return spec
+    folded = [n for n in names if n.lower() == spec.lower()]
+    return folded[0] if len(folded) == 1 else None
+
+
+def _unknown_robot(spec: str) -> RobotError:
+    names = list(dict.fromkeys(list_profiles() + bundled_names()))
+    by_lower = {n.lower(): n for n in names}
+    close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
+    return RobotError(
+        f"'{spec}' is neither a URDF file (.urdf, .xacro), a profile ({', '.join(list_profiles())}), "
+        f"nor an example-robot-data robot name{hint}"
+    )
+
+
+def _is_file_spec(spec: str) -> bool:
+    return Path(spec).exists() or Path(spec).suffix.lower() in {".urdf", ".xml", ".xacro", ".toml"} or "/" in spec
+
+
+def _resolve_urdf(spec: str, relative_to: Path | None) -> tuple[Path, str]:
+    """(URDF or xacro path, display name) of a profile's ``urdf`` value or a ROBOT argument."""
+    path = Path(spec).expanduser()
+    if relative_to is not None and not path.is_absolute():
+        candidate = relative_to.parent / path
+        if candidate.exists():
+            path = candidate
+    if path.exists() or _is_file_spec(spec):
+        return path, Path(path.name.removesuffix(".xacro")).stem
+    name = _match_name(spec, bundled_names())
+    urdf = bundled_urdf(name) if name is not None else None
+    if name is None or urdf is None:
+        raise _unknown_robot(spec)
+    return urdf, name
+
+
+def _read_description(path: Path, options: LoadOptions, resolver: PackageResolver) -> tuple[bytes, tuple[Path, ...]]:
+    """Plain URDF bytes of a URDF or xacro file, and every file read for it."""
+    if path.suffix.lower() != ".xacro":
+        parse_urdf_tree(path)  # readable, DTD-free, well-formed XML before Pinocchio sees it
+        return read_urdf_utf8(path), (path,)  # any encoding (ISO-8859-1, UTF-16) as UTF-8
+    from .xacro_input import expand_xacro
+
+    read_urdf_text(path)  # readable and DTD-free
+    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root)
+    check_no_dtd(text, f"{path} (xacro output)")  # an include may carry what the top file did not
+    parse_robot_xml(text, str(path), "xacro output:")
+    return text.encode("utf-8"), (path, *includes)
+
+
+def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None,
+               options: LoadOptions = LoadOptions()) -> Robot:
+    """Load ``spec`` (URDF/xacro path, profile path or name, bundled robot name) and extract its chain.
+
+    ``base_frame`` / ``tool_frame`` override the profile's. The base frame defaults to the
+    URDF's root link; the tool frame must come from the profile or the caller.
+    """
+    profile = None
+    path = Path(spec)
+    profile_name = None if _is_file_spec(spec) else _match_name(spec, list_profiles())
+    if path.suffix.lower() == ".toml":
+        profile = read_profile(path)
+    elif profile_name is not None:
+        profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
+    if profile is not None:
+        urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
+        name = profile.source.stem if profile.source is not None else profile.urdf
+    else:
+        urdf_path, name = _resolve_urdf(spec, None)
+        profile = Profile(urdf=str(urdf_path))
+    resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
+    xml, files = _read_description(urdf_path, options, resolver)
+    if profile.source is not None:
+        files = files + (profile.source,)
+    _check_joint_elements(urdf_path, xml)
+    try:
+        model = pin.buildModelFromXML(xml.decode("utf-8", errors="replace"))
+    except (RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
+        raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
+    model.name = name.encode("utf-8", "surrogateescape").decode("utf-8", "replace")  # C locale: undecoded file names
+    base = base_frame or profile.base_frame or model.frames[1].name
+    tool = tool_frame or profile.tool_frame
+    if tool is None:
+        raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame, tool_frame= in Python)")
+    robot = _make_robot(name, urdf_path, resolver, model, base, tool, profile.joint_values)
+    robot.urdf_xml, robot.source_files = xml, tuple(Path(f).resolve() for f in files)
+    _check_mimic(robot, xml)
+    return robot
+
+
+def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
+    """Refuse moving joints whose axis is the zero vector (Pinocchio cannot normalise it)."""
+    root = ET.fromstring(xml)
+    for joint in root.iter("joint"):
+        if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
+            continue
+        axis = joint.find("axis")
+        xyz = None if axis is None else axis.get("xyz")
+        if axis is None or xyz is None:
+            continue
+        try:
+            values = [float(v) for v in xyz.split()]
+        except ValueError:
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three numbers") from None
+        if len(values) != 3 or not np.all(np.isfinite(values)):
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three finite numbers")
+        if np.linalg.norm(values) < 1e-12:
+            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+
+
+def _check_mimic(robot: Robot, xml: bytes) -> None:
+    """Refuse a chain whose joints mimic others: the recorded angles would not be independent."""
+    root = ET.fromstring(xml)
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None and joint.get("name") in robot.joint_names:
+            raise RobotError(
+                f"{robot.urdf_path}: chain joint '{joint.get('name')}' mimics '{mimic.get('joint')}'; "
+                "urdfcal calibrates independent joints only (choose a tool frame above it, or remove the <mimic>)"
+            )
+
+
+def _make_robot(name, urdf_path, packages, model, base, tool, joint_values) -> Robot:
+    fb, ft = find_frame(model, base), find_frame(model, tool)
+    jb, jt = model.frames[fb].parentJoint, model.frames[ft].parentJoint
+    path = []
+    j = jt
+    while j != jb:
+        if j == 0:
+            raise RobotError(f"tool frame '{tool}' is not below base frame '{base}' in robot '{name}'")
+        path.append(j)
+        j = model.parents[j]
+    path.reverse()
+    if not path:
+        raise RobotError(f"no moving joint between base frame '{base}' and tool frame '{tool}'")
+    types = []
+    for j in path:
+        short = model.joints[j].shortname()
+        if short in _REVOLUTE:
+            types.append("revolute")
+        elif short in _CONTINUOUS:
+            types.append("continuous")
+        elif short in _PRISMATIC:
+            types.append("prismatic")
+        else:
+            raise RobotError(f"chain joint '{model.names[j]}' is not a 1-DoF revolute/prismatic joint ({short})")
+    q_ref = pin.neutral(model)
+    for jname, value in joint_values.items():
+        if not model.existJointName(jname):
+            raise RobotError(f"profile sets unknown joint '{jname}'")
+        jid = model.getJointId(jname)
+        if jid in path:
+            continue
+        jm = model.joints[jid]
+        if jm.nq == 2 and jm.nv == 1:
+            q_ref[jm.idx_q : jm.idx_q + 2] = np.cos(value), np.sin(value)
+        elif jm.nq == 1:
+            q_ref[jm.idx_q] = value
+        else:
+            raise RobotError(f"profile sets joint '{jname}', which is not 1-DoF")
+    return Robot(
+        name=name,
+        urdf_path=Path(urdf_path),
+        packages=packages,
+        model=model,
+        base_frame=base,
+        tool_frame=tool,
+        joint_ids=path,
+        joint_names=[model.names[j] for j in path],
+        joint_types=types,
+        q_reference=q_ref,
+    )
+
+
+def joint_axes_local(robot: Robot) -> np.ndarray:
+    """Unit axis of each chain joint in its own joint frame (n, 3): rotation axis or sliding direction."""
+    model = robot.model
+    data = model.createData()
+    q = robot.configurations(np.zeros(robot.n_joints))[0]
+    axes = []
+    for jid, kind in zip(robot.joint_ids, robot.joint_types):
+        jac = pin.computeJointJacobian(model, data, q, jid)  # LOCAL frame, rows [v; w]
+        col = jac[:, model.joints[jid].idx_v]
+        axes.append(col[:3] if kind == "prismatic" else col[3:])
+    return np.array(axes)
+
+
+def with_joint_placements(robot: Robot, joint_placements: np.ndarray) -> pin.Model:
+    """A copy of the robot's model with new chain joint placements ((n, 4, 4), Pinocchio's sense)."""
+    model = robot.model.copy()
+    for jid, placement in zip(robot.joint_ids, joint_placements):
+        model.jointPlacements[jid] = pin.SE3(placement[:3, :3], placement[:3, 3])
+    return model
+
+
+def reduced_chain_model(robot: Robot) -> pin.Model:
+    """The chain alone: a Pinocchio model with every joint outside the chain locked at
+    ``q_reference``.
+
+    A valid URDF may give a link and a joint the same name; ``buildReducedModel`` looks frames up
+    by name alone and fails on such a pair. So in a copy, every frame that is not a link and
+    shares its name is renamed ``NAME~joint`` / ``NAME~fixed`` / ... (and a locked joint with its
+    joint frame). The chain joints keep their names, and links are never renamed.
+    """
+    full = robot.model
+    lock = [j for j in range(1, full.njoints) if j not in robot.joint_ids]
+    if not lock:
+        return full.copy()
+    model = full.copy()
+    names = [f.name for f in model.frames]
+    taken = set(names)
+    for i, frame in enumerate(model.frames):
+        if frame.type == pin.FrameType.BODY or names.count(frame.name) < 2:
+            continue
+        if frame.type == pin.FrameType.JOINT and frame.parentJoint not in lock:
+            continue  # a chain joint: keeps its name (looked up by it)
+        new = f"{frame.name}~{str(frame.type).rsplit('.', 1)[-1].lower()}"
+        while new in taken:
+            new += "~"
+        taken.add(new)
+        if frame.type == pin.FrameType.JOINT and model.names[frame.parentJoint] == frame.name:
+            model.names[frame.parentJoint] = new
+        frame.name = new
+        model.frames[i] = frame
+    return pin.buildReducedModel(model, lock, robot.q_reference)

@@ -1,0 +1,724 @@
+"""Before/after scene in meshcat: calibrated arm, nominal ghost, magnified tip clouds, points.
+
+Scene paths (each toggles in the viewer's controls): ``calibrated`` (solid grey), ``nominal``
+(violet semi-transparent ghost, built in the page from the calibrated arm's meshes and posed with
+its link-pose errors magnified), ``tips/nominal`` (red: each sample's tip under the nominal model
++ pivot TCP), ``tips/calibrated`` (green), ``points`` (blue: estimated fixed points), ``tcp``
+(yellow: the calibrated tool tip at the displayed sample). Each point's tips are drawn around it
+with their scatter magnified by k (:func:`default_magnification`; a slider in the page changes
+it). Positions are in the URDF world frame [m].
+
+:func:`page_html` builds the self-contained page directly (meshcat's viewer bundle inlined, the
+scene as msgpack commands, a legend and a small script) without starting a server.
+meshcat's own server listens on every interface; :class:`LocalServer` runs the same bridge
+bound to 127.0.0.1 only, in a background thread, and serves the page for ``view --serve``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import threading
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..model.robot import Robot
+
+GHOST_RGBA = np.array([0.56, 0.27, 0.68, 0.35])  # visual_geometry(ghost=True): the ghost tint
+NOMINAL_TIP = 0xD62728
+CALIBRATED_TIP = 0x2CA02C
+POINT = 0x1F77B4
+TCP = 0xFFBF00
+MAX_SPHERES = 400
+
+
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
+
+
+def loopback_request(host: str | None, origin: str | None, port: int) -> bool:
+    """Whether a request's ``Host`` (and ``Origin``, when sent) name this loopback server.
+
+    A DNS-rebinding page reaches 127.0.0.1 under its own name (``Host: evil.example:PORT``,
+    same-origin for the browser, so tornado's own origin check passes): only the loopback
+    names with the server's port are served.
+    """
+    allowed = {f"{name}:{port}" for name in LOOPBACK_NAMES}
+    if (host or "").strip().lower() not in allowed:
+        return False
+    if origin is None:
+        return True
+    return origin.strip().lower() in {f"http://{a}" for a in allowed}
+
+
+class LocalServer:
+    """meshcat's ZMQ/websocket bridge, bound to 127.0.0.1, running in a daemon thread; with
+    ``page``, that HTML is also served at ``/view`` (:attr:`page_url`).
+
+    Every HTTP and websocket request whose ``Host`` / ``Origin`` is not a loopback name with
+    this server's port is answered 403 (see :func:`loopback_request`).
+    """
+
+    def __init__(self, page: str | None = None):
+        import tornado.web
+        from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+        class _PageHandler(tornado.web.RequestHandler):
+            def get(self):
+                self.set_header("Content-Type", "text/html; charset=utf-8")
+                self.set_header("Cache-Control", "no-store")
+                self.write(page or "")
+
+        class _LocalApplication(tornado.web.Application):
+            def listen(self, port, address="", **kwargs):
+                self.http_server = super().listen(port, address="127.0.0.1", **kwargs)
+                self.loopback_port = port
+                return self.http_server
+
+            def find_handler(self, request, **kwargs):
+                port = getattr(self, "loopback_port", None)
+                if port is None or not loopback_request(request.headers.get("Host"), request.headers.get("Origin"), port):
+                    return self.get_handler_delegate(request, tornado.web.ErrorHandler, {"status_code": 403})
+                return super().find_handler(request, **kwargs)
+
+        class _LocalBridge(ZMQWebSocketBridge):
+            def make_app(self):
+                app = super().make_app()
+                if page is not None:
+                    app.add_handlers(r".*", [(r"/view", _PageHandler)])
+                app.__class__ = _LocalApplication
+                return app
+
+        ready = threading.Event()
+        self._error: BaseException | None = None
+
+        def run():
+            asyncio.set_event_loop(asyncio.new_event_loop())
+            try:
+                self.bridge = _LocalBridge(host="127.0.0.1")
+            except BaseException as exc:  # reported to the caller below
+                self._error = exc
+                ready.set()
+                return
+            ready.set()
+            self.bridge.run()
+
+        self._thread = threading.Thread(target=run, name="meshcat-bridge", daemon=True)
+        self._thread.start()
+        ready.wait(10.0)
+        if self._error is not None:
+            raise self._error
+        self.zmq_url, self.web_url = self.bridge.zmq_url, self.bridge.web_url
+        # the urdfcal page (``page``), served by the same loopback-only application
+        self.page_url = self.web_url.replace("/static/", "/view")
+
+    def listening_addresses(self) -> list[str]:
+        """Host addresses of the web server's listening sockets (all 127.0.0.1)."""
+        return [sock.getsockname()[0] for sock in self.bridge.app.http_server._sockets.values()]
+
+    def visualizer(self):
+        """A meshcat.Visualizer connected to this server (its URL banner suppressed)."""
+        import meshcat
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            return meshcat.Visualizer(zmq_url=self.zmq_url)
+
+    def stop(self) -> None:
+        loop = self.bridge.ioloop
+        loop.add_callback(loop.stop)
+        self._thread.join(5.0)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+MISSING_MESH_RADIUS = 0.03  # m: the sphere drawn for a link whose mesh cannot be shown
+
+
+@dataclass(frozen=True)
+class VisualDescription:
+    """The URDF text the viewer loads, and the mesh references it could not use.
+
+    ``xml`` has every usable mesh reference replaced by its absolute path and every other
+    ``<mesh>`` by a sphere of radius ``MISSING_MESH_RADIUS``. ``missing`` are references that
+    resolve to no file; ``outside`` resolve to files outside the URDF's folder tree, its package
+    and the resolved package roots (and ``--allow-mesh-dir``), which a page must not inline.
+    """
+
+    xml: str
+    missing: tuple[str, ...]
+    outside: tuple[str, ...]
+
+
+def visual_description(robot: Robot) -> VisualDescription:
+    """Resolve the visual meshes of ``robot`` (see :class:`VisualDescription`)."""
+    from ..model.packages import is_inside
+
+    root = robot.urdf_root()
+    meshes = [(geometry, mesh) for visual in root.iter("visual")
+              for geometry in visual.findall("geometry") for mesh in geometry.findall("mesh")]
+    uris = [mesh.get("filename", "") for _, mesh in meshes]
+    roots = robot.packages.mesh_roots(uris)
+    missing: list[str] = []
+    outside: list[str] = []
+    for (geometry, mesh), uri in zip(meshes, uris):
+        path = robot.packages.resolve(uri) if uri else None
+        if path is not None and path.is_file() and is_inside(path, roots):
+            mesh.set("filename", str(path.resolve()))
+            continue
+        (missing if path is None or not path.is_file() else outside).append(uri)
+        geometry.remove(mesh)
+        ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+    xml = ET.tostring(root, encoding="unicode")
+    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)))
+
+
+def mesh_notes(robot: Robot) -> list[str]:
+    """One line per kind of mesh the view cannot show (for the command to print), or none."""
+    desc = visual_description(robot)
+    notes = []
+    if desc.missing:
+        notes.append(f"view: {len(desc.missing)} mesh(es) not found, drawn as spheres "
+                     f"(give --package-dir NAME=DIR, LoadOptions.package_dirs in Python): {', '.join(desc.missing)}")
+    if desc.outside:
+        notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
+                     f"drawn as spheres (allow with --allow-mesh-dir DIR, LoadOptions.mesh_dirs in Python): {', '.join(desc.outside)}")
+    return notes
+
+
+def _mesh_loader():
+    import coal
+
+    return coal.MeshLoader(coal.NODE_TYPE.BV_OBB)
+
+
+def visual_geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.GeometryModel:
+    """Visual geometry of ``model`` from the resolved description (:func:`visual_description`);
+    with ``ghost``, every object in the ghost colour."""
+    desc = visual_description(robot)
+    try:
+        # OBB trees: the cheapest bounding volumes whose meshes Python can read back (~30% faster)
+        geom = pin.buildGeomFromUrdfString(model, desc.xml, pin.GeometryType.VISUAL, None, [], _mesh_loader())
+    except (RuntimeError, ValueError):  # a mesh file the loader cannot read: shapes only
+        root = ET.fromstring(desc.xml)
+        for geometry in root.iter("geometry"):
+            for mesh in geometry.findall("mesh"):
+                geometry.remove(mesh)
+                ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+        geom = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.VISUAL)
+    if ghost:
+        # .dae files ignore the colour: send the loaded triangles instead, with the ghost colour
+        for obj in geom.geometryObjects:
+            obj.meshPath = ""
+            obj.meshColor = GHOST_RGBA
+    return geom
+
+
+# --- the scene -------------------------------------------------------------------------------------
+
+
+@dataclass
+class SceneData:
+    """What the scene shows, in the URDF world frame [m].
+
+    ``tips_*`` are each sample's tool tip under the nominal model (URDF + pivot TCP) and the
+    calibrated one; ``group[i]`` is sample i's point index into ``labels`` / ``points``.
+    """
+
+    q: np.ndarray  # Pinocchio configuration displayed
+    tips_nominal: np.ndarray  # (N, 3)
+    tips_calibrated: np.ndarray  # (N, 3)
+    points: np.ndarray  # (G, 3) estimated fixed points (calibrated model)
+    tcp: np.ndarray  # (3,) calibrated tool tip at the displayed configuration
+    group: np.ndarray  # (N,) int, point index of each sample
+    labels: tuple[str, ...]  # (G,)
+
+
+def cloud_rms(tips: np.ndarray, group: np.ndarray, n_points: int) -> np.ndarray:
+    """(G,) RMS distance [m] of each point's tips (N, 3) to their own mean."""
+    out = np.zeros(n_points)
+    for g in range(n_points):
+        cloud = tips[group == g]
+        if len(cloud):
+            out[g] = np.sqrt(np.mean(np.sum((cloud - cloud.mean(axis=0)) ** 2, axis=1)))
+    return out
+
+
+def overall_rms(tips: np.ndarray, group: np.ndarray, n_points: int) -> float:
+    """RMS distance [m] of all tips (N, 3) to their own point's mean (sample-weighted)."""
+    counts = np.bincount(group, minlength=n_points)
+    per = cloud_rms(tips, group, n_points)
+    return float(np.sqrt(np.sum(counts * per**2) / max(counts.sum(), 1)))
+
+
+CLOUD_FRACTION = 0.1  # magnified nominal RMS scatter / scene radius, by default
+MARKER_FRACTION = 0.5  # tip marker radius / magnified nominal RMS scatter
+
+
+def default_magnification(spread: float, scene_radius: float) -> float:
+    """The 1-2-5 factor k nearest (in log) to ``CLOUD_FRACTION * scene_radius / spread``
+    (both in m): the magnified nominal scatter then spans about a tenth of the scene."""
+    if not spread > 0:
+        return 1.0
+    target = CLOUD_FRACTION * scene_radius / spread
+    candidates = np.array([m * 10.0**e for e in range(-1, 7) for m in (1, 2, 5)])
+    return float(max(1.0, candidates[np.argmin(np.abs(np.log(candidates / target)))]))
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """One link's visual mesh in its own frame [m]: (V, 3) float32 vertices, (F, 3) faces."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def decimate(mesh: MeshData, cell: float) -> MeshData:
+    """Vertex clustering: vertices in one cubic cell of edge ``cell`` [m] merge to their mean;
+    triangles that collapse or repeat are dropped. Below a pixel at viewing distance, it does not
+    change the look."""
+    v = np.asarray(mesh.vertices, dtype=float)
+    if len(v) == 0 or cell <= 0:
+        return mesh
+    cells = np.floor(v / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    keys = np.ravel_multi_index(cells.T, cells.max(axis=0) + 1)  # one integer per cell
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    merged = np.zeros((len(counts), 3))
+    np.add.at(merged, inverse, v)
+    merged /= counts[:, None]
+    f = inverse[np.asarray(mesh.faces, dtype=np.int64)]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    fs = np.sort(f, axis=1)
+    _, first = np.unique((fs[:, 0] * len(merged) + fs[:, 1]) * len(merged) + fs[:, 2], return_index=True)
+    f = f[np.sort(first)]
+    used = np.unique(f)
+    remap = np.full(len(merged), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return MeshData(merged[used].astype(np.float32), remap[f])
+
+
+def _mesh_of(geometry) -> MeshData | None:
+    """Vertices and triangles of a coal BVH model (None for other geometry)."""
+    if not (hasattr(geometry, "num_tris") and hasattr(geometry, "vertices")):
+        return None
+    tri = geometry.tri_indices
+    faces = np.array([[t[0], t[1], t[2]] for t in (tri(k) for k in range(geometry.num_tris))], dtype=np.int64).reshape(-1, 3)
+    return MeshData(np.asarray(geometry.vertices(), dtype=np.float32).reshape(-1, 3), faces)
+
+
+def _packed(x: np.ndarray) -> dict:
+    """A numpy array as three.js BufferAttribute JSON (msgpack typed-array extension)."""
+    import umsgpack
+
+    codes = {np.dtype(np.float32): ("Float32Array", 0x17), np.dtype(np.uint16): ("Uint16Array", 0x14),
+             np.dtype(np.uint32): ("Uint32Array", 0x16)}
+    name, code = codes[x.dtype]
+    return {"itemSize": int(x.shape[1]), "type": name, "array": umsgpack.Ext(code, np.ascontiguousarray(x).tobytes()),
+            "normalized": False}
+
+
+def _mesh_object(mesh: MeshData, color: int, name: str) -> dict:
+    """three.js JSON of one indexed mesh (normals are computed by the viewer)."""
+    index = mesh.faces.astype(np.uint16 if len(mesh.vertices) < 65536 else np.uint32)
+    geometry = {"uuid": f"{name}-geometry", "type": "BufferGeometry",
+                "data": {"attributes": {"position": _packed(mesh.vertices.astype(np.float32))}, "index": _packed(index)}}
+    material = {"uuid": f"{name}-material", "type": "MeshLambertMaterial", "color": color}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [geometry], "materials": [material],
+            "object": {"uuid": name, "type": "Mesh", "geometry": geometry["uuid"], "material": material["uuid"],
+                       "matrix": list(np.eye(4).ravel())}}
+
+
+def _primitive_object(geometry_object, color: int) -> dict | None:
+    import meshcat.geometry as mg
+    from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+
+    shape = loadPrimitive(geometry_object)
+    if shape is None:
+        return None
+    return mg.Mesh(shape, mg.MeshLambertMaterial(color=color)).lower()
+
+
+def _sphere(color: int, opacity: float = 1.0) -> dict:
+    """three.js JSON of a unit sphere (scaled by its node's transform)."""
+    name = f"sphere-{color:06x}-{opacity:g}"
+    geometry = {"uuid": name + "-geometry", "type": "SphereGeometry", "radius": 1.0, "widthSegments": 20, "heightSegments": 14}
+    material = {"uuid": name + "-material", "type": "MeshLambertMaterial", "color": color,
+                "transparent": opacity < 1, "opacity": opacity}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [geometry], "materials": [material],
+            "object": {"uuid": name, "type": "Mesh", "geometry": geometry["uuid"], "material": material["uuid"],
+                       "matrix": list(np.eye(4).ravel())}}
+
+
+CALIBRATED_COLOR = 0x8C959E  # solid grey
+GHOST_COLOR = 0x8E44AD  # violet, semi-transparent
+GHOST_OPACITY = 0.35
+NOMINAL_OPACITY = 0.6  # the red cloud lets the green one inside it show through
+
+
+@dataclass(frozen=True)
+class ScenePage:
+    """The scene as meshcat commands plus the data the page's script needs (JSON-ready)."""
+
+    commands: list  # lowered meshcat commands (dicts)
+    data: dict  # what the page's script reads (see PAGE_JS)
+    magnification: float  # k of the tip clouds
+    ghost_magnification: float  # factor of the ghost's pose error (scaled with k by the slider)
+
+
+def _pose(M: pin.SE3) -> list:
+    q = pin.Quaternion(M.rotation)
+    return [*M.translation.tolist(), q.x, q.y, q.z, q.w]
+
+
+def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, magnification: float | None = None) -> ScenePage:
+    """The before/after scene: calibrated arm (solid), nominal ghost (one copy of each mesh,
+    cloned by the page), magnified tip clouds, points, TCP, grid at the base plane."""
+    geom = visual_geometry(robot, robot.model, ghost=False)
+    nominal_data, calibrated_data = robot.model.createData(), calibrated_model.createData()
+    pin.forwardKinematics(robot.model, nominal_data, scene.q)
+    pin.forwardKinematics(calibrated_model, calibrated_data, scene.q)
+    meshes = [(obj, _mesh_of(obj.geometry)) for obj in geom.geometryObjects]
+    boxes = []  # world-frame vertex boxes of the calibrated arm, for framing and decimation
+    for obj, mesh in meshes:
+        M = calibrated_data.oMi[obj.parentJoint] * obj.placement
+        local = mesh.vertices if mesh is not None and len(mesh.vertices) else np.zeros((1, 3))
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        boxes.append(corners @ M.rotation.T + M.translation)
+    world = np.vstack([*boxes, scene.points, scene.tcp[None]])
+    lo, hi = world.min(axis=0), world.max(axis=0)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.05)
+    cell = 2 * radius / 1500  # ~0.8 mm on a UR5: well below a pixel of the framed view
+
+    G = len(scene.labels)
+    spread = overall_rms(scene.tips_nominal, scene.group, G)
+    k = float(magnification) if magnification else default_magnification(spread, radius)
+    commands = []
+
+    def add(kind, path, **fields):
+        commands.append({"type": kind, "path": path, **fields})
+
+    ghost = []
+    for i, (obj, mesh) in enumerate(meshes):
+        name = f"{i:02d}_{obj.name}".replace("/", "_")
+        lowered = (_mesh_object(decimate(mesh, cell), CALIBRATED_COLOR, f"mesh-{i}") if mesh is not None
+                   else _primitive_object(obj, CALIBRATED_COLOR))
+        if lowered is None:
+            continue
+        M_cal = calibrated_data.oMi[obj.parentJoint] * obj.placement
+        M_nom = nominal_data.oMi[obj.parentJoint] * obj.placement
+        add("set_object", f"/meshcat/calibrated/{name}", object=lowered)
+        add("set_transform", f"/meshcat/calibrated/{name}", matrix=M_cal.homogeneous.T.ravel().tolist())
+        ghost.append({"name": name, "calibrated": _pose(M_cal), "nominal": _pose(M_nom)})
+
+    # the ghost's own factor: its largest link displacement about an eighth of the scene radius
+    # (rotation errors magnified by the tips' k would fling it out of view); the slider scales both
+    displacements = [float(np.linalg.norm(np.subtract(g["nominal"][:3], g["calibrated"][:3]))) for g in ghost]
+    ghost_k = min(k, default_magnification(max(displacements), 1.25 * radius)) if displacements else 1.0
+    n = len(scene.group)
+    shown = np.arange(0, n, int(np.ceil(n / MAX_SPHERES)))  # every m-th sample past MAX_SPHERES
+    clouds = {}
+    for model, tips, color in (("nominal", scene.tips_nominal, NOMINAL_TIP), ("calibrated", scene.tips_calibrated, CALIBRATED_TIP)):
+        means = np.array([tips[scene.group == g].mean(axis=0) for g in range(G)])
+        offsets = tips - means[scene.group]  # each model around its own point estimate
+        for i in map(int, shown):
+            add("set_object", f"/meshcat/tips/{model}/{i}",
+                object=_sphere(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
+        clouds[model] = {"index": shown.tolist(), "offset": offsets[shown].tolist()}
+    for g, p in enumerate(scene.points):
+        add("set_object", f"/meshcat/points/{g}", object=_sphere(POINT))
+        add("set_transform", f"/meshcat/points/{g}", matrix=_scaled(p, 0.25 * MARKER_FRACTION * k * spread))
+    add("set_object", "/meshcat/tcp", object=_sphere(TCP))
+    add("set_transform", "/meshcat/tcp", matrix=_scaled(scene.tcp, max(0.004, 0.01 * radius)))
+
+    # the grid: at the base plane, cells about a fifth of the scene radius (meshcat's: 0.5 m)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, scene.q)
+    base = data.oMf[robot.base_frame_id].translation
+    cell_size = float(10.0 ** np.round(np.log10(radius / 5)))
+    grid = np.diag([cell_size / 0.5] * 3 + [1.0])
+    grid[:3, 3] = [0.0, 0.0, base[2]]
+    add("set_transform", "/Grid", matrix=grid.T.ravel().tolist())
+    add("set_property", "/Axes", property="visible", value=False)
+    add("set_property", "/Background", property="top_color", value=[0.97, 0.97, 0.98])
+    add("set_property", "/Background", property="bottom_color", value=[0.80, 0.83, 0.87])
+
+    centre = 0.5 * (lo + hi)
+    toward = np.mean(scene.points, axis=0)[:2] - base[:2]
+    azimuth = np.arctan2(toward[1], toward[0]) - np.deg2rad(35) if np.linalg.norm(toward) > 1e-6 else -np.pi / 4
+    elevation = np.deg2rad(28)
+    direction = [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+    page_data = {
+        "k": k, "ghost_k": ghost_k, "spread": spread, "marker": MARKER_FRACTION,
+        "points": scene.points.tolist(), "group": scene.group.tolist(), "clouds": clouds, "ghost": ghost,
+        "ghost_color": GHOST_COLOR, "ghost_opacity": GHOST_OPACITY,
+        "camera": {"target": centre.tolist(), "direction": direction, "frame": world.tolist()},
+    }
+    return ScenePage(commands, page_data, k, ghost_k)
+
+
+def _scaled(p: np.ndarray, r: float) -> list:
+    T = np.diag([r, r, r, 1.0])
+    T[:3, 3] = p
+    return T.T.ravel().tolist()
+
+
+def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int = 0) -> tuple[SceneData, pin.Model]:
+    """Scene contents from a calibration result (or a calibrated Robot loaded from its URDF)."""
+    from ..fit.cost import ChainKinematics, PivotProblem
+    from ..fit.pivot import pivot_tcp
+    from ..model import dh
+    from ..model.urdf_writer import calibrated_model
+
+    if not 0 <= sample < dataset.n_samples:
+        from ..errors import DataError
+
+        raise DataError(f"sample {sample} (--sample): the data has {dataset.n_samples} samples")
+    chain = dh.chain_from_robot(robot)
+    kin = ChainKinematics(robot, chain, dataset.angles)
+    if result is not None:
+        model, _ = calibrated_model(robot, result.model.chain, result.model.params)
+        tcp_nominal = result.model.tcp_nominal
+        cal_chain, cal_params, cal_tcp = result.model.chain, result.model.params, result.model.tcp
+        cal_kin = kin
+    else:
+        model = calibrated.model
+        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params), dataset.group, dataset.n_points)
+        cal_chain = dh.chain_from_robot(calibrated)
+        cal_params, cal_tcp = cal_chain.params, np.zeros(3)
+        cal_kin = ChainKinematics(calibrated, cal_chain, dataset.angles)
+    x_nom, _ = kin.tips(chain.params, tcp_nominal, jacobian=False)
+    x_cal, _ = cal_kin.tips(cal_params, cal_tcp, jacobian=False)
+    data = robot.model.createData()
+    q = robot.configurations(dataset.angles[sample])[0]
+    pin.framesForwardKinematics(robot.model, data, q)
+    T_world_base = data.oMf[robot.base_frame_id].homogeneous
+    to_world = lambda x: x @ T_world_base[:3, :3].T + T_world_base[:3, 3]  # noqa: E731
+    points = PivotProblem.from_dataset(dataset).means(x_cal)
+    return SceneData(q, to_world(x_nom), to_world(x_cal), to_world(points), to_world(x_cal[sample]),
+                     np.asarray(dataset.group, dtype=int), tuple(str(lab) for lab in dataset.labels)), model
+
+
+# --- the page --------------------------------------------------------------------------------------
+
+
+def _legend(scene: SceneData, k: float, title: str, step: int) -> str:
+    import html
+
+    G = len(scene.labels)
+    before, after = cloud_rms(scene.tips_nominal, scene.group, G), cloud_rms(scene.tips_calibrated, scene.group, G)
+    rows = "".join(f"<tr><td>{html.escape(lab)}</td><td>{b * 1e3:.3f}</td><td>&rarr;</td><td>{a * 1e3:.3f}</td></tr>"
+                   for lab, b, a in zip(scene.labels, before, after))
+    total_b = overall_rms(scene.tips_nominal, scene.group, G) * 1e3
+    total_a = overall_rms(scene.tips_calibrated, scene.group, G) * 1e3
+    swatch = lambda c, text, extra="": (f'<div><span class="sw" style="background:#{c:06x};{extra}"></span>{text}</div>')  # noqa: E731
+    note = f"<div class='small'>(one sample in {step} drawn)</div>" if step > 1 else ""
+    return f"""<div id="urdfcal-legend">
+<div class="title">{html.escape(title)}</div>
+<div class="k">errors &times;<span id="urdfcal-k">{k:g}</span>
+<input id="urdfcal-slider" type="range" min="0" max="1000" step="1" aria-label="magnification"></div>
+{swatch(NOMINAL_TIP, "nominal tips (URDF + pivot TCP)")}
+{swatch(CALIBRATED_TIP, "calibrated tips (drawn on top)")}
+{swatch(GHOST_COLOR, "nominal arm (ghost), pose error &times;<span id='urdfcal-kg'>?</span>", "opacity:0.55")}
+{swatch(CALIBRATED_COLOR, "calibrated arm")}
+<div class="small">each point's tips drawn around it, their scatter magnified &times;k; marker radius
+{MARKER_FRACTION:g} &times; the magnified nominal RMS</div>{note}
+<div class="rows"><table><tr><th>point</th><th colspan="3">RMS scatter [mm] before &rarr; after</th></tr>{rows}
+<tr class="all"><td>all</td><td>{total_b:.3f}</td><td>&rarr;</td><td>{total_a:.3f}</td></tr></table></div>
+</div>"""
+
+
+PAGE_CSS = """
+body { margin: 0; font-family: sans-serif; }
+#meshcat-pane { width: 100vw; height: 100vh; overflow: hidden; }
+#urdfcal-legend { position: absolute; left: 8px; top: 8px; background: rgba(255,255,255,0.88); padding: 8px 10px;
+  border-radius: 6px; font-size: 13px; max-width: 270px; box-shadow: 0 1px 4px rgba(0,0,0,0.25); }
+#urdfcal-legend .title { font-weight: bold; margin-bottom: 4px; }
+#urdfcal-legend .k { font-size: 16px; font-weight: bold; margin: 4px 0; }
+#urdfcal-legend input { width: 130px; vertical-align: middle; }
+#urdfcal-legend .sw { display: inline-block; width: 12px; height: 12px; border-radius: 6px; margin-right: 6px; vertical-align: middle; }
+#urdfcal-legend .small { font-size: 11px; color: #444; margin: 3px 0; }
+#urdfcal-legend .rows { max-height: 40vh; overflow-y: auto; }
+#urdfcal-legend table { border-collapse: collapse; font-size: 12px; margin-top: 4px; }
+#urdfcal-legend td, #urdfcal-legend th { padding: 0 4px; text-align: right; }
+#urdfcal-legend td:first-child { text-align: left; max-width: 120px; overflow: hidden; text-overflow: ellipsis; white-space: nowrap; }
+#urdfcal-legend tr.all td { font-weight: bold; border-top: 1px solid #999; }
+"""
+
+PAGE_JS = r"""
+(function () {
+  const THREE = MeshCat.THREE;
+  const D = JSON.parse(document.getElementById("urdfcal-data").textContent);
+  const bytes = (b64) => { const s = atob(b64); const a = new Uint8Array(s.length); for (let i = 0; i < s.length; i++) a[i] = s.charCodeAt(i); return a; };
+  for (const c of D.commands) viewer.handle_command_bytearray(bytes(c));
+  const node = (path) => viewer.scene_tree.find(path);
+  // the ghost: the calibrated arm's meshes (shared geometry), tinted and transparent
+  const ghostMaterial = new THREE.MeshLambertMaterial({color: D.ghost_color, transparent: true, opacity: D.ghost_opacity, depthWrite: false});
+  for (const g of D.ghost) {
+    const src = node(["meshcat", "calibrated", g.name, "<object>"]).object;
+    const m = new THREE.Mesh(src.geometry, ghostMaterial);
+    m.position.copy(src.position); m.quaternion.copy(src.quaternion); m.scale.copy(src.scale);
+    m.renderOrder = 1;
+    viewer.set_object(["meshcat", "nominal", g.name], m);
+  }
+  // the green cloud sits inside the red one: drawn last and on top, so it is never hidden
+  for (const i of D.clouds.calibrated.index) {
+    const o = node(["meshcat", "tips", "calibrated", String(i), "<object>"]).object;
+    o.material.depthTest = false; o.material.transparent = true; o.renderOrder = 3;
+  }
+  const v3 = (a) => new THREE.Vector3(a[0], a[1], a[2]);
+  function magnifiedPose(cal, nom, k) {
+    const p = v3(cal).add(v3(nom).sub(v3(cal)).multiplyScalar(k));
+    const qc = new THREE.Quaternion(cal[3], cal[4], cal[5], cal[6]);
+    const dq = qc.clone().invert().multiply(new THREE.Quaternion(nom[3], nom[4], nom[5], nom[6]));
+    if (dq.w < 0) dq.set(-dq.x, -dq.y, -dq.z, -dq.w);
+    const s = Math.sqrt(Math.max(0, 1 - dq.w * dq.w));
+    const q = qc.clone();
+    if (s > 1e-12) q.multiply(new THREE.Quaternion().setFromAxisAngle(new THREE.Vector3(dq.x / s, dq.y / s, dq.z / s), 2 * Math.acos(Math.min(1, dq.w)) * k));
+    return [p, q];
+  }
+  function tipPositions(model, k) {
+    const c = D.clouds[model];
+    return c.index.map((i, j) => v3(D.points[D.group[i]]).add(v3(c.offset[j]).multiplyScalar(k)));
+  }
+  function apply(k) {
+    const r = D.marker * k * D.spread;
+    for (const model of ["nominal", "calibrated"]) {
+      const pos = tipPositions(model, k);
+      D.clouds[model].index.forEach((i, j) => {
+        const o = node(["meshcat", "tips", model, String(i)]).object;
+        o.position.copy(pos[j]); o.scale.setScalar(Math.max(r, 1e-6));
+      });
+    }
+    const kg = D.ghost_k * k / D.k;
+    for (const g of D.ghost) {
+      const [p, q] = magnifiedPose(g.calibrated, g.nominal, kg);
+      const o = node(["meshcat", "nominal", g.name]).object;
+      o.position.copy(p); o.quaternion.copy(q);
+    }
+    const fmt = (x) => (x >= 10 ? Math.round(x) : x.toPrecision(2)).toString();
+    document.getElementById("urdfcal-k").textContent = fmt(k);
+    document.getElementById("urdfcal-kg").textContent = fmt(kg);
+    viewer.set_dirty();
+  }
+  function frame(k) {
+    // fit every framing point into the part of the view right of the legend: for each sideways
+    // shift s of the target, the nearest camera distance that fits is closed-form; keep the best
+    const cam = viewer.camera;
+    cam.fov = 40; cam.updateProjectionMatrix();
+    const t0 = v3(D.camera.target), back = v3(D.camera.direction).normalize();
+    const up0 = new THREE.Vector3(0, 0, 1), right = new THREE.Vector3().crossVectors(back.clone().negate(), up0).normalize();
+    const up = new THREE.Vector3().crossVectors(right, back.clone().negate());
+    const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.92, tanH = tanV * cam.aspect;
+    const legend = document.getElementById("urdfcal-legend");
+    const f = Math.min(0.45, (legend.offsetLeft + legend.offsetWidth + 8) / Math.max(1, window.innerWidth));
+    const tips = tipPositions("nominal", k), r = D.marker * k * D.spread;
+    const rel = D.camera.frame.map(v3).concat(tips).map((p) => p.sub(t0));
+    const pad = rel.map((_, j) => (j < D.camera.frame.length ? 0 : r));  // a marker's radius
+    const X = rel.map((r) => r.dot(right)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
+    const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
+    let best = [Infinity, 0];
+    for (let i = 0; i <= 200; i++) {
+      const s = span * (i / 100 - 1);
+      let dist = 0;
+      for (let j = 0; j < rel.length; j++) {
+        const x = X[j] - s;  // screen x in [-(1 - 2f), 1] * tanH * depth
+        dist = Math.max(dist, Z[j] + Math.max((x + pad[j]) / tanH, (pad[j] - x) / (tanH * (1 - 2 * f)),
+                                              (Math.abs(Y[j]) + pad[j]) / tanV));
+      }
+      if (dist < best[0]) best = [dist, s];
+    }
+    const t = t0.clone().add(right.clone().multiplyScalar(best[1]));
+    const c = t.clone().add(back.multiplyScalar(best[0]));
+    cam.position.set(c.x, c.z, -c.y);  // the camera's parent is y-up: world (x, y, z) -> (x, z, -y)
+    viewer.controls.target.set(t.x, t.z, -t.y);
+    viewer.controls.update();
+    viewer.set_dirty();
+  }
+  const slider = document.getElementById("urdfcal-slider");
+  const lo = Math.log(1), hi = Math.log(Math.max(10, D.k * 10));
+  slider.value = String(Math.round(1000 * (Math.log(D.k) - lo) / (hi - lo)));
+  slider.addEventListener("input", () => apply(Math.exp(lo + (hi - lo) * Number(slider.value) / 1000)));
+  apply(D.k);
+  viewer.set_3d_pane_size();
+  frame(D.k);
+  window.urdfcal = {apply: apply, frame: frame, k: D.k};
+})();
+"""
+
+
+def _script_json(doc) -> str:
+    """JSON safe inside <script> (no "</" can close it)."""
+    import json
+
+    return json.dumps(doc, separators=(",", ":")).replace("</", "<\\/")
+
+
+def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title: str,
+              magnification: float | None = None) -> str:
+    """The self-contained page: meshcat's viewer (three.js) inlined, the scene, the legend and
+    the magnification slider; no network needed or requested."""
+    import base64
+    import html
+
+    import umsgpack
+
+    built = build_scene(robot, calibrated_model, scene, magnification)
+    viewer_js = _viewer_js()
+    data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
+    shown = built.data["clouds"]["nominal"]["index"]
+    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1)
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
+<body><div id="meshcat-pane"></div>
+{legend}
+<script>{viewer_js}</script>
+<script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
+<script type="application/json" id="urdfcal-data">{_script_json(data)}</script>
+<script>{PAGE_JS}</script>
+</body></html>
+"""
+
+
+def _viewer_js() -> str:
+    """meshcat's viewer bundle (three.js included), found without importing meshcat (IPython)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("meshcat")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError("meshcat is not installed")
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    return (folder / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+
+
+def page_title(robot: Robot, data_name: str) -> str:
+    """The page title: robot and data file."""
+    return f"urdfcal: {robot.name} calibrated on {data_name}"
+
+
+def static_page(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title: str | None = None) -> str:
+    """Self-contained HTML of the scene (see :func:`page_html`)."""
+    return page_html(robot, calibrated_model, scene, title or f"urdfcal: {robot.name}")
+
+
+def serve(robot: Robot, calibrated_model: pin.Model, scene: SceneData, on_ready, title: str | None = None) -> None:
+    """Serve the same page on 127.0.0.1 until interrupted; ``on_ready(url)`` is called once."""
+    import time
+
+    page = static_page(robot, calibrated_model, scene, title)
+    with LocalServer(page) as server:
+        on_ready(server.page_url)
+        try:
+            while True:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass

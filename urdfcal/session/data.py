@@ -1,0 +1,376 @@
+"""Pivot datasets: which fixed point each sample touched, and the chain's joint values.
+
+CSV format: header ``point,<joint name>,…`` (the chain's URDF joint names, any order), one row
+per touch, angles in radians (``degrees=True`` to read degrees; prismatic joints in metres),
+``point`` a label naming the fixed point.
+
+Rules (as people save CSV files): a UTF-8 byte-order mark is ignored; the delimiter is a comma,
+or a semicolon or tab when the header uses one; CRLF line ends are fine. Labels are exact strings
+after stripping surrounding whitespace (``p0`` and `` p0 `` are one point, ``P0`` another). A line
+whose first non-blank character is ``#`` is a comment, except that after the header a ``#`` line
+that reads as a sample (the header's field count, numeric joint values) is refused: a label may
+not start with ``#``, and a sample is never dropped silently.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+
+
+@dataclass(frozen=True)
+class Distance:
+    """A known distance [m] between the fixed points labelled ``a`` and ``b``."""
+
+    a: str
+    b: str
+    metres: float
+    origin: str = field(default="--distance", compare=False)
+    """Where it was given (``--distance``, or ``file:line``), for error messages."""
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Pivot samples (a session), validated on construction and immutable.
+
+    Attributes:
+        angles: (N, n) chain joint values in the robot's chain order [rad, or m for prismatic].
+        group: (N,) index of the fixed point each sample touched (into ``labels``).
+        labels: fixed-point labels, in order of first appearance.
+        lines: (N,) line number of each sample in its CSV file (header is line 1), or row index.
+        distances: known distances between fixed points (validated, de-duplicated).
+        source: the file the data came from, if any.
+        warnings: things the reader noticed but accepted (e.g. values beyond URDF limits).
+
+    Raises:
+        DataError: non-finite or mis-shaped angles, groups out of range or unused, empty,
+            duplicate or space-padded labels, or a known distance that names no point, joins a
+            point to itself, or is not a positive finite length.
+    """
+
+    angles: np.ndarray
+    group: np.ndarray
+    labels: list[str]
+    lines: np.ndarray
+    distances: list[Distance] = field(default_factory=list)
+    source: Path | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        angles = np.asarray(self.angles, dtype=float)
+        group = np.asarray(self.group, dtype=int)
+        lines = np.asarray(self.lines)
+        where = str(self.source) if self.source is not None else "dataset"
+        if angles.ndim != 2 or len(angles) != len(group) or group.ndim != 1 or len(lines) != len(group):
+            raise DataError(f"{where}: angles (N, n), group (N,) and lines (N,) must agree in N")
+        if not np.all(np.isfinite(angles)):
+            row = int(np.argwhere(~np.isfinite(angles))[0][0])
+            raise DataError(f"{where}: row {lines[row]}: joint values must be finite")
+        labels = list(self.labels)
+        for lab in labels:
+            if not isinstance(lab, str) or not lab or lab != lab.strip():
+                raise DataError(f"{where}: point label {lab!r} must be a non-empty string without surrounding spaces")
+        if len(set(labels)) != len(labels):
+            raise DataError(f"{where}: duplicate point labels")
+        if len(group) and (group.min() < 0 or group.max() >= len(labels)):
+            raise DataError(f"{where}: group index outside the {len(labels)} labels")
+        if len(labels) and np.any(np.bincount(group, minlength=len(labels)) == 0):
+            raise DataError(f"{where}: a label has no samples")
+        object.__setattr__(self, "angles", angles)
+        object.__setattr__(self, "group", group)
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "lines", lines)
+        object.__setattr__(self, "warnings", list(self.warnings))
+        object.__setattr__(self, "distances", check_distances(self, list(self.distances)))
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.group)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.labels)
+
+    def counts(self) -> np.ndarray:
+        return np.bincount(self.group, minlength=self.n_points)
+
+    def with_distances(self, distances) -> "Dataset":
+        """The same samples with these known distances (``Distance`` or ``(a, b, metres)``), validated."""
+        return replace(self, distances=list(distances))
+
+    def subset(self, keep: np.ndarray) -> "Dataset":
+        """The samples where ``keep`` (bool mask or indices) holds, with groups re-indexed."""
+        keep = np.asarray(keep)
+        if keep.dtype == bool:
+            keep = np.flatnonzero(keep)
+        used = np.flatnonzero(np.bincount(self.group[keep], minlength=self.n_points))  # sorted, present
+        remap = -np.ones(self.n_points, dtype=int)
+        remap[used] = np.arange(len(used))
+        labels = [self.labels[i] for i in used]
+        dist = [d for d in self.distances if d.a in labels and d.b in labels]
+        return Dataset(self.angles[keep], remap[self.group[keep]], labels, self.lines[keep], dist, self.source,
+                       list(self.warnings))
+
+    @staticmethod
+    def from_arrays(angles, point_labels, distances=(), lines=None, source=None) -> "Dataset":
+        """Build a dataset from (N, n) angles and N point labels (stripped of surrounding spaces)."""
+        labels: list[str] = []
+        index: dict[str, int] = {}
+        group = []
+        for lab in point_labels:
+            lab = str(lab).strip()
+            if lab not in index:
+                index[lab] = len(labels)
+                labels.append(lab)
+            group.append(index[lab])
+        angles = np.asarray(angles, dtype=float)
+        lines = np.arange(len(group)) if lines is None else np.asarray(lines)
+        return Dataset(angles, np.array(group, dtype=int), labels, lines, list(distances),
+                       Path(source) if source is not None else None)
+
+
+def read_text(path: Path, what: str) -> str:
+    """A UTF-8 text input (a byte-order mark dropped); one-line errors naming the file and
+    ``what`` it is (``data``, ``stream``, ``distances``)."""
+    path = Path(path)
+    try:
+        return path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such {what} file") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text (byte {exc.start}); save the {what} file as UTF-8") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+
+
+def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
+    """A pivot CSV for ``robot``'s chain, fully checked: columns, numbers, labels, values that
+    cannot be joint values (refused), values beyond the URDF limits (``Dataset.warnings``), and
+    the known ``distances`` (``Distance`` or ``(a, b, metres)``) against the labels.
+
+    Args:
+        path: CSV file (see the module docstring for the format).
+        robot: a :class:`urdfcal.robot.Robot`; its chain's joint names are the columns.
+        degrees: the revolute columns are in degrees.
+    """
+    ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
+    return ds.with_distances(distances)
+
+
+LIMIT_MARGIN = float(np.deg2rad(2.0))
+"""rad: how far a revolute value may lie outside the URDF limits before it is reported: URDF
+limits are often tighter than the real robot's, so values beyond are a warning."""
+
+PRISMATIC_LIMIT_MARGIN = 0.0035
+"""m: the same for a prismatic joint."""
+
+MAX_ANGLE = 4.0 * np.pi
+"""rad: a revolute value beyond ±this cannot be a joint angle in radians (degrees, or a glitch)."""
+
+MAX_FIELD = 1000
+"""Characters of a field shown in an error message."""
+
+
+def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None, limits=None) -> Dataset:
+    """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order).
+
+    ``limits`` = (lower, upper) arrays: values that cannot be angles are refused, values outside
+    the limits by more than ``LIMIT_MARGIN`` are listed in ``Dataset.warnings``.
+    """
+    path = Path(path)
+    text = read_text(path, "data")
+    ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
+    if limits is not None:
+        ds = replace(ds, warnings=ds.warnings + check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))
+    return ds
+
+
+def check_limits(ds: Dataset, joint_names, lower, upper, prismatic=None, degrees=False) -> list[str]:
+    """Refuse values that cannot be joint values; return warnings for values outside the limits.
+
+    Raises:
+        DataError: a revolute value beyond ±``MAX_ANGLE`` (names line and joint; says when the
+            file looks like degrees), or a prismatic value outside the limits by more than the
+            joint's whole range.
+    """
+    prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    span = np.where(np.isfinite(upper - lower), upper - lower, np.inf)
+    impossible = np.where(prismatic, (ds.angles < lower - span) | (ds.angles > upper + span), np.abs(ds.angles) > MAX_ANGLE)
+    revolute = ds.angles[:, ~prismatic]
+    looks_degrees = not degrees and revolute.size and np.abs(revolute).max() > 2 * np.pi + 0.5
+    if impossible.any():
+        row, k = (int(v) for v in np.argwhere(impossible)[0])
+        hint = " — the file looks like degrees: use --degrees (degrees=True)" if looks_degrees else ""
+        what = "cannot be a joint angle in radians" if not prismatic[k] else (
+            f"is far outside its limits [{lower[k]:.6g}, {upper[k]:.6g}] m")
+        raise DataError(f"{_where(ds, row)}: joint '{joint_names[k]}' = {ds.angles[row, k]:.6g} {what} "
+                        f"({int(impossible.sum())} value(s) in {int(impossible.any(axis=1).sum())} row(s)){hint}")
+    margin = np.where(prismatic, PRISMATIC_LIMIT_MARGIN, LIMIT_MARGIN)
+    bad = (ds.angles < lower - margin) | (ds.angles > upper + margin)
+    warnings: list[str] = []
+    for k in map(int, np.flatnonzero(bad.any(axis=0))):
+        rows = np.flatnonzero(bad[:, k])
+        warnings.append(
+            f"{_where(ds, rows[0])}: joint '{joint_names[k]}' = {ds.angles[rows[0], k]:.6g} is outside its URDF limits "
+            f"[{lower[k]:.6g}, {upper[k]:.6g}] ({len(rows)} row(s)); kept — URDF limits are often tighter than the robot's"
+            + (" — the file looks like degrees: use --degrees (degrees=True)" if looks_degrees else "")
+        )
+    return warnings
+
+
+def _where(ds: Dataset, row: int) -> str:
+    return f"{ds.source}:{ds.lines[row]}" if ds.source is not None else f"row {ds.lines[row]}"
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= MAX_FIELD else text[:MAX_FIELD] + f"... ({len(text)} characters)"
+
+
+def _delimiter(line: str) -> str:
+    """The header's delimiter: a comma, else a semicolon or a tab if the header uses one."""
+    if "," in line:
+        return ","
+    for d in (";", "\t"):
+        if d in line:
+            return d
+    return ","
+
+
+def _split(line: str, delimiter: str, where: str, lineno: int) -> list[str]:
+    try:
+        return [f.strip() for f in next(csv.reader([line], delimiter=delimiter))]
+    except csv.Error as exc:
+        raise DataError(f"{where}:{lineno}: unreadable CSV line ({_short(str(exc))})") from None
+
+
+def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None) -> Dataset:
+    """Parse pivot CSV text (see module docstring); errors name the file and line."""
+    where = str(source) if source is not None else "<data>"
+    prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
+    text = text.lstrip("\ufeff")
+    header = None
+    delimiter = ","
+    order: list[int] = []  # column of each chain joint, from the header
+    rows, labels, lines = [], [], []
+    for lineno, line in enumerate(io.StringIO(text), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            if header is not None and _reads_as_sample(stripped, delimiter, len(header), order):
+                raise DataError(f"{where}:{lineno}: this line reads as a sample whose point label starts with '#', "
+                                "which would make it a comment: rename the point (labels may not start with '#')")
+            continue
+        if header is None:
+            delimiter = _delimiter(stripped)
+            header = _split(stripped, delimiter, where, lineno)
+            _check_header(header, joint_names, where, lineno)
+            order = [header.index(j) for j in joint_names]
+            continue
+        fields = _split(stripped, delimiter, where, lineno)
+        if len(fields) != len(header):
+            raise DataError(f"{where}:{lineno}: {len(fields)} fields, header has {len(header)}")
+        values = []
+        for col in order:
+            try:
+                v = float(fields[col])
+            except ValueError:
+                hint = " (decimal comma? use a point)" if delimiter != "," and "," in fields[col] else ""
+                raise DataError(f"{where}:{lineno}: column '{header[col]}': '{_short(fields[col])}' is not a number{hint}") from None
+            if not math.isfinite(v):
+                raise DataError(f"{where}:{lineno}: column '{header[col]}': value {fields[col]} is not finite")
+            values.append(v)
+        label = fields[header.index("point")]
+        if label == "":
+            raise DataError(f"{where}:{lineno}: empty point label")
+        rows.append(values)
+        labels.append(label)
+        lines.append(lineno)
+    if header is None:
+        raise DataError(f"{where}: empty file (expected a header 'point,<joint names>')")
+    if not rows:
+        raise DataError(f"{where}: header only, no samples")
+    angles = np.array(rows)
+    if degrees:
+        angles[:, ~prismatic] = np.deg2rad(angles[:, ~prismatic])
+    ds = Dataset.from_arrays(angles, labels, lines=np.array(lines), source=source)
+    counts = ds.counts()
+    for g, c in enumerate(counts):
+        if c < 2:
+            line = ds.lines[ds.group == g][0]
+            raise DataError(f"{where}:{line}: point '{_short(ds.labels[g])}' has a single sample; each point needs several orientations")
+    return ds
+
+
+def _reads_as_sample(line: str, delimiter: str, n_fields: int, order: list[int]) -> bool:
+    try:
+        fields = next(csv.reader([line], delimiter=delimiter))
+    except csv.Error:
+        return False
+    if len(fields) != n_fields:
+        return False
+    try:
+        [float(fields[c]) for c in order]
+    except ValueError:
+        return False
+    return True
+
+
+def _check_header(header, joint_names, where, lineno):
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise DataError(f"{where}:{lineno}: duplicate column '{name}'")
+        seen.add(name)
+    if "point" not in header:
+        raise DataError(f"{where}:{lineno}: no 'point' column in header (expected 'point,<joint names>', comma-separated)")
+    unknown = [h for h in header if h != "point" and h not in joint_names]
+    if unknown:
+        raise DataError(f"{where}:{lineno}: unknown column '{_short(unknown[0])}' (chain joints: {', '.join(joint_names)})")
+    missing = [j for j in joint_names if j not in header]
+    if missing:
+        raise DataError(f"{where}:{lineno}: chain joint '{missing[0]}' has no column")
+
+
+def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
+    """Validate known distances against the dataset's labels; returns them de-duplicated."""
+    out: dict[frozenset, Distance] = {}
+    for d in distances:
+        if not isinstance(d, Distance):
+            try:
+                a, b, metres = d
+                d = Distance(str(a), str(b), float(metres))
+            except (TypeError, ValueError):
+                raise DataError(f"known distance {d!r}: expected (a, b, metres)") from None
+        for lab in (d.a, d.b):
+            if lab not in ds.labels:
+                raise DataError(f"{d.origin}: unknown point label '{_short(lab)}' (points: {', '.join(ds.labels[:10])})")
+        if d.a == d.b:
+            raise DataError(f"{d.origin}: '{d.a}' to itself")
+        if not (math.isfinite(d.metres) and d.metres > 0):
+            raise DataError(f"{d.origin}: {d.a} {d.b} {d.metres} is not a positive finite length in metres")
+        key = frozenset((d.a, d.b))
+        if key in out and out[key].metres != d.metres:
+            raise DataError(f"{d.origin}: {d.a} {d.b} given twice with different values ({out[key].metres}, {d.metres})")
+        out[key] = d
+    return list(out.values())
+
+
+def write_csv(path: Path, ds: Dataset, joint_names: list[str]) -> None:
+    """Write a dataset in the project's CSV format (full float precision)."""
+    from ..files import write_atomically
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["point", *joint_names])
+    for g, row in zip(ds.group, ds.angles):
+        w.writerow([ds.labels[g], *(repr(float(v)) for v in row)])
+    write_atomically(Path(path), buf.getvalue(), force=True)
