@@ -1,13 +1,15 @@
 """Command-line interface: the parser and ``main`` (one-line errors, exit codes, signals).
 
-The sub-commands live in :mod:`urdfcal.commands` and :mod:`urdfcal.export_commands` (arguments
-shared by them in :mod:`urdfcal.arguments`); they call the library and do all files and printing.
+The sub-commands live in one module per topic (``COMMANDS`` maps each to its module, which is
+imported only when its command runs; arguments shared by them in :mod:`urdfcal.cli.arguments`);
+they call the library and do all files and printing.
 Errors on bad input are one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import signal
 import sys
@@ -27,16 +29,28 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+COMMANDS = {
+    "calibrate": "commands", "view": "commands", "evaluate": "commands", "simulate": "commands",
+    "demo": "commands", "dh": "commands", "import-sockets": "commands",
+    "export": "export_commands",
+    "import-bag": "bag_commands", "import-stream": "bag_commands",
+    "plan": "plan_commands", "assess": "plan_commands",
+}
+"""Sub-command name -> the module in this package that registers and runs it."""
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv`` naming a sub-command, only that command's module is imported
+    (a ``calibrate`` process loads nothing of the bag reader, the planner or the viewer)."""
+    from .. import __version__
+
     parser = _Parser(prog="urdfcal", description="Calibrate a serial arm's kinematics (URDF) from pivot touches recorded by its joint encoders.")
+    parser.add_argument("--version", action="version", version=f"urdfcal {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-
-    from . import bag_commands, commands, export_commands, plan_commands
-
-    commands.register(sub)
-    export_commands.register(sub)
-    bag_commands.register(sub)
-    plan_commands.register(sub)
+    named = next((a for a in (argv or []) if not a.startswith("-")), None)
+    modules = [COMMANDS[named]] if named in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
+    for name in modules:
+        importlib.import_module(f".{name}", __package__).register(sub)
     return parser
 
 
@@ -64,7 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):  # a name a C locale cannot print must not crash the run
             stream.reconfigure(errors="backslashreplace")
-    parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    parser = build_parser(argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)

@@ -23,7 +23,6 @@ import re
 import xml.parsers.expat
 from dataclasses import dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 import numpy as np
 import pinocchio as pin
@@ -197,7 +196,9 @@ def _set_attributes(tag: str, values: dict[str, str]) -> str:
 
 
 def _attr(value: str, quote: str = '"') -> str:
-    return escape(value, {'"': "&quot;"} if quote == '"' else {"'": "&apos;"})
+    # xml.sax.saxutils.escape would do, but importing it loads urllib and http.client (~25 ms)
+    text = value.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return text.replace('"', "&quot;") if quote == '"' else text.replace("'", "&apos;")
 
 
 def _comment(text: str) -> str:
