@@ -9,7 +9,8 @@ memory (tracemalloc: numpy and Python allocations) and
 the log-log slope of time against samples. In the same run it times (a) one plain Python pass of
 Pinocchio FK + frame Jacobian over 9,600 samples, (b) the plain scipy LM over 6-DoF placement
 errors with finite differences on the 48-sample session, and (c) the whole ``urdfcal calibrate``
-process on those 48 samples.
+process on those 48 samples, against the import floor (a process that only imports numpy and
+pinocchio), best of 5 each in the same run.
 
 Usage: python scripts/benchmark.py [--arms ur5,panda] [--sizes 48,480,4800,48000]
 """
@@ -105,10 +106,13 @@ def main() -> None:
             d = session.dataset.distances[0]
             cmd = [sys.executable, "-m", "urdfcal", "calibrate", name, "--data", str(csv),
                    "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "cal.urdf"), "--force"]
+            floor_cmd = [sys.executable, "-c", "import numpy, pinocchio"]
             subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
-            t_proc = best_of(3, lambda: subprocess.run(cmd, check=True, capture_output=True))
+            t_floor = best_of(5, lambda: subprocess.run(floor_cmd, check=True, capture_output=True))
+            t_proc = best_of(5, lambda: subprocess.run(cmd, check=True, capture_output=True))
         print(f"48 samples: plain 6-DoF FD LM {t_plain:.3f} s; whole urdfcal calibrate process {t_proc:.3f} s "
-              f"= {t_proc / t_plain:.3f}x the plain method")
+              f"= {t_proc / t_plain:.3f}x the plain method, {t_proc / t_floor:.2f}x the import floor "
+              f"(python -c 'import numpy, pinocchio': {t_floor:.3f} s)")
 
 
 if __name__ == "__main__":
