@@ -320,9 +320,9 @@ def test_panda_craig_table_is_frankas(capsys):
     assert np.allclose(doc["tool"], tf(t=(0, 0, 0.107)), atol=1e-9)  # the flange
     assert np.allclose(doc["base"], np.eye(4), atol=1e-12)
     rc, text, _ = run(["dh", "panda", "--convention", "craig"], capsys)
-    assert rc == 0 and "a(k-1)" in text and "0.107000" in text
+    assert rc == 0 and "a(k-1)" in text and "xyz 0.000000000000 0.000000000000 0.107000000000" in text
     line = next(l for l in text.splitlines() if l.startswith("panda_joint5"))
-    assert line.split()[2:6] == ["0.000000", "0.384000", "-0.082500", "-1.570796"]
+    assert [float(v) for v in line.split()[2:6]] == pytest.approx([0.0, 0.384, -0.0825, -HALF], abs=1e-12)
 
 
 def craig_forward(doc: dict, q: np.ndarray) -> np.ndarray:

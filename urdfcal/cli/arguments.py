@@ -74,6 +74,30 @@ def format_cell(v) -> str:
     return f"{v: .6f}"
 
 
+DH_DECIMALS = 12
+"""Decimals of ``urdfcal dh`` text cells: the printed table rebuilds the chain to ~1e-11 m."""
+
+
+def dh_cell(v) -> str:
+    """A DH table cell: fixed 12 decimals (enough to reproduce the chain to 1e-9 m), '-' for None,
+    |v| < 5e-13 as 0 (no "-0.000…")."""
+    if v is None:
+        return "-"
+    v = 0.0 if abs(v) < 0.5 * 10.0 ** -DH_DECIMALS else float(v)
+    return f"{v: .{DH_DECIMALS}f}"
+
+
+def transform_text(T) -> str:
+    """``xyz X Y Z  rpy R P Y`` of a 4×4 transform (m, rad; rpy as URDF: R = Rz(Y)·Ry(P)·Rx(R)),
+    to :data:`DH_DECIMALS` decimals."""
+    import pinocchio as pin
+
+    T = np.asarray(T, dtype=float)
+    xyz = " ".join(dh_cell(v).strip() for v in T[:3, 3])
+    rpy = " ".join(dh_cell(v).strip() for v in pin.rpy.matrixToRpy(T[:3, :3]))
+    return f"xyz {xyz}  rpy {rpy}"
+
+
 def distances_from_args(raw) -> list:
     """``--distance A B METRES`` triples as :class:`urdfcal.data.Distance` (metres parsed here)."""
     from ..errors import DataError

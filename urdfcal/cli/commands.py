@@ -16,7 +16,6 @@ import numpy as np
 from ..errors import DataError, UrdfcalError
 from .arguments import (
     add_robot_args,
-    format_cell,
     load_session,
     nonnegative_float,
     nonnegative_int,
@@ -552,11 +551,18 @@ def cmd_dh(args) -> int:
     if args.json:
         print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
         return 0
-    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (m, rad; beta on Hayati links)")
-    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a':>10} {'alpha':>10} {'beta':>10}")
+    from .arguments import dh_cell, transform_text
+    from .export_commands import DH_WIDTH as w
+
+    print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (standard DH; m, rad; beta on Hayati links)")
+    print("# T(q) = base * prod_k Rz(theta_k + q_k) Tz(d_k) Tx(a_k) Rx(alpha_k) Ry(beta_k) * tool"
+          "  (prismatic: q_k adds to d_k); rpy as in URDF")
+    print(f"{'joint':<24} {'type':<9} {'theta':>{w}} {'d':>{w}} {'a':>{w}} {'alpha':>{w}} {'beta':>{w}}")
     for r in rows:
         print(
-            f"{r['name']:<24} {r['type']:<9} {format_cell(r['theta']):>10} {format_cell(r['d']):>10} "
-            f"{format_cell(r['a']):>10} {format_cell(r['alpha']):>10} {format_cell(r['beta']):>10}"
+            f"{r['name']:<24} {r['type']:<9} {dh_cell(r['theta']):>{w}} {dh_cell(r['d']):>{w}} "
+            f"{dh_cell(r['a']):>{w}} {dh_cell(r['alpha']):>{w}} {dh_cell(r['beta']):>{w}}"
         )
+    print(f"# base ({robot.base_frame} -> frame 0): {transform_text(chain.T_base_dh0)}")
+    print(f"# tool (frame {chain.n} -> {robot.tool_frame}): {transform_text(chain.T_dhn_tool)}")
     return 0

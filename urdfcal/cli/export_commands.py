@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotError, UrdfcalError
-from .arguments import add_robot_args, format_cell, robot_options
+from .arguments import add_robot_args, dh_cell, robot_options, transform_text
 
 FORMATS = ("ur-kinematics", "origins")
 ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
@@ -172,13 +172,8 @@ def _origins_xml(header: list[str], origins) -> str:
 
 # --- dh --convention craig ---------------------------------------------------------------------
 
-def _xyz_rpy(T: np.ndarray) -> str:
-    import pinocchio as pin
-
-    xyz = " ".join(format_cell(v).strip() for v in T[:3, 3])
-    rpy = " ".join(format_cell(v).strip() for v in pin.rpy.matrixToRpy(T[:3, :3]))
-    return f"xyz {xyz}  rpy {rpy}"
-
+DH_WIDTH = 16
+"""Column width of the ``dh`` text tables (12 decimals, sign and up to 2 integer digits)."""
 
 def print_dh_craig(robot, chain) -> int:
     """Print the Craig table of the robot's chain (text); see :func:`urdfcal.exports.craig_table`."""
@@ -187,12 +182,13 @@ def print_dh_craig(robot, chain) -> int:
     t = craig_table(chain)
     print(f"# {robot.name}: {robot.base_frame} -> {robot.tool_frame}  (Craig / modified DH: row k holds a(k-1), "
           "alpha(k-1), beta(k-1) with theta(k), d(k); m, rad)")
-    print(f"{'joint':<24} {'type':<9} {'theta':>10} {'d':>10} {'a(k-1)':>10} {'alpha(k-1)':>10} {'beta(k-1)':>10}")
+    w = DH_WIDTH
+    print(f"{'joint':<24} {'type':<9} {'theta':>{w}} {'d':>{w}} {'a(k-1)':>{w}} {'alpha(k-1)':>{w}} {'beta(k-1)':>{w}}")
     for r in t.rows:
-        print(f"{r['name']:<24} {r['type']:<9} {format_cell(r['theta']):>10} {format_cell(r['d']):>10} "
-              f"{format_cell(r['a']):>10} {format_cell(r['alpha']):>10} {format_cell(r['beta']):>10}")
-    print(f"# base ({robot.base_frame} -> frame 0): {_xyz_rpy(t.base)}")
-    print(f"# tool (frame {chain.n} -> {robot.tool_frame}): {_xyz_rpy(t.tool)}")
+        print(f"{r['name']:<24} {r['type']:<9} {dh_cell(r['theta']):>{w}} {dh_cell(r['d']):>{w}} "
+              f"{dh_cell(r['a']):>{w}} {dh_cell(r['alpha']):>{w}} {dh_cell(r['beta']):>{w}}")
+    print(f"# base ({robot.base_frame} -> frame 0): {transform_text(t.base)}")
+    print(f"# tool (frame {chain.n} -> {robot.tool_frame}): {transform_text(t.tool)}")
     return 0
 
 
