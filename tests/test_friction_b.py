@@ -107,3 +107,99 @@ def test_dh_text_reproduces_the_chain(case, tmp_path, capsys):
         T = text_fk(rows, T_base, T_tool, qi)
         assert np.abs(T[:3, 3] - Ti[:3, 3]).max() < 1e-9
         assert np.abs(T[:3, :3] - Ti[:3, :3]).max() < 1e-9
+
+
+# --- item 11: UR e-Series from UR's published DH tables; a UR kinematics YAML as the nominal ---
+
+# Universal Robots, "DH parameters for calculations of kinematics and dynamics" (standard DH,
+# theta = 0, alpha = [pi/2, 0, 0, pi/2, -pi/2, 0]): d1, a2, a3, d4, d5, d6 in metres.
+UR_PUBLISHED = {
+    "ur3e": (0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921),
+    "ur5e": (0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996),
+    "ur10e": (0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655),
+    "ur16e": (0.1807, -0.4784, -0.36, 0.17415, 0.11985, 0.11655),
+}
+
+
+def published_fk(model: str, q: np.ndarray) -> np.ndarray:
+    """UR's standard DH forward kinematics, base -> flange (tool0), written out here."""
+    d1, a2, a3, d4, d5, d6 = UR_PUBLISHED[model]
+    d, a = [d1, 0, 0, d4, d5, d6], [0, a2, a3, 0, 0, 0]
+    alpha = [np.pi / 2, 0, 0, np.pi / 2, -np.pi / 2, 0]
+    T = np.eye(4)
+    for k in range(6):
+        ct, st, ca, sa = np.cos(q[k]), np.sin(q[k]), np.cos(alpha[k]), np.sin(alpha[k])
+        T = T @ np.array([[ct, -st * ca, st * sa, a[k] * ct], [st, ct * ca, -ct * sa, a[k] * st],
+                          [0, sa, ca, d[k]], [0, 0, 0, 1]])
+    return T
+
+
+@pytest.mark.parametrize("model", sorted(UR_PUBLISHED))
+def test_ur_e_series_profiles_match_the_published_dh_table(model):
+    robot = load_robot(model)
+    assert robot.joint_names[0] == "shoulder_pan_joint" and robot.n_joints == 6
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (25, 6))
+    for qi, T in zip(q, robot.frame_poses(q)):
+        np.testing.assert_allclose(T, published_fk(model, qi), atol=1e-12)
+
+
+# ur_description's config/ur5e/default_kinematics.yaml (UR's own layout of the same table)
+UR5E_DEFAULT_KINEMATICS = """kinematics:
+  shoulder: {x: 0, y: 0, z: 0.1625, roll: -0, pitch: 0, yaw: -0}
+  upper_arm: {x: 0, y: 0, z: 0, roll: 1.570796327, pitch: 0, yaw: -0}
+  forearm: {x: -0.425, y: 0, z: 0, roll: -0, pitch: 0, yaw: -0}
+  wrist_1: {x: -0.3922, y: 0, z: 0.1333, roll: -0, pitch: 0, yaw: -0}
+  wrist_2: {x: 0, y: -0.0997, z: -2.044881182297852e-11, roll: 1.570796327, pitch: 0, yaw: -0}
+  wrist_3: {x: 0, y: 0.09959999999999999, z: -2.042830148012698e-11, roll: 1.570796326589793,
+            pitch: 3.141592653589793, yaw: 3.141592653589793}
+  hash: calib_12788084448423163542
+"""
+
+
+def test_ur_default_kinematics_yaml_is_the_dh_table(tmp_path):
+    from urdfcal.model.robot import LoadOptions
+
+    path = tmp_path / "default_kinematics.yaml"
+    path.write_text(UR5E_DEFAULT_KINEMATICS)
+    robot = load_robot("ur5e", options=LoadOptions(ur_kinematics=path))
+    assert path.resolve() in robot.source_files  # an input: never overwritten
+    q = np.random.default_rng(4).uniform(-np.pi, np.pi, (25, 6))
+    for qi, T in zip(q, robot.frame_poses(q)):
+        np.testing.assert_allclose(T, published_fk("ur5e", qi), atol=2e-9)  # the file rounds pi/2 to 1e-9
+
+
+def test_factory_calibration_becomes_the_nominal_robot(tmp_path, capsys):
+    """simulate a perturbed ur5e, write its true geometry as UR's YAML, load it back: FK = the truth."""
+    sim, yaml_path = tmp_path / "sim", tmp_path / "factory.yaml"
+    assert main(["simulate", "ur5e", "--out", str(sim), "--seed", "2", "--points", "3", "--orientations", "6"]) == 0
+    assert main(["export", "ur5e", "--calibrated", str(sim / "true.urdf"), "--format", "ur-kinematics",
+                 "--out", str(yaml_path)]) == 0
+    from urdfcal.model.robot import LoadOptions
+
+    true = load_robot(str(sim / "true.urdf"), "base", "tool0")
+    nominal = load_robot("ur5e")
+    factory = load_robot("ur5e", options=LoadOptions(ur_kinematics=yaml_path))
+    q = nominal.random_angles(np.random.default_rng(5), 30)
+    gap = np.abs(factory.frame_poses(q)[:, :3, 3] - true.frame_poses(q)[:, :3, 3]).max()
+    nominal_gap = np.abs(nominal.frame_poses(q)[:, :3, 3] - true.frame_poses(q)[:, :3, 3]).max()
+    assert gap < 1e-9 < 1e-4 < nominal_gap  # the YAML carries the (mm-sized) error exactly
+    capsys.readouterr()
+    # another model's file is refused, one line naming the flag, exit 2
+    other = tmp_path / "ur10e.yaml"
+    other.write_text(UR5E_DEFAULT_KINEMATICS.replace("-0.425", "-0.6127").replace("-0.3922", "-0.57155"))
+    assert main(["dh", "ur5e", "--kinematics", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--kinematics" in err and "another arm model" in err
+    assert main(["dh", "ur5", "--kinematics", str(yaml_path)]) == 2  # not a DH profile: said so
+    assert "UR DH profile" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, expect", [("ur5e", None), ("UR10E", None), ("franka", "'panda'"), ("fr3", "fr3_link8"),
+                                          ("ur20", "ur5e")])
+def test_robot_names_get_a_useful_answer(name, expect, capsys):
+    code = main(["dh", name])
+    err = capsys.readouterr().err
+    if expect is None:
+        assert code == 0
+    else:
+        assert code == 2 and expect in err and "did you mean" not in err

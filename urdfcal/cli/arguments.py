@@ -48,10 +48,13 @@ def add_robot_args(p: argparse.ArgumentParser) -> None:
                    help="argument of a .xacro robot (repeatable)")
     p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
                    help="also inline meshes from DIR in an --html page (repeatable)")
+    p.add_argument("--kinematics", type=Path, metavar="YAML",
+                   help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
+                        "as export --format ur-kinematics writes) as the nominal robot")
 
 
 def robot_options(args):
-    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir and the ROS environment."""
+    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir / --kinematics and the ROS environment."""
     from ..model.packages import parse_package_dir
     from ..model.robot import LoadOptions
 
@@ -63,7 +66,7 @@ def robot_options(args):
         xacro_args.append((name.strip(), value))
     env = tuple((k, os.environ[k]) for k in ("ROS_PACKAGE_PATH", "AMENT_PREFIX_PATH") if k in os.environ)
     return LoadOptions(tuple(parse_package_dir(t) for t in getattr(args, "package_dir", [])), tuple(xacro_args),
-                       tuple(getattr(args, "allow_mesh_dir", [])), env)
+                       tuple(getattr(args, "allow_mesh_dir", [])), env, getattr(args, "kinematics", None))
 
 
 def format_cell(v) -> str:

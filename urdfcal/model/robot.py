@@ -25,6 +25,7 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from .packages import PackageResolver
+from .ur_dh import URTable
 from .xmlsafe import check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8
 
 PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
@@ -47,6 +48,7 @@ class Profile:
     tool_frame: str | None = None
     joint_values: dict[str, float] = field(default_factory=dict)
     source: Path | None = None
+    ur_dh: "URTable | None" = None
 
 
 @dataclass(frozen=True)
@@ -58,12 +60,15 @@ class LoadOptions:
         xacro_args: (name, value) pairs passed to xacro as ``name:=value``.
         mesh_dirs: extra folders whose meshes the viewer may inline in a page.
         environ: the ROS variables to use (``ROS_PACKAGE_PATH``, ``AMENT_PREFIX_PATH``).
+        ur_kinematics: a UR kinematics YAML (``--kinematics``: the controller's factory
+            calibration) whose joint origins replace a UR DH profile's nominal ones.
     """
 
     package_dirs: tuple[tuple[str, Path], ...] = ()
     xacro_args: tuple[tuple[str, str], ...] = ()
     mesh_dirs: tuple[Path, ...] = ()
     environ: tuple[tuple[str, str], ...] = ()
+    ur_kinematics: Path | None = None
 
 
 @dataclass
@@ -241,24 +246,31 @@ def bundled_urdf(name: str) -> Path | None:
 
 
 def read_profile(path: Path) -> Profile:
-    """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``)."""
+    """Read a robot profile (TOML: ``urdf`` or a ``[ur_dh]`` table (:mod:`urdfcal.model.ur_dh`),
+    ``base_frame``, ``tool_frame``, ``[joints]``)."""
     try:
         raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise RobotError(f"{path}: cannot read profile ({exc.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise RobotError(f"{path}: malformed profile ({exc})") from None
-    if "urdf" not in raw:
-        raise RobotError(f"{path}: profile has no 'urdf' key")
+    table = None
+    if "ur_dh" in raw:
+        from .ur_dh import read_table
+
+        table = read_table(raw["ur_dh"], str(path))
+    elif "urdf" not in raw:
+        raise RobotError(f"{path}: profile has no 'urdf' key (nor a [ur_dh] table)")
     joints = raw.get("joints", {})
     if not all(isinstance(v, (int, float)) for v in joints.values()):
         raise RobotError(f"{path}: [joints] values must be numbers")
     return Profile(
-        urdf=str(raw["urdf"]),
+        urdf=str(raw.get("urdf", path)),
         base_frame=raw.get("base_frame"),
         tool_frame=raw.get("tool_frame"),
         joint_values={k: float(v) for k, v in joints.items()},
         source=Path(path),
+        ur_dh=table,
     )
 
 
@@ -275,7 +287,23 @@ def _match_name(spec: str, names: list[str]) -> str | None:
     return folded[0] if len(folded) == 1 else None
 
 
+_FRANKA_NAMES = {"franka", "fr3", "franka_fr3", "frankaemika", "franka_emika", "franka_panda", "emika"}
+
+
 def _unknown_robot(spec: str) -> RobotError:
+    import re
+
+    lowered = spec.lower().replace("-", "_")
+    if lowered in _FRANKA_NAMES:
+        return RobotError(
+            f"'{spec}': the Franka Emika Panda is the profile 'panda' (panda_link0 -> panda_link8). For a Franka "
+            "Research 3 (FR3), whose joint limits differ, give its URDF: expand franka_description's "
+            "robots/fr3/fr3.urdf.xacro (xacro, or pass the .xacro with --package-dir franka_description=DIR) and "
+            "use --base-frame fr3_link0 --tool-frame fr3_link8")
+    if re.fullmatch(r"ur\d+e?", lowered):
+        return RobotError(
+            f"'{spec}': no such Universal Robots profile; there are {', '.join(ur_profiles())} (from UR's DH tables) "
+            "and ur3, ur5, ur10 (example-robot-data URDFs). For another model give its URDF (ur_description)")
     names = list(dict.fromkeys(list_profiles() + bundled_names()))
     by_lower = {n.lower(): n for n in names}
     close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
@@ -320,6 +348,25 @@ def _read_description(path: Path, options: LoadOptions, resolver: PackageResolve
     return text.encode("utf-8"), (path, *includes)
 
 
+def ur_profiles() -> list[str]:
+    """Names of the shipped profiles built from a UR DH table (``[ur_dh]``)."""
+    return [name for name in list_profiles() if "[ur_dh]" in (PROFILES_DIR / f"{name}.toml").read_text(encoding="utf-8")]
+
+
+def _ur_description(name: str, table: URTable, profile_path: Path, kinematics: Path | None) -> tuple[bytes, tuple[Path, ...]]:
+    """URDF bytes of a UR DH profile (its table, or a kinematics YAML checked against it) and the
+    files read for it."""
+    from . import ur_dh
+
+    if kinematics is None:
+        origins = ur_dh.origins_from_table(table)
+        return ur_dh.urdf_text(name, table, origins, f"the DH table of {profile_path.name}").encode("utf-8"), (profile_path,)
+    origins = ur_dh.read_kinematics_yaml(kinematics)
+    ur_dh.check_plausible(origins, table, kinematics, name)
+    text = ur_dh.urdf_text(name, table, origins, f"the kinematics file {Path(kinematics).name} ({profile_path.name}'s masses)")
+    return text.encode("utf-8"), (profile_path, Path(kinematics))
+
+
 def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None,
                options: LoadOptions = LoadOptions()) -> Robot:
     """Load ``spec`` (URDF/xacro path, profile path or name, bundled robot name) and extract its chain.
@@ -334,16 +381,25 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         profile = read_profile(path)
     elif profile_name is not None:
         profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
-    if profile is not None:
-        urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
-        name = profile.source.stem if profile.source is not None else profile.urdf
+    if options.ur_kinematics is not None and (profile is None or profile.ur_dh is None):
+        raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH profile; "
+                         f"give one of {', '.join(ur_profiles())} (kinematics_file= in Python)")
+    if profile is not None and profile.ur_dh is not None and profile.source is not None:
+        name = profile.source.stem
+        urdf_path = profile.source  # the URDF is generated from its table
+        resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
+        xml, files = _ur_description(name, profile.ur_dh, profile.source, options.ur_kinematics)
     else:
-        urdf_path, name = _resolve_urdf(spec, None)
-        profile = Profile(urdf=str(urdf_path))
-    resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
-    xml, files = _read_description(urdf_path, options, resolver)
-    if profile.source is not None:
-        files = files + (profile.source,)
+        if profile is not None:
+            urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
+            name = profile.source.stem if profile.source is not None else profile.urdf
+        else:
+            urdf_path, name = _resolve_urdf(spec, None)
+            profile = Profile(urdf=str(urdf_path))
+        resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
+        xml, files = _read_description(urdf_path, options, resolver)
+        if profile.source is not None:
+            files = files + (profile.source,)
     _check_joint_elements(urdf_path, xml)
     try:
         model = pin.buildModelFromXML(xml.decode("utf-8", errors="replace"))

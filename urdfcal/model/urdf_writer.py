@@ -210,8 +210,9 @@ def _comment(text: str) -> str:
 
 def source_text(robot: Robot) -> XmlText:
     """The text the corrected URDF is made from: the URDF file itself (bytes, encoding and all),
-    or for a xacro robot the expanded plain URDF the model was built from (UTF-8)."""
-    if Path(robot.urdf_path).suffix.lower() == ".xacro":
+    or for a xacro robot (or one generated from a profile's DH table) the plain URDF the model was
+    built from (UTF-8)."""
+    if Path(robot.urdf_path).suffix.lower() in {".xacro", ".toml"}:
         return XmlText(robot.urdf_xml.decode("utf-8"), "utf-8")
     return read_urdf(robot.urdf_path)
 
