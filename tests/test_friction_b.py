@@ -203,3 +203,28 @@ def test_robot_names_get_a_useful_answer(name, expect, capsys):
         assert code == 0
     else:
         assert code == 2 and expect in err and "did you mean" not in err
+
+
+# --- item 9: advice names the frame of its tilt axis, and is not given when it changes nothing ---
+
+def _assess_weak(min_gain, monkeypatch):
+    from urdfcal.design import plan, simulate
+
+    monkeypatch.setattr(plan, "MIN_ADVICE_GAIN", min_gain)
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(3), points=2, orientations=6)
+    return plan.assess(robot, s.dataset).weak
+
+
+def test_advice_names_the_base_axis_and_skips_useless_poses(monkeypatch):
+    weak = _assess_weak(0.05, monkeypatch)
+    advised = [w for w in weak if w.advice.startswith("add orientations")]
+    assert advised, "this thin session should get pose advice"
+    for w in advised:
+        assert re.search(r"tilted about the base [xy] axis \([xy] of frame 'base'", w.advice)
+        assert float(re.search(r"by about (\d+\.\d+)\)", w.advice).group(1)) >= 0.05
+    # a pose worth less than the threshold is never advised: with a threshold above every gain,
+    # only the fallback is left
+    gains = [float(re.search(r"by about (\d+\.\d+)\)", w.advice).group(1)) for w in advised]
+    weak_hi = _assess_weak(max(gains) + 1.0, monkeypatch)
+    assert all(not w.advice.startswith("add orientations") for w in weak_hi)

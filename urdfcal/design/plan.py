@@ -323,10 +323,16 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
                       ws.rms(np.linalg.inv(F + np.diag(design.prior))), ws.nominal_rms(design), weak)
 
 
+MIN_ADVICE_GAIN = 0.05
+"""Smallest rise of data/prior per extra pose worth advising (it prints as 0.05; below it the
+pose would change nothing a user could see)."""
+
+
 def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.ndarray, tcp: np.ndarray,
             v: np.ndarray, sigma: float, tilt: float) -> str:
-    """Which extra pose (point, tilt axis) adds most information along ``v``, in words."""
-    best = (0.0, "")
+    """Which extra pose (point, tilt axis of the base frame) adds most information along ``v``, in
+    words; poses that raise data/prior by less than :data:`MIN_ADVICE_GAIN` are no advice."""
+    best = (MIN_ADVICE_GAIN, "")
     for g, label in enumerate(ds.labels):
         rows = np.flatnonzero(ds.group == g)
         X = x[rows].mean(axis=0)
@@ -335,16 +341,17 @@ def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.nda
         mean, count = Js[rows].mean(axis=0), len(rows)
         for name, axis in (("x", np.array([1.0, 0, 0])), ("y", np.array([0, 1.0, 0]))):
             for sign in (1.0, -1.0):
+                # exp3 on the left: the tool turns about an axis of the base frame (through the tip)
                 a = pose_at(robot, robot.model, X, tcp, pin.exp3(sign * tilt * axis) @ R0, starts)
                 if a is None:
                     continue
                 _, Ja = ChainKinematics(robot, design.chain, a[None]).tips(design.chain.params, tcp)
                 d = design.scaled(Ja)[0] - mean
                 gain = count / (count + 1.0) * float(np.sum((d @ v) ** 2)) / sigma**2
-                if gain > best[0]:
-                    best = (gain, f"add orientations at {label} tilted about {name} "
-                                  f"({'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; each such pose raises data/prior by "
-                                  f"about {gain:.2f})")
+                if gain >= best[0]:
+                    best = (gain, f"add orientations at {label} tilted about the base {name} axis ({name} of frame "
+                                  f"'{robot.base_frame}', {'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; each such "
+                                  f"pose raises data/prior by about {gain:.2f})")
     return best[1] or "add points elsewhere in the workspace (no extra orientation at these points helps)"
 
 
