@@ -228,3 +228,71 @@ def test_advice_names_the_base_axis_and_skips_useless_poses(monkeypatch):
     gains = [float(re.search(r"by about (\d+\.\d+)\)", w.advice).group(1)) for w in advised]
     weak_hi = _assess_weak(max(gains) + 1.0, monkeypatch)
     assert all(not w.advice.startswith("add orientations") for w in weak_hi)
+
+
+# --- item 13: CLI consistency ---------------------------------------------------------------
+
+def test_version_text_is_the_installed_version():
+    from importlib import metadata
+
+    from urdfcal.cli.commands import version_text
+
+    text = version_text()
+    assert text.startswith(f"urdfcal {metadata.version('urdfcal')} (") and f"pinocchio {pin.__version__}" in text
+
+
+@pytest.mark.parametrize("command", ["calibrate", "view", "evaluate", "export"])
+@pytest.mark.parametrize("flag", ["--tcp-frame", "--tcp-name"])
+def test_one_tcp_option_name_everywhere(command, flag):
+    from urdfcal.cli.main import build_parser
+
+    extra = {"calibrate": ["--data", "d.csv", "--out", "o.urdf"], "view": ["--data", "d.csv", "--calibrated", "c.urdf"],
+             "evaluate": ["--data", "d.csv", "--calibrated", "c.urdf"],
+             "export": ["--format", "origins", "--out", "o.yaml", "--calibrated", "c.urdf"]}[command]
+    args = build_parser().parse_args([command, "ur5", *extra, flag, "probe"])
+    assert args.tcp_frame == "probe"
+
+
+@pytest.mark.parametrize("command, has", [("calibrate", True), ("view", True), ("dh", False), ("simulate", False),
+                                          ("evaluate", False), ("export", False), ("plan", False), ("assess", False),
+                                          ("import-stream", False)])
+def test_allow_mesh_dir_only_where_html_is_written(command, has):
+    from urdfcal.cli.main import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
+    assert any("--allow-mesh-dir" in a.option_strings for a in sub._actions) == has
+
+
+def test_damped_line_refers_to_a_report_only_when_one_is_written():
+    from urdfcal.fit.report import summary_lines
+
+    report = {"samples": 10, "points": 2, "identified": [], "scale": "s", "tool_frame": "t", "tcp": [0, 0, 0],
+              "criterion_before": 1.0, "criterion_after": 0.5, "rms_scatter_before_mm": 1.0, "rms_scatter_after_mm": 0.1,
+              "noise_sigma_mm": 0.1, "predicted_tip_rms_mm": 0.2, "per_point": [], "distances": [],
+              "damped": [{"data_to_prior": 0.1, "components": [{"name": "j2.a", "weight": 0.9}]}],
+              "converged": True, "iterations": 3, "condition_number": 10.0, "outliers": [], "notes": [],
+              "verdict": {"text": "GOOD"}}
+    without = next(line for line in summary_lines(report) if "weakly observed" in line)
+    assert "report" not in without and "j2.a" in without
+    with_report = next(line for line in summary_lines(report, "r.json") if "weakly observed" in line)
+    assert "see r.json 'damped'" in with_report
+
+
+def test_plan_reports_progress_and_its_time(tmp_path, capsys):
+    out = tmp_path / "plan.csv"
+    assert main(["plan", "ur5", "--tcp", "0", "0", "0.1", "--points", "2", "--orientations", "6", "--pool", "20",
+                 "--no-collision", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    stages = [line for line in captured.err.splitlines() if line.startswith("plan: ")]
+    assert any("candidate point 1 of" in s for s in stages) and any("comparing" in s for s in stages)
+    assert re.search(r"planned 12 rows on 2 points in \d+\.\d s", captured.out)
+
+
+def test_demo_real_says_where_the_recording_is(capsys):
+    from pathlib import Path
+
+    assert main(["demo", "--real"]) == 0
+    out = capsys.readouterr().out
+    folder = Path(re.search(r"the recording: (\S+) ", out).group(1))
+    assert (folder / "front_center" / "hole_0.csv").is_file()
+    assert f"urdfcal import-sockets {folder / 'front_center'}" in out

@@ -37,8 +37,9 @@ positive_int = _number(int, lambda v: v > 0, "a positive integer")
 nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
 
-def add_robot_args(p: argparse.ArgumentParser) -> None:
-    """The robot positional argument, its frames and the file-resolution options."""
+def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
+    """The robot positional argument, its frames and the file-resolution options
+    (``--allow-mesh-dir`` only where the command can write an HTML page: ``html``)."""
     p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
     p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
     p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
@@ -46,8 +47,9 @@ def add_robot_args(p: argparse.ArgumentParser) -> None:
                    help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
     p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
                    help="argument of a .xacro robot (repeatable)")
-    p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
-                   help="also inline meshes from DIR in an --html page (repeatable)")
+    if html:
+        p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
+                       help="also inline meshes from DIR in an --html page (repeatable)")
     p.add_argument("--kinematics", type=Path, metavar="YAML",
                    help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
                         "as export --format ur-kinematics writes) as the nominal robot")

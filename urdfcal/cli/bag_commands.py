@@ -22,14 +22,14 @@ def register(sub) -> None:
     from .arguments import add_robot_args
 
     p = sub.add_parser("import-bag", help="find the held poses and points in a ROS joint-state bag, write a pivot CSV")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("bag", type=Path, help="ROS 1 .bag file, or ROS 2 bag folder / .mcap / .db3 file")
     p.add_argument("--topic", default="/joint_states", help="sensor_msgs/JointState topic (default /joint_states)")
     _add_import_args(p)
     p.set_defaults(func=cmd_import_bag)
 
     p = sub.add_parser("import-stream", help="the same for a joint stream CSV (header time,<joint names>)")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("stream", type=Path, help="CSV: time [s],<joint names> (extra columns ignored)")
     _add_import_args(p)
     p.set_defaults(func=cmd_import_stream)

@@ -30,7 +30,7 @@ PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; cr
 def register(sub) -> None:
     """Add the sub-commands to an argparse sub-parser collection."""
     p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--convention", choices=("standard", "craig"), default="standard",
                    help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
@@ -42,7 +42,8 @@ def register(sub) -> None:
     _add_calibration_args(p)
     p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
     p.add_argument("--report", type=Path, help="JSON report to write")
-    p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
+    p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
+                   help="name of the TCP link added to the URDF (default tcp; --tcp-name is the old spelling)")
     p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
@@ -58,7 +59,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_view, distance=[], distances=None)
 
     p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("--out", required=True, type=Path, help="output folder")
     _add_simulation_args(p)
     p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
@@ -74,7 +75,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_import_sockets)
 
     p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     _add_calibrated_args(p)
     _add_distance_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -114,7 +115,8 @@ def _add_calibrated_args(p) -> None:
     p.add_argument("--data", required=True, type=Path, help="pivot CSV")
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     p.add_argument("--calibrated", required=True, type=Path, help="URDF written by urdfcal calibrate")
-    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF (default tcp)")
+    p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
+                   help="TCP link of the calibrated URDF (default tcp; --tcp-name is an alias)")
 
 
 def _load_calibrated(args, robot):
@@ -198,6 +200,25 @@ def _static_page(robot, model, scene, data_name: str) -> str:
         raise UrdfcalError(f"--html: cannot build the page for {robot.urdf_path} ({first})") from None
 
 
+def version_text() -> str:
+    """``urdfcal --version``: the package's version and those of the libraries its numbers rest on
+    (read from the installed metadata, nothing imported). Hook (cli/main.py, build_parser):
+    ``parser.add_argument("--version", action="version", version=commands.version_text())``."""
+    import platform
+    from importlib import metadata
+
+    from .. import __version__
+
+    def installed(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    libs = ", ".join(f"{name} {installed(dist)}" for name, dist in (("pinocchio", "pin"), ("numpy", "numpy")))
+    return f"urdfcal {__version__} (Python {platform.python_version()}; {libs})"
+
+
 def _provenance(data_name: str, report: dict) -> str:
     """One line for the corrected URDF: who wrote it, when, from what, and how good it is."""
     from .. import __version__
@@ -221,7 +242,7 @@ def cmd_calibrate(args) -> int:
     from ..model.urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
-    check_tcp_name(args.tcp_name, robot)
+    check_tcp_name(args.tcp_frame, robot)
     with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
         plan.file(args.out, "--out")
         for path, what in ((args.report, "--report"), (args.html, "--html"), (args.report_html, "--report-html")):
@@ -236,7 +257,7 @@ def cmd_calibrate(args) -> int:
         if result.quality.weak and not args.accept_weak:
             raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
         model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
-        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_name,
+        plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_frame,
                                                provenance=_provenance(args.data.name, report)))
         if args.report:
             plan.stage(args.report, report_dumps(report))
@@ -258,7 +279,7 @@ def cmd_calibrate(args) -> int:
 
             plan.stage(args.report_html, render_report_page(report, pngs, page, page_title(robot, args.data.name)))
         plan.publish()
-    for line in summary_lines(report):
+    for line in summary_lines(report, str(args.report) if args.report else None):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
     if robot.urdf_path.suffix.lower() == ".xacro":
@@ -481,7 +502,7 @@ def cmd_demo(args) -> int:
                   f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
             result = calibrate(robot, ds, progress=_progress)
             report = build_report(robot, ds, result)
-            for line in summary_lines(report):
+            for line in summary_lines(report, str(report_path)):
                 print(line)
             rng = np.random.default_rng(12345)
             nominal = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.chain.params, result.model.tcp_nominal), session.truth, rng)
@@ -517,6 +538,12 @@ def cmd_demo_real(args) -> int:
     train = realdata.read_placements(train_names)
     print(f"real Franka Panda recording ({realdata.DATA_DIR.name}, MUKCa, MIT): sockets {realdata.SOCKET_SPACING} m apart; "
           f"train on {' + '.join(train_names)} ({train.n_samples} samples), hold out {len(test_names)} placements")
+    joints = ",".join(robot.joint_names)
+    d = realdata.DATA_DIR
+    print(f"the recording: {d} (a folder per placement, hole_0.csv / hole_1.csv in it); to calibrate it yourself:")
+    print(f"  urdfcal import-sockets {d / train_names[0]} {d / train_names[1]} --joints {joints} "
+          f"--distance {realdata.SOCKET_SPACING} --out panda_sockets.csv --distances-out panda_distances.csv")
+    print("  urdfcal calibrate panda --data panda_sockets.csv --distances panda_distances.csv --out panda_cal.urdf")
     t0 = time.perf_counter()
     result = calibrate(robot, train, progress=_progress)
     wall = time.perf_counter() - t0

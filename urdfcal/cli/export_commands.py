@@ -23,13 +23,14 @@ CHECK_TOLERANCE = 1e-6
 def register(sub) -> None:
     """Add ``export`` to an argparse sub-parser collection."""
     p = sub.add_parser("export", help="write the (calibrated) chain for UR's driver (kinematics YAML) or xacro users (origins)")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("--calibrated", type=Path, help="URDF written by urdfcal calibrate (default: export the nominal ROBOT)")
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
                         "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
     p.add_argument("--out", required=True, type=Path, help="file to write")
-    p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF, exported with origins (default tcp)")
+    p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
+                   help="TCP link of the calibrated URDF, exported with origins (default tcp; --tcp-name is an alias)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
     p.set_defaults(func=cmd_export)
 

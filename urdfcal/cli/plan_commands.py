@@ -20,7 +20,7 @@ SIGMA_FLOOR = 1e-5
 def register(sub) -> None:
     """Add ``plan`` and ``assess`` to an argparse sub-parser collection."""
     p = sub.add_parser("assess", help="before fitting: what calibrating a recorded pivot session can be expected to give")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
@@ -33,7 +33,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_assess)
 
     p = sub.add_parser("plan", help="plan a pivot session: configurations to record, chosen for observability")
-    add_robot_args(p)
+    add_robot_args(p, html=False)
     p.add_argument("--points", type=positive_int, default=3, help="fixed points to choose within reach, above the base frame's xy plane (default 3)")
     p.add_argument("--point", nargs=3, action="append", default=[], type=float, metavar=("X", "Y", "Z"),
                    help="a fixed point in the base frame [m] (repeatable; replaces --points)")
@@ -145,7 +145,7 @@ def cmd_plan(args) -> int:
         req = PlanRequest(tcp=tcp, orientations=args.orientations, n_points=n_points, points=points,
                           max_tilt=float(np.deg2rad(args.max_tilt_deg)), noise=_noise(args), prior=Prior(),
                           pool=args.pool, known_distance=args.known_distance)
-        plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions)
+        plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions, _plan_progress(t0))
         elapsed = time.perf_counter() - t0
         ds = plan.dataset()
         out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
@@ -171,6 +171,18 @@ def cmd_plan(args) -> int:
     for note in plan.infeasible:
         print(f"infeasible: {note}")
     return 0
+
+
+def _plan_progress(t0: float):
+    """A progress callback for plan_session: each stage as one stderr line with the time so far
+    (a 3 x 8 plan takes a few seconds: inverse kinematics and the collision check dominate)."""
+    import sys
+    import time
+
+    def say(text: str) -> None:
+        print(f"plan: {time.perf_counter() - t0:5.1f} s  {text}", file=sys.stderr, flush=True)
+
+    return say
 
 
 def _collision_checker(robot):

@@ -32,6 +32,7 @@ points and tips, tool frame for the TCP.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -525,7 +526,7 @@ POINT_SUBSETS = 60
 """At most this many subsets of the candidate points are planned and compared."""
 
 
-def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list, int]:
+def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions, progress=None) -> tuple[list, list, int]:
     """Up to ``POINT_CANDIDATES`` × ``n_points`` fixed points within reach, above the base plane,
     spread (farthest-first), each with its pool of at least 2 × orientations configurations;
     also how many tried points were skipped (not reachable tool-down, or too few orientations)."""
@@ -540,6 +541,7 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
         raise UrdfcalError(f"no tip position of random configurations lies {MIN_HEIGHT} m above the base frame's xy "
                            "plane: give the fixture points with --point")
     remaining = list(range(len(tips)))
+    pools_reported: list[int] = []
     nxt = int(rng.integers(len(tips)))
     skipped = 0
     for tried in range(4 * want):
@@ -555,6 +557,9 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
                 skipped += 1
         else:
             skipped += 1
+        if progress is not None and len(points) > len(pools_reported):
+            pools_reported.append(len(pools[-1]))
+            progress(f"candidate point {len(points)} of {want} ({tried + 1} tried, {len(pools[-1])} configurations)")
         if len(points) >= want or not remaining:
             break
         ref = np.array(points) if points else X[None]
@@ -652,8 +657,9 @@ RANDOM_DRAWS = 9
 
 
 def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
-                 collisions: CollisionChecker | None = None) -> Plan:
-    """Plan a pivot session (see the module docstring).
+                 collisions: CollisionChecker | None = None, progress: Callable[[str], None] | None = None) -> Plan:
+    """Plan a pivot session (see the module docstring). ``progress`` (optional) is called with a
+    line of text at each stage (candidate points found, subsets compared).
 
     Raises:
         UrdfcalError: a given point is not reachable tool-down, or too few points are.
@@ -686,7 +692,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
             points.append(X)
             pools.append(pool)
     else:
-        points, pools, skipped = _candidate_points(robot, req, rng, collisions)
+        points, pools, skipped = _candidate_points(robot, req, rng, collisions, progress)
         if skipped:
             infeasible.append(f"{skipped} candidate point(s) skipped: not reachable tool-down within the limits, or "
                               f"fewer than {2 * req.orientations} feasible orientations there")
@@ -701,6 +707,8 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
     ws = Workspace.of(robot, design, tcp)
     subsets = [tuple(range(len(points)))] if req.points is not None else _subsets(len(points), req.n_points, rng)
     best = None
+    if progress is not None:
+        progress(f"choosing {req.orientations} orientations per point: comparing {len(subsets)} point subset(s)")
     for subset in subsets:
         Js = [Js_all[i] for i in subset]
         pts = np.array([points[i] for i in subset]) if req.known_distance and len(subset) > 1 else None

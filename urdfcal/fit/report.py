@@ -108,8 +108,9 @@ def dumps(report: dict) -> str:
                             text) + "\n"
 
 
-def summary_lines(report: dict) -> list[str]:
-    """A short human-readable before/after summary of a report."""
+def summary_lines(report: dict, written_to: str | None = None) -> list[str]:
+    """A short human-readable before/after summary of a report; ``written_to`` names the JSON
+    report file if one is written (the damped directions are then referred to it, else named)."""
     lines = [
         f"{report['samples']} samples on {report['points']} points; "
         f"{len(report['identified'])} parameters identified; scale: {report['scale']}",
@@ -128,7 +129,9 @@ def summary_lines(report: dict) -> list[str]:
         lines.append("prior scale (chosen by the data, x the stated tolerances): "
                      + ", ".join(f"{k} {v:.2f}" for k, v in ps.items()))
     if report["damped"]:
-        lines.append(f"{len(report['damped'])} weakly observed direction(s) held near nominal by the prior (see report 'damped')")
+        where = (f"see {written_to} 'damped'" if written_to else
+                 "mainly " + ", ".join(d["components"][0]["name"] for d in report["damped"]))
+        lines.append(f"{len(report['damped'])} weakly observed direction(s) held near nominal by the prior ({where})")
     lines.append(f"{'converged' if report['converged'] else 'NOT converged'} in {report['iterations']} iterations; "
                  f"condition number {report['condition_number']:.3g}")
     if report["outliers"]:

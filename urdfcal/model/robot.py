@@ -196,6 +196,8 @@ class Robot:
 
 def find_frame(model: pin.Model, name: str) -> int:
     """Index of frame ``name`` (a link preferred over a same-named joint frame)."""
+    if model.existFrame(name, pin.FrameType.BODY):  # Pinocchio's own look-up: the first such link
+        return int(model.getFrameId(name, pin.FrameType.BODY))
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
     if not matches:
         raise RobotError(f"unknown frame '{name}' in robot '{model.name}'")
@@ -300,14 +302,13 @@ def _unknown_robot(spec: str) -> RobotError:
             "Research 3 (FR3), whose joint limits differ, give its URDF: expand franka_description's "
             "robots/fr3/fr3.urdf.xacro (xacro, or pass the .xacro with --package-dir franka_description=DIR) and "
             "use --base-frame fr3_link0 --tool-frame fr3_link8")
-    if re.fullmatch(r"ur\d+e?", lowered):
-        return RobotError(
-            f"'{spec}': no such Universal Robots profile; there are {', '.join(ur_profiles())} (from UR's DH tables) "
-            "and ur3, ur5, ur10 (example-robot-data URDFs). For another model give its URDF (ur_description)")
     names = list(dict.fromkeys(list_profiles() + bundled_names()))
     by_lower = {n.lower(): n for n in names}
     close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
     hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
+    if re.fullmatch(r"ur\d+e?", lowered):  # no "did you mean": another UR model has other kinematics
+        hint = (f"; the Universal Robots arms are {', '.join(ur_profiles())} (from UR's DH tables) and ur3, ur5, ur10 "
+                "(example-robot-data URDFs); for another model give its URDF (ur_description)")
     return RobotError(
         f"'{spec}' is neither a URDF file (.urdf, .xacro), a profile ({', '.join(list_profiles())}), "
         f"nor an example-robot-data robot name{hint}"
