@@ -296,3 +296,164 @@ def test_demo_real_says_where_the_recording_is(capsys):
     folder = Path(re.search(r"the recording: (\S+) ", out).group(1))
     assert (folder / "front_center" / "hole_0.csv").is_file()
     assert f"urdfcal import-sockets {folder / 'front_center'}" in out
+
+
+# --- items 12 and 24: plots, report page, 3-D view ------------------------------------------
+
+def test_log_ticks_are_plain_text():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from urdfcal.outputs.plots import plain_log_ticks, power_of_ten_text
+
+    assert [power_of_ten_text(v) for v in (1e-5, 2e-6, 1.0, 5e3)] == ["10⁻⁵", "2×10⁻⁶", "10⁰", "5×10³"]
+    for lo, hi in ((3e-6, 4e-4), (9e-7, 3e-5), (1e-9, 1e-1)):
+        with matplotlib.rc_context({"text.parse_math": False}):  # as render_plots draws
+            fig, ax = plt.subplots()
+            ax.semilogy([1, 2], [lo, hi])
+            plain_log_ticks(ax)
+            fig.canvas.draw()
+            shown = [(t.get_position()[1], t.get_text()) for t in ax.get_yticklabels()
+                     if t.get_text() and lo <= t.get_position()[1] <= hi]
+            plt.close(fig)
+        assert len(shown) >= 2 and all("$" not in text and "mathdefault" not in text for _, text in shown)
+        for value, text in shown:  # the label reads back as the tick's value
+            mantissa, _, power = text.rpartition("10")
+            exponent = int(power.translate(str.maketrans("⁻⁰¹²³⁴⁵⁶⁷⁸⁹", "-0123456789")))
+            assert float(mantissa.rstrip("×") or 1) * 10.0**exponent == pytest.approx(value, rel=1e-9)
+
+
+def test_report_page_shows_no_absolute_paths(tmp_path):
+    from pathlib import Path
+
+    from urdfcal.outputs.report_page import shown_path
+
+    venv_file = load_robot("ur5").urdf_path
+    assert shown_path(str(venv_file), tmp_path) == "ur5_robot.urdf"  # outside the folder: the name only
+    inside = tmp_path / "robots" / "arm.urdf"
+    assert shown_path(str(inside), tmp_path) == str(Path("robots") / "arm.urdf")
+
+
+def test_calibrate_report_html_has_no_venv_path(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "ur5", "--out", "sim", "--points", "3", "--orientations", "8", "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    distance = re.search(r"--distance (\S+) (\S+) (\S+)", out).groups()
+    assert main(["calibrate", "ur5", "--data", "sim/data.csv", "--distance", *distance, "--out", "cal.urdf",
+                 "--report-html", "report.html"]) == 0
+    page = (tmp_path / "report.html").read_text()
+    assert "(ur5_robot.urdf)" in page and "site-packages" not in page and str(tmp_path) not in page
+
+
+TABLE_ARM = """<?xml version="1.0"?>
+<robot name="on_table">
+  <link name="world"/>
+  <link name="table"><visual><origin xyz="0 0 -0.05"/><geometry><box size="1 1 0.1"/></geometry></visual></link>
+  <joint name="world_table" type="fixed"><parent link="world"/><child link="table"/></joint>
+  <link name="l1"><visual><geometry><cylinder radius="0.05" length="0.3"/></geometry></visual></link>
+  <link name="l2"><visual><geometry><box size="0.3 0.05 0.05"/></geometry></visual></link>
+  <link name="tip"><visual><geometry><sphere radius="0.02"/></geometry></visual></link>
+  <link name="side"><visual><geometry><mesh filename="package://my_arm/meshes/side.stl"/></geometry></visual></link>
+  <link name="lost"><visual><geometry><mesh filename="package://nowhere_pkg/meshes/lost.stl"/></geometry></visual></link>
+  <joint name="j1" type="revolute"><parent link="table"/><child link="l1"/><origin xyz="0 0 0.2"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="tip"/><origin xyz="0.3 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="table_side" type="fixed"><parent link="table"/><child link="side"/><origin xyz="0.4 0 0"/></joint>
+  <joint name="table_lost" type="fixed"><parent link="table"/><child link="lost"/><origin xyz="-0.4 0 0"/></joint>
+</robot>
+"""
+
+
+def test_links_outside_the_chain_are_neutral_and_mesh_hints_fit(tmp_path):
+    from urdfcal.model.robot import LoadOptions
+    from urdfcal.outputs import viz
+
+    (tmp_path / "my_arm" / "meshes").mkdir(parents=True)
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(TABLE_ARM)
+    options = LoadOptions(package_dirs=(("my_arm", tmp_path / "my_arm"),))  # package found, side.stl is not in it
+    robot = load_robot(str(urdf), "table", "tip", options)
+    moved = viz.moved_by_chain(robot)
+    by_link = {robot.model.names[j]: bool(moved[j]) for j in range(1, robot.model.njoints)}
+    assert by_link == {"j1": True, "j2": True, "j3": True}  # fixed joints are merged: only the chain moves
+    from urdfcal.session.data import Dataset
+
+    angles = robot.random_angles(np.random.default_rng(0), 8)
+    ds = Dataset(angles=angles, group=np.repeat([0, 1], 4), labels=["a", "b"], lines=np.arange(2, 10))
+    scene, model = viz.scene_data(robot, ds, calibrated=robot)
+    built = viz.build_scene(robot, model, scene)
+    objects = [c for c in built.commands if c["type"] == "set_object"]
+    other = [c["path"] for c in objects if c["path"].startswith("/meshcat/other/")]
+    arm = [c["path"] for c in objects if c["path"].startswith("/meshcat/calibrated/")]
+    assert any("table" in p for p in other) and not any("table" in p for p in arm)
+    assert {g["name"] for g in built.data["ghost"]} == {p.rsplit("/", 1)[1] for p in arm}  # no ghost of the table
+    colours = {c["path"]: c["object"]["materials"][0]["color"] for c in objects if c["path"].startswith("/meshcat/other/")}
+    assert set(colours.values()) == {viz.OTHER_COLOR} and viz.OTHER_COLOR not in (viz.GHOST_COLOR, viz.CALIBRATED_COLOR)
+    notes = viz.mesh_notes(robot)
+    unknown = next(n for n in notes if "nowhere_pkg" in n)
+    absent = next(n for n in notes if "side.stl" in n)
+    assert "--package-dir nowhere_pkg=DIR" in unknown
+    assert "--package-dir" not in absent and str(tmp_path / "my_arm" / "meshes" / "side.stl") in absent
+
+
+@pytest.mark.parametrize("robot_name", ["ur5", "panda"])
+def test_view_frames_every_cloud_and_labels_it(robot_name, tmp_path):
+    """Headless Chromium at 1200x900 and 1000x800: every tip marker lies inside the window and
+    right of the legend; each point's label (its legend row's name) is inside the window, right
+    of its cloud's centre."""
+    import shutil
+
+    sync_api = pytest.importorskip("playwright.sync_api")
+    chromium = shutil.which("chromium")
+    if not chromium:
+        pytest.skip("no Chromium on this machine")
+    from urdfcal.design import simulate
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.outputs import viz
+
+    robot = load_robot(robot_name)
+    s = simulate.simulate_session(robot, np.random.default_rng(1), points=4, orientations=8)
+    s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    result = calibrate(robot, s.dataset)
+    scene, model = viz.scene_data(robot, s.dataset, result=result)
+    page_path = tmp_path / "view.html"
+    page_path.write_text(viz.static_page(robot, model, scene))
+    measure = """() => {
+      const THREE = MeshCat.THREE, rect = viewer.renderer.domElement.getBoundingClientRect();
+      const screen = (o) => { const p = new THREE.Vector3(); o.getWorldPosition(p); p.project(viewer.camera);
+        return [(p.x + 1) / 2 * rect.width, (1 - p.y) / 2 * rect.height]; };
+      const tips = [];
+      for (const model of ["nominal", "calibrated"]) {
+        const c = viewer.scene_tree.find(["meshcat", "tips", model]).children;
+        for (const k of Object.keys(c)) tips.push([Number(k), ...screen(c[k].object)]);
+      }
+      const pts = Object.keys(viewer.scene_tree.find(["meshcat", "points"]).children).map(
+        (g) => screen(viewer.scene_tree.find(["meshcat", "points", g]).object));
+      const legend = document.getElementById("urdfcal-legend").getBoundingClientRect();
+      const labels = window.urdfcal.labels.map((el) => { const r = el.getBoundingClientRect();
+        return [el.textContent, r.left, r.top, r.right, r.bottom]; });
+      return {tips, pts, legend: legend.right, labels, w: window.innerWidth, h: window.innerHeight};
+    }"""
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--headless", "--no-sandbox", "--disable-gpu",
+                                                                     "--use-angle=swiftshader", "--enable-unsafe-swiftshader"])
+        for w, h in ((1200, 900), (1000, 800)):
+            page = browser.new_page(viewport={"width": w, "height": h})
+            page.route("**/*", lambda r: r.continue_() if r.request.url.startswith(("file:", "data:")) else r.abort())
+            page.goto(page_path.as_uri())
+            page.wait_for_function("() => window.urdfcal !== undefined", timeout=120_000)
+            page.wait_for_timeout(300)
+            m = page.evaluate(measure)
+            page.close()
+            xy = np.array([t[1:] for t in m["tips"]])
+            assert xy[:, 0].min() > m["legend"] and xy[:, 0].max() < w and 0 < xy[:, 1].min() and xy[:, 1].max() < h, (w, m)
+            assert [lab[0] for lab in m["labels"]] == list(s.dataset.labels)
+            for g, (text, left, top, right, bottom) in enumerate(m["labels"]):
+                assert 0 <= left and right <= w and 0 <= top and bottom <= h, (w, text, m["labels"])
+                assert left > m["pts"][g][0], (text, left, m["pts"][g])
+        browser.close()

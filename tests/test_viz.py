@@ -236,10 +236,10 @@ def test_scaled_mesh_is_sent_once_in_metres(tmp_path):
     (tmp_path / "a.stl").write_text("solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 50 0 0\n"
                                     "vertex 0 50 0\nendloop\nendfacet\nendsolid t\n")
     (tmp_path / "r.urdf").write_text(
-        '<robot name="r"><link name="base"><visual><geometry><mesh filename="a.stl" scale="0.001 0.001 0.001"/>'
-        '</geometry></visual></link>'
+        '<robot name="r"><link name="base"/>'
         '<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>'
-        '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint><link name="l1"/>'
+        '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+        '<link name="l1"><visual><geometry><mesh filename="a.stl" scale="0.001 0.001 0.001"/></geometry></visual></link>'
         '<joint name="t" type="fixed"><parent link="l1"/><child link="tool"/><origin xyz="0.3 0 0"/></joint><link name="tool"/></robot>')
     robot = load_robot(str(tmp_path / "r.urdf"), "base", "tool")
     tips = np.array([[0.3, 0, 0.1], [0.301, 0, 0.1], [0.3, 0.1, 0.1], [0.3, 0.1, 0.102]])
@@ -248,7 +248,7 @@ def test_scaled_mesh_is_sent_once_in_metres(tmp_path):
     built = viz.build_scene(robot, robot.model, scene)
     meshes = [c["object"]["geometries"][0] for c in built.commands
               if c["type"] == "set_object" and c["object"]["geometries"][0]["type"] == "BufferGeometry"]
-    assert len(meshes) == 1 and [g["name"] for g in built.data["ghost"]] == ["00_base_0"]
+    assert len(meshes) == 1 and [g["name"] for g in built.data["ghost"]] == ["00_l1_0"]  # on a moving link: ghosted
     xyz = np.frombuffer(meshes[0]["data"]["attributes"]["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
     np.testing.assert_allclose(np.ptp(xyz, axis=0), [0.05, 0.05, 0.0], atol=1e-6)
     # k from the 1-2-5 series: the RMS scatter here is 1 mm, the scene radius ~0.2 m

@@ -96,11 +96,11 @@ def _tx_rx(a: float, alpha: float) -> np.ndarray:
 
 def origins_from_table(table: URTable) -> np.ndarray:
     """The macro's joint origins O_1 … O_6 (6, 4, 4) of a DH table (see the module docstring)."""
-    O = np.empty((6, 4, 4))
-    O[0] = _tz(table.d[0])
+    placements = np.empty((6, 4, 4))
+    placements[0] = _tz(table.d[0])
     for k in range(1, 6):
-        O[k] = _tx_rx(table.a[k - 1], table.alpha[k - 1]) @ _tz(table.d[k])
-    return O
+        placements[k] = _tx_rx(table.a[k - 1], table.alpha[k - 1]) @ _tz(table.d[k])
+    return placements
 
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -140,7 +140,7 @@ def read_kinematics_yaml(path: Path) -> np.ndarray:
     if not isinstance(kin, dict):
         raise RobotError(f"--kinematics {path}: no 'kinematics:' mapping (expected UR's calibration YAML with "
                          f"{', '.join(SEGMENTS)})")
-    O = np.empty((6, 4, 4))
+    placements = np.empty((6, 4, 4))
     for k, seg in enumerate(SEGMENTS):
         entry = kin.get(seg)
         if not isinstance(entry, dict):
@@ -151,10 +151,10 @@ def read_kinematics_yaml(path: Path) -> np.ndarray:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise RobotError(f"--kinematics {path}: kinematics {seg} {key} must be a finite number (got {v!r})")
             values.append(float(v))
-        O[k] = np.eye(4)
-        O[k][:3, :3] = _rpy_matrix(*values[3:])
-        O[k][:3, 3] = values[:3]
-    return O
+        placements[k] = np.eye(4)
+        placements[k][:3, :3] = _rpy_matrix(*values[3:])
+        placements[k][:3, 3] = values[:3]
+    return placements
 
 
 def chain_forward(origins: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -163,9 +163,9 @@ def chain_forward(origins: np.ndarray, angles: np.ndarray) -> np.ndarray:
     out = np.empty((len(angles), 4, 4))
     for i, q in enumerate(angles):
         T = np.eye(4)
-        for O, qk in zip(origins, q):
+        for origin, qk in zip(origins, q):
             c, s = math.cos(qk), math.sin(qk)
-            T = T @ O @ np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1]])
+            T = T @ origin @ np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1]])
         out[i] = T
     return out
 

@@ -14,6 +14,31 @@ import numpy as np
 
 PLOT_FILES = ("scatter.png", "clouds.png", "convergence.png")
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+
+
+def power_of_ten_text(value: float) -> str:
+    """A log-axis tick as plain text: ``10⁻⁵``, ``2×10⁻⁵`` (Unicode superscripts). With math
+    parsing off (labels literal), matplotlib's own log labels would show as ``$\\mathdefault{…}$``."""
+    if not (np.isfinite(value) and value > 0):
+        return ""
+    exponent = int(np.floor(np.log10(value) + 1e-9))
+    mantissa = value / 10.0**exponent
+    power = "10" + str(exponent).translate(_SUPERSCRIPT)
+    return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}\u00d7{power}"
+
+
+def plain_log_ticks(ax) -> None:
+    """Label a log y axis with :func:`power_of_ten_text` (1, 2, 5 steps when it spans under two
+    decades, so that at least two ticks are labelled); minor ticks unlabelled."""
+    from matplotlib import ticker
+
+    lo, hi = ax.get_ylim()
+    subs = (1.0, 2.0, 5.0) if hi < 100.0 * lo else (1.0,)
+    ax.yaxis.set_major_locator(ticker.LogLocator(base=10.0, subs=subs))
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _pos: power_of_ten_text(v)))
+    ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+
 
 def _png(plt, fig) -> bytes:
     fig.tight_layout()
@@ -73,6 +98,10 @@ def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, 
     for stage in dict.fromkeys(s for s, _, _ in history):
         pts = [(i, c) for s, i, c in history if s == stage]
         ax.semilogy([i for i, _ in pts], [2 * c for _, c in pts], "o-", label=stage)
+    plain_log_ticks(ax)
+    from matplotlib import ticker
+
+    ax.xaxis.set_major_locator(ticker.MaxNLocator(integer=True))
     ax.set_xlabel("LM iteration")
     ax.set_ylabel("sum of squared residuals")
     ax.set_title("Convergence")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import html
+from pathlib import Path
 
 
 def _e(v) -> str:
@@ -47,14 +48,27 @@ table.left td, table.left th { text-align: left; }
 """
 
 
-def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, title: str) -> str:
+def shown_path(path: str, folder: Path) -> str:
+    """A path as a mailed page shows it: relative to ``folder`` (the working folder) when inside
+    it, else the file name alone (no home folders or virtual environments in a report)."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(folder.resolve()))
+    except (ValueError, OSError):
+        return p.name
+
+
+def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, title: str,
+                       folder: Path | None = None) -> str:
     """The report page (HTML text). ``pngs``: plot file name -> PNG bytes (shown in order);
-    ``view_html``: the self-contained 3-D page, embedded as an iframe's ``srcdoc``."""
+    ``view_html``: the self-contained 3-D page, embedded as an iframe's ``srcdoc``; ``folder``:
+    paths are shown relative to it (default the working folder), see :func:`shown_path`."""
     r = report
+    folder = Path.cwd() if folder is None else folder
     v = r["verdict"]
     out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{_e(title)}</title><style>{PAGE_CSS}</style></head><body>",
            f"<h1>{_e(title)}</h1>",
-           f"<p class='small'>robot {_e(r['robot'])} ({_e(r['urdf'])}), chain {_e(r['base_frame'])} &rarr; {_e(r['tool_frame'])}; "
+           f"<p class='small'>robot {_e(r['robot'])} ({_e(shown_path(r['urdf'], folder))}), chain {_e(r['base_frame'])} &rarr; {_e(r['tool_frame'])}; "
            f"{r['samples']} samples on {r['points']} points</p>",
            f"<p class='verdict{' weak' if v['weak'] else ''}' id='verdict'>{_e(v['text'])}</p>",
            "<h2>Before / after</h2>",

@@ -4,7 +4,9 @@ Scene paths (each toggles in the viewer's controls): ``calibrated`` (solid grey)
 (violet semi-transparent ghost, built in the page from the calibrated arm's meshes and posed with
 its link-pose errors magnified), ``tips/nominal`` (red: each sample's tip under the nominal model
 + pivot TCP), ``tips/calibrated`` (green), ``points`` (blue: estimated fixed points), ``tcp``
-(yellow: the calibrated tool tip at the displayed sample). Each point's tips are drawn around it
+(yellow: the calibrated tool tip at the displayed sample), ``other`` (light neutral grey: links no
+chain joint moves, such as a table or a humanoid's other limbs; they get no ghost). Each point's
+label is drawn beside its cloud (HTML, kept in place as the view turns). Each point's tips are drawn around it
 with their scatter magnified by k (:func:`default_magnification`; a slider in the page changes
 it). Positions are in the URDF world frame [m].
 
@@ -154,6 +156,9 @@ class VisualDescription:
     xml: str
     missing: tuple[str, ...]
     outside: tuple[str, ...]
+    unresolved: tuple[str, ...] = ()
+    """The part of ``missing`` whose ``package://`` name no rule found (the rest resolved to a
+    path where no file is)."""
 
 
 def visual_description(robot: Robot) -> VisualDescription:
@@ -167,25 +172,35 @@ def visual_description(robot: Robot) -> VisualDescription:
     roots = robot.packages.mesh_roots(uris)
     missing: list[str] = []
     outside: list[str] = []
+    unresolved: list[str] = []
     for (geometry, mesh), uri in zip(meshes, uris):
         path = robot.packages.resolve(uri) if uri else None
         if path is not None and path.is_file() and is_inside(path, roots):
             mesh.set("filename", str(path.resolve()))
             continue
         (missing if path is None or not path.is_file() else outside).append(uri)
+        if path is None:
+            unresolved.append(uri)
         geometry.remove(mesh)
         ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
     xml = ET.tostring(root, encoding="unicode")
-    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)))
+    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)), tuple(dict.fromkeys(unresolved)))
 
 
 def mesh_notes(robot: Robot) -> list[str]:
     """One line per kind of mesh the view cannot show (for the command to print), or none."""
     desc = visual_description(robot)
     notes = []
-    if desc.missing:
-        notes.append(f"view: {len(desc.missing)} mesh(es) not found, drawn as spheres "
-                     f"(give --package-dir NAME=DIR, LoadOptions.package_dirs in Python): {', '.join(desc.missing)}")
+    if desc.unresolved:
+        names = sorted({uri[len("package://"):].partition("/")[0] for uri in desc.unresolved if uri.startswith("package://")})
+        where = ", ".join(f"--package-dir {n}=DIR" for n in names) or "--package-dir NAME=DIR"
+        notes.append(f"view: {len(desc.unresolved)} mesh(es) not found (package {', '.join(names) or '?'} unknown), "
+                     f"drawn as spheres (give {where}, LoadOptions.package_dirs in Python): {', '.join(desc.unresolved)}")
+    absent = [uri for uri in desc.missing if uri not in desc.unresolved]
+    if absent:
+        shown = ", ".join(f"{uri} ({robot.packages.resolve(uri)})" for uri in absent)
+        notes.append(f"view: {len(absent)} mesh file(s) not found, drawn as spheres (the package folder was "
+                     f"found; the file is not in it): {shown}")
     if desc.outside:
         notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
                      f"drawn as spheres (allow with --allow-mesh-dir DIR, LoadOptions.mesh_dirs in Python): {', '.join(desc.outside)}")
@@ -358,6 +373,7 @@ def _sphere(color: int, opacity: float = 1.0) -> dict:
 
 
 CALIBRATED_COLOR = 0x8C959E  # solid grey
+OTHER_COLOR = 0xD5D8DC  # links the chain does not move (a table, the rest of a humanoid): light neutral grey
 GHOST_COLOR = 0x8E44AD  # violet, semi-transparent
 GHOST_OPACITY = 0.35
 NOMINAL_OPACITY = 0.6  # the red cloud lets the green one inside it show through
@@ -407,14 +423,22 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
         commands.append({"type": kind, "path": path, **fields})
 
     ghost = []
+    moved = moved_by_chain(robot)
+    n_other = 0
     for i, (obj, mesh) in enumerate(meshes):
         name = f"{i:02d}_{obj.name}".replace("/", "_")
-        lowered = (_mesh_object(decimate(mesh, cell), CALIBRATED_COLOR, f"mesh-{i}") if mesh is not None
-                   else _primitive_object(obj, CALIBRATED_COLOR))
+        color = CALIBRATED_COLOR if moved[obj.parentJoint] else OTHER_COLOR
+        lowered = (_mesh_object(decimate(mesh, cell), color, f"mesh-{i}") if mesh is not None
+                   else _primitive_object(obj, color))
         if lowered is None:
             continue
         M_cal = calibrated_data.oMi[obj.parentJoint] * obj.placement
         M_nom = nominal_data.oMi[obj.parentJoint] * obj.placement
+        if not moved[obj.parentJoint]:  # not calibrated, no nominal ghost: drawn once, neutral
+            add("set_object", f"/meshcat/other/{name}", object=lowered)
+            add("set_transform", f"/meshcat/other/{name}", matrix=M_cal.homogeneous.T.ravel().tolist())
+            n_other += 1
+            continue
         add("set_object", f"/meshcat/calibrated/{name}", object=lowered)
         add("set_transform", f"/meshcat/calibrated/{name}", matrix=M_cal.homogeneous.T.ravel().tolist())
         ghost.append({"name": name, "calibrated": _pose(M_cal), "nominal": _pose(M_nom)})
@@ -459,10 +483,21 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
     page_data = {
         "k": k, "ghost_k": ghost_k, "spread": spread, "marker": MARKER_FRACTION,
         "points": scene.points.tolist(), "group": scene.group.tolist(), "clouds": clouds, "ghost": ghost,
-        "ghost_color": GHOST_COLOR, "ghost_opacity": GHOST_OPACITY,
+        "ghost_color": GHOST_COLOR, "ghost_opacity": GHOST_OPACITY, "labels": list(scene.labels), "n_other": n_other,
         "camera": {"target": centre.tolist(), "direction": direction, "frame": world.tolist()},
     }
     return ScenePage(commands, page_data, k, ghost_k)
+
+
+def moved_by_chain(robot: Robot) -> np.ndarray:
+    """(njoints,) bool: True for the Pinocchio joints a chain joint moves (the chain and everything
+    below it, e.g. a gripper); False for the rest (the base, a table, a humanoid's other limbs)."""
+    model = robot.model
+    chain = set(robot.joint_ids)
+    out = np.zeros(model.njoints, dtype=bool)
+    for j in range(1, model.njoints):
+        out[j] = j in chain or bool(out[model.parents[j]])
+    return out
 
 
 def _scaled(p: np.ndarray, r: float) -> list:
@@ -510,7 +545,7 @@ def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int 
 # --- the page --------------------------------------------------------------------------------------
 
 
-def _legend(scene: SceneData, k: float, title: str, step: int) -> str:
+def _legend(scene: SceneData, k: float, title: str, step: int, n_other: int = 0) -> str:
     import html
 
     G = len(scene.labels)
@@ -521,6 +556,7 @@ def _legend(scene: SceneData, k: float, title: str, step: int) -> str:
     total_a = overall_rms(scene.tips_calibrated, scene.group, G) * 1e3
     swatch = lambda c, text, extra="": (f'<div><span class="sw" style="background:#{c:06x};{extra}"></span>{text}</div>')  # noqa: E731
     note = f"<div class='small'>(one sample in {step} drawn)</div>" if step > 1 else ""
+    other = swatch(OTHER_COLOR, "other links (not in the chain)") if n_other else ""
     return f"""<div id="urdfcal-legend">
 <div class="title">{html.escape(title)}</div>
 <div class="k">errors &times;<span id="urdfcal-k">{k:g}</span>
@@ -528,7 +564,7 @@ def _legend(scene: SceneData, k: float, title: str, step: int) -> str:
 {swatch(NOMINAL_TIP, "nominal tips (URDF + pivot TCP)")}
 {swatch(CALIBRATED_TIP, "calibrated tips (drawn on top)")}
 {swatch(GHOST_COLOR, "nominal arm (ghost), pose error &times;<span id='urdfcal-kg'>?</span>", "opacity:0.55")}
-{swatch(CALIBRATED_COLOR, "calibrated arm")}
+{swatch(CALIBRATED_COLOR, "calibrated arm")}{other}
 <div class="small">each point's tips drawn around it, their scatter magnified &times;k; marker radius
 {MARKER_FRACTION:g} &times; the magnified nominal RMS</div>{note}
 <div class="rows"><table><tr><th>point</th><th colspan="3">RMS scatter [mm] before &rarr; after</th></tr>{rows}
@@ -551,6 +587,8 @@ body { margin: 0; font-family: sans-serif; }
 #urdfcal-legend td, #urdfcal-legend th { padding: 0 4px; text-align: right; }
 #urdfcal-legend td:first-child { text-align: left; max-width: 120px; overflow: hidden; text-overflow: ellipsis; white-space: nowrap; }
 #urdfcal-legend tr.all td { font-weight: bold; border-top: 1px solid #999; }
+.urdfcal-label { position: absolute; pointer-events: none; font-size: 13px; font-weight: bold; color: #1f3b57;
+  background: rgba(255,255,255,0.8); padding: 0 4px; border-radius: 3px; white-space: nowrap; transform: translateY(-50%); }
 """
 
 PAGE_JS = r"""
@@ -620,6 +658,7 @@ PAGE_JS = r"""
     const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.92, tanH = tanV * cam.aspect;
     const legend = document.getElementById("urdfcal-legend");
     const f = Math.min(0.45, (legend.offsetLeft + legend.offsetWidth + 8) / Math.max(1, window.innerWidth));
+    const g = Math.min(0.1, 40 / Math.max(1, window.innerWidth));  // room for the point labels on the right
     const tips = tipPositions("nominal", k), r = D.marker * k * D.spread;
     const rel = D.camera.frame.map(v3).concat(tips).map((p) => p.sub(t0));
     const pad = rel.map((_, j) => (j < D.camera.frame.length ? 0 : r));  // a marker's radius
@@ -630,8 +669,8 @@ PAGE_JS = r"""
       const s = span * (i / 100 - 1);
       let dist = 0;
       for (let j = 0; j < rel.length; j++) {
-        const x = X[j] - s;  // screen x in [-(1 - 2f), 1] * tanH * depth
-        dist = Math.max(dist, Z[j] + Math.max((x + pad[j]) / tanH, (pad[j] - x) / (tanH * (1 - 2 * f)),
+        const x = X[j] - s;  // screen x in [-(1 - 2f), 1 - 2g] * tanH * depth
+        dist = Math.max(dist, Z[j] + Math.max((x + pad[j]) / (tanH * (1 - 2 * g)), (pad[j] - x) / (tanH * (1 - 2 * f)),
                                               (Math.abs(Y[j]) + pad[j]) / tanV));
       }
       if (dist < best[0]) best = [dist, s];
@@ -643,14 +682,43 @@ PAGE_JS = r"""
     viewer.controls.update();
     viewer.set_dirty();
   }
+  // each point's label, on screen just right of its (magnified) cloud: the legend's rows by name
+  const labelEls = D.labels.map((text) => {
+    const el = document.createElement("div"); el.className = "urdfcal-label"; el.textContent = text;
+    document.body.appendChild(el); return el;
+  });
+  let labelK = D.k;
+  function placeLabels() {
+    const canvas = viewer.renderer.domElement, rect = canvas.getBoundingClientRect();
+    const toScreen = (p) => {
+      const w = p.clone(); node(["meshcat"]).object.localToWorld(w); w.project(viewer.camera);
+      return [rect.left + (w.x + 1) / 2 * rect.width, rect.top + (1 - w.y) / 2 * rect.height, w.z];
+    };
+    const tips = tipPositions("nominal", labelK), r = D.marker * labelK * D.spread;
+    D.points.forEach((p, g) => {
+      const c = toScreen(v3(p));
+      let right = c[0];
+      D.clouds.nominal.index.forEach((i, j) => {
+        if (D.group[i] !== g) return;
+        const q = toScreen(tips[j].clone().add(new THREE.Vector3(r, 0, 0)));
+        const q2 = toScreen(tips[j].clone().add(new THREE.Vector3(0, r, 0)));
+        right = Math.max(right, q[0], q2[0], 2 * toScreen(tips[j])[0] - q[0], 2 * toScreen(tips[j])[0] - q2[0]);
+      });
+      const el = labelEls[g];
+      el.style.display = c[2] < 1 ? "block" : "none";
+      el.style.left = `${Math.round(right + 4)}px`; el.style.top = `${Math.round(c[1])}px`;
+    });
+  }
+  (function loop() { placeLabels(); requestAnimationFrame(loop); })();
   const slider = document.getElementById("urdfcal-slider");
   const lo = Math.log(1), hi = Math.log(Math.max(10, D.k * 10));
   slider.value = String(Math.round(1000 * (Math.log(D.k) - lo) / (hi - lo)));
-  slider.addEventListener("input", () => apply(Math.exp(lo + (hi - lo) * Number(slider.value) / 1000)));
+  slider.addEventListener("input", () => { labelK = Math.exp(lo + (hi - lo) * Number(slider.value) / 1000); apply(labelK); });
   apply(D.k);
   viewer.set_3d_pane_size();
   frame(D.k);
-  window.urdfcal = {apply: apply, frame: frame, k: D.k};
+  placeLabels();
+  window.urdfcal = {apply: apply, frame: frame, k: D.k, labels: labelEls};
 })();
 """
 
@@ -675,7 +743,7 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     viewer_js = _viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
     shown = built.data["clouds"]["nominal"]["index"]
-    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1)
+    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1, built.data["n_other"])
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
 <body><div id="meshcat-pane"></div>
