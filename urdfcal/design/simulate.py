@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from ..errors import CalibrationError
 from ..model import dh
@@ -338,6 +337,8 @@ def all_distances(session: Session) -> list[Distance]:
 def aligned_error(estimate: np.ndarray, truth: np.ndarray, similarity: bool = False) -> np.ndarray:
     """Per-point distance [m] between ``estimate`` and ``truth`` (N, 3) after the best rigid
     (or, with ``similarity``, rigid + uniform scale) alignment of the estimate onto the truth."""
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial costs 0.4 s to import
+
     ce, ct = estimate.mean(axis=0), truth.mean(axis=0)
     E, T = estimate - ce, truth - ct
     rot, _ = Rotation.align_vectors(T, E)
