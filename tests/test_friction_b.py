@@ -51,7 +51,7 @@ def parse_dh_text(text: str):
             T[:3, 3] = v[:3]
             base, tool = (T, tool) if m.group(1) == "base" else (base, T)
             continue
-        if line.startswith("#") or line.startswith("joint"):
+        if line.startswith("#") or line.split()[:2] == ["joint", "type"]:
             continue
         f = line.split()
         rows.append((f[1], *[float(x) for x in f[2:6]], None if f[6] == "-" else float(f[6])))
