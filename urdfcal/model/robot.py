@@ -384,7 +384,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
     if options.ur_kinematics is not None and (profile is None or profile.ur_dh is None):
         raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH profile; "
-                         f"give one of {', '.join(ur_profiles())} (kinematics_file= in Python)")
+                         f"give one of {', '.join(ur_profiles())} (LoadOptions.ur_kinematics in Python)")
     if profile is not None and profile.ur_dh is not None and profile.source is not None:
         name = profile.source.stem
         urdf_path = profile.source  # the URDF is generated from its table
