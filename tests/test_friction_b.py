@@ -457,3 +457,18 @@ def test_view_frames_every_cloud_and_labels_it(robot_name, tmp_path):
                 assert 0 <= left and right <= w and 0 <= top and bottom <= h, (w, text, m["labels"])
                 assert left > m["pts"][g][0], (text, left, m["pts"][g])
         browser.close()
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("kinematics:\n  shoulder: {x: 0\n", "is not valid YAML"),
+    ("kinematics:\n  shoulder: {x: 0, y: 0, z: 0.16, roll: 0, pitch: 0, yaw: 0}\n", "no 'kinematics: upper_arm:' entry"),
+    ("kinematics:\n  shoulder: {x: a, y: 0, z: 0.16, roll: 0, pitch: 0, yaw: 0}\n", "kinematics shoulder x must be a finite number"),
+    ("- 1\n- 2\n", "no 'kinematics:' mapping"),
+])
+def test_bad_kinematics_files_get_one_line(text, expect, tmp_path, capsys):
+    path = tmp_path / "k.yaml"
+    path.write_text(text)
+    out = tmp_path / "cal.urdf"
+    assert main(["calibrate", "ur5e", "--kinematics", str(path), "--data", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--kinematics {path}" in err and expect in err and not out.exists()
