@@ -462,7 +462,8 @@ def test_view_frames_every_cloud_and_labels_it(robot_name, tmp_path):
 @pytest.mark.parametrize("text, expect", [
     ("kinematics:\n  shoulder: {x: 0\n", "is not valid YAML"),
     ("kinematics:\n  shoulder: {x: 0, y: 0, z: 0.16, roll: 0, pitch: 0, yaw: 0}\n", "no 'kinematics: upper_arm:' entry"),
-    ("kinematics:\n  shoulder: {x: a, y: 0, z: 0.16, roll: 0, pitch: 0, yaw: 0}\n", "kinematics shoulder x must be a finite number"),
+    ("kinematics:\n  shoulder: {x: a, y: 0, z: 0.16, roll: 0, pitch: 0, yaw: 0}\n",
+     "kinematics shoulder x must be a finite number"),
     ("- 1\n- 2\n", "no 'kinematics:' mapping"),
 ])
 def test_bad_kinematics_files_get_one_line(text, expect, tmp_path, capsys):
