@@ -68,7 +68,8 @@ def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, tit
     v = r["verdict"]
     out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{_e(title)}</title><style>{PAGE_CSS}</style></head><body>",
            f"<h1>{_e(title)}</h1>",
-           f"<p class='small'>robot {_e(r['robot'])} ({_e(shown_path(r['urdf'], folder))}), chain {_e(r['base_frame'])} &rarr; {_e(r['tool_frame'])}; "
+           f"<p class='small'>robot {_e(r['robot'])} ({_e(shown_path(r['urdf'], folder))}), "
+           f"chain {_e(r['base_frame'])} &rarr; {_e(r['tool_frame'])}; "
            f"{r['samples']} samples on {r['points']} points</p>",
            f"<p class='verdict{' weak' if v['weak'] else ''}' id='verdict'>{_e(v['text'])}</p>",
            "<h2>Before / after</h2>",
