@@ -37,8 +37,9 @@ positive_int = _number(int, lambda v: v > 0, "a positive integer")
 nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
 
-def add_robot_args(p: argparse.ArgumentParser) -> None:
-    """The robot positional argument, its frames and the file-resolution options."""
+def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
+    """The robot positional argument, its frames and the file-resolution options
+    (``--allow-mesh-dir`` only where the command can write an HTML page: ``html``)."""
     p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
     p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
     p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
@@ -46,12 +47,16 @@ def add_robot_args(p: argparse.ArgumentParser) -> None:
                    help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
     p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
                    help="argument of a .xacro robot (repeatable)")
-    p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
-                   help="also inline meshes from DIR in an --html page (repeatable)")
+    if html:
+        p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
+                       help="also inline meshes from DIR in an --html page (repeatable)")
+    p.add_argument("--kinematics", type=Path, metavar="YAML",
+                   help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
+                        "as export --format ur-kinematics writes) as the nominal robot")
 
 
 def robot_options(args):
-    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir and the ROS environment."""
+    """The LoadOptions of --package-dir / --xacro-arg / --allow-mesh-dir / --kinematics and the ROS environment."""
     from ..model.packages import parse_package_dir
     from ..model.robot import LoadOptions
 
@@ -63,7 +68,7 @@ def robot_options(args):
         xacro_args.append((name.strip(), value))
     env = tuple((k, os.environ[k]) for k in ("ROS_PACKAGE_PATH", "AMENT_PREFIX_PATH") if k in os.environ)
     return LoadOptions(tuple(parse_package_dir(t) for t in getattr(args, "package_dir", [])), tuple(xacro_args),
-                       tuple(getattr(args, "allow_mesh_dir", [])), env)
+                       tuple(getattr(args, "allow_mesh_dir", [])), env, getattr(args, "kinematics", None))
 
 
 def format_cell(v) -> str:
@@ -72,6 +77,30 @@ def format_cell(v) -> str:
         return "-"
     v = 0.0 if abs(v) < 5e-7 else v
     return f"{v: .6f}"
+
+
+DH_DECIMALS = 12
+"""Decimals of ``urdfcal dh`` text cells: the printed table rebuilds the chain to ~1e-11 m."""
+
+
+def dh_cell(v) -> str:
+    """A DH table cell: fixed 12 decimals (enough to reproduce the chain to 1e-9 m), '-' for None,
+    |v| < 5e-13 as 0 (no "-0.000…")."""
+    if v is None:
+        return "-"
+    v = 0.0 if abs(v) < 0.5 * 10.0 ** -DH_DECIMALS else float(v)
+    return f"{v: .{DH_DECIMALS}f}"
+
+
+def transform_text(T) -> str:
+    """``xyz X Y Z  rpy R P Y`` of a 4×4 transform (m, rad; rpy as URDF: R = Rz(Y)·Ry(P)·Rx(R)),
+    to :data:`DH_DECIMALS` decimals."""
+    import pinocchio as pin
+
+    T = np.asarray(T, dtype=float)
+    xyz = " ".join(dh_cell(v).strip() for v in T[:3, 3])
+    rpy = " ".join(dh_cell(v).strip() for v in pin.rpy.matrixToRpy(T[:3, :3]))
+    return f"xyz {xyz}  rpy {rpy}"
 
 
 def distances_from_args(raw) -> list:

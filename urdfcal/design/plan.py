@@ -32,6 +32,7 @@ points and tips, tool frame for the TCP.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -323,10 +324,16 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
                       ws.rms(np.linalg.inv(F + np.diag(design.prior))), ws.nominal_rms(design), weak)
 
 
+MIN_ADVICE_GAIN = 0.05
+"""Smallest rise of data/prior per extra pose worth advising (it prints as 0.05; below it the
+pose would change nothing a user could see)."""
+
+
 def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.ndarray, tcp: np.ndarray,
             v: np.ndarray, sigma: float, tilt: float) -> str:
-    """Which extra pose (point, tilt axis) adds most information along ``v``, in words."""
-    best = (0.0, "")
+    """Which extra pose (point, tilt axis of the base frame) adds most information along ``v``, in
+    words; poses that raise data/prior by less than :data:`MIN_ADVICE_GAIN` are no advice."""
+    best = (MIN_ADVICE_GAIN, "")
     for g, label in enumerate(ds.labels):
         rows = np.flatnonzero(ds.group == g)
         X = x[rows].mean(axis=0)
@@ -335,16 +342,17 @@ def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.nda
         mean, count = Js[rows].mean(axis=0), len(rows)
         for name, axis in (("x", np.array([1.0, 0, 0])), ("y", np.array([0, 1.0, 0]))):
             for sign in (1.0, -1.0):
+                # exp3 on the left: the tool turns about an axis of the base frame (through the tip)
                 a = pose_at(robot, robot.model, X, tcp, pin.exp3(sign * tilt * axis) @ R0, starts)
                 if a is None:
                     continue
                 _, Ja = ChainKinematics(robot, design.chain, a[None]).tips(design.chain.params, tcp)
                 d = design.scaled(Ja)[0] - mean
                 gain = count / (count + 1.0) * float(np.sum((d @ v) ** 2)) / sigma**2
-                if gain > best[0]:
-                    best = (gain, f"add orientations at {label} tilted about {name} "
-                                  f"({'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; each such pose raises data/prior by "
-                                  f"about {gain:.2f})")
+                if gain >= best[0]:
+                    best = (gain, f"add orientations at {label} tilted about the base {name} axis ({name} of frame "
+                                  f"'{robot.base_frame}', {'+' if sign > 0 else '-'}{np.rad2deg(tilt):.0f} deg; each such "
+                                  f"pose raises data/prior by about {gain:.2f})")
     return best[1] or "add points elsewhere in the workspace (no extra orientation at these points helps)"
 
 
@@ -518,7 +526,7 @@ POINT_SUBSETS = 60
 """At most this many subsets of the candidate points are planned and compared."""
 
 
-def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[list, list, int]:
+def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions, progress=None) -> tuple[list, list, int]:
     """Up to ``POINT_CANDIDATES`` × ``n_points`` fixed points within reach, above the base plane,
     spread (farthest-first), each with its pool of at least 2 × orientations configurations;
     also how many tried points were skipped (not reachable tool-down, or too few orientations)."""
@@ -533,6 +541,7 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
         raise UrdfcalError(f"no tip position of random configurations lies {MIN_HEIGHT} m above the base frame's xy "
                            "plane: give the fixture points with --point")
     remaining = list(range(len(tips)))
+    pools_reported: list[int] = []
     nxt = int(rng.integers(len(tips)))
     skipped = 0
     for tried in range(4 * want):
@@ -548,6 +557,9 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions) -> tuple[
                 skipped += 1
         else:
             skipped += 1
+        if progress is not None and len(points) > len(pools_reported):
+            pools_reported.append(len(pools[-1]))
+            progress(f"candidate point {len(points)} of {want} ({tried + 1} tried, {len(pools[-1])} configurations)")
         if len(points) >= want or not remaining:
             break
         ref = np.array(points) if points else X[None]
@@ -645,8 +657,9 @@ RANDOM_DRAWS = 9
 
 
 def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
-                 collisions: CollisionChecker | None = None) -> Plan:
-    """Plan a pivot session (see the module docstring).
+                 collisions: CollisionChecker | None = None, progress: Callable[[str], None] | None = None) -> Plan:
+    """Plan a pivot session (see the module docstring). ``progress`` (optional) is called with a
+    line of text at each stage (candidate points found, subsets compared).
 
     Raises:
         UrdfcalError: a given point is not reachable tool-down, or too few points are.
@@ -679,7 +692,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
             points.append(X)
             pools.append(pool)
     else:
-        points, pools, skipped = _candidate_points(robot, req, rng, collisions)
+        points, pools, skipped = _candidate_points(robot, req, rng, collisions, progress)
         if skipped:
             infeasible.append(f"{skipped} candidate point(s) skipped: not reachable tool-down within the limits, or "
                               f"fewer than {2 * req.orientations} feasible orientations there")
@@ -694,6 +707,8 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
     ws = Workspace.of(robot, design, tcp)
     subsets = [tuple(range(len(points)))] if req.points is not None else _subsets(len(points), req.n_points, rng)
     best = None
+    if progress is not None:
+        progress(f"choosing {req.orientations} orientations per point: comparing {len(subsets)} point subset(s)")
     for subset in subsets:
         Js = [Js_all[i] for i in subset]
         pts = np.array([points[i] for i in subset]) if req.known_distance and len(subset) > 1 else None
