@@ -473,3 +473,11 @@ def test_bad_kinematics_files_get_one_line(text, expect, tmp_path, capsys):
     assert main(["calibrate", "ur5e", "--kinematics", str(path), "--data", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"--kinematics {path}" in err and expect in err and not out.exists()
+
+
+def test_version_flag_prints_the_version_text(capsys):
+    from urdfcal.cli.commands import version_text
+    from urdfcal.cli.main import main
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == version_text()

@@ -29,6 +29,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"urdfcal: error: {message} (see {self.prog} --help)\n")
 
 
+class _Version(argparse.Action):
+    """``--version``: the text is made only when asked for (it reads installed metadata)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .commands import version_text
+
+        print(version_text())
+        parser.exit(0)
+
+
 COMMANDS = {
     "calibrate": "commands", "view": "commands", "evaluate": "commands", "simulate": "commands",
     "demo": "commands", "dh": "commands", "import-sockets": "commands",
@@ -42,10 +52,8 @@ COMMANDS = {
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` naming a sub-command, only that command's module is imported
     (a ``calibrate`` process loads nothing of the bag reader, the planner or the viewer)."""
-    from .. import __version__
-
     parser = _Parser(prog="urdfcal", description="Calibrate a serial arm's kinematics (URDF) from pivot touches recorded by its joint encoders.")
-    parser.add_argument("--version", action="version", version=f"urdfcal {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0, help="print urdfcal's version and its libraries', then exit")
     sub = parser.add_subparsers(dest="command", required=True)
     named = next((a for a in (argv or []) if not a.startswith("-")), None)
     modules = [COMMANDS[named]] if named in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
