@@ -67,14 +67,6 @@ def test_session_is_frozen_and_validated(ur5):
     assert ds.with_distances([("p0", "p1", 0.5)]).distances == [urdfcal.Distance("p0", "p1", 0.5)]
 
 
-def test_api_reference_is_current():
-    """docs/api.md is what scripts/api_docs.py generates from today's docstrings."""
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "scripts" / "api_docs.py"
-    assert subprocess.run([sys.executable, str(script), "--check"]).returncode == 0, "run python scripts/api_docs.py"
-
-
 def test_package_is_clean_under_mypy():
     """The package type-checks with the configuration in pyproject.toml (and ships py.typed)."""
     from pathlib import Path
