@@ -107,7 +107,7 @@ def cmd_assess(args) -> int:
           f"(nominal from the tolerances: {a.nominal_rms * 1e3:.3f} mm)")
     if not ds.distances:
         print("  no known distance: the length scale rests on one nominal length being right to its tolerance; "
-              "in simulation the real scale error is often several times larger (see README) — give one --distance")
+              "in simulation the real scale error is often several times larger (see docs/results.md) — give one --distance")
     _print_weak(a.weak)
     print(f"verdict: {a.verdict()}")
     if fitted is not None:

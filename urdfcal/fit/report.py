@@ -22,7 +22,7 @@ if TYPE_CHECKING:  # the report is built from a result; the result module builds
 
 
 def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> dict:
-    """Report keys: see the README's "Report" section. Lengths m (``_mm`` keys in mm), angles rad."""
+    """Report keys: see docs/data-formats.md, "JSON report". Lengths m (``_mm`` keys in mm), angles rad."""
     dataset = result.dataset  # the rows fitted: outliers (listed by line) are left out
     q = result.quality
     counts = dataset.counts()

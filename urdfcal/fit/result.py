@@ -258,7 +258,7 @@ class CalibrationResult:
         return [self.names[i] for i in self.selection.identified]
 
     def report(self) -> dict:
-        """The JSON-ready report (keys: README, "Report")."""
+        """The JSON-ready report (keys: docs/data-formats.md, "JSON report")."""
         from .report import build_report
 
         return build_report(self.model.robot, self.dataset, self)
