@@ -35,6 +35,9 @@ exclude_docs: |
   /notes/
   /hooks.py
 
+extra_css:
+  - stylesheets/extra.css  # wider pages: the benchmark tables are printed 100-170 columns wide
+
 hooks:
   - docs/hooks.py
 
