@@ -81,3 +81,11 @@ def test_readme_is_short_and_starts_with_the_setup_lines():
         "python3 -m venv .venv && . .venv/bin/activate && pip install -e '.[test]' && python -m pytest -q\n"
     )
     assert readme.index("```bash") < readme.index("## ")  # the set-up lines come first
+
+
+def test_readme_python_lines_are_the_package_docstrings():
+    """The README's Python example is the one in urdfcal's docstring (which test_api runs)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("```python\n", 1)[1].split("```", 1)[0].splitlines()
+    doc = [line.strip() for line in urdfcal.__doc__.split("::", 1)[1].strip().split("\n\n", 1)[0].splitlines()]
+    assert len(block) == 6 and block == doc
