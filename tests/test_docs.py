@@ -34,10 +34,11 @@ def test_site_builds_strictly_with_every_public_name(tmp_path):
     home = (site / "index.html").read_text(encoding="utf-8")
     assert "urdfcal demo" in home and 'href="method.html"' in home and 'src="view_after.png"' in home
     assert (site / "view_after.png").read_bytes() == (ROOT / "docs" / "view_after.png").read_bytes()
-    # the layer pages carry the package docstrings (what each layer may import)
+    # the layers page carries every layer's package docstring (what it may import) and every module
     layers = (site / "layers.html").read_text(encoding="utf-8")
-    for layer in ("cli", "design", "outputs", "fit", "session", "model"):
-        assert f'id="urdfcal.{layer}"' in layers, layer
+    assert layers.count("May import") == 6
+    for module in (ROOT / "urdfcal").glob("*/[!_]*.py"):
+        assert f'id="urdfcal.{module.parent.name}.{module.stem}"' in layers, module
     assert ":func:" not in api and ":class:" not in layers  # Sphinx roles shown as plain code
 
 
