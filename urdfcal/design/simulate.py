@@ -254,13 +254,22 @@ def simulate_session(
     min_separation: float = 0.15,
     mistouches: int = 0,
     mistouch_distance: float = 5e-3,
+    noise_df: float | None = None,
 ) -> Session:
     """Simulate a pivot session (see module docstring). Point labels are ``p0``, ``p1``, ….
 
     Angles in rad, noise levels in m (touch, per axis) and rad (encoders). The dataset carries
     no known distances; :func:`all_distances` gives the true ones. ``mistouches`` random samples
     touch ``mistouch_distance`` [m] off their point in a random direction (unseated ball).
+
+    ``noise_df`` = ν makes the touch noise heavy-tailed: each sample's 3-D touch error is
+    multivariate Student-t with ν degrees of freedom and scale ``touch_sigma`` (a Gaussian draw
+    divided by √(χ²_ν/ν), one divisor per sample: some touches seat worse than others). Its core
+    has the Gaussian's width; its per-axis standard deviation is ``touch_sigma``·√(ν/(ν−2)).
+    ``None`` (the default) keeps Gaussian noise and the random stream of earlier versions.
     """
+    if noise_df is not None and not (np.isfinite(noise_df) and noise_df > 0):
+        raise CalibrationError(f"noise_df must be a positive number of degrees of freedom, got {noise_df!r}")
     few_joints = robot.n_joints < 6  # cannot reach a demanded orientation: keep the reachable ones
     if truth is None:
         truth = perturb(robot, rng, error_scale)
@@ -295,7 +304,10 @@ def simulate_session(
         while len(rows) < orientations and tries < 6 * orientations:
             tries += 1
             R = None if few_joints else _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
-            tip = X + rng.normal(0.0, touch_sigma, 3)
+            draw = rng.normal(0.0, touch_sigma, 3)
+            if noise_df is not None:
+                draw = draw / np.sqrt(rng.chisquare(noise_df) / noise_df)
+            tip = X + draw
             index = len(rows_all) + len(rows)
             if index in bad:
                 off = rng.normal(size=3)

@@ -8,6 +8,9 @@ and the checks that keep the result honest.
 2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
 3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.lm`, analytic Jacobian) of the
    identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
+   If its residuals are heavier-tailed than Gaussian, robust (Cauchy) weights by IRLS, rows
+   beyond a heavy-tailed limit left out (:mod:`urdfcal.outliers`); the later stages fit the
+   weighted rows and take the noise level with an effective number of degrees of freedom.
 4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
    (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
    session it holds the weak combinations near nominal instead of fitting noise into them.
@@ -35,7 +38,7 @@ from ..session.data import Dataset
 from . import checks, identify, lm
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
-from .outliers import find_outliers
+from .outliers import RobustWeights, robust_fit
 from .pivot import pivot_tcp
 from .result import CalibratedModel, CalibrationResult, ComplianceChoice, Quality, Rejection, Scatter, SolveSummary, Uncertainty
 from .screen import Screening, screen_rows
@@ -101,8 +104,10 @@ def calibrate(
         max_iterations: kinematics passes allowed per LM stage.
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
-        reject_outliers: screen rows at nominal and find mis-touches after the fit
-            (:mod:`urdfcal.screen`, :mod:`urdfcal.outliers`), and fit without them.
+        reject_outliers: screen rows at nominal (:mod:`urdfcal.screen`) and leave out gross
+            errors; after the fit, give rows robust weights when the residuals are heavier-tailed
+            than Gaussian and leave out those beyond the heavy-tailed limit
+            (:mod:`urdfcal.outliers`; ``result.robust`` has the weights).
         compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
             used only if the evidence favours it (``result.quality.compliance`` says).
 
@@ -131,21 +136,35 @@ def calibrate(
     ml = setup.objective(counter, "fit")
     ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
     sol = ml.solve(setup.u0, max_iterations, ml_ftol)
+    robust: RobustWeights | None = None
     if reject_outliers:
-        found = find_outliers(ml, sol.x, max_iterations)
-        if found.rejected.any():
+        found, weighted, weighted_sol = robust_fit(ml, sol, max_iterations, ml_ftol, setup.dof)
+        for _ in range(GROSS_PASSES):
+            if not found.rejected.any():
+                break
             rejected = _left_out(working, found.rejected)
             rejections += _fit_rejections(working, found, rejected)
             previous = setup.cols
             working = _subset(working, ~rejected, notes)
             setup = _Setup.prepare(robot, chain, working, prior, start)
             ml = setup.objective(counter, "refit")
-            u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
+            u_start = weighted_sol.x if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
+            found, weighted, weighted_sol = robust_fit(ml, sol, max_iterations, ml_ftol, setup.dof)
+        # the later stages (compliance, MAP, uncertainty) fit the weighted rows, with the noise
+        # level of the M-estimator (outliers.effective_dof); rows still beyond the gross limit
+        # after GROSS_PASSES keep their (tiny) weights
+        ml, sol, robust = weighted, weighted_sol, found
+        setup = replace(setup, dof=found.effective_dof)
     choice = None
     if compliance:
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
-    return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
+    result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
+    return result if robust is None else replace(result, robust=robust)
+
+
+GROSS_PASSES = 3
+"""Most rounds of gross rejection after the fit (each followed by a refit and a new robust stage)."""
 
 
 SCALE_DOUBT = 2.0
@@ -224,12 +243,13 @@ def _screen_rejections(ds: Dataset, sc: Screening, rejected: np.ndarray) -> list
     return out
 
 
-def _fit_rejections(ds: Dataset, found, rejected: np.ndarray) -> list[Rejection]:
+def _fit_rejections(ds: Dataset, found: RobustWeights, rejected: np.ndarray) -> list[Rejection]:
     out = []
     for j in np.flatnonzero(rejected):
         label, dist = ds.labels[ds.group[j]], float(found.distances[j])
-        reason = (f"{dist * 1e3:.2f} mm from its point {label} after the fit (limit {found.threshold * 1e3:.2f} mm) — "
-                  "mis-touch?" if found.rejected[j] else f"its point {label} keeps fewer than two samples")
+        reason = (f"{dist * 1e3:.2f} mm from its point {label} after the fit (gross limit {found.limit * 1e3:.2f} mm, "
+                  "beyond heavy-tailed touch noise) — mis-touch?" if found.rejected[j]
+                  else f"its point {label} keeps fewer than two samples")
         out.append(Rejection(int(ds.lines[j]), label, "fit", dist, reason))
     return out
 
@@ -292,7 +312,7 @@ class _Setup:
     kinematic: np.ndarray
     base: np.ndarray
     u0: np.ndarray
-    dof: int
+    dof: float  # degrees of freedom of the noise level (effective ones after robust weights)
     tolerances: np.ndarray
 
     def objective(self, counter: PassCounter, stage: str, prior_weight: float = 0.0) -> Objective:

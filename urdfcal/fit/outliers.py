@@ -1,21 +1,41 @@
-"""Mis-touches: samples whose tip is far from their point's other touches.
+"""Moderate residuals get robust weights; only gross ones are rejected (method notes §7, §16).
 
-A sample where the ball was not seated is millimetres off and drags its point's mean. After
-the plain fit, the residual norms ‖x_j − x̄_g‖ are compared with a threshold from their own
-robust scale (σ̂ = median / 1.538, the median of a χ₃ variable, and a Bonferroni χ²₃ quantile
-at total false-alarm probability ``alpha``). If any row exceeds it, an iteratively re-weighted
-fit (Huber weights on the sample's residual norm, weighted point means) removes the outliers'
-pull, rows beyond the threshold are rejected, and the caller refits plainly on the rest.
+Real touch noise is heavy-tailed: a ball pressed into a socket at an extreme pose seats a little
+differently, so rows 3–6 noise levels from their point are common and carry information, while a
+true mis-touch (a socket missed) is millimetres off. After the data-only fit:
+
+1. **Gate.** The residual norms ‖x_j − x̄_g‖ are compared with the Gaussian limit: a Bonferroni
+   χ²₃ quantile at total false-alarm probability ``ALPHA`` times their robust scale
+   (σ̂ = median / 1.538, the median of a χ₃ variable). If no row exceeds it the data look
+   Gaussian and the fit is left exactly as it is (weights 1).
+2. **M-estimator.** Otherwise an iteratively re-weighted fit (IRLS) with Cauchy weights
+   w = 1/(1 + (r/(c·s))²) on each row's 3-D residual norm r (or Tukey's biweight), the scale s
+   re-estimated from the median of the norms at every round, and weighted point means. The
+   constants c give 95 % efficiency on Gaussian 3-D rows (``CAUCHY_C``, ``TUKEY_C``). √w
+   multiplies the row's residual and Jacobian rows, so the later stages (MAP, uncertainty) fit
+   the same weighted problem.
+3. **Gross limit.** Rows beyond the norm that a row of a heavy-tailed noise model exceeds with
+   probability ``ALPHA`` / N are rejected: multivariate Student-t touch noise with ``GROSS_DF``
+   degrees of freedom, its scale from the median of the norms (:func:`gross_limit`). With N = 48
+   rows that is 17.7 Gaussian noise levels (1.8 mm at 0.1 mm noise), so a 5 mm mis-touch is
+   named and a 1 mm one only down-weighted.
+4. **Effective sample count.** The noise level that weighs the prior and scales the covariance
+   is Huber's sandwich estimate for the M-estimator expressed as a weighted least-squares one:
+   σ_eff² (J_wᵀJ_w)⁻¹ ≈ s² E[w²R²/3] / E[w + w′R/3]² (JᵀJ)⁻¹, R = r/s. The caller divides the
+   weighted cost by :attr:`RobustWeights.effective_dof`, which is the plain degrees of freedom
+   for unit weights.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .objective import ML_FTOL, Objective
+from . import lm
+from .objective import Objective
 
 
 def chi2_3_survival(x: float) -> float:
@@ -52,70 +72,214 @@ def chi2_3_quantile(q: float) -> float:
 
 CHI3_MEDIAN = float(np.sqrt(chi2_3_quantile(0.5)))
 ALPHA = 0.01
-"""Probability that a clean session has any row rejected (Bonferroni over its rows)."""
-HUBER = 2.0
-"""Huber corner of the re-weighted fit, in robust scales."""
+"""Probability that a clean session has any row re-weighted (the Gaussian gate), and that a
+session of the heavy-tailed model has any row rejected (the gross limit); Bonferroni over rows."""
+CAUCHY_C = 2.6656
+"""Cauchy constant (in noise scales per axis) for 95 % efficiency on 3-D Gaussian rows:
+(E[w + w′R/3])² / E[w²R²/3] = 0.95 for R ~ χ₃ (2.385 is the 1-D value)."""
+TUKEY_C = 5.4902
+"""Tukey biweight constant for 95 % efficiency on 3-D Gaussian rows (4.685 in 1-D)."""
+GROSS_DF = 4.0
+"""Degrees of freedom of the heavy-tailed (multivariate Student-t) touch-noise model whose tail
+sets the gross limit: the middle of ν = 3–5. The limit is then 17.7 Gaussian noise levels for
+48 rows, 22.3 for 120 (1.8 and 2.2 mm at 0.1 mm noise), so a 5 mm mis-touch is named up to a
+noise level of 0.22 mm per axis on 120 rows; ν = 3 would allow 35 levels for 48 rows."""
 WEIGHT_TOLERANCE = 1e-3
-"""Largest change of any Huber weight at which the re-weighting has converged."""
+"""Largest change of any weight at which the re-weighting has converged."""
+ROUNDS = 20
+"""Most re-weighting rounds (each a short data-only LM solve)."""
 MIN_THRESHOLD = 1e-5
-"""m: no row closer than this to its point is a mis-touch (noise-free data has residuals at
-rounding level, whose robust scale would otherwise flag rows at random)."""
+"""m: no row closer than this to its point is re-weighted or rejected (noise-free data has
+residuals at rounding level, whose robust scale would otherwise flag rows at random)."""
 
 
 def robust_sigma(norms: np.ndarray) -> float:
-    """Per-axis noise level [m] from 3-D residual norms, insensitive to a minority of outliers."""
-    n = len(norms)
-    middle = np.partition(norms, [(n - 1) // 2, n // 2])  # the median without np.median's numpy.ma import
-    return float(0.5 * (middle[(n - 1) // 2] + middle[n // 2]) / CHI3_MEDIAN)
+    """Per-axis noise level [m] from 3-D residual norms (N,), insensitive to a minority of
+    outliers: their median over that of a χ₃ variable (the MAD about zero of the norms)."""
+    return _median(norms) / CHI3_MEDIAN
+
+
+def _median(v: np.ndarray) -> float:
+    n = len(v)
+    middle = np.partition(v, [(n - 1) // 2, n // 2])  # the median without np.median's numpy.ma import
+    return float(0.5 * (middle[(n - 1) // 2] + middle[n // 2]))
 
 
 def threshold(sigma: float, n_samples: int, alpha: float = ALPHA) -> float:
-    """Residual norm [m] that an inlier exceeds with probability alpha / N (at least MIN_THRESHOLD)."""
+    """Residual norm [m] that a Gaussian inlier exceeds with probability alpha / N (at least
+    MIN_THRESHOLD): the gate of the robust stage."""
     return max(float(sigma * np.sqrt(chi2_3_isf(alpha / max(n_samples, 1)))), MIN_THRESHOLD)
 
 
-@dataclass(frozen=True)
-class Outliers:
-    """Rows rejected after the fit (N,), the robust solution (solver units), each row's distance
-    [m] to its point's (weighted) mean there, and the rejection threshold [m]."""
-
-    rejected: np.ndarray
-    u: np.ndarray
-    distances: np.ndarray
-    threshold: float
+def cauchy_weights(norms: np.ndarray, scale: float, c: float = CAUCHY_C) -> np.ndarray:
+    """Cauchy IRLS weights w = 1/(1 + (r/(c·s))²) of residual norms ``norms`` (N,) [m] at noise
+    scale ``scale`` [m per axis]."""
+    return 1.0 / (1.0 + (np.asarray(norms) / (c * scale)) ** 2)
 
 
-def find_outliers(objective: Objective, u: np.ndarray, max_passes: int, alpha: float = ALPHA, rounds: int = 10) -> Outliers:
-    """Mis-touches after a data-only fit ``u`` of ``objective`` (unweighted problem).
+def tukey_weights(norms: np.ndarray, scale: float, c: float = TUKEY_C) -> np.ndarray:
+    """Tukey biweight IRLS weights w = (1 − (r/(c·s))²)² for r < c·s, else 0."""
+    z = np.asarray(norms) / (c * scale)
+    return np.where(z < 1.0, (1.0 - z**2) ** 2, 0.0)
 
-    Returns the rejected rows, the robust solution (solver units) and each row's distance to its
-    point at that solution, with the threshold used. The robust stages' passes are counted in
-    ``objective.counter`` under the stage name ``robust``.
+
+def _weight_slope(loss: str, norms: np.ndarray, scale: float) -> np.ndarray:
+    """dw/dR at R = r/s (per row), for the sandwich's derivative term."""
+    R = np.asarray(norms) / scale
+    if loss == "cauchy":
+        return -2.0 * R / CAUCHY_C**2 / (1.0 + (R / CAUCHY_C) ** 2) ** 2
+    z = R / TUKEY_C
+    return np.where(z < 1.0, -4.0 * R / TUKEY_C**2 * (1.0 - z**2), 0.0)
+
+
+LOSSES = {"cauchy": cauchy_weights, "tukey": tukey_weights}
+
+
+@functools.cache
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(64)
+
+
+def t3_norm_survival(x: float, nu: float) -> float:
+    """P(‖t‖ > x) for t a 3-D multivariate Student-t vector with ν degrees of freedom and unit
+    scale (‖t‖²/3 ~ F(3, ν)).
+
+    With U = ‖t‖²/(ν + ‖t‖²) ~ Beta(3/2, ν/2) and 1 − U = s^(2/ν) the tail integral is smooth:
+    P = (2/ν) / B(3/2, ν/2) · ∫₀^S √(1 − s^(2/ν)) ds, S = (ν/(ν + x²))^(ν/2); 64-node
+    Gauss–Legendre (the tests compare with ``scipy.stats.f``).
     """
+    if x <= 0.0:
+        return 1.0
+    S = (nu / (nu + x * x)) ** (nu / 2.0)
+    nodes, weights = _gauss_legendre()
+    s = 0.5 * S * (nodes + 1.0)
+    integral = 0.5 * S * float(weights @ np.sqrt(np.clip(1.0 - s ** (2.0 / nu), 0.0, None)))
+    log_beta = math.lgamma(1.5) + math.lgamma(nu / 2.0) - math.lgamma(1.5 + nu / 2.0)
+    return min(1.0, 2.0 / nu * integral / math.exp(log_beta))
+
+
+def t3_norm_isf(p: float, nu: float) -> float:
+    """x with P(‖t‖ > x) = p for the 3-D Student-t norm of :func:`t3_norm_survival`."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"tail probability must be in (0, 1), got {p}")
+    lo, hi = 0.0, 1.0
+    while t3_norm_survival(hi, nu) > p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if t3_norm_survival(mid, nu) > p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def gross_limit(norms: np.ndarray, alpha: float = ALPHA, nu: float = GROSS_DF) -> float:
+    """Residual norm [m] beyond which a row is a gross error: the norm that a row of
+    multivariate Student-t noise (ν = ``nu``) exceeds with probability alpha / N, its scale
+    taken from the median of ``norms`` (N,) under that same model (at least MIN_THRESHOLD)."""
+    n = len(norms)
+    scale = _median(norms) / t3_norm_isf(0.5, nu)
+    return max(scale * t3_norm_isf(alpha / max(n, 1), nu), MIN_THRESHOLD)
+
+
+@dataclass(frozen=True)
+class RobustWeights:
+    """What the robust stage did to the rows it was given (N of them).
+
+    Attributes:
+        loss: ``"cauchy"`` or ``"tukey"``.
+        c: the loss constant [noise scales].
+        weights: (N,) final IRLS weights in [0, 1] (all 1 when the gate found the data Gaussian).
+        distances: (N,) each row's distance [m] to its point's (weighted) mean at the robust
+            solution.
+        scale: robust noise scale s [m per axis].
+        gate: Gaussian limit [m] that some row had to exceed for re-weighting.
+        limit: gross limit [m] (heavy-tailed model); rows beyond it are ``rejected``.
+        rejected: (N,) rows beyond the gross limit (plus rows of points left with < 2).
+        reweighted: whether the IRLS ran (some row beyond the gate).
+        effective_dof: degrees of freedom that turn the weighted sum of squares into σ_eff²
+            (equal to the plain ``dof`` for unit weights).
+    """
+
+    loss: str
+    c: float
+    weights: np.ndarray
+    distances: np.ndarray
+    scale: float
+    gate: float
+    limit: float
+    rejected: np.ndarray
+    reweighted: bool
+    effective_dof: float
+
+    @property
+    def effective_samples(self) -> float:
+        """Σ w: the number of rows the weighted fit counts."""
+        return float(self.weights.sum())
+
+
+def effective_dof(loss: str, weights: np.ndarray, distances: np.ndarray, scale: float, dof: float) -> float:
+    """Degrees of freedom d with Σ w r² / d = σ_eff², the M-estimator's sandwich noise level
+    N · Σw · Σw²r² / (Σ(w + w′R/3))² / dof over the N rows (module docstring, item 4), so
+    d = dof · Σwr² · (Σ(w + w′R/3))² / (N · Σw · Σw²r²); ``dof`` for w ≡ 1."""
+    w = np.asarray(weights, dtype=float)
+    r2 = np.asarray(distances, dtype=float) ** 2
+    if scale <= 0 or np.all(w == 1.0):
+        return float(dof)
+    R = np.asarray(distances) / scale
+    a = float(np.sum(w + _weight_slope(loss, distances, scale) * R / 3.0))
+    wr2, w2r2 = float(np.sum(w * r2)), float(np.sum(w * w * r2))
+    if a <= 0 or w2r2 <= 0:
+        return float(dof)
+    return float(dof * wr2 * a * a / (len(w) * float(np.sum(w)) * w2r2))
+
+
+def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes: int, ftol: float, dof: float,
+               loss: str = "cauchy", alpha: float = ALPHA) -> tuple[RobustWeights, Objective, lm.LeastSquaresResult]:
+    """The robust stage after a data-only fit ``solution`` of ``objective`` (unweighted problem).
+
+    Returns the weights and limits, the weighted objective (stage ``robust``; ``objective``
+    itself when the gate found the data Gaussian) and its data-only solution, whose cost over
+    ``RobustWeights.effective_dof`` is the noise level. ``dof`` is the plain degrees of freedom
+    (3N + distances − 3G − unknowns). The passes are counted in ``objective.counter``.
+    """
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {sorted(LOSSES)}, got {loss!r}")
+    weigh = LOSSES[loss]
+    c = CAUCHY_C if loss == "cauchy" else TUKEY_C
     problem, group, n_points = objective.problem, objective.problem.group, objective.problem.n_points
     n = len(group)
 
     def norms_at(u, problem):
         return np.linalg.norm(problem.offsets(objective.tips(u)), axis=1)
 
+    u = solution.x
     norms = norms_at(u, problem)
     sigma = robust_sigma(norms)
-    limit = threshold(sigma, n, alpha)
-    if sigma == 0.0 or norms.max() <= limit:
-        return Outliers(np.zeros(n, dtype=bool), u, norms, limit)
+    gate = threshold(sigma, n, alpha)
+    if sigma == 0.0 or norms.max() <= gate:
+        ones = np.ones(n)
+        return (RobustWeights(loss, c, ones, norms, sigma, gate, gross_limit(norms, alpha), np.zeros(n, dtype=bool),
+                              False, float(dof)), objective, solution)
     weights = np.ones(n)
-    for _ in range(rounds):
-        new = np.minimum(1.0, HUBER * sigma / np.maximum(norms, 1e-300))
-        problem = objective.problem.reweighted(new)
-        robust = replace(objective, problem=problem, prior_weight=0.0, stage="robust")
-        u = robust.solve(u, max_passes, ML_FTOL).x
-        norms = norms_at(u, problem)
+    robust, sol = objective, solution
+    for _ in range(ROUNDS):
+        new = np.where(norms > MIN_THRESHOLD, weigh(norms, max(sigma, MIN_THRESHOLD / c)), 1.0)
+        kept = np.bincount(group, weights=new, minlength=n_points)
+        new = np.where(kept[group] > 0, new, 1.0)  # a point whose every row redescends to 0 keeps them
+        robust = replace(objective, problem=problem.reweighted(new), prior_weight=0.0, stage="robust")
+        sol = robust.solve(u, max_passes, ftol)
+        u = sol.x
+        norms = norms_at(u, robust.problem)
         sigma = robust_sigma(norms)
         done = np.max(np.abs(new - weights)) < WEIGHT_TOLERANCE
         weights = new
         if done:
             break
-    limit = threshold(sigma, n, alpha)
+    limit = gross_limit(norms, alpha)
     rejected = norms > limit
-    kept = np.bincount(group[~rejected], minlength=n_points)
-    return Outliers(rejected | (kept[group] < 2), u, norms, limit)
+    kept_rows = np.bincount(group[~rejected], minlength=n_points)
+    rejected = rejected | (kept_rows[group] < 2)
+    eff = effective_dof(loss, weights, norms, sigma, dof)
+    return RobustWeights(loss, c, weights, norms, sigma, gate, limit, rejected, True, eff), robust, sol

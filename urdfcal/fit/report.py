@@ -94,6 +94,29 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "outliers": result.outliers,
         "rejections": [{"line": r.line, "point": r.point, "stage": r.stage, "distance_mm": r.distance * 1e3,
                       "reason": r.reason} for r in result.rejections],
+        "robust": _robust(result),
+    }
+
+
+DOWN_WEIGHTED = 0.5
+"""A row whose robust weight is below this is listed as down-weighted in the summary."""
+SUMMARY_ROWS = 10
+"""The summary lists at most this many down-weighted rows (the lowest weights); the report has all."""
+
+
+def _robust(result: CalibrationResult) -> dict | None:
+    """The robust stage: loss, scale, limits, and every fitted row's weight (by CSV line)."""
+    rw = result.robust
+    if rw is None:
+        return None
+    ds = result.dataset
+    rows = [{"line": int(ds.lines[j]), "point": ds.labels[ds.group[j]], "distance_mm": float(rw.distances[j] * 1e3),
+             "weight": float(rw.weights[j])} for j in range(len(rw.weights))] if rw.reweighted else []
+    return {
+        "reweighted": rw.reweighted, "loss": rw.loss, "c": rw.c, "scale_mm": rw.scale * 1e3,
+        "gate_mm": rw.gate * 1e3, "gross_limit_mm": rw.limit * 1e3, "effective_samples": rw.effective_samples,
+        "effective_dof": rw.effective_dof, "down_weighted": sum(1 for r in rows if r["weight"] < DOWN_WEIGHTED),
+        "weights": rows,
     }
 
 
@@ -135,6 +158,17 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(f"rejected rows (CSV lines): {', '.join(map(str, report['outliers']))}")
         for o in report["rejections"]:
             lines.append(f"  line {o['line']}: {o['reason']}")
+    robust = report.get("robust")
+    if robust and robust["reweighted"]:
+        low = sorted((r for r in robust["weights"] if r["weight"] < DOWN_WEIGHTED), key=lambda r: r["weight"])
+        lines.append(f"robust weights ({robust['loss']}, scale {robust['scale_mm']:.4f} mm; some row beyond the Gaussian "
+                     f"limit {robust['gate_mm']:.3f} mm): {len(low)} of {len(robust['weights'])} rows below "
+                     f"{DOWN_WEIGHTED}, {robust['effective_samples']:.1f} effective rows; gross limit "
+                     f"{robust['gross_limit_mm']:.2f} mm")
+        for r in low[:SUMMARY_ROWS]:
+            lines.append(f"  line {r['line']}: weight {r['weight']:.3f} ({r['distance_mm']:.3f} mm from its point {r['point']})")
+        if len(low) > SUMMARY_ROWS:
+            lines.append(f"  ... and {len(low) - SUMMARY_ROWS} more (report 'robust', 'weights')")
     lines.extend(f"note: {n}" for n in report["notes"])
     lines.append("verdict: " + report["verdict"]["text"])  # the form of `urdfcal assess`
     return lines

@@ -26,6 +26,7 @@ from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
 from . import checks, identify
+from .outliers import RobustWeights
 
 
 @dataclass(frozen=True)
@@ -246,6 +247,9 @@ class CalibrationResult:
     selection: identify.Selection
     names: list[str]
     rejections: list[Rejection] = field(default_factory=list)
+    robust: RobustWeights | None = None
+    """The robust stage's weights per fitted row (``dataset`` order) and limits (None when
+    ``reject_outliers=False``)."""
 
     @property
     def outliers(self) -> list[int]:

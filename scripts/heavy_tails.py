@@ -1,0 +1,95 @@
+"""Heavy-tailed touch noise: urdfcal against the fit that is told which rows were bad.
+
+Per arm, ν and seed: a 4 points × 12 orientations session whose touch noise is multivariate
+Student-t with ν degrees of freedom and the default scale (0.1 mm; ``simulate_session(...,
+noise_df=ν)``), 20 µrad encoders, one true known distance (``--no-distance``: none, and the
+held-out error is taken after a similarity alignment). Held-out tool-tip error (RMS over 500
+random configurations, base aligned, mm, mean over seeds) of
+
+- nominal: the URDF with the pivot TCP;
+- plain: ``calibrate(..., reject_outliers=False)`` (no screening, no robust stage);
+- urdfcal: the default ``calibrate``;
+- oracle: the same default ``calibrate`` on the session without the rows whose actual tip error
+  (the true arm's tip at the recorded angles, minus the true point) exceeds ``--oracle-k`` × 0.1 mm.
+
+``ratio`` is urdfcal / oracle (of the means; per-seed range in brackets); ``rej`` the rows
+rejected and ``dw`` the rows down-weighted below 0.5 (means per session). A session that any of
+the three fits refuses (exit 2 in the CLI) is left out of the means and counted in ``refused``
+(as ``urdfcal/oracle/plain``).
+
+Usage: python scripts/heavy_tails.py [--seeds 8] [--arms ur5,panda] [--nu 3,4,5] [--oracle-k 3] [--no-distance]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from urdfcal.design import simulate
+from urdfcal.errors import UrdfcalError
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+
+TOUCH_SIGMA = 1e-4
+
+
+def _down_weighted(result) -> int:
+    robust = getattr(result, "robust", None)  # absent in versions without robust weights
+    return 0 if robust is None else int(np.sum(robust.weights < 0.5))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--arms", default="ur5,panda")
+    ap.add_argument("--nu", default="3,4,5")
+    ap.add_argument("--oracle-k", type=float, default=3.0)
+    ap.add_argument("--no-distance", action="store_true")
+    args = ap.parse_args()
+    similarity = args.no_distance
+    print(f"held-out tip error, RMS mm (mean over {args.seeds} seeds), 4 x 12 sessions, Student-t touch noise "
+          f"(scale {TOUCH_SIGMA * 1e3:g} mm), {'no known distance' if similarity else 'one known distance'}; "
+          f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
+    print(f"{'arm':<7} {'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
+          f"{'left out':>8} {'rej':>5} {'dw':>5} {'refused':>8}")
+    for name in args.arms.split(","):
+        robot = load_robot(name)
+        for nu in (float(v) for v in args.nu.split(",")):
+            rows = []
+            refused = {"ours": 0, "oracle": 0, "plain": 0}
+            for seed in range(args.seeds):
+                s = simulate.simulate_session(robot, np.random.default_rng(2000 + seed), noise_df=nu)
+                ds = s.dataset if similarity else s.dataset.with_distances(simulate.all_distances(s)[:1])
+
+                def ev(result, nominal=False):
+                    m = result.model
+                    tips = simulate.dh_tips(m.chain, m.chain.params if nominal else m.params,
+                                            m.tcp_nominal if nominal else m.tcp)
+                    return simulate.held_out_error(robot, tips, s.truth, np.random.default_rng(7),
+                                                   similarity=similarity)["rms"] * 1e3
+
+                error = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
+                bad = error > args.oracle_k * TOUCH_SIGMA
+                fits = {}
+                for key, data, kw in (("ours", ds, {}), ("oracle", ds.subset(~bad), {}),
+                                      ("plain", ds, {"reject_outliers": False})):
+                    try:
+                        fits[key] = calibrate(robot, data, **kw)
+                    except UrdfcalError:
+                        refused[key] += 1
+                if len(fits) < 3:
+                    continue
+                ours, plain, oracle = fits["ours"], fits["plain"], fits["oracle"]
+                rows.append((ev(ours, nominal=True), ev(plain), ev(ours), ev(oracle), int(bad.sum()),
+                             len(ours.outliers), _down_weighted(ours)))
+            a = np.array(rows, dtype=float)
+            per_seed = a[:, 2] / a[:, 3]
+            mean = a.mean(axis=0)
+            ratio = f"{mean[2] / mean[3]:.3f} ({per_seed.min():.2f}-{per_seed.max():.2f})"
+            print(f"{name:<7} {nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
+                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {'/'.join(map(str, refused.values())):>8}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
