@@ -1,0 +1,160 @@
+"""Robust weights for heavy-tailed touches (method notes §16), against independent ground truth:
+the analytic Cauchy weight recomputed from the model's own tips, scipy's F distribution and
+quadrature, a Monte Carlo spread, and simulated truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import integrate, stats
+
+from urdfcal.design import simulate
+from urdfcal.fit import outliers
+from urdfcal.fit.calibration import Prior, calibrate
+from urdfcal.model.robot import load_robot
+
+
+def _held_out(robot, result, truth):
+    m = result.model
+    return simulate.held_out_error(robot, simulate.dh_tips(m.chain, m.params, m.tcp), truth, np.random.default_rng(7))["rms"]
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda")
+
+
+def test_constants_give_95_percent_gaussian_efficiency_in_3d():
+    """(E[w + w'R/3])² / E[w²R²/3] over R ~ χ₃, by scipy quadrature (2.385 / 4.685 in 1-D)."""
+
+    def efficiency(w, dw):
+        f = stats.chi(3).pdf
+        a = integrate.quad(lambda r: (w(r) + dw(r) * r / 3) * f(r), 0, np.inf)[0]
+        b = integrate.quad(lambda r: w(r) ** 2 * r**2 / 3 * f(r), 0, np.inf)[0]
+        return a * a / b
+
+    c = outliers.CAUCHY_C
+    assert efficiency(lambda r: 1 / (1 + (r / c) ** 2), lambda r: -2 * r / c**2 / (1 + (r / c) ** 2) ** 2) == pytest.approx(0.95, abs=2e-4)
+    t = outliers.TUKEY_C
+    assert efficiency(lambda r: (1 - (r / t) ** 2) ** 2 * (r < t),
+                      lambda r: -4 * r / t**2 * (1 - (r / t) ** 2) * (r < t)) == pytest.approx(0.95, abs=2e-4)
+
+
+@pytest.mark.parametrize("nu", [3.0, 4.0, 5.0])
+def test_student_t_norm_tail_matches_scipy(nu):
+    for x in (0.5, 2.0, 7.0, 30.0):
+        assert outliers.t3_norm_survival(x, nu) == pytest.approx(stats.f(3, nu).sf(x * x / 3), rel=1e-6)
+    p = 0.01 / 48
+    assert outliers.t3_norm_isf(p, nu) == pytest.approx(np.sqrt(3 * stats.f(3, nu).isf(p)), rel=1e-6)
+
+
+def test_fitted_weights_are_the_cauchy_weights_of_the_fitted_residuals(panda):
+    """At convergence each row's weight is 1/(1 + (r/(c·s))²) of its own distance r to its point's
+    weighted mean, recomputed here from the calibrated model's tips (s from their median)."""
+    s = simulate.simulate_session(panda, np.random.default_rng(2003), noise_df=3.0)
+    ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    result = calibrate(panda, ds, prior=Prior(enabled=False))
+    rw = result.robust
+    assert rw.reweighted and rw.loss == "cauchy"
+    x = result.model.tips(ds.angles)
+    w = rw.weights
+    means = np.array([np.sum(w[ds.group == g, None] * x[ds.group == g], axis=0) / w[ds.group == g].sum()
+                      for g in range(ds.n_points)])
+    r = np.linalg.norm(x - means[ds.group], axis=1)
+    scale = np.median(r) / np.sqrt(stats.chi2(3).ppf(0.5))
+    np.testing.assert_allclose(w, 1 / (1 + (r / (outliers.CAUCHY_C * scale)) ** 2), atol=2e-3)
+    assert w.min() < 0.2  # the tail was really down-weighted
+
+
+@pytest.mark.parametrize("nu", [3.0, None])
+def test_effective_dof_gives_the_monte_carlo_spread_of_a_robust_mean(nu):
+    """A 3-D location from 48 rows of Student-t (ν = 3) or Gaussian noise: the Cauchy IRLS mean's
+    variance predicted as σ_eff² / Σw per axis (σ_eff² = Σw r² / effective dof) against its spread
+    over 2000 draws. On Gaussian rows the plain count (3N − 3) would understate it by ~19 %."""
+    rng = np.random.default_rng(0)
+    n, draws = 48, 2000
+    x = rng.normal(size=(draws, n, 3))
+    if nu is not None:
+        x = x / np.sqrt(rng.chisquare(nu, size=(draws, n, 1)) / nu)
+    mu = np.median(x, axis=1)
+    for _ in range(30):
+        r = np.linalg.norm(x - mu[:, None], axis=2)
+        w = np.array([outliers.cauchy_weights(rk, outliers.robust_sigma(rk)) for rk in r])
+        mu = np.sum(w[:, :, None] * x, axis=1) / w.sum(axis=1)[:, None]
+    r = np.linalg.norm(x - mu[:, None], axis=2)
+    dof = np.array([outliers.effective_dof("cauchy", wk, rk, outliers.robust_sigma(rk), 3 * n - 3) for wk, rk in zip(w, r)])
+    pred = np.sum(w * r**2, axis=1) / dof / w.sum(axis=1)
+    naive = np.sum(w * r**2, axis=1) / (3 * n - 3) / w.sum(axis=1)
+    actual = np.var(mu, axis=0).mean()
+    assert np.mean(pred) == pytest.approx(actual, rel=0.06)
+    if nu is None:
+        assert np.mean(naive) < 0.88 * actual
+    assert outliers.effective_dof("cauchy", np.ones(n), r[0], 1.0, 3 * n - 3) == 3 * n - 3
+
+
+def test_heavy_tailed_sessions_beat_the_plain_fit_and_near_the_oracle():
+    """UR5, Student-t ν = 3 touches, 4 seeds: urdfcal better than least squares on all rows (0.87x
+    measured) and within 1.5x of the fit told which rows had a tip error above 0.3 mm (1.41x
+    measured here; scripts/heavy_tails.py: 1.34x over 8 other seeds)."""
+    robot = load_robot("ur5")
+    ours, oracle, plain = [], [], []
+    for seed in (2000, 2001, 2002, 2003):
+        s = simulate.simulate_session(robot, np.random.default_rng(seed), noise_df=3.0)
+        ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+        error = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
+        ours.append(_held_out(robot, calibrate(robot, ds), s.truth))
+        oracle.append(_held_out(robot, calibrate(robot, ds.subset(error <= 3e-4)), s.truth))
+        plain.append(_held_out(robot, calibrate(robot, ds, reject_outliers=False), s.truth))
+    assert np.mean(ours) <= 0.92 * np.mean(plain)
+    assert np.mean(ours) <= 1.5 * np.mean(oracle)
+
+
+def test_five_mm_mistouch_is_still_named_among_heavy_tailed_rows(panda):
+    s = simulate.simulate_session(panda, np.random.default_rng(2001), noise_df=4.0, mistouches=2)
+    ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    result = calibrate(panda, ds)
+    named = {r.line: r for r in result.rejections}
+    assert set(ds.lines[s.mistouched].tolist()) <= set(named)
+    for line in ds.lines[s.mistouched]:
+        assert named[line].stage == "fit" and "mis-touch" in named[line].reason and named[line].distance > 4e-3
+    assert len(named) <= 3  # heavy-tailed rows are weighted, not amputated
+    report = result.report()
+    assert report["robust"]["gross_limit_mm"] < 5.0
+    assert {r["line"] for r in report["rejections"]} == set(result.outliers)
+
+
+@pytest.mark.parametrize("name, seed", [("ur5", 3000), ("panda", 3001), ("panda", 3002)])
+def test_clean_gaussian_sessions_are_unchanged(name, seed):
+    """Gaussian touches: the robust stage leaves the fit as the plain one (held-out error within 1 %)."""
+    robot = load_robot(name)
+    s = simulate.simulate_session(robot, np.random.default_rng(seed))
+    ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    result = calibrate(robot, ds)
+    plain = calibrate(robot, ds, reject_outliers=False)
+    assert result.outliers == []
+    assert not result.robust.reweighted and result.report()["robust"]["weights"] == []
+    assert _held_out(robot, result, s.truth) == pytest.approx(_held_out(robot, plain, s.truth), rel=0.01)
+    assert result.uncertainty.sigma == pytest.approx(plain.uncertainty.sigma, rel=1e-9)
+
+
+def test_report_and_summary_list_the_down_weighted_rows(panda):
+    s = simulate.simulate_session(panda, np.random.default_rng(2003), noise_df=3.0)
+    result = calibrate(panda, s.dataset.with_distances(simulate.all_distances(s)[:1]))
+    report = result.report()
+    rows = report["robust"]["weights"]
+    assert len(rows) == result.dataset.n_samples
+    assert [r["line"] for r in rows] == result.dataset.lines.tolist()
+    np.testing.assert_allclose([r["weight"] for r in rows], result.robust.weights)
+    low = [r for r in rows if r["weight"] < 0.5]
+    assert report["robust"]["down_weighted"] == len(low) > 0
+    text = result.summary()
+    assert f"{len(low)} of {len(rows)} rows below 0.5" in text
+    worst = min(rows, key=lambda r: r["weight"])
+    assert f"line {worst['line']}: weight {worst['weight']:.3f}" in text
+
+
+def test_noise_df_is_checked(panda):
+    from urdfcal.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="noise_df"):
+        simulate.simulate_session(panda, np.random.default_rng(0), noise_df=0.0)
