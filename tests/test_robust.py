@@ -34,7 +34,8 @@ def test_constants_give_95_percent_gaussian_efficiency_in_3d():
         return a * a / b
 
     c = outliers.CAUCHY_C
-    assert efficiency(lambda r: 1 / (1 + (r / c) ** 2), lambda r: -2 * r / c**2 / (1 + (r / c) ** 2) ** 2) == pytest.approx(0.95, abs=2e-4)
+    cauchy = efficiency(lambda r: 1 / (1 + (r / c) ** 2), lambda r: -2 * r / c**2 / (1 + (r / c) ** 2) ** 2)
+    assert cauchy == pytest.approx(0.95, abs=2e-4)
     t = outliers.TUKEY_C
     assert efficiency(lambda r: (1 - (r / t) ** 2) ** 2 * (r < t),
                       lambda r: -4 * r / t**2 * (1 - (r / t) ** 2) * (r < t)) == pytest.approx(0.95, abs=2e-4)
