@@ -13,7 +13,9 @@ random configurations, base aligned, mm, mean over seeds) of
   (the true arm's tip at the recorded angles, minus the true point) exceeds ``--oracle-k`` × 0.1 mm.
 
 ``ratio`` is urdfcal / oracle (of the means; per-seed range in brackets); ``rej`` the rows
-rejected and ``dw`` the rows down-weighted below 0.5 (means per session). A session that any of
+rejected and ``dw`` the rows down-weighted below 0.5 (means per session); ``pred/act`` urdfcal's
+predicted workspace error (``quality.predicted_workspace_rms``) over its measured one (mean over
+seeds, range). A session that any of
 the three fits refuses (exit 2 in the CLI) is left out of the means and counted in ``refused``
 (as ``urdfcal/oracle/plain``).
 
@@ -52,7 +54,7 @@ def main() -> None:
           f"(scale {TOUCH_SIGMA * 1e3:g} mm), {'no known distance' if similarity else 'one known distance'}; "
           f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
     print(f"{'arm':<7} {'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
-          f"{'left out':>8} {'rej':>5} {'dw':>5} {'refused':>8}")
+          f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8}")
     for name in args.arms.split(","):
         robot = load_robot(name)
         for nu in (float(v) for v in args.nu.split(",")):
@@ -82,13 +84,16 @@ def main() -> None:
                     continue
                 ours, plain, oracle = fits["ours"], fits["plain"], fits["oracle"]
                 rows.append((ev(ours, nominal=True), ev(plain), ev(ours), ev(oracle), int(bad.sum()),
-                             len(ours.outliers), _down_weighted(ours)))
+                             len(ours.outliers), _down_weighted(ours),
+                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours)))
             a = np.array(rows, dtype=float)
             per_seed = a[:, 2] / a[:, 3]
             mean = a.mean(axis=0)
             ratio = f"{mean[2] / mean[3]:.3f} ({per_seed.min():.2f}-{per_seed.max():.2f})"
+            pred = f"{mean[7]:.2f} ({a[:, 7].min():.2f}-{a[:, 7].max():.2f})"
+            refusals = "/".join(map(str, refused.values()))
             print(f"{name:<7} {nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
-                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {'/'.join(map(str, refused.values())):>8}", flush=True)
+                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8}", flush=True)
 
 
 if __name__ == "__main__":
