@@ -1,18 +1,37 @@
-"""Accuracy table on simulated sessions: nominal, urdfcal, and the best the data allows.
+"""Accuracy table on simulated sessions: nominal, urdfcal, and independent references.
 
 Per arm and seed: 4 points × 12 orientations, 0.1 mm touch and 20 µrad encoder noise, one known
 distance. Held-out tip error (RMS over 500 random configurations, base aligned) of
 - nominal: the URDF with the pivot TCP,
-- urdfcal: the default (MAP) calibration, and urdfcal --no-prior (ML),
-- truth-ML: the maximum-likelihood fit started from the truth (the best the data allows),
-- plain: scipy LM over 6-DoF placement errors with a finite-difference Jacobian,
-plus a noise-free run of urdfcal, urdfcal with the stated tolerances held fixed (``fixed``), and
-``pred/act``: the predicted workspace error (``predicted_workspace_rms_mm``) over the measured one
-(range over seeds), ``worse``: seeds where urdfcal is not below nominal.
+- urdfcal: the default (MAP) calibration; ``fixed``: with the stated tolerances held fixed;
+  ``urdf-ML``: urdfcal --no-prior (maximum likelihood),
+- truth-ML: urdfcal's maximum-likelihood fit started from the truth (the best the data allow
+  without a prior),
+- floor: urdfcal's own MAP objective (fixed tolerances) started from the truth. It is urdfcal's
+  objective again, only started elsewhere, so urdfcal / floor is 1.000 by construction whenever
+  both starts reach the same minimum: it measures the optimiser, not the objective. It is kept
+  for comparison; the short-session reference is now ``Bayes``,
+- Bayes: the MAP fit in joint-origin space under the prior the truth was drawn from
+  (``simulate.perturb``'s σ's: 1 mm, 0.1°, 0.3° per joint times ``--errors``; 6-DoF origin
+  error + zero offset per joint, tool tip and points free, exact noise model), started at
+  nominal and solved by scipy.optimize.least_squares on models built by
+  ``with_joint_placements`` (scripts/bench_harness.py ``bayes_fit``): independent of urdfcal's
+  DH parametrisation, its prior and its LM,
+- plain: scipy LM over 6-DoF placement errors with a finite-difference Jacobian, no prior,
+plus ``u/tML`` and ``u/Bayes``: median over seeds of the per-seed ratio urdfcal / truth-ML and
+urdfcal / Bayes (range in brackets), ``pred/act``: the predicted workspace error
+(``predicted_workspace_rms``) over the measured one (mean and range over seeds),
+``noisefree um``: urdfcal on the same session shape without noise, ``worse``: seeds where
+urdfcal is not below nominal.
 
-``--errors 5`` simulates arms 5x out of tolerance; ``--short`` sessions of 2 points x 10
-orientations tilted at most 25 deg, where ``floor`` is the MAP fit under the generating prior
-(fixed tolerances) started at the truth.
+``--errors 5`` simulates arms 5x out of tolerance (the Bayes prior is 5x wider too); ``--short``
+sessions of 2 points x 10 orientations tilted at most 25 deg.
+
+Targets (issue 23; a line is printed for each one violated):
+- 4 x 12 sessions: median urdfcal / truth-ML <= 0.95 (over all sessions);
+- --errors 5: median urdfcal / truth-ML <= 1.10;
+- --short: median urdfcal / Bayes <= 1.0;
+- pred/act within 0.5-2 in every row (the row's mean, and 90 % of its seeds).
 
 Usage: python scripts/accuracy.py [--seeds 5] [--arms ur5,panda] [--errors 5] [--short]
 """
@@ -23,6 +42,7 @@ import argparse
 import time
 
 import numpy as np
+from bench_harness import bayes_fit
 from plain_lm import plain_calibrate
 
 from urdfcal.design import simulate
@@ -41,10 +61,12 @@ def main() -> None:
     args = ap.parse_args()
     kw = dict(points=2, orientations=10, max_tilt=np.deg2rad(25.0)) if args.short else {}
     what = "short sessions (2 x 10, tilt 25 deg)" if args.short else "4 x 12 sessions"
-    print(f"held-out tip error, RMS mm (mean over seeds), {what}, true errors x{args.errors:g}; "
-          "ratio = urdfcal / truth-ML (short: / floor)")
-    print(f"{'arm':<13} {'nominal':>8} {'urdfcal':>8} {'fixed':>8} {'urdf-ML':>8} {'truth-ML':>8} {'floor':>8} {'plain':>8} "
-          f"{'ratio':>6} {'pred/act mean (range)':>21} {'noisefree um':>12} {'t_urdfcal s':>11} {'t_plain s':>9} {'worse':>5}")
+    print(f"held-out tip error, RMS mm (mean over {args.seeds} seeds), {what}, true errors x{args.errors:g}, "
+          "one known distance")
+    print(f"{'arm':<13} {'nominal':>8} {'urdfcal':>8} {'fixed':>8} {'urdf-ML':>8} {'truth-ML':>8} {'floor':>8} "
+          f"{'Bayes':>8} {'plain':>8} {'u/tML (range)':>18} {'u/Bayes (range)':>18} {'pred/act mean (range)':>21} "
+          f"{'noisefree um':>12} {'t_urdfcal s':>11} {'t_Bayes s':>9} {'t_plain s':>9} {'worse':>5}")
+    all_tml, all_bayes, violations = [], [], []
     for name in args.arms.split(","):
         robot = load_robot(name)
         rows = []
@@ -62,13 +84,17 @@ def main() -> None:
             tml = calibrate(robot, s.dataset, prior=Prior(enabled=False), start=start)
             floor = calibrate(robot, s.dataset, prior=Prior(adaptive=False), start=start) if args.errors == 1 else tml
             t0 = time.perf_counter()
+            bayes = bayes_fit(robot, s.dataset, error_scale=args.errors)
+            t_bayes = time.perf_counter() - t0
+            t0 = time.perf_counter()
             plain, _ = plain_calibrate(robot, s.dataset)
             t_plain = time.perf_counter() - t0
             clean = simulate.simulate_session(robot, np.random.default_rng(2000 + seed), touch_sigma=0.0, encoder_sigma=0.0,
                                               error_scale=args.errors, **kw)
             clean.dataset = clean.dataset.with_distances(simulate.all_distances(clean)[:1])
             cres = calibrate(robot, clean.dataset)
-            noisefree = simulate.held_out_error(robot, simulate.dh_tips(cres.model.chain, cres.model.params, cres.model.tcp), clean.truth, np.random.default_rng(7))["rms"] * 1e6
+            noisefree = simulate.held_out_error(robot, simulate.dh_tips(cres.model.chain, cres.model.params, cres.model.tcp),
+                                                clean.truth, np.random.default_rng(7))["rms"] * 1e6
             ours = ev(simulate.dh_tips(res.model.chain, res.model.params, res.model.tcp))
             rows.append([
                 ev(simulate.dh_tips(res.model.chain, res.model.chain.params, res.model.tcp_nominal)),
@@ -77,17 +103,42 @@ def main() -> None:
                 ev(simulate.dh_tips(ml.model.chain, ml.model.params, ml.model.tcp)),
                 ev(simulate.dh_tips(tml.model.chain, tml.model.params, tml.model.tcp)),
                 ev(simulate.dh_tips(floor.model.chain, floor.model.params, floor.model.tcp)),
+                ev(lambda a: bayes.tips(robot, a)),
                 ev(lambda a: plain.tips(robot, a)),
                 res.quality.predicted_workspace_rms * 1e3 / ours,
-                noisefree, t_ours, t_plain,
+                noisefree, t_ours, t_bayes, t_plain,
             ])
         R = np.array(rows)
         m = R.mean(axis=0)
-        ref = m[5] if args.short else m[4]
-        pa = f"{R[:, 7].mean():.2f} ({R[:, 7].min():.2f}-{R[:, 7].max():.2f})"
+        u_tml, u_bayes, pa = R[:, 1] / R[:, 4], R[:, 1] / R[:, 6], R[:, 8]
+        all_tml += list(u_tml)
+        all_bayes += list(u_bayes)
         worse = int(np.sum(R[:, 1] >= R[:, 0]))  # sessions where the calibration is not below nominal
-        print(f"{name:<13} {m[0]:8.3f} {m[1]:8.3f} {m[2]:8.3f} {m[3]:8.3f} {m[4]:8.3f} {m[5]:8.3f} {m[6]:8.3f} "
-              f"{m[1] / ref:6.3f} {pa:>17} {R[:, 8].max():12.2e} {m[9]:11.3f} {m[10]:9.2f} {worse:>5}")
+        print(f"{name:<13} {m[0]:8.3f} {m[1]:8.3f} {m[2]:8.3f} {m[3]:8.3f} {m[4]:8.3f} {m[5]:8.3f} {m[6]:8.3f} {m[7]:8.3f} "
+              f"{_median_range(u_tml):>18} {_median_range(u_bayes):>18} "
+              f"{f'{pa.mean():.2f} ({pa.min():.2f}-{pa.max():.2f})':>21} {R[:, 9].max():12.2e} {m[10]:11.3f} "
+              f"{m[11]:9.2f} {m[12]:9.2f} {worse:>5}")
+        inside = np.mean((pa >= 0.5) & (pa <= 2.0))
+        if not 0.5 <= pa.mean() <= 2.0 or inside < 0.9:
+            violations.append(f"{name}: pred/act mean {pa.mean():.2f}, {inside:.0%} of seeds within 0.5-2 "
+                              "(target: mean within 0.5-2 and >= 90 % of seeds)")
+    print(f"all sessions: median urdfcal / truth-ML {np.median(all_tml):.3f}, median urdfcal / Bayes {np.median(all_bayes):.3f} "
+          f"({len(all_tml)} sessions)")
+    if args.short:
+        if np.median(all_bayes) > 1.0:
+            violations.append(f"short sessions: median urdfcal / Bayes {np.median(all_bayes):.3f} > 1.0")
+    else:
+        limit = 0.95 if args.errors == 1 else 1.10 if args.errors == 5 else None
+        if limit is not None and np.median(all_tml) > limit:
+            violations.append(f"median urdfcal / truth-ML {np.median(all_tml):.3f} > {limit:.2f}")
+    for v in violations:
+        print("target violated: " + v)
+    if not violations:
+        print("targets met")
+
+
+def _median_range(x: np.ndarray) -> str:
+    return f"{np.median(x):.3f} ({x.min():.2f}-{x.max():.2f})"
 
 
 if __name__ == "__main__":
