@@ -139,6 +139,23 @@ def run_cli(argv: list[str]) -> tuple[int, str, str]:
     return rc, out.getvalue(), err.getvalue()
 
 
+def cli_calibrate(robot: Robot, ds: Dataset, folder, stem: str, extra: tuple[str, ...] = ()) -> tuple[int, bool, str]:
+    """``urdfcal calibrate ROBOT --data CSV --out URDF [--distance A B M ...] EXTRA`` in process on
+    ``ds`` written to ``folder``: (exit status, whether the URDF was written, the error line)."""
+    from pathlib import Path
+
+    from urdfcal.session.data import write_csv
+
+    folder = Path(folder)
+    data, out = folder / f"{stem}.csv", folder / f"{stem}.urdf"
+    out.unlink(missing_ok=True)
+    write_csv(data, ds, robot.joint_names)
+    dist = [x for d in ds.distances for x in ("--distance", d.a, d.b, repr(d.metres))]
+    rc, _, err = run_cli(["calibrate", robot.name, "--data", str(data), "--out", str(out), *dist, *extra])
+    message = next((ln for ln in err.splitlines() if ln.startswith("urdfcal: error")), "")
+    return rc, out.exists(), message
+
+
 def report_verdict_word(report: dict | None) -> str | None:
     """The verdict word from a written JSON report (``report["verdict"]["text"]``)."""
     if not report:
