@@ -5,10 +5,21 @@ encoders) as a user would get it wrong, runs ``urdfcal calibrate`` on it (the co
 process, writing real files), and loads the written URDF to measure its held-out tool-tip error
 against the truth (500 random configurations, base aligned). Outcome per run:
 - ``refused``: exit 2, no URDF (the first words of the message are counted);
-- ``repaired``: exit 0 with the bad row(s) named in the report;
-- ``ok``: exit 0, nothing flagged.
-The targets (issue 11): no exit 0 with an arm worse than half the nominal error; repaired runs
-within 1.3x of the clean fit (same session without the bad row, or with the right distance).
+- ``repaired``: exit 0 with the bad row(s) named in the report, or a point dropped (the report
+  counts fewer points than the data);
+- ``ok``: exit 0, nothing flagged;
+a written result whose verdict is WEAK (written once the CLI has three outcomes) adds `` WEAK``.
+Cases include "another tool N mm": fixed point p3 recorded with another tool whose tip is N mm
+(5, 20, 40) from the true TCP, every one of its rows re-solved by IK on the true arm (see
+scripts/bench_harness.py ``another_tool``; arms with 6+ joints); its clean reference is the same
+session without p3.
+The targets (issues 11, 23): no exit 0 with an arm worse than half the nominal error for a case
+with a mistake in it (a clean case — ``clean``, ``label whitespace``, an accepted tolerance —
+written as WEAK needs only to beat nominal); repaired runs within 1.3x of the clean fit (same
+session without the bad row, or with the right distance). Tolerance flags and verdict words are
+read through bench_harness (``--prior-length-mm`` today, ``--tolerance-xyz-mm`` after issue 23).
+Issue 23's target for another tool wants >= 64 such sessions: ``--seeds 6`` gives 72 (2 arms x
+6 seeds x 3 offsets x with/without a distance).
 
 Usage: python scripts/mistakes.py [--seeds 3] [--arms ur5,panda] [--margins]
 (--margins prints the screening statistic of clean sessions: largest tip distance / robust scale.)
@@ -25,6 +36,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from bench_harness import another_tool, report_verdict_word, tolerance_flag
 
 from urdfcal.cli.main import main as cli
 from urdfcal.design import simulate
@@ -39,7 +51,13 @@ def _write(path: Path, labels, angles, names):
     path.write_text("\n".join(lines) + "\n")
 
 
-def _cases(session, robot):
+ANOTHER_TOOL_MM = (5.0, 20.0, 40.0)
+CLEAN_DATA = ("clean", "label whitespace")
+"""Case names (prefixes) whose data hold no mistake: a WEAK result written for them needs only to
+beat nominal (the tolerance cases are added by :func:`_cases`)."""
+
+
+def _cases(session, robot, seed=0):
     """(name, labels, angles, distance args, extra args, rows to drop for the clean reference,
     distance for the clean reference) — the right data for the clean reference."""
     ds = session.dataset
@@ -64,8 +82,15 @@ def _cases(session, robot):
         spaced = list(labels)
         spaced[7] = "p0 "
         out.append(("label whitespace" + tag, spaced, angles, dist, [], [], dist))
+        flag = tolerance_flag("translation")
         for value in ("0", "-1", "nan", "inf", "1e-6", "0.01"):  # 0.01 mm: far too tight, the data widen it
-            out.append((f"prior-length-mm {value}" + tag, labels, angles, dist, ["--prior-length-mm", value], [], dist))
+            out.append((f"{flag[2:]} {value}" + tag, labels, angles, dist, [flag, value], [], dist))
+        if robot.n_joints >= 6:
+            p3 = list(np.flatnonzero(ds.group == 3))
+            for mm in ANOTHER_TOOL_MM:
+                other, _ = another_tool(robot, session, 3, mm * 1e-3, np.random.default_rng([seed, int(mm), with_d]))
+                out.append((f"another tool {mm:.0f} mm" + tag, [other.labels[g] for g in other.group], other.angles,
+                            dist, [], p3, dist))
     for name, metres in (("distance in mm", d.metres * 1000), ("distance 1e9", 1e9), ("distance 1e-300", 1e-300),
                          ("distance 1% off", d.metres * 1.01), ("distance 10 mm off", d.metres + 0.010)):
         out.append((name, labels, angles, ["--distance", d.a, d.b, repr(metres)], [], [], true_d))
@@ -99,7 +124,7 @@ def _run(robot, folder: Path, name, labels, angles, dist, extra):
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         rc = cli(["calibrate", robot.name, "--data", str(data), "--out", str(out), "--report", str(rep), *dist, *extra])
-    message = [l for l in err.getvalue().splitlines() if l.startswith("urdfcal: error")]
+    message = [ln for ln in err.getvalue().splitlines() if ln.startswith("urdfcal: error")]
     report = json.loads(rep.read_text()) if rc == 0 else None
     return rc, out if rc == 0 else None, report, (message[0] if message else "")
 
@@ -142,7 +167,7 @@ def main() -> None:
                 nominal_err = simulate.held_out_error(
                     robot, simulate.dh_tips(dh.chain_from_robot(robot), dh.chain_from_robot(robot).params, s.truth.tcp),
                     s.truth, np.random.default_rng(7))["rms"]
-                cases = [(*c, s) for c in _cases(s, robot)]
+                cases = [(*c, s) for c in _cases(s, robot, seed)]
                 for metres in (0.2, 0.03):
                     far = _mistouch(robot, 1000 + seed, metres)
                     fl = [far.dataset.labels[g] for g in far.dataset.group]
@@ -162,16 +187,22 @@ def main() -> None:
                                                 ref_dist, ["--accept-weak"])
                         clean_cache[key] = _held_out(robot, urdf0, truth) if urdf0 else None
                     clean = clean_cache[key]
-                    flagged = report["outliers"] if report else []
-                    outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok")
+                    points = len({lab.strip() for lab in labels})
+                    flagged = bool(report["outliers"] or report.get("points", points) < points) if report else False
+                    word = report_verdict_word(report)
+                    outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok") + (" WEAK" if word == "WEAK" else "")
                     if source is not s:
                         nominal_err = simulate.held_out_error(
                             robot, simulate.dh_tips(dh.chain_from_robot(robot), dh.chain_from_robot(robot).params, truth.tcp),
                             truth, np.random.default_rng(7))["rms"]
                     rows[(arm, name)].append((outcome, err, nominal_err, clean, msg))
-                    if rc == 0 and err > 0.5 * nominal_err:
-                        failures.append(f"{arm} {name} seed {seed}: exit 0 with {err * 1e3:.3f} mm (nominal {nominal_err * 1e3:.3f})")
-                    if outcome == "repaired" and clean and err > 1.3 * clean:
+                    clean_data = name.startswith(CLEAN_DATA) or (name.startswith(tolerance_flag("translation")[2:])
+                                                                 and rc == 0)
+                    limit = 1.0 if clean_data and word == "WEAK" else 0.5
+                    if rc == 0 and err > limit * nominal_err:
+                        failures.append(f"{arm} {name} seed {seed}: exit 0 ({word}) with {err * 1e3:.3f} mm "
+                                        f"(nominal {nominal_err * 1e3:.3f}, limit {limit:g}x)")
+                    if outcome.startswith("repaired") and clean and err > 1.3 * clean:
                         failures.append(f"{arm} {name} seed {seed}: repaired to {err * 1e3:.3f} mm, clean {clean * 1e3:.3f}")
     print(f"mistakes on simulated sessions ({args.seeds} seeds each): outcome counts; held-out RMS mm when a URDF was written")
     print(f"{'arm':<6} {'case':<26} {'outcome':<22} {'written mm':>10} {'nominal':>8} {'clean':>8}  message (first)")

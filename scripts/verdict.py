@@ -17,7 +17,7 @@ CLI has ``--require-good`` (three outcomes) GOOD and WEAK are. Then:
 - ``act<=bound``: the actual error is within the "up to" figure (target >= 95 % with and without
   a distance; over every session that returned a result, written or not);
 - ``dist ref``: a correct distance refused (target <= 1 %);
-- ``act/nom``: median actual / nominal error.
+- ``act/nom``, ``act/bnd``: median actual / nominal error, actual / bound.
 Targets (issue 23): correct distances refused <= 1 %; clean no-distance sessions written >= 95 %;
 written results worse than nominal: 0; actual <= bound >= 95 %. A line is printed per violation,
 also for any session where the outcome read from the verdict differs from the exit status of
@@ -100,11 +100,13 @@ def counts(rows: list[dict]) -> dict:
 def line(label: str, distance: str, rows: list[dict]) -> str:
     c = counts(rows)
     ratios = [r["actual"] / r["nominal"] for r in rows if "actual" in r]
+    to_bound = [r["actual"] / r["bound"] for r in rows if "actual" in r]
     cells = [f"{c[k]:>{max(len(k), 4)}d}" for k in COLUMNS[:-2]]
     cells.append(f"{c['act<=bound']:>4d}/{c['with bound']:<5d}")
     cells.append(f"{c['dist ref']:>8d}")
     med = f"{np.median(ratios):7.2f}" if ratios else "    nan"
-    return f"{label:<7} {distance:<8} " + " ".join(cells) + f" {med}"
+    med_bound = f"{np.median(to_bound):7.2f}" if to_bound else "    nan"
+    return f"{label:<7} {distance:<8} " + " ".join(cells) + f" {med} {med_bound}"
 
 
 def main() -> None:
@@ -145,7 +147,7 @@ def main() -> None:
     print(f"verdict on clean 4 x 12 sessions: {len(args.arms.split(','))} arms x {args.seeds} seeds x errors "
           f"{', '.join(f'x{s:g}' for s in scales)} x with/without a distance (today's CLI: {rule})")
     header = " ".join(f"{k:>{max(len(k), 4)}}" for k in COLUMNS[:-2])
-    print(f"{'arm':<7} {'distance':<8} {header} {'act<=bound':>10} {'dist ref':>8} {'act/nom':>7}")
+    print(f"{'arm':<7} {'distance':<8} {header} {'act<=bound':>10} {'dist ref':>8} {'act/nom':>7} {'act/bnd':>7}")
     everything: list[dict] = []
     for (arm, with_distance), group in rows.items():
         print(line(arm, "yes" if with_distance else "no", group))
