@@ -21,7 +21,7 @@ read through bench_harness (``--prior-length-mm`` today, ``--tolerance-xyz-mm`` 
 Issue 23's target for another tool wants >= 64 such sessions: ``--seeds 6`` gives 72 (2 arms x
 6 seeds x 3 offsets x with/without a distance).
 
-Usage: python scripts/mistakes.py [--seeds 3] [--arms ur5,panda] [--margins]
+Usage: python scripts/mistakes.py [--seeds 3] [--arms ur5,panda] [--only 'another tool'] [--margins]
 (--margins prints the screening statistic of clean sessions: largest tip distance / robust scale.)
 """
 
@@ -151,6 +151,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--arms", default="ur5,panda")
     ap.add_argument("--margins", action="store_true")
+    ap.add_argument("--only", help="run only the cases whose name contains this text (e.g. 'another tool')")
     args = ap.parse_args()
     arms = args.arms.split(",")
     if args.margins:
@@ -174,6 +175,8 @@ def main() -> None:
                     cases.append((f"mis-touch {metres * 1e3:.0f} mm", fl, far.dataset.angles, [], [], [int(far.mistouched[0])],
                                   [], far))
                 clean_cache = {}
+                if args.only:
+                    cases = [c for c in cases if args.only in c[0]]
                 for name, labels, angles, dist, extra, drop, ref_dist, source in cases:
                     rc, urdf, report, msg = _run(robot, folder, name, labels, angles, dist, extra)
                     truth = source.truth
@@ -216,6 +219,11 @@ def main() -> None:
         print(f"{arm:<6} {name:<26} {', '.join(f'{k} {v}' for k, v in sorted(counts.items())):<22} "
               f"{(np.mean(errs) * 1e3 if errs else float('nan')):10.3f} {np.mean([r[2] for r in runs]) * 1e3:8.3f} "
               f"{(np.mean(cleans) * 1e3 if cleans else float('nan')):8.3f}  {msg[15:110]}")
+    other = [r for (arm, name), runs in rows.items() if name.startswith("another tool") for r in runs]
+    if other:
+        bad = sum(1 for o, e, nom, *_ in other if e is not None and e > 0.5 * nom)
+        print(f"another tool (5-40 mm on one point): {len(other)} sessions, {sum(e is not None for _, e, *_ in other)} "
+              f"written, {bad} written worse than 0.5x nominal (target 0 over >= 64 sessions)")
     print("targets violated:" if failures else "targets met: no exit 0 worse than half nominal; repaired within 1.3x clean")
     for f in failures:
         print("  " + f)
