@@ -126,7 +126,8 @@ def _run(robot, folder: Path, name, labels, angles, dist, extra):
         rc = cli(["calibrate", robot.name, "--data", str(data), "--out", str(out), "--report", str(rep), *dist, *extra])
     message = [ln for ln in err.getvalue().splitlines() if ln.startswith("urdfcal: error")]
     report = json.loads(rep.read_text()) if rc == 0 else None
-    return rc, out if rc == 0 else None, report, (message[0] if message else "")
+    first = message[0].replace(str(data), "DATA.csv") if message else ""  # the temporary path says nothing
+    return rc, out if rc == 0 else None, report, first
 
 
 def margins(arms, seeds):
