@@ -19,10 +19,11 @@ distance. Held-out tip error (RMS over 500 random configurations, base aligned) 
   DH parametrisation, its prior and its LM,
 - plain: scipy LM over 6-DoF placement errors with a finite-difference Jacobian, no prior,
 plus ``u/tML`` and ``u/Bayes``: median over seeds of the per-seed ratio urdfcal / truth-ML and
-urdfcal / Bayes (range in brackets), ``pred/act``: the predicted workspace error
+urdfcal / Bayes (range in brackets; nan where a calibrate refused), ``pred/act``: the predicted workspace error
 (``predicted_workspace_rms``) over the measured one (mean and range over seeds),
 ``noisefree um``: urdfcal on the same session shape without noise, ``worse``: seeds where
-urdfcal is not below nominal.
+urdfcal is not below nominal, ``refused``: seeds where urdfcal's calibrate raised (counted as
+not below nominal; the other columns are then means over the seeds that gave a result).
 
 ``--errors 5`` simulates arms 5x out of tolerance (the Bayes prior is 5x wider too); ``--short``
 sessions of 2 points x 10 orientations tilted at most 25 deg.
@@ -42,10 +43,11 @@ import argparse
 import time
 
 import numpy as np
-from bench_harness import bayes_fit
+from bench_harness import Attempt, attempt, bayes_fit, held_out, nominal_tips
 from plain_lm import plain_calibrate
 
 from urdfcal.design import simulate
+from urdfcal.errors import UrdfcalError
 from urdfcal.fit.calibration import Prior, calibrate
 from urdfcal.model.robot import load_robot
 
@@ -65,24 +67,36 @@ def main() -> None:
           "one known distance")
     print(f"{'arm':<13} {'nominal':>8} {'urdfcal':>8} {'fixed':>8} {'urdf-ML':>8} {'truth-ML':>8} {'floor':>8} "
           f"{'Bayes':>8} {'plain':>8} {'u/tML (range)':>18} {'u/Bayes (range)':>18} {'pred/act mean (range)':>21} "
-          f"{'noisefree um':>12} {'t_urdfcal s':>11} {'t_Bayes s':>9} {'t_plain s':>9} {'worse':>5}")
-    all_tml, all_bayes, violations = [], [], []
+          f"{'noisefree um':>12} {'t_urdfcal s':>11} {'t_Bayes s':>9} {'t_plain s':>9} {'worse':>5} {'refused':>7}")
+    all_tml, all_bayes, violations, n_refused = [], [], [], 0
     for name in args.arms.split(","):
         robot = load_robot(name)
         rows = []
+        refused = 0
         for seed in range(args.seeds):
             rng = np.random.default_rng(1000 + seed)
             s = simulate.simulate_session(robot, rng, error_scale=args.errors, **kw)
             s.dataset = s.dataset.with_distances(simulate.all_distances(s)[:1])
-            ev = lambda tips: simulate.held_out_error(robot, tips, s.truth, np.random.default_rng(7))["rms"] * 1e3  # noqa: E731
+
+            def ev(tips, truth=s.truth):
+                return held_out(robot, tips, truth) * 1e3
+
+            def ev_fit(run):  # a calibrate that refused (raised) counts as nan
+                return ev(run.result.model.tips) if run.result is not None else np.nan
+
             t0 = time.perf_counter()
-            res = calibrate(robot, s.dataset)
+            res = attempt(calibrate, robot, s.dataset)
             t_ours = time.perf_counter() - t0
-            fixed = calibrate(robot, s.dataset, prior=Prior(adaptive=False)) if args.errors == 1 else res
-            ml = calibrate(robot, s.dataset, prior=Prior(enabled=False))
-            start = simulate.truth_parameters(robot, s.truth, rng)
-            tml = calibrate(robot, s.dataset, prior=Prior(enabled=False), start=start)
-            floor = calibrate(robot, s.dataset, prior=Prior(adaptive=False), start=start) if args.errors == 1 else tml
+            refused += res.result is None
+            fixed = attempt(calibrate, robot, s.dataset, prior=Prior(adaptive=False)) if args.errors == 1 else res
+            ml = attempt(calibrate, robot, s.dataset, prior=Prior(enabled=False))
+            try:
+                start = simulate.truth_parameters(robot, s.truth, rng)
+            except UrdfcalError:
+                start = None
+            tml = attempt(calibrate, robot, s.dataset, prior=Prior(enabled=False), start=start) if start else Attempt(None)
+            floor = (attempt(calibrate, robot, s.dataset, prior=Prior(adaptive=False), start=start) if start else Attempt(None)) \
+                if args.errors == 1 else tml
             t0 = time.perf_counter()
             bayes = bayes_fit(robot, s.dataset, error_scale=args.errors)
             t_bayes = time.perf_counter() - t0
@@ -92,45 +106,45 @@ def main() -> None:
             clean = simulate.simulate_session(robot, np.random.default_rng(2000 + seed), touch_sigma=0.0, encoder_sigma=0.0,
                                               error_scale=args.errors, **kw)
             clean.dataset = clean.dataset.with_distances(simulate.all_distances(clean)[:1])
-            cres = calibrate(robot, clean.dataset)
-            noisefree = simulate.held_out_error(robot, simulate.dh_tips(cres.model.chain, cres.model.params, cres.model.tcp),
-                                                clean.truth, np.random.default_rng(7))["rms"] * 1e6
-            ours = ev(simulate.dh_tips(res.model.chain, res.model.params, res.model.tcp))
+            cres = attempt(calibrate, robot, clean.dataset)
+            noisefree = ev(cres.result.model.tips, clean.truth) * 1e3 if cres.result is not None else np.nan
+            ours = ev_fit(res)
+            predicted = res.result.quality.predicted_workspace_rms * 1e3 if res.result is not None else np.nan
             rows.append([
-                ev(simulate.dh_tips(res.model.chain, res.model.chain.params, res.model.tcp_nominal)),
-                ours,
-                ev(simulate.dh_tips(fixed.model.chain, fixed.model.params, fixed.model.tcp)),
-                ev(simulate.dh_tips(ml.model.chain, ml.model.params, ml.model.tcp)),
-                ev(simulate.dh_tips(tml.model.chain, tml.model.params, tml.model.tcp)),
-                ev(simulate.dh_tips(floor.model.chain, floor.model.params, floor.model.tcp)),
+                ev(nominal_tips(robot, s.dataset)),
+                ours, ev_fit(fixed), ev_fit(ml), ev_fit(tml), ev_fit(floor),
                 ev(lambda a: bayes.tips(robot, a)),
                 ev(lambda a: plain.tips(robot, a)),
-                res.quality.predicted_workspace_rms * 1e3 / ours,
+                predicted / ours,
                 noisefree, t_ours, t_bayes, t_plain,
             ])
         R = np.array(rows)
-        m = R.mean(axis=0)
+        m = np.nanmean(R, axis=0)
         u_tml, u_bayes, pa = R[:, 1] / R[:, 4], R[:, 1] / R[:, 6], R[:, 8]
         all_tml += list(u_tml)
         all_bayes += list(u_bayes)
-        worse = int(np.sum(R[:, 1] >= R[:, 0]))  # sessions where the calibration is not below nominal
+        n_refused += refused
+        worse = int(np.sum(~(R[:, 1] < R[:, 0])))  # sessions where the calibration is not below nominal
         print(f"{name:<13} {m[0]:8.3f} {m[1]:8.3f} {m[2]:8.3f} {m[3]:8.3f} {m[4]:8.3f} {m[5]:8.3f} {m[6]:8.3f} {m[7]:8.3f} "
               f"{_median_range(u_tml):>18} {_median_range(u_bayes):>18} "
-              f"{f'{pa.mean():.2f} ({pa.min():.2f}-{pa.max():.2f})':>21} {R[:, 9].max():12.2e} {m[10]:11.3f} "
-              f"{m[11]:9.2f} {m[12]:9.2f} {worse:>5}")
+              f"{f'{np.nanmean(pa):.2f} ({np.nanmin(pa):.2f}-{np.nanmax(pa):.2f})':>21} {np.nanmax(R[:, 9]):12.2e} "
+              f"{m[10]:11.3f} {m[11]:9.2f} {m[12]:9.2f} {worse:>5} {refused:>7}")
         inside = np.mean((pa >= 0.5) & (pa <= 2.0))
-        if not 0.5 <= pa.mean() <= 2.0 or inside < 0.9:
-            violations.append(f"{name}: pred/act mean {pa.mean():.2f}, {inside:.0%} of seeds within 0.5-2 "
+        if not 0.5 <= np.nanmean(pa) <= 2.0 or inside < 0.9:
+            violations.append(f"{name}: pred/act mean {np.nanmean(pa):.2f}, {inside:.0%} of seeds within 0.5-2 "
                               "(target: mean within 0.5-2 and >= 90 % of seeds)")
-    print(f"all sessions: median urdfcal / truth-ML {np.median(all_tml):.3f}, median urdfcal / Bayes {np.median(all_bayes):.3f} "
+    med_tml, med_bayes = np.nanmedian(all_tml), np.nanmedian(all_bayes)
+    print(f"all sessions: median urdfcal / truth-ML {med_tml:.3f}, median urdfcal / Bayes {med_bayes:.3f} "
           f"({len(all_tml)} sessions)")
     if args.short:
-        if np.median(all_bayes) > 1.0:
-            violations.append(f"short sessions: median urdfcal / Bayes {np.median(all_bayes):.3f} > 1.0")
+        if not med_bayes <= 1.0:
+            violations.append(f"short sessions: median urdfcal / Bayes {med_bayes:.3f} > 1.0")
     else:
         limit = 0.95 if args.errors == 1 else 1.10 if args.errors == 5 else None
-        if limit is not None and np.median(all_tml) > limit:
-            violations.append(f"median urdfcal / truth-ML {np.median(all_tml):.3f} > {limit:.2f}")
+        if limit is not None and not med_tml <= limit:
+            violations.append(f"median urdfcal / truth-ML {med_tml:.3f} > {limit:.2f}")
+    if n_refused:
+        violations.append(f"urdfcal refused (raised) on {n_refused} clean sessions")
     for v in violations:
         print("target violated: " + v)
     if not violations:

@@ -99,9 +99,14 @@ def bound(quality) -> float:
     return float(quality.predicted_workspace_rms if b is None else b)
 
 
+NOMINAL_ATTRIBUTE = "nominal_workspace_rms"
+"""The ``Quality`` field holding the verdict's nominal workspace error [m]."""
+
+
 def nominal_reference(quality) -> float:
-    """The verdict's nominal workspace error [m] (what it compares the bound with)."""
-    return float(quality.nominal_workspace_rms)
+    """The verdict's nominal workspace error [m] (what it compares the bound with); nan if this
+    version of ``Quality`` has no such field."""
+    return float(getattr(quality, NOMINAL_ATTRIBUTE, np.nan))
 
 
 @dataclass
@@ -175,6 +180,18 @@ def held_out(robot: Robot, tips, truth: simulate.TrueRobot, count: int = 500, se
     frame aligned (rigid), over ``count`` random configurations (fixed ``seed``: every model of a
     session is judged on the same configurations)."""
     return simulate.held_out_error(robot, tips, truth, np.random.default_rng(seed), count)["rms"]
+
+
+def nominal_tips(robot: Robot, ds: Dataset):
+    """Tip function of the nominal URDF with the pivot TCP of ``ds`` (what the user has without
+    calibrating), independent of any calibration result."""
+    tcp, _, _ = pivot_tcp(robot.frame_poses(ds.angles), ds.group, ds.n_points)
+
+    def tips(angles):
+        T = robot.frame_poses(angles)
+        return T[:, :3, :3] @ tcp + T[:, :3, 3]
+
+    return tips
 
 
 # --------------------------------------------------------------------------------------------

@@ -192,7 +192,7 @@ def main() -> None:
                         clean_cache[key] = _held_out(robot, urdf0, truth) if urdf0 else None
                     clean = clean_cache[key]
                     points = len({lab.strip() for lab in labels})
-                    flagged = bool(report["outliers"] or report.get("points", points) < points) if report else False
+                    flagged = bool(report.get("outliers") or report.get("points", points) < points) if report else False
                     word = report_verdict_word(report)
                     outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok") + (" WEAK" if word == "WEAK" else "")
                     if source is not s:

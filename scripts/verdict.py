@@ -37,12 +37,11 @@ import time
 from collections import defaultdict
 
 import numpy as np
-from bench_harness import attempt, bound, cli_calibrate, held_out, nominal_reference, three_outcomes
+from bench_harness import attempt, bound, cli_calibrate, held_out, nominal_reference, nominal_tips, three_outcomes
 
 from urdfcal.design import simulate
 from urdfcal.errors import CalibrationError
 from urdfcal.fit.calibration import calibrate
-from urdfcal.fit.pivot import pivot_tcp
 from urdfcal.model.robot import load_robot
 
 ARMS = "ur5,panda,kinova,z1,xarm7"
@@ -50,21 +49,10 @@ COLUMNS = ("runs", "GOOD", "WEAK", "other", "raised", "written", "refused", "fal
            "act<=bound", "dist ref")
 
 
-def _nominal_tips(robot, ds):
-    """Tips of the nominal URDF with the pivot TCP (what the user has without calibrating)."""
-    tcp, _, _ = pivot_tcp(robot.frame_poses(ds.angles), ds.group, ds.n_points)
-
-    def tips(angles):
-        T = robot.frame_poses(angles)
-        return T[:, :3, :3] @ tcp + T[:, :3, 3]
-
-    return tips
-
-
 def judge(robot, ds, truth) -> dict:
     """One session: outcome, its figures and the truth's."""
     run = attempt(calibrate, robot, ds)
-    nominal = held_out(robot, _nominal_tips(robot, ds), truth, 400)
+    nominal = held_out(robot, nominal_tips(robot, ds), truth, 400)
     row = {"outcome": run.outcome, "word": run.word, "raised": run.result is None, "message": run.error, "nominal": nominal,
            "distance": bool(ds.distances)}
     if run.result is not None:
