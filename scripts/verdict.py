@@ -133,7 +133,7 @@ def main() -> None:
                                             f"{r['outcome']}, CLI exit {rc} ({msg[:100]})")
     rule = "GOOD, WEAK written; refused exit 2" if three_outcomes() else "GOOD written; WEAK and refused exit 2"
     print(f"verdict on clean 4 x 12 sessions: {len(args.arms.split(','))} arms x {args.seeds} seeds x errors "
-          f"{', '.join(f'x{s:g}' for s in scales)} x with/without a distance (today's CLI: {rule})")
+          f"{', '.join(f'x{s:g}' for s in scales)} x with/without a distance (this CLI: {rule})")
     header = " ".join(f"{k:>{max(len(k), 4)}}" for k in COLUMNS[:-2])
     print(f"{'arm':<7} {'distance':<8} {header} {'act<=bound':>10} {'dist ref':>8} {'act/nom':>7} {'act/bnd':>7}")
     everything: list[dict] = []
