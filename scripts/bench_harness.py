@@ -77,7 +77,7 @@ def verdict_word(quality) -> str:
     ``result.quality.verdict()`` (a string today; an object with ``name`` or ``value`` accepted)."""
     v = quality.verdict() if callable(getattr(quality, "verdict", None)) else quality
     text = getattr(v, "name", None) or getattr(v, "value", None) or str(v)
-    m = re.match(r"\s*([A-Za-z][A-Za-z_-]*)", str(text))
+    m = re.match(r"\s*(?:verdict:\s*)?([A-Za-z][A-Za-z_-]*)", str(text), re.IGNORECASE)
     return m.group(1).upper() if m else "?"
 
 

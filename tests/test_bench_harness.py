@@ -74,6 +74,7 @@ def test_verdict_words():
     assert H.verdict_word("GOOD: expected 1 mm") == "GOOD"
     assert H.verdict_word("  WEAK: expected") == "WEAK"
     assert H.verdict_word("NOT-BETTER: might be worse") == "NOT-BETTER"
+    assert H.verdict_word("verdict: WEAK: expected 2 mm") == "WEAK"
     assert H.outcome_label(None) == "refused" and H.outcome_label("REFUSED") == "refused"
     assert H.outcome_label("GOOD") == "GOOD"
 
