@@ -40,7 +40,7 @@ def test_five_line_example(tmp_path, ur5):
     result.write_urdf(out)
     text = result.summary()
 
-    assert "expected tool-tip error over the workspace" in text and out.exists()
+    assert "verdict: GOOD: expected" in text and out.exists()
     # the written URDF is the calibrated model: its tips equal result.model.tips to 1e-9 m
     cal = urdfcal.load_robot(str(out), robot.base_frame, "tcp")
     chain = urdfcal.chain_from_robot(cal)

@@ -231,7 +231,8 @@ def test_aligned_rms_against_scipy_rotation():
 @pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_predicted_accuracy_is_honest(name):
     """Predicted workspace errors against the truth's: calibrated within 0.4x–2.5x (median
-    0.5x–2x), nominal (the URDF with its pivot TCP) within 0.7x–1.4x."""
+    0.5x–2x), nominal (the URDF with its pivot TCP; an expectation from the tolerances and the
+    nominal scatter, not the fit's own change) within 0.5x–2x (median 0.7x–1.4x)."""
     robot = load_robot(name)
     calibrated, nominal = [], []
     for seed in range(4):
@@ -244,7 +245,7 @@ def test_predicted_accuracy_is_honest(name):
         nominal.append(result.quality.nominal_workspace_rms / actual_nominal)
         assert not result.quality.weak
     assert 0.4 <= min(calibrated) and max(calibrated) <= 2.5 and 0.5 <= np.median(calibrated) <= 2.0, calibrated
-    assert 0.7 <= min(nominal) and max(nominal) <= 1.4, nominal
+    assert 0.5 <= min(nominal) and max(nominal) <= 2.0 and 0.7 <= np.median(nominal) <= 1.4, nominal
 
 
 @pytest.mark.parametrize("seed", [1, 3])
@@ -263,12 +264,12 @@ def test_short_sessions_that_do_not_help_are_weak(panda, seed):
 
 
 def test_one_point_session_is_weak(capsys, tmp_path, ur5):
-    """One point: nothing cross-checks the fit — refused unless --accept-weak."""
+    """One point: nothing cross-checks the fit — NOT-BETTER, refused unless --accept-weak."""
     s = simulate.simulate_session(ur5, np.random.default_rng(5), points=1, orientations=40)
     result = calibrate(ur5, s.dataset)
-    assert result.quality.weak and "1 fixed point only" in result.quality.verdict()
+    assert result.quality.weak and not result.quality.improves and "1 fixed point only" in result.quality.verdict()
     rc, err, _ = _cli(capsys, tmp_path, ur5, _labels(s.dataset), s.dataset.angles)
-    assert rc == 2 and "WEAK" in err and "--accept-weak" in err
+    assert rc == 2 and "NOT-BETTER" in err and "--accept-weak" in err
     rc, _, report = _cli(capsys, tmp_path, ur5, _labels(s.dataset), s.dataset.angles, "--accept-weak")
     assert rc == 0 and report["verdict"]["weak"] is True
 

@@ -108,7 +108,10 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--fixed-prior", action="store_true",
                    help="hold the tolerances as stated (default: the data may widen them, per family)")
     p.add_argument("--accept-weak", action="store_true",
-                   help="write the result even when it is not clearly better than nominal (default: refuse, exit 2)")
+                   help="also write a NOT-BETTER result, one that might not improve on nominal (default: exit 2, "
+                        "nothing written; GOOD and WEAK results are written)")
+    p.add_argument("--require-good", action="store_true",
+                   help="exit 2 and write nothing unless the verdict is GOOD (for pipelines)")
 
 
 def _add_calibrated_args(p) -> None:
@@ -232,10 +235,11 @@ def cmd_calibrate(args) -> int:
         ds = load_session(args, robot)
         if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
+        if args.accept_weak and args.require_good:
+            raise UrdfcalError("--accept-weak and --require-good contradict each other: give one of them")
         result = calibrate(robot, ds, prior=_prior(args), progress=_progress, compliance=args.compliance)
         report = build_report(robot, ds, result)
-        if result.quality.weak and not args.accept_weak:
-            raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")
+        _check_verdict(args, result.quality)
         model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
         plan.stage(args.out, render_model_urdf(robot, model, T_jointn_tool, result.model.tcp, args.out, args.tcp_name,
                                                provenance=_provenance(args.data.name, report)))
@@ -280,6 +284,15 @@ def cmd_calibrate(args) -> int:
             for note in viz.mesh_notes(robot):
                 print(note, file=sys.stderr)
     return 0
+
+
+def _check_verdict(args, quality) -> None:
+    """Refuse to write what the verdict does not allow: NOT-BETTER without --accept-weak,
+    anything short of GOOD with --require-good (exit 2, nothing written)."""
+    if args.require_good and not quality.good:
+        raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written: --require-good)")
+    if not quality.improves and not args.accept_weak:
+        raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written; --accept-weak writes it anyway)")
 
 
 def _plot_pngs(robot, result) -> dict[str, bytes]:

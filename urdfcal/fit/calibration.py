@@ -32,7 +32,7 @@ from ..errors import CalibrationError, DataError
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
-from . import checks, identify, lm
+from . import checks, crossval, identify, lm, verdict
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
 from .outliers import find_outliers
@@ -91,6 +91,7 @@ def calibrate(
     start: tuple[np.ndarray, np.ndarray] | None = None,
     reject_outliers: bool = True,
     compliance: bool = False,
+    cross_validate: bool = True,
 ) -> CalibrationResult:
     """Calibrate ``robot``'s chain from a pivot ``dataset``.
 
@@ -105,25 +106,75 @@ def calibrate(
             (:mod:`urdfcal.screen`, :mod:`urdfcal.outliers`), and fit without them.
         compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
             used only if the evidence favours it (``result.quality.compliance`` says).
+        cross_validate: predict each point from the others (:mod:`urdfcal.fit.crossval`); a point
+            they disagree with is named, dropped and the fit redone (``result.quality.crossval``).
 
     Raises:
         DataError: a known distance contradicts the data (unit, slip, labels).
         CalibrationError: the session cannot determine the TCP or the parameters, the fit found
-            a degenerate model, or the tolerances contradict the data.
+            a degenerate model, the tolerances contradict the data, or too little is left once
+            the points the others disagree with are dropped.
     """
     chain = dh.chain_from_robot(robot) if chain is None else chain
+    carried: tuple[list[Rejection], list[str]] = ([], [])
+    current = dataset
+    while True:
+        try:
+            return _calibrate_session(robot, chain, current, prior, progress, max_iterations, start, reject_outliers,
+                                      compliance, cross_validate, carried)
+        except _Disagrees as exc:
+            current = _drop_point(current, exc.test, exc.cv, carried)
+
+
+class _Disagrees(Exception):
+    """Internal: the cross-validation names a point the others disagree with (caught in calibrate)."""
+
+    def __init__(self, test: crossval.PointTest, cv: crossval.CrossValidation):
+        super().__init__(test.label)
+        self.test, self.cv = test, cv
+
+
+def _drop_point(ds: Dataset, test: crossval.PointTest, cv: crossval.CrossValidation,
+                carried: tuple[list[Rejection], list[str]]) -> Dataset:
+    """``ds`` without the point the others disagree with (its rows reported), or a refusal when
+    fewer than two points are left."""
+    rejections, notes = carried
+    label = test.label
+    why = (f"{label} disagrees with {crossval.others_text(ds.labels, label)}: recorded with another tool, or the "
+           f"fixture moved? (predicted from the others its tips scatter {test.rms * 1e3:.2f} mm RMS against a noise "
+           f"of {test.sigma * 1e3:.3f} mm: test {test.statistic:.0f} > {test.limit:.0f})")
+    g = ds.labels.index(label)
+    rows = ds.group == g
+    if ds.n_points - 1 < checks.MIN_POINTS:
+        raise CalibrationError(f"{why}; without it {ds.n_points - 1} point is left, too little to calibrate: "
+                               "record the points again with one tool and fixed fixtures")
+    for j in np.flatnonzero(rows):
+        rejections.append(Rejection(int(ds.lines[j]), label, "crossval", test.rms, f"its point {why}"))
+    notes.append(f"point {why}: dropped, and the fit redone without it")
+    sub = ds.subset(~rows)
+    for d in ds.distances:
+        if d not in sub.distances:
+            notes.append(f"known distance {d.a}-{d.b} not used: its point {label} was dropped")
+    return sub
+
+
+def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, start, reject_outliers, compliance,
+                       cross_validate, carried) -> CalibrationResult:
+    """One calibration of ``dataset`` (see :func:`calibrate`); raises ``_Disagrees`` when the
+    cross-validation names a point to drop."""
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
     screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
     _check_distances_at_nominal(dataset, screening)
-    rejections: list[Rejection] = []
-    notes: list[str] = []
+    rejections: list[Rejection] = list(carried[0])
+    notes: list[str] = list(carried[1])
     working = dataset
     if reject_outliers and screening.flagged.any():
-        rejected = _left_out(dataset, screening.flagged)
+        rejected = _left_out(dataset, screening.flagged, notes, "screening at nominal")
         rejections += _screen_rejections(dataset, screening, rejected)
         working = _subset(dataset, ~rejected, notes)
+        _enough_points(dataset, working)
         kin = ChainKinematics(robot, chain, working.angles)
 
     counter = PassCounter(progress=progress)
@@ -134,10 +185,12 @@ def calibrate(
     if reject_outliers:
         found = find_outliers(ml, sol.x, max_iterations)
         if found.rejected.any():
-            rejected = _left_out(working, found.rejected)
+            rejected = _left_out(working, found.rejected, notes, "the fit")
             rejections += _fit_rejections(working, found, rejected)
             previous = setup.cols
+            before = working
             working = _subset(working, ~rejected, notes)
+            _enough_points(before, working)
             setup = _Setup.prepare(robot, chain, working, prior, start)
             ml = setup.objective(counter, "refit")
             u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
@@ -145,7 +198,7 @@ def calibrate(
     choice = None
     if compliance:
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
-    return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice)
+    return _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice, cross_validate)
 
 
 SCALE_DOUBT = 2.0
@@ -190,10 +243,31 @@ def _try_compliance(setup: "_Setup", robot: Robot, ml: Objective, sol, max_itera
     return ml, sol, ComplianceChoice(False, log_bf, values, "the evidence does not favour it")
 
 
-def _left_out(ds: Dataset, flagged: np.ndarray) -> np.ndarray:
-    """Flagged rows plus the rows of points that would keep fewer than two samples."""
+MOST_ROWS = 0.5
+"""A point with more than this fraction of its rows rejected is dropped whole: what is left of it
+is the minority that happens to agree with a wrong arm (method notes §14), never kept in part."""
+
+
+def _left_out(ds: Dataset, flagged: np.ndarray, notes: list[str] | None = None, stage: str = "") -> np.ndarray:
+    """Flagged rows, plus every row of a point with most of its rows flagged or fewer than two
+    left (a note says which points are dropped whole, and why)."""
+    counts = ds.counts()
+    bad = np.bincount(ds.group[flagged], minlength=ds.n_points)
+    whole = bad > MOST_ROWS * counts
+    if notes is not None:
+        for g in np.flatnonzero(whole):
+            notes.append(f"point {ds.labels[g]} dropped whole: {stage} rejected {bad[g]} of its {counts[g]} rows, and "
+                         "the rest cannot be trusted either (recorded with another tool, or the fixture moved?)")
     kept = np.bincount(ds.group[~flagged], minlength=ds.n_points)
-    return flagged | (kept[ds.group] < 2)
+    return flagged | whole[ds.group] | (kept[ds.group] < 2)
+
+
+def _enough_points(before: Dataset, after: Dataset) -> None:
+    """Refuse a session that had several points and keeps fewer than two after rejections."""
+    if before.n_points >= checks.MIN_POINTS > after.n_points:
+        raise CalibrationError(
+            f"after leaving out the rejected rows {after.n_points} of the {before.n_points} points is left, too "
+            "little to calibrate (see the rejected rows above the error, or in --report): record the session again")
 
 
 def _subset(ds: Dataset, keep: np.ndarray, notes: list[str]) -> Dataset:
@@ -213,7 +287,7 @@ def _screen_rejections(ds: Dataset, sc: Screening, rejected: np.ndarray) -> list
     for j in np.flatnonzero(rejected):
         label, dist = ds.labels[ds.group[j]], float(sc.distances[j])
         if not sc.flagged[j]:
-            reason = f"its point {label} keeps fewer than two samples after screening"
+            reason = f"its point {label} is dropped whole after screening (see the notes)"
         elif swapped[j]:
             reason = (f"{dist * 1e3:.0f} mm from its point {label} at nominal — wrong label? "
                       f"(it sits on point {ds.labels[sc.nearest[j]]})")
@@ -229,7 +303,7 @@ def _fit_rejections(ds: Dataset, found, rejected: np.ndarray) -> list[Rejection]
     for j in np.flatnonzero(rejected):
         label, dist = ds.labels[ds.group[j]], float(found.distances[j])
         reason = (f"{dist * 1e3:.2f} mm from its point {label} after the fit (limit {found.threshold * 1e3:.2f} mm) — "
-                  "mis-touch?" if found.rejected[j] else f"its point {label} keeps fewer than two samples")
+                  "mis-touch?" if found.rejected[j] else f"its point {label} is dropped whole (see the notes)")
         out.append(Rejection(int(ds.lines[j]), label, "fit", dist, reason))
     return out
 
@@ -387,7 +461,7 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
             robot: Robot, rejections: list[Rejection], notes: list[str],
-            choice: ComplianceChoice | None = None) -> CalibrationResult:
+            choice: ComplianceChoice | None = None, cross_validate: bool = True) -> CalibrationResult:
     """The MAP stage, then uncertainty, the checks and the result object."""
     kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
     n = setup.chain.n
@@ -399,6 +473,12 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     # on the final estimate: the data-only one may wander in weakly observed directions that the
     # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
     _check_plausible(setup, objective, final.x, rejections)
+    cv = None
+    if cross_validate:  # before anything else: a point the others disagree with is dropped and all redone
+        cv = crossval.cross_validate(objective, final.x, (final.fun, final.jac), sigma, setup.dof - m,
+                                     setup.dataset.labels)
+        if cv.worst is not None:
+            raise _Disagrees(cv.worst, cv)
 
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
@@ -459,8 +539,10 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
         notes.append(f"no known distance: the length scale is that of the nominal link lengths (±{scale_std * 100:.2f}%, "
                      f"{scale_std * reach * 1e3:.2f} mm RMS over the workspace, included in the prediction); "
                      "measure one distance between two points for an absolute scale")
-    workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
+    workspace, bound, fit_change = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
                                                        scale_std)
+    reference = _nominal_reference(setup, robot, _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))),
+                                   sigma)
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
@@ -468,8 +550,18 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                         "in the report" if choice.used else ""))
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
     scale_share = (SCALE_DOUBT * scale_std * reach / bound) ** 2 if bound > 0 else 0.0
-    quality = Quality(workspace, nominal_ws, prior_check, distance_checks, notes, setup.dataset.n_points, prior_scale,
-                      choice, bound, scale_share)
+    widened = _widened_notes(prior_scale, prior, cv)
+    notes.extend(widened)
+    if cv is not None:
+        notes.extend(f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with the other distances: the fit without "
+                     f"it gives {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring slip?"
+                     for t in cv.failed_distances)
+    outcome = verdict.outcome(bound, reference.value, setup.dataset.n_points, bool(widened),
+                              cv is not None and cv.agrees)
+    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees))
+    quality = Quality(workspace, reference.value, prior_check, distance_checks, notes, setup.dataset.n_points,
+                      prior_scale, choice, bound, scale_share, outcome=outcome, nominal=reference, crossval=cv,
+                      advice=advice, fit_change_rms=fit_change)
     model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
     uncertainty = Uncertainty(
         std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
@@ -544,8 +636,8 @@ def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: 
     return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
-def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
-                        sigma: float, prior_info: np.ndarray, u: np.ndarray, scale_std: float = 0.0) -> tuple[float, float, float]:
+def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray, sigma: float,
+                        prior_info: np.ndarray, u: np.ndarray, scale_std: float = 0.0) -> tuple[float, float, float]:
     """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
     verdict uses), and the nominal model's error as the data show it: how far the calibration
     moves the tips (base aligned).
@@ -579,6 +671,75 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
         out.append(float(np.hypot(geometric, (1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std * spread)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
+
+
+def _prior_covariance(setup: _Setup, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The prior on the kinematic parameters the verdict's nominal reference uses: (flat φ columns,
+    covariance [φ units²]) — the stated tolerances times the evidence's family scales ``tau``."""
+    cols = np.flatnonzero(setup.chain.structural_mask().ravel())
+    family = np.array(checks.FAMILY_OF_FIELD)[cols % 5]
+    return cols, np.diag((setup.tolerances[cols] * tau[family]) ** 2)
+
+
+def _nominal_reference(setup: _Setup, robot: Robot, prior: tuple[np.ndarray, np.ndarray],
+                       sigma: float) -> verdict.NominalReference:
+    """The nominal model's workspace error the verdict compares with (:mod:`urdfcal.fit.verdict`):
+    prior-predictive over the workspace, checked against the nominal pivot scatter in the session."""
+    cols, cov = prior
+    n_link = 5 * setup.chain.n
+    ext = np.concatenate([cols, n_link + np.arange(3)])
+    chain, tcp = setup.chain, setup.tcp_nominal
+    x, Jw = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES)).tips(chain.params, tcp,
+                                                                                           columns=ext)
+    Jw = Jw.reshape(-1, len(ext))
+    from_tolerances = verdict.prior_predictive_rms(Jw[:, : len(cols)], cov, x, Jw[:, len(cols):])
+    ds = setup.dataset
+    x0, J0 = ChainKinematics(robot, chain, ds.angles).tips(chain.params, tcp, columns=ext)
+    problem = PivotProblem.from_dataset(ds.with_distances([]))
+    r0, Jr0 = problem.residuals(x0, J0)
+    noise_dof = 3 * ds.n_samples - 3 * ds.n_points - 3
+    kappa = verdict.scatter_scale(r0, Jr0[:, : len(cols)], Jr0[:, len(cols):], cov, sigma, noise_dof)
+    return verdict.nominal_reference(from_tolerances, kappa)
+
+
+def _widened_notes(prior_scale: dict[str, float] | None, prior: Prior, cv) -> list[str]:
+    """Words for each prior family the evidence widened beyond ``verdict.WIDENED_PRIOR``."""
+    if not prior_scale:
+        return []
+    out = []
+    for family, tau in prior_scale.items():
+        if tau <= verdict.WIDENED_PRIOR:
+            continue
+        stated = getattr(prior, {"offset": "offset", "length": "length", "twist": "twist"}[family])
+        stated_text = f"{stated * 1e3:g} mm" if family == "length" else f"{np.rad2deg(stated):g} deg"
+        words, flag = verdict.FAMILY_WORDS[family]
+        agree = (cv is not None and cv.agrees)
+        out.append(f"the data put the arm's {words} {tau:.1f}x further from the URDF than the stated tolerance "
+                   f"({stated_text}): if this URDF is a generic one or the arm was rebuilt, state that tolerance "
+                   f"({flag}); otherwise suspect a point recorded with another tool or a fixture that moved — "
+                   + ("the cross-validation agrees with the widened prior (every point is predicted by the others)"
+                      if agree else "the result is at best WEAK until the cross-validation agrees "
+                      "(three or more points, each predicted by the others)"))
+    return out
+
+
+def _advice(setup: _Setup, scale_share: float, widened: bool) -> str:
+    """What would make a result that is short of GOOD better, in words."""
+    ds = setup.dataset
+    if widened:
+        return ("the prior had to be widened (see the notes): state the tolerances this URDF can be trusted to, "
+                "or touch more points so that each is checked by the others")
+    if scale_share > 0.5 and not ds.distances and ds.n_points >= 2:
+        means = PivotProblem.from_dataset(ds.with_distances([])).means(setup.tips_nominal)
+        d = np.linalg.norm(means[:, None] - means[None], axis=2)
+        a, b = np.unravel_index(int(np.argmax(d)), d.shape)
+        a, b = min(a, b), max(a, b)
+        return (f"most of it is the length scale, which no session without a known distance can check: measure the "
+                f"distance {ds.labels[a]}-{ds.labels[b]} (nominal {d[a, b]:.4f} m) and give it as "
+                f"--distance {ds.labels[a]} {ds.labels[b]} METRES")
+    if ds.n_points < checks.MIN_POINTS:
+        return f"touch at least {checks.MIN_POINTS} points spread over the workspace"
+    return "record more points and orientations, tilted in several directions"
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:

@@ -75,7 +75,19 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
         "predicted_workspace_bound_mm": None if q.predicted_workspace_bound is None else q.predicted_workspace_bound * 1e3,
         "nominal_workspace_rms_mm": q.nominal_workspace_rms * 1e3,
-        "verdict": {"weak": q.weak, "improvement": q.improvement, "text": q.verdict()},
+        "verdict": {"outcome": q.verdict_outcome(), "weak": q.weak, "improves": q.improves,
+                    "improvement": q.improvement, "text": q.verdict(), "advice": q.advice,
+                    "nominal": None if q.nominal is None else {
+                        "from_tolerances_mm": q.nominal.from_tolerances * 1e3,
+                        "from_scatter_mm": None if q.nominal.from_scatter is None else q.nominal.from_scatter * 1e3,
+                        "scatter_ratio": q.nominal.scatter_ratio, "used": q.nominal.used, "text": q.nominal.describe()},
+                    "fit_change_mm": None if q.fit_change_rms is None else q.fit_change_rms * 1e3},
+        "crossval": None if q.crossval is None else {
+            "points": [{"label": t.label, "samples": t.samples, "statistic": t.statistic, "dof": t.dof,
+                        "limit": t.limit, "rms_mm": t.rms * 1e3, "passed": t.passed} for t in q.crossval.points],
+            "distances": [{"a": t.a, "b": t.b, "metres": t.given, "predicted_without": t.predicted, "std": t.std,
+                           "z": t.z} for t in q.crossval.distances],
+            "agrees": q.crossval.agrees},
         "prior_test": None if q.prior_test is None else {
             "statistic": q.prior_test.statistic, "dof": q.prior_test.dof, "bound": q.prior_test.bound},
         "distance_tests": [{"a": t.a, "b": t.b, "metres": t.given, "predicted_without": t.predicted, "std": t.std,
@@ -136,5 +148,13 @@ def summary_lines(report: dict) -> list[str]:
         for o in report["rejections"]:
             lines.append(f"  line {o['line']}: {o['reason']}")
     lines.extend(f"note: {n}" for n in report["notes"])
+    cv = report.get("crossval")
+    if cv and cv["points"]:
+        worst = max(cv["points"], key=lambda t: t["statistic"] / t["limit"])
+        lines.append(f"cross-validation: each of the {len(cv['points'])} points is predicted by the others "
+                     f"(largest test {worst['statistic']:.0f} of its limit {worst['limit']:.0f}, at {worst['label']})")
+    nominal = report["verdict"].get("nominal")
+    if nominal:
+        lines.append(nominal["text"])
     lines.append("verdict: " + report["verdict"]["text"])  # the form of `urdfcal assess`
     return lines

@@ -26,6 +26,8 @@ from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
 from . import checks, identify
+from .crossval import CrossValidation
+from .verdict import GOOD, NOT_BETTER, WEAK, NominalReference
 
 
 @dataclass(frozen=True)
@@ -56,20 +58,29 @@ class ComplianceChoice:
 
 @dataclass(frozen=True)
 class Quality:
-    """What the checks found. Lengths in m.
+    """What the checks found, and the verdict. Lengths in m.
 
     Attributes:
         predicted_workspace_rms: expected tool-tip error of the calibrated model over random
             configurations within the joint limits, base frame aligned (posterior mean squared
             error: covariance plus the prior's pull).
-        predicted_workspace_bound: the same with the tolerances taken twice as loose where only
-            they hold a direction; the verdict compares this with nominal.
-        nominal_workspace_rms: the nominal model's error over the same configurations as the
-            data show it: the RMS tip change the calibration makes (base aligned). A session that
-            cannot see an error does not count it.
+        nominal_workspace_rms: the nominal model's (URDF + pivot TCP) expected error over the
+            same configurations, the verdict's reference: from the tolerances, or from the
+            nominal scatter in the session when that is smaller (``nominal`` has both and says
+            which); never the change the fit makes (which a wrong fit inflates).
         prior_test: misfit the tolerance prior imposes on the data (None without a prior).
         distance_tests: each known distance against the data and nominal lengths without it.
         notes: things the user should know (lines of text).
+        predicted_workspace_bound: the prediction with the tolerances taken twice as loose where
+            only they hold a direction; the verdict compares this with nominal.
+        outcome: ``GOOD`` (bound ≤ 0.5 × nominal), ``WEAK`` (bound < nominal: a sure improvement,
+            not yet a good one) or ``NOT-BETTER`` (bound ≥ nominal: it might make the arm worse;
+            written only on request), see :mod:`urdfcal.fit.verdict`.
+        nominal: both nominal figures and which one is used.
+        crossval: the leave-one-point-out tests (None when not run).
+        advice: what would make a result short of GOOD better, in words.
+        fit_change_rms: the RMS tip change the calibration makes over the workspace (base
+            aligned): information only, the verdict does not use it.
     """
 
     predicted_workspace_rms: float
@@ -86,38 +97,68 @@ class Quality:
     predicted_workspace_bound: float | None = None
     scale_share: float = 0.0
     """Fraction of the bound's variance that is the length scale (no known distance)."""
+    outcome: str = ""
+    nominal: NominalReference | None = None
+    crossval: CrossValidation | None = None
+    advice: str = ""
+    fit_change_rms: float | None = None
+
+    @property
+    def bound(self) -> float:
+        """The figure the verdict compares with nominal [m] (the bound, else the expectation)."""
+        return self.predicted_workspace_rms if self.predicted_workspace_bound is None else self.predicted_workspace_bound
+
+    def _figures(self) -> tuple[str, str, str, float]:
+        """The printed figures (expected, bound, nominal in mm, 3 decimals) and their ratio,
+        computed from the printed figures themselves."""
+        pred, bound, nom = (f"{v * 1e3:.3f}" for v in (self.predicted_workspace_rms, self.bound,
+                                                        self.nominal_workspace_rms))
+        ratio = float(bound) / float(nom) if float(nom) > 0 else math.inf
+        return pred, bound, nom, ratio
 
     @property
     def improvement(self) -> float:
-        """Bound on the calibrated / nominal workspace error (below ``WEAK_RATIO``: a clear gain)."""
-        bound = self.predicted_workspace_rms if self.predicted_workspace_bound is None else self.predicted_workspace_bound
-        return bound / self.nominal_workspace_rms if self.nominal_workspace_rms > 0 else math.inf
+        """Bound / nominal workspace error (as printed): ≤ 0.5 GOOD, < 1 WEAK, else NOT-BETTER."""
+        return self._figures()[3]
+
+    def verdict_outcome(self) -> str:
+        """``GOOD``, ``WEAK`` or ``NOT-BETTER`` (recomputed from the figures if not set)."""
+        if self.outcome:
+            return self.outcome
+        from .verdict import outcome
+
+        return outcome(self.bound, self.nominal_workspace_rms, self.points)
+
+    @property
+    def good(self) -> bool:
+        return self.verdict_outcome() == GOOD
 
     @property
     def weak(self) -> bool:
-        """The result is not clearly better than nominal (see :data:`urdfcal.checks.WEAK_RATIO`),
-        or rests on a single point (whose tips all lie in one place: nothing cross-checks how the
-        fit extrapolates to the rest of the workspace)."""
-        return self.points < checks.MIN_POINTS or not self.improvement <= checks.WEAK_RATIO
+        """Anything short of GOOD (WEAK or NOT-BETTER); ``improves`` says whether it is written."""
+        return not self.good
+
+    @property
+    def improves(self) -> bool:
+        """The bound beats nominal (GOOD or WEAK): a sure improvement, written by default."""
+        return self.verdict_outcome() != NOT_BETTER
 
     def verdict(self) -> str:
-        """One line: is the calibrated model clearly better than nominal, and by how much."""
-        pred, nom = self.predicted_workspace_rms * 1e3, self.nominal_workspace_rms * 1e3
-        bound = pred if self.predicted_workspace_bound is None else self.predicted_workspace_bound * 1e3
+        """One line, ``GOOD: …``, ``WEAK: …`` or ``NOT-BETTER: …``: expected error, its bound and
+        the nominal error over the workspace (mm), the bound's ratio to nominal, and for anything
+        short of GOOD the advice that would make it better."""
+        pred, bound, nom, ratio = self._figures()
+        kind = self.verdict_outcome()
+        source = f" from {self.nominal.used}" if self.nominal is not None else ""
+        figures = f"expected {pred} mm (up to {bound} mm; nominal {nom} mm{source}; {ratio:.2f}x)"
         if self.points < checks.MIN_POINTS:
-            return (f"WEAK: {self.points} fixed point only: nothing checks the fit away from it (expected "
-                    f"{pred:.3f} mm over the workspace, nominal {nom:.3f} mm): touch at least {checks.MIN_POINTS} "
-                    "points spread over the workspace")
-        if self.weak:
-            advice = ("most of it is the length scale, which no session without a known distance can check: "
-                      "measure one distance between two points" if self.scale_share > 0.5 else
-                      "record more points and orientations, tilted in several directions")
-            return (f"WEAK: the calibrated model is expected at {pred:.3f} mm (up to {bound:.3f} mm) over the "
-                    f"workspace against {nom:.3f} mm for nominal ({self.improvement:.2f}x, needs <= "
-                    f"{checks.WEAK_RATIO}x): {advice}")
-        upto = f"up to {bound:.3f} mm; " if bound > 1.01 * pred else ""
-        return (f"GOOD: expected tool-tip error over the workspace {pred:.3f} mm ({upto}nominal "
-                f"{nom:.3f} mm, {self.improvement:.2f}x)")
+            return (f"{kind}: {self.points} fixed point only: nothing checks the fit away from it ({figures}): "
+                    f"{self.advice or f'touch at least {checks.MIN_POINTS} points spread over the workspace'}")
+        if kind == GOOD:
+            return f"{kind}: {figures}"
+        what = ("a sure improvement, not yet a good one" if kind == WEAK else
+                "the calibrated arm might be worse than nominal")
+        return f"{kind}: {figures}: {what}; {self.advice or 'record more points and orientations, tilted in several directions'}"
 
 
 @dataclass(frozen=True)
@@ -170,13 +211,13 @@ class CalibratedModel:
                                  provenance=provenance)
 
     def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False,
-                   provenance: str | None = None) -> Path:
-        """Write the corrected URDF (atomically; the robot's files are never overwritten, an
-        existing file only with ``force``). Returns the path."""
+                   provenance: str | None = None, inputs: tuple = ()) -> Path:
+        """Write the corrected URDF (atomically; the robot's files and ``inputs`` are never
+        overwritten, an existing file only with ``force``). Returns the path."""
         from ..files import OutputPlan
 
         path = Path(path)
-        with OutputPlan(list(self.robot.source_files), force=force) as plan:
+        with OutputPlan([*self.robot.source_files, *inputs], force=force) as plan:
             plan.file(path, str(path))
             plan.stage(path, self.urdf(path, tcp_name, provenance))
             plan.publish()
@@ -269,6 +310,23 @@ class CalibrationResult:
 
         return "\n".join(summary_lines(self.report()))
 
-    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False) -> Path:
-        """Write the corrected URDF (see :meth:`CalibratedModel.write_urdf`)."""
-        return self.model.write_urdf(path, tcp_name, force)
+    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False, accept_weak: bool = False,
+                   require_good: bool = False) -> Path:
+        """Write the corrected URDF (see :meth:`CalibratedModel.write_urdf`), as ``urdfcal
+        calibrate`` would: a result that may not improve on nominal (NOT-BETTER) only with
+        ``accept_weak=True``, anything short of GOOD not at all with ``require_good=True``; the
+        session's own data file is never replaced (not even with ``force``).
+
+        Raises:
+            CalibrationError: the verdict does not allow writing (the message names the argument).
+            OutputError: the path is an input, or exists without ``force``.
+        """
+        from ..errors import CalibrationError
+
+        q = self.quality
+        if require_good and not q.good:
+            raise CalibrationError(f"verdict: {q.verdict()} (nothing written: require_good=True)")
+        if not q.improves and not accept_weak:
+            raise CalibrationError(f"verdict: {q.verdict()} (nothing written; accept_weak=True writes it anyway)")
+        source = self.dataset.source
+        return self.model.write_urdf(path, tcp_name, force, inputs=() if source is None else (source,))

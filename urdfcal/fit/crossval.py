@@ -1,0 +1,233 @@
+"""Leave-one-point-out cross-validation (method notes §14).
+
+A point recorded with another tool, or a fixture that moved between touches of different
+points, is a structured error: its rows agree with each other under a distorted arm, and the
+fit bends the arm to them. Row-by-row screening cannot see it. So each point g is predicted from
+the others: refit without g (warm start from the full fit, a few Levenberg–Marquardt steps of
+the same objective — the prior, the compliance and any row weights included — with g's rows
+weighted by ``LEFT_OUT_WEIGHT``, which removes them and the known distances that use them), then
+test whether g's tips still meet within their noise:
+
+    S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (centring of g's rows) + J_g Cov(u₋g) J_gᵀ
+
+against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points). r_g are g's centred tips at the
+fit without it, J_g their Jacobian, Cov(u₋g) the posterior covariance of that fit (the
+parameter uncertainty widens the test) and σ̂₋g its own noise level (a bad point must not widen
+its own test). Each known distance gets the same test when another one carries the length scale
+without it: d_ab predicted by the fit without it, z = (D − d̂)/sd against the normal α/n_d.
+
+Arrays in, dataclasses out; lengths in m; solver units as in :mod:`urdfcal.fit.objective`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import checks
+from .objective import FINAL_FTOL, Objective, PassCounter
+
+ALPHA = 0.01
+"""Probability that a clean session has any point (or distance) flagged (Bonferroni)."""
+
+LEFT_OUT_WEIGHT = 1e-12
+"""Row weight that leaves a point out while keeping the residual structure (its mean stays
+defined; its rows and distances are scaled by √weight: nothing at double precision)."""
+
+PASSES = 2
+"""Kinematics passes per refit: two LM steps from the full fit (its residuals and Jacobian give
+the first step without a pass; the fit without one point is a small move from the full one)."""
+
+DISTANCE_Z = 3.29
+"""Two-sided normal quantile at 0.1 %; with Bonferroni the limit is larger (see ``_normal_isf``)."""
+
+
+@dataclass(frozen=True)
+class PointTest:
+    """Point ``label``'s tips predicted by the fit without it.
+
+    Attributes:
+        samples: m_g.
+        statistic: S_g (noise units, widened by the parameter uncertainty).
+        dof: 3(m_g − 1).
+        limit: the χ²_dof quantile at α/G.
+        rms: RMS distance [m] of its predicted tips to their mean.
+        sigma: noise level [m] of the fit without it.
+    """
+
+    label: str
+    samples: int
+    statistic: float
+    dof: int
+    limit: float
+    rms: float
+    sigma: float
+
+    @property
+    def passed(self) -> bool:
+        return self.statistic <= self.limit
+
+    @property
+    def excess(self) -> float:
+        """statistic / limit (above 1: failed)."""
+        return self.statistic / self.limit if self.limit > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """The leave-one-out tests of every point and (where testable) every known distance."""
+
+    points: list[PointTest]
+    distances: list[checks.DistanceTest] = field(default_factory=list)
+    distance_limit: float = DISTANCE_Z
+
+    @property
+    def failed(self) -> list[PointTest]:
+        return [t for t in self.points if not t.passed]
+
+    @property
+    def failed_distances(self) -> list[checks.DistanceTest]:
+        return [t for t in self.distances if abs(t.z) > self.distance_limit]
+
+    @property
+    def worst(self) -> PointTest | None:
+        """The failed point that disagrees most, if any."""
+        return max(self.failed, key=lambda t: t.excess) if self.failed else None
+
+    @property
+    def agrees(self) -> bool:
+        """Every point is predicted by the others, and there are enough to say so (three or more:
+        with two, each is predicted from one point only)."""
+        return len(self.points) >= 3 and not self.failed and not self.failed_distances
+
+
+def _normal_isf(p: float) -> float:
+    """z with P(|Z| > z) = p (bisection of erfc; scipy is not on the calibration path)."""
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if math.erfc(mid / math.sqrt(2.0)) > p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _refit(objective: Objective, problem, u: np.ndarray, first: tuple[np.ndarray, np.ndarray], counter: PassCounter,
+           passes: int):
+    """A few LM steps of ``objective`` with ``problem`` from the full fit ``u`` (whose residuals
+    and Jacobian for this problem are ``first``: no pass is spent on the start)."""
+    trial = replace(objective, problem=problem, stage="crossval", counter=counter)
+    return trial.solve(u, passes, FINAL_FTOL, first=first)
+
+
+def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A⁻¹B for a symmetric positive (semi-)definite A (Cholesky; least squares if singular)."""
+    A = 0.5 * (A + A.T)
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, B, rcond=None)[0]
+    return np.linalg.solve(L.T, np.linalg.solve(L, B))
+
+
+def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> np.ndarray:
+    """Information (solver units) of a fit whose data rows have noise s2 and whose prior rows
+    (after ``n_data``) were weighted with ``sigma``."""
+    Jd, Jp = jac[:n_data], jac[n_data:]
+    H = Jd.T @ Jd / s2
+    if len(Jp):
+        H = H + Jp.T @ Jp / sigma**2
+    return H
+
+
+def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray, np.ndarray], sigma: float, dof: int,
+                   labels: list[str], counter: PassCounter | None = None, alpha: float = ALPHA,
+                   passes: int = PASSES) -> CrossValidation:
+    """Leave-one-point-out (and leave-one-distance-out) tests of the fit ``u`` of ``objective``.
+
+    Args:
+        objective: the final objective (prior, compliance and row weights as fitted).
+        u: its solution (solver units); ``first``: its residuals and Jacobian there.
+        sigma: the noise level the prior rows were weighted with [m] (the full fit's σ̂).
+        dof: residual degrees of freedom of the full fit's data rows (3N + D − 3G − unknowns).
+        labels: point labels, in the problem's order.
+        counter: kinematics passes are added to its count (its history is left alone).
+        passes: kinematics passes per refit (each after a Gauss–Newton/LM step).
+    """
+    problem = objective.problem
+    group, G = problem.group, problem.n_points
+    N = len(group)
+    n_tip = problem.n_tip_rows
+    D = len(problem.pairs)
+    n_data = n_tip + D
+    r_full, J_full = first
+    w0 = np.ones(N) if problem.row_weights is None else problem.row_weights**2
+    private = PassCounter()
+    floor = checks.SIGMA_FLOOR
+    tests: list[PointTest] = []
+    scale = math.sqrt(LEFT_OUT_WEIGHT)
+    if G >= 2:
+        for g in range(G):
+            rows = np.flatnonzero(group == g)
+            m = len(rows)
+            weights = w0.copy()
+            weights[rows] *= LEFT_OUT_WEIGHT
+            reduced = problem.reweighted(weights)
+            idx = (3 * rows[:, None] + np.arange(3)).reshape(-1)
+            row_scale = np.ones(len(r_full))
+            row_scale[idx] = scale  # the point means do not move: its rows only shrink
+            if D:
+                row_scale[n_tip:n_data] = reduced.pair_weights / problem.pair_weights
+            sol = _refit(objective, reduced, u, (r_full * row_scale, J_full * row_scale[:, None]), private, passes)
+            r_g, J_g = sol.fun[idx] / scale, sol.jac[idx] / scale
+            others = np.ones(n_data, dtype=bool)
+            others[idx] = False
+            lost_pairs = np.flatnonzero(np.any(problem.pairs == g, axis=1)) if D else np.zeros(0, dtype=int)
+            others[n_tip + lost_pairs] = False
+            dof_g = dof - 3 * (m - 1) - len(lost_pairs)
+            if dof_g <= 0:
+                continue  # the others alone do not over-determine the fit: nothing to predict g with
+            s2 = max(float(np.sum(sol.fun[:n_data][others] ** 2)) / dof_g, floor**2)
+            H = _posterior_factor(sol.jac, n_data, s2, max(sigma, floor))
+            # the centred (and weighted) rows' own noise: r = D(I − 1aᵀ)e with a = w/Σw; its one
+            # null direction per axis, √w, is orthogonal to r and J_g: fill it to invert
+            w = w0[rows]
+            a = w / w.sum()
+            A = np.sqrt(w)[:, None] * (np.eye(m) - np.outer(np.ones(m), a))
+            null = np.sqrt(w) / np.linalg.norm(np.sqrt(w))
+            noise = A @ A.T + np.outer(null, null)
+            C = s2 * np.kron(noise, np.eye(3)) + J_g @ _solve_spd(H, J_g.T)
+            S = float(r_g @ _solve_spd(C, r_g))
+            k = 3 * (m - 1)
+            rms = float(np.sqrt(np.sum(r_g**2) / max(np.sum(w), 1e-300)))
+            tests.append(PointTest(labels[g], m, S, k, checks.chi2_isf(alpha / G, k), rms, math.sqrt(s2)))
+    distances: list[checks.DistanceTest] = []
+    limit = _normal_isf(alpha / max(D, 1))
+    if D >= 2:  # one distance alone carries the scale: it is tested against the nominal one elsewhere
+        for k in range(D):
+            keep = np.ones(D, dtype=bool)
+            keep[k] = False
+            reduced = replace(problem, pairs=problem.pairs[keep], lengths=problem.lengths[keep],
+                              pair_weights=problem.pair_weights[keep])
+            rows_kept = np.concatenate([np.arange(n_tip), n_tip + np.flatnonzero(keep), np.arange(n_data, len(r_full))])
+            sol = _refit(objective, reduced, u, (r_full[rows_kept], J_full[rows_kept]), private, passes)
+            n_red = n_data - 1
+            s2 = max(float(np.sum(sol.fun[:n_red] ** 2)) / max(dof - 1, 1), floor**2)
+            H = _posterior_factor(sol.jac, n_red, s2, max(sigma, floor))
+            r_now, J_now = objective.data_rows(sol.x)
+            a, b = problem.pairs[k]
+            pw = problem.pair_weights[k]
+            d_hat = float(r_now[n_tip + k] / pw + problem.lengths[k])
+            grad = J_now[n_tip + k] / pw
+            mean_var = s2 * (1.0 / problem.counts[a] + 1.0 / problem.counts[b])
+            sd = math.sqrt(max(float(grad @ _solve_spd(H, grad)) + mean_var, 0.0))
+            distances.append(checks.DistanceTest(labels[a], labels[b], float(problem.lengths[k]), d_hat, sd))
+    if counter is not None:
+        counter.passes += private.passes
+    return CrossValidation(tests, distances, limit)
+
+
+def others_text(labels: list[str], label: str, shown: int = 4) -> str:
+    """The other points' labels in words ("p0, p1, p2"; "the 7 other points" when many)."""
+    rest = [lab for lab in labels if lab != label]
+    return ", ".join(rest) if len(rest) <= shown else f"the {len(rest)} other points"

@@ -1,0 +1,151 @@
+"""The verdict's reference: how wrong the nominal model is, from a figure no fit can inflate.
+
+A calibration is judged by its predicted workspace error E (and the bound E⁺) against the
+nominal model's error E₀ (method notes §15). E₀ must not be the change the fit itself makes:
+exactly the fits that are wrong (a point recorded with another tool, a fixture that moved) bend
+the arm far from nominal and would make that change look like a large error corrected. Here E₀
+comes from two figures that do not depend on the fitted parameters:
+
+- **from the tolerances** (:func:`prior_predictive_rms`): the RMS tool-tip error over the
+  workspace of an arm whose parameters are off by the prior, δφ ~ N(0, Σ), base frame aligned
+  away and the tool tip re-fitted (the nominal model a user has is the URDF with the pivot TCP,
+  which absorbs what only moves the tip within the last frame). Σ is whatever prior the fit used
+  (diagonal tolerances × the evidence's family scales today; any covariance works).
+- **from the data at nominal** (:func:`scatter_scale`): the nominal model's pivot scatter in the
+  session, against the scatter the same prior predicts for this session. Their ratio κ says how
+  far off the arm really is relative to the prior, so κ·E₀(prior) is the data's figure.
+
+The smaller of the two is used (a claim of improvement must hold against both), and the result
+says which. Three outcomes follow (:func:`outcome`): GOOD when E⁺ ≤ ``GOOD_RATIO``·E₀, WEAK when
+E⁺ < E₀ (a sure improvement, written), NOT-BETTER otherwise (it might make the arm worse).
+
+Arrays in, values out; lengths in m; tips in the base frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import checks
+
+GOOD = "GOOD"
+WEAK = "WEAK"
+NOT_BETTER = "NOT-BETTER"
+OUTCOMES = (GOOD, WEAK, NOT_BETTER)
+"""The three outcomes, best first."""
+
+GOOD_RATIO = 0.5
+"""GOOD when the bound is at most this fraction of the nominal error."""
+
+WIDENED_PRIOR = 3.0
+"""A family whose prior the evidence widened beyond this many times the stated tolerances makes
+the result WEAK unless the cross-validation agrees (the data may be bending the arm)."""
+
+FROM_TOLERANCES = "the tolerances"
+FROM_SCATTER = "the nominal scatter in the session"
+
+
+@dataclass(frozen=True)
+class NominalReference:
+    """The nominal model's expected workspace error [m] the verdict compares with.
+
+    Attributes:
+        from_tolerances: prior-predictive RMS tip error over the workspace (base aligned).
+        from_scatter: what the nominal model's pivot scatter in the session implies (κ × the
+            former), None when the session cannot tell (no model error above the noise seen).
+        scatter_ratio: κ, observed / prior-predicted nominal scatter (model part, noise removed).
+        used: which one is used (``FROM_TOLERANCES`` or ``FROM_SCATTER``).
+    """
+
+    from_tolerances: float
+    from_scatter: float | None
+    scatter_ratio: float | None
+    used: str
+
+    @property
+    def value(self) -> float:
+        """The figure used [m]."""
+        return self.from_scatter if self.used == FROM_SCATTER and self.from_scatter is not None else self.from_tolerances
+
+    def describe(self) -> str:
+        """One line: both figures and which is used."""
+        tol = f"{self.from_tolerances * 1e3:.3f} mm from the tolerances"
+        if self.from_scatter is None:
+            return f"nominal {tol} (the session's nominal scatter shows no model error above its noise to check it)"
+        data = (f"{self.from_scatter * 1e3:.3f} mm from the nominal scatter in the session "
+                f"({self.scatter_ratio:.2f}x the tolerances')")
+        return f"nominal {tol}, {data}: the smaller ({self.used}) is used"
+
+
+def prior_predictive_rms(J_kin: np.ndarray, cov: np.ndarray, x: np.ndarray, J_tip: np.ndarray | None = None) -> float:
+    """RMS tip error [m] over K workspace configurations of parameter errors δφ ~ N(0, ``cov``).
+
+    Args:
+        J_kin: (3K, p) ∂tip/∂φ on the kinematic parameters the prior covers [m per φ unit].
+        cov: (p, p) prior covariance of those parameters [φ units²] (any positive semi-definite).
+        x: (K, 3) tips at the configurations [m, base frame]: the base-frame alignment acts there.
+        J_tip: (3K, 3) ∂tip/∂p of the tool tip, or None: its directions are re-fitted (projected
+            out with the alignment), as the pivot TCP of the nominal model absorbs them.
+    """
+    Q = checks.alignment_basis(x, scale=False)
+    if J_tip is not None:
+        M = np.column_stack([Q, J_tip - Q @ (Q.T @ J_tip)])
+        U, s, _ = np.linalg.svd(M, full_matrices=False)
+        Q = U[:, s > 1e-10 * s[0]]
+    return checks.projected_rms(J_kin, cov, Q)
+
+
+def scatter_scale(r0: np.ndarray, Jr_kin: np.ndarray, Jr_tip: np.ndarray, cov: np.ndarray, sigma: float,
+                  noise_dof: int) -> float | None:
+    """κ: how many times the prior's error the nominal model's pivot scatter shows, or None.
+
+    At nominal with the pivot TCP the residuals (linearised) are r₀ = M (J δφ + e): M removes what
+    the TCP fit absorbs, e the noise (σ per axis). So E‖r₀‖² = tr(M J Σ Jᵀ M) + σ²·``noise_dof``
+    under the prior Σ, and κ² = (‖r₀‖² − σ²·noise_dof) / tr(M J Σ Jᵀ M). None when the scatter is
+    within the noise (the session does not see the model error) or the prior predicts none.
+
+    Args:
+        r0: (M,) residuals at nominal (tip rows) [m].
+        Jr_kin: (M, p) their Jacobian on the prior's parameters; Jr_tip: (M, 3) on the tool tip.
+        cov: (p, p) prior covariance; sigma: per-axis noise [m]; noise_dof: residual dof of noise.
+    """
+    U, s, _ = np.linalg.svd(Jr_tip, full_matrices=False)
+    U = U[:, s > 1e-10 * max(s[0], 1e-300)] if len(s) else U
+    JM = Jr_kin - U @ (U.T @ Jr_kin)
+    predicted = float(np.sum((JM @ cov) * JM))
+    model_part = float(r0 @ r0) - sigma**2 * noise_dof
+    if predicted <= 0.0 or model_part <= 0.0:
+        return None
+    return math.sqrt(model_part / predicted)
+
+
+def nominal_reference(from_tolerances: float, kappa: float | None) -> NominalReference:
+    """The reference the verdict uses: the smaller of the tolerances' figure and the data's."""
+    from_scatter = None if kappa is None else kappa * from_tolerances
+    used = FROM_SCATTER if from_scatter is not None and from_scatter < from_tolerances else FROM_TOLERANCES
+    return NominalReference(from_tolerances, from_scatter, kappa, used)
+
+
+def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True) -> str:
+    """GOOD, WEAK or NOT-BETTER (see the module docstring).
+
+    ``points`` below :data:`checks.MIN_POINTS` is NOT-BETTER (nothing checks the fit away from its
+    one point); ``widened`` (a prior family beyond ``WIDENED_PRIOR``) without the cross-validation
+    agreeing caps the outcome at WEAK.
+    """
+    if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal:
+        return NOT_BETTER
+    if bound <= GOOD_RATIO * nominal and not (widened and not crossval_agrees):
+        return GOOD
+    return WEAK
+
+
+FAMILY_WORDS = {
+    "offset": ("joint offsets (theta)", "--prior-offset-deg; Prior(offset=...)"),
+    "length": ("lengths (d, a)", "--prior-length-mm; Prior(length=...)"),
+    "twist": ("twists (alpha, beta)", "--prior-twist-deg; Prior(twist=...)"),
+}
+"""Each prior family in words, and where its tolerance is stated (CLI flag; Python argument)."""
