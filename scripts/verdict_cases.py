@@ -59,17 +59,19 @@ def judge(robot, ds, truth):
 
 def table_clean(arms, seeds):
     print("clean 4 x 12 sessions without a known distance (exit 0 = GOOD or WEAK):")
-    print(f"{'arm':<8} {'runs':>4} {'GOOD':>5} {'WEAK':>5} {'NOT-BETTER':>10} {'refused':>7} {'written worse':>13} "
-          f"{'ratio median':>12} {'ratio max written':>17}")
+    print(f"{'arm':<8} {'runs':>4} {'GOOD':>5} {'WEAK':>5} {'NOT-BETTER':>10} {'refused':>7} {'point dropped':>13} "
+          f"{'written worse':>13} {'ratio median':>12} {'ratio max written':>17}")
     total = written = worse = 0
     for arm in arms:
         robot = load_robot(arm)
         counts = {"GOOD": 0, "WEAK": 0, "NOT-BETTER": 0, "refused": 0}
         ratios, written_ratios = [], []
+        dropped = 0
         for seed in range(seeds):
             s = simulate.simulate_session(robot, np.random.default_rng(seed))
-            kind, ratio, *_ = judge(robot, s.dataset, s.truth)
+            kind, ratio, *_, r = judge(robot, s.dataset, s.truth)
             counts[kind] += 1
+            dropped += kind != "refused" and r.dataset.n_points < s.dataset.n_points
             if ratio is not None:
                 ratios.append(ratio)
                 if kind in ("GOOD", "WEAK"):
@@ -79,7 +81,7 @@ def table_clean(arms, seeds):
         written += counts["GOOD"] + counts["WEAK"]
         worse += bad
         print(f"{arm:<8} {seeds:4d} {counts['GOOD']:5d} {counts['WEAK']:5d} {counts['NOT-BETTER']:10d} {counts['refused']:7d} "
-              f"{bad:13d} {np.median(ratios):12.2f} {max(written_ratios, default=float('nan')):17.2f}")
+              f"{dropped:13d} {bad:13d} {np.median(ratios):12.2f} {max(written_ratios, default=float('nan')):17.2f}")
     print(f"written {written} of {total} ({100 * written / total:.0f} %); written worse than nominal: {worse}")
 
 

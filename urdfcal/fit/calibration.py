@@ -556,9 +556,10 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
         notes.extend(f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with the other distances: the fit without "
                      f"it gives {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring slip?"
                      for t in cv.failed_distances)
+    dropped = sorted({r.point for r in rejections} - set(setup.dataset.labels))
     outcome = verdict.outcome(bound, reference.value, setup.dataset.n_points, bool(widened),
-                              cv is not None and cv.agrees)
-    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees))
+                              cv is not None and cv.agrees, bool(dropped))
+    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees), dropped)
     quality = Quality(workspace, reference.value, prior_check, distance_checks, notes, setup.dataset.n_points,
                       prior_scale, choice, bound, scale_share, outcome=outcome, nominal=reference, crossval=cv,
                       advice=advice, fit_change_rms=fit_change)
@@ -723,9 +724,12 @@ def _widened_notes(prior_scale: dict[str, float] | None, prior: Prior, cv) -> li
     return out
 
 
-def _advice(setup: _Setup, scale_share: float, widened: bool) -> str:
+def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]) -> str:
     """What would make a result that is short of GOOD better, in words."""
     ds = setup.dataset
+    if dropped:
+        return (f"point(s) {', '.join(dropped)} had to be dropped (see the notes), so what is left is not sure enough: "
+                "record them again with the same tool and fixtures held still, and calibrate again")
     if widened:
         return ("the prior had to be widened (see the notes): state the tolerances this URDF can be trusted to, "
                 "or touch more points so that each is checked by the others")

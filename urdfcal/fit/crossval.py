@@ -10,7 +10,8 @@ test whether g's tips still meet within their noise:
 
     S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (centring of g's rows) + J_g Cov(u₋g) J_gᵀ
 
-against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points). r_g are g's centred tips at the
+against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points) — as σ̂²₋g is estimated, S_g/k
+against F(k, dof₋g), k = 3(m_g − 1). r_g are g's centred tips at the
 fit without it, J_g their Jacobian, Cov(u₋g) the posterior covariance of that fit (the
 parameter uncertainty widens the test) and σ̂₋g its own noise level (a bad point must not widen
 its own test). Each known distance gets the same test when another one carries the length scale
@@ -103,6 +104,65 @@ class CrossValidation:
         return len(self.points) >= 3 and not self.failed and not self.failed_distances
 
 
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the incomplete beta function (Numerical Recipes §6.4, Lentz)."""
+    tiny = 1e-300
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (tiny if abs(d) < tiny else d)
+    h = d
+    for m in range(1, 10000):
+        m2 = 2 * m
+        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (tiny if abs(d) < tiny else d)
+        c = 1.0 + aa / c
+        c = tiny if abs(c) < tiny else c
+        h *= d * c
+        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (tiny if abs(d) < tiny else d)
+        c = 1.0 + aa / c
+        c = tiny if abs(c) < tiny else c
+        step = d * c
+        h *= step
+        if abs(step - 1.0) < 1e-15:
+            break
+    return h
+
+
+def _beta_inc(a: float, b: float, x: float) -> float:
+    """The regularised incomplete beta function I_x(a, b)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def f_sf(f: float, d1: int, d2: int) -> float:
+    """P(F > f) for F ~ F(d1, d2): I_{d2/(d2 + d1 f)}(d2/2, d1/2)."""
+    if f <= 0.0:
+        return 1.0
+    return _beta_inc(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f))
+
+
+def f_isf(p: float, d1: int, d2: int) -> float:
+    """f with P(F(d1, d2) > f) = p, by bisection (scipy is not on the calibration path)."""
+    lo, hi = 0.0, 2.0
+    while f_sf(hi, d1, d2) > p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if f_sf(mid, d1, d2) > p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def _normal_isf(p: float) -> float:
     """z with P(|Z| > z) = p (bisection of erfc; scipy is not on the calibration path)."""
     lo, hi = 0.0, 40.0
@@ -132,11 +192,13 @@ def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> np.ndarray:
     """Information (solver units) of a fit whose data rows have noise s2 and whose prior rows
-    (after ``n_data``) were weighted with ``sigma``."""
+    (after ``n_data``) were weighted with ``sigma``; the prior's information is taken
+    ``checks.PRIOR_DOUBT``² times smaller (as the verdict's bound does): where only the
+    tolerances hold a direction, the test must not rest on them being exact."""
     Jd, Jp = jac[:n_data], jac[n_data:]
     H = Jd.T @ Jd / s2
     if len(Jp):
-        H = H + Jp.T @ Jp / sigma**2
+        H = H + Jp.T @ Jp / (sigma * checks.PRIOR_DOUBT) ** 2
     return H
 
 
@@ -200,7 +262,8 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
             S = float(r_g @ _solve_spd(C, r_g))
             k = 3 * (m - 1)
             rms = float(np.sqrt(np.sum(r_g**2) / max(np.sum(w), 1e-300)))
-            tests.append(PointTest(labels[g], m, S, k, checks.chi2_isf(alpha / G, k), rms, math.sqrt(s2)))
+            # σ̂²₋g is itself estimated (dof_g): S/k follows F(k, dof_g), not χ²_k/k
+            tests.append(PointTest(labels[g], m, S, k, k * f_isf(alpha / G, k, dof_g), rms, math.sqrt(s2)))
     distances: list[checks.DistanceTest] = []
     limit = _normal_isf(alpha / max(D, 1))
     if D >= 2:  # one distance alone carries the scale: it is tested against the nominal one elsewhere

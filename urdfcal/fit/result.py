@@ -157,7 +157,8 @@ class Quality:
         if kind == GOOD:
             return f"{kind}: {figures}"
         what = ("a sure improvement, not yet a good one" if kind == WEAK else
-                "the calibrated arm might be worse than nominal")
+                "the calibrated arm might be worse than nominal" if ratio >= 1.0 else
+                "better than nominal by the bound, but the session lost a point, so not surely")
         return f"{kind}: {figures}: {what}; {self.advice or 'record more points and orientations, tilted in several directions'}"
 
 

@@ -17,7 +17,8 @@ comes from two figures that do not depend on the fitted parameters:
 
 The smaller of the two is used (a claim of improvement must hold against both), and the result
 says which. Three outcomes follow (:func:`outcome`): GOOD when E⁺ ≤ ``GOOD_RATIO``·E₀, WEAK when
-E⁺ < E₀ (a sure improvement, written), NOT-BETTER otherwise (it might make the arm worse).
+E⁺ < E₀ (a sure improvement, written), NOT-BETTER otherwise (it might make the arm worse) — and
+also a would-be WEAK result of a session that lost a whole point (another tool, a moved fixture).
 
 Arrays in, values out; lengths in m; tips in the base frame.
 """
@@ -129,18 +130,21 @@ def nominal_reference(from_tolerances: float, kappa: float | None) -> NominalRef
     return NominalReference(from_tolerances, from_scatter, kappa, used)
 
 
-def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True) -> str:
+def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
+            dropped: bool = False) -> str:
     """GOOD, WEAK or NOT-BETTER (see the module docstring).
 
     ``points`` below :data:`checks.MIN_POINTS` is NOT-BETTER (nothing checks the fit away from its
     one point); ``widened`` (a prior family beyond ``WIDENED_PRIOR``) without the cross-validation
-    agreeing caps the outcome at WEAK.
+    agreeing caps the outcome at WEAK. ``dropped`` (a whole point of the session had to be left
+    out: another tool, a moved fixture) makes a WEAK result NOT-BETTER: the bound describes the
+    model, and the session has shown an error the model does not; only a GOOD one is sure enough.
     """
     if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal:
         return NOT_BETTER
     if bound <= GOOD_RATIO * nominal and not (widened and not crossval_agrees):
         return GOOD
-    return WEAK
+    return NOT_BETTER if dropped else WEAK
 
 
 FAMILY_WORDS = {
