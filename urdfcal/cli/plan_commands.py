@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +98,11 @@ def cmd_assess(args) -> int:
         except CalibrationError as exc:
             refused = " ".join(str(exc).splitlines())
     a = assess(robot, ds, _noise(args), sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
+    nominal_source = "from the tolerances"
+    if fitted is not None and fitted.quality.nominal is not None:
+        # one nominal figure: the one calibrate's verdict is judged against (issue 24 item 8)
+        a = replace(a, nominal_rms=fitted.quality.nominal_workspace_rms)
+        nominal_source = f"as calibrate judges it, from {fitted.quality.nominal.used}"
     print(f"session {args.data}: {a.n_samples} samples on {a.n_points} points, "
           f"{len(ds.distances)} known distance(s)")
     print(f"identifiable parameters: {a.identified} of {a.structural} (a rich session's)")
@@ -104,14 +110,18 @@ def cmd_assess(args) -> int:
               else "--touch-mm and --encoder-urad")
     print(f"noise assumed: {a.sigma * 1e3:.3f} mm per axis ({source})")
     print(f"predicted workspace error after calibrating: {a.predicted_rms * 1e3:.3f} mm RMS "
-          f"(nominal from the tolerances: {a.nominal_rms * 1e3:.3f} mm)")
+          f"(nominal {nominal_source}: {a.nominal_rms * 1e3:.3f} mm)")
     if not ds.distances:
         print("  no known distance: the length scale rests on one nominal length being right to its tolerance; "
               "in simulation the real scale error is often several times larger (see README) — give one --distance")
     _print_weak(a.weak)
-    print(f"verdict: {a.verdict()}")
+    print(f"{'verdict' if fitted is None else 'verdict before fitting (expected error, no bound)'}: {a.verdict()}")
     if fitted is not None:
+        if fitted.quality.nominal is not None:
+            print(f"calibrate's {fitted.quality.nominal.describe()}")
         print(f"calibrate's verdict: {fitted.quality.verdict()}")
+        print(f"calibrate would {'write the result (exit 0)' if fitted.quality.improves else 'write nothing (exit 2)'}"
+              + ("" if fitted.quality.good else "; with --require-good it writes nothing (exit 2)"))
     if refused is not None:
         print(f"calibrate would refuse this session: {refused}")
     return 0

@@ -276,7 +276,7 @@ def _subset(ds: Dataset, keep: np.ndarray, notes: list[str]) -> Dataset:
     for d in lost:
         notes.append(f"known distance {d.a}-{d.b} not used: one of its points has fewer than two samples left")
     for lab in ds.labels:
-        if lab not in sub.labels:
+        if lab not in sub.labels and not any(n.startswith(f"point {lab} dropped whole") for n in notes):
             notes.append(f"point {lab} left out: fewer than two usable samples")
     return sub
 
@@ -733,17 +733,19 @@ def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]
     if widened:
         return ("the prior had to be widened (see the notes): state the tolerances this URDF can be trusted to, "
                 "or touch more points so that each is checked by the others")
-    if scale_share > 0.5 and not ds.distances and ds.n_points >= 2:
+    more = "record more points and orientations, tilted in several directions"
+    if not ds.distances and ds.n_points >= 2:  # the pair farthest apart: the best lever on the scale
         means = PivotProblem.from_dataset(ds.with_distances([])).means(setup.tips_nominal)
         d = np.linalg.norm(means[:, None] - means[None], axis=2)
-        a, b = np.unravel_index(int(np.argmax(d)), d.shape)
-        a, b = min(a, b), max(a, b)
-        return (f"most of it is the length scale, which no session without a known distance can check: measure the "
-                f"distance {ds.labels[a]}-{ds.labels[b]} (nominal {d[a, b]:.4f} m) and give it as "
-                f"--distance {ds.labels[a]} {ds.labels[b]} METRES")
+        a, b = sorted(np.unravel_index(int(np.argmax(d)), d.shape))
+        measure = (f"measure the distance {ds.labels[a]}-{ds.labels[b]} (nominal {d[a, b]:.4f} m) and give it as "
+                   f"--distance {ds.labels[a]} {ds.labels[b]} METRES")
+        if scale_share > 0.5:
+            return f"most of it is the length scale, which no session without a known distance can check: {measure}"
+        return f"{measure}, and {more}"
     if ds.n_points < checks.MIN_POINTS:
         return f"touch at least {checks.MIN_POINTS} points spread over the workspace"
-    return "record more points and orientations, tilted in several directions"
+    return more
 
 
 def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:
