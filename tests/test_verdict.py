@@ -11,7 +11,13 @@ from urdfcal.design import simulate
 from urdfcal.errors import CalibrationError, OutputError
 from urdfcal.fit import crossval, verdict
 from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
 from urdfcal.session.data import Dataset, read_session, write_csv
+
+
+@pytest.fixture(scope="module")
+def z1():
+    return load_robot("z1")
 
 
 def _held_out(robot, tips, truth) -> float:
@@ -53,12 +59,12 @@ def test_good_session_is_good_and_truly_at_most_half_nominal(ur5):
     assert q.crossval is not None and q.crossval.agrees and len(q.crossval.points) == 4
 
 
-def test_weak_session_is_a_sure_improvement_not_a_good_one(ur5):
-    """3 x 8 without a distance (UR5 seed 0): the truth puts it at 0.5-1x nominal, and so does the verdict."""
-    s, ds = _session(ur5, 0, 3, 8, 40, False)
-    r = calibrate(ur5, ds)
+def test_weak_session_is_a_sure_improvement_not_a_good_one(z1):
+    """4 x 12 without a distance (Z1 seed 0): the truth puts it at 0.5-1x nominal, and so does the verdict."""
+    s, ds = _session(z1, 0, 4, 12, 40, False)
+    r = calibrate(z1, ds)
     q = r.quality
-    ratio = _truth_ratio(ur5, r, s.truth)
+    ratio = _truth_ratio(z1, r, s.truth)
     assert 0.5 < ratio < 1.0, ratio
     assert q.verdict_outcome() == verdict.WEAK and q.improves and not q.good
     assert 0.5 * q.nominal_workspace_rms < q.bound < q.nominal_workspace_rms
@@ -69,7 +75,7 @@ def test_weak_session_is_a_sure_improvement_not_a_good_one(ur5):
     nominal_mm = float(text.split("nominal ")[1].split(" mm")[0])
     assert f"{bound_mm / nominal_mm:.2f}x" in text
     # a weak no-distance result says which pair to measure, and its nominal distance
-    means = [s.points[g] for g in range(3)]
+    means = [s.points[g] for g in range(4)]
     assert "measure the distance p" in text and "(nominal " in text
     pair = text.split("measure the distance ")[1].split(" ")[0]
     a, b = (int(p[1:]) for p in pair.split("-"))
@@ -217,13 +223,13 @@ def test_write_urdf_never_replaces_the_session_csv(ur5, tmp_path):
 
 
 @pytest.mark.parametrize("flags, code", [((), 0), (("--require-good",), 2), (("--accept-weak", "--require-good"), 2)])
-def test_require_good_exit_code_on_a_weak_session(ur5, tmp_path, capsys, flags, code):
+def test_require_good_exit_code_on_a_weak_session(z1, tmp_path, capsys, flags, code):
     """The WEAK session of the test above (truth: 0.5-1x nominal): written by default, exit 2 and
     nothing written with --require-good."""
-    s, ds = _session(ur5, 0, 3, 8, 40, False)
+    s, ds = _session(z1, 0, 4, 12, 40, False)
     data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
-    write_csv(data, ds, ur5.joint_names)
-    rc = main(["calibrate", "ur5", "--data", str(data), "--out", str(out), *flags])
+    write_csv(data, ds, z1.joint_names)
+    rc = main(["calibrate", "z1", "--data", str(data), "--out", str(out), *flags])
     captured = capsys.readouterr()
     assert rc == code and out.exists() == (code == 0)
     if code == 0:

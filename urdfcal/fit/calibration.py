@@ -668,7 +668,8 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
         bias[:P] = (-sigma**2 * H_inv @ (prior_info / doubt**2 * u))[:P]
         cov = np.zeros((len(ext), len(ext)))
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
-        geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+        geometric = (checks.projected_rms(Ju, cov + np.outer(bias, bias), Q) if doubt == 1.0 else
+                     verdict.rms_quantile(Ju, cov, bias, Q))  # the bound: a quantile, not the mean
         out.append(float(np.hypot(geometric, (1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std * spread)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
@@ -694,13 +695,14 @@ def _nominal_reference(setup: _Setup, robot: Robot, prior: tuple[np.ndarray, np.
                                                                                            columns=ext)
     Jw = Jw.reshape(-1, len(ext))
     from_tolerances = verdict.prior_predictive_rms(Jw[:, : len(cols)], cov, x, Jw[:, len(cols):])
+    shape = verdict.prior_predictive_rms(Jw[:, : len(cols)], cov, x, Jw[:, len(cols):], scale=True)
     ds = setup.dataset
     x0, J0 = ChainKinematics(robot, chain, ds.angles).tips(chain.params, tcp, columns=ext)
     problem = PivotProblem.from_dataset(ds.with_distances([]))
     r0, Jr0 = problem.residuals(x0, J0)
     noise_dof = 3 * ds.n_samples - 3 * ds.n_points - 3
     kappa = verdict.scatter_scale(r0, Jr0[:, : len(cols)], Jr0[:, len(cols):], cov, sigma, noise_dof)
-    return verdict.nominal_reference(from_tolerances, kappa)
+    return verdict.nominal_reference(from_tolerances, kappa, shape)
 
 
 def _widened_notes(prior_scale: dict[str, float] | None, prior: Prior, cv) -> list[str]:

@@ -37,6 +37,14 @@ LEFT_OUT_WEIGHT = 1e-12
 """Row weight that leaves a point out while keeping the residual structure (its mean stays
 defined; its rows and distances are scaled by √weight: nothing at double precision)."""
 
+MODEL_ERROR = 1.0
+"""Variance allowed for what the model does not describe, in units of the noise variance: a
+point's scatter predicted by the others may be up to (1 + this)× the noise's before the test
+counts it against the point. Real arms have small unmodelled effects that generalise less well
+between points than the noise (the shipped real Panda recording: its two front_left sockets came
+out at 1.04 and 1.17 of the pure-noise limit); a point touched with another tool 5 mm off is
+tens of times beyond it."""
+
 PASSES = 2
 """Kinematics passes per refit: two LM steps from the full fit (its residuals and Jacobian give
 the first step without a pass; the fit without one point is a small move from the full one)."""
@@ -258,7 +266,7 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
             A = np.sqrt(w)[:, None] * (np.eye(m) - np.outer(np.ones(m), a))
             null = np.sqrt(w) / np.linalg.norm(np.sqrt(w))
             noise = A @ A.T + np.outer(null, null)
-            C = s2 * np.kron(noise, np.eye(3)) + J_g @ _solve_spd(H, J_g.T)
+            C = s2 * (1.0 + MODEL_ERROR) * np.kron(noise, np.eye(3)) + J_g @ _solve_spd(H, J_g.T)
             S = float(r_g @ _solve_spd(C, r_g))
             k = 3 * (m - 1)
             rms = float(np.sqrt(np.sum(r_g**2) / max(np.sum(w), 1e-300)))
