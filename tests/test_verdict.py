@@ -253,3 +253,20 @@ def test_f_quantile_matches_scipy():
     stats = pytest.importorskip("scipy.stats")
     for d1, d2, p in ((33, 100, 0.0025), (3, 10, 0.05), (66, 300, 1e-4)):
         assert crossval.f_isf(p, d1, d2) == pytest.approx(stats.f.isf(p, d1, d2), rel=1e-9)
+
+
+@pytest.mark.parametrize("points, orientations, outcome", [(4, 12, verdict.GOOD), (2, 20, verdict.WEAK)])
+def test_a_widened_prior_is_said_and_caps_at_weak_without_cross_validation(ur5, points, orientations, outcome):
+    """An arm 5x further off than the tolerances: the evidence widens every family beyond 3x, the
+    note says so in words; with 4 points the cross-validation agrees (GOOD allowed), with 2 it
+    cannot (WEAK at best). The truth agrees with both verdicts."""
+    s = simulate.simulate_session(ur5, np.random.default_rng(0), points=points, orientations=orientations,
+                                  error_scale=5.0)
+    r = calibrate(ur5, s.dataset.with_distances(simulate.all_distances(s)[:1]))
+    q = r.quality
+    assert min(q.prior_scale.values()) > verdict.WIDENED_PRIOR
+    note = next(n for n in q.notes if n.startswith("the data put the arm further from its URDF"))
+    assert "joint offsets (theta)" in note and "--prior-length-mm" in note and "another tool" in note
+    assert q.crossval.agrees == (points >= 3) and q.verdict_outcome() == outcome
+    assert ("the cross-validation agrees with the widened prior" in note) == (points >= 3)
+    assert _truth_ratio(ur5, r, s.truth) <= (0.5 if outcome == verdict.GOOD else 1.0)

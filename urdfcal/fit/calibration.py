@@ -706,24 +706,28 @@ def _nominal_reference(setup: _Setup, robot: Robot, prior: tuple[np.ndarray, np.
 
 
 def _widened_notes(prior_scale: dict[str, float] | None, prior: Prior, cv) -> list[str]:
-    """Words for each prior family the evidence widened beyond ``verdict.WIDENED_PRIOR``."""
+    """One note, in words a user can act on, when the evidence widened a prior family beyond
+    ``verdict.WIDENED_PRIOR`` (none otherwise)."""
     if not prior_scale:
         return []
-    out = []
+    parts, flags = [], []
     for family, tau in prior_scale.items():
         if tau <= verdict.WIDENED_PRIOR:
             continue
-        stated = getattr(prior, {"offset": "offset", "length": "length", "twist": "twist"}[family])
+        stated = float(getattr(prior, family))
         stated_text = f"{stated * 1e3:g} mm" if family == "length" else f"{np.rad2deg(stated):g} deg"
         words, flag = verdict.FAMILY_WORDS[family]
-        agree = (cv is not None and cv.agrees)
-        out.append(f"the data put the arm's {words} {tau:.1f}x further from the URDF than the stated tolerance "
-                   f"({stated_text}): if this URDF is a generic one or the arm was rebuilt, state that tolerance "
-                   f"({flag}); otherwise suspect a point recorded with another tool or a fixture that moved — "
-                   + ("the cross-validation agrees with the widened prior (every point is predicted by the others)"
-                      if agree else "the result is at best WEAK until the cross-validation agrees "
-                      "(three or more points, each predicted by the others)"))
-    return out
+        parts.append(f"{words} {tau:.1f}x the stated {stated_text}")
+        flags.append(flag)
+    if not parts:
+        return []
+    agree = cv is not None and cv.agrees
+    return [f"the data put the arm further from its URDF than the stated tolerances allow: {', '.join(parts)}. If this "
+            f"URDF is a generic one or the arm was rebuilt, state tolerances it can be trusted to ({'; '.join(flags)}); "
+            "otherwise suspect a point recorded with another tool or a fixture that moved — "
+            + ("the cross-validation agrees with the widened prior (every point is predicted by the others)" if agree
+               else "the result is at best WEAK until the cross-validation agrees (three or more points, each "
+               "predicted by the others)")]
 
 
 def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]) -> str:
