@@ -4,14 +4,15 @@ point recorded with another tool tip, and whether the predicted bound holds.
 Tables (each row: sessions, outcomes, how the written ones compare with the truth):
 
 - ``clean``: 4 x 12 sessions without a known distance on several arms: how many are written
-  (GOOD or WEAK: exit 0), withheld (NOT-BETTER: exit 2), and written ones worse than nominal.
+  (GOOD or WEAK: exit 0), withheld (NOT-BETTER: exit 2), and written ones worse than nominal;
+  ``clean-distance`` the same with the true distance p0-p1.
 - ``other-tool``: one point of a 4 x 12 session touched with a tool tip 5-40 mm off the others'
   (the point simulated on the true arm with a different TCP), with and without a known distance
   between two other points: none may be written worse than half nominal.
 - ``bound``: actual held-out error <= the verdict's bound, with and without a distance.
 
 Usage: python scripts/verdict_cases.py [--seeds 5] [--arms ur5,panda,kinova,z1,xarm7]
-       [--tables clean,other-tool,bound] [--offsets 5,10,20,40]
+       [--tables clean,clean-distance,other-tool,bound] [--offsets 5,10,20,40]
 """
 
 from __future__ import annotations
@@ -57,8 +58,8 @@ def judge(robot, ds, truth):
     return q.verdict_outcome(), actual / nominal, actual, q.bound, q.nominal_workspace_rms, r
 
 
-def table_clean(arms, seeds):
-    print("clean 4 x 12 sessions without a known distance (exit 0 = GOOD or WEAK):")
+def table_clean(arms, seeds, with_distance=False):
+    print(f"clean 4 x 12 sessions {'with' if with_distance else 'without'} a known distance (exit 0 = GOOD or WEAK):")
     print(f"{'arm':<8} {'runs':>4} {'GOOD':>5} {'WEAK':>5} {'NOT-BETTER':>10} {'refused':>7} {'point dropped':>13} "
           f"{'written worse':>13} {'ratio median':>12} {'ratio max written':>17}")
     total = written = worse = 0
@@ -69,7 +70,8 @@ def table_clean(arms, seeds):
         dropped = 0
         for seed in range(seeds):
             s = simulate.simulate_session(robot, np.random.default_rng(seed))
-            kind, ratio, *_, r = judge(robot, s.dataset, s.truth)
+            ds = s.dataset.with_distances(simulate.all_distances(s)[:1] if with_distance else [])
+            kind, ratio, *_, r = judge(robot, ds, s.truth)
             counts[kind] += 1
             dropped += kind != "refused" and r.dataset.n_points < s.dataset.n_points
             if ratio is not None:
@@ -153,6 +155,8 @@ def main() -> None:
     for name in args.tables.split(","):
         if name == "clean":
             table_clean(arms, args.seeds)
+        elif name == "clean-distance":
+            table_clean(arms, args.seeds, with_distance=True)
         elif name == "other-tool":
             table_other_tool(args.other_arms.split(","), args.seeds, [int(v) for v in args.offsets.split(",")])
         elif name == "bound":
