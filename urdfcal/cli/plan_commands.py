@@ -118,7 +118,7 @@ def cmd_assess(args) -> int:
     print(f"{'verdict' if fitted is None else 'verdict before fitting (expected error, no bound)'}: {a.verdict()}")
     if fitted is not None:
         if fitted.quality.nominal is not None:
-            print(f"calibrate's {fitted.quality.nominal.describe()}")
+            print(f"calibrate's verdict compares with the {fitted.quality.nominal.describe()}")
         print(f"calibrate's verdict: {fitted.quality.verdict()}")
         print(f"calibrate would {'write the result (exit 0)' if fitted.quality.improves else 'write nothing (exit 2)'}"
               + ("" if fitted.quality.good else "; with --require-good it writes nothing (exit 2)"))

@@ -76,10 +76,11 @@ class NominalReference:
         """One line: both figures and which is used."""
         tol = f"{self.from_tolerances * 1e3:.3f} mm from the tolerances"
         if self.from_scatter is None:
-            return f"nominal {tol} (the session's nominal scatter shows no model error above its noise to check it)"
+            return (f"error of the nominal model: {tol} (the session's nominal scatter shows no model error above its "
+                    "noise to check it)")
         data = (f"{self.from_scatter * 1e3:.3f} mm from the nominal scatter in the session "
                 f"({self.scatter_ratio:.2f}x the tolerances')")
-        return f"nominal {tol}, {data}: the smaller ({self.used}) is used"
+        return f"error of the nominal model: {tol}, {data}: the smaller ({self.used}) is used"
 
 
 def prior_predictive_rms(J_kin: np.ndarray, cov: np.ndarray, x: np.ndarray, J_tip: np.ndarray | None = None,
