@@ -15,7 +15,10 @@ and the checks that keep the result honest.
    workspace.
 6. Checks (:mod:`urdfcal.checks`): a plausible perturbation of nominal (else a degenerate model:
    refused), tolerances consistent with the data, known distances consistent with the arm's own
-   scale, and a verdict whether the result is clearly better than nominal.
+   scale; leave-one-point-out cross-validation (:mod:`urdfcal.fit.crossval`: a point the others
+   disagree with is named and dropped, and everything redone); and the verdict
+   (:mod:`urdfcal.fit.verdict`): GOOD, WEAK or NOT-BETTER against a nominal error taken from the
+   tolerances and the nominal scatter, never from the fit's own change.
 
 Variables are solved in units of their tolerance (u = (φ − φ_nominal)/σ), so the problem is well
 scaled for LM whatever the mix of metres and radians.
