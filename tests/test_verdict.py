@@ -270,3 +270,16 @@ def test_a_widened_prior_is_said_and_caps_at_weak_without_cross_validation(ur5, 
     assert q.crossval.agrees == (points >= 3) and q.verdict_outcome() == outcome
     assert ("the cross-validation agrees with the widened prior" in note) == (points >= 3)
     assert _truth_ratio(ur5, r, s.truth) <= (0.5 if outcome == verdict.GOOD else 1.0)
+
+
+def test_each_known_distance_is_predicted_by_the_fit_without_it(ur5):
+    """Three true distances: each predicted by the others' fit to within its stated sd (and a
+    half millimetre; measured 0.07-0.14 mm, sd 0.13-0.25 mm), none flagged."""
+    s = simulate.simulate_session(ur5, np.random.default_rng(1))
+    truth = simulate.all_distances(s)
+    r = calibrate(ur5, s.dataset.with_distances(truth[:3]))
+    tests = r.quality.crossval.distances
+    assert [(t.a, t.b) for t in tests] == [(d.a, d.b) for d in truth[:3]]
+    for t, d in zip(tests, truth[:3]):
+        assert t.given == d.metres and abs(t.predicted - d.metres) < 5e-4 and abs(t.z) < 3.0 and 0 < t.std < 5e-4
+    assert not r.quality.crossval.failed_distances
