@@ -11,7 +11,8 @@ test whether g's tips still meet within their noise:
     S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (centring of g's rows) + J_g Cov(u₋g) J_gᵀ
 
 against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points) — as σ̂²₋g is estimated, S_g/k
-against F(k, dof₋g), k = 3(m_g − 1). r_g are g's centred tips at the
+against F(k, dof₋g), k = 3(m_g − 1) (both degrees of freedom divided by the residuals' kurtosis
+ratio κ when the touches are heavy-tailed, :func:`tail_factor`). r_g are g's centred tips at the
 fit without it, J_g their Jacobian, Cov(u₋g) the posterior covariance of that fit (the
 parameter uncertainty widens the test) and σ̂₋g its own noise level (a bad point must not widen
 its own test). Each known distance gets the same test when another one carries the length scale
@@ -45,6 +46,28 @@ between points than the noise (the shipped real Panda recording: its two front_l
 out at 1.04 and 1.17 of the pure-noise limit); a point touched with another tool 5 mm off is
 tens of times beyond it."""
 
+def tail_factor(r: np.ndarray) -> float:
+    """κ ≥ 1: how much heavier than Gaussian the tails of the residuals ``r`` (any shape; one
+    value per coordinate, zero mean) are, as the kurtosis ratio E[e⁴] / (3 E[e²]²).
+
+    A sum of k squared residuals then varies κ times as much as χ²_k does, as χ²_{k/κ}·κ would
+    (Box's correction): the test below compares S_g/k with F(k/κ, dof/κ). Gaussian rows give
+    κ ≈ 1 and leave the test as it is; Student-t touches (ν = 3, even after the robust weights)
+    give κ ≈ 1.5–3, where the plain F test named a good point in 3 of 8 simulated Panda sessions.
+    """
+    e2 = np.asarray(r, dtype=float).ravel() ** 2
+    m2 = float(np.mean(e2)) if e2.size else 0.0
+    return max(1.0, float(np.mean(e2 * e2)) / (3.0 * m2 * m2)) if m2 > 0 else 1.0
+
+
+STRUCTURE_FACTOR = 2.5
+"""A point fails only when its statistic exceeds this many times the F limit: the cross-validation
+is for structured errors (a point touched with another tool or a moved fixture: 5 mm gives 4–30×
+the limit on simulated UR5 and Panda sessions), not for how far the touch noise departs from the
+Gaussian the F test assumes (Student-t touches, ν = 3, robustly weighted: up to 1.8×, which
+dropped a good point in 3 of 8 simulated Panda sessions; real sockets come near 1.2×)."""
+
+
 PASSES = 2
 """Kinematics passes per refit: two LM steps from the full fit (its residuals and Jacobian give
 the first step without a pass; the fit without one point is a small move from the full one)."""
@@ -61,7 +84,7 @@ class PointTest:
         samples: m_g.
         statistic: S_g (noise units, widened by the parameter uncertainty).
         dof: 3(m_g − 1).
-        limit: the χ²_dof quantile at α/G.
+        limit: ``STRUCTURE_FACTOR`` × the F quantile at α/G (see :func:`cross_validate`).
         rms: RMS distance [m] of its predicted tips to their mean.
         sigma: noise level [m] of the fit without it.
     """
@@ -151,14 +174,14 @@ def _beta_inc(a: float, b: float, x: float) -> float:
     return 1.0 - front * _betacf(b, a, 1.0 - x) / b
 
 
-def f_sf(f: float, d1: int, d2: int) -> float:
+def f_sf(f: float, d1: float, d2: float) -> float:
     """P(F > f) for F ~ F(d1, d2): I_{d2/(d2 + d1 f)}(d2/2, d1/2)."""
     if f <= 0.0:
         return 1.0
     return _beta_inc(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f))
 
 
-def f_isf(p: float, d1: int, d2: int) -> float:
+def f_isf(p: float, d1: float, d2: float) -> float:
     """f with P(F(d1, d2) > f) = p, by bisection (scipy is not on the calibration path)."""
     lo, hi = 0.0, 2.0
     while f_sf(hi, d1, d2) > p:
@@ -210,7 +233,7 @@ def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> 
     return H
 
 
-def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray, np.ndarray], sigma: float, dof: int,
+def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray, np.ndarray], sigma: float, dof: float,
                    labels: list[str], counter: PassCounter | None = None, alpha: float = ALPHA,
                    passes: int = PASSES) -> CrossValidation:
     """Leave-one-point-out (and leave-one-distance-out) tests of the fit ``u`` of ``objective``.
@@ -219,7 +242,8 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
         objective: the final objective (prior, compliance and row weights as fitted).
         u: its solution (solver units); ``first``: its residuals and Jacobian there.
         sigma: the noise level the prior rows were weighted with [m] (the full fit's σ̂).
-        dof: residual degrees of freedom of the full fit's data rows (3N + D − 3G − unknowns).
+        dof: residual degrees of freedom of the full fit's data rows (3N + D − 3G − unknowns; effective
+            when the rows are robustly weighted, see outliers.effective_dof).
         labels: point labels, in the problem's order.
         counter: kinematics passes are added to its count (its history is left alone).
         passes: kinematics passes per refit (each after a Gauss–Newton/LM step).
@@ -236,6 +260,7 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
     floor = checks.SIGMA_FLOOR
     tests: list[PointTest] = []
     scale = math.sqrt(LEFT_OUT_WEIGHT)
+    kappa = tail_factor(r_full[:n_tip])  # the (weighted) tip residuals of the full fit
     if G >= 2:
         for g in range(G):
             rows = np.flatnonzero(group == g)
@@ -270,8 +295,10 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
             S = float(r_g @ _solve_spd(C, r_g))
             k = 3 * (m - 1)
             rms = float(np.sqrt(np.sum(r_g**2) / max(np.sum(w), 1e-300)))
-            # σ̂²₋g is itself estimated (dof_g): S/k follows F(k, dof_g), not χ²_k/k
-            tests.append(PointTest(labels[g], m, S, k, k * f_isf(alpha / G, k, dof_g), rms, math.sqrt(s2)))
+            # σ̂²₋g is itself estimated (dof_g): S/k follows F(k, dof_g), not χ²_k/k; heavy tails
+            # widen both by κ (tail_factor)
+            limit_g = STRUCTURE_FACTOR * k * f_isf(alpha / G, k / kappa, dof_g / kappa)
+            tests.append(PointTest(labels[g], m, S, k, limit_g, rms, math.sqrt(s2)))
     distances: list[checks.DistanceTest] = []
     limit = _normal_isf(alpha / max(D, 1))
     if D >= 2:  # one distance alone carries the scale: it is tested against the nominal one elsewhere
