@@ -314,7 +314,8 @@ def _read_description(path: Path, options: LoadOptions, resolver: PackageResolve
     from .xacro_input import expand_xacro
 
     read_urdf_text(path)  # readable and DTD-free
-    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root)
+    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root,
+                                  [folder for _, folder in options.package_dirs])
     check_no_dtd(text, f"{path} (xacro output)")  # an include may carry what the top file did not
     parse_robot_xml(text, str(path), "xacro output:")
     return text.encode("utf-8"), (path, *includes)
@@ -452,7 +453,8 @@ def joint_axes_local(robot: Robot) -> np.ndarray:
     q = robot.configurations(np.zeros(robot.n_joints))[0]
     axes = []
     for jid, kind in zip(robot.joint_ids, robot.joint_types):
-        jac = pin.computeJointJacobian(model, data, q, jid)  # LOCAL frame, rows [v; w]
+        # LOCAL frame, rows [v; w]; a model with one degree of freedom gives a vector
+        jac = np.asarray(pin.computeJointJacobian(model, data, q, jid)).reshape(6, -1)
         col = jac[:, model.joints[jid].idx_v]
         axes.append(col[:3] if kind == "prismatic" else col[3:])
     return np.array(axes)
