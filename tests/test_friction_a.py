@@ -94,3 +94,62 @@ def test_ordinary_xacro_expressions_still_work(tmp_path):
     robot = load_robot(str(path), tool_frame="tip")
     placement = robot.model.jointPlacements[robot.joint_ids[0]]
     assert placement.translation[0] == pytest.approx(np.pi / 4, abs=1e-12)
+
+
+# --- 1: plan never skips the self-collision check silently ----------------------------------------
+
+PLAN_SMALL = ["--base-frame", "base", "--tool-frame", "tool0", "--tcp", "0", "0", "0.1", "--points", "1",
+              "--orientations", "4", "--pool", "12"]
+
+
+@pytest.fixture(scope="module")
+def ur5_elsewhere(tmp_path_factory):
+    """The UR5 URDF copied out of its package: package://example-robot-data does not resolve."""
+    import shutil
+
+    from urdfcal.model.robot import bundled_urdf
+
+    folder = tmp_path_factory.mktemp("ur5copy")
+    shutil.copy(bundled_urdf("ur5"), folder / "ur5.urdf")
+    return folder / "ur5.urdf", bundled_urdf("ur5").parents[3]
+
+
+def test_plan_refuses_unloadable_collision_geometry(ur5_elsewhere, tmp_path, capsys):
+    urdf, share = ur5_elsewhere
+    before = urdf.read_bytes()
+    out = tmp_path / "plan.csv"
+    err = _one_line_exit_2(capsys, ["plan", str(urdf), *PLAN_SMALL, "--out", str(out)])
+    assert "7 collision mesh(es) cannot be found" in err and "package://example-robot-data/" in err
+    assert "--package-dir example-robot-data=DIR" in err and "--no-collision" in err
+    assert not out.exists() and urdf.read_bytes() == before
+    # given the package, the same command checks the pairs
+    assert main(["plan", str(urdf), *PLAN_SMALL, "--package-dir", f"example-robot-data={share}", "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "self-collision: checked (" in said and out.exists()
+    out.unlink()
+    assert main(["plan", str(urdf), *PLAN_SMALL, "--no-collision", "--out", str(out)]) == 0
+    assert "self-collision: not checked (--no-collision)" in capsys.readouterr().out
+
+
+def test_plan_names_a_corrupt_collision_mesh(ur5_elsewhere, tmp_path, capsys):
+    urdf, _ = ur5_elsewhere
+    (tmp_path / "m").mkdir()
+    text = urdf.read_text().replace("package://example-robot-data/robots/ur_description/meshes/ur5/collision/", "m/")
+    for name in ("base", "shoulder", "upperarm", "forearm", "wrist1", "wrist2", "wrist3"):
+        (tmp_path / "m" / f"{name}.stl").write_bytes(b"\x92" + bytes(range(200)))
+    (tmp_path / "c.urdf").write_text(text)
+    out = tmp_path / "plan.csv"
+    err = _one_line_exit_2(capsys, ["plan", str(tmp_path / "c.urdf"), *PLAN_SMALL, "--out", str(out)])
+    assert "collision geometry cannot be loaded" in err and ".stl" in err and "--no-collision" in err
+    assert not out.exists()
+
+
+def test_no_collision_geometry_said_only_when_none_is_declared(ur5_elsewhere, tmp_path, capsys):
+    import re
+
+    urdf, _ = ur5_elsewhere
+    text = re.sub(r"<collision>.*?</collision>", "", urdf.read_text(), flags=re.S)
+    (tmp_path / "bare.urdf").write_text(text)
+    out = tmp_path / "plan.csv"
+    assert main(["plan", str(tmp_path / "bare.urdf"), *PLAN_SMALL, "--out", str(out)]) == 0
+    assert "self-collision: no collision geometry in the URDF: not checked" in capsys.readouterr().out

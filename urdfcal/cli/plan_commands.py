@@ -174,33 +174,8 @@ def cmd_plan(args) -> int:
 
 
 def _collision_checker(robot):
-    """Self-collision checker of the robot's collision geometry, or None if the URDF has none or
-    a collision mesh cannot be found or read (the summary then says it was not checked)."""
-    import xml.etree.ElementTree as ET
+    """Self-collision checker of the robot's collision geometry, or None if the URDF declares none
+    (geometry that is declared but cannot be loaded is refused: see ``load_collision_checker``)."""
+    from ..design.plan import load_collision_checker
 
-    import pinocchio as pin
-
-    from ..design.plan import CollisionChecker
-
-    root = robot.urdf_root()
-    collisions = list(root.iter("collision"))
-    if not collisions:
-        return None
-    for collision in collisions:
-        for mesh in collision.iter("mesh"):
-            uri = mesh.get("filename", "")
-            path = robot.packages.resolve(uri) if uri else None
-            if path is None or not Path(path).is_file():
-                return None
-            mesh.set("filename", str(path))
-    for visual in list(root.iter("visual")):  # only collision geometry is loaded
-        for parent in root.iter():
-            if visual in list(parent):
-                parent.remove(visual)
-    try:
-        geom = pin.buildGeomFromUrdfString(robot.model, ET.tostring(root, encoding="unicode"), pin.GeometryType.COLLISION)
-    except (RuntimeError, ValueError):
-        return None
-    if not geom.ngeoms:
-        return None
-    return CollisionChecker(robot, geom)
+    return load_collision_checker(robot)

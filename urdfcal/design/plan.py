@@ -456,6 +456,67 @@ class CollisionChecker:
         return bool(pin.computeCollisions(self.robot.model, self.mdata, self.geom, self.data, q, True))
 
 
+MESHES_NAMED = 3
+"""Unloadable collision meshes named in the refusal (the count says how many in all)."""
+
+
+def load_collision_checker(robot: Robot) -> CollisionChecker | None:
+    """The self-collision checker of the URDF's declared collision geometry; None only when the
+    URDF declares no ``<collision>`` element at all.
+
+    Meshes are resolved with the robot's package rules (``--package-dir``); visual geometry is
+    not loaded.
+
+    Raises:
+        RobotError: a declared collision mesh cannot be found (unknown package or missing file)
+            or read, naming the meshes, ``--package-dir`` and ``--no-collision``: a plan must not
+            silently skip the check it was asked for.
+    """
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from ..errors import RobotError
+
+    root = robot.urdf_root()
+    collisions = list(root.iter("collision"))
+    if not collisions:
+        return None
+    unfound: list[str] = []
+    packages: list[str] = []
+    for collision in collisions:
+        for mesh in collision.iter("mesh"):
+            uri = mesh.get("filename", "")
+            path = robot.packages.resolve(uri) if uri else None
+            if path is None or not Path(path).is_file():
+                unfound.append(uri or "(empty filename)")
+                if path is None and uri.startswith("package://"):
+                    packages.append(uri[len("package://"):].lstrip("/").partition("/")[0])
+                continue
+            mesh.set("filename", str(path))
+    skip = "or give --no-collision to plan without the self-collision check"
+    if unfound:
+        shown = ", ".join(dict.fromkeys(unfound[:MESHES_NAMED]))
+        more = f" and {len(unfound) - MESHES_NAMED} more" if len(unfound) > MESHES_NAMED else ""
+        hint = (f"give --package-dir {packages[0]}=DIR" if packages else
+                "give --package-dir NAME=DIR if the package resolves to the wrong folder")
+        raise RobotError(f"{robot.urdf_path}: {len(unfound)} collision mesh(es) cannot be found ({shown}{more}): "
+                         f"{hint}, {skip}")
+    for parent in list(root.iter()):  # only collision geometry is loaded
+        for visual in [c for c in parent if c.tag == "visual"]:
+            parent.remove(visual)
+    try:
+        geom = pin.buildGeomFromUrdfString(robot.model, ET.tostring(root, encoding="unicode"), pin.GeometryType.COLLISION)
+    except (RuntimeError, ValueError) as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        said = next((ln.removeprefix("message: ") for ln in lines if ln.startswith("message:")), lines[0] if lines else "")
+        raise RobotError(f"{robot.urdf_path}: the collision geometry cannot be loaded ({said or 'unreadable geometry'}): "
+                         f"fix the mesh, {skip}") from None
+    if not geom.ngeoms:
+        raise RobotError(f"{robot.urdf_path}: {len(collisions)} <collision> element(s) but no loadable geometry: "
+                         f"fix them, {skip}")
+    return CollisionChecker(robot, geom)
+
+
 @dataclass(frozen=True)
 class Plan:
     """A planned session: ``angles`` (N, n) with ``labels`` (N,) on ``points`` (G, 3) [m, base]."""
