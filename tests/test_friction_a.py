@@ -153,3 +153,64 @@ def test_no_collision_geometry_said_only_when_none_is_declared(ur5_elsewhere, tm
     out = tmp_path / "plan.csv"
     assert main(["plan", str(tmp_path / "bare.urdf"), *PLAN_SMALL, "--out", str(out)]) == 0
     assert "self-collision: no collision geometry in the URDF: not checked" in capsys.readouterr().out
+
+
+# --- 2: a plan is not a recording ---------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ur5_plan_and_recording(tmp_path_factory):
+    """A plan CSV (exact nominal rows) and the recording of the same session on a simulated arm."""
+    from urdfcal.design import simulate
+    from urdfcal.session.data import write_csv
+
+    folder = tmp_path_factory.mktemp("plan")
+    robot = load_robot("ur5")
+    assert main(["plan", "ur5", "--tcp", "0", "0", "0.1", "--points", "2", "--orientations", "6", "--pool", "16",
+                 "--no-collision", "--out", str(folder / "plan.csv")]) == 0
+    s = simulate.simulate_session(robot, np.random.default_rng(5), points=3, orientations=10)
+    write_csv(folder / "rec.csv", s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    return robot, folder / "plan.csv", (folder / "rec.csv", ["--distance", d.a, d.b, repr(d.metres)])
+
+
+def test_calibrating_a_plan_is_refused(ur5_plan_and_recording, tmp_path, capsys):
+    from urdfcal.errors import DataError
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.session.data import read_session
+
+    robot, plan, rec = ur5_plan_and_recording
+    capsys.readouterr()
+    out = tmp_path / "cal.urdf"
+    err = _one_line_exit_2(capsys, ["calibrate", "ur5", "--data", str(plan), "--out", str(out)])
+    assert "this looks like a plan (no measurement noise), not a recording" in err and "plan.csv" in err
+    assert not out.exists()
+    with pytest.raises(DataError, match="looks like a plan"):
+        calibrate(robot, read_session(plan, robot))
+    # the recorded session (perturbed arm, touch and encoder noise) is not refused
+    assert main(["calibrate", "ur5", "--data", str(rec[0]), *rec[1], "--out", str(out)]) == 0 and out.exists()
+
+
+def test_plan_check_bound_against_simulated_noise():
+    """The bound sits between a plan (scatter ~1e-13 m) and the smallest noise a recording has:
+    the true arm itself with only 1 urad encoder noise still scatters above it at nominal."""
+    from urdfcal.design import simulate
+    from urdfcal.fit import plausible
+
+    robot = load_robot("panda")
+    rng = np.random.default_rng(1)
+    truth = simulate.perturb(robot, rng, 0.0)  # the nominal arm as truth: only the noise scatters
+    s = simulate.simulate_session(robot, rng, points=3, orientations=8, touch_sigma=0.0, encoder_sigma=0.0, truth=truth)
+    exact, reach = plausible.tip_scatter(robot.frame_poses(s.dataset.angles), s.dataset.group, s.dataset.n_points)
+    assert exact < 1e-9 < plausible.PLAN_SCATTER
+    noisy = s.dataset.angles + rng.normal(0.0, 5e-6, s.dataset.angles.shape)  # 5 urad: a good encoder's noise
+    scatter, _ = plausible.tip_scatter(robot.frame_poses(noisy), s.dataset.group, s.dataset.n_points)
+    assert scatter > max(plausible.PLAN_SCATTER, plausible.ENCODER_RESOLUTION * reach)
+
+
+def test_assess_says_a_plan_is_a_plan(ur5_plan_and_recording, capsys):
+    _, plan, _ = ur5_plan_and_recording
+    capsys.readouterr()
+    assert main(["assess", "ur5", "--data", str(plan), "--fit"]) == 0
+    said = capsys.readouterr().out
+    assert "note: " in said and "looks like a plan" in said and "calibrate would refuse this session" in said
+    assert "calibrate's verdict" not in said

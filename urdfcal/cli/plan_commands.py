@@ -90,7 +90,11 @@ def cmd_assess(args) -> int:
     robot = _load_robot(args)
     ds = load_session(args, robot)
     sigma, fitted, refused = None, None, None
-    if args.fit:
+    planned = _plan_note(robot, ds)
+    if planned is not None:
+        print(f"note: {planned}; assessed as planned (calibrate refuses it)")
+        refused = planned if args.fit else None
+    elif args.fit:
         try:
             fitted = calibrate(robot, ds)
             sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
@@ -115,6 +119,20 @@ def cmd_assess(args) -> int:
     if refused is not None:
         print(f"calibrate would refuse this session: {refused}")
     return 0
+
+
+def _plan_note(robot, ds) -> str | None:
+    """Why ``ds`` looks like a plan rather than a recording, or None (see :mod:`urdfcal.fit.plausible`)."""
+    from ..errors import CalibrationError, DataError
+    from ..fit.plausible import check_recorded
+
+    try:
+        check_recorded(robot.frame_poses(ds.angles), ds)
+    except DataError as exc:
+        return str(exc)
+    except CalibrationError:
+        return None  # no TCP from these orientations: assess says so itself
+    return None
 
 
 def cmd_plan(args) -> int:

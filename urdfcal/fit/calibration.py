@@ -32,7 +32,7 @@ from ..errors import CalibrationError, DataError
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
-from . import checks, identify, lm
+from . import checks, identify, lm, plausible
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
 from .outliers import find_outliers
@@ -107,7 +107,8 @@ def calibrate(
             used only if the evidence favours it (``result.quality.compliance`` says).
 
     Raises:
-        DataError: a known distance contradicts the data (unit, slip, labels).
+        DataError: a known distance contradicts the data (unit, slip, labels), or the rows are a
+            plan, not a recording (:mod:`urdfcal.fit.plausible`).
         CalibrationError: the session cannot determine the TCP or the parameters, the fit found
             a degenerate model, or the tolerances contradict the data.
     """
@@ -115,6 +116,7 @@ def calibrate(
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
     screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
     _check_distances_at_nominal(dataset, screening)
     rejections: list[Rejection] = []
