@@ -214,3 +214,38 @@ def test_assess_says_a_plan_is_a_plan(ur5_plan_and_recording, capsys):
     said = capsys.readouterr().out
     assert "note: " in said and "looks like a plan" in said and "calibrate would refuse this session" in said
     assert "calibrate's verdict" not in said
+
+
+# --- 4: export checks that the calibration belongs to the robot -----------------------------------
+
+def test_export_refuses_another_robots_urdf(tmp_path, capsys):
+    import shutil
+
+    from urdfcal.model.robot import bundled_urdf
+
+    ur10 = tmp_path / "ur10_robot.urdf"
+    shutil.copy(bundled_urdf("ur10"), ur10)
+    for fmt, name in (("ur-kinematics", "k.yaml"), ("origins", "o.yaml")):
+        out = tmp_path / name
+        err = _one_line_exit_2(capsys, ["export", "ur5", "--calibrated", str(ur10), "--format", fmt, "--out", str(out)])
+        assert "not the same robot as ur5" in err and "elbow_joint" in err and "194 mm" in err
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+def test_true_arms_of_simulations_pass_as_calibrations(arm):
+    """Every simulated true arm (default errors and 5x them, several seeds) is a calibration of
+    its nominal robot; the other arm of the same joint names is not."""
+    from dataclasses import replace
+
+    from urdfcal.design import simulate
+    from urdfcal.outputs.exports import calibration_mismatch
+
+    robot = load_robot(arm)
+    for seed in range(4):
+        for scale in (1.0, 5.0):
+            truth = simulate.perturb(robot, np.random.default_rng(seed), scale)
+            assert calibration_mismatch(robot, replace(robot, model=truth.model)) is None, (seed, scale)
+    if arm == "ur5":
+        assert "not the same robot" in calibration_mismatch(robot, load_robot("ur10"))
+        assert "not the same robot" in calibration_mismatch(robot, load_robot("ur3", "base_link", "tool0"))

@@ -39,13 +39,17 @@ def _now() -> str:
 
 
 def _load_calibrated(args, robot):
-    """The --calibrated URDF with the nominal robot's base and tool frames, same chain."""
+    """The --calibrated URDF with the nominal robot's base and tool frames: the same chain, each
+    joint within a plausible calibration's change (``exports.calibration_mismatch``)."""
     from ..model.robot import load_robot
 
+    from ..outputs.exports import calibration_mismatch
+
     calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
-    if calibrated.joint_names != robot.joint_names:
-        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from "
-                           f"{robot.name}'s ({', '.join(robot.joint_names)})")
+    mismatch = calibration_mismatch(robot, calibrated)
+    if mismatch is not None:
+        raise UrdfcalError(f"{args.calibrated}: {mismatch}; give the URDF that urdfcal calibrate wrote for this "
+                           "robot, or name the robot it was calibrated from")
     return calibrated
 
 

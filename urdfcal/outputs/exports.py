@@ -473,3 +473,34 @@ def origins_document(origins: list[JointOrigin]) -> dict:
             entry["nominal_xyz"], entry["nominal_rpy"] = origin_attributes(o.nominal_xyz, o.nominal_rpy)
         doc[o.name] = entry
     return doc
+
+
+def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
+    """Why ``calibrated`` cannot be a calibration of ``nominal``, or None when it can be.
+
+    It must have the same chain joints, and each chain joint's placement (its origin relative to
+    the previous joint, Pinocchio's ``jointPlacements``) within what a plausible calibration
+    changes: a translation of at most ``√2·MAX_LENGTH_CHANGE`` (d and a both at the bound) plus
+    ``MAX_ANGLE_CHANGE`` times the nominal offset's length (an upstream angle correction swings
+    it), and a rotation of at most ``√2·MAX_ANGLE_CHANGE`` (see :mod:`urdfcal.fit.checks`).
+    A UR10 URDF given as the calibration of a UR5 moves the elbow by 194 mm and is named here.
+    """
+    from ..fit.checks import MAX_ANGLE_CHANGE, MAX_LENGTH_CHANGE
+
+    if list(calibrated.joint_names) != list(nominal.joint_names):
+        return (f"its chain ({', '.join(calibrated.joint_names)}) differs from {nominal.name}'s "
+                f"({', '.join(nominal.joint_names)})")
+    worst = None
+    for name, jn, jc in zip(nominal.joint_names, nominal.joint_ids, calibrated.joint_ids):
+        a, b = nominal.model.jointPlacements[jn], calibrated.model.jointPlacements[jc]
+        shift = float(np.linalg.norm(b.translation - a.translation))
+        bound = np.sqrt(2.0) * MAX_LENGTH_CHANGE + MAX_ANGLE_CHANGE * float(np.linalg.norm(a.translation))
+        turn = float(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation)))
+        if shift > bound and (worst is None or shift / bound > worst[0]):
+            worst = (shift / bound, f"joint '{name}' sits {shift * 1e3:.0f} mm from its nominal origin "
+                                    f"(a calibration moves it by at most {bound * 1e3:.0f} mm)")
+        elif turn > np.sqrt(2.0) * MAX_ANGLE_CHANGE and (worst is None or turn / (np.sqrt(2.0) * MAX_ANGLE_CHANGE) > worst[0]):
+            worst = (turn / (np.sqrt(2.0) * MAX_ANGLE_CHANGE),
+                     f"joint '{name}' is turned {np.rad2deg(turn):.1f} deg from its nominal origin "
+                     f"(a calibration turns it by at most {np.rad2deg(np.sqrt(2.0) * MAX_ANGLE_CHANGE):.1f} deg)")
+    return None if worst is None else f"not the same robot as {nominal.name} (not a calibration of it): {worst[1]}"
