@@ -42,7 +42,6 @@ def _load_calibrated(args, robot):
     """The --calibrated URDF with the nominal robot's base and tool frames: the same chain, each
     joint within a plausible calibration's change (``exports.calibration_mismatch``)."""
     from ..model.robot import load_robot
-
     from ..outputs.exports import calibration_mismatch
 
     calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
