@@ -249,3 +249,74 @@ def test_true_arms_of_simulations_pass_as_calibrations(arm):
     if arm == "ur5":
         assert "not the same robot" in calibration_mismatch(robot, load_robot("ur10"))
         assert "not the same robot" in calibration_mismatch(robot, load_robot("ur3", "base_link", "tool0"))
+
+
+# --- 5, 6, 7: input as it comes from real systems ---------------------------------------------------
+
+@pytest.fixture(scope="module")
+def panda_session():
+    from urdfcal.design import simulate
+
+    robot = load_robot("panda")
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=3, orientations=8)
+    return robot, s
+
+
+def _joint_states_export(path, robot, ds, delimiter=",", decimal=".", extra=("panda_finger_joint1", "time"), trailing=""):
+    def num(v):
+        return repr(float(v)).replace(".", decimal)
+
+    with open(path, "w") as f:
+        f.write(delimiter.join(["point", *robot.joint_names, *extra]) + trailing + "\n")
+        for k, (g, row) in enumerate(zip(ds.group, ds.angles)):
+            f.write(delimiter.join([ds.labels[g], *(num(v) for v in row), *(num(0.01 * k) for _ in extra)]) + trailing + "\n")
+
+
+@pytest.mark.parametrize("extra", [("panda_finger_joint1", "panda_finger_joint2"), ("time",), ("%time", "field.header.stamp"),
+                                   ("header.stamp.sec", "header.stamp.nanosec", "panda_finger_joint1")])
+def test_joint_states_columns_ignored_with_one_note(extra, panda_session, tmp_path):
+    from urdfcal.session.data import read_session
+
+    robot, s = panda_session
+    path = tmp_path / "js.csv"
+    _joint_states_export(path, robot, s.dataset, extra=extra)
+    ds = read_session(path, robot)
+    assert np.array_equal(ds.angles, s.dataset.angles) and ds.labels == s.dataset.labels
+    assert len(ds.warnings) == 1 and ds.warnings[0].startswith(f"{path}:1: ignored") and all(e in ds.warnings[0] for e in extra)
+
+
+def test_unknown_columns_named_with_the_chain_joints(panda_session, tmp_path, capsys):
+    robot, s = panda_session
+    path = tmp_path / "js.csv"
+    _joint_states_export(path, robot, s.dataset, extra=("gripper_width", "panda_finger_joint1", "temperature"))
+    out = tmp_path / "cal.urdf"
+    err = _one_line_exit_2(capsys, ["calibrate", "panda", "--data", str(path), "--out", str(out)])
+    assert "unknown columns 'gripper_width', 'temperature'" in err and "chain joints: panda_joint1, panda_joint2" in err
+    assert "panda_finger_joint1" not in err and not out.exists()
+
+
+@pytest.mark.parametrize("delimiter,decimal,trailing", [(";", ",", ""), (";", ",", ";"), ("\t", ",", ""), (",", ".", ",")])
+def test_excel_csv_variants_read_exactly(delimiter, decimal, trailing, panda_session, tmp_path):
+    from urdfcal.session.data import read_session
+
+    robot, s = panda_session
+    path = tmp_path / "excel.csv"
+    _joint_states_export(path, robot, s.dataset, delimiter=delimiter, decimal=decimal, extra=(), trailing=trailing)
+    ds = read_session(path, robot)
+    assert np.array_equal(ds.angles, s.dataset.angles) and ds.labels == s.dataset.labels and ds.warnings == []
+
+
+def test_assess_reads_a_distances_file(tmp_path, capsys):
+    from urdfcal.design import simulate
+    from urdfcal.session.data import write_csv
+
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(2), points=3, orientations=8)
+    write_csv(tmp_path / "d.csv", s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    (tmp_path / "dist.csv").write_text(f"a,b,metres\n{d.a},{d.b},{d.metres!r}\n")
+    assert main(["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")]) == 0
+    assert "3 points, 1 known distance(s)" in capsys.readouterr().out
+    (tmp_path / "dist.csv").write_text(f"a,b,metres\n{d.a},nowhere,{d.metres!r}\n")
+    err = _one_line_exit_2(capsys, ["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")])
+    assert "dist.csv:2" in err and "nowhere" in err

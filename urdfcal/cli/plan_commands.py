@@ -25,6 +25,7 @@ def register(sub) -> None:
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B (repeatable)")
+    p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
     _add_noise_args(p)
     p.add_argument("--max-tilt-deg", type=positive_float, default=40.0,
                    help="tilt of the extra orientations suggested is 3/4 of this (default 40 deg)")

@@ -5,7 +5,12 @@ per touch, angles in radians (``degrees=True`` to read degrees; prismatic joints
 ``point`` a label naming the fixed point.
 
 Rules (as people save CSV files): a UTF-8 byte-order mark is ignored; the delimiter is a comma,
-or a semicolon or tab when the header uses one; CRLF line ends are fine. Labels are exact strings
+or a semicolon or tab when the header uses one (then a decimal comma, ``0,25``, is read as
+``0.25``: German Excel); CRLF line ends are fine; a trailing delimiter (an empty last column, as
+Excel writes) is ignored. Columns naming URDF joints outside the chain (fingers, another arm) and
+time-like columns (``time``, ``stamp``, ``header…``, ``%time``, ``field.header…``, ``seq``,
+``frame_id``: a ``/joint_states`` export) are ignored, with one note in ``Dataset.warnings``;
+any other column is refused. Labels are exact strings
 after stripping surrounding whitespace (``p0`` and `` p0 `` are one point, ``P0`` another). A line
 whose first non-blank character is ``#`` is a comment, except that after the header a ``#`` line
 that reads as a sample (the header's field count, numeric joint values) is refused: a label may
@@ -17,6 +22,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -160,7 +166,9 @@ def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
         robot: a :class:`urdfcal.robot.Robot`; its chain's joint names are the columns.
         degrees: the revolute columns are in degrees.
     """
-    ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits())
+    others = [name for name in robot.model.names[1:] if name not in robot.joint_names]
+    ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits(),
+                  other_joints=others)
     return ds.with_distances(distances)
 
 
@@ -178,15 +186,17 @@ MAX_FIELD = 1000
 """Characters of a field shown in an error message."""
 
 
-def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None, limits=None) -> Dataset:
+def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismatic=None, limits=None,
+             other_joints=()) -> Dataset:
     """Read a pivot CSV for a chain with joints ``joint_names`` (in chain order).
 
     ``limits`` = (lower, upper) arrays: values that cannot be angles are refused, values outside
-    the limits by more than ``LIMIT_MARGIN`` are listed in ``Dataset.warnings``.
+    the limits by more than ``LIMIT_MARGIN`` are listed in ``Dataset.warnings``. Columns named in
+    ``other_joints`` (the URDF's joints outside the chain) are ignored.
     """
     path = Path(path)
     text = read_text(path, "data")
-    ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path)
+    ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path, other_joints=other_joints)
     if limits is not None:
         ds = replace(ds, warnings=ds.warnings + check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))
     return ds
@@ -251,8 +261,25 @@ def _split(line: str, delimiter: str, where: str, lineno: int) -> list[str]:
         raise DataError(f"{where}:{lineno}: unreadable CSV line ({_short(str(exc))})") from None
 
 
-def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None) -> Dataset:
-    """Parse pivot CSV text (see module docstring); errors name the file and line."""
+TIME_COLUMN = re.compile(r"^(%?time|times?tamps?|stamp|t|sec|secs|nsec|nsecs|nanosec|seq|frame_id|date|"
+                         r"(field\.)?header([._].*)?|.*[._](stamp|sec|secs|nsec|nsecs|nanosec|time)|.*[._]frame_id)$",
+                         re.IGNORECASE)
+"""Header names taken for time stamps or message bookkeeping (ignored in a pivot CSV)."""
+
+
+def _number(field: str, delimiter: str) -> float:
+    """A CSV field as a number; with a ``;`` or tab delimiter a decimal comma is a point."""
+    if delimiter != "," and "," in field and "." not in field and field.count(",") == 1:
+        field = field.replace(",", ".")
+    return float(field)
+
+
+def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismatic=None, source=None,
+              other_joints=()) -> Dataset:
+    """Parse pivot CSV text (see module docstring); errors name the file and line.
+
+    ``other_joints``: names of the URDF's joints outside the chain; their columns are ignored.
+    """
     where = str(source) if source is not None else "<data>"
     prismatic = np.zeros(len(joint_names), dtype=bool) if prismatic is None else np.asarray(prismatic)
     text = text.lstrip("\ufeff")
@@ -260,6 +287,9 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
     delimiter = ","
     order: list[int] = []  # column of each chain joint, from the header
     rows, labels, lines = [], [], []
+    trailing = False  # the header ends with a delimiter (an empty last column)
+    header_line = 1
+    notes: list[str] = []
     for lineno, line in enumerate(io.StringIO(text), start=1):
         stripped = line.strip()
         if not stripped:
@@ -272,16 +302,22 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
         if header is None:
             delimiter = _delimiter(stripped)
             header = _split(stripped, delimiter, where, lineno)
-            _check_header(header, joint_names, where, lineno)
+            trailing = len(header) > 1 and header[-1] == ""
+            if trailing:
+                header = header[:-1]
+            notes = _check_header(header, joint_names, where, lineno, set(other_joints))
+            header_line = lineno
             order = [header.index(j) for j in joint_names]
             continue
         fields = _split(stripped, delimiter, where, lineno)
+        if len(fields) == len(header) + 1 and fields[-1] == "":
+            fields = fields[:-1]  # the trailing delimiter, on this row too
         if len(fields) != len(header):
             raise DataError(f"{where}:{lineno}: {len(fields)} fields, header has {len(header)}")
         values = []
         for col in order:
             try:
-                v = float(fields[col])
+                v = _number(fields[col], delimiter)
             except ValueError:
                 hint = " (decimal comma? use a point)" if delimiter != "," and "," in fields[col] else ""
                 raise DataError(f"{where}:{lineno}: column '{header[col]}': '{_short(fields[col])}' is not a number{hint}") from None
@@ -302,6 +338,8 @@ def parse_csv(text: str, joint_names: list[str], degrees: bool = False, prismati
     if degrees:
         angles[:, ~prismatic] = np.deg2rad(angles[:, ~prismatic])
     ds = Dataset.from_arrays(angles, labels, lines=np.array(lines), source=source)
+    if notes:
+        ds = replace(ds, warnings=[f"{where}:{header_line}: {note}" for note in notes])
     counts = ds.counts()
     for g, c in enumerate(counts):
         if c < 2:
@@ -315,29 +353,45 @@ def _reads_as_sample(line: str, delimiter: str, n_fields: int, order: list[int])
         fields = next(csv.reader([line], delimiter=delimiter))
     except csv.Error:
         return False
+    if len(fields) == n_fields + 1 and fields[-1].strip() == "":
+        fields = fields[:-1]
     if len(fields) != n_fields:
         return False
     try:
-        [float(fields[c]) for c in order]
+        [_number(fields[c].strip(), delimiter) for c in order]
     except ValueError:
         return False
     return True
 
 
-def _check_header(header, joint_names, where, lineno):
+def _check_header(header, joint_names, where, lineno, other_joints=frozenset()) -> list[str]:
+    """Refuse a header that is not ``point`` + the chain's joints (+ ignorable columns); returns
+    the note naming the ignored columns (none or one line)."""
     seen = set()
     for name in header:
         if name in seen:
-            raise DataError(f"{where}:{lineno}: duplicate column '{name}'")
+            raise DataError(f"{where}:{lineno}: duplicate column '{_short(name)}'")
         seen.add(name)
     if "point" not in header:
         raise DataError(f"{where}:{lineno}: no 'point' column in header (expected 'point,<joint names>', comma-separated)")
-    unknown = [h for h in header if h != "point" and h not in joint_names]
+    extra = [h for h in header if h != "point" and h not in joint_names]
+    others = [h for h in extra if h in other_joints]
+    timelike = [h for h in extra if h not in other_joints and TIME_COLUMN.match(h)]
+    unknown = [h for h in extra if h not in other_joints and not TIME_COLUMN.match(h)]
     if unknown:
-        raise DataError(f"{where}:{lineno}: unknown column '{_short(unknown[0])}' (chain joints: {', '.join(joint_names)})")
+        named = ", ".join(f"'{_short(u)}'" for u in unknown[:5]) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
+        word = "column" if len(unknown) == 1 else "columns"
+        raise DataError(f"{where}:{lineno}: unknown {word} {named}: neither a chain joint, another joint of the URDF "
+                        f"nor a time column (chain joints: {', '.join(joint_names)})")
     missing = [j for j in joint_names if j not in header]
     if missing:
         raise DataError(f"{where}:{lineno}: chain joint '{missing[0]}' has no column")
+    parts = []
+    if others:
+        parts.append(f"{len(others)} column(s) of URDF joints outside the chain ({', '.join(others)})")
+    if timelike:
+        parts.append(f"time-like column(s) {', '.join(timelike)}")
+    return [f"ignored {' and '.join(parts)}"] if parts else []
 
 
 def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
