@@ -328,13 +328,9 @@ def test_out_of_limit_values_warn_not_refuse(capsys, tmp_path, ur5, ur5_session)
 def test_real_data_distances_pass_and_a_slip_is_caught():
     """Real Panda sockets 0.050 m apart: every distance passes its leave-one-out test; one typed as
     0.051 m (a 1 mm slip) among three placements is refused."""
-    from pathlib import Path
-
+    from urdfcal.fit.realdata import DATA_DIR as data
     from urdfcal.session.sockets import read_socket_folders
 
-    data = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
-    if not data.exists():
-        pytest.skip("real data not present")
     robot = load_robot("panda")
     folders = [data / n for n in ("front_center", "front_left", "high")]
     ds = read_socket_folders(folders, 7, 0.05)
