@@ -6,6 +6,8 @@ simulated truth of a session, the bytes of the input, or the exit status and one
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -320,3 +322,81 @@ def test_assess_reads_a_distances_file(tmp_path, capsys):
     (tmp_path / "dist.csv").write_text(f"a,b,metres\n{d.a},nowhere,{d.metres!r}\n")
     err = _one_line_exit_2(capsys, ["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")])
     assert "dist.csv:2" in err and "nowhere" in err
+
+
+# --- 15: the Python API validates like the CLI ----------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ur5_session():
+    from urdfcal.design import simulate
+
+    robot = load_robot("ur5")
+    return robot, simulate.simulate_session(robot, np.random.default_rng(4), points=3, orientations=8).dataset
+
+
+def test_dataset_is_read_only(ur5_session):
+    _, ds = ur5_session
+    before = ds.angles.copy()
+    for array in (ds.angles, ds.group, ds.lines):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0
+    with pytest.raises(TypeError, match="immutable"):
+        ds.labels.append("p9")
+    with pytest.raises(TypeError, match="immutable"):
+        ds.labels[0] = "x"
+    with pytest.raises(TypeError, match="immutable"):
+        ds.distances.append(("p0", "p1", 0.1))
+    assert np.array_equal(ds.angles, before) and ds.labels == ["p0", "p1", "p2"]
+    # the caller's own array is copied, not frozen
+    mine = np.array(ds.angles)
+    from urdfcal.session.data import Dataset
+
+    other = Dataset.from_arrays(mine, [ds.labels[g] for g in ds.group])
+    mine[0, 0] = 99.0
+    assert other.angles[0, 0] == before[0, 0]
+
+
+@pytest.mark.parametrize("columns", [5, 7, "empty"])
+def test_calibrate_refuses_a_dataset_of_another_shape(columns, ur5_session):
+    from urdfcal.errors import DataError
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.session.data import Dataset
+
+    robot, ds = ur5_session
+    if columns == "empty":
+        bad = Dataset.from_arrays(np.zeros((0, 6)), [])
+        message = "no samples"
+    else:
+        angles = ds.angles[:, :5] if columns == 5 else np.hstack([ds.angles, np.zeros((ds.n_samples, 1))])
+        bad = Dataset.from_arrays(angles, [ds.labels[g] for g in ds.group])
+        message = f"dataset=: {columns} joint columns, but the chain of robot 'ur5' has 6 joints"
+    with pytest.raises(DataError, match=message):
+        calibrate(robot, bad)
+
+
+def test_wrong_argument_types_name_the_argument(ur5_session, tmp_path):
+    from urdfcal.errors import CalibrationError, DataError
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.session.data import Dataset, read_session
+
+    robot, ds = ur5_session
+    cases = [
+        (lambda: calibrate("ur5", ds), RobotError, "robot= must be a Robot"),
+        (lambda: calibrate(robot, ds.angles), DataError, "dataset= must be a Dataset"),
+        (lambda: calibrate(robot, ds, prior=0.1), CalibrationError, "prior= must be a Prior"),
+        (lambda: calibrate(robot, ds, max_iterations=0), CalibrationError, "max_iterations=0"),
+        (lambda: read_session(123, robot), DataError, "path= must be a file path"),
+        (lambda: read_session(tmp_path / "x.csv", "ur5"), RobotError, "robot= must be a Robot"),
+        (lambda: read_session(tmp_path / "x.csv", robot, degrees="yes"), DataError, "degrees='yes'"),
+        (lambda: read_session(tmp_path / "x.csv", robot, distances=0.05), DataError, "distances= must be a list"),
+        (lambda: load_robot(5), RobotError, "spec= must be"),
+        (lambda: load_robot("ur5", tool_frame=3), RobotError, "tool_frame= must be a frame name"),
+        (lambda: load_robot("ur5", options={"package_dirs": ()}), RobotError, "options= must be a LoadOptions"),
+        (lambda: Dataset.from_arrays([["a"] * 6] * 2, ["p0", "p0"]), DataError, "angles= is not a numeric array"),
+        (lambda: Dataset(ds.angles, ds.group, "p0p1p2", ds.lines), DataError, "labels= must be a list"),
+        (lambda: Dataset(ds.angles, ds.group + 0.5, ds.labels, ds.lines), DataError, "group= must hold integer"),
+    ]
+    for call, kind, message in cases:
+        with pytest.raises(kind, match=message):
+            call()
+    assert load_robot(Path(load_robot("ur5").urdf_path), tool_frame="tool0").n_joints == 6  # a Path is a path

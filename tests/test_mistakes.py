@@ -298,7 +298,10 @@ def test_csv_as_people_save_it(tmp_path, ur5, ur5_session):
         ds = read_csv(tmp_path / name, ur5.joint_names)
         assert ds.labels == reference.labels and np.array_equal(ds.angles, reference.angles), name
     decimal_comma = text.replace(",", ";").replace(".", ",")
-    (tmp_path / "dc.csv").write_text(decimal_comma)
+    (tmp_path / "dc.csv").write_text(decimal_comma)  # German Excel: ';' makes the decimal comma unambiguous
+    ds = read_csv(tmp_path / "dc.csv", ur5.joint_names)
+    assert ds.labels == reference.labels and np.array_equal(ds.angles, reference.angles)
+    (tmp_path / "dc.csv").write_text(decimal_comma.replace(",", ",5,", 1))  # '1,5,2' is no number
     with pytest.raises(DataError, match=r"dc.csv:2: .*decimal comma"):
         read_csv(tmp_path / "dc.csv", ur5.joint_names)
     (tmp_path / "d.csv").write_bytes(b"\xef\xbb\xbfa,b,metres\r\np0,p1,0.5\r\n")

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import CalibrationError, DataError
+from ..errors import CalibrationError, DataError, RobotError
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -107,11 +107,14 @@ def calibrate(
             used only if the evidence favours it (``result.quality.compliance`` says).
 
     Raises:
+        RobotError, DataError, CalibrationError: an argument of the wrong type or shape
+            (:func:`check_arguments`, naming it).
         DataError: a known distance contradicts the data (unit, slip, labels), or the rows are a
             plan, not a recording (:mod:`urdfcal.fit.plausible`).
         CalibrationError: the session cannot determine the TCP or the parameters, the fit found
             a degenerate model, or the tolerances contradict the data.
     """
+    check_arguments(robot, dataset, prior, max_iterations)
     chain = dh.chain_from_robot(robot) if chain is None else chain
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
@@ -162,6 +165,33 @@ collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
 COMPLIANCE_MIN_TORQUE_SPREAD = 0.5
 """Nm: a joint whose gravity torque varies less than this (standard deviation over the samples)
 gets no compliance: a constant torque only shifts its offset θ (e.g. a vertical first axis)."""
+
+
+def check_arguments(robot, dataset, prior=Prior(), max_iterations: int = 100) -> None:
+    """Refuse what :func:`calibrate` cannot be given, naming the argument (the CLI's checks,
+    for Python callers): a non-Robot ``robot``, a non-Dataset ``dataset``, a dataset with no
+    samples or with another number of joint columns than the chain, a non-Prior ``prior``, a
+    ``max_iterations`` that is not a positive integer.
+
+    Raises:
+        RobotError, DataError, CalibrationError: one line naming the argument.
+    """
+    if not isinstance(robot, Robot):
+        raise RobotError(f"robot= must be a Robot (from urdfcal.load_robot), not {type(robot).__name__}")
+    if not isinstance(dataset, Dataset):
+        raise DataError(f"dataset= must be a Dataset (from urdfcal.read_session or Dataset.from_arrays), "
+                        f"not {type(dataset).__name__}")
+    where = str(dataset.source) if dataset.source is not None else "dataset="
+    if dataset.n_samples == 0:
+        raise DataError(f"{where}: no samples")
+    if dataset.angles.shape[1] != robot.n_joints:
+        raise DataError(f"{where}: {dataset.angles.shape[1]} joint columns, but the chain of robot '{robot.name}' has "
+                        f"{robot.n_joints} joints ({', '.join(robot.joint_names)}); give one column per chain joint, "
+                        "in chain order")
+    if not isinstance(prior, Prior):
+        raise CalibrationError(f"prior= must be a Prior, not {type(prior).__name__}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise CalibrationError(f"max_iterations={max_iterations!r}: give a positive integer")
 
 
 def _compliance_unknowns(robot: Robot, setup: "_Setup") -> Compliance | None:

@@ -328,6 +328,16 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     ``base_frame`` / ``tool_frame`` override the profile's. The base frame defaults to the
     URDF's root link; the tool frame must come from the profile or the caller.
     """
+    import os
+
+    if not isinstance(spec, (str, os.PathLike)):
+        raise RobotError(f"spec= must be a URDF/xacro path, profile or robot name (str or Path), not {type(spec).__name__}")
+    spec = os.fspath(spec)
+    for what, frame in (("base_frame", base_frame), ("tool_frame", tool_frame)):
+        if frame is not None and not isinstance(frame, str):
+            raise RobotError(f"{what}= must be a frame name (str) or None, not {type(frame).__name__}")
+    if not isinstance(options, LoadOptions):
+        raise RobotError(f"options= must be a LoadOptions, not {type(options).__name__}")
     profile = None
     path = Path(spec)
     profile_name = None if _is_file_spec(spec) else _match_name(spec, list_profiles())

@@ -42,9 +42,36 @@ class Distance:
     """Where it was given (``--distance``, or ``file:line``), for error messages."""
 
 
+class FrozenList(list):
+    """A list that cannot be changed (equal to a list of the same items): ``Dataset``'s labels,
+    distances and warnings. Changing it raises TypeError; ``list(x)`` gives a changeable copy."""
+
+    def _refuse(self, *_args, **_kwargs):
+        raise TypeError("a Dataset is immutable: copy it (list(...)) or build a new Dataset")
+
+    __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
+    append = extend = insert = pop = remove = clear = sort = reverse = _refuse
+
+    def __hash__(self):  # type: ignore[override]
+        return hash(tuple(self))
+
+
+def _array(value, dtype, name: str, where: str) -> np.ndarray:
+    """A fresh numeric array of ``value`` (a copy: the caller's array stays theirs), or DataError
+    naming the argument."""
+    try:
+        out = np.array(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"{where}: {name}= is not a numeric array ({str(exc)[:120]})") from None
+    if out.dtype == object or not (np.issubdtype(out.dtype, np.number) or out.dtype == bool):
+        raise DataError(f"{where}: {name}= is not a numeric array (dtype {out.dtype})")
+    return out
+
+
 @dataclass(frozen=True)
 class Dataset:
-    """Pivot samples (a session), validated on construction and immutable.
+    """Pivot samples (a session), validated on construction and immutable: the arrays are
+    read-only copies, the lists :class:`FrozenList`.
 
     Attributes:
         angles: (N, n) chain joint values in the robot's chain order [rad, or m for prismatic].
@@ -56,7 +83,8 @@ class Dataset:
         warnings: things the reader noticed but accepted (e.g. values beyond URDF limits).
 
     Raises:
-        DataError: non-finite or mis-shaped angles, groups out of range or unused, empty,
+        DataError: arguments of the wrong type (naming the argument), non-finite or
+            mis-shaped angles, groups out of range or unused, empty,
             duplicate or space-padded labels, or a known distance that names no point, joins a
             point to itself, or is not a positive finite length.
     """
@@ -70,15 +98,22 @@ class Dataset:
     warnings: list[str] = field(default_factory=list)
 
     def __post_init__(self):
-        angles = np.asarray(self.angles, dtype=float)
-        group = np.asarray(self.group, dtype=int)
-        lines = np.asarray(self.lines)
         where = str(self.source) if self.source is not None else "dataset"
+        angles = _array(self.angles, float, "angles", where)
+        group = _array(self.group, None, "group", where)
+        lines = _array(self.lines, None, "lines", where)
+        if group.size and not (np.issubdtype(group.dtype, np.integer) or
+                               (np.issubdtype(group.dtype, np.floating) and np.all(group == np.round(group)))):
+            raise DataError(f"{where}: group= must hold integer point indices (got dtype {group.dtype})")
+        group = group.astype(int)
         if angles.ndim != 2 or len(angles) != len(group) or group.ndim != 1 or len(lines) != len(group):
-            raise DataError(f"{where}: angles (N, n), group (N,) and lines (N,) must agree in N")
+            raise DataError(f"{where}: angles (N, n), group (N,) and lines (N,) must agree in N "
+                            f"(got angles {angles.shape}, group {group.shape}, lines {lines.shape})")
         if not np.all(np.isfinite(angles)):
             row = int(np.argwhere(~np.isfinite(angles))[0][0])
             raise DataError(f"{where}: row {lines[row]}: joint values must be finite")
+        if isinstance(self.labels, (str, bytes)) or not isinstance(self.labels, (list, tuple)):
+            raise DataError(f"{where}: labels= must be a list of point labels (strings), not {type(self.labels).__name__}")
         labels = list(self.labels)
         for lab in labels:
             if not isinstance(lab, str) or not lab or lab != lab.strip():
@@ -89,12 +124,16 @@ class Dataset:
             raise DataError(f"{where}: group index outside the {len(labels)} labels")
         if len(labels) and np.any(np.bincount(group, minlength=len(labels)) == 0):
             raise DataError(f"{where}: a label has no samples")
-        object.__setattr__(self, "angles", angles)
-        object.__setattr__(self, "group", group)
-        object.__setattr__(self, "labels", labels)
-        object.__setattr__(self, "lines", lines)
-        object.__setattr__(self, "warnings", list(self.warnings))
-        object.__setattr__(self, "distances", check_distances(self, list(self.distances)))
+        if isinstance(self.distances, (str, bytes)) or not isinstance(self.distances, (list, tuple)):
+            raise DataError(f"{where}: distances= must be a list of Distance or (a, b, metres), not {type(self.distances).__name__}")
+        if isinstance(self.warnings, (str, bytes)) or not isinstance(self.warnings, (list, tuple)):
+            raise DataError(f"{where}: warnings= must be a list of strings")
+        for name, value in (("angles", angles), ("group", group), ("lines", lines)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "labels", FrozenList(labels))
+        object.__setattr__(self, "warnings", FrozenList(self.warnings))
+        object.__setattr__(self, "distances", FrozenList(check_distances(self, list(self.distances))))
 
     @property
     def n_samples(self) -> int:
@@ -127,6 +166,8 @@ class Dataset:
     @staticmethod
     def from_arrays(angles, point_labels, distances=(), lines=None, source=None) -> "Dataset":
         """Build a dataset from (N, n) angles and N point labels (stripped of surrounding spaces)."""
+        if isinstance(point_labels, (str, bytes)) or not hasattr(point_labels, "__iter__"):
+            raise DataError(f"point_labels= must be a list of N point labels, not {type(point_labels).__name__}")
         labels: list[str] = []
         index: dict[str, int] = {}
         group = []
@@ -136,7 +177,6 @@ class Dataset:
                 index[lab] = len(labels)
                 labels.append(lab)
             group.append(index[lab])
-        angles = np.asarray(angles, dtype=float)
         lines = np.arange(len(group)) if lines is None else np.asarray(lines)
         return Dataset(angles, np.array(group, dtype=int), labels, lines, list(distances),
                        Path(source) if source is not None else None)
@@ -166,6 +206,19 @@ def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
         robot: a :class:`urdfcal.robot.Robot`; its chain's joint names are the columns.
         degrees: the revolute columns are in degrees.
     """
+    import os
+
+    from ..errors import RobotError
+    from ..model.robot import Robot
+
+    if not isinstance(path, (str, os.PathLike)):
+        raise DataError(f"path= must be a file path (str or Path), not {type(path).__name__}")
+    if not isinstance(robot, Robot):
+        raise RobotError(f"robot= must be a Robot (from urdfcal.load_robot), not {type(robot).__name__}")
+    if not isinstance(degrees, (bool, np.bool_)):
+        raise DataError(f"degrees={degrees!r}: give True or False")
+    if isinstance(distances, (str, bytes)) or not hasattr(distances, "__iter__"):
+        raise DataError(f"distances= must be a list of Distance or (a, b, metres), not {type(distances).__name__}")
     others = [name for name in robot.model.names[1:] if name not in robot.joint_names]
     ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits(),
                   other_joints=others)
