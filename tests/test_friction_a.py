@@ -320,7 +320,8 @@ def test_assess_reads_a_distances_file(tmp_path, capsys):
     assert main(["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")]) == 0
     assert "3 points, 1 known distance(s)" in capsys.readouterr().out
     (tmp_path / "dist.csv").write_text(f"a,b,metres\n{d.a},nowhere,{d.metres!r}\n")
-    err = _one_line_exit_2(capsys, ["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")])
+    argv = ["assess", "ur5", "--data", str(tmp_path / "d.csv"), "--distances", str(tmp_path / "dist.csv")]
+    err = _one_line_exit_2(capsys, argv)
     assert "dist.csv:2" in err and "nowhere" in err
 
 
