@@ -401,3 +401,37 @@ def test_wrong_argument_types_name_the_argument(ur5_session, tmp_path):
         with pytest.raises(kind, match=message):
             call()
     assert load_robot(Path(load_robot("ur5").urdf_path), tool_frame="tool0").n_joints == 6  # a Path is a path
+
+
+# --- 16, 19: bags and streams ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("head", [b"\x92", b"\x89MCAP0\r\n", b"SQLite format 3\x00", b"#ROSBAG V2.0\n"])
+@pytest.mark.parametrize("suffix", [".bag", ".mcap", ".db3"])
+def test_garbage_bag_is_one_line(head, suffix, tmp_path, capsys):
+    rng = np.random.default_rng(len(head) + len(suffix))
+    bag = tmp_path / f"garbage{suffix}"
+    bag.write_bytes(head + rng.bytes(2000))
+    out = tmp_path / "o.csv"
+    err = _one_line_exit_2(capsys, ["import-bag", "ur5", str(bag), "--out", str(out)])
+    assert str(bag) in err and not out.exists()
+
+
+def test_bag_time_stamps_jumping_back_are_refused_like_a_stream(tmp_path, capsys):
+    from urdfcal.session import bags
+
+    robot = load_robot("ur5")
+    recorded = 1_700_000_000_000_000_000 + np.arange(300, dtype=np.int64) * 10_000_000
+    ns = recorded.copy()
+    ns[150:] -= 2_000_000_000  # the publisher's clock reset 1.5 s in: its stamps go back by 2 s
+    positions = np.random.default_rng(0).normal(0, 0.01, (300, 6))
+    bag = tmp_path / "back_mcap"
+    bags.write_joint_states(bag, "mcap", "/joint_states", recorded, robot.joint_names, positions, header_ns=ns)
+    out = tmp_path / "o.csv"
+    err = _one_line_exit_2(capsys, ["import-bag", "ur5", str(bag), "--out", str(out)])
+    assert "sample 151" in err and "before the previous" in err and not out.exists()
+    stream = tmp_path / "s.csv"
+    lines = ["time," + ",".join(robot.joint_names)] + [
+        f"{float(t)!r}," + ",".join(repr(float(v)) for v in p) for t, p in zip((ns - ns[0]) * 1e-9, positions)]
+    stream.write_text("\n".join(lines) + "\n")
+    err = _one_line_exit_2(capsys, ["import-stream", "ur5", str(stream), "--out", str(out)])
+    assert "does not increase" in err and "np.float64" not in err and f"{stream}:152" in err

@@ -61,7 +61,9 @@ def _bag_errors() -> tuple:
     from rosbags.rosbag2 import ReaderError as Reader2Error
     from rosbags.serde import SerdeError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError, OSError)
+    # a file that is no bag at all: rosbags decodes the ROS 1 magic line as UTF-8 first
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError, OSError,
+            UnicodeDecodeError)
 
 
 def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
@@ -147,7 +149,14 @@ def _collect(reader, conns, path: Path, topic: str, joint_names: list[str]) -> J
 
 
 def _stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messages: int, where: str) -> JointStream:
-    """Sort by time, drop exact duplicate stamps (a message logged twice), and check values."""
+    """Refuse time stamps that jump backwards (as the stream CSV does), drop exact duplicate
+    stamps (a message logged twice), and check values."""
+    back = np.flatnonzero(np.diff(clock) < 0)
+    if len(back):
+        k = int(back[0]) + 1
+        raise DataError(f"{where}: sample {k + 1}: time {float(clock[k]):.9f} s is before the previous sample's "
+                        f"{float(clock[k - 1]):.9f} s ({len(back)} backward jump(s)); time stamps must not decrease "
+                        "(two publishers on the topic, or a clock reset?)")
     order = np.argsort(clock, kind="stable")
     clock, values = clock[order], values[order]
     if velocities is not None:
@@ -207,7 +216,8 @@ def read_stream_csv(path: Path, joint_names: list[str]) -> JointStream:
     times = data[:, 0]
     if np.any(np.diff(times) <= 0):
         k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise DataError(f"{path}:{body_lines[k][0]}: time {times[k]!r} does not increase (previous {times[k - 1]!r})")
+        raise DataError(f"{path}:{body_lines[k][0]}: time {float(times[k])!r} does not increase "
+                        f"(previous {float(times[k - 1])!r})")
     return JointStream(times - times[0], data[:, 1:], None, float(times[0]), path, len(data))
 
 
@@ -231,7 +241,7 @@ BAG_KINDS = ("mcap", "sqlite3", "ros1")
 
 def write_joint_states(path: Path, kind: str, topic: str, times_ns: np.ndarray, names: list[str],
                        positions: np.ndarray, velocities: np.ndarray | None = None,
-                       orders: np.ndarray | None = None) -> None:
+                       orders: np.ndarray | None = None, header_ns: np.ndarray | None = None) -> None:
     """Write sensor_msgs/JointState messages to a new bag.
 
     Args:
@@ -239,6 +249,8 @@ def write_joint_states(path: Path, kind: str, topic: str, times_ns: np.ndarray, 
         times_ns: (T,) integer time stamps [ns] (header stamp and recording time).
         names: joint names of every message; positions, velocities: (T, len(names)).
         orders: (T, len(names)) column order of each message (a permutation), or None.
+        header_ns: (T,) header stamps [ns] when they differ from the recording time (a
+            publisher's clock jumping), or None.
     """
     from rosbags.typesys import Stores, get_typestore
 
@@ -265,8 +277,10 @@ def write_joint_states(path: Path, kind: str, topic: str, times_ns: np.ndarray, 
     with writer:
         conn = writer.add_connection(topic, JointState.__msgtype__, typestore=store)
         header_kw = {"seq": 0} if ros1 else {}
+        stamps = np.asarray(times_ns if header_ns is None else header_ns, dtype=np.int64).tolist()
         for k, ns in enumerate(np.asarray(times_ns, dtype=np.int64).tolist()):
-            header = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id="", **header_kw)
+            hs = stamps[k]
+            header = Header(stamp=Time(sec=hs // 1_000_000_000, nanosec=hs % 1_000_000_000), frame_id="", **header_kw)
             o = orders[k] if orders is not None else slice(None)
             msg = JointState(header=header, name=[str(x) for x in np.asarray(names)[o]], position=positions[k][o],
                              velocity=velocities[k][o] if velocities is not None else empty, effort=empty)
