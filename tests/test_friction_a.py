@@ -435,3 +435,96 @@ def test_bag_time_stamps_jumping_back_are_refused_like_a_stream(tmp_path, capsys
     stream.write_text("\n".join(lines) + "\n")
     err = _one_line_exit_2(capsys, ["import-stream", "ur5", str(stream), "--out", str(out)])
     assert "does not increase" in err and "np.float64" not in err and f"{stream}:152" in err
+
+
+# --- 17, 22: one clear line for a bad URDF; processing instructions load ---------------------------
+
+def _ur5_text():
+    from urdfcal.model.robot import bundled_urdf
+
+    return bundled_urdf("ur5").read_text()
+
+
+BAD_URDFS = {
+    "duplicate joint": (lambda t: t.replace('name="wrist_2_joint"', 'name="wrist_1_joint"'),
+                        "two <joint> elements are named 'wrist_1_joint'"),
+    "duplicate link": (lambda t: t.replace('<link name="wrist_2_link">', '<link name="wrist_1_link">', 1),
+                       "two <link> elements are named 'wrist_1_link'"),
+    "nan origin": (lambda t: t.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 0.0 0.089159"/>',
+                                       '<origin rpy="0.0 0.0 0.0" xyz="0.0 nan 0.089159"/>', 1),
+                   "joint 'shoulder_pan_joint': origin xyz='0.0 nan 0.089159' is not three finite numbers"),
+    "1e400 origin": (lambda t: t.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 0.0 0.089159"/>',
+                                         '<origin rpy="0.0 1e400 0.0" xyz="0.0 0.0 0.089159"/>', 1),
+                     "joint 'shoulder_pan_joint': origin rpy='0.0 1e400 0.0' is not three finite numbers"),
+    "nan limit": (lambda t: t.replace('lower="-6.28318530718"', 'lower="nan"', 1), "limit lower='nan' is not a finite number"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_URDFS))
+def test_bad_urdf_named_in_one_line_before_pinocchio(case, tmp_path, capfd):
+    edit, message = BAD_URDFS[case]
+    text = _ur5_text()
+    bad = edit(text)
+    assert bad != text, "the edit must apply"
+    path = tmp_path / "bad.urdf"
+    path.write_text(bad)
+    rc = main(["dh", str(path), "--base-frame", "base", "--tool-frame", "tool0"])
+    captured = capfd.readouterr()  # file descriptors: urdfdom writes to the C stderr
+    assert rc == 2 and captured.err.strip().count("\n") == 0, captured.err
+    assert message in captured.err and "Pinocchio" not in captured.err
+
+
+@pytest.mark.parametrize("where", ["before robot", "inside robot", "stylesheet first"])
+def test_processing_instruction_kept_and_loaded(where, tmp_path, capsys):
+    from urdfcal.design import simulate
+    from urdfcal.session.data import write_csv
+
+    text = _ur5_text()
+    pi = '<?xml-stylesheet type="text/xsl" href="robot.xsl"?>'
+    if where == "before robot":
+        text = text.replace('<robot name="ur5"', pi + '\n<robot name="ur5"', 1)
+    elif where == "inside robot":
+        text = text.replace('<link name="world"/>', '<link name="world"/>' + pi, 1) if '<link name="world"/>' in text else \
+            text.replace("<link name=\"base_link\">", pi + "<link name=\"base_link\">", 1)
+    else:
+        text = text.replace('<?xml version="1.0" encoding="utf-8"?>', '<?xml version="1.0" encoding="utf-8"?>' + pi, 1)
+    assert pi in text
+    path = tmp_path / "pi.urdf"
+    path.write_text(text)
+    robot = load_robot(str(path), "base", "tool0")
+    assert robot.n_joints == 6
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=4, orientations=12)
+    write_csv(tmp_path / "d.csv", s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    out = tmp_path / "cal.urdf"
+    assert main(["calibrate", str(path), "--base-frame", "base", "--tool-frame", "tool0", "--data", str(tmp_path / "d.csv"),
+                 "--distance", d.a, d.b, repr(d.metres), "--out", str(out)]) == 0
+    assert pi in out.read_text()  # kept in the output
+    assert load_robot(str(out), "base", "tool0").n_joints == 6
+
+
+def test_corrupt_meshes_are_named_and_the_others_still_drawn(tmp_path):
+    from urdfcal.outputs import viz
+
+    stl = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.05 0 0\nvertex 0 0.05 0\nendloop\nendfacet\nendsolid t\n"
+    (tmp_path / "good.stl").write_text(stl)
+    (tmp_path / "bad.stl").write_bytes(b"\x92" + np.random.default_rng(0).bytes(500))
+    (tmp_path / "bad.dae").write_bytes(b"<?xml version='1.0'?><notcollada/>")
+    visual = '<visual><geometry><mesh filename="{}"/></geometry></visual>'
+    text = f"""<robot name="m">
+  <link name="base">{visual.format("good.stl")}</link>
+  <link name="l1">{visual.format("bad.stl")}</link>
+  <link name="tip">{visual.format("bad.dae")}</link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="tip"/><origin xyz="0.2 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"""
+    (tmp_path / "m.urdf").write_text(text)
+    robot = load_robot(str(tmp_path / "m.urdf"), tool_frame="tip")
+    notes = viz.mesh_notes(robot)
+    assert len(notes) == 1 and "2 mesh file(s) corrupt" in notes[0] and "bad.stl" in notes[0] and "bad.dae" in notes[0]
+    geom = viz.visual_geometry(robot, robot.model, ghost=False)
+    kinds = sorted(type(obj.geometry).__name__ for obj in geom.geometryObjects)
+    assert kinds.count("Sphere") == 2 and len(kinds) == 3
+    assert any(obj.meshPath.endswith("good.stl") for obj in geom.geometryObjects)

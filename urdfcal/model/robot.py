@@ -25,7 +25,8 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from .packages import PackageResolver
-from .xmlsafe import check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8
+from .xmlsafe import (check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8,
+                      without_processing_instructions)
 
 PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
 
@@ -103,8 +104,9 @@ class Robot:
         return ET.ElementTree(self.urdf_root())
 
     def urdf_root(self) -> ET.Element:
-        """The plain URDF's ``<robot>`` element (comments kept)."""
-        return parse_robot_xml(self.urdf_xml, str(self.urdf_path))
+        """The plain URDF's ``<robot>`` element (comments kept; processing instructions left out:
+        the tree is for reading, and urdfdom cannot parse it back with them)."""
+        return parse_robot_xml(self.urdf_xml, str(self.urdf_path), keep_pis=False)
 
     @property
     def n_joints(self) -> int:
@@ -357,7 +359,9 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         files = files + (profile.source,)
     _check_joint_elements(urdf_path, xml)
     try:
-        model = pin.buildModelFromXML(xml.decode("utf-8", errors="replace"))
+        # urdfdom (tinyxml2) fails on a processing instruction after the first node; it is kept
+        # in urdf_xml (and in the outputs), and left out only of the text Pinocchio parses
+        model = pin.buildModelFromXML(without_processing_instructions(xml.decode("utf-8", errors="replace")))
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
         raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
@@ -373,23 +377,60 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
 
 
 def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
-    """Refuse moving joints whose axis is the zero vector (Pinocchio cannot normalise it)."""
+    """Refuse, naming the element, what makes urdfdom print to stderr and Pinocchio fail with a
+    generic message: duplicate joint or link names, ``<origin>`` values that are not three finite
+    numbers (NaN, ``1e400``), non-finite joint limits, and moving joints whose axis is the zero
+    vector (Pinocchio cannot normalise it)."""
     root = ET.fromstring(xml)
-    for joint in root.iter("joint"):
+    for kind in ("link", "joint"):
+        seen: set[str] = set()
+        for element in root.findall(kind):
+            name = element.get("name")
+            if name in seen:
+                raise RobotError(f"{urdf_path}: two <{kind}> elements are named '{name}'; give each {kind} its own name")
+            seen.add(str(name))
+    for kind in ("link", "joint"):
+        for element in root.findall(kind):
+            owner = f"{kind} '{element.get('name')}'"
+            for origin in element.iter("origin"):
+                for attribute in ("xyz", "rpy"):
+                    _finite_triple(urdf_path, owner, "origin", attribute, origin.get(attribute))
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        limit = joint.find("limit")
+        for attribute in ("lower", "upper", "effort", "velocity"):
+            text = None if limit is None else limit.get(attribute)
+            if text is not None and not _is_finite_number(text):
+                raise RobotError(f"{urdf_path}: joint '{name}': limit {attribute}='{text[:40]}' is not a finite number")
         if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
             continue
         axis = joint.find("axis")
         xyz = None if axis is None else axis.get("xyz")
-        if axis is None or xyz is None:
+        if xyz is None:
             continue
-        try:
-            values = [float(v) for v in xyz.split()]
-        except ValueError:
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three numbers") from None
-        if len(values) != 3 or not np.all(np.isfinite(values)):
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three finite numbers")
+        values = _finite_triple(urdf_path, f"joint '{name}'", "axis", "xyz", xyz)
         if np.linalg.norm(values) < 1e-12:
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+            raise RobotError(f"{urdf_path}: joint '{name}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+
+
+def _is_finite_number(text: str) -> bool:
+    try:
+        return bool(np.isfinite(float(text)))
+    except ValueError:
+        return False
+
+
+def _finite_triple(urdf_path: Path, owner: str, element: str, attribute: str, text: str | None) -> np.ndarray:
+    """Three finite numbers of an ``xyz``/``rpy`` attribute (zeros when absent), or RobotError."""
+    if text is None:
+        return np.zeros(3)
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        raise RobotError(f"{urdf_path}: {owner}: {element} {attribute}='{text[:60]}' is not three numbers") from None
+    if len(values) != 3 or not np.all(np.isfinite(values)):
+        raise RobotError(f"{urdf_path}: {owner}: {element} {attribute}='{text[:60]}' is not three finite numbers")
+    return values
 
 
 def _check_mimic(robot: Robot, xml: bytes) -> None:

@@ -136,10 +136,10 @@ def read_urdf_text(path: Path) -> bytes:
     return doc.text.encode(doc.codec)
 
 
-def parse_robot_xml(text: str | bytes, where: str, what: str = "") -> ET.Element:
-    """The ``<robot>`` element of checked URDF text (comments and processing instructions kept);
-    ``what`` names the text in errors (e.g. "xacro output")."""
-    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=True))
+def parse_robot_xml(text: str | bytes, where: str, what: str = "", keep_pis: bool = True) -> ET.Element:
+    """The ``<robot>`` element of checked URDF text (comments kept, and processing instructions
+    unless ``keep_pis`` is False); ``what`` names the text in errors (e.g. "xacro output")."""
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True, insert_pis=keep_pis))
     label = f"{what} " if what else ""
     try:
         parser.feed(text)
@@ -154,3 +154,13 @@ def parse_robot_xml(text: str | bytes, where: str, what: str = "") -> ET.Element
 def parse_urdf_tree(path: Path) -> ET.ElementTree:
     """Parse a URDF into an ElementTree that keeps comments, refusing DTDs and bad XML."""
     return ET.ElementTree(parse_robot_xml(read_urdf(path).text, str(path)))
+
+
+_PI = re.compile(r"<\?(?!xml[\s?])[A-Za-z_][^?]*(?:\?(?!>)[^?]*)*\?>")
+
+
+def without_processing_instructions(text: str) -> str:
+    """``text`` with every processing instruction (``<?xml-stylesheet …?>``, ``<?foo?>``) removed,
+    the XML declaration kept; for parsers (urdfdom's tinyxml2) that refuse them after the first
+    node. Comments and CDATA are not looked into (a URDF carries no data in them)."""
+    return _PI.sub("", text)

@@ -22,6 +22,7 @@ import io
 import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -154,6 +155,30 @@ class VisualDescription:
     xml: str
     missing: tuple[str, ...]
     outside: tuple[str, ...]
+    unreadable: tuple[str, ...] = ()  # .stl / .dae files that are not such meshes (corrupt)
+
+
+def mesh_file_problem(path: Path) -> str | None:
+    """Why the mesh file ``path`` cannot be an STL or COLLADA mesh, or None (other formats, and
+    files that look right, are left to the loader). Reads the first bytes only (and the size)."""
+    suffix = path.suffix.lower()
+    if suffix not in (".stl", ".dae"):
+        return None
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if suffix == ".stl":
+        if len(head) >= 84 and size == 84 + 50 * int.from_bytes(head[80:84], "little"):
+            return None  # binary STL: header, count, 50 bytes per triangle
+        if head.lstrip().lower().startswith(b"solid") and (b"facet" in head.lower() or size < 4096):
+            return None  # ASCII STL
+        return "not an STL mesh (corrupt?)"
+    if b"<collada" not in head.lower():
+        return "not a COLLADA (.dae) mesh (corrupt?)"
+    return None
 
 
 def visual_description(robot: Robot) -> VisualDescription:
@@ -167,16 +192,21 @@ def visual_description(robot: Robot) -> VisualDescription:
     roots = robot.packages.mesh_roots(uris)
     missing: list[str] = []
     outside: list[str] = []
+    unreadable: list[str] = []
     for (geometry, mesh), uri in zip(meshes, uris):
         path = robot.packages.resolve(uri) if uri else None
         if path is not None and path.is_file() and is_inside(path, roots):
-            mesh.set("filename", str(path.resolve()))
-            continue
-        (missing if path is None or not path.is_file() else outside).append(uri)
+            if mesh_file_problem(path) is None:
+                mesh.set("filename", str(path.resolve()))
+                continue
+            unreadable.append(uri)  # one corrupt file would make the loader drop every mesh
+        else:
+            (missing if path is None or not path.is_file() else outside).append(uri)
         geometry.remove(mesh)
         ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
     xml = ET.tostring(root, encoding="unicode")
-    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)))
+    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)),
+                             tuple(dict.fromkeys(unreadable)))
 
 
 def mesh_notes(robot: Robot) -> list[str]:
@@ -186,6 +216,9 @@ def mesh_notes(robot: Robot) -> list[str]:
     if desc.missing:
         notes.append(f"view: {len(desc.missing)} mesh(es) not found, drawn as spheres "
                      f"(give --package-dir NAME=DIR, LoadOptions.package_dirs in Python): {', '.join(desc.missing)}")
+    if desc.unreadable:
+        notes.append(f"view: {len(desc.unreadable)} mesh file(s) corrupt or not the mesh their suffix says, drawn "
+                     f"as spheres: {', '.join(desc.unreadable)}")
     if desc.outside:
         notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
                      f"drawn as spheres (allow with --allow-mesh-dir DIR, LoadOptions.mesh_dirs in Python): {', '.join(desc.outside)}")
