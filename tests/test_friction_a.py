@@ -506,7 +506,8 @@ def test_processing_instruction_kept_and_loaded(where, tmp_path, capsys):
 def test_corrupt_meshes_are_named_and_the_others_still_drawn(tmp_path):
     from urdfcal.outputs import viz
 
-    stl = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.05 0 0\nvertex 0 0.05 0\nendloop\nendfacet\nendsolid t\n"
+    stl = ("solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.05 0 0\nvertex 0 0.05 0\nendloop\nendfacet\n"
+           "endsolid t\n")
     (tmp_path / "good.stl").write_text(stl)
     (tmp_path / "bad.stl").write_bytes(b"\x92" + np.random.default_rng(0).bytes(500))
     (tmp_path / "bad.dae").write_bytes(b"<?xml version='1.0'?><notcollada/>")

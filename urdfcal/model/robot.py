@@ -25,8 +25,14 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from .packages import PackageResolver
-from .xmlsafe import (check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8,
-                      without_processing_instructions)
+from .xmlsafe import (
+    check_no_dtd,
+    parse_robot_xml,
+    parse_urdf_tree,
+    read_urdf_text,
+    read_urdf_utf8,
+    without_processing_instructions,
+)
 
 PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
 
