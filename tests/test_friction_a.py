@@ -529,3 +529,71 @@ def test_corrupt_meshes_are_named_and_the_others_still_drawn(tmp_path):
     kinds = sorted(type(obj.geometry).__name__ for obj in geom.geometryObjects)
     assert kinds.count("Sphere") == 2 and len(kinds) == 3
     assert any(obj.meshPath.endswith("good.stl") for obj in geom.geometryObjects)
+
+
+# --- 18: signals while outputs are created; huge URDFs -------------------------------------------
+
+@pytest.fixture(scope="module")
+def ur5_csv(tmp_path_factory):
+    from urdfcal.design import simulate
+    from urdfcal.session.data import write_csv
+
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(0), points=4, orientations=12)
+    path = tmp_path_factory.mktemp("sig") / "d.csv"
+    write_csv(path, s.dataset, robot.joint_names)
+    d = simulate.all_distances(s)[0]
+    return path, ["--distance", d.a, d.b, repr(d.metres)]
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP", "SIGINT"])
+@pytest.mark.parametrize("moment", ["folder created", "temporary file created"])
+def test_signal_while_plots_are_created_leaves_nothing(signame, moment, ur5_csv, tmp_path, monkeypatch, capsys):
+    """The signal is sent by the process to itself right after the folder (or the first temporary
+    file) exists, the worst moment: nothing of the run may stay behind."""
+    import os
+    import signal
+    import tempfile
+
+    signum = getattr(signal, signame)
+    data, dist = ur5_csv
+    work = tmp_path / "work"
+    work.mkdir()
+    plots, out = work / "plots", work / "cal.urdf"
+    sent = []
+    if moment == "folder created":
+        real_mkdir = Path.mkdir
+
+        def mkdir(self, *args, **kwargs):
+            real_mkdir(self, *args, **kwargs)
+            if self == plots and not sent:
+                sent.append(os.kill(os.getpid(), signum))
+        monkeypatch.setattr(Path, "mkdir", mkdir)
+    else:
+        real_mkstemp = tempfile.mkstemp
+
+        def mkstemp(*args, **kwargs):
+            made = real_mkstemp(*args, **kwargs)
+            if not sent:
+                sent.append(os.kill(os.getpid(), signum))
+            return made
+        monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    rc = main(["calibrate", "ur5", "--data", str(data), *dist, "--out", str(out), "--plots", str(plots)])
+    assert sent and rc == 128 + signum, (sent, rc, capsys.readouterr().err[-300:])
+    assert sorted(p.name for p in work.iterdir()) == [], "no folder, temporary file or output left"
+
+
+def test_urdf_with_too_many_links_refused_quickly(tmp_path, capsys):
+    import time
+
+    from urdfcal.model.robot import MAX_LINKS
+
+    n = MAX_LINKS + 1
+    parts = ['<robot name="scene">', '<link name="l0"/>']
+    parts += [f'<link name="l{k}"/><joint name="f{k}" type="fixed"><parent link="l{k - 1}"/><child link="l{k}"/></joint>'
+              for k in range(1, n)]
+    (tmp_path / "big.urdf").write_text("\n".join(parts + ["</robot>"]))
+    t0 = time.perf_counter()
+    err = _one_line_exit_2(capsys, ["dh", str(tmp_path / "big.urdf"), "--tool-frame", "l5"])
+    assert time.perf_counter() - t0 < 5.0
+    assert f"{n} links" in err and f"at most {MAX_LINKS}" in err

@@ -14,8 +14,9 @@ A command builds an :class:`OutputPlan` before any computation:
   ``force`` the target is re-checked and replaced with ``os.replace``. If any step fails, the
   targets already published are rolled back (replaced files restored).
 - Leaving the ``with plan:`` block (normally, or by an exception such as KeyboardInterrupt or
-  the CLI's SIGTERM exception) removes every temporary file left and, unless something was
-  published, the empty folders the plan created.
+  the CLI's SIGTERM/SIGHUP exception) removes every temporary file left and, unless something
+  was published, the empty folders the plan created. SIGINT, SIGTERM, SIGHUP and SIGQUIT are
+  held while a folder or temporary file is created and recorded, so none falls between the two.
 
 The only error raised is :class:`~urdfcal.errors.OutputError`, one line naming the path.
 """
@@ -35,24 +36,49 @@ from typing import Callable, Iterable
 from .errors import OutputError
 
 
+HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+                     if hasattr(signal, name))
+"""Signals held while a folder or temporary file is created and recorded, or files are moved
+into place: acted on right after, when the plan knows what to clean up."""
+
+
 def _blocked_signals():
-    """Hold SIGINT/SIGTERM while a temporary file is created and registered (main thread only)."""
-    if not hasattr(signal, "pthread_sigmask"):
+    """Hold :data:`HELD_SIGNALS` while a folder or temporary file is created and recorded.
+
+    A thread mask (``pthread_sigmask``) is not enough: a signal sent to the process is delivered
+    to any thread that does not block it (numerical libraries start some), and Python then runs
+    the handler in the main thread at once. So for the duration, each held signal's handler is
+    one that only notes it; on leaving, the previous handlers are back and each noted signal is
+    raised again, to act as it would have (the CLI's: an exception that unwinds the plan).
+    Outside the main thread (where handlers cannot be set) nothing is held.
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
         return contextlib.nullcontext()
 
     @contextlib.contextmanager
-    def block():
+    def hold():
+        pending: list[int] = []
+
+        def note(signum, _frame):
+            pending.append(signum)
+
+        previous = {}
         try:
-            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        except (OSError, ValueError):
-            yield
-            return
-        try:
+            for signum in HELD_SIGNALS:
+                try:
+                    previous[signum] = signal.signal(signum, note)
+                except (OSError, ValueError):
+                    continue
             yield
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            for signum, handler in previous.items():
+                signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+            for signum in dict.fromkeys(pending):
+                signal.raise_signal(signum)
 
-    return block()
+    return hold()
 
 
 def _identity(path: Path) -> tuple[int, int] | None:
@@ -188,11 +214,12 @@ class OutputPlan:
     def _make_folders(self, upto: Path) -> None:
         for f in self._folders:
             if f in (upto, *upto.parents) and not f.exists():
-                try:
-                    f.mkdir()
-                except OSError as exc:
-                    raise OutputError(f"{f}: cannot create the folder ({exc.strerror})") from None
-                self._created.append(f)
+                with _blocked_signals():  # a signal between mkdir and the record would leave it behind
+                    try:
+                        f.mkdir()
+                    except OSError as exc:
+                        raise OutputError(f"{f}: cannot create the folder ({exc.strerror})") from None
+                    self._created.append(f)
 
     def stage_with(self, path: Path | str, fill: Callable[[Path], None]) -> Path:
         """Create the target's temporary file and let ``fill(tmp_path)`` write it; returns ``path``."""

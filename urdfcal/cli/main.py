@@ -17,7 +17,16 @@ from ..errors import UrdfcalError
 
 
 class Terminated(BaseException):
-    """SIGTERM, raised in the main thread so every ``with`` block (temporary outputs) unwinds."""
+    """SIGTERM or SIGHUP, raised in the main thread so every ``with`` block (temporary outputs)
+    unwinds; ``signum`` is the signal."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.signum = signum
+
+
+TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+"""Signals turned into :class:`Terminated` while a command runs (SIGINT is KeyboardInterrupt)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _terminate(signum, frame):
-    raise Terminated()
+    raise Terminated(signum)
 
 
 def _say(message: str) -> None:
@@ -69,9 +78,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
         return exc.code if isinstance(exc.code, int) else 0
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        previous = {signum: signal.signal(signum, _terminate) for signum in TERMINATING}
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()
@@ -82,15 +91,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         _say("urdfcal: interrupted")
         return 130
-    except Terminated:
-        _say("urdfcal: terminated")
-        return 128 + signal.SIGTERM
+    except Terminated as exc:
+        _say("urdfcal: terminated" if exc.signum == signal.SIGTERM else
+             f"urdfcal: terminated ({signal.Signals(exc.signum).name})")
+        return 128 + int(exc.signum)
     except BrokenPipeError:
         _quiet_stdout()
         return 128 + signal.SIGPIPE
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            if handler is not None:
+                signal.signal(signum, handler)
 
 
 if __name__ == "__main__":

@@ -382,12 +382,22 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     return robot
 
 
+MAX_LINKS = 5000
+"""Links a URDF may have: beyond, Pinocchio's parse takes many seconds (quadratic in the count)
+and a signal cannot stop it; real robots, humanoids included, have a few hundred at most."""
+
+
 def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
     """Refuse, naming the element, what makes urdfdom print to stderr and Pinocchio fail with a
-    generic message: duplicate joint or link names, ``<origin>`` values that are not three finite
+    generic message (or parse for minutes: more than :data:`MAX_LINKS` links): duplicate joint or link names, ``<origin>`` values that are not three finite
     numbers (NaN, ``1e400``), non-finite joint limits, and moving joints whose axis is the zero
     vector (Pinocchio cannot normalise it)."""
     root = ET.fromstring(xml)
+    links = len(root.findall("link"))
+    if links > MAX_LINKS:
+        raise RobotError(f"{urdf_path}: {links} links; urdfcal reads URDFs of at most {MAX_LINKS} links (Pinocchio's "
+                         "parse time grows with the square of the count and cannot be interrupted): give the arm's "
+                         "own URDF, without the scene")
     for kind in ("link", "joint"):
         seen: set[str] = set()
         for element in root.findall(kind):
