@@ -35,7 +35,6 @@ from typing import Callable, Iterable
 
 from .errors import OutputError
 
-
 HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
                      if hasattr(signal, name))
 """Signals held while a folder or temporary file is created and recorded, or files are moved
