@@ -389,9 +389,10 @@ and a signal cannot stop it; real robots, humanoids included, have a few hundred
 
 def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
     """Refuse, naming the element, what makes urdfdom print to stderr and Pinocchio fail with a
-    generic message (or parse for minutes: more than :data:`MAX_LINKS` links): duplicate joint or link names, ``<origin>`` values that are not three finite
-    numbers (NaN, ``1e400``), non-finite joint limits, and moving joints whose axis is the zero
-    vector (Pinocchio cannot normalise it)."""
+    generic message (or parse for minutes: more than :data:`MAX_LINKS` links): duplicate joint
+    or link names, ``<origin>`` values that are not three finite numbers (NaN, ``1e400``),
+    non-finite joint limits, and moving joints whose axis is the zero vector (Pinocchio cannot
+    normalise it)."""
     root = ET.fromstring(xml)
     links = len(root.findall("link"))
     if links > MAX_LINKS:
