@@ -597,3 +597,50 @@ def test_urdf_with_too_many_links_refused_quickly(tmp_path, capsys):
     err = _one_line_exit_2(capsys, ["dh", str(tmp_path / "big.urdf"), "--tool-frame", "l5"])
     assert time.perf_counter() - t0 < 5.0
     assert f"{n} links" in err and f"at most {MAX_LINKS}" in err
+
+
+# --- 19: small ones ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("arm,seed", [("ur5", 0), ("ur5", 1), ("panda", 2)])
+def test_huge_tolerance_is_accepted_like_no_prior(arm, seed):
+    """A 1 km length tolerance (or 1e6 deg angles) means "unconstrained": the session whose plain
+    least-squares fit is accepted must not be refused as unable to determine a parameter, and the
+    fit's claim holds against the simulated truth."""
+    from urdfcal.design import simulate
+    from urdfcal.fit import identify
+    from urdfcal.fit.calibration import Prior, calibrate
+
+    robot = load_robot(arm)
+    s = simulate.simulate_session(robot, np.random.default_rng(seed), points=4, orientations=12)
+    ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    plain = calibrate(robot, ds, Prior(enabled=False))
+    for prior in (Prior(length=1e3), Prior(twist=1e4, offset=1e4)):
+        result = calibrate(robot, ds, prior)
+        assert len(result.identified_names) == len(plain.identified_names)  # the same rank
+        true_rms = simulate.held_out_error(robot, result.model.tips, s.truth, np.random.default_rng(7))["rms"]
+        assert true_rms < 3 * result.quality.predicted_workspace_rms + 1e-4, (true_rms, result.quality.predicted_workspace_rms)
+    weights = identify.selection_weights(robot.n_joints, Prior(length=1e3).tolerances(robot.n_joints))
+    assert weights.max() <= 0.2 and weights[1] == pytest.approx(0.05)
+
+
+def test_trailing_slash_out_refused(tmp_path, capsys):
+    from urdfcal.errors import OutputError
+    from urdfcal.files import OutputPlan
+
+    out = str(tmp_path / "cal.urdf") + "/"
+    rc = main(["plan", "ur5", "--tcp", "0", "0", "0.1", "--no-collision", "--out", out])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "ends with '/'" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    with OutputPlan([]) as plan, pytest.raises(OutputError, match="names a folder"):
+        plan.file(out)
+
+
+def test_radians_file_given_degrees_gets_the_units_hint(ur5_session, tmp_path, capsys):
+    from urdfcal.session.data import write_csv
+
+    robot, ds = ur5_session
+    write_csv(tmp_path / "rad.csv", ds, robot.joint_names)
+    err = _one_line_exit_2(capsys, ["calibrate", "ur5", "--data", str(tmp_path / "rad.csv"), "--degrees",
+                                    "--out", str(tmp_path / "c.urdf")])
+    assert "tool tip (TCP) cannot be determined" in err and "drop --degrees" in err

@@ -156,6 +156,8 @@ class OutputPlan:
 
     def file(self, path: Path | str, what: str = "--out") -> Path:
         """Declare and check one output file; returns it as a Path."""
+        if isinstance(path, str) and path.endswith(("/", os.sep)):
+            raise OutputError(f"{what} {path}: ends with '/', which names a folder; give a file name")
         path = Path(path)
         if path.name in ("", ".", ".."):
             raise OutputError(f"{what} {path}: names a folder, not a file")

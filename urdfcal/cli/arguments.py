@@ -37,6 +37,18 @@ positive_int = _number(int, lambda v: v > 0, "a positive integer")
 nonnegative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
 
+def output_file(text: str) -> Path:
+    """An argparse ``type=`` for an output *file*: ``cal.urdf/`` (a trailing slash names a
+    folder; ``Path`` would silently drop it) is refused."""
+    if text.endswith(("/", os.sep)) or (os.altsep and text.endswith(os.altsep)):
+        raise argparse.ArgumentTypeError(f"'{text}' ends with '/', which names a folder: give a file name "
+                                         f"(e.g. {text.rstrip('/' + os.sep) or 'out'} without the slash)")
+    return Path(text)
+
+
+output_file.__name__ = "an output file"
+
+
 def add_robot_args(p: argparse.ArgumentParser) -> None:
     """The robot positional argument, its frames and the file-resolution options."""
     p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")

@@ -36,9 +36,10 @@ def register(sub) -> None:
 
 
 def _add_import_args(p) -> None:
+    from .arguments import output_file
     from .commands import nonnegative_float, positive_float, positive_int
 
-    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write")
+    p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write")
     p.add_argument("--min-hold-s", type=positive_float, default=0.5, help="shortest hold (default 0.5 s)")
     p.add_argument("--max-speed", type=positive_float,
                    help="joint speed below which the arm is held [rad/s] (default: 10x the encoder jitter's, at least 0.002)")

@@ -20,6 +20,7 @@ from .arguments import (
     load_session,
     nonnegative_float,
     nonnegative_int,
+    output_file,
     positive_float,
     positive_int,
     robot_options,
@@ -41,13 +42,13 @@ def register(sub) -> None:
     p = sub.add_parser("calibrate", help="calibrate a robot from a pivot CSV and write the corrected URDF")
     add_robot_args(p)
     _add_calibration_args(p)
-    p.add_argument("--out", required=True, type=Path, help="corrected URDF to write")
-    p.add_argument("--report", type=Path, help="JSON report to write")
+    p.add_argument("--out", required=True, type=output_file, help="corrected URDF to write")
+    p.add_argument("--report", type=output_file, help="JSON report to write")
     p.add_argument("--tcp-name", default="tcp", help="name of the TCP link added to the URDF (default tcp)")
     p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
-    p.add_argument("--report-html", type=Path, help="one self-contained HTML report: numbers, plots and the 3-D view")
+    p.add_argument("--report-html", type=output_file, help="one self-contained HTML report: numbers, plots and the 3-D view")
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
@@ -69,8 +70,8 @@ def register(sub) -> None:
     p.add_argument("folders", nargs="+", type=Path, help="one folder per placement of the socket plate")
     p.add_argument("--joints", required=True, help="comma-separated URDF joint names, in the files' column order")
     p.add_argument("--distance", type=float, help="known spacing of sockets 0 and 1 [m] (e.g. 0.05)")
-    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write")
-    p.add_argument("--distances-out", type=Path, help="also write the known distances as CSV (for --distances)")
+    p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write")
+    p.add_argument("--distances-out", type=output_file, help="also write the known distances as CSV (for --distances)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=cmd_import_sockets)
 
@@ -129,7 +130,7 @@ def _load_calibrated(args, robot):
 
 
 def _add_view_args(p) -> None:
-    p.add_argument("--html", type=Path, help="write a self-contained before/after page (meshcat, offline)")
+    p.add_argument("--html", type=output_file, help="write a self-contained before/after page (meshcat, offline)")
     p.add_argument("--sample", type=nonnegative_int, default=0, help="sample whose configuration the robots show (default 0)")
 
 

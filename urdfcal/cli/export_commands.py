@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotError, UrdfcalError
-from .arguments import add_robot_args, format_cell, robot_options
+from .arguments import add_robot_args, format_cell, output_file, robot_options
 
 FORMATS = ("ur-kinematics", "origins")
 ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
@@ -28,7 +28,7 @@ def register(sub) -> None:
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
                         "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
-    p.add_argument("--out", required=True, type=Path, help="file to write")
+    p.add_argument("--out", required=True, type=output_file, help="file to write")
     p.add_argument("--tcp-frame", default="tcp", help="TCP link of the calibrated URDF, exported with origins (default tcp)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
     p.set_defaults(func=cmd_export)

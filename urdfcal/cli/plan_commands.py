@@ -8,7 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UrdfcalError
-from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+from .arguments import (
+    add_robot_args,
+    nonnegative_float,
+    nonnegative_int,
+    output_file,
+    positive_float,
+    positive_int,
+    robot_options,
+)
 
 WEAK_SHOWN = 3
 """Weak directions printed (weakest first)."""
@@ -49,7 +57,7 @@ def register(sub) -> None:
     p.add_argument("--no-collision", action="store_true", help="skip the self-collision check")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     _add_noise_args(p)
-    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write (rows to record)")
+    p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
     p.set_defaults(func=cmd_plan)
 

@@ -118,7 +118,10 @@ def calibrate(
     chain = dh.chain_from_robot(robot) if chain is None else chain
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
-    pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    try:
+        pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    except CalibrationError as exc:
+        raise CalibrationError(f"{exc}{_units_hint(robot, dataset)}") from None
     plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
     screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
     _check_distances_at_nominal(dataset, screening)
@@ -165,6 +168,19 @@ collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
 COMPLIANCE_MIN_TORQUE_SPREAD = 0.5
 """Nm: a joint whose gravity torque varies less than this (standard deviation over the samples)
 gets no compliance: a constant torque only shifts its offset θ (e.g. a vertical first axis)."""
+
+
+RADIANS_AS_DEGREES = np.deg2rad(2.0 * np.pi + 0.5)
+"""rad: every revolute value within ±this (±6.8 deg) is what a radians file read as degrees gives."""
+
+
+def _units_hint(robot: Robot, dataset: Dataset) -> str:
+    """A clause for the TCP refusal when the revolute values look like radians read as degrees."""
+    revolute = dataset.angles[:, ~robot.prismatic]
+    if revolute.size and np.abs(revolute).max() <= RADIANS_AS_DEGREES:
+        return (f" Every revolute value is within ±{np.rad2deg(RADIANS_AS_DEGREES):.1f} deg: is the file in radians "
+                "but read as degrees? Then drop --degrees (degrees=False).")
+    return ""
 
 
 def check_arguments(robot, dataset, prior=Prior(), max_iterations: int = 100) -> None:

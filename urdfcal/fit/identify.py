@@ -99,6 +99,22 @@ def scale_length(chain: dh.DHChain) -> int:
     return best
 
 
+def selection_weights(n_links: int, tolerances: np.ndarray) -> np.ndarray:
+    """Column weights (5n + 3,) of the rank test: the tolerances, each at most the change a
+    plausible calibration can make (:data:`checks.MAX_LENGTH_CHANGE` for d and a,
+    :data:`checks.MAX_ANGLE_CHANGE` for the angles; the TCP columns as given).
+
+    A tolerance beyond that bound says "unconstrained", as no prior does; taken literally (a
+    1 km length tolerance against 0.1 deg twists) it would push the angle columns below the
+    rank tolerance and report a rich session as unable to determine them.
+    """
+    from .checks import MAX_ANGLE_CHANGE, MAX_LENGTH_CHANGE
+
+    per_link = np.array([MAX_ANGLE_CHANGE, MAX_LENGTH_CHANGE, MAX_LENGTH_CHANGE, MAX_ANGLE_CHANGE, MAX_ANGLE_CHANGE])
+    bound = np.concatenate([np.tile(per_link, n_links), np.full(len(tolerances) - 5 * n_links, np.inf)])
+    return np.minimum(np.asarray(tolerances, dtype=float), bound)
+
+
 def select(
     chain: dh.DHChain,
     jacobian: np.ndarray,
@@ -113,7 +129,8 @@ def select(
     Args:
         jacobian: (M, 5n + 3) residual Jacobian on every column of φ.
         residuals: (M,) residuals at the same point (their first ``n_points_rows`` are tip rows).
-        tolerances: (5n + 3,) parameter scales used to weigh the columns (m or rad).
+        tolerances: (5n + 3,) parameter scales used to weigh the columns (m or rad), each
+            capped at a plausible calibration's change (:func:`selection_weights`).
         has_distance: a known distance fixes the scale.
     """
     n = chain.n
@@ -129,7 +146,7 @@ def select(
         scale = f"held {parameter_names(chain)[held]} at its nominal {chain.params.ravel()[held]:.6g} m (no known distance)"
 
     Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
-    Jc = jacobian[:, candidates] * tolerances[candidates]
+    Jc = jacobian[:, candidates] * selection_weights(n, tolerances)[candidates]
     Jc = Jc - Q @ (Q.T @ Jc)
     R, piv = pivoted_qr(Jc)
     diag = np.abs(np.diag(R))
