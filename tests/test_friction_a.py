@@ -644,3 +644,33 @@ def test_radians_file_given_degrees_gets_the_units_hint(ur5_session, tmp_path, c
     err = _one_line_exit_2(capsys, ["calibrate", "ur5", "--data", str(tmp_path / "rad.csv"), "--degrees",
                                     "--out", str(tmp_path / "c.urdf")])
     assert "tool tip (TCP) cannot be determined" in err and "drop --degrees" in err
+
+
+# --- 21: package:///NAME (three slashes) -------------------------------------------------------------
+
+def test_three_slash_package_uri_resolves_like_pinocchio(tmp_path):
+    import os
+    import xml.etree.ElementTree as ET
+
+    from urdfcal.model.packages import PackageResolver, package_name
+    from urdfcal.model.robot import bundled_urdf
+    from urdfcal.outputs import viz
+
+    assert package_name("package:///talos_data/meshes/x.stl") == ("talos_data", "meshes/x.stl")
+    assert package_name("package://talos_data/meshes/x.stl") == ("talos_data", "meshes/x.stl")
+    pkg = tmp_path / "ws" / "my_robot"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "meshes" / "a.stl").write_text("solid a\nendsolid a\n")
+    resolver = PackageResolver(tmp_path, (("my_robot", pkg),))
+    assert resolver.resolve("package:///my_robot/meshes/a.stl") == pkg / "meshes" / "a.stl"
+    # example-robot-data's talos_full: every mesh is found, as Pinocchio finds them
+    robot = load_robot("talos_full", tool_frame="gripper_left_base_link")
+    assert "package:///" in bundled_urdf("talos_full").read_text()
+    assert viz.mesh_notes(robot) == []
+    # Pinocchio's rule (and ROS's): each package folder + "/" + what follows package://
+    share = str(bundled_urdf("talos_full").parents[4])  # …/share, holding example-robot-data/
+    root = ET.parse(bundled_urdf("talos_full")).getroot()
+    uris = [m.get("filename") for v in root.iter("visual") for m in v.iter("mesh")]
+    ours = [m.get("filename") for v in ET.fromstring(viz.visual_description(robot).xml).iter("visual") for m in v.iter("mesh")]
+    assert len(uris) == len(ours) > 20
+    assert ours == [os.path.normpath(share + "/" + u[len("package://"):]) for u in uris]

@@ -476,6 +476,7 @@ def load_collision_checker(robot: Robot) -> CollisionChecker | None:
     from pathlib import Path
 
     from ..errors import RobotError
+    from ..model.packages import package_name
 
     root = robot.urdf_root()
     collisions = list(root.iter("collision"))
@@ -490,7 +491,7 @@ def load_collision_checker(robot: Robot) -> CollisionChecker | None:
             if path is None or not Path(path).is_file():
                 unfound.append(uri or "(empty filename)")
                 if path is None and uri.startswith("package://"):
-                    packages.append(uri[len("package://"):].lstrip("/").partition("/")[0])
+                    packages.append(package_name(uri)[0])
                 continue
             mesh.set("filename", str(path))
     skip = "or give --no-collision to plan without the self-collision check"

@@ -36,6 +36,14 @@ def parse_package_dir(text: str) -> tuple[str, Path]:
     return name, path
 
 
+def package_name(uri: str) -> tuple[str, str]:
+    """(NAME, rest) of ``package://NAME/rest``. Slashes right after ``package://`` are skipped, as
+    Pinocchio and ROS's resource lookup do: ``package:///talos_data/meshes/x.stl`` (three slashes,
+    example-robot-data's talos_full) is package ``talos_data``."""
+    name, _, rest = uri[len("package://"):].lstrip("/").partition("/")
+    return name, rest
+
+
 def _declared_name(folder: Path) -> str | None:
     try:
         head = (folder / "package.xml").read_bytes()[:20000]
@@ -104,12 +112,13 @@ class PackageResolver:
     def resolve(self, uri: str) -> Path | None:
         """The file a mesh/include reference names, or None when its package is not found.
 
-        ``package://NAME/rest`` → package root / rest; ``file://`` → its path; a plain path is
+        ``package://NAME/rest`` (or ``package:///NAME/rest``, see :func:`package_name`) → package
+        root / rest; ``file://`` → its path; a plain path is
         taken relative to the URDF's folder. Existence of the file is not checked.
         """
         if uri.startswith("package://"):
-            name, _, rest = uri[len("package://"):].partition("/")
-            root = self.package_root(name)
+            name, rest = package_name(uri)
+            root = self.package_root(name) if name else None
             return None if root is None else root / unquote(rest)
         if uri.startswith("file://"):
             return Path(unquote(uri[len("file://"):]))
@@ -125,7 +134,8 @@ class PackageResolver:
             roots.append(enclosing)
         for uri in uris:
             if uri.startswith("package://"):
-                root = self.package_root(uri[len("package://"):].partition("/")[0])
+                name = package_name(uri)[0]
+                root = self.package_root(name) if name else None
                 if root is not None:
                     roots.append(root.resolve())
         return list(dict.fromkeys(roots))
