@@ -674,3 +674,24 @@ def test_three_slash_package_uri_resolves_like_pinocchio(tmp_path):
     ours = [m.get("filename") for v in ET.fromstring(viz.visual_description(robot).xml).iter("visual") for m in v.iter("mesh")]
     assert len(uris) == len(ours) > 20
     assert ours == [os.path.normpath(share + "/" + u[len("package://"):]) for u in uris]
+
+
+# --- 23: simulate is bounded in time on every chain ----------------------------------------------------
+
+def test_simulate_search_is_time_bounded_and_says_how_far_it_got(capsys):
+    import time
+
+    from urdfcal.design import simulate
+    from urdfcal.errors import CalibrationError
+
+    assert simulate.SEARCH_SECONDS <= 8.0  # the whole command stays within about 10 s
+    robot = load_robot("romeo", "base_link", "r_sole")  # took 130 s before the bound
+    t0 = time.process_time()
+    with pytest.raises(CalibrationError, match=r"found 0 of 4 fixed points .* in 0\.5 s \(the best of \d+ candidate"):
+        simulate.simulate_session(robot, np.random.default_rng(0), search_seconds=0.5)
+    assert time.process_time() - t0 < 3.0
+    # arms that work are far inside the bound
+    ur5 = load_robot("ur5")
+    t0 = time.process_time()
+    simulate.simulate_session(ur5, np.random.default_rng(0), points=4, orientations=12)
+    assert time.process_time() - t0 < simulate.SEARCH_SECONDS / 4

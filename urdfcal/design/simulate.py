@@ -31,6 +31,11 @@ EARLY_GIVE_UP = 60
 is refused (instead of trying 200 per point: a gripper-finger chain took 34 s to fail; the arms
 in the benchmarks find their first point within a few candidates)."""
 
+SEARCH_SECONDS = 6.0
+"""CPU seconds the search for reachable fixed points may take before the session is refused,
+saying how far it got (humanoid and wheeled chains took minutes; the benchmark arms need well
+under one). CPU time of this process, so other load on the machine does not change the outcome."""
+
 ERROR_LENGTH = 1e-3  # m per axis per placement at scale 1
 ERROR_TWIST = np.deg2rad(0.1)  # rad per axis per placement
 ERROR_OFFSET = np.deg2rad(0.3)  # rad joint offset
@@ -254,13 +259,22 @@ def simulate_session(
     min_separation: float = 0.15,
     mistouches: int = 0,
     mistouch_distance: float = 5e-3,
+    search_seconds: float = SEARCH_SECONDS,
 ) -> Session:
     """Simulate a pivot session (see module docstring). Point labels are ``p0``, ``p1``, ….
 
     Angles in rad, noise levels in m (touch, per axis) and rad (encoders). The dataset carries
     no known distances; :func:`all_distances` gives the true ones. ``mistouches`` random samples
     touch ``mistouch_distance`` [m] off their point in a random direction (unseated ball).
+
+    Raises:
+        CalibrationError: the chain cannot do pivots, or the points cannot be found: not one
+            after ``EARLY_GIVE_UP`` candidates, not all after 200 per point, or not all within
+            ``search_seconds`` of CPU time (the message says how many were found).
     """
+    import time
+
+    started = time.process_time()
     few_joints = robot.n_joints < 6  # cannot reach a demanded orientation: keep the reachable ones
     if truth is None:
         truth = perturb(robot, rng, error_scale)
@@ -278,9 +292,11 @@ def simulate_session(
     while len(chosen) < points:
         attempts += 1
         hopeless = not chosen and attempts > EARLY_GIVE_UP
-        if attempts > 200 * points or hopeless:
-            raise CalibrationError(f"robot '{robot.name}': could not find {points} fixed points reachable in "
-                                   f"{orientations} orientations within {np.rad2deg(max_tilt):.0f} deg of tilt "
+        late = time.process_time() - started > search_seconds
+        if attempts > 200 * points or hopeless or late:
+            spent = f" in {search_seconds:g} s" if late else ""
+            raise CalibrationError(f"robot '{robot.name}': found {len(chosen)} of {points} fixed points reachable in "
+                                   f"{orientations} orientations within {np.rad2deg(max_tilt):.0f} deg of tilt{spent} "
                                    f"(the best of {attempts - 1} candidate points took {best}; try fewer --points / "
                                    "--orientations, a larger --max-tilt-deg, or a tool frame on the arm's last link)")
         a_ref = robot.random_angles(rng, 1, margin=0.4)[0]
@@ -293,6 +309,8 @@ def simulate_session(
         rows: list[np.ndarray] = []
         tries = 0
         while len(rows) < orientations and tries < 6 * orientations:
+            if time.process_time() - started > search_seconds:
+                break  # refused above, with what was found
             tries += 1
             R = None if few_joints else _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
             tip = X + rng.normal(0.0, touch_sigma, 3)
