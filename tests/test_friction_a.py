@@ -695,3 +695,38 @@ def test_simulate_search_is_time_bounded_and_says_how_far_it_got(capsys):
     t0 = time.process_time()
     simulate.simulate_session(ur5, np.random.default_rng(0), points=4, orientations=12)
     assert time.process_time() - t0 < simulate.SEARCH_SECONDS / 4
+
+
+def test_viewer_zmq_port_is_unbound_once_the_page_is_built():
+    import re
+    import socket
+    import time
+
+    from urdfcal.outputs import viz
+
+    with viz.LocalServer(page="<p>the page</p>") as server:
+        zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
+        web_port = int(re.search(r":(\d+)/", server.web_url).group(1))
+        probe = socket.socket()
+        with pytest.raises(OSError):  # bound while the scene may still be sent
+            probe.bind(("127.0.0.1", zmq_port))
+        probe.close()
+        server.close_zmq()
+        free = False
+        for _ in range(50):  # libzmq releases the socket in its own I/O thread, shortly after
+            probe = socket.socket()
+            try:
+                probe.bind(("127.0.0.1", zmq_port))  # free: no local process can command the viewer
+                free = True
+                break
+            except OSError:
+                time.sleep(0.1)
+            finally:
+                probe.close()
+        assert free
+        with socket.create_connection(("127.0.0.1", web_port), timeout=5) as s:  # the page is still served
+            s.sendall(f"GET /view HTTP/1.1\r\nHost: 127.0.0.1:{web_port}\r\n\r\n".encode())
+            assert b" 200 " in s.recv(200)
+        assert server.zmq_url is None
+        with pytest.raises(RuntimeError, match="ZMQ port"):
+            server.visualizer()

@@ -116,14 +116,33 @@ class LocalServer:
         # the urdfcal page (``page``), served by the same loopback-only application
         self.page_url = self.web_url.replace("/static/", "/view")
 
+    def close_zmq(self) -> None:
+        """Unbind the ZMQ command port (127.0.0.1:6000 or next), through which any local process
+        can change the scene; a page that is already built (``page``) never needs it."""
+        done = threading.Event()
+
+        def close():
+            try:
+                self.bridge.zmq_stream.close()
+                self.bridge.zmq_socket.close(linger=0)
+            finally:
+                done.set()
+
+        self.bridge.ioloop.add_callback(close)
+        done.wait(5.0)
+        self.zmq_url = None
+
     def listening_addresses(self) -> list[str]:
         """Host addresses of the web server's listening sockets (all 127.0.0.1)."""
         return [sock.getsockname()[0] for sock in self.bridge.app.http_server._sockets.values()]
 
     def visualizer(self):
-        """A meshcat.Visualizer connected to this server (its URL banner suppressed)."""
+        """A meshcat.Visualizer connected to this server (its URL banner suppressed); only
+        before :meth:`close_zmq`."""
         import meshcat
 
+        if self.zmq_url is None:
+            raise RuntimeError("the ZMQ port of this server is closed (close_zmq)")
         with contextlib.redirect_stdout(io.StringIO()):
             return meshcat.Visualizer(zmq_url=self.zmq_url)
 
@@ -749,6 +768,7 @@ def serve(robot: Robot, calibrated_model: pin.Model, scene: SceneData, on_ready,
 
     page = static_page(robot, calibrated_model, scene, title)
     with LocalServer(page) as server:
+        server.close_zmq()  # the page is complete: no local process may send the viewer commands
         on_ready(server.page_url)
         try:
             while True:
