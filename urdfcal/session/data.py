@@ -125,7 +125,8 @@ class Dataset:
         if len(labels) and np.any(np.bincount(group, minlength=len(labels)) == 0):
             raise DataError(f"{where}: a label has no samples")
         if isinstance(self.distances, (str, bytes)) or not isinstance(self.distances, (list, tuple)):
-            raise DataError(f"{where}: distances= must be a list of Distance or (a, b, metres), not {type(self.distances).__name__}")
+            raise DataError(f"{where}: distances= must be a list of Distance or (a, b, metres), "
+                            f"not {type(self.distances).__name__}")
         if isinstance(self.warnings, (str, bytes)) or not isinstance(self.warnings, (list, tuple)):
             raise DataError(f"{where}: warnings= must be a list of strings")
         for name, value in (("angles", angles), ("group", group), ("lines", lines)):
