@@ -299,7 +299,10 @@ def test_csv_as_people_save_it(tmp_path, ur5, ur5_session):
         ds = read_csv(tmp_path / name, ur5.joint_names)
         assert ds.labels == reference.labels and np.array_equal(ds.angles, reference.angles), name
     decimal_comma = text.replace(",", ";").replace(".", ",")
-    (tmp_path / "dc.csv").write_text(decimal_comma)
+    (tmp_path / "dc.csv").write_text(decimal_comma)  # German Excel: ';' makes the decimal comma unambiguous
+    ds = read_csv(tmp_path / "dc.csv", ur5.joint_names)
+    assert ds.labels == reference.labels and np.array_equal(ds.angles, reference.angles)
+    (tmp_path / "dc.csv").write_text(decimal_comma.replace(",", ",5,", 1))  # '1,5,2' is no number
     with pytest.raises(DataError, match=r"dc.csv:2: .*decimal comma"):
         read_csv(tmp_path / "dc.csv", ur5.joint_names)
     (tmp_path / "d.csv").write_bytes(b"\xef\xbb\xbfa,b,metres\r\np0,p1,0.5\r\n")
@@ -329,13 +332,9 @@ def test_out_of_limit_values_warn_not_refuse(capsys, tmp_path, ur5, ur5_session)
 def test_real_data_distances_pass_and_a_slip_is_caught():
     """Real Panda sockets 0.050 m apart: every distance passes its leave-one-out test; one typed as
     0.051 m (a 1 mm slip) among three placements is refused."""
-    from pathlib import Path
-
+    from urdfcal.fit.realdata import DATA_DIR as data
     from urdfcal.session.sockets import read_socket_folders
 
-    data = Path(__file__).resolve().parents[2] / "shared" / "data" / "mukca-panda_2"
-    if not data.exists():
-        pytest.skip("real data not present")
     robot = load_robot("panda")
     folders = [data / n for n in ("front_center", "front_left", "high")]
     ds = read_socket_folders(folders, 7, 0.05)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotError, UrdfcalError
-from .arguments import add_robot_args, dh_cell, robot_options, transform_text
+from .arguments import add_robot_args, dh_cell, output_file, robot_options, transform_text
 
 FORMATS = ("ur-kinematics", "origins")
 ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
@@ -28,7 +28,7 @@ def register(sub) -> None:
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
                         "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
-    p.add_argument("--out", required=True, type=Path, help="file to write")
+    p.add_argument("--out", required=True, type=output_file, help="file to write")
     p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
                    help="TCP link of the calibrated URDF, exported with origins (default tcp; --tcp-name is an alias)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
@@ -40,13 +40,16 @@ def _now() -> str:
 
 
 def _load_calibrated(args, robot):
-    """The --calibrated URDF with the nominal robot's base and tool frames, same chain."""
+    """The --calibrated URDF with the nominal robot's base and tool frames: the same chain, each
+    joint within a plausible calibration's change (``exports.calibration_mismatch``)."""
     from ..model.robot import load_robot
+    from ..outputs.exports import calibration_mismatch
 
     calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
-    if calibrated.joint_names != robot.joint_names:
-        raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) differs from "
-                           f"{robot.name}'s ({', '.join(robot.joint_names)})")
+    mismatch = calibration_mismatch(robot, calibrated)
+    if mismatch is not None:
+        raise UrdfcalError(f"{args.calibrated}: {mismatch}; give the URDF that urdfcal calibrate wrote for this "
+                           "robot, or name the robot it was calibrated from")
     return calibrated
 
 

@@ -9,7 +9,15 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UrdfcalError
-from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+from .arguments import (
+    add_robot_args,
+    nonnegative_float,
+    nonnegative_int,
+    output_file,
+    positive_float,
+    positive_int,
+    robot_options,
+)
 
 WEAK_SHOWN = 3
 """Weak directions printed (weakest first)."""
@@ -26,6 +34,7 @@ def register(sub) -> None:
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B (repeatable)")
+    p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
     _add_noise_args(p)
     p.add_argument("--max-tilt-deg", type=positive_float, default=40.0,
                    help="tilt of the extra orientations suggested is 3/4 of this (default 40 deg)")
@@ -49,7 +58,7 @@ def register(sub) -> None:
     p.add_argument("--no-collision", action="store_true", help="skip the self-collision check")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     _add_noise_args(p)
-    p.add_argument("--out", required=True, type=Path, help="pivot CSV to write (rows to record)")
+    p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
     p.set_defaults(func=cmd_plan)
 
@@ -91,7 +100,11 @@ def cmd_assess(args) -> int:
     robot = _load_robot(args)
     ds = load_session(args, robot)
     sigma, fitted, refused = None, None, None
-    if args.fit:
+    planned = _plan_note(robot, ds)
+    if planned is not None:
+        print(f"note: {planned}; assessed as planned (calibrate refuses it)")
+        refused = planned if args.fit else None
+    elif args.fit:
         try:
             fitted = calibrate(robot, ds)
             sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
@@ -125,6 +138,20 @@ def cmd_assess(args) -> int:
     if refused is not None:
         print(f"calibrate would refuse this session: {refused}")
     return 0
+
+
+def _plan_note(robot, ds) -> str | None:
+    """Why ``ds`` looks like a plan rather than a recording, or None (see :mod:`urdfcal.fit.plausible`)."""
+    from ..errors import CalibrationError, DataError
+    from ..fit.plausible import check_recorded
+
+    try:
+        check_recorded(robot.frame_poses(ds.angles), ds)
+    except DataError as exc:
+        return str(exc)
+    except CalibrationError:
+        return None  # no TCP from these orientations: assess says so itself
+    return None
 
 
 def cmd_plan(args) -> int:
@@ -196,33 +223,8 @@ def _plan_progress(t0: float):
 
 
 def _collision_checker(robot):
-    """Self-collision checker of the robot's collision geometry, or None if the URDF has none or
-    a collision mesh cannot be found or read (the summary then says it was not checked)."""
-    import xml.etree.ElementTree as ET
+    """Self-collision checker of the robot's collision geometry, or None if the URDF declares none
+    (geometry that is declared but cannot be loaded is refused: see ``load_collision_checker``)."""
+    from ..design.plan import load_collision_checker
 
-    import pinocchio as pin
-
-    from ..design.plan import CollisionChecker
-
-    root = robot.urdf_root()
-    collisions = list(root.iter("collision"))
-    if not collisions:
-        return None
-    for collision in collisions:
-        for mesh in collision.iter("mesh"):
-            uri = mesh.get("filename", "")
-            path = robot.packages.resolve(uri) if uri else None
-            if path is None or not Path(path).is_file():
-                return None
-            mesh.set("filename", str(path))
-    for visual in list(root.iter("visual")):  # only collision geometry is loaded
-        for parent in root.iter():
-            if visual in list(parent):
-                parent.remove(visual)
-    try:
-        geom = pin.buildGeomFromUrdfString(robot.model, ET.tostring(root, encoding="unicode"), pin.GeometryType.COLLISION)
-    except (RuntimeError, ValueError):
-        return None
-    if not geom.ngeoms:
-        return None
-    return CollisionChecker(robot, geom)
+    return load_collision_checker(robot)

@@ -34,11 +34,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import CalibrationError, DataError
+from ..errors import CalibrationError, DataError, RobotError
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
-from . import checks, crossval, identify, lm, verdict
+from . import checks, crossval, identify, lm, plausible, verdict
 from .cost import ChainKinematics, PivotProblem, model_tips
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
 from .outliers import RobustWeights, robust_fit
@@ -118,11 +118,15 @@ def calibrate(
             they disagree with is named, dropped and the fit redone (``result.quality.crossval``).
 
     Raises:
-        DataError: a known distance contradicts the data (unit, slip, labels).
+        RobotError, DataError, CalibrationError: an argument of the wrong type or shape
+            (:func:`check_arguments`, naming it).
+        DataError: a known distance contradicts the data (unit, slip, labels), or the rows are a
+            plan, not a recording (:mod:`urdfcal.fit.plausible`).
         CalibrationError: the session cannot determine the TCP or the parameters, the fit found
             a degenerate model, the tolerances contradict the data, or too little is left once
             the points the others disagree with are dropped.
     """
+    check_arguments(robot, dataset, prior, max_iterations)
     chain = dh.chain_from_robot(robot) if chain is None else chain
     carried: tuple[list[Rejection], list[str]] = ([], [])
     current = dataset
@@ -172,7 +176,11 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
     cross-validation names a point to drop."""
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
-    pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    try:
+        pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+    except CalibrationError as exc:
+        raise CalibrationError(f"{exc}{_units_hint(robot, dataset)}") from None
+    plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
     screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
     _check_distances_at_nominal(dataset, screening)
     rejections: list[Rejection] = list(carried[0])
@@ -235,6 +243,46 @@ collaborative arms deflect 10⁻⁵–10⁻³ rad per Nm of gravity load."""
 COMPLIANCE_MIN_TORQUE_SPREAD = 0.5
 """Nm: a joint whose gravity torque varies less than this (standard deviation over the samples)
 gets no compliance: a constant torque only shifts its offset θ (e.g. a vertical first axis)."""
+
+
+RADIANS_AS_DEGREES = np.deg2rad(2.0 * np.pi + 0.5)
+"""rad: every revolute value within ±this (±6.8 deg) is what a radians file read as degrees gives."""
+
+
+def _units_hint(robot: Robot, dataset: Dataset) -> str:
+    """A clause for the TCP refusal when the revolute values look like radians read as degrees."""
+    revolute = dataset.angles[:, ~robot.prismatic]
+    if revolute.size and np.abs(revolute).max() <= RADIANS_AS_DEGREES:
+        return (f" Every revolute value is within ±{np.rad2deg(RADIANS_AS_DEGREES):.1f} deg: is the file in radians "
+                "but read as degrees? Then drop --degrees (degrees=False).")
+    return ""
+
+
+def check_arguments(robot, dataset, prior=Prior(), max_iterations: int = 100) -> None:
+    """Refuse what :func:`calibrate` cannot be given, naming the argument (the CLI's checks,
+    for Python callers): a non-Robot ``robot``, a non-Dataset ``dataset``, a dataset with no
+    samples or with another number of joint columns than the chain, a non-Prior ``prior``, a
+    ``max_iterations`` that is not a positive integer.
+
+    Raises:
+        RobotError, DataError, CalibrationError: one line naming the argument.
+    """
+    if not isinstance(robot, Robot):
+        raise RobotError(f"robot= must be a Robot (from urdfcal.load_robot), not {type(robot).__name__}")
+    if not isinstance(dataset, Dataset):
+        raise DataError(f"dataset= must be a Dataset (from urdfcal.read_session or Dataset.from_arrays), "
+                        f"not {type(dataset).__name__}")
+    where = str(dataset.source) if dataset.source is not None else "dataset="
+    if dataset.n_samples == 0:
+        raise DataError(f"{where}: no samples")
+    if dataset.angles.shape[1] != robot.n_joints:
+        raise DataError(f"{where}: {dataset.angles.shape[1]} joint columns, but the chain of robot '{robot.name}' has "
+                        f"{robot.n_joints} joints ({', '.join(robot.joint_names)}); give one column per chain joint, "
+                        "in chain order")
+    if not isinstance(prior, Prior):
+        raise CalibrationError(f"prior= must be a Prior, not {type(prior).__name__}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise CalibrationError(f"max_iterations={max_iterations!r}: give a positive integer")
 
 
 def _compliance_unknowns(robot: Robot, setup: "_Setup") -> Compliance | None:

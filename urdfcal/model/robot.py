@@ -26,7 +26,14 @@ import pinocchio as pin
 from ..errors import RobotError
 from .packages import PackageResolver
 from .ur_dh import URTable
-from .xmlsafe import check_no_dtd, parse_robot_xml, parse_urdf_tree, read_urdf_text, read_urdf_utf8
+from .xmlsafe import (
+    check_no_dtd,
+    parse_robot_xml,
+    parse_urdf_tree,
+    read_urdf_text,
+    read_urdf_utf8,
+    without_processing_instructions,
+)
 
 PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
 
@@ -108,8 +115,9 @@ class Robot:
         return ET.ElementTree(self.urdf_root())
 
     def urdf_root(self) -> ET.Element:
-        """The plain URDF's ``<robot>`` element (comments kept)."""
-        return parse_robot_xml(self.urdf_xml, str(self.urdf_path))
+        """The plain URDF's ``<robot>`` element (comments kept; processing instructions left out:
+        the tree is for reading, and urdfdom cannot parse it back with them)."""
+        return parse_robot_xml(self.urdf_xml, str(self.urdf_path), keep_pis=False)
 
     @property
     def n_joints(self) -> int:
@@ -343,7 +351,8 @@ def _read_description(path: Path, options: LoadOptions, resolver: PackageResolve
     from .xacro_input import expand_xacro
 
     read_urdf_text(path)  # readable and DTD-free
-    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root)
+    text, includes = expand_xacro(path, dict(options.xacro_args), resolver.package_root,
+                                  [folder for _, folder in options.package_dirs])
     check_no_dtd(text, f"{path} (xacro output)")  # an include may carry what the top file did not
     parse_robot_xml(text, str(path), "xacro output:")
     return text.encode("utf-8"), (path, *includes)
@@ -375,6 +384,16 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     ``base_frame`` / ``tool_frame`` override the profile's. The base frame defaults to the
     URDF's root link; the tool frame must come from the profile or the caller.
     """
+    import os
+
+    if not isinstance(spec, (str, os.PathLike)):
+        raise RobotError(f"spec= must be a URDF/xacro path, profile or robot name (str or Path), not {type(spec).__name__}")
+    spec = os.fspath(spec)
+    for what, frame in (("base_frame", base_frame), ("tool_frame", tool_frame)):
+        if frame is not None and not isinstance(frame, str):
+            raise RobotError(f"{what}= must be a frame name (str) or None, not {type(frame).__name__}")
+    if not isinstance(options, LoadOptions):
+        raise RobotError(f"options= must be a LoadOptions, not {type(options).__name__}")
     profile = None
     path = Path(spec)
     profile_name = None if _is_file_spec(spec) else _match_name(spec, list_profiles())
@@ -403,7 +422,9 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
             files = files + (profile.source,)
     _check_joint_elements(urdf_path, xml)
     try:
-        model = pin.buildModelFromXML(xml.decode("utf-8", errors="replace"))
+        # urdfdom (tinyxml2) fails on a processing instruction after the first node; it is kept
+        # in urdf_xml (and in the outputs), and left out only of the text Pinocchio parses
+        model = pin.buildModelFromXML(without_processing_instructions(xml.decode("utf-8", errors="replace")))
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "parse error"
         raise RobotError(f"{urdf_path}: Pinocchio cannot build the model ({first})") from None
@@ -418,24 +439,72 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     return robot
 
 
+MAX_LINKS = 5000
+"""Links a URDF may have: beyond, Pinocchio's parse takes many seconds (quadratic in the count)
+and a signal cannot stop it; real robots, humanoids included, have a few hundred at most."""
+
+
 def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
-    """Refuse moving joints whose axis is the zero vector (Pinocchio cannot normalise it)."""
+    """Refuse, naming the element, what makes urdfdom print to stderr and Pinocchio fail with a
+    generic message (or parse for minutes: more than :data:`MAX_LINKS` links): duplicate joint
+    or link names, ``<origin>`` values that are not three finite numbers (NaN, ``1e400``),
+    non-finite joint limits, and moving joints whose axis is the zero vector (Pinocchio cannot
+    normalise it)."""
     root = ET.fromstring(xml)
-    for joint in root.iter("joint"):
+    links = len(root.findall("link"))
+    if links > MAX_LINKS:
+        raise RobotError(f"{urdf_path}: {links} links; urdfcal reads URDFs of at most {MAX_LINKS} links (Pinocchio's "
+                         "parse time grows with the square of the count and cannot be interrupted): give the arm's "
+                         "own URDF, without the scene")
+    for kind in ("link", "joint"):
+        seen: set[str] = set()
+        for element in root.findall(kind):
+            name = element.get("name")
+            if name in seen:
+                raise RobotError(f"{urdf_path}: two <{kind}> elements are named '{name}'; give each {kind} its own name")
+            seen.add(str(name))
+    for kind in ("link", "joint"):
+        for element in root.findall(kind):
+            owner = f"{kind} '{element.get('name')}'"
+            for origin in element.iter("origin"):
+                for attribute in ("xyz", "rpy"):
+                    _finite_triple(urdf_path, owner, "origin", attribute, origin.get(attribute))
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        limit = joint.find("limit")
+        for attribute in ("lower", "upper", "effort", "velocity"):
+            text = None if limit is None else limit.get(attribute)
+            if text is not None and not _is_finite_number(text):
+                raise RobotError(f"{urdf_path}: joint '{name}': limit {attribute}='{text[:40]}' is not a finite number")
         if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
             continue
         axis = joint.find("axis")
         xyz = None if axis is None else axis.get("xyz")
-        if axis is None or xyz is None:
+        if xyz is None:
             continue
-        try:
-            values = [float(v) for v in xyz.split()]
-        except ValueError:
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three numbers") from None
-        if len(values) != 3 or not np.all(np.isfinite(values)):
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}': axis xyz='{axis.get('xyz')}' is not three finite numbers")
+        values = _finite_triple(urdf_path, f"joint '{name}'", "axis", "xyz", xyz)
         if np.linalg.norm(values) < 1e-12:
-            raise RobotError(f"{urdf_path}: joint '{joint.get('name')}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+            raise RobotError(f"{urdf_path}: joint '{name}' has axis '0 0 0'; give it a direction (e.g. xyz=\"0 0 1\")")
+
+
+def _is_finite_number(text: str) -> bool:
+    try:
+        return bool(np.isfinite(float(text)))
+    except ValueError:
+        return False
+
+
+def _finite_triple(urdf_path: Path, owner: str, element: str, attribute: str, text: str | None) -> np.ndarray:
+    """Three finite numbers of an ``xyz``/``rpy`` attribute (zeros when absent), or RobotError."""
+    if text is None:
+        return np.zeros(3)
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        raise RobotError(f"{urdf_path}: {owner}: {element} {attribute}='{text[:60]}' is not three numbers") from None
+    if len(values) != 3 or not np.all(np.isfinite(values)):
+        raise RobotError(f"{urdf_path}: {owner}: {element} {attribute}='{text[:60]}' is not three finite numbers")
+    return values
 
 
 def _check_mimic(robot: Robot, xml: bytes) -> None:
@@ -509,7 +578,8 @@ def joint_axes_local(robot: Robot) -> np.ndarray:
     q = robot.configurations(np.zeros(robot.n_joints))[0]
     axes = []
     for jid, kind in zip(robot.joint_ids, robot.joint_types):
-        jac = pin.computeJointJacobian(model, data, q, jid)  # LOCAL frame, rows [v; w]
+        # LOCAL frame, rows [v; w]; a model with one degree of freedom gives a vector
+        jac = np.asarray(pin.computeJointJacobian(model, data, q, jid)).reshape(6, -1)
         col = jac[:, model.joints[jid].idx_v]
         axes.append(col[:3] if kind == "prismatic" else col[3:])
     return np.array(axes)

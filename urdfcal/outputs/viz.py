@@ -24,6 +24,7 @@ import io
 import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -117,14 +118,33 @@ class LocalServer:
         # the urdfcal page (``page``), served by the same loopback-only application
         self.page_url = self.web_url.replace("/static/", "/view")
 
+    def close_zmq(self) -> None:
+        """Unbind the ZMQ command port (127.0.0.1:6000 or next), through which any local process
+        can change the scene; a page that is already built (``page``) never needs it."""
+        done = threading.Event()
+
+        def close():
+            try:
+                self.bridge.zmq_stream.close()
+                self.bridge.zmq_socket.close(linger=0)
+            finally:
+                done.set()
+
+        self.bridge.ioloop.add_callback(close)
+        done.wait(5.0)
+        self.zmq_url = None
+
     def listening_addresses(self) -> list[str]:
         """Host addresses of the web server's listening sockets (all 127.0.0.1)."""
         return [sock.getsockname()[0] for sock in self.bridge.app.http_server._sockets.values()]
 
     def visualizer(self):
-        """A meshcat.Visualizer connected to this server (its URL banner suppressed)."""
+        """A meshcat.Visualizer connected to this server (its URL banner suppressed); only
+        before :meth:`close_zmq`."""
         import meshcat
 
+        if self.zmq_url is None:
+            raise RuntimeError("the ZMQ port of this server is closed (close_zmq)")
         with contextlib.redirect_stdout(io.StringIO()):
             return meshcat.Visualizer(zmq_url=self.zmq_url)
 
@@ -159,6 +179,30 @@ class VisualDescription:
     unresolved: tuple[str, ...] = ()
     """The part of ``missing`` whose ``package://`` name no rule found (the rest resolved to a
     path where no file is)."""
+    unreadable: tuple[str, ...] = ()  # .stl / .dae files that are not such meshes (corrupt)
+
+
+def mesh_file_problem(path: Path) -> str | None:
+    """Why the mesh file ``path`` cannot be an STL or COLLADA mesh, or None (other formats, and
+    files that look right, are left to the loader). Reads the first bytes only (and the size)."""
+    suffix = path.suffix.lower()
+    if suffix not in (".stl", ".dae"):
+        return None
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if suffix == ".stl":
+        if len(head) >= 84 and size == 84 + 50 * int.from_bytes(head[80:84], "little"):
+            return None  # binary STL: header, count, 50 bytes per triangle
+        if head.lstrip().lower().startswith(b"solid") and (b"facet" in head.lower() or size < 4096):
+            return None  # ASCII STL
+        return "not an STL mesh (corrupt?)"
+    if b"<collada" not in head.lower():
+        return "not a COLLADA (.dae) mesh (corrupt?)"
+    return None
 
 
 def visual_description(robot: Robot) -> VisualDescription:
@@ -173,18 +217,23 @@ def visual_description(robot: Robot) -> VisualDescription:
     missing: list[str] = []
     outside: list[str] = []
     unresolved: list[str] = []
+    unreadable: list[str] = []
     for (geometry, mesh), uri in zip(meshes, uris):
         path = robot.packages.resolve(uri) if uri else None
         if path is not None and path.is_file() and is_inside(path, roots):
-            mesh.set("filename", str(path.resolve()))
-            continue
-        (missing if path is None or not path.is_file() else outside).append(uri)
-        if path is None:
-            unresolved.append(uri)
+            if mesh_file_problem(path) is None:
+                mesh.set("filename", str(path.resolve()))
+                continue
+            unreadable.append(uri)  # one corrupt file would make the loader drop every mesh
+        else:
+            (missing if path is None or not path.is_file() else outside).append(uri)
+            if path is None:
+                unresolved.append(uri)
         geometry.remove(mesh)
         ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
     xml = ET.tostring(root, encoding="unicode")
-    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)), tuple(dict.fromkeys(unresolved)))
+    return VisualDescription(xml, tuple(dict.fromkeys(missing)), tuple(dict.fromkeys(outside)),
+                             tuple(dict.fromkeys(unresolved)), tuple(dict.fromkeys(unreadable)))
 
 
 def mesh_notes(robot: Robot) -> list[str]:
@@ -201,6 +250,9 @@ def mesh_notes(robot: Robot) -> list[str]:
         shown = ", ".join(f"{uri} ({robot.packages.resolve(uri)})" for uri in absent)
         notes.append(f"view: {len(absent)} mesh file(s) not found, drawn as spheres (the package folder was "
                      f"found; the file is not in it): {shown}")
+    if desc.unreadable:
+        notes.append(f"view: {len(desc.unreadable)} mesh file(s) corrupt or not the mesh their suffix says, drawn "
+                     f"as spheres: {', '.join(desc.unreadable)}")
     if desc.outside:
         notes.append(f"view: {len(desc.outside)} mesh(es) outside the URDF's folder and packages not inlined, "
                      f"drawn as spheres (allow with --allow-mesh-dir DIR, LoadOptions.mesh_dirs in Python): {', '.join(desc.outside)}")
@@ -784,6 +836,7 @@ def serve(robot: Robot, calibrated_model: pin.Model, scene: SceneData, on_ready,
 
     page = static_page(robot, calibrated_model, scene, title)
     with LocalServer(page) as server:
+        server.close_zmq()  # the page is complete: no local process may send the viewer commands
         on_ready(server.page_url)
         try:
             while True:
