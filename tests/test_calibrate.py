@@ -169,21 +169,30 @@ def test_map_optimum_matches_scipy(name):
     """urdfcal's LM reaches the minimum scipy's MINPACK LM finds for the same MAP objective."""
     import scipy.optimize
 
-    from urdfcal.fit.calibration import _Setup
+    from urdfcal.fit import checks
+    from urdfcal.fit.calibration import PriorModel, _Setup
     from urdfcal.fit.objective import PassCounter
+    from urdfcal.fit.tolerances import whitening
 
     robot = load_robot(name)
     s = _session(robot, 8)
     result = calibrate(robot, s.dataset, reject_outliers=False)
-    setup = _Setup.prepare(robot, result.model.chain, s.dataset, Prior(), None)
-    from urdfcal.fit import checks
+    chain = result.model.chain
+    setup = _Setup.prepare(robot, chain, s.dataset, PriorModel.of(robot, chain, Prior()), None)
+    tau = np.array([result.quality.prior_scale[f] for f in checks.FAMILIES])
+    # the MAP objective written out: data rows plus σ̂·L⁻¹ u_k, L Lᵀ = Σ_SS(τ) (solver units)
+    W, _ = whitening(np.einsum("f,fij->ij", tau**2, setup.prior_blocks()))
+    data = setup.objective(PassCounter(), "fit")
+    k, sig = setup.kinematic, result.uncertainty.sigma
 
-    family = np.array(checks.FAMILY_OF_FIELD)[setup.cols[setup.kinematic] % 5]
-    tau = np.array([result.quality.prior_scale[f] for f in checks.FAMILIES])[family]
-    objective = setup.objective(PassCounter(), "map", prior_weight=result.uncertainty.sigma / tau)
-    ref = scipy.optimize.least_squares(lambda u: objective.evaluate(u)[0], setup.u0,
-                                       jac=lambda u: objective.evaluate(u)[1], method="lm",
-                                       xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    def residuals(u):
+        r, J = data.data_rows(u)
+        Jp = np.zeros((len(k), len(u)))
+        Jp[:, k] = sig * W
+        return np.concatenate([r, sig * W @ u[k]]), np.vstack([J, Jp])
+
+    ref = scipy.optimize.least_squares(lambda u: residuals(u)[0], setup.u0, jac=lambda u: residuals(u)[1],
+                                       method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     assert ref.success
     std_u = result.uncertainty.std[setup.cols] / setup.scales  # posterior standard deviations in solver units
     assert np.max(np.abs(result.solve.x - ref.x) / std_u) < 1e-4

@@ -104,3 +104,50 @@ def load_session(args, robot):
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
     return ds
+
+
+TOLERANCE_FLAGS = (("--tolerance-xyz-mm", "xyz", 1e-3, "translation of each chain joint's <origin> per axis (default 1 mm, "
+                    "or the profile's [tolerances])"),
+                   ("--tolerance-rpy-deg", "rpy", float(np.pi / 180.0), "rotation of each chain joint's <origin> per axis "
+                    "(default 0.1 deg, or the profile's)"),
+                   ("--tolerance-offset-deg", "offset", float(np.pi / 180.0), "zero offset of each revolute joint "
+                    "(default 0.3 deg, or the profile's; prismatic joints: the xyz tolerance)"))
+"""(flag, Prior field, SI per unit, help) of the joint-origin tolerance flags."""
+
+RETIRED_PRIOR_FLAGS = {"--prior-length-mm": "--tolerance-xyz-mm", "--prior-twist-deg": "--tolerance-rpy-deg",
+                       "--prior-offset-deg": "--tolerance-offset-deg"}
+"""Flags of the DH-parameter prior, replaced by the joint-origin tolerances."""
+
+
+def add_tolerance_args(p: argparse.ArgumentParser, retired: bool = False) -> None:
+    """``--tolerance-xyz-mm``, ``--tolerance-rpy-deg``, ``--tolerance-offset-deg`` (and, hidden,
+    the retired ``--prior-*`` flags, which only say what replaced them)."""
+    for flag, _, _, text in TOLERANCE_FLAGS:
+        p.add_argument(flag, type=float, default=None, metavar="VALUE", help=text)
+    if retired:
+        for flag in RETIRED_PRIOR_FLAGS:
+            p.add_argument(flag, default=None, help=argparse.SUPPRESS)
+
+
+def prior_from_args(args, enabled: bool = True, adaptive: bool = True):
+    """The :class:`urdfcal.fit.calibration.Prior` of the tolerance flags (``None``: the profile's or
+    the default). Bad values give one DataError line naming the flag."""
+    from ..errors import DataError
+    from ..fit.calibration import MIN_TOLERANCE, Prior
+
+    for flag, new in RETIRED_PRIOR_FLAGS.items():
+        if getattr(args, flag[2:].replace("-", "_"), None) is not None:
+            raise DataError(f"{flag} is gone: tolerances are now stated per joint origin, in URDF terms; use {new} "
+                            "(see --help)")
+    values = {}
+    for flag, field, unit, _ in TOLERANCE_FLAGS:
+        given = getattr(args, flag[2:].replace("-", "_"), None)
+        if given is None:
+            continue
+        if not (np.isfinite(given) and given > 0):
+            raise DataError(f"{flag} {given:g}: a tolerance must be a positive finite number")
+        if given * unit < MIN_TOLERANCE:
+            raise DataError(f"{flag} {given:g}: below {MIN_TOLERANCE:g} m or rad — no URDF is that exact, "
+                            "and it would freeze the parameters")
+        values[field] = given * unit
+    return Prior(**values, enabled=enabled, adaptive=adaptive)

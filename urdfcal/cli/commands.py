@@ -16,12 +16,14 @@ import numpy as np
 from ..errors import DataError, UrdfcalError
 from .arguments import (
     add_robot_args,
+    add_tolerance_args,
     format_cell,
     load_session,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
+    prior_from_args,
     robot_options,
 )
 
@@ -99,9 +101,7 @@ def _add_calibration_args(p) -> None:
     p.add_argument("--data", required=True, type=Path, help="pivot CSV: point,<joint names>")
     p.add_argument("--degrees", action="store_true", help="the CSV's revolute angles are in degrees")
     _add_distance_args(p)
-    p.add_argument("--prior-length-mm", type=positive_float, default=1.0, help="tolerance of d and a (default 1 mm)")
-    p.add_argument("--prior-twist-deg", type=positive_float, default=0.1, help="tolerance of alpha and beta (default 0.1 deg)")
-    p.add_argument("--prior-offset-deg", type=positive_float, default=0.3, help="tolerance of joint offsets (default 0.3 deg)")
+    add_tolerance_args(p, retired=True)
     p.add_argument("--no-prior", action="store_true", help="plain least squares (no manufacturing-tolerance prior)")
     p.add_argument("--compliance", action="store_true",
                    help="also consider joint compliance under gravity (used only if the evidence favours it)")
@@ -152,20 +152,7 @@ def _add_simulation_args(p) -> None:
 
 
 def _prior(args):
-    from ..fit.calibration import MIN_TOLERANCE, Prior
-
-    values = {"--prior-length-mm": args.prior_length_mm * 1e-3, "--prior-twist-deg": float(np.deg2rad(args.prior_twist_deg)),
-              "--prior-offset-deg": float(np.deg2rad(args.prior_offset_deg))}
-    given = {"--prior-length-mm": args.prior_length_mm, "--prior-twist-deg": args.prior_twist_deg,
-             "--prior-offset-deg": args.prior_offset_deg}
-    for flag, value in values.items():
-        if not (np.isfinite(value) and value > 0):
-            raise DataError(f"{flag} {given[flag]:g}: a tolerance must be a positive finite number")
-        if value < MIN_TOLERANCE:
-            raise DataError(f"{flag} {given[flag]:g}: below {MIN_TOLERANCE:g} m or rad — no URDF is that exact, "
-                            "and it would freeze the parameters")
-    return Prior(length=values["--prior-length-mm"], twist=values["--prior-twist-deg"],
-                 offset=values["--prior-offset-deg"], enabled=not args.no_prior, adaptive=not args.fixed_prior)
+    return prior_from_args(args, enabled=not args.no_prior, adaptive=not args.fixed_prior)
 
 
 def _inputs(robot, *paths) -> list:
@@ -221,6 +208,7 @@ def cmd_calibrate(args) -> int:
     from ..model.robot import load_robot
     from ..model.urdf_writer import calibrated_model, check_tcp_name, render_model_urdf
 
+    prior = _prior(args)  # flags first: a bad tolerance is reported before any file is read
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name(args.tcp_name, robot)
     with OutputPlan(_inputs(robot, args.data, args.distances), force=args.force) as plan:
@@ -232,7 +220,7 @@ def cmd_calibrate(args) -> int:
         ds = load_session(args, robot)
         if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
-        result = calibrate(robot, ds, prior=_prior(args), progress=_progress, compliance=args.compliance)
+        result = calibrate(robot, ds, prior=prior, progress=_progress, compliance=args.compliance)
         report = build_report(robot, ds, result)
         if result.quality.weak and not args.accept_weak:
             raise UrdfcalError(f"{args.data}: {result.quality.verdict()} (nothing written; --accept-weak writes it anyway)")

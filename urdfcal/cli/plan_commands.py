@@ -8,7 +8,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UrdfcalError
-from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+from .arguments import (
+    add_robot_args,
+    add_tolerance_args,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    prior_from_args,
+    robot_options,
+)
 
 WEAK_SHOWN = 3
 """Weak directions printed (weakest first)."""
@@ -30,6 +39,7 @@ def register(sub) -> None:
                    help="tilt of the extra orientations suggested is 3/4 of this (default 40 deg)")
     p.add_argument("--fit", action="store_true",
                    help="also run the calibration: use the data's own noise level and print its verdict")
+    add_tolerance_args(p)
     p.set_defaults(func=cmd_assess)
 
     p = sub.add_parser("plan", help="plan a pivot session: configurations to record, chosen for observability")
@@ -43,11 +53,13 @@ def register(sub) -> None:
     p.add_argument("--max-tilt-deg", type=float, default=40.0,
                    help="tool z axis within this angle of -z of the base frame (default 40 deg)")
     p.add_argument("--known-distance", action="store_true",
-                   help="the distance between p0 and p1 will be measured (it fixes the length scale)")
+                   help="distances will be measured: p0-p1, and p1-p2 with three or more points (they fix the length "
+                        "scale and check each other)")
     p.add_argument("--pool", type=positive_int, default=60, help="candidate orientations per point (default 60)")
     p.add_argument("--no-collision", action="store_true", help="skip the self-collision check")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     _add_noise_args(p)
+    add_tolerance_args(p)
     p.add_argument("--out", required=True, type=Path, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
     p.set_defaults(func=cmd_plan)
@@ -87,16 +99,17 @@ def cmd_assess(args) -> int:
     from ..fit.calibration import calibrate
     from .arguments import load_session
 
+    prior = prior_from_args(args)
     robot = _load_robot(args)
     ds = load_session(args, robot)
     sigma, fitted, refused = None, None, None
     if args.fit:
         try:
-            fitted = calibrate(robot, ds)
+            fitted = calibrate(robot, ds, prior=prior)
             sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
         except CalibrationError as exc:
             refused = " ".join(str(exc).splitlines())
-    a = assess(robot, ds, _noise(args), sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
+    a = assess(robot, ds, _noise(args), prior=prior, sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
     print(f"session {args.data}: {a.n_samples} samples on {a.n_points} points, "
           f"{len(ds.distances)} known distance(s)")
     print(f"identifiable parameters: {a.identified} of {a.structural} (a rich session's)")
@@ -120,7 +133,6 @@ def cmd_assess(args) -> int:
 def cmd_plan(args) -> int:
     from ..design.plan import PlanRequest, plan_session
     from ..files import OutputPlan
-    from ..fit.calibration import Prior
     from ..session.data import write_csv
 
     if not (0.0 < args.max_tilt_deg <= 90.0) or not np.isfinite(args.max_tilt_deg):
@@ -135,6 +147,7 @@ def cmd_plan(args) -> int:
     n_points = len(points) if points is not None else args.points
     if args.known_distance and n_points < 2:
         raise UrdfcalError("--known-distance needs at least 2 points (it is the distance p0-p1)")
+    prior = prior_from_args(args)
     robot = _load_robot(args)
     import time
 
@@ -143,7 +156,7 @@ def cmd_plan(args) -> int:
         t0 = time.perf_counter()
         collisions = None if args.no_collision else _collision_checker(robot)
         req = PlanRequest(tcp=tcp, orientations=args.orientations, n_points=n_points, points=points,
-                          max_tilt=float(np.deg2rad(args.max_tilt_deg)), noise=_noise(args), prior=Prior(),
+                          max_tilt=float(np.deg2rad(args.max_tilt_deg)), noise=_noise(args), prior=prior,
                           pool=args.pool, known_distance=args.known_distance)
         plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions)
         elapsed = time.perf_counter() - t0
@@ -162,8 +175,15 @@ def cmd_plan(args) -> int:
     print(f"predicted workspace error after calibrating: planned {plan.predicted_rms * 1e3:.3f} mm, random session "
           f"of the same size {plan.random_rms * 1e3:.3f} mm (median), nominal {plan.nominal_rms * 1e3:.3f} mm")
     if args.known_distance:
-        d01 = float(np.linalg.norm(plan.points[0] - plan.points[1]))
-        print(f"  measure the distance p0-p1 (nominal {d01:.4f} m) and give it as --distance p0 p1 METRES")
+        from ..design.plan import distance_pairs
+
+        pairs = distance_pairs(len(plan.points))
+        for a, b in pairs:
+            d = float(np.linalg.norm(plan.points[a] - plan.points[b]))
+            print(f"  measure the distance p{a}-p{b} (nominal {d:.4f} m) and give it as --distance p{a} p{b} METRES")
+        if len(pairs) > 1:
+            print("  (two distances check each other: a slip in one is caught, where one alone can only be checked "
+                  "against the nominal link lengths)")
     else:
         print("  (no known distance: the held length scale floors both, and the prediction trusts one nominal length "
               "to its tolerance; --known-distance if you can measure p0-p1)")

@@ -2,14 +2,15 @@
 
 Both rest on the linearised posterior of the calibration at the nominal model. For samples j
 with tool tips x_j and tip Jacobians ∂x_j/∂φ (N, 3, P) — φ the DH parameters and the tool tip,
-in units of their tolerances (:meth:`urdfcal.calibration.Prior.tolerances`) — the pivot
+in units of their prior standard deviations (:class:`urdfcal.fit.calibration.PriorModel`) — the pivot
 residuals r_j = x_j − x̄_g give the data information
 
     F = Σ_g Σ_{j∈g} (J_j − J̄_g)ᵀ (J_j − J̄_g) / σ²
 
 (σ the per-axis tip noise: touch, plus the encoders through ∂x/∂θ), and the posterior
-H = F + Λ with the prior Λ = 1 on every kinematic parameter (the tolerances) and none on the
-tip. The gauge is handled as in the fit (:mod:`urdfcal.identify`): the global-rotation
+H = F + Λ with the prior Λ = Σ_SS⁻¹ on the kinematic parameters (the covariance the joint-origin
+tolerances imply, :mod:`urdfcal.fit.tolerances`: the fit's own) and none on the tip. The gauge
+is handled as in the fit (:mod:`urdfcal.identify`): the global-rotation
 directions of residual space are projected out of the Jacobian, and without a known distance
 the length that holds the scale is not estimated (its tolerance enters the prediction as is).
 
@@ -39,8 +40,9 @@ import pinocchio as pin
 
 from ..errors import UrdfcalError
 from ..fit import checks, identify
-from ..fit.calibration import Prior
+from ..fit.calibration import Prior, PriorModel
 from ..fit.cost import ChainKinematics, PivotProblem
+from ..fit.tolerances import whitening
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -91,8 +93,11 @@ class Design:
     """The parameters a session estimates and the prior on them.
 
     columns: estimated φ columns (structural, minus the held scale length without a distance);
-    prior: (len(columns),) prior information in tolerance units; held_scale: held φ columns
-    whose tolerance still enters the prediction; tolerances: (5n + 3,) units of φ.
+    prior: (P, P) prior information on them in solver units: Σ_SS⁻¹ of the joint-origin
+    tolerances (:mod:`urdfcal.fit.tolerances`, the same Σ_φ as the fit's) on the kinematic
+    columns, ``TCP_PRIOR`` on the tip; held_scale: held φ columns whose prior still enters the
+    prediction; prior_cov: (P + h, P + h) prior covariance on columns and held (tip rows 0: the
+    nominal model is judged with the tip known); tolerances: (5n + 3,) solver units of φ (prior σ).
     """
 
     chain: dh.DHChain
@@ -101,19 +106,29 @@ class Design:
     held_scale: np.ndarray
     tolerances: np.ndarray
     names: list[str]
+    prior_cov: np.ndarray
 
     @staticmethod
-    def of(chain: dh.DHChain, prior: Prior, has_distance: bool) -> "Design":
+    def of(robot: Robot, chain: dh.DHChain, prior: Prior, has_distance: bool) -> "Design":
         n = chain.n
-        tol = prior.tolerances(n)
+        model = PriorModel.of(robot, chain, prior)
+        tol = model.scales
         structural = np.concatenate([chain.structural_mask().ravel(), np.ones(3, dtype=bool)])
         cols = np.flatnonzero(structural)
         held = np.zeros(0, dtype=int)
         if not has_distance:
             held = np.array([identify.scale_length(chain)])
             cols = cols[cols != held[0]]
-        info = np.where(cols < 5 * n, 1.0, TCP_PRIOR)
-        return Design(chain, cols, info, held, tol, identify.parameter_names(chain))
+        ext = np.concatenate([cols, held]).astype(int)
+        kin_ext = np.flatnonzero(ext < 5 * n)
+        cov = np.zeros((len(ext), len(ext)))
+        cov[np.ix_(kin_ext, kin_ext)] = model.covariance.restricted(ext[kin_ext], tol[ext[kin_ext]]).sum(axis=0)
+        kin = np.flatnonzero(cols < 5 * n)
+        info = np.zeros((len(cols), len(cols)))
+        info[np.ix_(kin, kin)] = whitening(cov[np.ix_(kin, kin)])[1]
+        tip = np.flatnonzero(cols >= 5 * n)
+        info[tip, tip] = TCP_PRIOR
+        return Design(chain, cols, info, held, tol, identify.parameter_names(chain), cov)
 
     @property
     def kinematic(self) -> np.ndarray:
@@ -121,7 +136,7 @@ class Design:
         return np.flatnonzero(self.columns < 5 * self.chain.n)
 
     def scaled(self, J: np.ndarray) -> np.ndarray:
-        """Tip Jacobian (N, 3, 5n + 3) → on the estimated columns, in tolerance units."""
+        """Tip Jacobian (N, 3, 5n + 3) → on the estimated columns, in solver units."""
         return J[:, :, self.columns] * self.tolerances[self.columns]
 
 
@@ -129,9 +144,10 @@ class Design:
 class Workspace:
     """Tip Jacobian over workspace configurations, for predicted accuracies."""
 
-    J: np.ndarray  # (3K, len(columns) + len(held_scale)) tolerance units
+    J: np.ndarray  # (3K, len(columns) + len(held_scale)) solver units
     Q: np.ndarray  # alignment basis (3K, 6)
     n_estimated: int
+    prior_cov: np.ndarray  # the design's prior covariance on columns + held
 
     @staticmethod
     def of(robot: Robot, design: Design, tcp: np.ndarray) -> "Workspace":
@@ -139,20 +155,21 @@ class Workspace:
         kin = ChainKinematics(robot, design.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
         x, Jw = kin.tips(design.chain.params, tcp, columns=ext)
         return Workspace((Jw * design.tolerances[ext]).reshape(-1, len(ext)), checks.alignment_basis(x, scale=False),
-                         len(design.columns))
+                         len(design.columns), design.prior_cov)
 
     def rms(self, cov: np.ndarray) -> float:
-        """Predicted RMS tip error [m] of an estimate with covariance ``cov`` (estimated columns)."""
+        """Predicted RMS tip error [m] of an estimate with covariance ``cov`` (estimated columns);
+        the held scale length keeps its prior variance."""
         P = self.n_estimated
         full = np.zeros((self.J.shape[1],) * 2)
         full[:P, :P] = cov
-        full[P:, P:] = np.eye(self.J.shape[1] - P)
+        full[P:, P:] = self.prior_cov[P:, P:]
         return checks.projected_rms(self.J, full, self.Q)
 
     def nominal_rms(self, design: Design) -> float:
-        """Expected RMS tip error [m] of the nominal model from the tolerances alone (tip known)."""
-        cov = np.diag(np.where(design.columns < 5 * design.chain.n, 1.0, 0.0))
-        return self.rms(cov)
+        """Expected RMS tip error [m] of the nominal model from the tolerances alone (tip known):
+        the prior-predictive error of Σ_φ."""
+        return checks.projected_rms(self.J, self.prior_cov, self.Q)
 
 
 def data_information(Js: np.ndarray, group: np.ndarray, n_points: int, sigma: float,
@@ -302,7 +319,7 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
     """
     chain = dh.chain_from_robot(robot)
     has_distance = len(dataset.distances) > 0
-    design = Design.of(chain, prior, has_distance)
+    design = Design.of(robot, chain, prior, has_distance)
     x, J, tcp = session_jacobians(robot, chain, dataset, tcp)
     problem = PivotProblem.from_dataset(dataset)
     r, Jr = problem.residuals(x, J)
@@ -320,7 +337,7 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
     for w, v in weak_directions(F, design, observable_basis(robot, design)):
         weak.append(replace(w, advice=_advice(robot, dataset, design, x, design.scaled(J), tcp, v, s, 0.75 * max_tilt)))
     return Assessment(dataset.n_samples, dataset.n_points, identified, structural, s,
-                      ws.rms(np.linalg.inv(F + np.diag(design.prior))), ws.nominal_rms(design), weak)
+                      ws.rms(np.linalg.inv(F + design.prior)), ws.nominal_rms(design), weak)
 
 
 def _advice(robot: Robot, ds: Dataset, design: Design, x: np.ndarray, Js: np.ndarray, tcp: np.ndarray,
@@ -490,7 +507,7 @@ class PlanRequest:
     prior: Prior = Prior()
     pool: int = 60
     min_separation: float = 0.15
-    known_distance: bool = False  # the distance p0-p1 will be measured (fixes the scale)
+    known_distance: bool = False  # the distances of distance_pairs will be measured (p0-p1, p1-p2)
 
 
 def candidate_pool(robot: Robot, point: np.ndarray, tcp: np.ndarray, seeds: list[np.ndarray], rng, max_tilt: float,
@@ -576,22 +593,33 @@ def _subsets(n: int, k: int, rng) -> list[tuple[int, ...]]:
     return sorted(out)
 
 
-def distance_information(points: np.ndarray, means: list[np.ndarray], counts: list[int], sigma: float) -> np.ndarray:
-    """Information (P, P) of a known distance between points 0 and 1 (positions (G, 3) [m]) with
-    mean scaled Jacobians ``means[g]`` (3, P) over ``counts[g]`` samples: the residual
-    (‖x̄_0 − x̄_1‖ − D)/√(1/m_0 + 1/m_1) of :class:`urdfcal.cost.PivotProblem`."""
-    u = (points[0] - points[1]) / np.linalg.norm(points[0] - points[1])
-    row = u @ (means[0] - means[1]) / np.sqrt(1.0 / counts[0] + 1.0 / counts[1])
-    return np.outer(row, row) / sigma**2
+def distance_pairs(n_points: int) -> list[tuple[int, int]]:
+    """The pairs whose distance a planned session measures: p0-p1, and p1-p2 when there are three
+    or more points, so that the two check each other (method notes §13)."""
+    return [(0, 1), (1, 2)] if n_points >= 3 else [(0, 1)] if n_points >= 2 else []
+
+
+def distance_information(points: np.ndarray, means: list[np.ndarray], counts: list[int], sigma: float,
+                         pairs: list[tuple[int, int]] | None = None) -> np.ndarray:
+    """Information (P, P) of known distances between points (positions (G, 3) [m]; ``pairs``,
+    default p0-p1) with mean scaled Jacobians ``means[g]`` (3, P) over ``counts[g]`` samples: the
+    residuals (‖x̄_a − x̄_b‖ − D)/√(1/m_a + 1/m_b) of :class:`urdfcal.cost.PivotProblem`."""
+    out = np.zeros((means[0].shape[-1],) * 2)
+    for a, b in ([(0, 1)] if pairs is None else pairs):
+        u = (points[a] - points[b]) / np.linalg.norm(points[a] - points[b])
+        row = u @ (means[a] - means[b]) / np.sqrt(1.0 / counts[a] + 1.0 / counts[b])
+        out += np.outer(row, row) / sigma**2
+    return out
 
 
 def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
                      prior: np.ndarray, start: np.ndarray | None = None) -> list[list[int]]:
     """Greedy log-det selection of ``quota`` rows per point from candidate Jacobians ``Js[g]``
-    (K_g, 3, P) (tolerance units), noise ``sigma`` [m], prior information (P,), and a fixed
+    (K_g, 3, P) (solver units), noise ``sigma`` [m], prior information (P, P) (or its diagonal (P,)), and a fixed
     information ``start`` (P, P) (a known distance's) added to it. Returns the chosen indices per point, in pick order."""
     G = len(Js)
-    H = np.diag(prior).astype(float) + (0.0 if start is None else start)
+    prior = np.asarray(prior, dtype=float)
+    H = (np.diag(prior) if prior.ndim == 1 else prior.copy()) + (0.0 if start is None else start)
     chosen: list[list[int]] = [[] for _ in range(G)]
     means = [J.mean(axis=0) for J in Js]  # before a point's first pick: the pool's mean
     alive = [np.ones(len(J), dtype=bool) for J in Js]
@@ -629,14 +657,14 @@ def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
 
 def information_of(Js: list[np.ndarray], picks: list[list[int]], sigma: float,
                    points: np.ndarray | None = None) -> np.ndarray:
-    """Data information F of the picked rows (see :func:`data_information`), plus a known
-    distance between points 0 and 1 when their ``points`` (G, 3) are given."""
+    """Data information F of the picked rows (see :func:`data_information`), plus the known
+    distances of :func:`distance_pairs` when the ``points`` (G, 3) are given."""
     J = np.concatenate([Js[g][idx] for g, idx in enumerate(picks)])
     group = np.concatenate([np.full(len(idx), g) for g, idx in enumerate(picks)])
     F = data_information(J, group, len(picks), sigma)
     if points is not None:
-        F = F + distance_information(points, [Js[g][idx].mean(axis=0) for g, idx in enumerate(picks[:2])],
-                                     [len(idx) for idx in picks[:2]], sigma)
+        F = F + distance_information(points, [Js[g][idx].mean(axis=0) for g, idx in enumerate(picks)],
+                                     [len(idx) for idx in picks], sigma, distance_pairs(len(picks)))
     return F
 
 
@@ -658,7 +686,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
                            f"{MIN_ORIENTATIONS} (8 or more recommended)")
     tcp = np.asarray(req.tcp, dtype=float)
     chain = dh.chain_from_robot(robot)
-    design = Design.of(chain, req.prior, has_distance=req.known_distance)
+    design = Design.of(robot, chain, req.prior, has_distance=req.known_distance)
     infeasible: list[str] = []
     if req.points is not None:
         points, pools = [], []
@@ -697,11 +725,12 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
     for subset in subsets:
         Js = [Js_all[i] for i in subset]
         pts = np.array([points[i] for i in subset]) if req.known_distance and len(subset) > 1 else None
-        start = None if pts is None else distance_information(pts, [J.mean(axis=0) for J in Js[:2]],
-                                                               [req.orientations] * 2, sigma)
+        start = None if pts is None else distance_information(pts, [J.mean(axis=0) for J in Js],
+                                                               [req.orientations] * len(Js), sigma,
+                                                               distance_pairs(len(Js)))
         picks = greedy_d_optimal(Js, req.orientations, sigma, design.prior, start)
         F = information_of(Js, picks, sigma, pts)
-        predicted = ws.rms(np.linalg.inv(F + np.diag(design.prior)))
+        predicted = ws.rms(np.linalg.inv(F + design.prior))
         if best is None or predicted < best[0]:
             best = (predicted, subset, picks, F, pts)
     assert best is not None  # subsets is never empty
@@ -713,7 +742,7 @@ def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
     randoms = []
     for _ in range(RANDOM_DRAWS):
         rp = [list(rng.choice(len(J), size=min(req.orientations, len(J)), replace=False)) for J in Js]
-        randoms.append(ws.rms(np.linalg.inv(information_of(Js, rp, sigma, pts) + np.diag(design.prior))))
+        randoms.append(ws.rms(np.linalg.inv(information_of(Js, rp, sigma, pts) + design.prior)))
     angles = np.concatenate([pools[g][idx] for g, idx in enumerate(picks)])
     labels = [f"p{g}" for g, idx in enumerate(picks) for _ in idx]
     weak = [w for w, _ in weak_directions(F, design, observable_basis(robot, design))]

@@ -24,13 +24,15 @@ scaled for LM whatever the mix of metres and radians.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
 from ..errors import CalibrationError, DataError
 from ..model import dh
-from ..model.robot import Robot
+from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance_joints
 from ..session.data import Dataset
 from . import checks, identify, lm
 from .cost import ChainKinematics, PivotProblem, model_tips
@@ -39,46 +41,109 @@ from .outliers import find_outliers
 from .pivot import pivot_tcp
 from .result import CalibratedModel, CalibrationResult, ComplianceChoice, Quality, Rejection, Scatter, SolveSummary, Uncertainty
 from .screen import Screening, screen_rows
+from .tolerances import (
+    DEFAULT_OFFSET,
+    DEFAULT_ROTATION,
+    DEFAULT_TRANSLATION,
+    OriginTolerances,
+    PriorCovariance,
+    origin_jacobian,
+    whitening,
+)
 
-__all__ = ["Prior", "calibrate", "CalibrationResult", "Rejection", "Quality"]
+__all__ = ["Prior", "PriorModel", "MIN_TOLERANCE", "calibrate", "CalibrationResult", "Rejection", "Quality"]
 
 TCP_SCALE = 0.01
 """m: solver unit for the tip coordinates (no prior on the tip)."""
 
-MIN_TOLERANCE = 1e-6
-"""Smallest prior tolerance accepted [m for lengths, rad for angles]."""
-
-
 @dataclass(frozen=True)
 class Prior:
-    """Manufacturing tolerances (one standard deviation) of the nominal geometry.
+    """Tolerances (one standard deviation) of the URDF's chain joint origins, in SI units.
 
-    ``length`` for d and a [m], ``twist`` for α and β [rad], ``offset`` for θ [rad].
+    ``xyz`` [m per axis] and ``rpy`` [rad per axis] of each chain joint's ``<origin>``, ``offset``
+    [rad; a prismatic joint's in m] of its zero; ``joints`` per-joint overrides
+    ``{"elbow_joint": {"xyz": 2e-3, "rpy": ..., "offset": ...}}``. ``None`` takes the robot
+    profile's ``[tolerances]`` (:class:`urdfcal.model.robot.ToleranceSpec`), else the defaults
+    1 mm, 0.1°, 0.3° (1 mm for a prismatic zero): the distribution
+    :func:`urdfcal.design.simulate.perturb` draws true arms from. A per-joint value (profile or
+    ``joints``) wins over a global one; ``joints`` wins over the profile. The fit's prior is the
+    covariance these imply for the DH/Hayati parameters (:mod:`urdfcal.fit.tolerances`).
+
     ``enabled=False`` gives the plain least-squares fit. With ``adaptive`` (the default) the
-    tolerances are the starting scale: the data widen each family's (:func:`checks.evidence_scales`)
-    when the arm is further off than stated; ``adaptive=False`` keeps them fixed (and refuses
-    data that contradict them).
+    tolerances are the starting scale: the data widen each family's (translation, rotation,
+    offset; :func:`checks.evidence_scales`) when the arm is further off than stated;
+    ``adaptive=False`` keeps them fixed (and refuses data that contradict them).
     """
 
-    length: float = 1e-3
-    twist: float = float(np.deg2rad(0.1))
-    offset: float = float(np.deg2rad(0.3))
+    xyz: float | None = None
+    rpy: float | None = None
+    offset: float | None = None
+    joints: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     enabled: bool = True
     adaptive: bool = True
 
     def __post_init__(self):
-        for name in ("length", "twist", "offset"):
+        for name in ("xyz", "rpy", "offset"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise CalibrationError(f"prior tolerance '{name}' must be a positive finite number, got {value!r}")
-            if value < MIN_TOLERANCE:
-                raise CalibrationError(f"prior tolerance '{name}' = {value:g} is below {MIN_TOLERANCE:g} (m or rad): "
-                                       "no URDF is that exact, and it would freeze the parameters")
+            if value is not None:
+                _check_tolerance(value, f"prior tolerance '{name}'")
+        for joint, table in dict(self.joints).items():
+            for key, value in dict(table).items():
+                if key not in ("xyz", "rpy", "offset"):
+                    raise CalibrationError(f"prior tolerance override for joint '{joint}': unknown key '{key}' "
+                                           "(use xyz, rpy, offset)")
+                _check_tolerance(value, f"prior tolerance '{key}' of joint '{joint}'")
 
-    def tolerances(self, n: int) -> np.ndarray:
-        """(5n + 3,) tolerances of φ; the tip gets the solver scale ``TCP_SCALE``."""
-        per_link = np.array([self.offset, self.length, self.length, self.twist, self.twist])
-        return np.concatenate([np.tile(per_link, n), np.full(3, TCP_SCALE)])
+    def origin_tolerances(self, robot: Robot) -> OriginTolerances:
+        """Per chain joint (n,) translation [m], rotation [rad] and offset [rad; m prismatic] σ."""
+        spec = robot.tolerances
+        check_tolerance_joints(ToleranceSpec(joints={k: dict(v) for k, v in self.joints.items()}),
+                               robot.joint_names, "Prior(joints=...)")
+        glob = {
+            "xyz": self.xyz if self.xyz is not None else spec.xyz if spec.xyz is not None else DEFAULT_TRANSLATION,
+            "rpy": self.rpy if self.rpy is not None else spec.rpy if spec.rpy is not None else DEFAULT_ROTATION,
+        }
+        rev_offset = self.offset if self.offset is not None else spec.offset if spec.offset is not None else DEFAULT_OFFSET
+        n = robot.n_joints
+        out = {"xyz": np.empty(n), "rpy": np.empty(n), "offset": np.empty(n)}
+        for k, (name, prismatic) in enumerate(zip(robot.joint_names, robot.prismatic)):
+            own = {**spec.joints.get(name, {}), **dict(self.joints.get(name, {}))}
+            out["xyz"][k] = own.get("xyz", glob["xyz"])
+            out["rpy"][k] = own.get("rpy", glob["rpy"])
+            out["offset"][k] = own.get("offset", out["xyz"][k] if prismatic else rev_offset)
+        return OriginTolerances(out["xyz"], out["rpy"], out["offset"])
+
+
+def _check_tolerance(value, what: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise CalibrationError(f"{what} must be a positive finite number, got {value!r}")
+    if value < MIN_TOLERANCE:
+        raise CalibrationError(f"{what} = {value:g} is below {MIN_TOLERANCE:g} (m or rad): "
+                               "no URDF is that exact, and it would freeze the parameters")
+
+
+FALLBACK_SCALE = (float(np.deg2rad(0.1)), 1e-3, 1e-3, float(np.deg2rad(0.1)), float(np.deg2rad(0.1)))
+"""Solver unit per DH field (θ, d, a, α, β) for a parameter no origin error moves (prior σ 0)."""
+
+
+@dataclass(frozen=True)
+class PriorModel:
+    """The prior of one robot/chain under one :class:`Prior`, computed once per calibration:
+    the per-joint origin tolerances, Σ_φ per family (:class:`tolerances.PriorCovariance`) and the
+    solver unit of every φ (5n + 3): its prior σ (√diag Σ_φ), ``TCP_SCALE`` for the tool tip."""
+
+    origin: OriginTolerances
+    covariance: PriorCovariance
+    scales: np.ndarray
+
+    @staticmethod
+    def of(robot: Robot, chain: dh.DHChain, prior: Prior) -> "PriorModel":
+        origin = prior.origin_tolerances(robot)
+        cov = PriorCovariance.of(origin_jacobian(robot, chain), origin)
+        std = cov.std()
+        fallback = np.tile(FALLBACK_SCALE, chain.n)
+        scales = np.concatenate([np.where(std > MIN_TOLERANCE, std, fallback), np.full(3, TCP_SCALE)])
+        return PriorModel(origin, cov, scales)
 
 
 def calibrate(
@@ -127,7 +192,8 @@ def calibrate(
         kin = ChainKinematics(robot, chain, working.angles)
 
     counter = PassCounter(progress=progress)
-    setup = _Setup.prepare(robot, chain, working, prior, start, kin)
+    prior_model = PriorModel.of(robot, chain, prior)  # Σ_φ once per calibration: one batched conversion
+    setup = _Setup.prepare(robot, chain, working, prior_model, start, kin)
     ml = setup.objective(counter, "fit")
     ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
     sol = ml.solve(setup.u0, max_iterations, ml_ftol)
@@ -138,7 +204,7 @@ def calibrate(
             rejections += _fit_rejections(working, found, rejected)
             previous = setup.cols
             working = _subset(working, ~rejected, notes)
-            setup = _Setup.prepare(robot, chain, working, prior, start)
+            setup = _Setup.prepare(robot, chain, working, prior_model, start)
             ml = setup.objective(counter, "refit")
             u_start = found.u if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
@@ -294,13 +360,19 @@ class _Setup:
     u0: np.ndarray
     dof: int
     tolerances: np.ndarray
+    prior_model: PriorModel
+
+    def prior_blocks(self) -> np.ndarray:
+        """Σ_SS per family (3, k, k) on the identified kinematic columns, solver units."""
+        k = self.cols[self.kinematic]
+        return self.prior_model.covariance.restricted(k, self.scales[self.kinematic])
 
     def objective(self, counter: PassCounter, stage: str, prior_weight: float = 0.0) -> Objective:
         return Objective(kin=self.kin, problem=self.problem, base=self.base, columns=self.cols, scales=self.scales,
                          prior_rows=self.kinematic, prior_weight=prior_weight, stage=stage, counter=counter)
 
     @staticmethod
-    def prepare(robot, chain, dataset, prior, start, kin: ChainKinematics | None = None) -> "_Setup":
+    def prepare(robot, chain, dataset, prior_model: PriorModel, start, kin: ChainKinematics | None = None) -> "_Setup":
         n = chain.n
         kin = ChainKinematics(robot, chain, dataset.angles) if kin is None else kin
         problem = PivotProblem.from_dataset(dataset)
@@ -308,7 +380,7 @@ class _Setup:
         tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
         phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
         phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
-        tol = prior.tolerances(n)
+        tol = prior_model.scales
         has_distance = len(dataset.distances) > 0
         # one pass with Jacobian at nominal (for the TCP, the selection and the fit's first
         # iteration); the rank structure needs no more than a few thousand of its rows
@@ -339,17 +411,35 @@ class _Setup:
             chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal, tips_nominal=x0,
             selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
             base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols), tolerances=tol,
+            prior_model=prior_model,
         )
+
+
+@dataclass
+class _WhitenedObjective(Objective):
+    """The MAP objective: the prior rows are ``prior_matrix``·u[prior_rows] (a full matrix, the
+    whitened prior σ̂·L⁻¹ of Σ_SS, plus σ̂ on any compliances) instead of a weight per row."""
+
+    prior_matrix: np.ndarray | None = None
+
+    def with_prior(self, u: np.ndarray, r: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.prior_matrix is None:
+            return super().with_prior(u, r, Jr)
+        k = self.prior_rows
+        Jp = np.zeros((len(k), len(u)))
+        Jp[:, k] = self.prior_matrix
+        return np.concatenate([r, self.prior_matrix @ u[k]]), np.vstack([Jr, Jp])
 
 
 @dataclass(frozen=True)
 class _MapStage:
-    """The MAP fit and what it was built from: noise level, prior scales per family and per
-    kinematic column, the prior test, the objective solved and its solution."""
+    """The MAP fit and what it was built from: noise level, prior scales per family, the
+    whitening W = L⁻¹ of Σ_SS(τ) (solver units, kinematic columns), the prior test, the
+    objective solved and its solution."""
 
     sigma: float
     tau: np.ndarray
-    tau_k: np.ndarray
+    whiten: np.ndarray
     prior_check: checks.PriorTest | None
     objective: Objective
     solution: lm.LeastSquaresResult
@@ -358,31 +448,37 @@ class _MapStage:
 def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: int) -> _MapStage:
     """Noise level from the data-only fit, the prior scales the evidence chooses (or the stated
     ones), the prior test, and the MAP fit from the data-only solution (none for ``--no-prior``
-    or exact data)."""
+    or exact data). The prior residual is σ̂·L⁻¹(φ_S − φ₀,S), L Lᵀ = Σ_SS(τ) (method notes §13)."""
     cols, kinematic = setup.cols, setup.kinematic
     P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
     sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
-    family = np.array(checks.FAMILY_OF_FIELD)[cols[kinematic] % 5]
+    blocks = setup.prior_blocks()
     tau = np.ones(len(checks.FAMILIES))
     if prior.enabled and prior.adaptive and sigma > 0:
-        tau = checks.evidence_scales(sol.jac, sigma, kinematic, family, sol.x)
-    tau_k = tau[family]  # per kinematic column
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x)
+    W, _ = whitening(np.einsum("f,fij->ij", tau**2, blocks))
     prior_check = None
     if prior.enabled:
-        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, tau_k)
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, W)
         if not prior_check.passed:
             raise CalibrationError(
                 f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "
                 f"would misfit the data by {prior_check.statistic:.0f} (noise units, bound {prior_check.bound:.0f} "
-                f"for {prior_check.dof} parameters). Widen the prior tolerances (length, twist, offset) to what "
-                "this arm's URDF can be trusted to, or let the data choose them (no fixed prior)"
+                f"for {prior_check.dof} parameters). Widen the joint-origin tolerances (--tolerance-xyz-mm, "
+                "--tolerance-rpy-deg, --tolerance-offset-deg) to what this arm's URDF can be trusted to, or let "
+                "the data choose them (no --fixed-prior)"
             )
     if not (prior.enabled and sigma > 0):
-        return _MapStage(sigma, tau, tau_k, prior_check, ml, sol)
-    objective = replace(ml, stage="map", prior_rows=np.concatenate([kinematic, np.arange(P, P + m)]),
-                        prior_weight=np.concatenate([sigma / tau_k, np.full(m, sigma)]))
+        return _MapStage(sigma, tau, W, prior_check, ml, sol)
+    matrix = np.zeros((len(kinematic) + m, len(kinematic) + m))
+    matrix[: len(kinematic), : len(kinematic)] = sigma * W
+    matrix[len(kinematic):, len(kinematic):] = sigma * np.eye(m)
+    fields_of = {f.name: getattr(ml, f.name) for f in dataclass_fields(ml)}
+    fields_of.update(stage="map", prior_rows=np.concatenate([kinematic, np.arange(P, P + m)]), prior_weight=0.0,
+                     prior_matrix=matrix)
+    objective = _WhitenedObjective(**fields_of)
     final = objective.solve(sol.x, max_iterations, first=objective.with_prior(sol.x, sol.fun, sol.jac))
-    return _MapStage(sigma, tau, tau_k, prior_check, objective, final)
+    return _MapStage(sigma, tau, W, prior_check, objective, final)
 
 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
@@ -394,7 +490,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
     extra = np.arange(P, P + m)
     stage = _map_stage(setup, ml, sol, prior, max_iterations)
-    sigma, tau, tau_k, prior_check = stage.sigma, stage.tau, stage.tau_k, stage.prior_check
+    sigma, tau, W, prior_check = stage.sigma, stage.tau, stage.whiten, stage.prior_check
     objective, final = stage.objective, stage.solution
     # on the final estimate: the data-only one may wander in weakly observed directions that the
     # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
@@ -409,11 +505,11 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
     crit_after, rms_after = problem.criterion(x1)
 
-    prior_info = np.zeros(P + m)  # prior information per unknown, in solver units
+    prior_info = np.zeros((P + m, P + m))  # prior information Σ_SS(τ)⁻¹ = WᵀW (full), in solver units
     if objective is not ml:
-        prior_info[kinematic] = 1.0 / tau_k**2
-        prior_info[extra] = 1.0
-    H = Jr1.T @ Jr1 + sigma**2 * np.diag(prior_info)
+        prior_info[np.ix_(kinematic, kinematic)] = W.T @ W
+        prior_info[extra, extra] = 1.0
+    H = Jr1.T @ Jr1 + sigma**2 * prior_info
     cov_all = sigma**2 * np.linalg.pinv(H)
     cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
     std = np.zeros(5 * n + 3)
@@ -433,16 +529,28 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)
 
-    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all)
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all, tau, W)
     for t in distance_checks:
         if not t.passed:
+            others = [f"{o.a}-{o.b}" for o in distance_checks if o is not t]
+            against = (f"the other known distance(s) {', '.join(others)}: with them the data give" if others else
+                       "the arm's own scale: without it the data and the nominal link lengths give")
+            advice = ("one of them is wrong (a measuring slip or the wrong pair of points): re-measure them" if others
+                      else "a measuring slip or the wrong pair of points? Check it, or measure a second pair (e.g. "
+                           "p1-p2) so that the distances check each other; widen --tolerance-xyz-mm if the URDF's "
+                           "origins are not trusted")
             raise DataError(
-                f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with the arm's own scale: without it the data "
-                f"and the nominal link lengths give {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring "
-                "slip or the wrong pair of points? Check it (or widen the length tolerance if the URDF's lengths "
-                "are not trusted)"
+                f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with {against} {t.predicted:.4f} ± "
+                f"{t.std:.4f} m ({t.z:+.1f} sigma, limit {checks.DISTANCE_Z_LIMIT}: a correct distance is refused "
+                f"about once in 1000) — {advice}"
             )
     reach = _workspace_spread(robot, setup.chain, params, tcp)
+    if len(distance_checks) == 1:
+        t = distance_checks[0]
+        notes.append(f"one known distance: it sets the scale and is checked only against the nominal link lengths "
+                     f"({t.std / t.given * 100:.2f}% = {t.std * 1e3:.1f} mm on it, 1 sigma); a slip smaller than "
+                     f"{2 * t.std * 1e3:.1f} mm goes unnoticed and scales the arm with it. Measure a second pair "
+                     "(e.g. p1-p2) and the two check each other")
     for t in distance_checks:
         if abs(t.z) > checks.DISTANCE_Z_WARN:
             rel = (t.given - t.predicted) / t.predicted
@@ -474,7 +582,7 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     uncertainty = Uncertainty(
         std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
-        damped=_damped_directions(Jr1, sigma, kinematic, cols, names, tau_k) if objective is not ml else [],
+        damped=_damped_directions(Jr1, sigma, kinematic, cols, names, W) if objective is not ml else [],
     )
     solve = SolveSummary(x=final.x, cost=float(final.cost), jac=final.jac, status=int(final.status),
                          message=str(final.message), passes=counter.passes, history=counter.history)
@@ -486,8 +594,17 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     )
 
 
+def _length_columns(setup: "_Setup") -> np.ndarray:
+    """Positions in u of the identified DH lengths (d, a)."""
+    cols = setup.cols
+    return np.flatnonzero((cols < 5 * setup.chain.n) & np.isin(cols % 5, (dh.D, dh.A)))
+
+
 def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray, x: np.ndarray,
-                    sigma: float, cov_u: np.ndarray) -> list[checks.DistanceTest]:
+                    sigma: float, cov_u: np.ndarray, tau: np.ndarray, W: np.ndarray) -> list[checks.DistanceTest]:
+    """Each known distance against what the session says without it: one distance against the
+    scale of the nominal lengths (their covariance from Σ_φ(τ), :func:`checks.scale_test`),
+    several against each other (leave-one-out, :func:`checks.distance_tests`, prior whitened by W)."""
     problem = setup.problem
     if not len(problem.pairs):
         return []
@@ -499,19 +616,18 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     labels = setup.dataset.labels
     pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
     if len(pairs) == 1:
-        n_link = 5 * setup.chain.n
-        where = np.flatnonzero((setup.cols < n_link) & np.isin(setup.cols % 5, (dh.D, dh.A)))  # into u
+        where = _length_columns(setup)  # into u
         lengths = setup.cols[where]
         fitted = setup.base.copy()
         fitted[setup.cols] += setup.scales * u[: len(setup.cols)]
         nominal = setup.chain.params.ravel()
         cov_lengths = cov_u[np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
+        prior_lengths = setup.prior_model.covariance.total(tau)[np.ix_(lengths, lengths)]
         (a, b), = pairs
         return [checks.scale_test(a, b, float(problem.lengths[0]), fitted[lengths], nominal[lengths],
-                                  float(setup.tolerances[lengths][0]) if len(lengths) else 1.0, float(mean_var[0]),
-                                  cov_lengths)]
+                                  prior_lengths, float(mean_var[0]), cov_lengths)]
     return checks.distance_tests(Jr[:m], r[:m], Jr[m:], r[m:], problem.pair_weights, problem.distances(x), u,
-                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths)
+                                 setup.kinematic, sigma, mean_var, pairs, problem.lengths, W)
 
 
 def _scale_to_nominal_lengths(setup: "_Setup", params: np.ndarray, tcp: np.ndarray, held: list[int],
@@ -520,17 +636,16 @@ def _scale_to_nominal_lengths(setup: "_Setup", params: np.ndarray, tcp: np.ndarr
     nominal ones, instead of the one length held during the fit; returns (params, tcp, relative
     standard deviation of the scale). The pivot criterion cannot see a uniform scale, so this
     changes no residual but their size; with one held length the scale error is that length's
-    error, averaged over all of them it is smaller (method notes §5)."""
-    n_link = 5 * setup.chain.n
-    cols = setup.cols
-    where = np.flatnonzero((cols < n_link) & np.isin(cols % 5, (dh.D, dh.A)))  # into u
-    lengths = np.concatenate([cols[where], held]).astype(int)
+    error, averaged over all of them it is smaller (method notes §5). The nominal lengths'
+    errors are correlated: their covariance is Σ_φ(τ)'s block (method notes §13)."""
+    where = _length_columns(setup)  # into u
+    lengths = np.concatenate([setup.cols[where], held]).astype(int)
     fitted, nominal = params.ravel()[lengths], setup.chain.params.ravel()[lengths]
-    P = len(cols)
+    P = len(setup.cols)
     cov = np.zeros((len(lengths), len(lengths)))
     cov[: len(where), : len(where)] = cov_all[:P, :P][np.ix_(where, where)] * np.outer(setup.scales[where], setup.scales[where])
-    tol = float(setup.tolerances[lengths][0]) * float(tau[checks.FAMILIES.index("length")])
-    k, var_k = checks.length_scale(fitted, nominal, tol, cov, trigger=1.0)
+    prior_lengths = setup.prior_model.covariance.total(tau)[np.ix_(lengths, lengths)]
+    k, var_k = checks.length_scale(fitted, nominal, prior_lengths, cov, trigger=1.0)
     out = params.copy()
     out[:, dh.D] /= k
     out[:, dh.A] /= k
@@ -552,7 +667,7 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
 
     The prediction is the mean squared error of the estimate propagated to the tips of
     ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ with the
-    prior information Λ (``prior_info``, solver units), plus the squared bias of the prior's pull,
+    prior information Λ (``prior_info``, solver units: Σ_SS(τ)⁻¹, full), plus the squared bias of the prior's pull,
     b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in for the truth. The bound weakens the
     prior by ``PRIOR_DOUBT``² (Λ/d²): where only the tolerances hold a direction, a claim should
     not rest on them being exact. Without a known distance the scale's relative uncertainty
@@ -569,10 +684,10 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
     out = []
     for doubt in (1.0, checks.PRIOR_DOUBT):
-        H = JtJ + sigma**2 * np.diag(prior_info) / doubt**2
+        H = JtJ + sigma**2 * prior_info / doubt**2
         H_inv = np.linalg.pinv(H)
         bias = np.zeros(len(ext))
-        bias[:P] = (-sigma**2 * H_inv @ (prior_info / doubt**2 * u))[:P]
+        bias[:P] = (-sigma**2 * H_inv @ (prior_info @ u / doubt**2))[:P]
         cov = np.zeros((len(ext), len(ext)))
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
         geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
@@ -581,17 +696,22 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
 
 
-def _damped_directions(J, sigma, kinematic, cols, names, tau, top=3) -> list[dict]:
+def _damped_directions(J, sigma, kinematic, cols, names, W, top=3) -> list[dict]:
     """Directions of the kinematic parameters where the prior outweighs the data.
 
-    The data information J^T J / σ̂² (tip marginalised out) is compared with the prior's
-    (diag τ⁻² in tolerance units); eigen-directions with a ratio below 1 are reported.
+    The data information F = JᵀJ/σ̂² (tip marginalised out) is compared with the prior's
+    Σ_SS(τ)⁻¹ = WᵀW: in whitened units (L = W⁻¹) the eigen-directions of LᵀFL with a ratio below
+    1 are reported, each mapped back to the parameters (L e, normalised).
     """
-    w, V = np.linalg.eigh(checks.kinematic_information(J, sigma, kinematic) * np.outer(tau, tau))
+    L = np.linalg.solve(W, np.eye(len(W)))
+    Ft = L.T @ checks.kinematic_information(J, sigma, kinematic) @ L
+    w, V = np.linalg.eigh(0.5 * (Ft + Ft.T))
     out = []
-    for lam, v in zip(w, V.T):
+    for lam, e in zip(w, V.T):
         if lam >= 1.0:
             break
+        v = L @ e
+        v = v / np.linalg.norm(v)
         order = np.argsort(-np.abs(v))[:top]
         out.append(
             {

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .tolerances import whitening
+
 MAX_LENGTH_CHANGE = 0.05
 """m: largest change of a DH length (d, a) or of the tool tip from its pivot estimate that is
 still a plausible correction of a URDF; beyond it the fit found a degenerate model."""
@@ -47,16 +49,18 @@ NOMINAL_DISTANCE_SLACK = (0.25, 0.01)
 PRIOR_TEST_ALPHA = 1e-6
 """Tail probability of the prior-consistency test (a clean session is refused once in 10⁶)."""
 
-DISTANCE_Z_LIMIT = 3.0
+DISTANCE_Z_LIMIT = 3.3
 """A known distance this many standard deviations from what the data and nominal lengths say
-without it is refused (a correct one is refused about once in 400)."""
+without it is refused: a stated false-alarm rate of 0.1 % (two-sided normal) for a correct one;
+measured over simulated sessions in ``scripts/distance_alarm.py``."""
 
 DISTANCE_Z_WARN = 2.0
 """Beyond this many standard deviations a known distance is flagged in the notes."""
 
 SPREAD_TRIGGER = 2.0
-"""When the fitted lengths (rescaled) miss the nominal ones by more than this many tolerances
-(RMS), the arm is further off than stated and that spread replaces the stated length tolerance."""
+"""When the fitted lengths (rescaled) miss the nominal ones by more than this many standard
+deviations (Mahalanobis RMS under Σ_φ), the arm is further off than stated and that spread widens
+the scale's prior."""
 
 SIGMA_FLOOR = 1e-5
 """m: noise level used in the tests when the data are (nearly) exact, so that they weigh the
@@ -181,32 +185,31 @@ class PriorTest:
 
 
 def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray,
-               scale: np.ndarray | float = 1.0) -> PriorTest:
+               whiten: np.ndarray | None = None) -> PriorTest:
     """The data-misfit the prior imposes, in noise units, at the data-only estimate ``u``.
 
-    Linearised, the MAP estimate is u_map = (F + I)⁻¹ F u_k and it raises the data's sum of
-    squares by σ²·S with S = u_kᵀ (F + I)⁻¹ F (F + I)⁻¹ u_k = Σ_i λ_i/(λ_i + 1)² (v_iᵀu_k)²
-    (λ_i, v_i the eigenpairs of the data information F in tolerance units). When the arm is
-    within the tolerances, E[S] = Σ 1/(λ_i + 1) ≤ P and S is stochastically below χ²_P; a
-    larger S means the tolerances contradict the data (the fit would be pulled to nominal and
-    its predicted accuracy be wrong). Exact data (σ → 0) give S → 0: the prior has no weight.
-    ``scale`` (per kinematic column) widens the tolerances (the evidence's choice).
+    In whitened units v = W u_k (W = L⁻¹, L Lᵀ = Σ_SS the prior covariance in solver units,
+    ``whiten``; identity if None) the prior is N(0, I) and the data information is
+    F̃ = Lᵀ F L. Linearised, the MAP estimate is v_map = (F̃ + I)⁻¹ F̃ v and it raises the data's
+    sum of squares by σ²·S with S = vᵀ (F̃ + I)⁻¹ F̃ (F̃ + I)⁻¹ v = Σ_i λ_i/(λ_i + 1)² (e_iᵀv)²
+    (λ_i, e_i the eigenpairs of F̃). When the arm is within the tolerances, E[S] = Σ 1/(λ_i + 1) ≤ P
+    and S is stochastically below χ²_P; a larger S means the tolerances contradict the data (the
+    fit would be pulled to nominal and its predicted accuracy be wrong). Exact data (σ → 0) give
+    S → 0: the prior has no weight.
     """
-    scale = np.broadcast_to(np.asarray(scale, dtype=float), (len(kinematic),))
-    Fk = kinematic_information(J, max(sigma, 1e-15), kinematic) * np.outer(scale, scale)
-    lam, V = np.linalg.eigh(Fk)
+    k = len(kinematic)
+    W = np.eye(k) if whiten is None else np.asarray(whiten, dtype=float)
+    L = np.linalg.solve(W, np.eye(k))
+    Fk = L.T @ kinematic_information(J, max(sigma, 1e-15), kinematic) @ L
+    lam, V = np.linalg.eigh(0.5 * (Fk + Fk.T))
     lam = np.clip(lam, 0.0, None)
-    proj = V.T @ (u[kinematic] / scale)
+    proj = V.T @ (W @ u[kinematic])
     S = float(np.sum(lam / (lam + 1.0) ** 2 * proj**2))
-    dof = len(kinematic)
-    return PriorTest(S, dof, chi2_isf(PRIOR_TEST_ALPHA, dof))
+    return PriorTest(S, k, chi2_isf(PRIOR_TEST_ALPHA, k))
 
 
-FAMILIES = ("offset", "length", "twist")
-"""Parameter families whose prior scale the evidence chooses: θ offsets; d, a; α, β."""
-
-FAMILY_OF_FIELD = (0, 1, 1, 2, 2)
-"""Family index of each DH field (θ, d, a, α, β)."""
+FAMILIES = ("translation", "rotation", "offset")
+"""Families of joint-origin errors whose prior scale the evidence chooses (:mod:`urdfcal.fit.tolerances`)."""
 
 MAX_PRIOR_SCALE = 1000.0
 """Largest evidence-chosen widening of a tolerance (beyond it the prior has no weight anyway)."""
@@ -218,60 +221,75 @@ MIN_GAMMA = 1.0
 """A family whose parameters the data determine less than this in all (γ) keeps its stated scale."""
 
 
-def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, family: np.ndarray, u: np.ndarray,
-                    rounds: int = 100) -> np.ndarray:
-    """Prior scale τ_f ≥ 1 of each family (multiplying the stated tolerances) that maximises the
-    linearised evidence, by MacKay's fixed point (method notes §12).
+def prior_information(blocks: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Λ = Σ(τ)⁻¹ (k, k) of the prior Σ(τ) = Σ_f τ_f² blocks[f] (solver units), directions it
+    does not span held by the floor of :func:`urdfcal.fit.tolerances.whitening`."""
+    return whitening(np.einsum("f,fij->ij", np.asarray(tau, dtype=float) ** 2, blocks))[1]
 
-    Around the data-only estimate u (solver units = stated tolerances; u_k its kinematic part)
-    the data term is (v − u_k)ᵀF(v − u_k), F the information with the tool tip marginalised.
-    With prior v ~ N(0, diag τ²): A = F + diag(τ⁻²), posterior mean m = A⁻¹F u_k, and per family
-    γ_f = Σ_{i∈f} (1 − (A⁻¹)_ii / τ_f²) (the parameters the data determine), τ_f² = ‖m_f‖² / γ_f.
-    A family with γ_f < ``MIN_GAMMA`` keeps τ = 1; τ is kept within [1, ``MAX_PRIOR_SCALE``]: the
-    stated tolerances are how exact the user says the URDF is at best. The widened scales are
-    used only when they raise the log evidence log p(u_k | τ), u_k ~ N(0, F⁻¹ + diag τ²), by at
-    least ``EVIDENCE_MARGIN`` over the stated ones (a Bayes factor of e³ ≈ 20, "strong"):
-    a noisy fixed point on an arm within tolerance must not loosen the prior.
+
+def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: np.ndarray, u: np.ndarray,
+                    rounds: int = 100) -> np.ndarray:
+    """Prior scale τ_f ≥ 1 of each family (multiplying its stated origin tolerances) that
+    maximises the linearised evidence (method notes §12–13).
+
+    Around the data-only estimate u (solver units; u_k its kinematic part) the data term is
+    (v − u_k)ᵀF(v − u_k), F the information with the tool tip marginalised. The prior is
+    v ~ N(0, C(τ)), C(τ) = Σ_f τ_f² C_f with C_f = ``blocks[f]`` (Σ_SS of origin family f,
+    solver units: correlated, not diagonal), Λ = C⁻¹. With A = F + Λ and the posterior mean
+    m = A⁻¹F u_k, the evidence's stationarity in τ_f² gives the fixed point (MacKay's, for a
+    prior that is a sum of families)
+
+        γ_f = tr(Λ D_f) − tr(Λ A⁻¹ Λ D_f),   τ_f² ← τ_f² · mᵀ Λ D_f Λ m / γ_f,   D_f = τ_f² C_f,
+
+    which for a diagonal C is γ_f = Σ_{i∈f}(1 − (A⁻¹)_ii/τ_f²), τ_f² = ‖m_f‖²/γ_f. A family with
+    γ_f < ``MIN_GAMMA`` keeps τ = 1; τ stays within [1, ``MAX_PRIOR_SCALE``]: the stated
+    tolerances are how exact the user says the URDF is at best. The widened scales are used only
+    when they raise the log evidence log p(u_k | τ), u_k ~ N(0, F⁻¹ + C(τ)), by at least
+    ``EVIDENCE_MARGIN`` over the stated ones (a Bayes factor of e³ ≈ 20, "strong").
 
     Args:
-        family: (k,) family index of each kinematic column (see ``FAMILY_OF_FIELD``).
+        blocks: (len(FAMILIES), k, k) the prior covariance per family at τ = 1.
     Returns:
         (len(FAMILIES),) τ per family.
     """
     F = kinematic_information(J, max(sigma, 1e-15), kinematic)
     uk = u[kinematic]
     Fu = F @ uk
+    present = np.array([np.trace(b) > 0 for b in blocks])
 
     def log_evidence(t: np.ndarray) -> float:
-        # u_k ~ N(0, F⁻¹ + T), T = diag τ²: up to a constant, with A = F + T⁻¹ (Woodbury and the
-        # determinant lemma, no inverse of a possibly singular F)
-        Tk = t[family] ** 2
-        A = F + np.diag(1.0 / Tk)
-        sign, logdet = np.linalg.slogdet(A)
-        quad = float(uk @ Fu - Fu @ np.linalg.lstsq(A, Fu, rcond=None)[0])
-        return -0.5 * (float(np.sum(np.log(Tk))) + logdet + quad)
+        # u_k ~ N(0, F⁻¹ + C): up to a constant, with A = F + Λ (Woodbury and the determinant
+        # lemma, no inverse of a possibly singular F); log det C = −log det Λ
+        Lam = prior_information(blocks, t)
+        sign_l, logdet_l = np.linalg.slogdet(Lam)
+        sign, logdet = np.linalg.slogdet(F + Lam)
+        quad = float(uk @ Fu - Fu @ np.linalg.lstsq(F + Lam, Fu, rcond=None)[0])
+        return -0.5 * (-logdet_l + logdet + quad)
+
+    def gammas(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Lam = prior_information(blocks, t)
+        cov = np.linalg.pinv(F + Lam)
+        m = cov @ Fu
+        g, num = np.zeros(len(t)), np.zeros(len(t))
+        for f in np.flatnonzero(present):
+            D = t[f] ** 2 * blocks[f]
+            LD = Lam @ D
+            g[f] = float(np.trace(LD) - np.trace(Lam @ cov @ LD))
+            num[f] = float(m @ LD @ Lam @ m)
+        return g, num, m
 
     tau = np.ones(len(FAMILIES))
     for _ in range(rounds):
-        A = F + np.diag(1.0 / tau[family] ** 2)
-        cov = np.linalg.pinv(A)
-        m = cov @ Fu
+        g, num, _ = gammas(tau)
         new = tau.copy()
-        for f in range(len(FAMILIES)):
-            idx = family == f
-            if not idx.any():
-                continue
-            gamma = float(np.sum(1.0 - np.diag(cov)[idx] / tau[f] ** 2))
-            new[f] = float(np.clip(np.sqrt(np.sum(m[idx] ** 2) / gamma), 1.0, MAX_PRIOR_SCALE)) if gamma > 1e-12 else 1.0
-        if np.max(np.abs(np.log(new) - np.log(tau))) < 1e-6:
+        for f in np.flatnonzero(present):
+            new[f] = float(np.clip(tau[f] * np.sqrt(num[f] / g[f]), 1.0, MAX_PRIOR_SCALE)) if g[f] > 1e-12 else 1.0
+        if np.max(np.abs(np.log(new) - np.log(tau))) < 1e-4:
             tau = new
             break
         tau = new
-    cov = np.linalg.pinv(F + np.diag(1.0 / tau[family] ** 2))
-    for f in range(len(FAMILIES)):  # families the data barely determine keep their stated scale
-        idx = family == f
-        if idx.any() and float(np.sum(1.0 - np.diag(cov)[idx] / tau[f] ** 2)) < MIN_GAMMA:
-            tau[f] = 1.0
+    g, _, _ = gammas(tau)
+    tau[g < MIN_GAMMA] = 1.0  # families the data barely determine keep their stated scale
     if log_evidence(tau) - log_evidence(np.ones(len(FAMILIES))) < EVIDENCE_MARGIN:
         return np.ones(len(FAMILIES))  # the data do not clearly say the arm is further off
     return tau
@@ -313,36 +331,41 @@ class DistanceTest:
         return abs(self.z) <= DISTANCE_Z_LIMIT
 
 
-def length_scale(fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
+def length_scale(fitted: np.ndarray, nominal: np.ndarray, prior_cov: np.ndarray,
                  fitted_cov: np.ndarray | None = None, trigger: float = SPREAD_TRIGGER) -> tuple[float, float]:
     """The scale k of fitted lengths L' relative to the nominal L, and its variance.
 
-    Each nominal length is within ``tolerance`` of the truth, so k̂ = Σ L'L / Σ L², var k̂ =
-    τ²·tolerance² / Σ L² + Lᵀ C L / (Σ L²)², with τ the lengths' RMS misfit L'/k̂ − L in
-    tolerances when above ``trigger`` (an arm further off than stated), else 1, and C the fitted
-    lengths' posterior covariance ``fitted_cov`` (a short session leaves them uncertain).
+    k̂ = Σ L'L / Σ L², a linear functional of the lengths: the nominal ones are off from the truth
+    by δL ~ N(0, Σ_LL) (``prior_cov``, the lengths' block of Σ_φ, correlations included: method
+    notes §13), so var k̂ = s²·Lᵀ Σ_LL L / (Σ L²)² + Lᵀ C L / (Σ L²)², with C the fitted lengths'
+    posterior covariance ``fitted_cov`` (a short session leaves them uncertain) and s the lengths'
+    Mahalanobis RMS misfit √(rᵀ Σ_LL⁺ r / len), r = L'/k̂ − L, when above ``trigger`` (an arm
+    further off than stated), else 1.
     """
     L, Lp = np.asarray(nominal, dtype=float), np.asarray(fitted, dtype=float)
+    S = np.asarray(prior_cov, dtype=float)
     norm2 = float(L @ L)
     k = float(Lp @ L) / norm2
-    misfit = float(np.sqrt(np.mean(((Lp / k - L) / tolerance) ** 2))) if len(L) else 0.0
+    r = Lp / k - L
+    misfit = float(np.sqrt(max(r @ np.linalg.pinv(S) @ r, 0.0) / len(L))) if len(L) else 0.0
     spread = misfit if misfit > trigger else 1.0
-    var_k = (spread * tolerance) ** 2 / norm2
+    var_k = spread**2 * float(L @ S @ L) / norm2**2
     if fitted_cov is not None:
         var_k += float(L @ fitted_cov @ L) / norm2**2
     return k, var_k
 
 
-def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, tolerance: float,
+def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.ndarray, prior_cov: np.ndarray,
                extra_var: float, fitted_cov: np.ndarray | None = None) -> DistanceTest:
     """The only known distance against the scale the nominal link lengths imply.
 
     Pivot data see shape, not size: with one distance, the fitted arm takes its scale from it, so
     a distance wrong by a factor k scales every fitted length by k; :func:`length_scale` estimates
-    k from the fitted and nominal lengths. The distance the lengths predict is given / k̂, its
-    variance given²·var k̂ / k̂⁴ + ``extra_var``.
+    k from the fitted and nominal lengths (``prior_cov``: the nominal lengths' covariance from
+    Σ_φ). The distance the lengths predict is given / k̂, its variance given²·var k̂ / k̂⁴ +
+    ``extra_var``.
     """
-    k, var_k = length_scale(fitted, nominal, tolerance, fitted_cov)
+    k, var_k = length_scale(fitted, nominal, prior_cov, fitted_cov)
     predicted = given / k
     std = math.sqrt(given**2 * var_k / k**4 + extra_var)
     return DistanceTest(a, b, float(given), float(predicted), std)
@@ -350,12 +373,14 @@ def scale_test(a: str, b: str, given: float, fitted: np.ndarray, nominal: np.nda
 
 def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, J_dist: np.ndarray, r_dist: np.ndarray,
                    pair_weights: np.ndarray, d_now: np.ndarray, u: np.ndarray, kinematic: np.ndarray, sigma: float,
-                   mean_var: np.ndarray, pairs: list[tuple[str, str]], given: np.ndarray) -> list[DistanceTest]:
+                   mean_var: np.ndarray, pairs: list[tuple[str, str]], given: np.ndarray,
+                   whiten: np.ndarray | None = None) -> list[DistanceTest]:
     """Each of several known distances against the estimate without it (leave-one-out).
 
     From the solution ``u`` (solver units), one Gauss–Newton step of the tip rows (J_tips,
     r_tips), the *other* distance rows (J_dist, r_dist, weighted by ``pair_weights``; they carry
-    the scale) and the tolerance prior (rows w·u_k, w = σ) gives the estimate without distance
+    the scale) and the tolerance prior (rows W·u_k, W = ``whiten`` the prior's whitening in
+    solver units, identity if None; noise units, as the other rows ÷ σ) gives the estimate without distance
     k; its distance is ``d_now[k] + g δ`` (g = ∂distance/∂u) with variance
     σ² g (AᵀA)⁻¹ gᵀ + ``mean_var[k]`` (the point means' own error, m²). A scale every distance
     agrees on is thus not held against them; a single slip stands out. (One distance alone is
@@ -364,13 +389,14 @@ def distance_tests(J_tips: np.ndarray, r_tips: np.ndarray, J_dist: np.ndarray, r
     w = max(sigma, SIGMA_FLOOR)
     P = J_tips.shape[1]
     G = J_dist / pair_weights[:, None]
+    Wp = np.eye(len(kinematic)) if whiten is None else np.asarray(whiten, dtype=float)
     Jp = np.zeros((len(kinematic), P))
-    Jp[np.arange(len(kinematic)), kinematic] = 1.0
+    Jp[:, kinematic] = Wp
     out = []
     for k, (a, bb) in enumerate(pairs):
         others = np.arange(len(pairs)) != k
         A = np.vstack([J_tips / w, J_dist[others] / w, Jp])
-        b = np.concatenate([r_tips / w, r_dist[others] / w, u[kinematic]])
+        b = np.concatenate([r_tips / w, r_dist[others] / w, Wp @ u[kinematic]])
         delta = -np.linalg.lstsq(A, b, rcond=None)[0]
         g = G[k]
         var = float(g @ np.linalg.pinv(A.T @ A) @ g) + float(mean_var[k])

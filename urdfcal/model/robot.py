@@ -38,15 +38,88 @@ _PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismat
 _BUNDLED_FILE_FIXES = {"ur3": "ur3_robot.urdf"}
 
 
+TOLERANCE_KEYS = {"xyz_mm": ("xyz", 1e-3), "rpy_deg": ("rpy", float(np.pi / 180.0)),
+                  "offset_deg": ("offset", float(np.pi / 180.0))}
+"""Keys of a profile's ``[tolerances]`` table: (field of :class:`ToleranceSpec`, SI per unit)."""
+
+JOINT_TOLERANCE_KEYS = {**TOLERANCE_KEYS, "offset_mm": ("offset", 1e-3)}
+"""Keys of ``[tolerances.joints.NAME]`` (``offset_mm`` for a prismatic joint's zero)."""
+
+MIN_TOLERANCE = 1e-6
+"""Smallest tolerance accepted [m or rad]: no URDF is that exact, and it would freeze the parameters."""
+
+
+@dataclass(frozen=True)
+class ToleranceSpec:
+    """Joint-origin tolerances (one standard deviation) stated for a robot, in SI units; ``None``
+    where not stated. ``xyz`` [m per axis] and ``rpy`` [rad per axis] of each chain joint's
+    ``<origin>``, ``offset`` [rad; m for a prismatic joint] of its zero; ``joints`` per-joint
+    overrides ``{name: {"xyz" | "rpy" | "offset": value}}``."""
+
+    xyz: float | None = None
+    rpy: float | None = None
+    offset: float | None = None
+    joints: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+def check_tolerance(value, where: str) -> float:
+    """``value`` [m or rad] as a float, or a RobotError naming ``where`` (positive, finite, ≥ 1e-6)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+        raise RobotError(f"{where} = {value!r}: a tolerance must be a positive finite number")
+    if value < MIN_TOLERANCE:
+        raise RobotError(f"{where} = {value:g} (SI {value:g} m or rad) is below {MIN_TOLERANCE:g}: no URDF is "
+                         "that exact, and it would freeze the parameters")
+    return float(value)
+
+
+def _read_tolerances(raw, path: Path) -> ToleranceSpec:
+    """A profile's ``[tolerances]`` table (mm, deg) as a ToleranceSpec (SI)."""
+    if not isinstance(raw, dict):
+        raise RobotError(f"{path}: 'tolerances' must be a table ([tolerances] with xyz_mm, rpy_deg, offset_deg)")
+    glob: dict[str, float] = {}
+    joints: dict[str, dict[str, float]] = {}
+    for key, value in raw.items():
+        if key == "joints":
+            if not isinstance(value, dict):
+                raise RobotError(f"{path}: [tolerances.joints] must hold tables [tolerances.joints.NAME]")
+            for name, table in value.items():
+                if not isinstance(table, dict):
+                    raise RobotError(f"{path}: [tolerances.joints.{name}] must be a table (xyz_mm, rpy_deg, offset_deg)")
+                joints[name] = {}
+                for k, v in table.items():
+                    if k not in JOINT_TOLERANCE_KEYS:
+                        raise RobotError(f"{path}: [tolerances.joints.{name}] has unknown key '{k}' "
+                                         f"(use {', '.join(JOINT_TOLERANCE_KEYS)})")
+                    fld, unit = JOINT_TOLERANCE_KEYS[k]
+                    joints[name][fld] = check_tolerance(v, f"{path}: [tolerances.joints.{name}] {k}") * unit
+            continue
+        if key not in TOLERANCE_KEYS:
+            raise RobotError(f"{path}: [tolerances] has unknown key '{key}' (use {', '.join(TOLERANCE_KEYS)}, "
+                             "and [tolerances.joints.NAME] tables)")
+        fld, unit = TOLERANCE_KEYS[key]
+        glob[fld] = check_tolerance(value, f"{path}: [tolerances] {key}") * unit
+    return ToleranceSpec(joints=joints, **glob)
+
+
+def check_tolerance_joints(spec: ToleranceSpec, joint_names: list[str], where: str) -> None:
+    """Every per-joint override names a chain joint, else a RobotError naming it and the chain."""
+    for name in spec.joints:
+        if name not in joint_names:
+            raise RobotError(f"{where}: tolerance override for '{name}', which is no joint of the chain "
+                             f"(chain joints: {', '.join(joint_names)})")
+
+
 @dataclass(frozen=True)
 class Profile:
-    """What a profile file says: where the URDF is and which frames delimit the chain."""
+    """What a profile file says: where the URDF is, which frames delimit the chain, and how far
+    its joint origins may be off (``[tolerances]``)."""
 
     urdf: str
     base_frame: str | None = None
     tool_frame: str | None = None
     joint_values: dict[str, float] = field(default_factory=dict)
     source: Path | None = None
+    tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
 
 
 @dataclass(frozen=True)
@@ -83,6 +156,7 @@ class Robot:
         joint_names: URDF names of the chain joints.
         joint_types: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per chain joint.
         q_reference: Full Pinocchio configuration used for joints outside the chain.
+        tolerances: The profile's joint-origin tolerances (``[tolerances]``; empty without).
     """
 
     name: str
@@ -97,6 +171,7 @@ class Robot:
     q_reference: np.ndarray
     urdf_xml: bytes = b""
     source_files: tuple[Path, ...] = ()
+    tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
 
     def urdf_tree(self) -> ET.ElementTree:
         """The plain URDF as an ElementTree (comments kept)."""
@@ -241,7 +316,9 @@ def bundled_urdf(name: str) -> Path | None:
 
 
 def read_profile(path: Path) -> Profile:
-    """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``)."""
+    """Read a robot profile (TOML: ``urdf``, ``base_frame``, ``tool_frame``, ``[joints]``, and
+    optionally ``[tolerances]`` with ``xyz_mm``, ``rpy_deg``, ``offset_deg`` and per-joint
+    ``[tolerances.joints.NAME]`` tables with the same keys, ``offset_mm`` for a prismatic joint)."""
     try:
         raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
@@ -259,6 +336,7 @@ def read_profile(path: Path) -> Profile:
         tool_frame=raw.get("tool_frame"),
         joint_values={k: float(v) for k, v in joints.items()},
         source=Path(path),
+        tolerances=_read_tolerances(raw["tolerances"], Path(path)) if "tolerances" in raw else ToleranceSpec(),
     )
 
 
@@ -357,6 +435,8 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame, tool_frame= in Python)")
     robot = _make_robot(name, urdf_path, resolver, model, base, tool, profile.joint_values)
     robot.urdf_xml, robot.source_files = xml, tuple(Path(f).resolve() for f in files)
+    check_tolerance_joints(profile.tolerances, robot.joint_names, f"{profile.source}: [tolerances.joints]")
+    robot.tolerances = profile.tolerances
     _check_mimic(robot, xml)
     return robot
 
