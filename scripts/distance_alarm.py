@@ -1,0 +1,93 @@
+"""Known distances on simulated sessions: correct ones refused (false alarms), the scale's predicted
+σ against its spread, and slips caught.
+
+Per arm, seed and error scale (×1, ×2 of perturb's 1 mm / 0.1° / 0.3° origin errors): a clean
+4 × 12 session (0.1 mm touch, 20 µrad encoders) calibrated
+- with the true distance of the longest pair alone (``one``): refused (|z| > 3.3), noted (2 < |z| ≤ 3.3) or
+  accepted; z = (given − predicted)/σ of the scale test. If σ is right, z has unit spread:
+  ``std z`` is actual/predicted (the target is predicted/actual 0.7–1.4, i.e. std z 0.7–1.4);
+- with it and the longest pair sharing a point with it (``two``), which check each other
+  (leave-one-out);
+- with ``--slip-mm`` added to the longest (``one+slip``, ``two+slip``): caught (refused), noted, or silent.
+
+Usage: python scripts/distance_alarm.py [--seeds 10] [--arms ur5,panda] [--scales 1,2] [--slip-mm 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import numpy as np
+
+from urdfcal.design import simulate
+from urdfcal.errors import DataError
+from urdfcal.fit import checks
+from urdfcal.fit.calibration import calibrate
+from urdfcal.model.robot import load_robot
+
+ARMS = ["ur5", "panda", "kinova", "z1", "xarm7"]
+
+
+def _run(robot, dataset):
+    """('refused' | 'noted' | 'ok', z values, relative σ of the tests, first note or error)."""
+    try:
+        res = calibrate(robot, dataset)
+    except DataError as exc:
+        return "refused", [], [], str(exc)
+    tests = res.quality.distance_tests
+    z = [t.z for t in tests]
+    rel = [t.std / t.given for t in tests]
+    flagged = [n for n in res.quality.notes if "sigma from" in n]
+    return ("noted" if flagged else "ok"), z, rel, (flagged[0] if flagged else "")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--arms", default=",".join(ARMS))
+    ap.add_argument("--scales", default="1,2", help="error scales of the true arms")
+    ap.add_argument("--slip-mm", type=float, default=3.0)
+    args = ap.parse_args()
+    scales = [float(v) for v in args.scales.split(",")]
+    print(f"clean 4 x 12 sessions, {args.seeds} seeds x errors {args.scales}; refuse |z| > {checks.DISTANCE_Z_LIMIT}, "
+          f"note |z| > {checks.DISTANCE_Z_WARN}; slip +{args.slip_mm:g} mm on the longest pair")
+    print(f"{'arm':<8} {'x':>3} {'one: refused/noted/n':>21} {'std z':>6} {'pred sigma %':>12} "
+          f"{'two: refused/noted':>19} {'one+slip: caught/noted':>23} {'two+slip: caught/noted':>23}")
+    totals = np.zeros(3, dtype=int)
+    example = ""
+    for name in args.arms.split(","):
+        robot = load_robot(name)
+        for scale in scales:
+            one, two, slip1, slip2 = [], [], [], []
+            zs, rels = [], []
+            for seed in range(args.seeds):
+                s = simulate.simulate_session(robot, np.random.default_rng(3000 + seed), error_scale=scale)
+                d = simulate.all_distances(s)
+                d01 = max(d, key=lambda x: x.metres)  # the longest pair (~1 m on the UR5)
+                d12 = max((x for x in d if x != d01 and {x.a, x.b} & {d01.a, d01.b}), key=lambda x: x.metres)
+                slipped = replace(d01, metres=d01.metres + args.slip_mm * 1e-3)
+                out, z, rel, _ = _run(robot, s.dataset.with_distances([d01]))
+                one.append(out)
+                zs += z
+                rels += rel
+                two.append(_run(robot, s.dataset.with_distances([d01, d12]))[0])
+                o, _, _, text = _run(robot, s.dataset.with_distances([slipped]))
+                slip1.append(o)
+                if name == "ur5" and not example:
+                    example = f"ur5 seed {seed} x{scale:g}, one distance {d01.metres:.4f} m + {args.slip_mm:g} mm: {o}: {text}"
+                slip2.append(_run(robot, s.dataset.with_distances([slipped, d12]))[0])
+            n = len(one)
+            totals += [one.count("refused") + two.count("refused"), 2 * n, one.count("noted") + two.count("noted")]
+            zs_arr = np.array(zs)
+            print(f"{name:<8} {scale:3g} {one.count('refused'):>9}/{one.count('noted')}/{n:<9} {np.std(zs_arr):6.2f} "
+                  f"{100 * np.mean(rels):12.3f} {two.count('refused'):>12}/{two.count('noted'):<6} "
+                  f"{slip1.count('refused'):>15}/{slip1.count('noted'):<7} {slip2.count('refused'):>15}/{slip2.count('noted'):<7}")
+    print(f"correct distances refused: {totals[0]} of {totals[1]} sessions ({100 * totals[0] / max(totals[1], 1):.1f} %), "
+          f"noted {totals[2]}")
+    if example:
+        print(example)
+
+
+if __name__ == "__main__":
+    main()
