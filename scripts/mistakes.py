@@ -65,7 +65,7 @@ def _cases(session, robot):
         spaced[7] = "p0 "
         out.append(("label whitespace" + tag, spaced, angles, dist, [], [], dist))
         for value in ("0", "-1", "nan", "inf", "1e-6", "0.01"):  # 0.01 mm: far too tight, the data widen it
-            out.append((f"prior-length-mm {value}" + tag, labels, angles, dist, ["--prior-length-mm", value], [], dist))
+            out.append((f"tolerance-xyz-mm {value}" + tag, labels, angles, dist, ["--tolerance-xyz-mm", value], [], dist))
     for name, metres in (("distance in mm", d.metres * 1000), ("distance 1e9", 1e9), ("distance 1e-300", 1e-300),
                          ("distance 1% off", d.metres * 1.01), ("distance 10 mm off", d.metres + 0.010)):
         out.append((name, labels, angles, ["--distance", d.a, d.b, repr(metres)], [], [], true_d))

@@ -149,24 +149,24 @@ def test_coincident_labels_with_tiny_distance_refused(capsys, tmp_path, ur5, ur5
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "1e-6"])
 def test_bad_prior_refused(capsys, tmp_path, ur5, ur5_session, value):
     rc, err, _ = _cli(capsys, tmp_path, ur5, _labels(ur5_session.dataset), ur5_session.dataset.angles,
-                      "--prior-length-mm", value)
-    assert rc == 2 and "--prior" in err
+                      "--tolerance-xyz-mm", value)
+    assert rc == 2 and "--tolerance-xyz-mm" in err
 
 
 def test_tolerances_the_data_contradict(ur5, ur5_session):
-    """0.01 mm on the lengths while the arm is millimetres off: the data widen them (evidence),
-    and the result is as accurate as with honest tolerances; held fixed, they are refused."""
+    """0.01 mm on the joint origins while the arm is millimetres off: the data widen them
+    (evidence), and the result is as accurate as with honest tolerances; held fixed, refused."""
     ds = ur5_session.dataset
     data = Dataset.from_arrays(ds.angles, _labels(ds), simulate.all_distances(ur5_session)[:1])
     honest = _held_out(ur5, calibrate(ur5, data), ur5_session.truth)
-    widened = calibrate(ur5, data, prior=Prior(length=1e-5))
-    assert widened.quality.prior_scale["length"] > 20
+    widened = calibrate(ur5, data, prior=Prior(xyz=1e-5))
+    assert widened.quality.prior_scale["translation"] > 20
     assert _held_out(ur5, widened, ur5_session.truth) <= 1.1 * honest
-    with pytest.raises(CalibrationError, match="Widen the prior tolerances"):
-        calibrate(ur5, data, prior=Prior(length=1e-5, adaptive=False))
+    with pytest.raises(CalibrationError, match="Widen the joint-origin tolerances"):
+        calibrate(ur5, data, prior=Prior(xyz=1e-5, adaptive=False))
     for bad in (0.0, -1e-3, math.nan, math.inf, 1e-9):
         with pytest.raises(CalibrationError, match="prior tolerance"):
-            Prior(length=bad)
+            Prior(xyz=bad)
 
 
 def test_evidence_widens_for_an_arm_five_times_out_of_tolerance(panda):
@@ -181,7 +181,7 @@ def test_evidence_widens_for_an_arm_five_times_out_of_tolerance(panda):
     assert _held_out(panda, result, s.truth) <= 1.1 * _held_out(panda, truth_ml, s.truth)
     inside = simulate.simulate_session(panda, np.random.default_rng(1001))
     inside.dataset = inside.dataset.with_distances(simulate.all_distances(inside)[:1])
-    assert calibrate(panda, inside.dataset).quality.prior_scale == {"offset": 1.0, "length": 1.0, "twist": 1.0}
+    assert calibrate(panda, inside.dataset).quality.prior_scale == {"translation": 1.0, "rotation": 1.0, "offset": 1.0}
 
 
 def test_prior_test_statistic_matches_monte_carlo():

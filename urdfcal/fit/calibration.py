@@ -455,7 +455,11 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
     blocks = setup.prior_blocks()
     tau = np.ones(len(checks.FAMILIES))
     if prior.enabled and prior.adaptive and sigma > 0:
-        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x)
+        free = None
+        if len(setup.problem.pairs) <= 1:  # the scale is checked only by the scale test: the evidence must not see it
+            k = cols[kinematic]
+            free = np.where(np.isin(k % 5, (dh.D, dh.A)), setup.chain.params.ravel()[k], 0.0) / setup.scales[kinematic]
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x, free=free)
     W, _ = whitening(np.einsum("f,fij->ij", tau**2, blocks))
     prior_check = None
     if prior.enabled:

@@ -227,8 +227,13 @@ def prior_information(blocks: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return whitening(np.einsum("f,fij->ij", np.asarray(tau, dtype=float) ** 2, blocks))[1]
 
 
+FREE_SCALE_VARIANCE = 1e3
+"""Prior variance (solver units, along the unit scale direction) that makes the length scale
+effectively free in the evidence when only the scale test can check it (see :func:`evidence_scales`)."""
+
+
 def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: np.ndarray, u: np.ndarray,
-                    rounds: int = 100) -> np.ndarray:
+                    rounds: int = 100, free: np.ndarray | None = None) -> np.ndarray:
     """Prior scale τ_f ≥ 1 of each family (multiplying its stated origin tolerances) that
     maximises the linearised evidence (method notes §12–13).
 
@@ -247,15 +252,26 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: 
     when they raise the log evidence log p(u_k | τ), u_k ~ N(0, F⁻¹ + C(τ)), by at least
     ``EVIDENCE_MARGIN`` over the stated ones (a Bayes factor of e³ ≈ 20, "strong").
 
+    ``free`` (k,), solver units: a direction the evidence must not judge, added to C(τ) with a
+    variance of ``FREE_SCALE_VARIANCE``: the uniform length scale when one known distance (or, without
+    one, the held length) sets it. A wrong distance scales every fitted length and would
+    otherwise read as "the arm is further off than stated", widen the translations and so hide
+    itself from the scale test that is there to catch it.
+
     Args:
         blocks: (len(FAMILIES), k, k) the prior covariance per family at τ = 1.
     Returns:
         (len(FAMILIES),) τ per family.
     """
+    if free is not None and np.linalg.norm(free) > 0:
+        g = np.asarray(free, dtype=float) / np.linalg.norm(free)
+        blocks = np.concatenate([blocks, FREE_SCALE_VARIANCE * np.outer(g, g)[None]])
+        return evidence_scales(J, sigma, kinematic, blocks, u, rounds)[: len(FAMILIES)]
     F = kinematic_information(J, max(sigma, 1e-15), kinematic)
     uk = u[kinematic]
     Fu = F @ uk
     present = np.array([np.trace(b) > 0 for b in blocks])
+    present[len(FAMILIES):] = False  # a fixed extra block (``free``) keeps τ = 1
 
     def log_evidence(t: np.ndarray) -> float:
         # u_k ~ N(0, F⁻¹ + C): up to a constant, with A = F + Λ (Woodbury and the determinant
@@ -278,7 +294,7 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: 
             num[f] = float(m @ LD @ Lam @ m)
         return g, num, m
 
-    tau = np.ones(len(FAMILIES))
+    tau = np.ones(len(blocks))
     for _ in range(rounds):
         g, num, _ = gammas(tau)
         new = tau.copy()
@@ -290,8 +306,8 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: 
         tau = new
     g, _, _ = gammas(tau)
     tau[g < MIN_GAMMA] = 1.0  # families the data barely determine keep their stated scale
-    if log_evidence(tau) - log_evidence(np.ones(len(FAMILIES))) < EVIDENCE_MARGIN:
-        return np.ones(len(FAMILIES))  # the data do not clearly say the arm is further off
+    if log_evidence(tau) - log_evidence(np.ones(len(blocks))) < EVIDENCE_MARGIN:
+        return np.ones(len(blocks))  # the data do not clearly say the arm is further off
     return tau
 
 
