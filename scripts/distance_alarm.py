@@ -4,8 +4,8 @@
 Per arm, seed and error scale (×1, ×2 of perturb's 1 mm / 0.1° / 0.3° origin errors): a clean
 4 × 12 session (0.1 mm touch, 20 µrad encoders) calibrated
 - with the true distance of the longest pair alone (``one``): refused (|z| > 3.3), noted (2 < |z| ≤ 3.3) or
-  accepted; z = (given − predicted)/σ of the scale test. If σ is right, z has unit spread:
-  ``std z`` is actual/predicted (the target is predicted/actual 0.7–1.4, i.e. std z 0.7–1.4);
+  accepted; z = (given − predicted)/σ of the scale test (refused ones included). If σ is right, z
+  has unit spread: ``std z`` is actual/predicted (target 0.7–1.4);
 - with it and the longest pair sharing a point with it (``two``), which check each other
   (leave-one-out);
 - with ``--slip-mm`` added to the longest (``one+slip``, ``two+slip``): caught (refused), noted, or silent.
@@ -16,6 +16,7 @@ Usage: python scripts/distance_alarm.py [--seeds 10] [--arms ur5,panda] [--scale
 from __future__ import annotations
 
 import argparse
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -34,7 +35,8 @@ def _run(robot, dataset):
     try:
         res = calibrate(robot, dataset)
     except DataError as exc:
-        return "refused", [], [], str(exc)
+        found = re.search(r"\(([+-][0-9.]+) sigma", str(exc))
+        return "refused", [float(found.group(1))] if found else [], [], str(exc)
     tests = res.quality.distance_tests
     z = [t.z for t in tests]
     rel = [t.std / t.given for t in tests]
@@ -56,13 +58,15 @@ def main() -> None:
           f"{'two: refused/noted':>19} {'one+slip: caught/noted':>23} {'two+slip: caught/noted':>23}")
     totals = np.zeros(3, dtype=int)
     example = ""
-    for name in args.arms.split(","):
+    for a, name in enumerate(args.arms.split(",")):
         robot = load_robot(name)
-        for scale in scales:
+        for i, scale in enumerate(scales):
             one, two, slip1, slip2 = [], [], [], []
             zs, rels = [], []
             for seed in range(args.seeds):
-                s = simulate.simulate_session(robot, np.random.default_rng(3000 + seed), error_scale=scale)
+                # a stream of its own per arm and error scale: the same draws at x1 and x2 (or on two
+                # similar arms) would make one unusual true arm count several times
+                s = simulate.simulate_session(robot, np.random.default_rng([3000 + seed, a, i]), error_scale=scale)
                 d = simulate.all_distances(s)
                 d01 = max(d, key=lambda x: x.metres)  # the longest pair (~1 m on the UR5)
                 d12 = max((x for x in d if x != d01 and {x.a, x.b} & {d01.a, d01.b}), key=lambda x: x.metres)
@@ -82,7 +86,8 @@ def main() -> None:
             zs_arr = np.array(zs)
             print(f"{name:<8} {scale:3g} {one.count('refused'):>9}/{one.count('noted')}/{n:<9} {np.std(zs_arr):6.2f} "
                   f"{100 * np.mean(rels):12.3f} {two.count('refused'):>12}/{two.count('noted'):<6} "
-                  f"{slip1.count('refused'):>15}/{slip1.count('noted'):<7} {slip2.count('refused'):>15}/{slip2.count('noted'):<7}")
+                  f"{slip1.count('refused'):>15}/{slip1.count('noted'):<7} "
+                  f"{slip2.count('refused'):>15}/{slip2.count('noted'):<7}")
     print(f"correct distances refused: {totals[0]} of {totals[1]} sessions ({100 * totals[0] / max(totals[1], 1):.1f} %), "
           f"noted {totals[2]}")
     if example:
