@@ -175,3 +175,28 @@ def test_tolerance_flags(tmp_path, capsys, argv, message):
     import re
 
     assert re.search(message, err[0]), err[0]
+
+
+def test_planner_uses_the_fits_prior_and_asks_for_two_pairs():
+    """The planner's prior information is Σ_SS⁻¹ of the fit's own Σ_φ; three or more points get two
+    distances (p0-p1, p1-p2), each adding its information."""
+    from urdfcal.design.plan import Design, distance_information, distance_pairs
+    from urdfcal.fit.calibration import PriorModel
+
+    robot = load_robot("ur5")
+    chain = dh.chain_from_robot(robot)
+    design = Design.of(robot, chain, Prior(), has_distance=True)
+    model = PriorModel.of(robot, chain, Prior())
+    k = design.kinematic
+    cols = design.columns[k]
+    C = model.covariance.total()[np.ix_(cols, cols)] / np.outer(model.scales[cols], model.scales[cols])
+    moved = np.diag(C) > 1e-6  # the last link's a, α: no origin error moves them (held)
+    info = design.prior[np.ix_(k, k)]
+    assert np.allclose(np.linalg.inv(info)[np.ix_(moved, moved)], C[np.ix_(moved, moved)], rtol=1e-5, atol=1e-8)
+    assert distance_pairs(2) == [(0, 1)] and distance_pairs(3) == [(0, 1), (1, 2)]
+    rng = np.random.default_rng(0)
+    pts, means = rng.normal(size=(3, 3)), [rng.normal(size=(3, 4)) for _ in range(3)]
+    both = distance_information(pts, means, [5, 5, 5], 1e-4, [(0, 1), (1, 2)])
+    one = distance_information(pts, means, [5, 5, 5], 1e-4, [(0, 1)]) + distance_information(pts, means, [5, 5, 5], 1e-4,
+                                                                                              [(1, 2)])
+    assert np.allclose(both, one) and np.linalg.matrix_rank(both) == 2
