@@ -233,19 +233,26 @@ def observable_basis(robot: Robot, design: Design) -> np.ndarray:
 
 
 def weak_directions(F: np.ndarray, design: Design, basis: np.ndarray, top: int = 3) -> list[tuple[WeakDirection, np.ndarray]]:
-    """Weak kinematic directions of data information ``F`` (estimated columns, tolerance units),
-    tip marginalised, within the observable ``basis``; each with its unit vector over the
-    estimated columns, weakest first."""
+    """Weak kinematic directions of data information ``F`` (estimated columns, solver units),
+    tip marginalised, within the observable ``basis``, against the prior information Σ_SS⁻¹
+    (``design.prior``): the generalised eigenproblem Bᵀ F B v = λ Bᵀ Λ B v, λ the data/prior
+    ratio. Each comes with its vector over the estimated columns, scaled to unit prior
+    information (vᵀΛv = 1, so that a pose's added information along it is in prior units),
+    weakest first."""
     k = design.kinematic
     Fk = basis.T @ _kinematic_part(F, design) @ basis
-    w, V = np.linalg.eigh(0.5 * (Fk + Fk.T))
+    Pk = basis.T @ design.prior[np.ix_(k, k)] @ basis
+    Li = np.linalg.inv(np.linalg.cholesky(0.5 * (Pk + Pk.T)))
+    M = Li @ Fk @ Li.T
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
     out = []
-    for lam, v in zip(w, V.T):
+    for lam, e in zip(w, V.T):
         if lam >= WEAK_RATIO:
             break
-        vk = basis @ v
-        order = np.argsort(-np.abs(vk))[:top]
-        comps = [(design.names[design.columns[k[i]]], float(vk[i])) for i in order]
+        vk = basis @ (Li.T @ e)
+        unit = vk / np.linalg.norm(vk)
+        order = np.argsort(-np.abs(unit))[:top]
+        comps = [(design.names[design.columns[k[i]]], float(unit[i])) for i in order]
         full = np.zeros(len(design.columns))
         full[k] = vk
         out.append((WeakDirection(float(max(lam, 0.0)), comps), full))
