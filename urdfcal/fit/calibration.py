@@ -533,7 +533,13 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
     names = identify.parameter_names(setup.chain)
 
-    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all, tau, W)
+    # one distance is tested on the data-only fit: the MAP prior pulls the lengths back toward
+    # nominal and so hides part of a slip from the very comparison with the nominal lengths
+    # (panda, a 1 % slip: +2.6 sigma on the MAP lengths, written at 6.4 mm)
+    J_ml = sol.jac[: len(sol.fun)]
+    cov_ml = sigma**2 * np.linalg.pinv(J_ml.T @ J_ml)
+    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all, tau, W,
+                                      data_only=(sol.x, cov_ml))
     for t in distance_checks:
         if not t.passed:
             others = [f"{o.a}-{o.b}" for o in distance_checks if o is not t]
@@ -560,8 +566,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
             rel = (t.given - t.predicted) / t.predicted
             notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
-                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
-                         "predicted accuracy does not include")
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace; the bound "
+                         "includes it (with 2 sigma more), the expected accuracy does not")
     scale_std = 0.0
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
@@ -573,6 +579,11 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      "measure one distance between two points for an absolute scale")
     workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
                                                        scale_std)
+    # a distance beyond 2 sigma may be a slip: the bound takes the scale error it would leave
+    # (its discrepancy plus 2 sigma, relative), so that a written result never claims more
+    slip = max([(abs(t.given - t.predicted) + 2.0 * t.std) / t.given for t in distance_checks
+                if abs(t.z) > checks.DISTANCE_Z_WARN], default=0.0)
+    bound = float(np.hypot(bound, slip * reach))
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
@@ -605,10 +616,12 @@ def _length_columns(setup: "_Setup") -> np.ndarray:
 
 
 def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray, x: np.ndarray,
-                    sigma: float, cov_u: np.ndarray, tau: np.ndarray, W: np.ndarray) -> list[checks.DistanceTest]:
+                    sigma: float, cov_u: np.ndarray, tau: np.ndarray, W: np.ndarray,
+                    data_only: tuple[np.ndarray, np.ndarray] | None = None) -> list[checks.DistanceTest]:
     """Each known distance against what the session says without it: one distance against the
-    scale of the nominal lengths (their covariance from Σ_φ(τ), :func:`checks.scale_test`),
-    several against each other (leave-one-out, :func:`checks.distance_tests`, prior whitened by W)."""
+    scale of the nominal lengths (their covariance from Σ_φ(τ), :func:`checks.scale_test`) on the
+    data-only estimate and its covariance ``data_only`` (u, cov; default the MAP ones), several
+    against each other (leave-one-out, :func:`checks.distance_tests`, prior whitened by W)."""
     problem = setup.problem
     if not len(problem.pairs):
         return []
@@ -622,6 +635,8 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     if len(pairs) == 1:
         where = _length_columns(setup)  # into u
         lengths = setup.cols[where]
+        if data_only is not None:
+            u, cov_u = data_only
         fitted = setup.base.copy()
         fitted[setup.cols] += setup.scales * u[: len(setup.cols)]
         nominal = setup.chain.params.ravel()
