@@ -566,8 +566,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
             rel = (t.given - t.predicted) / t.predicted
             notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
-                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace; the bound "
-                         "includes it (with 2 sigma more), the expected accuracy does not")
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
+                         "predicted accuracy does not include")
     scale_std = 0.0
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
@@ -579,11 +579,6 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      "measure one distance between two points for an absolute scale")
     workspace, bound, nominal_ws = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
                                                        scale_std)
-    # a distance beyond 2 sigma may be a slip: the bound takes the scale error it would leave
-    # (its discrepancy plus 2 sigma, relative), so that a written result never claims more
-    slip = max([(abs(t.given - t.predicted) + 2.0 * t.std) / t.given for t in distance_checks
-                if abs(t.z) > checks.DISTANCE_Z_WARN], default=0.0)
-    bound = float(np.hypot(bound, slip * reach))
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
