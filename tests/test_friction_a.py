@@ -614,12 +614,16 @@ def test_huge_tolerance_is_accepted_like_no_prior(arm, seed):
     s = simulate.simulate_session(robot, np.random.default_rng(seed), points=4, orientations=12)
     ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
     plain = calibrate(robot, ds, Prior(enabled=False))
-    for prior in (Prior(length=1e3), Prior(twist=1e4, offset=1e4)):
+    for prior in (Prior(xyz=1e3), Prior(rpy=1e4, offset=1e4)):
         result = calibrate(robot, ds, prior)
         assert len(result.identified_names) == len(plain.identified_names)  # the same rank
         true_rms = simulate.held_out_error(robot, result.model.tips, s.truth, np.random.default_rng(7))["rms"]
         assert true_rms < 3 * result.quality.predicted_workspace_rms + 1e-4, (true_rms, result.quality.predicted_workspace_rms)
-    weights = identify.selection_weights(robot.n_joints, Prior(length=1e3).tolerances(robot.n_joints))
+    from urdfcal.fit.calibration import PriorModel
+    from urdfcal.model import dh
+
+    scales = PriorModel.of(robot, dh.chain_from_robot(robot), Prior(xyz=1e3)).scales
+    weights = identify.selection_weights(robot.n_joints, scales)
     assert weights.max() <= 0.2 and weights[1] == pytest.approx(0.05)
 
 

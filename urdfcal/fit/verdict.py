@@ -159,9 +159,9 @@ def outcome(bound: float, nominal: float, points: int, widened: bool = False, cr
 
 
 FAMILY_WORDS = {
-    "offset": ("joint offsets (theta)", "--prior-offset-deg; Prior(offset=...)"),
-    "length": ("lengths (d, a)", "--prior-length-mm; Prior(length=...)"),
-    "twist": ("twists (alpha, beta)", "--prior-twist-deg; Prior(twist=...)"),
+    "translation": ("joint-origin translations", "--tolerance-xyz-mm; Prior(xyz=...)"),
+    "rotation": ("joint-origin rotations", "--tolerance-rpy-deg; Prior(rpy=...)"),
+    "offset": ("joint zero offsets", "--tolerance-offset-deg; Prior(offset=...)"),
 }
 """Each prior family in words, and where its tolerance is stated (CLI flag; Python argument)."""
 
