@@ -1,6 +1,6 @@
 """Command-line arguments shared by the sub-commands, and their parsing into library objects.
 
-Only the command modules (:mod:`urdfcal.commands`, :mod:`urdfcal.export_commands`, …) use this;
+Only the command modules (:mod:`urdfcal.cli.commands`, :mod:`urdfcal.cli.export_commands`, …) use this;
 the library itself takes plain values.
 """
 
@@ -116,7 +116,7 @@ def transform_text(T) -> str:
 
 
 def distances_from_args(raw) -> list:
-    """``--distance A B METRES`` triples as :class:`urdfcal.data.Distance` (metres parsed here)."""
+    """``--distance A B METRES`` triples as :class:`urdfcal.session.data.Distance` (metres parsed here)."""
     from ..errors import DataError
     from ..session.data import Distance
 
@@ -132,7 +132,7 @@ def distances_from_args(raw) -> list:
 
 def load_session(args, robot):
     """The session of ``--data`` (``--degrees``) with ``--distance`` / ``--distances``, fully checked
-    for ``robot`` (:func:`urdfcal.data.read_session`); its warnings go to stderr."""
+    for ``robot`` (:func:`urdfcal.session.data.read_session`); its warnings go to stderr."""
     import sys
 
     from ..session.data import read_session

@@ -1,7 +1,7 @@
 """Sub-commands ``import-bag`` and ``import-stream``: a joint-state recording → a labelled pivot CSV.
 
-Reads the recording (:mod:`urdfcal.bags`), finds the held poses and their points
-(:mod:`urdfcal.holds`), writes the CSV through an :class:`~urdfcal.outputs.OutputPlan` and prints
+Reads the recording (:mod:`urdfcal.session.bags`), finds the held poses and their points
+(:mod:`urdfcal.session.holds`), writes the CSV through an :class:`~urdfcal.files.OutputPlan` and prints
 a review. The CSV is plain ``calibrate`` input; each row is preceded by a comment line with the
 hold's time span, and left-out holds are listed as comments.
 """

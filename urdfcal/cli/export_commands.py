@@ -1,5 +1,5 @@
 """Sub-command ``export`` (UR kinematics YAML, joint origins) and ``dh --convention craig``:
-argument parsing, files and printing. The conversions are in :mod:`urdfcal.exports`."""
+argument parsing, files and printing. The conversions are in :mod:`urdfcal.outputs.exports`."""
 
 from __future__ import annotations
 
@@ -180,7 +180,7 @@ DH_WIDTH = 16
 """Column width of the ``dh`` text tables (12 decimals, sign and up to 2 integer digits)."""
 
 def print_dh_craig(robot, chain) -> int:
-    """Print the Craig table of the robot's chain (text); see :func:`urdfcal.exports.craig_table`."""
+    """Print the Craig table of the robot's chain (text); see :func:`urdfcal.outputs.exports.craig_table`."""
     from ..outputs.exports import craig_table
 
     t = craig_table(chain)

@@ -1,5 +1,5 @@
 """Sub-commands ``plan`` and ``assess``: argument parsing, files and printing around
-:mod:`urdfcal.plan` (the experiment-design math)."""
+:mod:`urdfcal.design.plan` (the experiment-design math)."""
 
 from __future__ import annotations
 

@@ -10,13 +10,13 @@ residuals r_j = x_j − x̄_g give the data information
 (σ the per-axis tip noise: touch, plus the encoders through ∂x/∂θ), and the posterior
 H = F + Λ with the prior Λ = Σ_SS⁻¹ on the kinematic parameters (the covariance the joint-origin
 tolerances imply, :mod:`urdfcal.fit.tolerances`: the fit's own) and none on the tip. The gauge
-is handled as in the fit (:mod:`urdfcal.identify`): the global-rotation
+is handled as in the fit (:mod:`urdfcal.fit.identify`): the global-rotation
 directions of residual space are projected out of the Jacobian, and without a known distance
 the length that holds the scale is not estimated (its tolerance enters the prediction as is).
 
 - The *predicted workspace accuracy* is the RMS tool-tip error of the posterior covariance
-  H⁻¹ propagated to :data:`urdfcal.checks.WORKSPACE_SAMPLES` configurations within the limits,
-  base frame aligned away (:func:`urdfcal.checks.projected_rms`); the *nominal* error is the
+  H⁻¹ propagated to :data:`urdfcal.fit.checks.WORKSPACE_SAMPLES` configurations within the limits,
+  base frame aligned away (:func:`urdfcal.fit.checks.projected_rms`); the *nominal* error is the
   same with the prior alone.
 - *Weak directions* are eigen-directions of the kinematic information (tool tip
   marginalised) where the data give less information than the tolerances.
@@ -684,7 +684,7 @@ def distance_information(points: np.ndarray, means: list[np.ndarray], counts: li
                          pairs: list[tuple[int, int]] | None = None) -> np.ndarray:
     """Information (P, P) of known distances between points (positions (G, 3) [m]; ``pairs``,
     default p0-p1) with mean scaled Jacobians ``means[g]`` (3, P) over ``counts[g]`` samples: the
-    residuals (‖x̄_a − x̄_b‖ − D)/√(1/m_a + 1/m_b) of :class:`urdfcal.cost.PivotProblem`."""
+    residuals (‖x̄_a − x̄_b‖ − D)/√(1/m_a + 1/m_b) of :class:`urdfcal.fit.cost.PivotProblem`."""
     out = np.zeros((means[0].shape[-1],) * 2)
     for a, b in ([(0, 1)] if pairs is None else pairs):
         u = (points[a] - points[b]) / np.linalg.norm(points[a] - points[b])

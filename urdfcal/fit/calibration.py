@@ -1,22 +1,22 @@
 """The calibration: screening, pivot TCP, identifiable set, Levenberg–Marquardt ML then MAP fit,
 and the checks that keep the result honest.
 
-0. Screening at nominal (:mod:`urdfcal.screen`): rows centimetres off their point (wrong label,
+0. Screening at nominal (:mod:`urdfcal.fit.screen`): rows centimetres off their point (wrong label,
    encoder glitch, far mis-touch) are left out and reported; known distances are checked against
-   the nominal model (:func:`urdfcal.checks.distance_at_nominal`).
+   the nominal model (:func:`urdfcal.fit.checks.distance_at_nominal`).
 1. TCP by linear pivot calibration on the nominal model.
-2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.identify`).
-3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.lm`, analytic Jacobian) of the
+2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.fit.identify`).
+3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.fit.lm`, analytic Jacobian) of the
    identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
    If its residuals are heavier-tailed than Gaussian, robust (Cauchy) weights by IRLS, rows
-   beyond a heavy-tailed limit left out (:mod:`urdfcal.outliers`); the later stages fit the
+   beyond a heavy-tailed limit left out (:mod:`urdfcal.fit.outliers`); the later stages fit the
    weighted rows and take the noise level with an effective number of degrees of freedom.
 4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
    (manufacturing tolerances). With clean data σ̂ → 0 and the prior vanishes; with a short
    session it holds the weak combinations near nominal instead of fitting noise into them.
 5. Uncertainty σ̂²(JᵀJ + prior)⁻¹ and the tip error it predicts, in the session and over the
    workspace.
-6. Checks (:mod:`urdfcal.checks`): a plausible perturbation of nominal (else a degenerate model:
+6. Checks (:mod:`urdfcal.fit.checks`): a plausible perturbation of nominal (else a degenerate model:
    refused), tolerances consistent with the data, known distances consistent with the arm's own
    scale; leave-one-point-out cross-validation (:mod:`urdfcal.fit.crossval`: a point the others
    disagree with is named and dropped, and everything redone); and the verdict
@@ -173,10 +173,10 @@ def calibrate(
         max_iterations: kinematics passes allowed per LM stage.
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
-        reject_outliers: screen rows at nominal (:mod:`urdfcal.screen`) and leave out gross
+        reject_outliers: screen rows at nominal (:mod:`urdfcal.fit.screen`) and leave out gross
             errors; after the fit, give rows robust weights when the residuals are heavier-tailed
             than Gaussian and leave out those beyond the heavy-tailed limit
-            (:mod:`urdfcal.outliers`; ``result.robust`` has the weights).
+            (:mod:`urdfcal.fit.outliers`; ``result.robust`` has the weights).
         compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
             used only if the evidence favours it (``result.quality.compliance`` says).
         cross_validate: predict each point from the others (:mod:`urdfcal.fit.crossval`); a point

@@ -3,7 +3,7 @@ against the nominal arm, and the final result against the nominal model it repla
 
 A calibration is a claim about a real robot. Each check here either passes, or names what is
 wrong and how to fix it (the caller raises or reports). All functions are arrays in, values out;
-lengths in m, angles in rad, solver units as in :mod:`urdfcal.objective`.
+lengths in m, angles in rad, solver units as in :mod:`urdfcal.fit.objective`.
 
 - :func:`distance_at_nominal`: a known distance must agree with the nominal model's distance
   between the two points' (screened) centres to within the nominal model's few-millimetre error;

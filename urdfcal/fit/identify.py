@@ -10,7 +10,7 @@ length (θ_1, d_1 and the last link, which are never identifiable, are not candi
 
 Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
 ``scipy.linalg.qr(..., pivoting=True)``, which the calibration path does not import: see
-:mod:`urdfcal.lm`) on the Jacobian with columns scaled by the parameter tolerances; rank r where
+:mod:`urdfcal.fit.lm`) on the Jacobian with columns scaled by the parameter tolerances; rank r where
 |R_ii| > tol·|R_11|; the first r pivots are identified.
 """
 

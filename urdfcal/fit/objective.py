@@ -1,7 +1,7 @@
 """The calibration objective in solver units, and the Levenberg–Marquardt solve of it.
 
 Shared by every stage that fits (data-only, robust re-weighted, MAP): the stages differ only in
-the residual structure (:class:`urdfcal.cost.PivotProblem`, possibly weighted) and the prior
+the residual structure (:class:`urdfcal.fit.cost.PivotProblem`, possibly weighted) and the prior
 weight, so they are one class with keyword arguments.
 
 Solver units: u = (φ − φ_base)[columns] / scales, with φ = params.ravel() ++ tcp (5n + 3), the

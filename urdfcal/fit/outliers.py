@@ -46,7 +46,7 @@ def chi2_3_survival(x: float) -> float:
 def chi2_3_isf(p: float) -> float:
     """x with P(X > x) = p for X ~ χ²₃, by bisection of the (monotone) survival function.
 
-    The calibration path does not import scipy (see :mod:`urdfcal.lm`); the tests compare this
+    The calibration path does not import scipy (see :mod:`urdfcal.fit.lm`); the tests compare this
     with ``scipy.stats.chi2``.
     """
     if not 0.0 < p < 1.0:

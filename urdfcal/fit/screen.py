@@ -6,7 +6,7 @@ or a far mis-touch puts a tip centimetres to decimetres away. Left in, such a ro
 consistent solution expensive and a degenerate one (an arm whose tip does not move) free, and a
 least-squares fit walks into it (method notes §10). So rows are screened first, robustly:
 
-1. **Robust pivot.** The linear pivot fit (:mod:`urdfcal.pivot`) is least squares, and one row
+1. **Robust pivot.** The linear pivot fit (:mod:`urdfcal.fit.pivot`) is least squares, and one row
    500 mm off moves its tool tip by centimetres. Candidate tips come from least-squares pivot
    fits on small subsets (each point alone, and evenly spread triples of samples within a
    point); each is scored by the median distance of all tips to their point's coordinate-wise

@@ -1,7 +1,7 @@
 """Expanding a xacro file to plain URDF text with the PyPI ``xacro`` package (no ROS needed).
 
 ``$(find pkg)`` is resolved by the caller's package lookup (the same rules as ``package://``,
-see :mod:`urdfcal.packages`) instead of xacro's own, which needs ``ament_index_python``.
+see :mod:`urdfcal.model.packages`) instead of xacro's own, which needs ``ament_index_python``.
 
 A xacro is a program: its ``${...}`` and ``$(eval ...)`` expressions are Python evaluated by
 xacro. Upstream's guard (no top-level name starting with ``__``) is escaped by a comprehension,

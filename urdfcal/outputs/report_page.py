@@ -2,7 +2,7 @@
 the PNG plots and the 3-D view (inlined), no network needed.
 
 Pure text in, text out: :func:`render_report_page` takes the report dict of
-:func:`urdfcal.report.build_report`, the plots' PNG bytes and the view's HTML.
+:func:`urdfcal.fit.report.build_report`, the plots' PNG bytes and the view's HTML.
 """
 
 from __future__ import annotations

@@ -204,7 +204,7 @@ def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
 
     Args:
         path: CSV file (see the module docstring for the format).
-        robot: a :class:`urdfcal.robot.Robot`; its chain's joint names are the columns.
+        robot: a :class:`urdfcal.model.robot.Robot`; its chain's joint names are the columns.
         degrees: the revolute columns are in degrees.
     """
     import os
