@@ -62,6 +62,8 @@ def register(sub) -> None:
     add_robot_args(p)
     p.add_argument("--out", required=True, type=Path, help="output folder")
     _add_simulation_args(p)
+    p.add_argument("--plan", type=Path, help="instead of random points: what an operator would record for this plan "
+                                             "(pivot CSV from urdfcal plan; --points/--orientations/--max-tilt-deg unused)")
     p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
     p.set_defaults(func=cmd_simulate)
 
@@ -89,6 +91,8 @@ def register(sub) -> None:
     p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE", help="argument of a .xacro robot (repeatable)")
     p.add_argument("--real", action="store_true",
                    help="instead: calibrate the shipped real Franka Panda recording (MUKCa) and print the held-out table")
+    p.add_argument("--record", action="store_true",
+                   help="instead: plan a 3 x 8 session, record it live from a simulated arm and operator, calibrate it")
     p.add_argument("--out", type=Path, help="folder for the demo's files (default: a new temporary folder)")
     p.add_argument("--force", action="store_true", help="replace existing files in the --out folder")
     _add_simulation_args(p)
@@ -398,9 +402,9 @@ def cmd_simulate(args) -> int:
 
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name("tcp", robot)  # true.urdf gets a tcp link
-    with OutputPlan(_inputs(robot), force=args.force) as plan:
+    with OutputPlan(_inputs(robot, args.plan), force=args.force) as plan:
         files = _declare_session(plan, args.out)
-        session, truth_doc = _simulate(robot, args)
+        session, truth_doc = _simulate(robot, args) if args.plan is None else _record_commands().simulate_plan(robot, args)
         _stage_session(plan, robot, session, truth_doc, args.out)
         plan.publish()
     d = truth_doc["distances"][0] if truth_doc["distances"] else None
@@ -408,6 +412,12 @@ def cmd_simulate(args) -> int:
     if d:
         print(f"known distance to pass: --distance {d['a']} {d['b']} {d['metres']!r}")
     return 0
+
+
+def _record_commands():
+    from . import record_commands  # simulate --plan and demo --record live there
+
+    return record_commands
 
 
 def _simulate(robot, args):
@@ -466,6 +476,8 @@ def cmd_demo(args) -> int:
 
     if args.real:
         return cmd_demo_real(args)
+    if args.record:
+        return _record_commands().demo_record(args)
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     check_tcp_name("tcp", robot)
     folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-"))

@@ -292,13 +292,16 @@ def theta_jacobian(J: np.ndarray, chain: dh.DHChain) -> np.ndarray:
 
 def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior = Prior(),
            sigma: float | None = None, tcp: np.ndarray | None = None,
-           max_tilt: float = float(np.deg2rad(40.0))) -> Assessment:
+           max_tilt: float = float(np.deg2rad(40.0)), advise: bool = True,
+           basis: np.ndarray | None = None) -> Assessment:
     """Judge ``dataset`` at the nominal model before fitting it.
 
     ``sigma`` [m] overrides the per-axis tip noise from ``noise`` (e.g. a fit's σ̂); ``tcp``
     [m, tool frame] the pivot estimate. Each weak direction carries advice: at which point an
     extra orientation, the point's first recorded orientation tilted about the base frame's x or
-    y axis by ``max_tilt``·¾, adds most information to it.
+    y axis by ``max_tilt``·¾, adds most information to it; ``advise=False`` skips that search
+    (inverse kinematics, most of the time: ``record`` assesses after every captured row), and
+    ``basis`` is :func:`observable_basis` of the robot and design when already computed.
     """
     chain = dh.chain_from_robot(robot)
     has_distance = len(dataset.distances) > 0
@@ -317,8 +320,11 @@ def assess(robot: Robot, dataset: Dataset, noise: Noise = Noise(), prior: Prior 
     F = Jc.T @ Jc / s**2
     ws = Workspace.of(robot, design, tcp)
     weak = []
-    for w, v in weak_directions(F, design, observable_basis(robot, design)):
-        weak.append(replace(w, advice=_advice(robot, dataset, design, x, design.scaled(J), tcp, v, s, 0.75 * max_tilt)))
+    if basis is None:
+        basis = observable_basis(robot, design)
+    for w, v in weak_directions(F, design, basis):
+        advice = _advice(robot, dataset, design, x, design.scaled(J), tcp, v, s, 0.75 * max_tilt) if advise else ""
+        weak.append(replace(w, advice=advice))
     return Assessment(dataset.n_samples, dataset.n_points, identified, structural, s,
                       ws.rms(np.linalg.inv(F + np.diag(design.prior))), ws.nominal_rms(design), weak)
 

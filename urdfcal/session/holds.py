@@ -3,7 +3,7 @@
 Pure functions, arrays in and out (no files, no printing):
 
 - :func:`find_holds`: stationary segments of a timestamped joint stream → one median joint
-  vector per hold.
+  vector per hold; :class:`HoldTracker` finds the same segments live, as the samples arrive.
 - :func:`label_sequential`: points visited one after another — split the sequence of holds where
   a linear pivot fit of the nominal tool poses stops being consistent (no TCP needed).
 - :func:`label_by_tcp`: any order, with a rough TCP guess — cluster the nominal tips, then refit
@@ -122,11 +122,13 @@ def jitter_estimate(values: np.ndarray) -> np.ndarray:
 
 
 def joint_speed(times: np.ndarray, values: np.ndarray, velocities: np.ndarray | None = None,
-                window_s: float = WINDOW_S) -> np.ndarray:
+                window_s: float = WINDOW_S, filtered: np.ndarray | None = None) -> np.ndarray:
     """(T,) robust joint speed [rad/s]: the largest joint's change of the running-median values
     across ``window_s`` centred on each sample; with ``velocities`` (T, n), also their mean over
-    the same window (whichever is larger)."""
-    filtered = _running_median(values, MEDIAN_SAMPLES)
+    the same window (whichever is larger). ``filtered``: the running median of ``values``, if
+    already computed."""
+    if filtered is None:
+        filtered = _running_median(values, MEDIAN_SAMPLES)
     half = window_s / 2
     lo = np.searchsorted(times, times - half, side="left")
     hi = np.searchsorted(times, times + half, side="right") - 1
@@ -140,6 +142,47 @@ def joint_speed(times: np.ndarray, values: np.ndarray, velocities: np.ndarray | 
     return speed
 
 
+def speed_threshold(jitter: float, window_s: float = WINDOW_S) -> float:
+    """The default ``max_speed`` [rad/s] for a per-sample ``jitter`` [rad] (largest joint): 10x
+    the speed the jitter alone shows over ``window_s``, at least ``SPEED_FLOOR``."""
+    return max(SPEED_FLOOR, 10.0 * np.sqrt(2.0) * jitter / window_s)
+
+
+def _still_runs(still: np.ndarray) -> list[tuple[int, int]]:
+    """Runs [a, b] (inclusive) of True in a boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2] - 1)]
+
+
+def _hold_of_run(times: np.ndarray, values: np.ndarray, filtered: np.ndarray, band: np.ndarray, a: int, b: int,
+                 min_hold_s: float, trim_s: float) -> Hold | None:
+    """The hold of the still run [a, b], trimmed (see :func:`find_holds`), or None if too short."""
+    if times[b] - times[a] < min_hold_s:
+        return None
+    i = int(np.searchsorted(times, times[a] + trim_s, side="left"))
+    j = int(np.searchsorted(times, times[b] - trim_s, side="right")) - 1
+    if j < i:
+        return None
+    # a move that starts (or ends) very slowly passes the speed test: keep the samples whose
+    # filtered values stay within the jitter band of the hold's median, from each end inwards
+    settled = np.all(np.abs(filtered[i:j + 1] - np.median(values[i:j + 1], axis=0)) <= band, axis=1)
+    if settled.any():
+        inside = np.flatnonzero(settled)
+        i, j = i + int(inside[0]), i + int(inside[-1])
+    return Hold(float(times[i]), float(times[j]), i, j, np.median(values[i:j + 1], axis=0))
+
+
+def _check_times(times: np.ndarray, values: np.ndarray, offset: int = 0) -> None:
+    if len(times) != len(values):
+        raise DataError(f"{len(times)} time stamps for {len(values)} joint samples")
+    if len(times) and np.any(np.diff(times) <= 0):
+        k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
+        raise DataError(f"time stamps do not increase at sample {k + offset} ({times[k - 1]:.9f} then {times[k]:.9f} s)")
+    if not np.all(np.isfinite(values)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
+        raise DataError(f"sample {k + offset}: a joint value is not finite")
+
+
 def find_holds(times, values, velocities=None, min_hold_s: float = 0.5, max_speed: float | None = None,
                trim_s: float = 0.1, window_s: float = WINDOW_S) -> HoldSearch:
     """Stationary segments of a joint stream, one median joint vector each.
@@ -149,50 +192,162 @@ def find_holds(times, values, velocities=None, min_hold_s: float = 0.5, max_spee
         values: (T, n) joint values [rad, or m].
         velocities: (T, n) joint velocities from the messages, or None (differences only).
         min_hold_s: shortest hold [s] (measured before trimming).
-        max_speed: speed threshold [rad/s]; None: ``max(SPEED_FLOOR, 10 x jitter speed)``.
+        max_speed: speed threshold [rad/s]; None: :func:`speed_threshold` of the jitter.
         trim_s: time dropped at each end of a hold [s] (the robot settling or starting to move).
         window_s: speed window [s].
+
+    The same segments, hold by hold and as the samples arrive, come from :class:`HoldTracker`.
 
     Raises:
         DataError: time stamps not increasing, or not finite values.
     """
     times = np.asarray(times, dtype=float)
     values = np.asarray(values, dtype=float)
-    if len(times) != len(values):
-        raise DataError(f"{len(times)} time stamps for {len(values)} joint samples")
-    if len(times) and np.any(np.diff(times) <= 0):
-        k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise DataError(f"time stamps do not increase at sample {k} ({times[k - 1]:.9f} then {times[k]:.9f} s)")
+    _check_times(times, values)
     jitter = jitter_estimate(values) if len(values) else np.zeros(0)
     worst = float(jitter.max()) if jitter.size else 0.0
     if max_speed is None:
-        max_speed = max(SPEED_FLOOR, 10.0 * np.sqrt(2.0) * worst / window_s)
+        max_speed = speed_threshold(worst, window_s)
     if len(times) < 2:
         return HoldSearch([], float(max_speed), worst)
     if velocities is not None:
         velocities = np.asarray(velocities, dtype=float)
         if not np.any(velocities):  # drivers that publish zeros carry no information
             velocities = None
-    still = joint_speed(times, values, velocities, window_s) <= max_speed
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(np.int8), [0]])))
     filtered = _running_median(values, MEDIAN_SAMPLES)
+    still = joint_speed(times, values, velocities, window_s, filtered) <= max_speed
     band = np.maximum(SETTLE_SIGMAS * jitter, 1e-6)
-    holds = []
-    for a, b in zip(edges[::2], edges[1::2] - 1):  # runs [a, b] inclusive
-        if times[b] - times[a] < min_hold_s:
-            continue
-        i = int(np.searchsorted(times, times[a] + trim_s, side="left"))
-        j = int(np.searchsorted(times, times[b] - trim_s, side="right")) - 1
-        if j < i:
-            continue
-        # a move that starts (or ends) very slowly passes the speed test: keep the samples whose
-        # filtered values stay within the jitter band of the hold's median, from each end inwards
-        settled = np.all(np.abs(filtered[i:j + 1] - np.median(values[i:j + 1], axis=0)) <= band, axis=1)
-        if settled.any():
-            inside = np.flatnonzero(settled)
-            i, j = i + int(inside[0]), i + int(inside[-1])
-        holds.append(Hold(float(times[i]), float(times[j]), i, j, np.median(values[i:j + 1], axis=0)))
-    return HoldSearch(holds, float(max_speed), worst)
+    found = (_hold_of_run(times, values, filtered, band, a, b, min_hold_s, trim_s) for a, b in _still_runs(still))
+    return HoldSearch([h for h in found if h is not None], float(max_speed), worst)
+
+
+JITTER_SAMPLES = 20000
+""":class:`HoldTracker` estimates the jitter from at most this many of the latest samples."""
+
+JITTER_REFRESH = 500
+"""... re-estimating it after at most this many new samples (sooner while the stream is short)."""
+
+
+class HoldTracker:
+    """:func:`find_holds`, incremental: samples arrive in time order (:meth:`push`), and each hold
+    is reported as soon as it is over, i.e. once the sample after its still run has a full speed
+    window (half of ``window_s`` later, and the running median's two samples) and is moving. The
+    thresholds and the trimming are :func:`find_holds`' own (the same functions). Only the
+    jitter differs when ``max_speed`` is not given: it is estimated from the samples so far (at
+    most ``JITTER_SAMPLES``), not from the whole recording, so the threshold and the settling
+    band may differ slightly from a batch run's. Velocities are not used.
+
+    Hold indices and times are those of the whole stream (the first sample is index 0).
+    """
+
+    def __init__(self, n: int, min_hold_s: float = 0.5, max_speed: float | None = None, trim_s: float = 0.1,
+                 window_s: float = WINDOW_S):
+        self.n, self.min_hold_s, self.given_speed, self.trim_s, self.window_s = n, min_hold_s, max_speed, trim_s, window_s
+        self._times = np.zeros(1024)
+        self._values = np.zeros((1024, n))
+        self._count = 0  # samples received
+        self._done = 0  # samples before this index belong to holds already reported (or to moves)
+        self.holds: list[Hold] = []
+        self._jitter: tuple[int, np.ndarray] = (0, np.zeros(n))  # (samples it was estimated on, jitter)
+
+    @property
+    def samples(self) -> int:
+        return self._count
+
+    def _grow(self, extra: int) -> None:
+        need = self._count + extra
+        if need <= len(self._times):
+            return
+        size = max(need, 2 * len(self._times))
+        times, values = np.zeros(size), np.zeros((size, self.n))
+        times[:self._count], values[:self._count] = self._times[:self._count], self._values[:self._count]
+        self._times, self._values = times, values
+
+    def thresholds(self) -> tuple[float, np.ndarray]:
+        """(max_speed [rad/s], jitter per joint [rad]) as used now."""
+        seen, jitter = self._jitter
+        if self._count > seen + min(JITTER_REFRESH, max(seen // 4, 16)):  # re-estimated as the stream grows
+            lo = max(0, self._count - JITTER_SAMPLES)
+            jitter = jitter_estimate(self._values[lo:self._count])
+            self._jitter = (self._count, jitter)
+        worst = float(jitter.max()) if jitter.size else 0.0
+        speed = self.given_speed if self.given_speed is not None else speed_threshold(worst, self.window_s)
+        return float(speed), jitter
+
+    def push(self, times, values) -> list[Hold]:
+        """Add samples (T,) times [s], (T, n) values; returns the holds that ended."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        values = np.asarray(values, dtype=float).reshape(len(times), self.n)
+        if self._count and len(times) and times[0] <= self._times[self._count - 1]:
+            raise DataError(f"time stamps do not increase at sample {self._count} "
+                            f"({self._times[self._count - 1]:.9f} then {times[0]:.9f} s)")
+        _check_times(times, values, self._count)
+        self._grow(len(times))
+        self._times[self._count:self._count + len(times)] = times
+        self._values[self._count:self._count + len(times)] = values
+        self._count += len(times)
+        return self._update(final=False)
+
+    def finish(self) -> list[Hold]:
+        """The stream has ended: the hold it ends in, if any (as :func:`find_holds` has it)."""
+        return self._update(final=True)
+
+    def still_for(self) -> float:
+        """How long [s] the arm has been still up to the latest judged sample (0 when moving)."""
+        lo, still, _, _ = self._judge()
+        if still is None or not len(still) or not still[-1]:
+            return 0.0
+        moving = np.flatnonzero(~still)
+        first = lo + (int(moving[-1]) + 1 if len(moving) else 0)
+        first = max(first, self._done)
+        last = lo + len(still) - 1
+        return float(self._times[last] - self._times[first]) if last >= first else 0.0
+
+    def _judge(self, final: bool = False):
+        """(first index, still flags of the judged samples from it, filtered values, band)."""
+        count = self._count
+        if count < 2:
+            return self._done, None, None, None
+        t = self._times[:count]
+        # the speed at a sample needs half a window of samples either side, plus the median's
+        lo = int(np.searchsorted(t, t[self._done] - 2 * self.window_s, side="left"))
+        lo = max(0, lo - MEDIAN_SAMPLES)
+        if final:
+            judged = count
+        else:
+            judged = int(np.searchsorted(t, t[-1] - self.window_s / 2, side="right"))
+            judged = min(judged, count - MEDIAN_SAMPLES // 2 - 1)
+        if judged <= self._done:
+            return self._done, None, None, None
+        times, values = t[lo:], self._values[lo:count]
+        max_speed, jitter = self.thresholds()
+        filtered = _running_median(values, MEDIAN_SAMPLES)
+        still = joint_speed(times, values, None, self.window_s, filtered) <= max_speed
+        band = np.maximum(SETTLE_SIGMAS * jitter, 1e-6)
+        return lo, still[:judged - lo], (times, values, filtered), band
+
+    def _update(self, final: bool) -> list[Hold]:
+        lo, still, arrays, band = self._judge(final)
+        if still is None:
+            return []
+        times, values, filtered = arrays
+        out = []
+        start = self._done - lo
+        for a, b in _still_runs(still[start:]):
+            a, b = a + start, b + start
+            if b == len(still) - 1 and not final:
+                break  # still running: not over yet
+            hold = _hold_of_run(times, values, filtered, band, a, b, self.min_hold_s, self.trim_s)
+            if hold is not None:
+                hold = Hold(hold.start, hold.end, hold.first + lo, hold.last + lo, hold.angles)
+                self.holds.append(hold)
+                out.append(hold)
+            self._done = lo + b + 1
+        if final:
+            self._done = self._count
+        elif not len(still) or not still[-1]:
+            self._done = max(self._done, lo + len(still))
+        return out
 
 
 # --- labels ---------------------------------------------------------------------------------

@@ -1,0 +1,508 @@
+"""Sub-command ``record``: live, guided recording of a pivot session; also ``simulate --plan``
+and ``demo --record`` (called from :mod:`urdfcal.cli.commands`).
+
+The loop: a source's joint states (:mod:`urdfcal.session.live`, or the simulated operator of
+:mod:`urdfcal.design.rehearsal`) → :class:`~urdfcal.session.holds.HoldTracker` → one labelled row
+per held pose (:class:`~urdfcal.design.capture.Capture`), appended to ``--out`` crash-safe
+(:class:`~urdfcal.session.live.RowLog`), one terminal line per event, the live page with
+``--serve`` (:mod:`urdfcal.outputs.record_page`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError, UrdfcalError
+from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+
+PUSH_S = 0.02
+"""Samples are handed to the hold detector in chunks of at most this much stream (or wall) time [s]."""
+
+HOLDING_CHECK_S = 0.1
+"""How often [s of stream] the command looks whether the arm is being held still (the 'hold still' line)."""
+
+
+def register(sub) -> None:
+    """Add ``record`` to an argparse sub-parser collection."""
+    p = sub.add_parser("record", help="record a pivot session live: capture each held pose, guided by a plan, "
+                                      "and say when the session is good enough")
+    add_robot_args(p)
+    p.add_argument("--source", required=True,
+                   help="stdin (JSON lines {\"name\", \"position\", \"stamp\"} or CSV time,<joint names>), "
+                        "franka:HOST (franky-control, read-only) or sim (a simulated arm and operator; needs --plan)")
+    p.add_argument("--plan", type=Path, help="pivot CSV from urdfcal plan: the rows to record, which label the captures")
+    p.add_argument("--out", required=True, type=Path, help="pivot CSV the captured rows are appended to")
+    p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
+                   help="known distance between fixed points A and B, for the live verdict (repeatable)")
+    p.add_argument("--serve", nargs="?", type=nonnegative_int, const=0, default=None, metavar="PORT",
+                   help="show the live page on 127.0.0.1 (PORT, default: a free one); keeps serving until Ctrl-C")
+    p.add_argument("--resume", action="store_true", help="continue an --out file a previous run wrote")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p.add_argument("--tol-mm", type=positive_float, default=20.0,
+                   help="a hold belongs to the planned point whose nominal tip is within this (default 20 mm); without "
+                        "a plan, the sequential labelling's tolerance (as import-stream)")
+    p.add_argument("--min-hold-s", type=positive_float, default=0.5, help="shortest hold (default 0.5 s)")
+    p.add_argument("--max-speed", type=positive_float,
+                   help="joint speed below which the arm is held [rad/s] (default: 10x the encoder jitter's, at least 0.002)")
+    p.add_argument("--trim-s", type=nonnegative_float, default=0.1, help="time dropped at each end of a hold (default 0.1 s)")
+    p.add_argument("--min-poses", type=positive_int, default=4, help="fewest holds per point without a plan (default 4)")
+    p.add_argument("--speed", type=nonnegative_float,
+                   help="sim: stream seconds per wall second (default: as fast as possible, 1 with --serve)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="sim: random seed (default 0)")
+    p.add_argument("--touch-mm", type=positive_float, default=0.1, help="touch noise per axis (sim, verdict; default 0.1 mm)")
+    p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (sim, verdict; default 20 urad)")
+    p.add_argument("--errors", type=nonnegative_float, default=1.0, help="sim: geometric error scale (default 1)")
+    p.set_defaults(func=cmd_record)
+
+
+def _load_robot(args):
+    from ..model.robot import load_robot
+
+    return load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+
+
+def _read_plan(robot, path: Path):
+    from ..design.rehearsal import PlanTargets
+    from ..session.data import read_session
+
+    ds = read_session(path, robot)
+    try:
+        return PlanTargets.of(robot, ds)
+    except UrdfcalError as exc:
+        raise DataError(f"--plan {path}: {' '.join(str(exc).splitlines())}") from None
+
+
+def _rehearsal(robot, plan_path: Path, args):
+    from ..design.rehearsal import rehearse
+    from ..session.data import read_session
+
+    plan = read_session(plan_path, robot)
+    return rehearse(robot, plan, np.random.default_rng(args.seed), touch_sigma=args.touch_mm * 1e-3,
+                    encoder_sigma=args.encoder_urad * 1e-6, error_scale=args.errors)
+
+
+def _truth_doc(robot, session, args, plan_path: Path) -> dict:
+    from ..design import simulate
+
+    return {
+        "robot": robot.name, "base_frame": robot.base_frame, "tool_frame": robot.tool_frame,
+        "tcp": session.truth.tcp.tolist(),
+        "points": {lab: X.tolist() for lab, X in zip(session.dataset.labels, session.points)},
+        "distances": [{"a": d.a, "b": d.b, "metres": d.metres} for d in simulate.all_distances(session)],
+        "errors": session.truth.errors,
+        "noise": {"touch_m": args.touch_mm * 1e-3, "encoder_rad": args.encoder_urad * 1e-6},
+        "seed": args.seed, "plan": str(plan_path),
+    }
+
+
+def _true_urdf(robot, session, path: Path, seed: int) -> str | bytes:
+    from .. import __version__
+    from ..model.urdf_writer import render_model_urdf
+
+    tool = session.truth.model.frames[robot.tool_frame_id].placement.homogeneous
+    note = f"urdfcal {__version__} rehearsal: the simulated true robot (seed {seed})"
+    return render_model_urdf(robot, session.truth.model, tool, session.truth.tcp, path, provenance=note)
+
+
+def simulate_plan(robot, args):
+    """``simulate --plan``: (session, truth document) of what an operator would record for the plan
+    (the hand-written rows of :func:`urdfcal.design.rehearsal.rehearse`)."""
+    r = _rehearsal(robot, args.plan, args)
+    return r.session, _truth_doc(robot, r.session, args, args.plan)
+
+
+# --- the output file -------------------------------------------------------------------------
+
+def _header(robot, source: str) -> list[str]:
+    source = source.replace("\n", " ").replace(",", " ")
+    return [f"# urdfcal record: {robot.name} from {source}", "point," + ",".join(robot.joint_names)]
+
+
+def _read_back(path: Path, robot) -> tuple[list[tuple[str, np.ndarray]], int]:
+    """Rows of a file ``record`` wrote (for ``--resume``), and bytes of a partial last line dropped."""
+    from ..session.live import complete_lines
+
+    text, dropped = complete_lines(path)
+    rows = []
+    header = None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        fields = next(csv.reader([line]))
+        if header is None:
+            header = [f.strip() for f in fields]
+            want = ["point", *robot.joint_names]
+            if header != want:
+                raise DataError(f"{path}:{lineno}: header is not 'point,{','.join(robot.joint_names)}' "
+                                f"(not a recording of {robot.name}'s chain? give another --out or --force)")
+            continue
+        try:
+            values = np.array([float(v) for v in fields[1:]])
+        except ValueError:
+            raise DataError(f"{path}:{lineno}: not a row of joint values") from None
+        if len(values) != robot.n_joints or not np.all(np.isfinite(values)):
+            raise DataError(f"{path}:{lineno}: not a row of {robot.n_joints} finite joint values")
+        rows.append((fields[0].strip(), values))
+    return rows, dropped
+
+
+def _row_line(label: str, angles: np.ndarray) -> str:
+    return f"{label}," + ",".join(repr(float(v)) for v in angles)
+
+
+def _check_out(args, robot) -> bool:
+    """Whether --out is resumed; refuses an existing file without --resume / --force, and inputs."""
+    from ..files import OutputPlan
+
+    if args.resume and args.force:
+        raise UrdfcalError("--resume and --force: give one (continue the file, or replace it)")
+    inputs = [*robot.source_files, *( [args.plan] if args.plan else [])]
+    exists = args.out.exists()
+    if exists and not (args.resume or args.force):
+        raise UrdfcalError(f"--out {args.out} exists: --resume to continue it, --force to replace it")
+    if exists and not args.out.is_file():
+        raise UrdfcalError(f"--out {args.out} is not a regular file")
+    with OutputPlan(inputs, force=True) as plan:  # the output guard's checks (not an input, folder exists)
+        plan.file(args.out, "--out")
+        plan.discard()
+    return exists and args.resume
+
+
+# --- the loop -------------------------------------------------------------------------------
+
+
+@dataclass
+class _Stats:
+    start: float  # wall clock [s]
+    off_plan: int = 0
+    misseats: int = 0
+    stream_s: float = 0.0
+    latency: list[float] = field(default_factory=list)  # s, sim source only
+
+
+class _Printer:
+    """One terminal line per event (flushed: a pipe sees them live)."""
+
+    def __init__(self, page=None):
+        self.page = page
+
+    def __call__(self, line: str) -> None:
+        print(line, flush=True)
+        if self.page is not None:
+            self.page.event(line)
+
+
+def _source(args, robot, rehearsal):
+    from ..session.live import FrankaSource, TextSource
+
+    spec = args.source
+    if spec == "stdin":
+        return TextSource(sys.stdin, "stdin")
+    if spec == "sim":
+        from ..design.rehearsal import SimSource
+
+        speed = args.speed if args.speed is not None else (1.0 if args.serve is not None else 0.0)
+        return SimSource(rehearsal, robot.joint_names, speed)
+    if spec.startswith("franka:") and spec[len("franka:"):]:
+        return FrankaSource(spec[len("franka:"):], robot.joint_names)
+    raise UrdfcalError(f"--source {spec}: give stdin, sim or franka:HOST")
+
+
+def cmd_record(args) -> int:
+    return record(args)
+
+
+def record(args, on_page=None, sim_distance: bool = False) -> int:
+    """The ``record`` command (``on_page(url)``: called once the live page is served, for tests;
+    ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo)."""
+    from ..design.capture import Capture, OffPlan
+    from ..design.plan import Noise
+    from ..files import write_atomically
+    from ..session.holds import HoldTracker
+    from ..session.live import ChainReader, RowLog
+    from .arguments import distances_from_args
+
+    robot = _load_robot(args)
+    if args.source == "sim" and args.plan is None:
+        raise UrdfcalError("--source sim needs --plan (the simulated operator records a plan's rows)")
+    targets = _read_plan(robot, args.plan) if args.plan else None
+    resumed = _check_out(args, robot)
+    distances = distances_from_args(args.distance)
+    noise = Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
+    capture = Capture(robot, targets, tol=args.tol_mm * 1e-3, min_poses=args.min_poses, noise=noise, distances=distances)
+    rehearsal = None
+    if args.source == "sim":
+        rehearsal = _write_truth(args, robot)
+        if sim_distance:
+            from ..design.simulate import all_distances
+
+            capture.distances.append(all_distances(rehearsal.session)[0])
+    source = _source(args, robot, rehearsal)
+    source_name = getattr(source, "name", args.source)
+    old_rows: list = []
+    if resumed:
+        old_rows, dropped = _read_back(args.out, robot)
+        if dropped:
+            import os
+
+            os.truncate(args.out, args.out.stat().st_size - dropped)
+            print(f"{args.out}: dropped a partial last line ({dropped} bytes) before continuing")
+        for label, values in old_rows:
+            capture.add(None, values, label)
+    log = RowLog(args.out, _header(robot, source_name), exists=resumed)
+    if args.force and not resumed and args.out.exists():
+        args.out.unlink()  # replaced: the first captured row creates it anew
+    page = None
+    if args.serve is not None:
+        from ..outputs.record_page import LivePage
+
+        page = LivePage(robot, targets, port=args.serve)
+    say = _Printer(page)
+    total = targets.n_rows if targets is not None else None
+    say(f"recording {robot.name} ({', '.join(robot.joint_names)}) from {source_name} -> {args.out}"
+        + (f"; plan {args.plan}: {total} rows on {len(targets.names)} points" if targets is not None else "")
+        + (f"; resumed with {len(old_rows)} rows" if resumed else "") + "; Ctrl-C to stop")
+    if page is not None:
+        page.start()
+        say(f"live page: {page.url}")
+        if on_page is not None:
+            on_page(page.url)
+    if resumed and capture.rows:
+        _after_row(capture, say, page, quiet=True)
+    _announce_next(capture, say, page)
+    reader = ChainReader(robot.joint_names, source_name)
+    tracker = HoldTracker(robot.n_joints, min_hold_s=args.min_hold_s, max_speed=args.max_speed, trim_s=args.trim_s)
+    stats = _Stats(time.perf_counter())
+    pending_t: list[float] = []
+    pending_q: list[np.ndarray] = []
+    last_push = time.perf_counter()
+    next_check = 0.0
+    announced_hold = False
+    interrupted = False
+    complete = False
+
+    def handle(new_holds):
+        nonlocal announced_hold, complete
+        for hold in new_holds:
+            announced_hold = False
+            item = capture.add(hold)
+            held = f"held {hold.end - hold.start + 2 * args.trim_s:.1f} s"
+            if isinstance(item, OffPlan):
+                stats.off_plan += 1
+                log.append([f"# off plan: hold {hold.start:.2f}-{hold.end:.2f} s, {item.distance * 1e3:.1f} mm from "
+                            f"{item.nearest}: not a row"])
+                say(f"  off plan ({held}): the tip is {item.distance * 1e3:.0f} mm from {item.nearest}, the nearest "
+                    f"planned point (tolerance {args.tol_mm:g} mm): not captured; seat the tip on a planned point")
+                continue
+            where = (f"{targets.describe(item.planned)} (planned row {item.planned + 1}, tip "
+                     f"{item.distance * 1e3:.1f} mm from it)" if targets is not None and item.planned >= 0 else item.label)
+            log.append([f"# {item.label}" + (f" planned row {item.planned + 1}" if item.planned >= 0 else "")
+                        + f" hold {hold.start:.2f}-{hold.end:.2f} s", _row_line(item.label, item.angles)])
+            if rehearsal is not None and item.planned >= 0:  # wall time since the true hold ended
+                first = int(np.searchsorted(rehearsal.times, rehearsal.holds[item.planned, 1], side="right"))
+                stats.latency.append(time.perf_counter() - source.emitted[first])
+            if page is not None:
+                page.captured(item.label, item.angles)
+            say(f"captured {where} ({held})")
+            if item.misseat:
+                stats.misseats += 1
+                say(f"  MIS-SEAT? {item.label}: {item.misseat}")
+            _after_row(capture, say, page)
+            if targets is not None and capture.next_planned() is None and not complete:
+                complete = True
+                say(f"plan complete: {len(capture.done())} of {total} planned rows captured")
+            elif not complete:
+                _announce_next(capture, say, page)
+
+    try:
+        try:
+            for msg in source.messages():
+                sample = reader.convert(msg)
+                if sample is None:
+                    continue
+                t, q = sample
+                pending_t.append(t)
+                pending_q.append(q)
+                now = time.perf_counter()
+                if pending_t[-1] - pending_t[0] >= PUSH_S or now - last_push >= PUSH_S:
+                    handle(tracker.push(np.array(pending_t), np.array(pending_q)))
+                    stats.stream_s = t
+                    if page is not None:
+                        page.live(q)
+                    pending_t, pending_q, last_push = [], [], now
+                    if t >= next_check and not complete:
+                        next_check = t + HOLDING_CHECK_S
+                        if not announced_hold and tracker.still_for() >= args.min_hold_s:
+                            announced_hold = True
+                            say("  hold still …")
+                if complete and page is None and targets is not None and args.source != "stdin":
+                    break  # a live source never ends: every planned row is in
+            if pending_t:
+                handle(tracker.push(np.array(pending_t), np.array(pending_q)))
+            handle(tracker.finish())
+            reader.fail_if_unused()
+        except KeyboardInterrupt:
+            interrupted = True
+        except DataError:
+            _finish_file(args, capture, robot, source_name, log, write_atomically)
+            raise
+        _finish_file(args, capture, robot, source_name, log, write_atomically)
+        _summary(capture, stats, say, args, interrupted, source)
+        if page is not None and not interrupted:
+            say(f"serving the live page at {page.url} until Ctrl-C")
+            try:
+                while True:
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                pass
+    finally:
+        log.close()
+        if page is not None:
+            page.stop()
+    return 0
+
+
+def _write_truth(args, robot):
+    """The sim source's rehearsal, with its truth written beside --out (``<out>.truth.json``,
+    ``<out>.true.urdf``) and the known distance to pass printed."""
+    from ..files import OutputPlan
+
+    r = _rehearsal(robot, args.plan, args)
+    doc = _truth_doc(robot, r.session, args, args.plan)
+    truth_json, true_urdf = args.out.with_suffix(".truth.json"), args.out.with_suffix(".true.urdf")
+    with OutputPlan([*robot.source_files, args.plan], force=args.force or args.resume) as plan:
+        plan.file(truth_json, "--out")
+        plan.file(true_urdf, "--out")
+        plan.stage(truth_json, json.dumps(doc, indent=2) + "\n")
+        plan.stage(true_urdf, _true_urdf(robot, r.session, true_urdf, args.seed))
+        plan.publish()
+    d = doc["distances"][0] if doc["distances"] else None
+    print(f"sim: a simulated true {robot.name} (seed {args.seed}); truth in {truth_json} and {true_urdf}")
+    if d:
+        print(f"known distance to pass: --distance {d['a']} {d['b']} {d['metres']!r}")
+    return r
+
+
+def _finish_file(args, capture, robot, source_name, log, write_atomically) -> None:
+    """Without a plan: rewrite --out with the labelling of the whole recording, if it changed a label."""
+    final = capture.final_labels()
+    if capture.targets is not None or final == [c.label for c in capture.rows] or not args.out.exists():
+        return
+    log.close()
+    lines = _header(robot, source_name)
+    for label, c in zip(final, capture.rows):
+        if c.hold is not None:
+            lines.append(f"# {label} hold {c.hold.start:.2f}-{c.hold.end:.2f} s")
+        lines.append(_row_line(label, c.angles))
+    write_atomically(args.out, "\n".join(lines) + "\n", force=True)
+    capture.rows[:] = [type(c)(lab, c.planned, c.angles, c.hold, c.distance, c.misseat) for lab, c in zip(final, capture.rows)]
+
+
+def _announce_next(capture, say, page) -> None:
+    r = capture.next_planned()
+    if r is None:
+        return
+    t = capture.targets
+    say(f"next: {t.describe(r)} (planned row {r + 1} of {t.n_rows}) — move there and hold still")
+    if page is not None:
+        page.next_pose(r)
+
+
+def _after_row(capture, say, page, quiet: bool = False) -> None:
+    was_good = capture.last is not None and capture.last.verdict().startswith("GOOD")
+    a = capture.assess()
+    k = len(capture.rows)
+    total = capture.targets.n_rows if capture.targets is not None else None
+    progress = f"{len(capture.done())}/{total}" if total else f"{k} rows"
+    if a is None:
+        say(f"  [{progress}] verdict: not yet (a pivot fit needs more rows and orientations)")
+    else:
+        say(f"  [{progress}] predicted workspace error {a.predicted_rms * 1e3:.3f} mm (nominal {a.nominal_rms * 1e3:.3f}); "
+            f"verdict: {a.verdict()}")
+        if a.verdict().startswith("GOOD") and not was_good and not quiet:
+            say(f"the session is GOOD: {a.verdict()[len('GOOD: '):]}")
+    if page is not None:
+        page.progress(len(capture.done()) if total else k, total, a.verdict() if a else "not yet", capture.history)
+
+
+def _summary(capture, stats, say, args, interrupted: bool, source) -> None:
+    ds_rows = len(capture.rows)
+    points = sorted({c.label for c in capture.rows})
+    wall = time.perf_counter() - stats.start
+    how = "stopped (Ctrl-C)" if interrupted else "stream ended"
+    say(f"{how}: {ds_rows} rows on {len(points)} points in {args.out} ({stats.stream_s:.1f} s of stream, "
+        f"{wall:.1f} s wall); {stats.misseats} flagged as mis-seats, {stats.off_plan} holds off plan")
+    if stats.latency:
+        lat = np.array(stats.latency)
+        say(f"  capture latency after the hold ended: median {np.median(lat):.3f} s, max {lat.max():.3f} s (wall)")
+    if capture.targets is not None:
+        left = capture.targets.n_rows - len(capture.done())
+        if left:
+            say(f"  {left} planned rows not captured yet: run again with --resume to continue")
+    if capture.last is not None:
+        say(f"verdict: {capture.last.verdict()}")
+    dist = " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in capture.distances) or "--distance A B METRES"
+    say(f"next: urdfcal calibrate {args.robot} --data {args.out} {dist} --out calibrated.urdf")
+
+
+DEMO_TCP = (0.0, 0.0, 0.1)
+"""m, tool frame: the pointer of ``demo --record``."""
+
+
+def demo_record(args) -> int:
+    """``demo --record``: plan a 3 x 8 session, record it from the sim source, calibrate the
+    recording with the true p0-p1 distance and compare it with the truth (held-out error)."""
+    import argparse
+    import tempfile
+
+    from ..design import simulate
+    from ..design.plan import PlanRequest, plan_session
+    from ..files import OutputPlan
+    from ..fit.calibration import calibrate
+    from ..session.data import read_session, write_csv
+
+    robot = _load_robot(args)
+    folder = args.out or Path(tempfile.mkdtemp(prefix="urdfcal-demo-record-"))
+    plan_path, out = folder / "plan.csv", folder / "recorded.csv"
+    with OutputPlan(list(robot.source_files), force=args.force) as files:
+        files.folder(folder, "--out")
+        files.file(plan_path, "--out")
+        t0 = time.perf_counter()
+        req = PlanRequest(tcp=np.array(DEMO_TCP), orientations=8, n_points=3, known_distance=True)
+        planned = plan_session(robot, req, np.random.default_rng(args.seed))
+        files.stage_with(plan_path, lambda tmp: write_csv(tmp, planned.dataset(), robot.joint_names))
+        files.publish()
+    print(f"planned {len(planned.angles)} rows on {len(planned.points)} points for {robot.name} "
+          f"in {time.perf_counter() - t0:.1f} s -> {plan_path} (pointer tip {DEMO_TCP} m in {robot.tool_frame})")
+    rec = argparse.Namespace(**vars(args))
+    rec.__dict__.update(source="sim", plan=plan_path, out=out, distance=[], serve=None, resume=False, tol_mm=20.0,
+                        min_hold_s=0.5, max_speed=None, trim_s=0.1, min_poses=4, speed=None, allow_mesh_dir=[])
+    if out.exists() and args.force:
+        out.unlink()
+    record(rec, sim_distance=True)
+    truth_doc = json.loads(out.with_suffix(".truth.json").read_text(encoding="utf-8"))
+    d = truth_doc["distances"][0]
+    from ..session.data import Distance
+
+    ds = read_session(out, robot, distances=[Distance(d["a"], d["b"], d["metres"])])
+    r = _rehearsal(robot, plan_path, rec)
+    result = calibrate(robot, ds)
+    rng = np.random.default_rng(12345)
+    nominal = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.chain.params,
+                                                              result.model.tcp_nominal), r.session.truth, rng)
+    rng = np.random.default_rng(12345)
+    calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp),
+                                         r.session.truth, rng)
+    print(f"calibrated the recording ({ds.n_samples} rows, known distance {d['a']}-{d['b']}): {result.quality.verdict()}")
+    print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
+    print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
+    print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
+    print(f"files in {folder}: plan.csv, recorded.csv, recorded.truth.json, recorded.true.urdf")
+    return 0
