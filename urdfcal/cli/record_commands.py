@@ -41,8 +41,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="pivot CSV the captured rows are appended to")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B, for the live verdict (repeatable)")
-    p.add_argument("--serve", nargs="?", type=nonnegative_int, const=0, default=None, metavar="PORT",
-                   help="show the live page on 127.0.0.1 (PORT, default: a free one); keeps serving until Ctrl-C")
+    p.add_argument("--serve", action="store_true",
+                   help="show the live page on 127.0.0.1 (the view --serve server; it picks a free port from 7000) "
+                        "and keep serving it after the recording until Ctrl-C")
     p.add_argument("--resume", action="store_true", help="continue an --out file a previous run wrote")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--tol-mm", type=positive_float, default=20.0,
@@ -208,7 +209,7 @@ def _source(args, robot, rehearsal):
     if spec == "sim":
         from ..design.rehearsal import SimSource
 
-        speed = args.speed if args.speed is not None else (1.0 if args.serve is not None else 0.0)
+        speed = args.speed if args.speed is not None else (1.0 if args.serve else 0.0)
         return SimSource(rehearsal, robot.joint_names, speed)
     if spec.startswith("franka:") and spec[len("franka:"):]:
         return FrankaSource(spec[len("franka:"):], robot.joint_names)
@@ -260,10 +261,10 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
     if args.force and not resumed and args.out.exists():
         args.out.unlink()  # replaced: the first captured row creates it anew
     page = None
-    if args.serve is not None:
+    if args.serve:
         from ..outputs.record_page import LivePage
 
-        page = LivePage(robot, targets, port=args.serve)
+        page = LivePage(robot, targets)
     say = _Printer(page)
     total = targets.n_rows if targets is not None else None
     say(f"recording {robot.name} ({', '.join(robot.joint_names)}) from {source_name} -> {args.out}"
@@ -429,7 +430,8 @@ def _after_row(capture, say, page, quiet: bool = False) -> None:
         if a.verdict().startswith("GOOD") and not was_good and not quiet:
             say(f"the session is GOOD: {a.verdict()[len('GOOD: '):]}")
     if page is not None:
-        page.progress(len(capture.done()) if total else k, total, a.verdict() if a else "not yet", capture.history)
+        page.progress(len(capture.done()) if total else k, total, a.verdict() if a else "not yet", capture.history,
+                      a.nominal_rms if a else None)
 
 
 def _summary(capture, stats, say, args, interrupted: bool, source) -> None:
@@ -482,7 +484,7 @@ def demo_record(args) -> int:
     print(f"planned {len(planned.angles)} rows on {len(planned.points)} points for {robot.name} "
           f"in {time.perf_counter() - t0:.1f} s -> {plan_path} (pointer tip {DEMO_TCP} m in {robot.tool_frame})")
     rec = argparse.Namespace(**vars(args))
-    rec.__dict__.update(source="sim", plan=plan_path, out=out, distance=[], serve=None, resume=False, tol_mm=20.0,
+    rec.__dict__.update(source="sim", plan=plan_path, out=out, distance=[], serve=False, resume=False, tol_mm=20.0,
                         min_hold_s=0.5, max_speed=None, trim_s=0.1, min_poses=4, speed=None, allow_mesh_dir=[])
     if out.exists() and args.force:
         out.unlink()
