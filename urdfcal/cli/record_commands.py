@@ -245,8 +245,6 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
             from ..design.simulate import all_distances
 
             capture.distances.append(all_distances(rehearsal.session)[0])
-    source = _source(args, robot, rehearsal)
-    source_name = getattr(source, "name", args.source)
     old_rows: list = []
     if resumed:
         old_rows, dropped = _read_back(args.out, robot)
@@ -257,6 +255,13 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
             print(f"{args.out}: dropped a partial last line ({dropped} bytes) before continuing")
         for label, values in old_rows:
             capture.add(None, values, label)
+    if rehearsal is not None and capture.done():  # the simulated operator goes on where the file stops
+        from ..design.rehearsal import restream
+
+        left = np.array(sorted(set(range(len(rehearsal.held))) - capture.done()), dtype=int)
+        rehearsal = restream(rehearsal, left, np.random.default_rng(args.seed + 1), encoder_sigma=args.encoder_urad * 1e-6)
+    source = _source(args, robot, rehearsal)
+    source_name = getattr(source, "name", args.source)
     log = RowLog(args.out, _header(robot, source_name), exists=resumed)
     if args.force and not resumed and args.out.exists():
         args.out.unlink()  # replaced: the first captured row creates it anew
@@ -306,9 +311,9 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
                      f"{item.distance * 1e3:.1f} mm from it)" if targets is not None and item.planned >= 0 else item.label)
             log.append([f"# {item.label}" + (f" planned row {item.planned + 1}" if item.planned >= 0 else "")
                         + f" hold {hold.start:.2f}-{hold.end:.2f} s", _row_line(item.label, item.angles)])
-            if rehearsal is not None and item.planned >= 0:  # wall time since the true hold ended
+            if rehearsal is not None and item.planned >= 0 and np.isfinite(rehearsal.holds[item.planned, 1]):
                 first = int(np.searchsorted(rehearsal.times, rehearsal.holds[item.planned, 1], side="right"))
-                stats.latency.append(time.perf_counter() - source.emitted[first])
+                stats.latency.append(time.perf_counter() - source.emitted[first])  # wall s since the hold ended
             if page is not None:
                 page.captured(item.label, item.angles)
             say(f"captured {where} ({held})")

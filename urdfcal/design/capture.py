@@ -5,7 +5,7 @@ Labels:
 
 - with a plan (:class:`urdfcal.design.rehearsal.PlanTargets`), the planned point whose nominal tip
   (the plan's TCP) lies within ``tol`` of the hold's, and among that point's rows the planned one
-  whose orientation is closest (not yet captured ones first); a hold near no planned point is
+  whose orientation is closest (a pose held twice is that row twice); a hold near no planned point is
   *off plan* (kept as a comment, not a row);
 - without a plan, :func:`urdfcal.session.holds.label_sequential` over all holds so far, as
   ``import-stream`` has it; a hold it leaves out for now (a new point's first holds, fewer than
@@ -83,8 +83,8 @@ class Capture:
     # --- labels -------------------------------------------------------------------------
 
     def done(self) -> set[int]:
-        """Planned rows already captured."""
-        return {c.planned for c in self.rows if c.planned >= 0}
+        """Planned rows already captured (a row flagged as a mis-seat does not count: redo it)."""
+        return {c.planned for c in self.rows if c.planned >= 0 and not c.misseat}
 
     def next_planned(self) -> int | None:
         """The first planned row not yet captured (None without a plan, or when all are)."""
@@ -107,10 +107,7 @@ class Capture:
         rows = np.flatnonzero(t.group == g)
         R = T[0, :3, :3]
         turn = np.array([np.arccos(np.clip((np.trace(t.T[r, :3, :3].T @ R) - 1) / 2, -1.0, 1.0)) for r in rows])
-        done = self.done()
-        free = np.array([r not in done for r in rows])
-        pick = rows[free][int(np.argmin(turn[free]))] if free.any() else rows[int(np.argmin(turn))]
-        return g, int(pick), float(d[g])
+        return g, int(rows[int(np.argmin(turn))]), float(d[g])
 
     def _sequential_label(self, angles: np.ndarray) -> str:
         """The provisional label of a new hold without a plan (module docstring)."""

@@ -7,7 +7,9 @@ fixture's points are where the plan put them. For each planned row, in order, th
 
 1. seats the tip on the row's point (touch noise ``touch_sigma`` per axis) in the planned
    orientation turned by a random *wander* (``wander`` [rad] per axis), solved by inverse
-   kinematics on the true arm from the planned configuration;
+   kinematics on the true arm from the planned configuration (where a planned row lies so near a
+   singularity that the true arm cannot take its orientation, the tip alone is seated and the
+   orientation is what the arm ends up in);
 2. moves there from the previous pose along a minimum-jerk path (peak joint speed
    ``move_speed``), overshoots and *settles* (a decaying 4 Hz oscillation of ``settle_amplitude``
    [rad], time constant 0.1 s), holds still for ``hold_s`` and moves on.
@@ -31,7 +33,7 @@ from ..fit.pivot import pivot_tcp
 from ..model.robot import Robot
 from ..session.data import Dataset
 from .recording import min_jerk
-from .simulate import Session, TrueRobot, angles_from_configurations, perturb, solve_ik
+from .simulate import Session, TrueRobot, angles_from_configurations, perturb, solve_position_ik
 
 WANDER = float(np.deg2rad(2.0))
 """rad per axis: how far the operator's orientation strays from the planned one."""
@@ -107,6 +109,39 @@ class Rehearsal:
     holds: np.ndarray
 
 
+def seat_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 100):
+    """Pose IK of the tool frame from ``q0`` next to the solution (a planned configuration, the
+    target off by millimetres): damped least squares whose damping grows near a singularity and
+    whose steps are at most 0.2 rad (plain Gauss-Newton jumps away at a wrist singularity).
+    Returns q within the joint limits, or None."""
+    data = model.createData()
+    fid, bid = robot.tool_frame_id, robot.base_frame_id
+    pin.framesForwardKinematics(model, data, q0)
+    target = data.oMf[bid] * pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3])
+    cols = [model.joints[j].idx_v for j in robot.joint_ids]
+    q = q0.copy()
+    err = np.full(6, np.inf)
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[fid].actInv(target)).vector
+        if np.linalg.norm(err) < 1e-11:
+            break
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, cols]
+        damping = 1e-8 + 1e-3 * float(np.linalg.norm(err))
+        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+        step *= min(1.0, 0.2 / max(float(np.abs(step).max()), 1e-12))
+        v = np.zeros(model.nv)
+        v[cols] = step
+        q = pin.integrate(model, q, v)
+    if np.linalg.norm(err) > 1e-9:
+        return None
+    angles = angles_from_configurations(robot, q)[0]
+    lo, hi = robot.joint_limits()
+    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
+        return None
+    return q
+
+
 def seat_rows(robot: Robot, targets: PlanTargets, truth: TrueRobot, rng: np.random.Generator,
               touch_sigma: float = 1e-4, wander: float = WANDER) -> np.ndarray:
     """Held angles (N, n) on the true arm, one per planned row (see the module docstring).
@@ -125,9 +160,11 @@ def seat_rows(robot: Robot, targets: PlanTargets, truth: TrueRobot, rng: np.rand
             tip = X + rng.normal(0.0, touch_sigma, 3)
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, tip - R @ truth.tcp
-            q = solve_ik(robot, truth.model, T, q0)
+            q = seat_ik(robot, truth.model, T, q0)
             if q is not None:
                 break
+        if q is None:  # near a singularity the planned orientation is out of reach: seat the tip, keep the rest
+            q = solve_position_ik(robot, truth.model, X + rng.normal(0.0, touch_sigma, 3), truth.tcp, q0)
         if q is None:
             raise CalibrationError(f"planned row {r + 1} ({targets.describe(r)}): the simulated true arm cannot "
                                    "reach it within its joint limits")
@@ -191,6 +228,20 @@ def rehearse(robot: Robot, plan: Dataset, rng: np.random.Generator, touch_sigma:
     ds = Dataset.from_arrays(written, targets.labels)
     session = Session(ds, truth, targets.points.copy(), np.zeros(0, dtype=int))
     return Rehearsal(session, held, times, values, spans)
+
+
+def restream(rehearsal: Rehearsal, rows: np.ndarray, rng: np.random.Generator, rate_hz: float = 100.0,
+             encoder_sigma: float = 20e-6) -> Rehearsal:
+    """The same rehearsal with a new joint stream visiting only the planned ``rows`` (in the
+    given order), e.g. those a resumed recording still lacks; ``holds`` stays indexed by planned
+    row (nan for rows not visited)."""
+    rows = np.asarray(rows, dtype=int)
+    spans = np.full((len(rehearsal.held), 2), np.nan)
+    if not len(rows):
+        return Rehearsal(rehearsal.session, rehearsal.held, np.zeros(0), np.zeros((0, rehearsal.held.shape[1])), spans)
+    times, values, sub = operator_stream(rehearsal.held[rows], rng, rate_hz=rate_hz, encoder_sigma=encoder_sigma)
+    spans[rows] = sub
+    return Rehearsal(rehearsal.session, rehearsal.held, times, values, spans)
 
 
 class SimSource:

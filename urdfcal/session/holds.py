@@ -315,8 +315,12 @@ class HoldTracker:
         if final:
             judged = count
         else:
-            judged = int(np.searchsorted(t, t[-1] - self.window_s / 2, side="right"))
-            judged = min(judged, count - MEDIAN_SAMPLES // 2 - 1)
+            # a sample's speed is final once the filtered values half a window later are: those
+            # need the running median's MEDIAN_SAMPLES // 2 samples after them
+            settled = count - 1 - MEDIAN_SAMPLES // 2
+            if settled < 0:
+                return self._done, None, None, None
+            judged = int(np.searchsorted(t, t[settled] - self.window_s / 2, side="right"))
         if judged <= self._done:
             return self._done, None, None, None
         times, values = t[lo:], self._values[lo:count]

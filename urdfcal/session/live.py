@@ -49,6 +49,8 @@ class JointMessage:
     positions: np.ndarray
     time: float
     where: str
+    header: str = ""
+    """Where the names were given once for every message (a CSV header line), or ''."""
 
 
 class ChainReader:
@@ -71,6 +73,8 @@ class ChainReader:
         if order is False:
             index = {name: i for i, name in enumerate(msg.names)}
             present = [j for j in self.joint_names if j in index]
+            if not present and msg.header:  # every message will name the same joints: say so now
+                raise DataError(_missing_message(msg.header, list(self.joint_names), msg.names))
             if not present:
                 order = None
             elif len(present) < len(self.joint_names):
@@ -105,7 +109,7 @@ class ChainReader:
         if self.used == 0:
             if self.messages == 0:
                 raise DataError(f"{self.source}: no joint states arrived (an empty stream)")
-            raise DataError(_missing_message(f"{self.source}: {self.messages} message(s), none naming the chain;",
+            raise DataError(_missing_message(f"{self.source}: {self.messages} message(s) and none names the chain",
                                              list(self.joint_names), self._seen_names))
 
 
@@ -130,6 +134,7 @@ class TextSource:
 
     def messages(self) -> Iterator[JointMessage]:
         header: list[str] | None = None
+        header_where = ""
         kind = None
         lineno = 0
         for raw in self.stream:
@@ -148,9 +153,10 @@ class TextSource:
                                         f"(got '{line[:80]}')")
                     if len(set(header)) != len(header):
                         raise DataError(f"{where}: duplicate column '{next(h for h in header if header.count(h) > 1)}'")
+                    header_where = where
                     continue
             try:
-                msg = self._json(line, where) if kind == "json" else self._csv(line, header or [], where)
+                msg = self._json(line, where) if kind == "json" else self._csv(line, header or [], where, header_where)
             except DataError:
                 if not complete:  # the last line, cut off: the source went away mid-message
                     raise DataError(f"{where}: the stream ended in the middle of a line (the source dropped?)") from None
@@ -177,7 +183,7 @@ class TextSource:
         return JointMessage(tuple(names), values, _stamp(doc["stamp"], where), where)
 
     @staticmethod
-    def _csv(line: str, header: list[str], where: str) -> JointMessage:
+    def _csv(line: str, header: list[str], where: str, header_where: str) -> JointMessage:
         fields = [f.strip() for f in line.split(",")]
         if len(fields) != len(header):
             raise DataError(f"{where}: {len(fields)} fields, header has {len(header)}")
@@ -189,7 +195,7 @@ class TextSource:
                 raise DataError(f"{where}: column '{name}': '{text[:80]}' is not a number") from None
         k = header.index("time")
         names = tuple(h for i, h in enumerate(header) if i != k)
-        return JointMessage(names, np.array([v for i, v in enumerate(values) if i != k]), values[k], where)
+        return JointMessage(names, np.array([v for i, v in enumerate(values) if i != k]), values[k], where, header_where)
 
 
 FRANKA_EXTRA = "pip install 'urdfcal[franka]'"

@@ -1,0 +1,507 @@
+"""``urdfcal record``: the live hold detector against the batch one, the sim loop against simulated
+truth, stdin against import-stream, crash safety and resume, bad input, the live page in
+headless Chromium, and the Franka adapter against franky-sim."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from urdfcal.design import simulate
+from urdfcal.design.recording import simulate_recording
+from urdfcal.design.rehearsal import PlanTargets, operator_stream, rehearse
+from urdfcal.model.robot import load_robot
+from urdfcal.session import holds
+from urdfcal.session.data import Dataset, read_csv, write_csv
+
+LAUNCHER = textwrap.dedent("""
+    import importlib, sys
+    m = importlib.import_module("urdfcal.cli.main")
+    _build = m.build_parser
+    def build():
+        p = _build()
+        from urdfcal.cli import record_commands
+        sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
+        if "record" not in sub.choices:  # until cli/main.py registers it
+            record_commands.register(sub)
+        return p
+    m.build_parser = build
+    sys.exit(m.main(sys.argv[1:]))
+""")
+
+
+@pytest.fixture
+def cli(monkeypatch):
+    """urdfcal's main() with ``record`` registered; returns (exit code, stdout, stderr)."""
+    main_module = importlib.import_module("urdfcal.cli.main")
+    build = main_module.build_parser
+
+    def with_record():
+        p = build()
+        from urdfcal.cli import record_commands
+
+        sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
+        if "record" not in sub.choices:
+            record_commands.register(sub)
+        return p
+
+    monkeypatch.setattr(main_module, "build_parser", with_record)
+
+    def run(argv, stdin: str | None = None):
+        if stdin is not None:
+            monkeypatch.setattr(sys, "stdin", io.StringIO(stdin))
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main_module.main([str(a) for a in argv])
+        return code, out.getvalue(), err.getvalue()
+
+    return run
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda")
+
+
+def nominal_plan(robot, seed: int, points: int = 3, orientations: int = 8) -> Dataset:
+    """A plan-like session: rows whose nominal tips (TCP 0.1 m along tool z) sit exactly on points."""
+    from urdfcal.design.plan import within_margin
+
+    truth = simulate.TrueRobot(robot.model, np.array([0.0, 0.0, 0.1]), {})
+    s = simulate.simulate_session(robot, np.random.default_rng(seed), points=points, orientations=2 * orientations,
+                                  touch_sigma=0.0, encoder_sigma=0.0, truth=truth, max_tilt=np.deg2rad(35))
+    ds = s.dataset
+    ok = within_margin(robot, ds.angles, np.deg2rad(5.0))  # as planned rows: inside the limits
+    keep = np.concatenate([np.flatnonzero((ds.group == g) & ok)[:orientations] for g in range(points)])
+    assert len(keep) == points * orientations
+    return ds.subset(keep)
+
+
+@pytest.fixture(scope="module")
+def plan_file(panda, tmp_path_factory):
+    path = tmp_path_factory.mktemp("plan") / "plan.csv"
+    write_csv(path, nominal_plan(panda, 3), panda.joint_names)
+    return path
+
+
+def test_tracker_finds_the_batch_holds_live():
+    """Pushed in 20 ms chunks, the live detector reports the holds find_holds finds (same count,
+    spans within one sample, medians within 2 urad), each within 0.2 s of stream after the arm
+    moved 1 mrad (about 1 mm at the tip) off the held pose."""
+    rng = np.random.default_rng(1)
+    rec = simulate_recording(rng.uniform(-1, 1, (10, 6)), rng, glitches=3, pauses=2)
+    batch = holds.find_holds(rec.times, rec.values)
+    tracker = holds.HoldTracker(6, max_speed=batch.max_speed)
+    got, delay = [], []
+    k = 0
+    while k < len(rec.times):
+        j = min(k + 2, len(rec.times))
+        for h in tracker.push(rec.times[k:j], rec.values[k:j]):
+            got.append(h)
+            overlap = np.minimum(rec.holds[:, 1], h.end) - np.maximum(rec.holds[:, 0], h.start)
+            end = rec.holds[int(np.argmax(overlap)), 1]
+            after = np.flatnonzero((rec.times > end) & (np.abs(rec.values - h.angles).max(axis=1) > 1e-3))
+            delay.append(rec.times[j - 1] - rec.times[after[0]])
+        k = j
+    got += tracker.finish()
+    assert len(got) == len(batch.holds) == len(rec.holds)
+    for live, ref in zip(got, batch.holds):
+        assert abs(live.first - ref.first) <= 1 and abs(live.last - ref.last) <= 1
+        assert np.abs(live.angles - ref.angles).max() < 2e-6
+    assert max(delay) < 0.2, delay
+
+
+def test_tracker_refuses_time_going_back_and_nan():
+    tracker = holds.HoldTracker(2)
+    tracker.push([0.0, 0.01], np.zeros((2, 2)))
+    with pytest.raises(holds.DataError, match="do not increase"):
+        tracker.push([0.005], np.zeros((1, 2)))
+    with pytest.raises(holds.DataError, match="not finite"):
+        tracker.push([0.02], np.array([[0.0, np.nan]]))
+
+
+def _plan_rows(path: Path) -> list[int]:
+    return [int(m.group(1)) for m in re.finditer(r"^# p\d+ planned row (\d+)", path.read_text(), re.M)]
+
+
+def _held_out(robot, path: Path, truth, distance) -> float:
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.session.data import Distance, read_session
+
+    ds = read_session(path, robot, distances=[Distance(*distance)])
+    result = calibrate(robot, ds)
+    tips = simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp)
+    return simulate.held_out_error(robot, tips, truth, np.random.default_rng(7))["rms"]
+
+
+def test_sim_loop_labels_every_row_and_calibrates_like_hand_written_rows(cli, panda, plan_file, tmp_path):
+    """record --source sim: every planned row captured once, in order, labelled with its point; GOOD
+    once complete; the recording calibrates within 1.10x of the same poses written by hand
+    (simulate --plan, same seed), judged against the simulated truth."""
+    out = tmp_path / "recorded.csv"
+    t0 = time.perf_counter()
+    code, text, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", out, "--seed", "4"])
+    elapsed = time.perf_counter() - t0
+    assert code == 0, err
+    assert err == ""
+    plan = read_csv(plan_file, panda.joint_names)
+    got = read_csv(out, panda.joint_names)
+    assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
+    assert _plan_rows(out) == list(range(1, 25))
+    assert "plan complete: 24 of 24" in text and "verdict: GOOD" in text
+    assert "captured p0 orientation 1/8" in text
+    distance = re.search(r"--distance (p0) (p1) (\S+)", text).groups()
+    assert (tmp_path / "recorded.truth.json").is_file() and (tmp_path / "recorded.true.urdf").is_file()
+    code, _, err = cli(["simulate", "panda", "--plan", plan_file, "--out", tmp_path / "hand", "--seed", "4"])
+    assert code == 0, err
+    rehearsal = rehearse(panda, plan, np.random.default_rng(4))
+    truth = rehearsal.session.truth
+    d = (distance[0], distance[1], float(distance[2]))
+    recorded = _held_out(panda, out, truth, d)
+    by_hand = _held_out(panda, tmp_path / "hand" / "data.csv", truth, d)
+    print(f"sim loop {elapsed:.1f} s; held-out RMS recorded {recorded * 1e3:.3f} mm, by hand {by_hand * 1e3:.3f} mm")
+    assert recorded <= 1.10 * by_hand, (recorded, by_hand)
+
+
+def _stream_csv(robot, rng) -> tuple[str, np.ndarray]:
+    """A joint-stream CSV (time,<joints>, 100 Hz) visiting 3 points x 5 orientations in order."""
+    s = simulate.simulate_session(robot, rng, points=3, orientations=5)
+    rec = simulate_recording(s.dataset.angles, rng, hold_s=(0.8, 1.2), move_speed=1.0, min_move_s=0.5)
+    lines = ["time," + ",".join(robot.joint_names)]
+    lines += [f"{float(t)!r}," + ",".join(repr(float(v)) for v in q) for t, q in zip(100.0 + rec.times, rec.values)]
+    return "\n".join(lines) + "\n", rec.times
+
+
+def test_stdin_at_10x_real_time_gives_import_streams_rows(panda, tmp_path):
+    """A stream piped in at 10x real time (a subprocess, as `... | urdfcal record`) gives the rows and
+    labels import-stream finds in the same data."""
+    text, times = _stream_csv(panda, np.random.default_rng(5))
+    stream = tmp_path / "stream.csv"
+    stream.write_text(text)
+    launcher = tmp_path / "launch.py"
+    launcher.write_text(LAUNCHER)
+    batch = tmp_path / "batch.csv"
+    subprocess.run([sys.executable, str(launcher), "import-stream", "panda", str(stream), "--out", str(batch)],
+                   check=True, capture_output=True)
+    live = tmp_path / "live.csv"
+    p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "stdin", "--out", str(live)],
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = text.splitlines(keepends=True)
+    start = time.perf_counter()
+    p.stdin.write(lines[0])
+    for t, line in zip(times, lines[1:]):
+        delay = start + t / 10.0 - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        p.stdin.write(line)
+        p.stdin.flush()
+    p.stdin.close()
+    _, err = p.stdout.read(), p.stderr.read()  # (a few kB: the pipes never filled)
+    p.wait(60)
+    assert p.returncode == 0, err
+    a, b = read_csv(batch, panda.joint_names), read_csv(live, panda.joint_names)
+    assert [a.labels[g] for g in a.group] == [b.labels[g] for g in b.group]
+    assert len(a.angles) == 15
+    assert np.abs(a.angles - b.angles).max() < 1e-5
+
+
+def test_json_lines_with_extra_joints_and_reordered_names(cli, panda, tmp_path):
+    text, _ = _stream_csv(panda, np.random.default_rng(6))
+    rows = [line.split(",") for line in text.splitlines()[1:]]
+    names = list(panda.joint_names)
+    msgs = []
+    for k, row in enumerate(rows):
+        order = np.random.default_rng(k).permutation(len(names))
+        msgs.append('{"name": [%s, "gripper"], "position": [%s, 0.01], "stamp": {"sec": %d, "nanosec": %d}}' % (
+            ", ".join(f'"{names[i]}"' for i in order), ", ".join(row[1 + i] for i in order),
+            int(float(row[0])), int(round((float(row[0]) % 1) * 1e9))))
+        if k % 50 == 0:
+            msgs.append('{"name": ["other_arm_joint"], "position": [0.3], "stamp": 1.0}')  # another publisher
+    out = tmp_path / "json.csv"
+    code, stdout, err = cli(["record", "panda", "--source", "stdin", "--out", out], stdin="\n".join(msgs) + "\n")
+    assert code == 0, err
+    ds = read_csv(out, panda.joint_names)
+    assert ds.n_samples == 15 and ds.n_points == 3
+
+
+def _one_line_error(code, err, pattern):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_bad_streams_give_one_line_and_keep_what_was_captured(cli, panda, tmp_path):
+    text, _ = _stream_csv(panda, np.random.default_rng(8))
+    lines = text.splitlines()
+    half = len(lines) // 2  # several holds have been captured by then
+    cases = {
+        "backwards": (lines[:half] + [lines[half - 5]] + lines[half:], r"stdin line \d+: time .* does not increase"),
+        "nan": (lines[:half] + [lines[half].split(",")[0] + ",nan" + "," .join([""] + lines[half].split(",")[2:])],
+                r"stdin line \d+: joint \S+ is not finite"),
+        "drop": (lines[:half] + [lines[half][:25]], r"stdin line \d+: the stream ended in the middle of a line"),
+    }
+    for name, (body, pattern) in cases.items():
+        out = tmp_path / f"{name}.csv"
+        stdin = "\n".join(body) + ("" if name == "drop" else "\n")
+        code, stdout, err = cli(["record", "panda", "--source", "stdin", "--out", out], stdin=stdin)
+        _one_line_error(code, err, pattern)
+        captured = stdout.count("\ncaptured ")
+        assert captured >= 4, (name, stdout)
+        kept = [line for line in out.read_text().splitlines()[2:] if not line.startswith("#")]
+        assert len(kept) == captured, name
+        assert out.read_text().endswith("\n")
+    code, _, err = cli(["record", "panda", "--source", "stdin", "--out", tmp_path / "none.csv"],
+                       stdin="time,a,b\n0.0,1,2\n0.01,1,2\n")
+    _one_line_error(code, err, r"stdin line 1: chain joint\(s\) panda_joint1.* not in the joint states")
+    assert not (tmp_path / "none.csv").exists()
+    code, _, err = cli(["record", "panda", "--source", "stdin", "--out", tmp_path / "none.csv"],
+                       stdin='{"name": ["x"], "position": [1.0], "stamp": 0.0}\n')
+    _one_line_error(code, err, r"stdin: 1 message\(s\) and none names the chain: chain joint\(s\) panda_joint1")
+
+
+def test_bad_arguments_give_one_line(cli, panda, plan_file, tmp_path):
+    ur5 = load_robot("ur5")
+    other = tmp_path / "ur5_plan.csv"
+    write_csv(other, nominal_plan(ur5, 1, orientations=4), ur5.joint_names)
+    code, _, err = cli(["record", "panda", "--source", "sim", "--plan", other, "--out", tmp_path / "x.csv"])
+    _one_line_error(code, err, r"ur5_plan.csv.*panda_joint1")
+    existing = tmp_path / "existing.csv"
+    existing.write_text("keep me\n")
+    code, _, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", existing])
+    _one_line_error(code, err, r"--out .*existing.csv exists: --resume to continue it, --force to replace it")
+    assert existing.read_text() == "keep me\n"
+    code, _, err = cli(["record", "panda", "--source", "sim", "--out", tmp_path / "y.csv"])
+    _one_line_error(code, err, r"--source sim needs --plan")
+    code, _, err = cli(["record", "panda", "--source", "serial:/dev/x", "--out", tmp_path / "y.csv"])
+    _one_line_error(code, err, r"--source serial:/dev/x: give stdin, sim or franka:HOST")
+    code, _, err = cli(["record", "panda", "--source", "stdin", "--plan", plan_file, "--out", plan_file, "--force"])
+    _one_line_error(code, err, r"--out")
+    assert read_csv(plan_file, panda.joint_names).n_samples == 24
+
+
+def test_kill_loses_nothing_and_resume_completes_the_plan(cli, panda, plan_file, tmp_path):
+    """SIGKILL mid-session: every line in the file is whole and every row printed as captured is
+    there; --resume continues where it stopped and ends with each planned row once, labelled right."""
+    launcher = tmp_path / "launch.py"
+    launcher.write_text(LAUNCHER)
+    out = tmp_path / "rec.csv"
+    p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "sim", "--plan", str(plan_file),
+                          "--out", str(out), "--speed", "40", "--seed", "2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    captured = 0
+    deadline = time.time() + 60
+    while captured < 7 and time.time() < deadline:
+        line = p.stdout.readline()
+        if not line:
+            break
+        captured += line.startswith("captured ")
+    p.kill()
+    p.wait()
+    data = out.read_bytes()
+    assert data.endswith(b"\n")
+    rows = [line for line in data.decode().splitlines()[2:] if not line.startswith("#")]
+    assert len(rows) >= captured >= 7
+    code, text, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", out, "--resume",
+                           "--seed", "2"])
+    assert code == 0, err
+    assert f"resumed with {len(rows)} rows" in text
+    plan = read_csv(plan_file, panda.joint_names)
+    got = read_csv(out, panda.joint_names)
+    assert sorted(_plan_rows(out)) == list(range(1, 25))
+    assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
+
+
+def test_plan_targets_describe_rows(panda, plan_file):
+    t = PlanTargets.of(panda, read_csv(plan_file, panda.joint_names))
+    np.testing.assert_allclose(t.tcp, [0.0, 0.0, 0.1], atol=1e-9)  # the plan's own pivot fit
+    text = t.describe(9)
+    assert text.startswith("p1 orientation 2/8: tilt ") and "spin" in text
+
+
+def test_operator_stream_holds_the_seated_angles():
+    rng = np.random.default_rng(0)
+    held = rng.uniform(-1, 1, (4, 6))
+    times, values, spans = operator_stream(held, rng, encoder_sigma=0.0)
+    for q, (a, b) in zip(held, spans):
+        inside = (times >= a) & (times <= b)
+        assert inside.sum() >= 90
+        np.testing.assert_allclose(values[inside], np.tile(q, (inside.sum(), 1)), atol=1e-12)
+
+
+# --- the live page ------------------------------------------------------------------------------
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
+    """record --serve with the sim source: in the page, the progress counts up, the ghost shows the
+    next planned pose while rows are missing and goes when the plan is complete, tips appear per
+    point, the plot gains a dot per row, and GOOD appears once the plan is complete; the status is
+    refused under a foreign Host."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not Path(CHROMIUM).exists():
+        pytest.skip("no Chromium on this machine")
+    import urllib.error
+    import urllib.request
+
+    launcher = tmp_path / "launch.py"
+    launcher.write_text(LAUNCHER)
+    seen = []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)  # before: it takes seconds
+        page = browser.new_page(viewport={"width": 1000, "height": 800})
+        p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "sim", "--plan",
+                              str(plan_file), "--out", str(tmp_path / "rec.csv"), "--serve", "--speed", "10"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            url = None
+            while url is None:
+                line = p.stdout.readline()
+                assert line, p.stderr.read()
+                m = re.search(r"live page: (\S+)", line)
+                url = m.group(1) if m else None
+            page.goto(url)
+            page.wait_for_function("() => window.urdfcal !== undefined", timeout=60_000)
+            status = url.replace("/view", "/status")
+            port = url.rsplit(":", 1)[1].split("/")[0]
+            request = urllib.request.Request(status, headers={"Host": f"evil.example:{port}"})
+            with pytest.raises(urllib.error.HTTPError, match="403"):
+                urllib.request.urlopen(request, timeout=5)
+            deadline = time.time() + 90
+            while time.time() < deadline:
+                seen.append(page.evaluate("""() => ({
+                    progress: document.getElementById('urdfcal-progress').textContent,
+                    verdict: document.getElementById('urdfcal-verdict').textContent,
+                    next: document.getElementById('urdfcal-next').textContent,
+                    ghost: viewer.scene_tree.find(['meshcat', 'ghost']).object.visible,
+                    tips: Object.keys(viewer.scene_tree.find(['meshcat', 'tips']).children).length,
+                    dots: document.querySelectorAll('#urdfcal-plot .urdfcal-dot').length})"""))
+                if seen[-1]["progress"].startswith("24 of 24") and seen[-1]["verdict"].startswith("GOOD"):
+                    break
+                page.wait_for_timeout(200)
+        finally:
+            browser.close()
+            p.send_signal(signal.SIGINT)
+            out, err = p.communicate(timeout=30)
+    assert p.returncode == 0, err
+    done = [int(s["progress"].split()[0]) for s in seen if s["progress"][0].isdigit()]
+    assert len(set(done)) >= 5 and done == sorted(done), done  # counted up while the page watched
+    partial = [s for s in seen if 0 < int(s["progress"].split()[0]) < 24]
+    assert partial and all(s["ghost"] and s["next"].startswith("next: p") for s in partial)
+    last = seen[-1]
+    assert last["progress"].startswith("24 of 24") and last["verdict"].startswith("GOOD"), last
+    assert not last["ghost"] and last["tips"] == 3 and last["dots"] >= 20
+
+
+# --- the Franka adapter against franky-sim ----------------------------------------------------------
+
+def _free(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+@pytest.fixture
+def franky_sim(tmp_path):
+    """franky-sim (MuJoCo, headless) on 127.0.0.1, or a skip naming why it cannot run here."""
+    pytest.importorskip("franky", reason="franky-control not installed (pip install 'urdfcal[franka-sim]')")
+    exe = shutil.which("franky-sim") or str(Path(sys.executable).with_name("franky-sim"))
+    if not Path(exe).exists():
+        pytest.skip("franky-sim not installed (pip install 'urdfcal[franka-sim]')")
+    if not _free(1337):
+        pytest.skip("port 1337 (libfranka's) is taken on 127.0.0.1")
+    log = open(tmp_path / "franky-sim.log", "w")
+    p = subprocess.Popen([exe, "-s", "mujoco", "--hostname", "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT)
+    import franky
+    from franky import RealtimeConfig, Robot
+
+    robot = None
+    deadline = time.time() + 30
+    while robot is None and time.time() < deadline and p.poll() is None:
+        try:
+            robot = Robot("127.0.0.1", realtime_config=RealtimeConfig.Ignore)
+        except (franky.Exception, RuntimeError):  # still starting
+            time.sleep(0.5)
+    if robot is None:
+        p.kill()
+        log.close()
+        pytest.skip(f"franky-sim did not start: {(tmp_path / 'franky-sim.log').read_text()[-300:]}")
+    yield robot
+    p.terminate()
+    try:
+        p.wait(10)
+    except subprocess.TimeoutExpired:
+        p.kill()
+    log.close()
+
+
+def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
+    """A test thread moves the simulated FR3 through a plan's rows with franky's JointMotion, holding
+    each; record --source franka:127.0.0.1 (read-only) captures every row, labelled right, and the
+    recording calibrates."""
+    from franky import JointMotion
+
+    lo, hi = panda.joint_limits()
+    plan = nominal_plan(panda, 11, points=3, orientations=5)
+    inside = np.all((plan.angles > lo + 0.15) & (plan.angles < hi - 0.15), axis=1)
+    assert inside.all()
+    plan_path = tmp_path / "plan.csv"
+    write_csv(plan_path, plan, panda.joint_names)
+    launcher = tmp_path / "launch.py"
+    launcher.write_text(LAUNCHER)
+    out = tmp_path / "franka.csv"
+    robot = franky_sim
+    robot.relative_dynamics_factor = 0.4
+    robot.move(JointMotion(plan.angles[0].tolist()))  # start at the first row, then record
+    rec = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
+                            "--plan", str(plan_path), "--out", str(out)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ready = rec.stdout.readline()
+    assert ready.startswith("recording panda"), (ready, rec.stderr.read() if rec.poll() is not None else "")
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(rec.stdout.readline, "")), daemon=True)
+    reader.start()
+    try:
+        for q in plan.angles:
+            robot.move(JointMotion(q.tolist()))
+            time.sleep(1.0)  # held still
+        robot.move(JointMotion((plan.angles[-1] + 0.1).tolist()))  # and away: the last hold ends
+        rec.wait(timeout=60)
+    finally:
+        if rec.poll() is None:
+            rec.send_signal(signal.SIGINT)
+            rec.wait(timeout=20)
+    reader.join(5)
+    err = rec.stderr.read()
+    assert rec.returncode == 0, err + "".join(lines)
+    got = read_csv(out, panda.joint_names)
+    assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
+    assert _plan_rows(out) == list(range(1, len(plan.angles) + 1))
+    assert np.abs(got.angles - plan.angles).max() < 2e-3  # the arm reached the commanded rows
+    from urdfcal.fit.calibration import calibrate
+
+    result = calibrate(panda, got)
+    assert np.isfinite(result.uncertainty.sigma)
+
+
+def test_missing_franky_names_the_extra(cli, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "franky", None)  # import franky -> ImportError
+    code, _, err = cli(["record", "panda", "--source", "franka:127.0.0.1", "--out", tmp_path / "f.csv"])
+    _one_line_error(code, err, r"--source franka:127.0.0.1 needs franky-control: pip install 'urdfcal\[franka\]'")
+
