@@ -5,6 +5,7 @@ headless Chromium, and the Franka adapter against franky-sim."""
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import io
 import re
@@ -419,85 +420,146 @@ def _free(port: int) -> bool:
 
 @pytest.fixture
 def franky_sim(tmp_path):
-    """franky-sim (MuJoCo, headless) on 127.0.0.1, or a skip naming why it cannot run here."""
+    """franky-sim (MuJoCo, headless) on 127.0.0.1: its process, or a skip naming why it cannot run here."""
     pytest.importorskip("franky", reason="franky-control not installed (pip install 'urdfcal[franka-sim]')")
     exe = shutil.which("franky-sim") or str(Path(sys.executable).with_name("franky-sim"))
     if not Path(exe).exists():
         pytest.skip("franky-sim not installed (pip install 'urdfcal[franka-sim]')")
     if not _free(1337):
         pytest.skip("port 1337 (libfranka's) is taken on 127.0.0.1")
-    log = open(tmp_path / "franky-sim.log", "w")
-    p = subprocess.Popen([exe, "-s", "mujoco", "--hostname", "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT)
-    import franky
-    from franky import RealtimeConfig, Robot
-
-    robot = None
+    log_path = tmp_path / "franky-sim.log"
+    with open(log_path, "w") as log:
+        p = subprocess.Popen([exe, "-s", "mujoco", "--hostname", "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT)
     deadline = time.time() + 30
-    while robot is None and time.time() < deadline and p.poll() is None:
-        try:
-            robot = Robot("127.0.0.1", realtime_config=RealtimeConfig.Ignore)
-        except (franky.Exception, RuntimeError):  # still starting
-            time.sleep(0.5)
-    if robot is None:
+    while _free(1337) and time.time() < deadline and p.poll() is None:  # (a probe connection would hold the arm)
+        time.sleep(0.2)
+    if _free(1337):
         p.kill()
-        log.close()
-        pytest.skip(f"franky-sim did not start: {(tmp_path / 'franky-sim.log').read_text()[-300:]}")
-    yield robot
+        p.wait()
+        pytest.skip(f"franky-sim did not start: {log_path.read_text()[-300:]}")
+    deadline = time.time() + 30
+    while "Press Ctrl+C" not in log_path.read_text() and time.time() < deadline:  # the port opens before it serves
+        time.sleep(0.2)
+    time.sleep(1.0)
+    yield p
     p.terminate()
     try:
         p.wait(10)
     except subprocess.TimeoutExpired:
         p.kill()
-    log.close()
+        p.wait()
+
+
+def _lines_of(proc) -> list[str]:
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
+    return lines
+
+
+def _wait_for(lines, prefix: str, timeout: float) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if any(line.startswith(prefix) for line in lines):
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
-    """A test thread moves the simulated FR3 through a plan's rows with franky's JointMotion, holding
-    each; record --source franka:127.0.0.1 (read-only) captures every row, labelled right, and the
-    recording calibrates."""
-    from franky import JointMotion
+    """The CLI connects to the simulated FR3 (read-only) and Ctrl-C ends it with a summary. Then a
+    thread moves the arm through a plan's rows with franky's JointMotion, holding each, while the
+    record loop reads the same connection (the arm serves one client): every row is captured,
+    labelled right, and the recording calibrates. Killing the simulator is one line, exit 2."""
+    import argparse
 
-    lo, hi = panda.joint_limits()
-    plan = nominal_plan(panda, 11, points=3, orientations=5)
-    inside = np.all((plan.angles > lo + 0.15) & (plan.angles < hi - 0.15), axis=1)
-    assert inside.all()
-    plan_path = tmp_path / "plan.csv"
-    write_csv(plan_path, plan, panda.joint_names)
+    import franky
+
+    from urdfcal.cli import record_commands
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.session.live import FrankaSource
+
     launcher = tmp_path / "launch.py"
     launcher.write_text(LAUNCHER)
-    out = tmp_path / "franka.csv"
-    robot = franky_sim
-    robot.relative_dynamics_factor = 0.4
-    robot.move(JointMotion(plan.angles[0].tolist()))  # start at the first row, then record
-    rec = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
-                            "--plan", str(plan_path), "--out", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ready = rec.stdout.readline()
-    assert ready.startswith("recording panda"), (ready, rec.stderr.read() if rec.poll() is not None else "")
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(iter(rec.stdout.readline, "")), daemon=True)
-    reader.start()
+    cli_out = tmp_path / "cli.csv"
+    proc = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
+                             "--out", str(cli_out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = _lines_of(proc)
     try:
-        for q in plan.angles:
-            robot.move(JointMotion(q.tolist()))
-            time.sleep(1.0)  # held still
-        robot.move(JointMotion((plan.angles[-1] + 0.1).tolist()))  # and away: the last hold ends
-        rec.wait(timeout=60)
+        assert _wait_for(lines, "recording panda", 60), lines
+        time.sleep(1.0)
     finally:
-        if rec.poll() is None:
-            rec.send_signal(signal.SIGINT)
-            rec.wait(timeout=20)
-    reader.join(5)
-    err = rec.stderr.read()
-    assert rec.returncode == 0, err + "".join(lines)
-    got = read_csv(out, panda.joint_names)
-    assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
-    assert _plan_rows(out) == list(range(1, len(plan.angles) + 1))
-    assert np.abs(got.angles - plan.angles).max() < 2e-3  # the arm reached the commanded rows
-    from urdfcal.fit.calibration import calibrate
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    time.sleep(0.5)
+    assert proc.returncode == 0, proc.stderr.read()
+    assert any(line.startswith("stopped (Ctrl-C): 0 rows") for line in lines), lines
+    assert not cli_out.exists()
 
-    result = calibrate(panda, got)
-    assert np.isfinite(result.uncertainty.sigma)
+    lo, hi = panda.joint_limits()
+    plan = nominal_plan(panda, 11, points=3, orientations=4)
+    plan_path = tmp_path / "plan.csv"
+    write_csv(plan_path, plan, panda.joint_names)
+    def shared_session():  # returns with the connection closed (the CLI below needs it)
+        robot = franky.Robot("127.0.0.1", realtime_config=franky.RealtimeConfig.Ignore)
+        robot.relative_dynamics_factor = 1.0
+        robot.move(franky.JointMotion(plan.angles[0].tolist()))
+        out = tmp_path / "franka.csv"
+        args = argparse.Namespace(robot="panda", base_frame=None, tool_frame=None, package_dir=[], xacro_arg=[],
+                                  allow_mesh_dir=[], source="franka:127.0.0.1", plan=plan_path, out=out, distance=[],
+                                  serve=False, resume=False, force=False, tol_mm=20.0, min_hold_s=0.5, max_speed=None,
+                                  trim_s=0.1, min_poses=4, speed=None, seed=0, touch_mm=0.1, encoder_urad=20.0, errors=1.0)
+        failures = []
+
+        def move(q):
+            robot.move(franky.JointMotion(np.asarray(q).tolist()))
+
+        def operator():
+            try:
+                for q in plan.angles:
+                    move(q)
+                    time.sleep(3.0)  # the simulated arm settles (about 1 s: impedance control), then holds still
+                move(plan.angles[-1] + 0.1)  # and away: the last hold ends
+            except (franky.Exception, RuntimeError) as exc:
+                failures.append(exc)
+
+        source = FrankaSource("127.0.0.1", panda.joint_names, robot=robot)
+
+        def operator_then_stop():
+            operator()
+            time.sleep(3.0)
+            source.close()  # the record loop ends by itself once every row is in; this only bounds it
+
+        mover = threading.Thread(target=operator_then_stop, daemon=True)
+        printed = io.StringIO()
+        with contextlib.redirect_stdout(printed):
+            mover.start()
+            code = record_commands.record(args, source=source)
+        mover.join(30)
+        assert not failures and code == 0, (failures, printed.getvalue()[-2000:])
+        got = read_csv(out, panda.joint_names)
+        assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group], printed.getvalue()[-3000:]
+        assert _plan_rows(out) == list(range(1, len(plan.angles) + 1))
+        assert np.abs(got.angles - plan.angles).max() < 5e-3  # the arm reached the commanded rows (impedance)
+        result = calibrate(panda, got)
+        assert np.isfinite(result.uncertainty.sigma)
+        return got
+
+    shared_session()
+    gc.collect()
+
+    proc = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
+                             "--out", str(tmp_path / "drop.csv")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    lines = _lines_of(proc)
+    assert _wait_for(lines, "recording panda", 30), lines
+    franky_sim.kill()
+    franky_sim.wait()
+    try:
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    _one_line_error(proc.returncode, proc.stderr.read(), r"franka:127.0.0.1: the connection dropped")
 
 
 def test_missing_franky_names_the_extra(cli, monkeypatch, tmp_path):

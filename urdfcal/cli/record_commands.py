@@ -220,9 +220,11 @@ def cmd_record(args) -> int:
     return record(args)
 
 
-def record(args, on_page=None, sim_distance: bool = False) -> int:
+def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     """The ``record`` command (``on_page(url)``: called once the live page is served, for tests;
-    ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo)."""
+    ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo;
+    ``source``: a source object to read instead of ``--source``'s, e.g. a
+    :class:`~urdfcal.session.live.FrankaSource` sharing a connection)."""
     from ..design.capture import Capture, OffPlan
     from ..design.plan import Noise
     from ..files import write_atomically
@@ -260,7 +262,7 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
 
         left = np.array(sorted(set(range(len(rehearsal.held))) - capture.done()), dtype=int)
         rehearsal = restream(rehearsal, left, np.random.default_rng(args.seed + 1), encoder_sigma=args.encoder_urad * 1e-6)
-    source = _source(args, robot, rehearsal)
+    source = source if source is not None else _source(args, robot, rehearsal)
     source_name = getattr(source, "name", args.source)
     log = RowLog(args.out, _header(robot, source_name), exists=resumed)
     if args.force and not resumed and args.out.exists():
@@ -339,7 +341,7 @@ def record(args, on_page=None, sim_distance: bool = False) -> int:
                 now = time.perf_counter()
                 if pending_t[-1] - pending_t[0] >= PUSH_S or now - last_push >= PUSH_S:
                     handle(tracker.push(np.array(pending_t), np.array(pending_q)))
-                    stats.stream_s = t
+                    stats.stream_s = t - reader.first
                     if page is not None:
                         page.live(q)
                     pending_t, pending_q, last_push = [], [], now

@@ -62,6 +62,7 @@ class ChainReader:
         self.messages = 0
         self.used = 0
         self._last: float | None = None
+        self.first = 0.0  # time stamp of the first chain sample [s]
         self._seen_names: tuple[str, ...] = ()
 
     def convert(self, msg: JointMessage) -> tuple[float, np.ndarray] | None:
@@ -98,6 +99,8 @@ class ChainReader:
             raise DataError(f"{msg.where}: time {msg.time!r} is not finite")
         if self._last is not None and msg.time <= self._last:
             raise DataError(f"{msg.where}: time {msg.time!r} does not increase (previous {self._last!r})")
+        if self._last is None:
+            self.first = msg.time
         self._last = msg.time
         self.used += 1
         return msg.time, values
@@ -206,7 +209,7 @@ class FrankaSource:
     ``rate_hz``; time stamps from the host's monotonic clock [s]. Read-only: no motion is ever
     commanded. ``joint_names``: the chain's 7 joints, in the arm's order (joint1 … joint7)."""
 
-    def __init__(self, host: str, joint_names: list[str], rate_hz: float = 100.0):
+    def __init__(self, host: str, joint_names: list[str], rate_hz: float = 100.0, robot=None):
         self.host, self.joint_names, self.rate_hz = host, tuple(joint_names), rate_hz
         self.name = f"franka:{host}"
         if len(joint_names) != 7:
@@ -217,6 +220,10 @@ class FrankaSource:
         except ImportError:
             raise DataError(f"--source {self.name} needs franky-control: {FRANKA_EXTRA}") from None
         self._franky = franky
+        self._stop = False
+        if robot is not None:  # a connection the caller already holds (the arm takes one client at a time)
+            self.robot = robot
+            return
         try:
             self.robot = franky.Robot(host, realtime_config=franky.RealtimeConfig.Ignore)
         except (franky.Exception, RuntimeError) as exc:
@@ -228,7 +235,7 @@ class FrankaSource:
         period = 1.0 / self.rate_hz
         k = 0
         next_t = time.monotonic()
-        while True:
+        while not self._stop:
             try:
                 q = np.asarray(self.robot.current_joint_positions, dtype=float)
             except (self._franky.Exception, RuntimeError) as exc:
@@ -242,6 +249,11 @@ class FrankaSource:
                 time.sleep(delay)
             else:
                 next_t = time.monotonic()
+
+
+    def close(self) -> None:
+        """End the stream (from another thread): :meth:`messages` returns after its current sample."""
+        self._stop = True
 
 
 class RowLog:
