@@ -286,6 +286,9 @@ def test_bad_arguments_give_one_line(cli, panda, plan_file, tmp_path):
     code, _, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", existing])
     _one_line_error(code, err, r"--out .*existing.csv exists: --resume to continue it, --force to replace it")
     assert existing.read_text() == "keep me\n"
+    code, _, err = cli(["record", "panda", "--source", "stdin", "--out", existing, "--force"], stdin="time,a\n0,1\n")
+    _one_line_error(code, err, r"stdin line 1: chain joint")
+    assert existing.read_text() == "keep me\n"  # --force replaces it with the first captured row, not before
     code, _, err = cli(["record", "panda", "--source", "sim", "--out", tmp_path / "y.csv"])
     _one_line_error(code, err, r"--source sim needs --plan")
     code, _, err = cli(["record", "panda", "--source", "serial:/dev/x", "--out", tmp_path / "y.csv"])

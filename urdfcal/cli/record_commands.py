@@ -22,8 +22,12 @@ import numpy as np
 from ..errors import DataError, UrdfcalError
 from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
 
-PUSH_S = 0.02
-"""Samples are handed to the hold detector in chunks of at most this much stream (or wall) time [s]."""
+PUSH_WALL_S = 0.01
+"""Samples are handed to the hold detector at least this often [s of wall time] (a live source:
+about every sample at 100 Hz, ~0.5 ms each) ..."""
+
+PUSH_STREAM_S = 0.05
+"""... or every this much stream time [s] (a stream faster than real time: fewer, larger chunks)."""
 
 HOLDING_CHECK_S = 0.1
 """How often [s of stream] the command looks whether the arm is being held still (the 'hold still' line)."""
@@ -265,8 +269,8 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     source = source if source is not None else _source(args, robot, rehearsal)
     source_name = getattr(source, "name", args.source)
     log = RowLog(args.out, _header(robot, source_name), exists=resumed)
-    if args.force and not resumed and args.out.exists():
-        args.out.unlink()  # replaced: the first captured row creates it anew
+    # with --force an existing file is replaced by the first captured row (O_TRUNC), not before:
+    # a run that fails or captures nothing leaves it as it was
     page = None
     if args.serve:
         from ..outputs.record_page import LivePage
@@ -339,7 +343,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
                 pending_t.append(t)
                 pending_q.append(q)
                 now = time.perf_counter()
-                if pending_t[-1] - pending_t[0] >= PUSH_S or now - last_push >= PUSH_S:
+                if now - last_push >= PUSH_WALL_S or pending_t[-1] - pending_t[0] >= PUSH_STREAM_S:
                     handle(tracker.push(np.array(pending_t), np.array(pending_q)))
                     stats.stream_s = t - reader.first
                     if page is not None:
