@@ -435,6 +435,8 @@ def _after_row(capture, say, page, quiet: bool = False) -> None:
     progress = f"{len(capture.done())}/{total}" if total else f"{k} rows"
     if a is None:
         say(f"  [{progress}] verdict: not yet (a pivot fit needs more rows and orientations)")
+    elif a.identified < a.structural:  # the predicted error of undetermined parameters means nothing
+        say(f"  [{progress}] verdict: {a.verdict()}")
     else:
         say(f"  [{progress}] predicted workspace error {a.predicted_rms * 1e3:.3f} mm (nominal {a.nominal_rms * 1e3:.3f}); "
             f"verdict: {a.verdict()}")
