@@ -366,7 +366,12 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
             _finish_file(args, capture, robot, source_name, log, write_atomically)
             raise
         _finish_file(args, capture, robot, source_name, log, write_atomically)
-        _summary(capture, stats, say, args, interrupted, source)
+        hint = capture.distances
+        if not hint and rehearsal is not None:  # the sim's known distance, as printed at the start
+            from ..design.simulate import all_distances
+
+            hint = all_distances(rehearsal.session)[:1]
+        _summary(capture, stats, say, args, interrupted, hint)
         if page is not None and not interrupted:
             say(f"serving the live page at {page.url} until Ctrl-C")
             try:
@@ -447,7 +452,7 @@ def _after_row(capture, say, page, quiet: bool = False) -> None:
                       a.nominal_rms if a else None)
 
 
-def _summary(capture, stats, say, args, interrupted: bool, source) -> None:
+def _summary(capture, stats, say, args, interrupted: bool, distances) -> None:
     ds_rows = len(capture.rows)
     points = sorted({c.label for c in capture.rows})
     wall = time.perf_counter() - stats.start
@@ -463,7 +468,7 @@ def _summary(capture, stats, say, args, interrupted: bool, source) -> None:
             say(f"  {left} planned rows not captured yet: run again with --resume to continue")
     if capture.last is not None:
         say(f"verdict: {capture.last.verdict()}")
-    dist = " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in capture.distances) or "--distance A B METRES"
+    dist = " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in distances) or "--distance A B METRES"
     say(f"next: urdfcal calibrate {args.robot} --data {args.out} {dist} --out calibrated.urdf")
 
 
