@@ -54,6 +54,7 @@ COMMANDS = {
     "export": "export_commands",
     "import-bag": "bag_commands", "import-stream": "bag_commands",
     "plan": "plan_commands", "assess": "plan_commands",
+    "record": "record_commands",
 }
 """Sub-command name -> the module in this package that registers and runs it."""
 
