@@ -189,7 +189,7 @@ class Capture:
         try:
             if has_distance not in self._bases:
                 chain = dh.chain_from_robot(self.robot)
-                self._bases[has_distance] = observable_basis(self.robot, Design.of(chain, Prior(), has_distance))
+                self._bases[has_distance] = observable_basis(self.robot, Design.of(self.robot, chain, Prior(), has_distance))
             a = assess(self.robot, ds, self.noise, advise=False, basis=self._bases[has_distance])
         except (UrdfcalError, np.linalg.LinAlgError):
             return None
