@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -29,38 +28,11 @@ from urdfcal.model.robot import load_robot
 from urdfcal.session import holds
 from urdfcal.session.data import Dataset, read_csv, write_csv
 
-LAUNCHER = textwrap.dedent("""
-    import importlib, sys
-    m = importlib.import_module("urdfcal.cli.main")
-    _build = m.build_parser
-    def build():
-        p = _build()
-        from urdfcal.cli import record_commands
-        sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
-        if "record" not in sub.choices:  # until cli/main.py registers it
-            record_commands.register(sub)
-        return p
-    m.build_parser = build
-    sys.exit(m.main(sys.argv[1:]))
-""")
-
 
 @pytest.fixture
 def cli(monkeypatch):
-    """urdfcal's main() with ``record`` registered; returns (exit code, stdout, stderr)."""
+    """urdfcal's main(); returns (exit code, stdout, stderr)."""
     main_module = importlib.import_module("urdfcal.cli.main")
-    build = main_module.build_parser
-
-    def with_record():
-        p = build()
-        from urdfcal.cli import record_commands
-
-        sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
-        if "record" not in sub.choices:
-            record_commands.register(sub)
-        return p
-
-    monkeypatch.setattr(main_module, "build_parser", with_record)
 
     def run(argv, stdin: str | None = None):
         if stdin is not None:
@@ -193,13 +165,11 @@ def test_stdin_at_10x_real_time_gives_import_streams_rows(panda, tmp_path):
     text, times = _stream_csv(panda, np.random.default_rng(5))
     stream = tmp_path / "stream.csv"
     stream.write_text(text)
-    launcher = tmp_path / "launch.py"
-    launcher.write_text(LAUNCHER)
     batch = tmp_path / "batch.csv"
-    subprocess.run([sys.executable, str(launcher), "import-stream", "panda", str(stream), "--out", str(batch)],
+    subprocess.run([sys.executable, "-m", "urdfcal", "import-stream", "panda", str(stream), "--out", str(batch)],
                    check=True, capture_output=True)
     live = tmp_path / "live.csv"
-    p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "stdin", "--out", str(live)],
+    p = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "stdin", "--out", str(live)],
                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = text.splitlines(keepends=True)
     start = time.perf_counter()
@@ -301,10 +271,8 @@ def test_bad_arguments_give_one_line(cli, panda, plan_file, tmp_path):
 def test_kill_loses_nothing_and_resume_completes_the_plan(cli, panda, plan_file, tmp_path):
     """SIGKILL mid-session: every line in the file is whole and every row printed as captured is
     there; --resume continues where it stopped and ends with each planned row once, labelled right."""
-    launcher = tmp_path / "launch.py"
-    launcher.write_text(LAUNCHER)
     out = tmp_path / "rec.csv"
-    p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "sim", "--plan", str(plan_file),
+    p = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "sim", "--plan", str(plan_file),
                           "--out", str(out), "--speed", "40", "--seed", "2"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     captured = 0
@@ -365,13 +333,11 @@ def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
     import urllib.error
     import urllib.request
 
-    launcher = tmp_path / "launch.py"
-    launcher.write_text(LAUNCHER)
     seen = []
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)  # before: it takes seconds
         page = browser.new_page(viewport={"width": 1000, "height": 800})
-        p = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "sim", "--plan",
+        p = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "sim", "--plan",
                               str(plan_file), "--out", str(tmp_path / "rec.csv"), "--serve", "--speed", "10"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -481,10 +447,8 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
     from urdfcal.fit.calibration import calibrate
     from urdfcal.session.live import FrankaSource
 
-    launcher = tmp_path / "launch.py"
-    launcher.write_text(LAUNCHER)
     cli_out = tmp_path / "cli.csv"
-    proc = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "franka:127.0.0.1",
                              "--out", str(cli_out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = _lines_of(proc)
     try:
@@ -553,7 +517,7 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
     shared_session()
     gc.collect()
 
-    proc = subprocess.Popen([sys.executable, str(launcher), "record", "panda", "--source", "franka:127.0.0.1",
+    proc = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "franka:127.0.0.1",
                              "--out", str(tmp_path / "drop.csv")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     lines = _lines_of(proc)
