@@ -22,6 +22,7 @@ nav:
   - Commands: commands.md
   - Data formats: data-formats.md
   - Robots and ROS files: robots.md
+  - Recording live: record.md
   - Recording from ROS: recording.md
   - Viewer: viewer.md
   - Results: results.md
