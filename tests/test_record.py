@@ -473,7 +473,7 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
         out = tmp_path / "franka.csv"
         args = argparse.Namespace(robot="panda", base_frame=None, tool_frame=None, package_dir=[], xacro_arg=[],
                                   allow_mesh_dir=[], source="franka:127.0.0.1", plan=plan_path, out=out, distance=[],
-                                  serve=False, resume=False, force=False, tol_mm=40.0, min_hold_s=0.5, max_speed=None,
+                                  serve=None, resume=False, force=False, tol_mm=40.0, min_hold_s=0.5, max_speed=None,
                                   trim_s=0.1, min_poses=4, speed=None, seed=0, touch_mm=0.1, encoder_urad=20.0, errors=1.0)
         # (--tol-mm 40: franky-sim's impedance controller holds some poses ~25 mm off the commanded one
         # under gravity; the points lie >= 150 mm apart, so 40 mm still names the point unambiguously)
@@ -537,3 +537,30 @@ def test_missing_franky_names_the_extra(cli, monkeypatch, tmp_path):
     code, _, err = cli(["record", "panda", "--source", "franka:127.0.0.1", "--out", tmp_path / "f.csv"])
     _one_line_error(code, err, r"--source franka:127.0.0.1 needs franky-control: pip install 'urdfcal\[franka\]'")
 
+
+
+def test_serve_port_is_used_and_a_taken_port_is_one_line(cli, tmp_path):
+    """--serve PORT serves on that port of 127.0.0.1; a port another process holds is refused in
+    one line (exit 2) with nothing written; a port outside 1024-65535 is a usage error."""
+    from urdfcal.outputs import viz
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        free = s.getsockname()[1]
+    server = viz.LocalServer("<p>x</p>", port=free)
+    try:
+        assert server.page_url.startswith(f"http://127.0.0.1:{free}/")
+        panda = load_robot("panda")
+        plan = tmp_path / "plan.csv"
+        s = simulate.simulate_session(panda, np.random.default_rng(0), points=3, orientations=8)
+        write_csv(plan, s.dataset, panda.joint_names)
+        out = tmp_path / "rec.csv"
+        code, _, err = cli(["record", "panda", "--source", "sim", "--plan", plan, "--out", out, "--serve", str(free)])
+        assert code == 2 and not out.exists(), err
+        line = err.strip().splitlines()[-1]
+        assert line.startswith("urdfcal: error: cannot serve on 127.0.0.1:") and str(free) in line, err
+    finally:
+        server.stop()
+    code, _, err = cli(["record", "panda", "--source", "sim", "--plan", tmp_path / "p.csv", "--out", tmp_path / "r.csv",
+                        "--serve", "80"])
+    assert code == 2 and "outside 1024-65535" in err

@@ -49,6 +49,20 @@ def output_file(text: str) -> Path:
 output_file.__name__ = "an output file"
 
 
+def port_number(text: str) -> int:
+    """An argparse ``type=`` for a TCP port to serve on (1024–65535: no privileged port)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a port number (an integer 1024-65535)") from None
+    if not 1024 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port} is outside 1024-65535")
+    return port
+
+
+port_number.__name__ = "a port number"
+
+
 def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
     """The robot positional argument, its frames and the file-resolution options
     (``--allow-mesh-dir`` only where the command can write an HTML page: ``html``)."""

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, UrdfcalError
-from .arguments import add_robot_args, nonnegative_float, nonnegative_int, positive_float, positive_int, robot_options
+from .arguments import (add_robot_args, nonnegative_float, nonnegative_int, output_file, port_number, positive_float,
+                        positive_int, robot_options)
 
 PUSH_WALL_S = 0.01
 """Samples are handed to the hold detector at least this often [s of wall time] (a live source:
@@ -42,11 +43,11 @@ def register(sub) -> None:
                    help="stdin (JSON lines {\"name\", \"position\", \"stamp\"} or CSV time,<joint names>), "
                         "franka:HOST (franky-control, read-only) or sim (a simulated arm and operator; needs --plan)")
     p.add_argument("--plan", type=Path, help="pivot CSV from urdfcal plan: the rows to record, which label the captures")
-    p.add_argument("--out", required=True, type=Path, help="pivot CSV the captured rows are appended to")
+    p.add_argument("--out", required=True, type=output_file, help="pivot CSV the captured rows are appended to")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B, for the live verdict (repeatable)")
-    p.add_argument("--serve", action="store_true",
-                   help="show the live page on 127.0.0.1 (the view --serve server; it picks a free port from 7000) "
+    p.add_argument("--serve", nargs="?", const=0, default=None, type=port_number, metavar="PORT",
+                   help="show the live page on 127.0.0.1 (the view --serve server; on PORT, or the first free port from 7000) "
                         "and keep serving it after the recording until Ctrl-C")
     p.add_argument("--resume", action="store_true", help="continue an --out file a previous run wrote")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
@@ -213,7 +214,7 @@ def _source(args, robot, rehearsal):
     if spec == "sim":
         from ..design.rehearsal import SimSource
 
-        speed = args.speed if args.speed is not None else (1.0 if args.serve else 0.0)
+        speed = args.speed if args.speed is not None else (1.0 if args.serve is not None else 0.0)
         return SimSource(rehearsal, robot.joint_names, speed)
     if spec.startswith("franka:") and spec[len("franka:"):]:
         return FrankaSource(spec[len("franka:"):], robot.joint_names)
@@ -272,7 +273,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     # with --force an existing file is replaced by the first captured row (O_TRUNC), not before:
     # a run that fails or captures nothing leaves it as it was
     page = None
-    if args.serve:
+    if args.serve is not None:
         from ..outputs.record_page import LivePage
 
         page = LivePage(robot, targets)
@@ -282,7 +283,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
         + (f"; plan {args.plan}: {total} rows on {len(targets.names)} points" if targets is not None else "")
         + (f"; resumed with {len(old_rows)} rows" if resumed else "") + "; Ctrl-C to stop")
     if page is not None:
-        page.start()
+        page.start(args.serve or None)
         say(f"live page: {page.url}")
         if on_page is not None:
             on_page(page.url)
@@ -502,7 +503,7 @@ def demo_record(args) -> int:
     print(f"planned {len(planned.angles)} rows on {len(planned.points)} points for {robot.name} "
           f"in {time.perf_counter() - t0:.1f} s -> {plan_path} (pointer tip {DEMO_TCP} m in {robot.tool_frame})")
     rec = argparse.Namespace(**vars(args))
-    rec.__dict__.update(source="sim", plan=plan_path, out=out, distance=[], serve=False, resume=False, tol_mm=20.0,
+    rec.__dict__.update(source="sim", plan=plan_path, out=out, distance=[], serve=None, resume=False, tol_mm=20.0,
                         min_hold_s=0.5, max_speed=None, trim_s=0.1, min_poses=4, speed=None, allow_mesh_dir=[])
     if out.exists() and args.force:
         out.unlink()

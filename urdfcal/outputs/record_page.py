@@ -315,7 +315,7 @@ class LivePage:
 </body></html>
 """
 
-    def start(self) -> str:
+    def start(self, port: int | None = None) -> str:
         """Serve the page on 127.0.0.1 (:attr:`url`); the status at ``/status``."""
         import tornado.web
 
@@ -327,7 +327,7 @@ class LivePage:
                 self.set_header("Cache-Control", "no-store")
                 self.write(page.status())
 
-        server = viz.LocalServer(self.html())
+        server = viz.LocalServer(self.html(), port=port)
         added = threading.Event()
 
         def add():

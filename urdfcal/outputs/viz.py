@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..errors import OutputError
+
 from ..model.robot import Robot
 
 GHOST_RGBA = np.array([0.56, 0.27, 0.68, 0.35])  # visual_geometry(ghost=True): the ghost tint
@@ -65,7 +67,9 @@ class LocalServer:
     this server's port is answered 403 (see :func:`loopback_request`).
     """
 
-    def __init__(self, page: str | None = None):
+    def __init__(self, page: str | None = None, port: int | None = None):
+        """``port``: the web server's port on 127.0.0.1 (None: the first free one from meshcat's
+        default 7000); a port that is taken raises :class:`urdfcal.errors.OutputError`."""
         import tornado.web
         from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
@@ -101,7 +105,12 @@ class LocalServer:
         def run():
             asyncio.set_event_loop(asyncio.new_event_loop())
             try:
-                self.bridge = _LocalBridge(host="127.0.0.1")
+                self.bridge = _LocalBridge(host="127.0.0.1", port=port)
+            except OSError as exc:  # a given port that is taken (or not ours to bind)
+                self._error = OutputError(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc} — "
+                                          "give another port, or none to take the first free one")
+                ready.set()
+                return
             except BaseException as exc:  # reported to the caller below
                 self._error = exc
                 ready.set()
