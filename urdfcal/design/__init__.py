@@ -1,7 +1,9 @@
 """Designing sessions before a robot is touched: simulated arms and sessions, and planning.
 
 Owns the simulated truth (``simulate``: perturbed arms, sessions, held-out errors), simulated joint
-streams (``recording``) and the session planner and linearised assessment (``plan``).
+streams (``recording``), the session planner and linearised assessment (``plan``), and live
+recording: capturing held poses against a plan (``capture``) and the simulated operator that
+rehearses a plan (``rehearsal``).
 
 May import: :mod:`urdfcal.fit` and everything below it. Not :mod:`urdfcal.outputs` or the CLI.
 """

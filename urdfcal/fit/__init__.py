@@ -2,9 +2,12 @@
 
 Owns the pivot TCP (``pivot``), the tip model and its Jacobian (``cost``), the objective and
 Levenberg–Marquardt (``objective``, ``lm``), what is identifiable (``identify``), screening and
-outliers (``screen``, ``outliers``), the statistical checks and evidence (``checks``), the
-calibration pipeline (``calibration``), its grouped result (``result``), the JSON report built
-from a result (``report``) and consistency figures for real data (``evaluate``, ``realdata``).
+robust weights (``screen``, ``outliers``), a plan is not a recording (``plausible``), the prior
+in URDF terms (``tolerances``: Σ_φ from joint-origin tolerances), the statistical checks and
+evidence (``checks``), leave-one-point-out cross-validation (``crossval``), the three-outcome
+verdict (``verdict``), the calibration pipeline (``calibration``), its grouped result
+(``result``), the JSON report built from a result (``report``) and consistency figures for real
+data (``evaluate``, ``realdata``).
 
 May import: :mod:`urdfcal.session`, :mod:`urdfcal.model`, :mod:`urdfcal.files`, :mod:`urdfcal.errors`.
 """

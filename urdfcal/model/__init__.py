@@ -1,8 +1,9 @@
 """The robot model: a URDF or xacro in, the serial chain, its DH/Hayati parameters, a URDF out.
 
 Owns loading (``robot``: files, profiles, example-robot-data names, ``packages``: package:// paths,
-``xacro_input``, ``xmlsafe``: XML that cannot hurt), the chain's Denavit–Hartenberg description
-(``dh``) and the faithful URDF writer (``urdf_writer``).
+``xacro_input``: expressions checked before xacro runs them, ``xmlsafe``: XML that cannot hurt),
+UR arms built from their published DH tables (``ur_dh``), the chain's Denavit–Hartenberg
+description (``dh``) and the faithful URDF writer (``urdf_writer``).
 
 May import: :mod:`urdfcal.errors`, :mod:`urdfcal.files`. Nothing of sessions, fits or outputs.
 """

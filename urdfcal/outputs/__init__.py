@@ -1,7 +1,7 @@
 """What a person or another stack reads: the 3-D viewer, the HTML report page, plots and vendor exports.
 
-Owns the meshcat viewer and its static page and local server (``viz``), the report page
-(``report_page``), the PNG plots (``plots``) and UR kinematics YAML / Craig DH / origin exports
+Owns the meshcat viewer and its static page and local server (``viz``), the live recording page
+(``record_page``), the report page (``report_page``), the PNG plots (``plots``) and UR kinematics YAML / Craig DH / origin exports
 (``exports``). Files are published through :mod:`urdfcal.files`.
 
 May import: :mod:`urdfcal.fit` and everything below it. Not :mod:`urdfcal.design` or the CLI.

@@ -1,8 +1,8 @@
 """Session data: what was recorded, as joint angles labelled by the point touched.
 
 Owns the :class:`Dataset` and its CSV format (``data``), known distances, socket-plate folders
-(``sockets``), ROS bags and joint streams (``bags``) and the detection of held poses in a stream
-(``holds``).
+(``sockets``), ROS bags and joint streams (``bags``), the detection of held poses in a stream
+(``holds``, batch and live) and live joint-state sources: stdin, a Franka arm (``live``).
 
 May import: :mod:`urdfcal.model`, :mod:`urdfcal.files`, :mod:`urdfcal.errors`.
 """
