@@ -20,8 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, UrdfcalError
-from .arguments import (add_robot_args, nonnegative_float, nonnegative_int, output_file, port_number, positive_float,
-                        positive_int, robot_options)
+from .arguments import (
+    add_robot_args,
+    nonnegative_float,
+    nonnegative_int,
+    output_file,
+    port_number,
+    positive_float,
+    positive_int,
+    robot_options,
+)
 
 PUSH_WALL_S = 0.01
 """Samples are handed to the hold detector at least this often [s of wall time] (a live source:

@@ -30,7 +30,6 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import OutputError
-
 from ..model.robot import Robot
 
 GHOST_RGBA = np.array([0.56, 0.27, 0.68, 0.35])  # visual_geometry(ghost=True): the ghost tint
