@@ -182,14 +182,13 @@ def f_sf(f: float, d1: float, d2: float) -> float:
 
 
 def f_isf(p: float, d1: float, d2: float) -> float:
-    """f with P(F(d1, d2) > f) = p, by bisection (scipy is not on the calibration path)."""
+    """f with P(F(d1, d2) > f) = p, by bisection to 1e-10 relative (scipy is not on the
+    calibration path; a limit needs no more digits than that)."""
     lo, hi = 0.0, 2.0
     while f_sf(hi, d1, d2) > p:
         lo, hi = hi, 2.0 * hi
-    for _ in range(200):
+    while hi - lo > 1e-10 * hi:
         mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
         lo, hi = (mid, hi) if f_sf(mid, d1, d2) > p else (lo, mid)
     return 0.5 * (lo + hi)
 

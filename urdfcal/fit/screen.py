@@ -80,7 +80,7 @@ class Screening:
 def _pivot_lstsq(R: np.ndarray, t: np.ndarray, group: np.ndarray, n_groups: int, rows: np.ndarray) -> np.ndarray | None:
     """Least-squares tool tip from the given rows (their points' means eliminated), or None."""
     g = group[rows]
-    present = np.unique(g)
+    present = np.flatnonzero(np.bincount(g, minlength=n_groups))  # np.unique would import numpy.ma (~25 ms)
     remap = np.zeros(n_groups, dtype=int)
     remap[present] = np.arange(len(present))
     g = remap[g]
