@@ -33,7 +33,7 @@ from ..fit.pivot import pivot_tcp
 from ..model.robot import Robot
 from ..session.data import Dataset
 from .recording import min_jerk
-from .simulate import Session, TrueRobot, angles_from_configurations, perturb, solve_position_ik
+from .simulate import Session, TrueRobot, angles_from_configurations, perturb, solve_ik, solve_position_ik
 
 WANDER = float(np.deg2rad(2.0))
 """rad per axis: how far the operator's orientation strays from the planned one."""
@@ -111,35 +111,11 @@ class Rehearsal:
 
 def seat_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 100):
     """Pose IK of the tool frame from ``q0`` next to the solution (a planned configuration, the
-    target off by millimetres): damped least squares whose damping grows near a singularity and
-    whose steps are at most 0.2 rad (plain Gauss-Newton jumps away at a wrist singularity).
-    Returns q within the joint limits, or None."""
-    data = model.createData()
-    fid, bid = robot.tool_frame_id, robot.base_frame_id
-    pin.framesForwardKinematics(model, data, q0)
-    target = data.oMf[bid] * pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3])
-    cols = [model.joints[j].idx_v for j in robot.joint_ids]
-    q = q0.copy()
-    err = np.full(6, np.inf)
-    for _ in range(iterations):
-        pin.framesForwardKinematics(model, data, q)
-        err = pin.log6(data.oMf[fid].actInv(target)).vector
-        if np.linalg.norm(err) < 1e-11:
-            break
-        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, cols]
-        damping = 1e-8 + 1e-3 * float(np.linalg.norm(err))
-        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
-        step *= min(1.0, 0.2 / max(float(np.abs(step).max()), 1e-12))
-        v = np.zeros(model.nv)
-        v[cols] = step
-        q = pin.integrate(model, q, v)
-    if np.linalg.norm(err) > 1e-9:
-        return None
-    angles = angles_from_configurations(robot, q)[0]
-    lo, hi = robot.joint_limits()
-    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
-        return None
-    return q
+    target off by millimetres): :func:`~urdfcal.design.simulate.solve_ik` with a damping that grows
+    near a singularity and steps of at most 0.2 rad (plain Gauss-Newton jumps away at a wrist
+    singularity). Returns q within the joint limits, or None."""
+    return solve_ik(robot, model, T_base_target, q0, iterations, damping=1e-8, damping_per_error=1e-3, max_step=0.2,
+                    tol=1e-11)
 
 
 def seat_rows(robot: Robot, targets: PlanTargets, truth: TrueRobot, rng: np.random.Generator,

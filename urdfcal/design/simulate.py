@@ -122,29 +122,40 @@ def angles_from_configurations(robot: Robot, Q: np.ndarray) -> np.ndarray:
     return out
 
 
-def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 60):
-    """Damped least-squares IK of the tool frame on the chain joints; returns q or None."""
+def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 60,
+             damping: float = 1e-10, damping_per_error: float = 0.0, max_step: float | None = None,
+             tol: float = 1e-12):
+    """Damped least-squares IK of the tool frame on the chain joints; returns q within the joint
+    limits, or None.
+
+    The damping is ``damping`` + ``damping_per_error``·‖error‖ (growing away from the solution,
+    which keeps a step near a singularity finite) and each step's largest joint change is at most
+    ``max_step`` [rad] (None: no cap); it stops at an error below ``tol`` and fails above 1e-9.
+    """
     data = model.createData()
     fid, bid = robot.tool_frame_id, robot.base_frame_id
     pin.framesForwardKinematics(model, data, q0)
     target = data.oMf[bid] * pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3])
     cols = [model.joints[j].idx_v for j in robot.joint_ids]
     q = q0.copy()
-    lo, hi = robot.joint_limits()
+    err = np.full(6, np.inf)
     for _ in range(iterations):
         pin.framesForwardKinematics(model, data, q)
         err = pin.log6(data.oMf[fid].actInv(target)).vector
-        if np.linalg.norm(err) < 1e-12:
+        if np.linalg.norm(err) < tol:
             break
         J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, cols]
-        step = J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(6), err)
+        mu = damping + damping_per_error * float(np.linalg.norm(err))
+        step = J.T @ np.linalg.solve(J @ J.T + mu * np.eye(6), err)
+        if max_step is not None:
+            step *= min(1.0, max_step / max(float(np.abs(step).max()), 1e-12))
         v = np.zeros(model.nv)
         v[cols] = step
         q = pin.integrate(model, q, v)
-    else:
-        if np.linalg.norm(err) > 1e-9:
-            return None
+    if np.linalg.norm(err) > 1e-9:
+        return None
     angles = angles_from_configurations(robot, q)[0]
+    lo, hi = robot.joint_limits()
     if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
         return None
     return q
