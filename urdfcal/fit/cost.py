@@ -32,6 +32,9 @@ from ..model.robot import Robot, reduced_chain_model
 from ..session.data import Dataset
 
 _E = np.eye(3)
+# unit twists (v, ω): translation along x / z, rotation about x / y / z
+_VX, _VZ = np.array([1.0, 0, 0, 0, 0, 0]), np.array([0, 0, 1.0, 0, 0, 0])
+_WX, _WY, _WZ = np.array([0, 0, 0, 1.0, 0, 0]), np.array([0, 0, 0, 0, 1.0, 0]), np.array([0, 0, 0, 0, 0, 1.0])
 
 
 def _adjoint(M: np.ndarray) -> np.ndarray:
@@ -58,18 +61,18 @@ def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray,
     for k in range(n):
         p = params[k]
         Ad_K = _adjoint(K_inv[k])
-        Xi[6 * k : 6 * k + 6, 5 * k + dh.THETA] = Ad_K @ np.r_[0, 0, 0, _E[2]]
+        Xi[6 * k : 6 * k + 6, 5 * k + dh.THETA] = Ad_K @ _WZ
         # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end
         Ry, Rx = dh.rot_y(p[dh.BETA]), dh.rot_x(p[dh.ALPHA])
         local = {
-            dh.A: _adjoint(dh.inverse_transform(Rx @ Ry)) @ np.r_[_E[0], 0, 0, 0],
-            dh.ALPHA: _adjoint(dh.inverse_transform(Ry)) @ np.r_[0, 0, 0, _E[0]],
-            dh.BETA: np.r_[0, 0, 0, _E[1]],
+            dh.A: _adjoint(dh.inverse_transform(Rx @ Ry)) @ _VX,
+            dh.ALPHA: _adjoint(dh.inverse_transform(Ry)) @ _WX,
+            dh.BETA: _WY,
         }
         if chain.prismatic[k]:
-            Xi[6 * k : 6 * k + 6, 5 * k + dh.D] = Ad_K @ np.r_[_E[2], 0, 0, 0]
+            Xi[6 * k : 6 * k + 6, 5 * k + dh.D] = Ad_K @ _VZ
         else:
-            local[dh.D] = _adjoint(dh.inverse_transform(dh.trans_x(p[dh.A]) @ Rx @ Ry)) @ np.r_[_E[2], 0, 0, 0]
+            local[dh.D] = _adjoint(dh.inverse_transform(dh.trans_x(p[dh.A]) @ Rx @ Ry)) @ _VZ
         if k < n - 1:
             Ad = _adjoint(dh.inverse_transform(J[k + 1] @ K[k + 1]))
             for f, xi in local.items():

@@ -77,6 +77,8 @@ def trans_z(dist):
 
 def _eye_like(x):
     shape = np.shape(x)
+    if not shape:  # one transform: the common case in the per-link loops
+        return np.eye(4)
     return np.broadcast_to(np.eye(4), shape + (4, 4)).copy()
 
 
@@ -86,7 +88,7 @@ def inverse_transform(T: np.ndarray) -> np.ndarray:
     out = np.zeros_like(T)
     Rt = np.swapaxes(R, -1, -2)
     out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., :3, 3] = -(Rt @ t[..., None])[..., 0]
     out[..., 3, 3] = 1.0
     return out
 
