@@ -283,3 +283,23 @@ def test_each_known_distance_is_predicted_by_the_fit_without_it(ur5):
     for t, d in zip(tests, truth[:3]):
         assert t.given == d.metres and abs(t.predicted - d.metres) < 5e-4 and abs(t.z) < 3.0 and 0 < t.std < 5e-4
     assert not r.quality.crossval.failed_distances
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_point_statistic_equals_the_dense_covariance_solve(weighted):
+    """The Woodbury form of the cross-validation statistic against the dense definition
+    S = rᵀ (σ²·(A Aᵀ + ννᵀ) ⊗ I₃ + J H⁻¹ Jᵀ)⁻¹ r on centred weighted rows (method notes §14)."""
+    rng = np.random.default_rng(5)
+    m, P = 9, 7
+    w = rng.uniform(0.05, 1.0, m) if weighted else np.ones(m)
+    e = rng.normal(size=(m, 3))
+    a = w / w.sum()
+    r = (np.sqrt(w)[:, None] * (e - a @ e)).reshape(-1)
+    J = rng.normal(size=(3 * m, P))
+    G = rng.normal(size=(P, P))
+    H = G @ G.T + P * np.eye(P)
+    A = np.sqrt(w)[:, None] * (np.eye(m) - np.outer(np.ones(m), a))
+    nu = np.sqrt(w) / np.linalg.norm(np.sqrt(w))
+    C = 0.3 * np.kron(A @ A.T + np.outer(nu, nu), np.eye(3)) + J @ np.linalg.solve(H, J.T)
+    dense = float(r @ np.linalg.solve(C, r))
+    assert crossval.point_statistic(r, J, w, 0.3, H) == pytest.approx(dense, rel=1e-9)

@@ -220,6 +220,35 @@ def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.linalg.solve(L.T, np.linalg.solve(L, B))
 
 
+def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: float, H: np.ndarray) -> float:
+    """S = rᵀ C⁻¹ r for one left-out point's centred, weighted tips ``r`` (3m,), their Jacobian
+    ``J`` (3m, P), row weights ``w`` (m,), noise variance ``noise_var`` [m²] and the information
+    ``H`` (P, P) of the fit without the point:
+
+        C = noise_var · (N ⊗ I₃) + J H⁻¹ Jᵀ,   N = A Aᵀ + ν νᵀ,   A = D^½ (I − 1 aᵀ),  a = w/Σw,
+
+    N the covariance of the centred, √w-weighted rows (D = diag w) with its one null direction
+    per axis, ν = √w/‖√w‖, filled so that C can be inverted (r and J are orthogonal to it). N is
+    D plus a rank-2 term, N = D + Q K Qᵀ with Q = [√w, w^{3/2}] and
+    K = [[‖w‖²/s² + 1/s, −1/s], [−1/s, 0]] (s = Σw), so C is a diagonal plus a rank-(6 + P)
+    term and Woodbury's identity gives S in O(m P²) instead of a dense (3m)³ solve (a point held
+    for 1,200 encoder reads: a 3,600 × 3,600 factorisation per point)."""
+    m = len(w)
+    s = float(np.sum(w))
+    u, b = np.sqrt(w), w ** 1.5
+    K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
+    eye3 = np.eye(3)
+    Q = np.kron(np.column_stack([u, b]), eye3)  # (3m, 6), rows ordered (sample, axis) like r
+    d_inv = 1.0 / (noise_var * np.repeat(w, 3))
+    U = np.hstack([Q, J])
+    inner = np.zeros((6 + J.shape[1], 6 + J.shape[1]))
+    inner[:6, :6] = np.linalg.inv(noise_var * np.kron(K, eye3))
+    inner[6:, 6:] = H
+    inner += U.T @ (d_inv[:, None] * U)
+    v = U.T @ (d_inv * r)
+    return float(r @ (d_inv * r) - v @ np.linalg.solve(inner, v))
+
+
 def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> np.ndarray:
     """Information (solver units) of a fit whose data rows have noise s2 and whose prior rows
     (after ``n_data``) were weighted with ``sigma``; the prior's information is taken
@@ -283,15 +312,8 @@ def cross_validate(objective: Objective, u: np.ndarray, first: tuple[np.ndarray,
                 continue  # the others alone do not over-determine the fit: nothing to predict g with
             s2 = max(float(np.sum(sol.fun[:n_data][others] ** 2)) / dof_g, floor**2)
             H = _posterior_factor(sol.jac, n_data, s2, max(sigma, floor))
-            # the centred (and weighted) rows' own noise: r = D(I − 1aᵀ)e with a = w/Σw; its one
-            # null direction per axis, √w, is orthogonal to r and J_g: fill it to invert
             w = w0[rows]
-            a = w / w.sum()
-            A = np.sqrt(w)[:, None] * (np.eye(m) - np.outer(np.ones(m), a))
-            null = np.sqrt(w) / np.linalg.norm(np.sqrt(w))
-            noise = A @ A.T + np.outer(null, null)
-            C = s2 * (1.0 + MODEL_ERROR) * np.kron(noise, np.eye(3)) + J_g @ _solve_spd(H, J_g.T)
-            S = float(r_g @ _solve_spd(C, r_g))
+            S = point_statistic(r_g, J_g, w, s2 * (1.0 + MODEL_ERROR), H)
             k = 3 * (m - 1)
             rms = float(np.sqrt(np.sum(r_g**2) / max(np.sum(w), 1e-300)))
             # σ̂²₋g is itself estimated (dof_g): S/k follows F(k, dof_g), not χ²_k/k; heavy tails
