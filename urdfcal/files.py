@@ -197,7 +197,7 @@ class OutputPlan:
         if same is not None:
             raise OutputError(f"{what} {path}: refusing to overwrite an input file ({same}, same file)")
         if not self.force:
-            raise OutputError(f"{what} {path}: exists (use --force, force=True, to replace it)")
+            raise OutputError(f"{what} {path}: exists (use --force to replace it; force=True in Python)")
 
     @property
     def paths(self) -> list[Path]:
@@ -281,7 +281,7 @@ class OutputPlan:
                 os.link(t.tmp, t.path)
             except FileExistsError:
                 raise OutputError(f"{t.what} {t.path}: was created by someone else meanwhile; not replaced "
-                                  "(use --force, force=True, to replace it)") from None
+                                  "(use --force to replace it; force=True in Python)") from None
             except OSError as exc:
                 if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK):
                     raise OutputError(f"{t.what} {t.path}: cannot write ({exc.strerror})") from None

@@ -379,7 +379,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
         if not hint and rehearsal is not None:  # the sim's known distance, as printed at the start
             from ..design.simulate import all_distances
 
-            hint = all_distances(rehearsal.session)[:1]
+            hint = _chained(all_distances(rehearsal.session))
         _summary(capture, stats, say, args, interrupted, hint)
         if page is not None and not interrupted:
             say(f"serving the live page at {page.url} until Ctrl-C")
@@ -409,11 +409,22 @@ def _write_truth(args, robot):
         plan.stage(truth_json, json.dumps(doc, indent=2) + "\n")
         plan.stage(true_urdf, _true_urdf(robot, r.session, true_urdf, args.seed))
         plan.publish()
-    d = doc["distances"][0] if doc["distances"] else None
     print(f"sim: a simulated true {robot.name} (seed {args.seed}); truth in {truth_json} and {true_urdf}")
-    if d:
-        print(f"known distance to pass: --distance {d['a']} {d['b']} {d['metres']!r}")
+    from ..design.simulate import all_distances
+
+    chained = _chained(all_distances(r.session))
+    if chained:
+        print("known distance(s) to pass, as a tape would give them: "
+              + " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in chained))
     return r
+
+
+def _chained(distances: list) -> list:
+    """The pairs ``plan --known-distance`` asks to measure: p0-p1 and, with three or more points,
+    p1-p2 (two distances check each other); the first pair when the labels are not p0, p1, ...."""
+    by_pair = {(d.a, d.b): d for d in distances}
+    chained = [by_pair[(f"p{k}", f"p{k + 1}")] for k in range(2) if (f"p{k}", f"p{k + 1}") in by_pair]
+    return chained or distances[:1]
 
 
 def _finish_file(args, capture, robot, source_name, log, write_atomically) -> None:

@@ -233,7 +233,6 @@ def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: floa
     K = [[‖w‖²/s² + 1/s, −1/s], [−1/s, 0]] (s = Σw), so C is a diagonal plus a rank-(6 + P)
     term and Woodbury's identity gives S in O(m P²) instead of a dense (3m)³ solve (a point held
     for 1,200 encoder reads: a 3,600 × 3,600 factorisation per point)."""
-    m = len(w)
     s = float(np.sum(w))
     u, b = np.sqrt(w), w ** 1.5
     K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
