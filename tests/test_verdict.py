@@ -303,3 +303,22 @@ def test_point_statistic_equals_the_dense_covariance_solve(weighted):
     C = 0.3 * np.kron(A @ A.T + np.outer(nu, nu), np.eye(3)) + J @ np.linalg.solve(H, J.T)
     dense = float(r @ np.linalg.solve(C, r))
     assert crossval.point_statistic(r, J, w, 0.3, H) == pytest.approx(dense, rel=1e-9)
+
+
+def test_a_doubted_single_distance_widens_the_bound_instead_of_claiming_good():
+    """A 10 mm slip on a Panda's only distance (0.8 % of it, 2-3 sigma of the nominal lengths'
+    scale: too small to refuse) is not claimed GOOD: the 'up to' figure includes the slip, the
+    truth stays within it, and the advice is the second distance; the true distance stays GOOD."""
+    from urdfcal.model.robot import load_robot
+    from urdfcal.session.data import Distance
+
+    panda = load_robot("panda")
+    s = simulate.simulate_session(panda, np.random.default_rng(1000))
+    d = simulate.all_distances(s)[0]
+    slipped = calibrate(panda, s.dataset.with_distances([Distance(d.a, d.b, d.metres + 0.010)]))
+    q = slipped.quality
+    actual = simulate.held_out_error(panda, slipped.model.tips, s.truth, np.random.default_rng(7))["rms"]
+    assert q.verdict_outcome() != verdict.GOOD and actual <= q.bound
+    assert "second pair" in q.advice
+    right = calibrate(panda, s.dataset.with_distances([d]))
+    assert right.quality.verdict_outcome() == verdict.GOOD

@@ -712,13 +712,17 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      f"({t.std / t.given * 100:.2f}% = {t.std * 1e3:.1f} mm on it, 1 sigma); a slip smaller than "
                      f"{2 * t.std * 1e3:.1f} mm goes unnoticed and scales the arm with it. Measure a second pair "
                      "(e.g. p1-p2) and the two check each other")
+    doubted_scale = 0.0  # relative scale error a doubted single distance may carry (it alone sets the scale)
     for t in distance_checks:
         if abs(t.z) > checks.DISTANCE_Z_WARN:
             rel = (t.given - t.predicted) / t.predicted
+            if len(distance_checks) == 1:
+                doubted_scale = abs(rel)
             notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
                          f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
-                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace, which the "
-                         "predicted accuracy does not include")
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace"
+                         + (", which the 'up to' figure includes: a second distance would settle it" if doubted_scale
+                            else ", which the predicted accuracy does not include"))
     scale_std = 0.0
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
@@ -730,6 +734,9 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      "measure one distance between two points for an absolute scale")
     workspace, bound, fit_change = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
                                                        scale_std)
+    # a single distance 2-3.3 sigma off the nominal lengths' scale: the bound allows for it being a
+    # slip (a 0.8 % slip on a Panda is 2.9 sigma: it cannot be refused, nor claimed GOOD as if sure)
+    bound = float(np.hypot(bound, doubted_scale * reach))
     reference = _nominal_reference(setup, robot, _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))),
                                    sigma)
     if choice is not None:
@@ -748,7 +755,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     dropped = sorted({r.point for r in rejections} - set(setup.dataset.labels))
     outcome = verdict.outcome(bound, reference.value, setup.dataset.n_points, bool(widened),
                               cv is not None and cv.agrees, bool(dropped))
-    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees), dropped)
+    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees), dropped,
+                     f"{distance_checks[0].a}-{distance_checks[0].b}" if doubted_scale else None)
     quality = Quality(workspace, reference.value, prior_check, distance_checks, notes, setup.dataset.n_points,
                       prior_scale, choice, bound, scale_share, outcome=outcome, nominal=reference, crossval=cv,
                       advice=advice, fit_change_rms=fit_change)
@@ -931,9 +939,12 @@ def _widened_notes(prior_scale: dict[str, float] | None, origin: OriginTolerance
                "predicted by the others)")]
 
 
-def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]) -> str:
+def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str], doubted: str | None = None) -> str:
     """What would make a result that is short of GOOD better, in words."""
     ds = setup.dataset
+    if doubted:
+        return (f"the known distance {doubted} disagrees with the nominal link lengths' scale (see the notes) and alone "
+                "cannot be checked: re-measure it, and measure a second pair (e.g. p1-p2) so that the two check each other")
     if dropped:
         return (f"point(s) {', '.join(dropped)} had to be dropped (see the notes), so what is left is not sure enough: "
                 "record them again with the same tool and fixtures held still, and calibrate again")
