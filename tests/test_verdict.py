@@ -262,7 +262,9 @@ def test_a_widened_prior_is_said_and_caps_at_weak_without_cross_validation(ur5, 
     cannot (WEAK at best). The truth agrees with both verdicts."""
     s = simulate.simulate_session(ur5, np.random.default_rng(0), points=points, orientations=orientations,
                                   error_scale=5.0)
-    r = calibrate(ur5, s.dataset.with_distances(simulate.all_distances(s)[:1]))
+    # two distances where there are two (a lone distance 2-3 sigma off the scale of nominal lengths
+    # 5x off would cap the result at WEAK by itself, whatever the cross-validation says)
+    r = calibrate(ur5, s.dataset.with_distances(simulate.all_distances(s)[:2]))
     q = r.quality
     assert max(q.prior_scale.values()) > verdict.WIDENED_PRIOR  # the origins' translations/rotations
     note = next(n for n in q.notes if n.startswith("the data put the arm further from its URDF"))
