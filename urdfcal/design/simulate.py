@@ -122,6 +122,13 @@ def angles_from_configurations(robot: Robot, Q: np.ndarray) -> np.ndarray:
     return out
 
 
+def _within_limits(robot: Robot, q: np.ndarray) -> bool:
+    """Whether configuration ``q`` has every chain joint within its limits (1e-9 rad slack)."""
+    angles = angles_from_configurations(robot, q)[0]
+    lo, hi = robot.joint_limits()
+    return bool(np.all(angles >= lo - 1e-9) and np.all(angles <= hi + 1e-9))
+
+
 def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.ndarray, iterations: int = 60,
              damping: float = 1e-10, damping_per_error: float = 0.0, max_step: float | None = None,
              tol: float = 1e-12):
@@ -154,11 +161,7 @@ def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.n
         q = pin.integrate(model, q, v)
     if np.linalg.norm(err) > 1e-9:
         return None
-    angles = angles_from_configurations(robot, q)[0]
-    lo, hi = robot.joint_limits()
-    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
-        return None
-    return q
+    return q if _within_limits(robot, q) else None
 
 
 def _tip_jacobian(robot: Robot, model: pin.Model, data, q: np.ndarray, tcp: np.ndarray):
@@ -221,11 +224,7 @@ def solve_position_ik(robot: Robot, model: pin.Model, target: np.ndarray, tcp: n
         q = pin.integrate(model, q, v)
     else:
         return None
-    angles = angles_from_configurations(robot, q)[0]
-    lo, hi = robot.joint_limits()
-    if np.any(angles < lo - 1e-9) or np.any(angles > hi + 1e-9):
-        return None
-    return q
+    return q if _within_limits(robot, q) else None
 
 
 def _reachable_rows(robot: Robot, truth: "TrueRobot", tip: np.ndarray, a_ref: np.ndarray, R_ref: np.ndarray,
