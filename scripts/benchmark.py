@@ -10,7 +10,12 @@ the log-log slope of time against samples. In the same run it times (a) one plai
 Pinocchio FK + frame Jacobian over 9,600 samples, (b) the plain scipy LM over 6-DoF placement
 errors with finite differences on the 48-sample session, and (c) the whole ``urdfcal calibrate``
 process on those 48 samples, against the import floor (a process that only imports numpy and
-pinocchio), best of 5 each in the same run.
+pinocchio), best of 5 each in the same run. The process is timed as a user runs it: with urdfcal's
+bytecode cached. A wheel install has it (pip compiles every module), a checkout writes
+``__pycache__`` on its first run; but a shell with PYTHONDONTWRITEBYTECODE=1 (some sandboxes and
+containers) never writes it, and every run would then compile all of urdfcal's modules again
+(about 80 ms) while numpy and pinocchio load theirs from site-packages. So the script first
+byte-compiles the package (``compileall``, the step pip does) before timing.
 
 Usage: python scripts/benchmark.py [--arms ur5,panda] [--sizes 48,480,4800,48000]
 """
@@ -18,6 +23,7 @@ Usage: python scripts/benchmark.py [--arms ur5,panda] [--sizes 48,480,4800,48000
 from __future__ import annotations
 
 import argparse
+import compileall
 import subprocess
 import sys
 import tempfile
@@ -29,6 +35,7 @@ import numpy as np
 import pinocchio as pin
 from plain_lm import plain_calibrate
 
+import urdfcal
 from urdfcal.design import simulate
 from urdfcal.fit.calibration import calibrate
 from urdfcal.model.robot import load_robot
@@ -107,12 +114,14 @@ def main() -> None:
             cmd = [sys.executable, "-m", "urdfcal", "calibrate", name, "--data", str(csv),
                    "--distance", d.a, d.b, repr(d.metres), "--out", str(Path(tmp) / "cal.urdf"), "--force"]
             floor_cmd = [sys.executable, "-c", "import numpy, pinocchio"]
+            for folder in urdfcal.__path__:  # the bytecode a wheel install has (see the docstring)
+                compileall.compile_dir(folder, quiet=1)
             subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
             t_floor = best_of(5, lambda: subprocess.run(floor_cmd, check=True, capture_output=True))
             t_proc = best_of(5, lambda: subprocess.run(cmd, check=True, capture_output=True))
         print(f"48 samples: plain 6-DoF FD LM {t_plain:.3f} s; whole urdfcal calibrate process {t_proc:.3f} s "
               f"= {t_proc / t_plain:.3f}x the plain method, {t_proc / t_floor:.2f}x the import floor "
-              f"(python -c 'import numpy, pinocchio': {t_floor:.3f} s)")
+              f"(python -c 'import numpy, pinocchio': {t_floor:.3f} s; urdfcal's bytecode cached, as installed)")
 
 
 if __name__ == "__main__":
