@@ -913,14 +913,20 @@ def _nominal_reference(setup: _Setup, robot: Robot, prior: tuple[np.ndarray, np.
     return verdict.nominal_reference(from_tolerances, kappa, shape)
 
 
+def _median(v: np.ndarray) -> float:
+    """The median of the values ``v`` (np.median's NaN check imports numpy.ma, ~25 ms a process)."""
+    v = np.sort(np.ravel(v))
+    return float(0.5 * (v[(len(v) - 1) // 2] + v[len(v) // 2]))
+
+
 def _widened_notes(prior_scale: dict[str, float] | None, origin: OriginTolerances, cv) -> list[str]:
     """One note, in words a user can act on, when the evidence widened a prior family beyond
     ``verdict.WIDENED_PRIOR`` (none otherwise); ``origin`` gives the stated tolerances."""
     if not prior_scale:
         return []
-    stated_of = {"translation": f"{float(np.median(origin.translation)) * 1e3:g} mm",
-                 "rotation": f"{float(np.rad2deg(np.median(origin.rotation))):g} deg",
-                 "offset": f"{float(np.rad2deg(np.median(origin.offset))):g} deg"}
+    stated_of = {"translation": f"{_median(origin.translation) * 1e3:g} mm",
+                 "rotation": f"{float(np.rad2deg(_median(origin.rotation))):g} deg",
+                 "offset": f"{float(np.rad2deg(_median(origin.offset))):g} deg"}
     parts, flags = [], []
     for family, tau in prior_scale.items():
         if tau <= verdict.WIDENED_PRIOR:

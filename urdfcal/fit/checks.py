@@ -115,7 +115,9 @@ def kinematic_information(J: np.ndarray, sigma: float, kinematic: np.ndarray) ->
     """Data information JᵀJ/σ² on the kinematic columns, the other (tool-tip) columns marginalised."""
     F = J.T @ J / sigma**2
     k = kinematic
-    t = np.setdiff1d(np.arange(J.shape[1]), k)
+    rest = np.ones(J.shape[1], dtype=bool)  # not np.setdiff1d: its np.unique imports numpy.ma (~25 ms)
+    rest[k] = False
+    t = np.flatnonzero(rest)
     Fk = F[np.ix_(k, k)]
     if len(t):
         Fk = Fk - F[np.ix_(k, t)] @ np.linalg.pinv(F[np.ix_(t, t)]) @ F[np.ix_(t, k)]
