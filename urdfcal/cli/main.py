@@ -92,7 +92,17 @@ def _quiet_stdout() -> None:
         pass
 
 
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "1")
+"""Set (unless the user set it) before the first numpy import of a CLI process: numpy's OpenBLAS
+otherwise runs every product above a few thousand elements on all cores, and the calibration's
+products are small (a pass's 1,200 × 36 regressor times 36 × 30 twists): on a 2-core machine
+shared with other work, waking the threads made a 48-sample calibration 2× slower (114 ms against
+59 ms in process) and one 200-configuration Jacobian 60× (5.7 ms against 0.09 ms)."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    if "numpy" not in sys.modules:  # only a process of its own: a caller's numpy keeps its threads
+        os.environ.setdefault(*BLAS_THREADS)
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):  # a name a C locale cannot print must not crash the run
             stream.reconfigure(errors="backslashreplace")
