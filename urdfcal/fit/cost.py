@@ -32,14 +32,21 @@ from ..model.robot import Robot, reduced_chain_model
 from ..session.data import Dataset
 
 _E = np.eye(3)
-# unit twists (v, ω): translation along x / z, rotation about x / y / z
-_VX, _VZ = np.array([1.0, 0, 0, 0, 0, 0]), np.array([0, 0, 1.0, 0, 0, 0])
-_WX, _WY, _WZ = np.array([0, 0, 0, 1.0, 0, 0]), np.array([0, 0, 0, 0, 1.0, 0]), np.array([0, 0, 0, 0, 0, 1.0])
 
 
-def _adjoint(M: np.ndarray) -> np.ndarray:
-    """6×6 adjoint of a rigid transform, for twists ordered (v, ω) as in Pinocchio."""
-    return pin.SE3(M[:3, :3], M[:3, 3]).action
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (length 3); np.cross costs more on these small stacks."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _inverse_transport(M: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Ad(M⁻¹)·(v, ω) = (Rᵀ(v + ω × p), Rᵀω) for rigid transforms M = (R, p) (..., 4, 4) and
+    twists (v, ω) (..., 3) each; returns (..., 6), ordered (v, ω) as in Pinocchio."""
+    Rt = np.swapaxes(M[..., :3, :3], -1, -2)
+    p = M[..., :3, 3]
+    lin = (Rt @ (v + _cross(w, p))[..., None])[..., 0]
+    return np.concatenate([lin, (Rt @ w[..., None])[..., 0]], axis=-1)
 
 
 def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -51,36 +58,40 @@ def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray,
             d, a, α, β, which move the tool frame instead;
         Z (6, 5n): the tool frame's own local twist per parameter (non-zero only for the last
             link's d, a, α, β).
+
+    Batched over the links (once per kinematics pass: a loop over the links cost more than the
+    pass's Pinocchio calls at 48 samples).
     """
     n = chain.n
     K, E = chain.T_dh_joint, chain.T_dhn_tool
-    K_inv = dh.inverse_transform(K)
-    J = dh.joint_part(params, chain.prismatic)
+    zero = np.zeros((n, 3))
+    ez = np.broadcast_to(_E[2], (n, 3))
     Xi = np.zeros((6 * n, 5 * n))
     Z = np.zeros((6, 5 * n))
-    for k in range(n):
-        p = params[k]
-        Ad_K = _adjoint(K_inv[k])
-        Xi[6 * k : 6 * k + 6, 5 * k + dh.THETA] = Ad_K @ _WZ
-        # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end
-        Ry, Rx = dh.rot_y(p[dh.BETA]), dh.rot_x(p[dh.ALPHA])
-        local = {
-            dh.A: _adjoint(dh.inverse_transform(Rx @ Ry)) @ _VX,
-            dh.ALPHA: _adjoint(dh.inverse_transform(Ry)) @ _WX,
-            dh.BETA: _WY,
-        }
-        if chain.prismatic[k]:
-            Xi[6 * k : 6 * k + 6, 5 * k + dh.D] = Ad_K @ _VZ
-        else:
-            local[dh.D] = _adjoint(dh.inverse_transform(dh.trans_x(p[dh.A]) @ Rx @ Ry)) @ _VZ
-        if k < n - 1:
-            Ad = _adjoint(dh.inverse_transform(J[k + 1] @ K[k + 1]))
-            for f, xi in local.items():
-                Xi[6 * (k + 1) : 6 * (k + 2), 5 * k + f] = Ad @ xi
-        else:
-            Ad = _adjoint(dh.inverse_transform(E))
-            for f, xi in local.items():
-                Z[:, 5 * k + f] = Ad @ xi
+    links = np.arange(n)
+    slot = 6 * links[:, None] + np.arange(6)  # (n, 6): rows of link k's own joint placement
+    Xi[slot, (5 * links + dh.THETA)[:, None]] = _inverse_transport(K, zero, ez)  # Ad(K⁻¹)·ω_z
+    prismatic = np.asarray(chain.prismatic, dtype=bool)
+    if prismatic.any():
+        k = links[prismatic]
+        Xi[slot[k], (5 * k + dh.D)[:, None]] = _inverse_transport(K[prismatic], ez[prismatic], zero[prismatic])
+    # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end (rows of the rotations:
+    # Ad((Rx Ry)⁻¹)·v_x = ((Rx Ry)ᵀ x̂, 0), Ad(Ry⁻¹)·ω_x = (0, Ryᵀ x̂), Tx(a) moves no direction)
+    Ry = dh.rot_y(params[:, dh.BETA])[:, :3, :3]
+    RxRy = dh.rot_x(params[:, dh.ALPHA])[:, :3, :3] @ Ry
+    fields = [dh.A, dh.ALPHA, dh.BETA, dh.D]
+    v = np.stack([RxRy[:, 0], zero, zero, RxRy[:, 2]])  # (4, n, 3)
+    w = np.stack([zero, Ry[:, 0], np.broadcast_to(_E[1], (n, 3)), zero])
+    # carried to the next joint's placement frame (links 0..n−2) or to the tool frame (last link)
+    onward = np.concatenate([dh.joint_part(params[1:], chain.prismatic[1:]) @ K[1:], E[None]])
+    moved = _inverse_transport(onward, v, w)  # (4, n, 6)
+    inner = links[:-1]
+    for i, f in enumerate(fields):
+        use = ~prismatic if f == dh.D else np.ones(n, dtype=bool)
+        k = inner[use[:-1]]
+        Xi[slot[k + 1], (5 * k + f)[:, None]] = moved[i, k]
+        if use[-1]:
+            Z[:, 5 * (n - 1) + f] = moved[i, -1]
     return Xi, Z
 
 
