@@ -41,7 +41,7 @@ from ..model import dh
 from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance_joints
 from ..session.data import Dataset
 from . import checks, crossval, identify, lm, plausible, verdict
-from .cost import ChainKinematics, PivotProblem, model_tips
+from .cost import ChainKinematics, PivotProblem
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
 from .outliers import RobustWeights, robust_fit
 from .pivot import pivot_tcp
@@ -506,6 +506,10 @@ class _Setup:
     dof: float  # degrees of freedom of the noise level (effective ones after robust weights)
     tolerances: np.ndarray
     prior_model: PriorModel
+    nominal_scatter: tuple[float, np.ndarray]
+    """The nominal pivot scatter in the session, for the verdict's nominal reference
+    (:func:`verdict.scatter_terms` at nominal with the pivot TCP on the structural columns), taken
+    from the pass at nominal this setup makes anyway."""
 
     def prior_blocks(self) -> np.ndarray:
         """Σ_SS per family (3, k, k) on the identified kinematic columns, solver units."""
@@ -550,13 +554,17 @@ class _Setup:
                 "in several directions"
             )
         scales = tol[cols]
+        structural = _structural_columns(chain)
+        r_nom, Jr_nom = PivotProblem.from_dataset(dataset.with_distances([])).residuals(
+            x0, J0[:, :, np.concatenate([structural, 5 * n + np.arange(3)])])
+        nominal_scatter = verdict.scatter_terms(r_nom, Jr_nom[:, : len(structural)], Jr_nom[:, len(structural):])
         base = phi_start.copy()  # nominal geometry with the start point's held values
         base[cols] = phi_nominal[cols]
         return _Setup(
             chain=chain, dataset=dataset, kin=kin, problem=problem, tcp_nominal=tcp_nominal, tips_nominal=x0,
             selection=selection, cols=cols, scales=scales, kinematic=np.flatnonzero(cols < 5 * n),
             base=base, u0=(phi_start[cols] - phi_nominal[cols]) / scales, dof=equations - len(cols), tolerances=tol,
-            prior_model=prior_model,
+            prior_model=prior_model, nominal_scatter=nominal_scatter,
         )
 
 
@@ -705,7 +713,11 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                 f"{t.std:.4f} m ({t.z:+.1f} sigma, limit {checks.DISTANCE_Z_LIMIT}: a correct distance is refused "
                 f"about once in 1000) — {advice}"
             )
-    reach = _workspace_spread(robot, setup.chain, params, tcp)
+    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
+    # the workspace configurations' kinematics, shared by the spread, the nominal reference and the
+    # accuracy (each pass is made once: the same values as one ChainKinematics each)
+    workspace_kin = ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    reach = _workspace_spread(workspace_kin, params, tcp, keep_jacobian=not held_scale)
     if len(distance_checks) == 1:
         t = distance_checks[0]
         notes.append(f"one known distance: it sets the scale and is checked only against the nominal link lengths "
@@ -724,7 +736,6 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                          + (", which the 'up to' figure includes: a second distance would settle it" if doubted_scale
                             else ", which the predicted accuracy does not include"))
     scale_std = 0.0
-    held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
         params, tcp, scale_std = _scale_to_nominal_lengths(setup, params, tcp, held_scale, cov_all, tau)
         x1 = kin.tips(params, tcp, jacobian=False)[0]
@@ -732,13 +743,13 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
         notes.append(f"no known distance: the length scale is that of the nominal link lengths (±{scale_std * 100:.2f}%, "
                      f"{scale_std * reach * 1e3:.2f} mm RMS over the workspace, included in the prediction); "
                      "measure one distance between two points for an absolute scale")
-    workspace, bound, fit_change = _workspace_accuracy(setup, robot, params, tcp, Jr1, sigma, prior_info, final.x,
-                                                       scale_std)
+    reference = _nominal_reference(setup, workspace_kin,
+                                   _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))), sigma)
+    workspace, bound, fit_change = _workspace_accuracy(setup, workspace_kin, params, tcp, Jr1, sigma, prior_info,
+                                                       final.x, scale_std)
     # a single distance 2-3.3 sigma off the nominal lengths' scale: the bound allows for it being a
     # slip (a 0.8 % slip on a Panda is 2.9 sigma: it cannot be refused, nor claimed GOOD as if sure)
     bound = float(np.hypot(bound, doubted_scale * reach))
-    reference = _nominal_reference(setup, robot, _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))),
-                                   sigma)
     if choice is not None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
@@ -838,18 +849,21 @@ def _scale_to_nominal_lengths(setup: "_Setup", params: np.ndarray, tcp: np.ndarr
     return out, tcp / k, float(np.sqrt(var_k) / k)
 
 
-def _workspace_spread(robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray) -> float:
-    """RMS distance [m] of the tips from their centroid over the workspace configurations: a
-    uniform scale error s moves the tips by s times this (base aligned)."""
-    x = model_tips(robot, chain, params, tcp, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+def _workspace_spread(kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, keep_jacobian: bool = False) -> float:
+    """RMS distance [m] of the tips from their centroid over the workspace configurations ``kin``:
+    a uniform scale error s moves the tips by s times this (base aligned). ``keep_jacobian``: the
+    same pass also keeps the regressor for a following Jacobian at these parameters."""
+    kin.tool_poses(params, keep_jacobian=keep_jacobian)
+    x = kin.tips(params, tcp, jacobian=False)[0]
     return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
-def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np.ndarray, J: np.ndarray, sigma: float,
-                        prior_info: np.ndarray, u: np.ndarray, scale_std: float = 0.0) -> tuple[float, float, float]:
+def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
+                        sigma: float, prior_info: np.ndarray, u: np.ndarray,
+                        scale_std: float = 0.0) -> tuple[float, float, float]:
     """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
     verdict uses), and the nominal model's error as the data show it: how far the calibration
-    moves the tips (base aligned).
+    moves the tips (base aligned); ``kin``: the kinematics of the workspace configurations.
 
     The prediction is the mean squared error of the estimate propagated to the tips of
     ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ with the
@@ -861,7 +875,6 @@ def _workspace_accuracy(setup: _Setup, robot: Robot, params: np.ndarray, tcp: np
     """
     chain, cols = setup.chain, setup.cols
     ext = np.asarray(cols, dtype=int)
-    kin = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
     x, Jw = kin.tips(params, tcp, columns=ext)
     Ju = (Jw * setup.tolerances[ext]).reshape(-1, len(ext))
     JtJ = J.T @ J
@@ -887,29 +900,31 @@ def _prior_covariance(setup: _Setup, tau: np.ndarray) -> tuple[np.ndarray, np.nd
     """The prior on the kinematic parameters the verdict's nominal reference uses: (flat φ columns,
     covariance [φ units²]) — Σ_φ(τ) of the joint-origin tolerances with the evidence's family
     scales ``tau`` (:mod:`urdfcal.fit.tolerances`), on the chain's structural columns."""
-    cols = np.flatnonzero(setup.chain.structural_mask().ravel())
+    cols = _structural_columns(setup.chain)
     return cols, setup.prior_model.covariance.total(tau)[np.ix_(cols, cols)]
 
 
-def _nominal_reference(setup: _Setup, robot: Robot, prior: tuple[np.ndarray, np.ndarray],
+def _structural_columns(chain: dh.DHChain) -> np.ndarray:
+    """Flat φ columns of the parameters the chain's links have (:meth:`dh.DHChain.structural_mask`)."""
+    return np.flatnonzero(chain.structural_mask().ravel())
+
+
+def _nominal_reference(setup: _Setup, kin: ChainKinematics, prior: tuple[np.ndarray, np.ndarray],
                        sigma: float) -> verdict.NominalReference:
     """The nominal model's workspace error the verdict compares with (:mod:`urdfcal.fit.verdict`):
-    prior-predictive over the workspace, checked against the nominal pivot scatter in the session."""
+    prior-predictive over the workspace configurations ``kin``, checked against the nominal pivot
+    scatter in the session (``setup.nominal_scatter``, on the structural columns ``prior[0]``)."""
     cols, cov = prior
     n_link = 5 * setup.chain.n
     ext = np.concatenate([cols, n_link + np.arange(3)])
     chain, tcp = setup.chain, setup.tcp_nominal
-    x, Jw = ChainKinematics(robot, chain, robot.spread_angles(checks.WORKSPACE_SAMPLES)).tips(chain.params, tcp,
-                                                                                           columns=ext)
+    x, Jw = kin.tips(chain.params, tcp, columns=ext)
     Jw = Jw.reshape(-1, len(ext))
     from_tolerances = verdict.prior_predictive_rms(Jw[:, : len(cols)], cov, x, Jw[:, len(cols):])
     shape = verdict.prior_predictive_rms(Jw[:, : len(cols)], cov, x, Jw[:, len(cols):], scale=True)
     ds = setup.dataset
-    x0, J0 = ChainKinematics(robot, chain, ds.angles).tips(chain.params, tcp, columns=ext)
-    problem = PivotProblem.from_dataset(ds.with_distances([]))
-    r0, Jr0 = problem.residuals(x0, J0)
     noise_dof = 3 * ds.n_samples - 3 * ds.n_points - 3
-    kappa = verdict.scatter_scale(r0, Jr0[:, : len(cols)], Jr0[:, len(cols):], cov, sigma, noise_dof)
+    kappa = verdict.scatter_scale_of(setup.nominal_scatter, cov, sigma, noise_dof)
     return verdict.nominal_reference(from_tolerances, kappa, shape)
 
 

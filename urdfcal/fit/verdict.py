@@ -117,11 +117,23 @@ def scatter_scale(r0: np.ndarray, Jr_kin: np.ndarray, Jr_tip: np.ndarray, cov: n
         Jr_kin: (M, p) their Jacobian on the prior's parameters; Jr_tip: (M, 3) on the tool tip.
         cov: (p, p) prior covariance; sigma: per-axis noise [m]; noise_dof: residual dof of noise.
     """
+    return scatter_scale_of(scatter_terms(r0, Jr_kin, Jr_tip), cov, sigma, noise_dof)
+
+
+def scatter_terms(r0: np.ndarray, Jr_kin: np.ndarray, Jr_tip: np.ndarray) -> tuple[float, np.ndarray]:
+    """The parts of :func:`scatter_scale` that need no prior: (‖r₀‖² [m²], G = (MJ)ᵀ(MJ) (p, p)),
+    so that tr(M J Σ Jᵀ M) = Σ_ij Σ_ij G_ij for any prior Σ; the arguments as there."""
     U, s, _ = np.linalg.svd(Jr_tip, full_matrices=False)
     U = U[:, s > 1e-10 * max(s[0], 1e-300)] if len(s) else U
     JM = Jr_kin - U @ (U.T @ Jr_kin)
-    predicted = float(np.sum((JM @ cov) * JM))
-    model_part = float(r0 @ r0) - sigma**2 * noise_dof
+    return float(r0 @ r0), JM.T @ JM
+
+
+def scatter_scale_of(terms: tuple[float, np.ndarray], cov: np.ndarray, sigma: float, noise_dof: int) -> float | None:
+    """:func:`scatter_scale` from its :func:`scatter_terms` ``terms``."""
+    r0r0, G = terms
+    predicted = float(np.sum(cov * G))
+    model_part = r0r0 - sigma**2 * noise_dof
     if predicted <= 0.0 or model_part <= 0.0:
         return None
     return math.sqrt(model_part / predicted)
