@@ -93,6 +93,36 @@ def _pivot_lstsq(R: np.ndarray, t: np.ndarray, group: np.ndarray, n_groups: int,
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
+def _triple_pivots(R: np.ndarray, t: np.ndarray, triples: np.ndarray) -> np.ndarray:
+    """:func:`_pivot_lstsq` of many three-row subsets of one point each at once: (C, 3) tool tips,
+    NaN where the rows do not determine one. ``triples`` (C, 3) row indices."""
+    Rs, ts = R[triples], t[triples]  # (C, 3, 3, 3), (C, 3, 3)
+    A = (Rs - Rs.sum(axis=1, keepdims=True) / 3.0).reshape(len(triples), 9, 3)
+    b = -(ts - ts.sum(axis=1, keepdims=True) / 3.0).reshape(len(triples), 9)
+    U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    ok = sv[:, -1] > 1e-9 * np.maximum(sv[:, 0], 1e-300)
+    coef = np.einsum("cij,ci->cj", U, b) / np.where(ok[:, None], sv, 1.0)
+    return np.where(ok[:, None], np.einsum("cji,cj->ci", Vt, coef), np.nan)
+
+
+def _scores(R: np.ndarray, t: np.ndarray, group: np.ndarray, n_groups: int, tips: np.ndarray) -> np.ndarray:
+    """(C,) each candidate tool tip's median distance of the tips to their point's coordinate-wise
+    median (least median of squares), for the candidates ``tips`` (C, 3) at once; inf where NaN."""
+    y = np.einsum("nij,cj->cni", R, tips) + t  # (C, N, 3)
+    centres = np.zeros((len(tips), n_groups, 3))
+    for g in range(n_groups):
+        members = np.flatnonzero(group == g)
+        if len(members):
+            m = len(members)
+            part = np.partition(y[:, members], [(m - 1) // 2, m // 2], axis=1)
+            centres[:, g] = 0.5 * (part[:, (m - 1) // 2] + part[:, m // 2])
+    dist = np.linalg.norm(y - centres[:, group], axis=2)
+    m = dist.shape[1]
+    part = np.partition(dist, [(m - 1) // 2, m // 2], axis=1)
+    score = 0.5 * (part[:, (m - 1) // 2] + part[:, m // 2])
+    return np.where(np.isnan(score), np.inf, score)
+
+
 def _median_centres(y: np.ndarray, group: np.ndarray, n_groups: int, rows: np.ndarray | None = None) -> np.ndarray:
     centres = np.zeros((n_groups, 3))
     for g in range(n_groups):
@@ -151,20 +181,22 @@ def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, facto
     R, t = T_base_tool[:, :3, :3], T_base_tool[:, :3, 3]
     N = len(group)
     everything = np.arange(N)
-    candidates = [p for p in [_pivot_lstsq(R, t, group, n_groups, everything)] if p is not None]
-    for rows in _candidate_subsets(group, n_groups):
-        p = _pivot_lstsq(R, t, group, n_groups, rows)
-        if p is not None and np.all(np.isfinite(p)):
-            candidates.append(p)
+    first = _pivot_lstsq(R, t, group, n_groups, everything)
+    subsets = _candidate_subsets(group, n_groups)
+    triples = [i for i, rows in enumerate(subsets) if len(rows) == 3]  # one point each: batched
+    tips = np.full((len(subsets), 3), np.nan)
+    if triples:
+        tips[triples] = _triple_pivots(R, t, np.array([subsets[i] for i in triples]))
+    for i, rows in enumerate(subsets):
+        if len(rows) != 3:
+            p = _pivot_lstsq(R, t, group, n_groups, rows)
+            tips[i] = np.nan if p is None else p
+    tips = tips[np.all(np.isfinite(tips), axis=1)]
+    candidates = tips if first is None else np.vstack([first, tips])
     scored = _spread_rows(group, n_groups, MAX_SCORE_ROWS)
-    Rs, ts, gs = R[scored], t[scored], group[scored]
-    best, best_score = None, np.inf
-    for p in candidates:
-        y = Rs @ p + ts
-        score = _median(np.linalg.norm(y - _median_centres(y, gs, n_groups)[gs], axis=1))
-        if score < best_score:
-            best, best_score = p, score
-    p = best if best is not None else np.zeros(3)
+    score = _scores(R[scored], t[scored], group[scored], n_groups, candidates)
+    # the first candidate with the lowest finite score (none: the origin)
+    p = candidates[int(np.argmin(score))] if len(score) and np.isfinite(score.min()) else np.zeros(3)
 
     accepted = everything
     for _ in range(REFINE_ROUNDS):
