@@ -160,17 +160,41 @@ def chi2_sf(x: float, dof: int) -> float:
     return math.exp(log_front) * h
 
 
-def chi2_isf(p: float, dof: int) -> float:
-    """x with P(χ²_dof > x) = p, by bisection of :func:`chi2_sf` (scipy is not on this path)."""
-    lo, hi = 0.0, float(dof) + 10.0
-    while chi2_sf(hi, dof) > p:
+def invert_sf(sf, pdf, p: float, hi: float, rtol: float = 1e-15) -> float:
+    """x ≥ 0 with ``sf(x)`` = p for a decreasing survival function ``sf`` with density ``pdf``:
+    Newton steps kept inside a bracket [lo, hi] that each evaluation narrows (a step leaving it
+    bisects instead), until a step moves x by at most ``rtol``·x or the bracket closes. About 6
+    evaluations where plain bisection to the same precision takes 40–60 (scipy is not on this path)."""
+    lo = 0.0
+    while sf(hi) > p:
         lo, hi = hi, 2.0 * hi
+    x = 0.5 * (lo + hi)
     for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        lo, hi = (mid, hi) if chi2_sf(mid, dof) > p else (lo, mid)
-    return 0.5 * (lo + hi)
+        s = sf(x)
+        if s > p:
+            lo = x
+        else:
+            hi = x
+        d = pdf(x)
+        step = (s - p) / d if d > 0.0 else math.inf
+        x_new = x + step
+        if not lo < x_new < hi:
+            x_new = 0.5 * (lo + hi)
+        if abs(x_new - x) <= rtol * abs(x_new) or x_new in (lo, hi):
+            return x_new
+        x = x_new
+    return x
+
+
+def chi2_pdf(x: float, dof: int) -> float:
+    """Density of χ²_dof at x > 0."""
+    a = 0.5 * dof
+    return math.exp((a - 1.0) * math.log(0.5 * x) - 0.5 * x - math.lgamma(a)) * 0.5 if x > 0.0 else 0.0
+
+
+def chi2_isf(p: float, dof: int) -> float:
+    """x with P(χ²_dof > x) = p (:func:`invert_sf` of :func:`chi2_sf`; scipy is not on this path)."""
+    return invert_sf(lambda x: chi2_sf(x, dof), lambda x: chi2_pdf(x, dof), p, float(dof) + 10.0)
 
 
 @dataclass(frozen=True)

@@ -181,16 +181,19 @@ def f_sf(f: float, d1: float, d2: float) -> float:
     return _beta_inc(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f))
 
 
+def f_pdf(f: float, d1: float, d2: float) -> float:
+    """Density of F(d1, d2) at f > 0."""
+    if f <= 0.0:
+        return 0.0
+    log_beta = math.lgamma(0.5 * d1) + math.lgamma(0.5 * d2) - math.lgamma(0.5 * (d1 + d2))
+    return math.exp(0.5 * d1 * math.log(d1 * f) + 0.5 * d2 * math.log(d2)
+                    - 0.5 * (d1 + d2) * math.log(d1 * f + d2) - math.log(f) - log_beta)
+
+
 def f_isf(p: float, d1: float, d2: float) -> float:
-    """f with P(F(d1, d2) > f) = p, by bisection to 1e-10 relative (scipy is not on the
-    calibration path; a limit needs no more digits than that)."""
-    lo, hi = 0.0, 2.0
-    while f_sf(hi, d1, d2) > p:
-        lo, hi = hi, 2.0 * hi
-    while hi - lo > 1e-10 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if f_sf(mid, d1, d2) > p else (lo, mid)
-    return 0.5 * (lo + hi)
+    """f with P(F(d1, d2) > f) = p, to 1e-12 relative (:func:`checks.invert_sf`; scipy is not on
+    the calibration path; a limit needs no more digits than that)."""
+    return checks.invert_sf(lambda f: f_sf(f, d1, d2), lambda f: f_pdf(f, d1, d2), p, 2.0, rtol=1e-12)
 
 
 def _normal_isf(p: float) -> float:
