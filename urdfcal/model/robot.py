@@ -13,11 +13,10 @@ at a reference configuration (neutral, or the profile's values).
 
 from __future__ import annotations
 
-import difflib
+import importlib.util
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +34,17 @@ from .xmlsafe import (
     without_processing_instructions,
 )
 
-PROFILES_DIR = Path(str(resources.files("urdfcal.robots")))
+
+def _package_dir(name: str) -> Path:
+    """The folder of an installed (non-zipped) package, found without importing it or
+    importlib.resources (which brings zipfile and its readers: ~3 ms of every process)."""
+    spec = importlib.util.find_spec(name)
+    if spec is None or not spec.submodule_search_locations:
+        raise RobotError(f"the package {name} is not installed: reinstall urdfcal")
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+PROFILES_DIR = _package_dir("urdfcal.robots")
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
@@ -390,6 +399,8 @@ def _unknown_robot(spec: str) -> RobotError:
             "use --base-frame fr3_link0 --tool-frame fr3_link8")
     names = list(dict.fromkeys(list_profiles() + bundled_names()))
     by_lower = {n.lower(): n for n in names}
+    import difflib  # only for this message
+
     close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
     hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
     if re.fullmatch(r"ur\d+e?", lowered):  # no "did you mean": another UR model has other kinematics
