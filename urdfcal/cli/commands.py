@@ -5,10 +5,10 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
-import datetime
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +30,7 @@ from .arguments import (
 PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
 
 
-def register(sub) -> None:
-    """Add the sub-commands to an argparse sub-parser collection."""
+def _register_dh(sub) -> None:
     p = sub.add_parser("dh", help="print the DH/Hayati table of a robot's chain")
     add_robot_args(p, html=False)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -39,7 +38,8 @@ def register(sub) -> None:
                    help="standard DH (default) or Craig's modified DH (row k holds a(k-1), alpha(k-1))")
     p.set_defaults(func=cmd_dh)
 
-    """Add the calibration sub-commands to an argparse sub-parser collection."""
+
+def _register_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="calibrate a robot from a pivot CSV and write the corrected URDF")
     add_robot_args(p)
     _add_calibration_args(p)
@@ -53,6 +53,8 @@ def register(sub) -> None:
     p.add_argument("--report-html", type=output_file, help="one self-contained HTML report: numbers, plots and the 3-D view")
     p.set_defaults(func=cmd_calibrate)
 
+
+def _register_view(sub) -> None:
     p = sub.add_parser("view", help="before/after scene in the browser (offline HTML or live on 127.0.0.1)")
     add_robot_args(p)
     _add_calibrated_args(p)
@@ -61,6 +63,8 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --html file")
     p.set_defaults(func=cmd_view, distance=[], distances=None)
 
+
+def _register_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="simulate a pivot session on a perturbed robot (data.csv, true.urdf, truth.json)")
     add_robot_args(p, html=False)
     p.add_argument("--out", required=True, type=Path, help="output folder")
@@ -70,6 +74,8 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing files in the output folder")
     p.set_defaults(func=cmd_simulate)
 
+
+def _register_import_sockets(sub) -> None:
     p = sub.add_parser("import-sockets", help="turn folders of hole_<k>.csv socket recordings into a pivot CSV")
     p.add_argument("folders", nargs="+", type=Path, help="one folder per placement of the socket plate")
     p.add_argument("--joints", required=True, help="comma-separated URDF joint names, in the files' column order")
@@ -79,6 +85,8 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=cmd_import_sockets)
 
+
+def _register_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="consistency and distortion of nominal vs calibrated model on pivot data")
     add_robot_args(p, html=False)
     _add_calibrated_args(p)
@@ -86,6 +94,8 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
 
+
+def _register_demo(sub) -> None:
     p = sub.add_parser("demo", help="simulate a UR5 session, calibrate it and compare with the truth")
     p.add_argument("--robot", default="ur5", help="robot to simulate (default ur5)")
     p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
@@ -100,6 +110,25 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing files in the --out folder")
     _add_simulation_args(p)
     p.set_defaults(func=cmd_demo)
+
+
+REGISTER = {
+    "dh": _register_dh,
+    "calibrate": _register_calibrate,
+    "view": _register_view,
+    "simulate": _register_simulate,
+    "import-sockets": _register_import_sockets,
+    "evaluate": _register_evaluate,
+    "demo": _register_demo,
+}
+"""Sub-command name -> the function that adds it (``main.build_parser`` adds only the one that runs:
+all seven parsers cost 3.2 ms, the calibrate one 0.7 ms)."""
+
+
+def register(sub) -> None:
+    """Add the sub-commands to an argparse sub-parser collection."""
+    for add in REGISTER.values():
+        add(sub)
 
 
 def _add_calibration_args(p) -> None:
@@ -218,7 +247,7 @@ def _provenance(data_name: str, report: dict) -> str:
     """One line for the corrected URDF: who wrote it, when, from what, and how good it is."""
     from .. import __version__
 
-    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    now = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())  # UTC (datetime costs 1-2 ms to import)
     return (f"urdfcal {__version__}, {now}; data {data_name}: {report['samples']} samples on {report['points']} points; "
             f"RMS scatter {report['rms_scatter_before_mm']:.4f} -> {report['rms_scatter_after_mm']:.4f} mm; "
             f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm RMS")
@@ -414,7 +443,6 @@ def cmd_evaluate(args) -> int:
         print(f"distance {d.a}-{d.b} {d.metres:.4f} m: error {results['nominal'].distance_errors[k] * 1e3:+.4f} mm nominal, "
               f"{results['calibrated'].distance_errors[k] * 1e3:+.4f} mm calibrated")
     return 0
-
 
 
 def cmd_simulate(args) -> int:

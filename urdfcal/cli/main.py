@@ -68,7 +68,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     named = next((a for a in (argv or []) if not a.startswith("-")), None)
     modules = [COMMANDS[named]] if named in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
     for name in modules:
-        importlib.import_module(f".{name}", __package__).register(sub)
+        module = importlib.import_module(f".{name}", __package__)
+        # a module of many commands may add just the one that runs (its REGISTER table)
+        getattr(module, "REGISTER", {}).get(named, module.register)(sub)
     return parser
 
 
