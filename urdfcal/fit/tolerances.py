@@ -211,20 +211,18 @@ def origin_jacobian(robot: Robot, chain: dh.DHChain, step: float = STEP) -> np.n
     n = len(geo.axes)
     dirs0 = np.einsum("kij,kj->ki", geo.T_joint[:, :3, :3], geo.axes)
     _, ref = batched_dh_parameters(geo.T_joint[None, :, :3, 3], dirs0[None], geo.T_tool[None], chain.hayati)
-    twists = []
-    for k in range(n):
-        for i in range(6):
-            for sign in (1.0, -1.0):
-                e = np.zeros(6)
-                e[i] = sign * step
-                twists.append((k, pin.exp6(pin.Motion(e)).homogeneous))
-    B = len(twists)
-    T_joint = np.broadcast_to(geo.T_joint, (B, n, 4, 4)).copy()
-    T_tool = np.broadcast_to(geo.T_tool, (B, 4, 4)).copy()
-    for b, (k, delta) in enumerate(twists):
-        C = geo.T_joint[k] @ delta @ dh.inverse_transform(geo.T_joint[k])  # joint k and all after it move by C
-        T_joint[b, k:] = C @ T_joint[b, k:]
-        T_tool[b] = C @ T_tool[b]
+    deltas = []  # ±step along / about each local axis, ordered (axis, sign)
+    for i in range(6):
+        for sign in (1.0, -1.0):
+            e = np.zeros(6)
+            e[i] = sign * step
+            deltas.append(pin.exp6(pin.Motion(e)).homogeneous)
+    moved = np.repeat(np.arange(n), len(deltas))  # arm b moves joint moved[b] by deltas[b % 12]
+    # joint k and all after it move by C = T_k · δ · T_k⁻¹ (all 12n arms at once)
+    C = geo.T_joint[moved] @ np.tile(np.array(deltas), (n, 1, 1)) @ dh.inverse_transform(geo.T_joint)[moved]
+    after = np.arange(n)[None, :] >= moved[:, None]  # (B, n)
+    T_joint = np.where(after[:, :, None, None], C[:, None] @ geo.T_joint[None], geo.T_joint[None])
+    T_tool = C @ geo.T_tool
     dirs = np.einsum("bkij,kj->bki", T_joint[:, :, :3, :3], geo.axes)
     params, _ = batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, ref[0])
     diff = params[0::2] - params[1::2]  # (6n, n, 5): +step minus −step
