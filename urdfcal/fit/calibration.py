@@ -487,6 +487,38 @@ def _spread_subset(dataset: Dataset, count: int) -> np.ndarray:
     return np.sort(np.concatenate(idx))
 
 
+CROSSVAL_SAMPLES = 2000
+"""A larger session is cross-validated on about this many of its rows, spread evenly within each
+point (:func:`_crossval_problem`): a streamed session holds each pose for many encoder reads, and
+the leave-one-point-out refits were most of its time (9,600 samples: 0.65 of 1.14 s)."""
+
+
+def _crossval_problem(setup: "_Setup", robot: Robot, objective: Objective, final,
+                      m: int) -> tuple[Objective, tuple[np.ndarray, np.ndarray], float]:
+    """What the leave-one-point-out cross-validation runs on: the final objective, its residuals
+    and Jacobian at the solution ``final`` and the data rows' degrees of freedom (``m``
+    compliances) — for a session above ``CROSSVAL_SAMPLES`` rows the same objective (prior, row
+    weights, compliance) on a spread subset of them, the degrees of freedom reduced by the rows
+    left out (in the proportion of the effective ones to the plain ones when rows are weighted),
+    and one pass (not counted) on the subset at the solution."""
+    ds = setup.dataset
+    dof = setup.dof - m
+    if ds.n_samples <= CROSSVAL_SAMPLES:
+        return objective, (final.fun, final.jac), dof
+    rows = _spread_subset(ds, CROSSVAL_SAMPLES)
+    sub = ds.subset(rows)
+    w = objective.problem.row_weights
+    comp = objective.compliance
+    if comp is not None:
+        comp = replace(comp, angles=comp.angles[rows], torques=comp.torques[rows])
+    trial = replace(objective, kin=ChainKinematics(robot, setup.chain, sub.angles),
+                    problem=PivotProblem.from_dataset(sub, None if w is None else w[rows] ** 2),
+                    compliance=comp, counter=PassCounter())
+    D, G, unknowns = len(setup.problem.pairs), ds.n_points, len(final.x)
+    plain, plain_sub = 3 * ds.n_samples + D - 3 * G - unknowns, 3 * sub.n_samples + D - 3 * G - unknowns
+    return trial, trial.evaluate(final.x), dof * plain_sub / plain
+
+
 @dataclass
 class _Setup:
     """Everything fixed before the solve: kinematics, residual structure, identified set, start."""
@@ -654,8 +686,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     _check_plausible(setup, objective, final.x, rejections)
     cv = None
     if cross_validate:  # before anything else: a point the others disagree with is dropped and all redone
-        cv = crossval.cross_validate(objective, final.x, (final.fun, final.jac), sigma, setup.dof - m,
-                                     setup.dataset.labels)
+        cv_objective, cv_first, cv_dof = _crossval_problem(setup, robot, objective, final, m)
+        cv = crossval.cross_validate(cv_objective, final.x, cv_first, sigma, cv_dof, setup.dataset.labels)
         if cv.worst is not None:
             raise _Disagrees(cv.worst, cv)
 
