@@ -171,8 +171,7 @@ def joint_placements(chain: DHChain, params: np.ndarray) -> tuple[np.ndarray, np
     K, Kinv = chain.T_dh_joint, inverse_transform(chain.T_dh_joint)
     out = np.empty((chain.n, 4, 4))
     out[0] = inverse_transform(chain.T_base_root) @ chain.T_base_dh0 @ J[0] @ K[0]
-    for k in range(1, chain.n):
-        out[k] = Kinv[k - 1] @ L[k - 1] @ J[k] @ K[k]
+    out[1:] = Kinv[:-1] @ L[:-1] @ J[1:] @ K[1:]  # all links at once (once per kinematics pass)
     tool = Kinv[-1] @ L[-1] @ chain.T_dhn_tool
     return out, tool
 
