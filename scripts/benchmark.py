@@ -17,6 +17,13 @@ containers) never writes it, and every run would then compile all of urdfcal's m
 (about 80 ms) while numpy and pinocchio load theirs from site-packages. So the script first
 byte-compiles the package (``compileall``, the step pip does) before timing.
 
+BLAS threads: the ``urdfcal`` CLI runs numpy's OpenBLAS on one thread (unless the user sets
+OPENBLAS_NUM_THREADS; see ``urdfcal.cli.main.BLAS_THREADS``), and the in-process rows here do
+the same, set before numpy is imported: on this shared 2-core machine OpenBLAS's threads made a
+9,600-sample calibration 13x slower under load (6.65 s against 0.49 s). Both processes are
+started with the caller's environment; the floor is also timed with one BLAS thread (it then
+starts no thread pool), and both ratios are printed.
+
 Usage: python scripts/benchmark.py [--arms ur5,panda] [--sizes 48,480,4800,48000]
 """
 
@@ -24,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import compileall
+import os
 import subprocess
 import sys
 import tempfile
@@ -31,15 +39,18 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
-import pinocchio as pin
-from plain_lm import plain_calibrate
+USER_ENV = dict(os.environ)  # the processes timed below run as the user's shell would start them
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: in-process rows as the CLI runs
 
-import urdfcal
-from urdfcal.design import simulate
-from urdfcal.fit.calibration import calibrate
-from urdfcal.model.robot import load_robot
-from urdfcal.session.data import Dataset, write_csv
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+from plain_lm import plain_calibrate  # noqa: E402
+
+import urdfcal  # noqa: E402
+from urdfcal.design import simulate  # noqa: E402
+from urdfcal.fit.calibration import calibrate  # noqa: E402
+from urdfcal.model.robot import load_robot  # noqa: E402
+from urdfcal.session.data import Dataset, write_csv  # noqa: E402
 
 
 def streamed(session, repeats: int, rng, encoder_sigma=20e-6) -> Dataset:
@@ -116,12 +127,15 @@ def main() -> None:
             floor_cmd = [sys.executable, "-c", "import numpy, pinocchio"]
             for folder in urdfcal.__path__:  # the bytecode a wheel install has (see the docstring)
                 compileall.compile_dir(folder, quiet=1)
-            subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
-            t_floor = best_of(5, lambda: subprocess.run(floor_cmd, check=True, capture_output=True))
-            t_proc = best_of(5, lambda: subprocess.run(cmd, check=True, capture_output=True))
+            one_thread = dict(USER_ENV, OPENBLAS_NUM_THREADS="1")
+            subprocess.run(cmd, check=True, capture_output=True, env=USER_ENV)  # warm the file cache
+            t_floor = best_of(5, lambda: subprocess.run(floor_cmd, check=True, capture_output=True, env=USER_ENV))
+            t_floor1 = best_of(5, lambda: subprocess.run(floor_cmd, check=True, capture_output=True, env=one_thread))
+            t_proc = best_of(5, lambda: subprocess.run(cmd, check=True, capture_output=True, env=USER_ENV))
         print(f"48 samples: plain 6-DoF FD LM {t_plain:.3f} s; whole urdfcal calibrate process {t_proc:.3f} s "
               f"= {t_proc / t_plain:.3f}x the plain method, {t_proc / t_floor:.2f}x the import floor "
-              f"(python -c 'import numpy, pinocchio': {t_floor:.3f} s; urdfcal's bytecode cached, as installed)")
+              f"(python -c 'import numpy, pinocchio': {t_floor:.3f} s; urdfcal's bytecode cached, as installed), "
+              f"{t_proc / t_floor1:.2f}x the floor with one BLAS thread ({t_floor1:.3f} s)")
 
 
 if __name__ == "__main__":
