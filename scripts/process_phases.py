@@ -1,0 +1,103 @@
+"""Where a ``urdfcal calibrate`` process spends its time: the CLI's steps, timed one by one.
+
+Simulates the 48-sample session of scripts/benchmark.py (4 points x 12, one known distance),
+writes it as a pivot CSV, then in a fresh process follows ``cmd_calibrate`` step by step:
+importing numpy and pinocchio (the import floor's work), the CLI package and its parser, the
+library modules calibrate uses, ``load_robot``, reading the session, ``calibrate()`` (its MAP
+stage and ``_finish`` shown apart) and the report and URDF text. Each phase is the best of
+``--repeats`` fresh processes (cold: the first calibration of the process), in ms. As the CLI
+runs: one BLAS thread, urdfcal's bytecode cached (compiled first, as pip does).
+
+Usage: python scripts/process_phases.py [--arm ur5] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import compileall
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+CHILD = r"""
+import os, sys, time
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+csv, arm, a, b, metres, out = sys.argv[1:7]
+t = [time.perf_counter()]
+import numpy, pinocchio
+t.append(time.perf_counter())
+from urdfcal.cli.main import build_parser
+argv = ["calibrate", arm, "--data", csv, "--distance", a, b, metres, "--out", out, "--force"]
+args = build_parser(argv).parse_args(argv)
+t.append(time.perf_counter())
+from urdfcal.cli.arguments import load_session, robot_options
+from urdfcal.fit import calibration
+from urdfcal.fit.report import build_report, summary_lines
+from urdfcal.model.robot import load_robot
+from urdfcal.model.urdf_writer import calibrated_model, render_model_urdf
+t.append(time.perf_counter())
+robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+t.append(time.perf_counter())
+ds = load_session(args, robot)
+t.append(time.perf_counter())
+inner = {}
+for name in ("_map_stage", "_finish"):
+    f = getattr(calibration, name)
+    def timed(*p, _f=f, _n=name, **k):
+        s = time.perf_counter()
+        try:
+            return _f(*p, **k)
+        finally:
+            inner[_n] = inner.get(_n, 0.0) + time.perf_counter() - s
+    setattr(calibration, name, timed)
+result = calibration.calibrate(robot, ds)
+t.append(time.perf_counter())
+report = build_report(robot, ds, result)
+model, T = calibrated_model(robot, result.model.chain, result.model.params)
+render_model_urdf(robot, model, T, result.model.tcp, args.out, args.tcp_frame, provenance="x")
+summary_lines(report)
+t.append(time.perf_counter())
+steps = [1e3 * (y - x) for x, y in zip(t, t[1:])]
+import json
+print(json.dumps(steps + [1e3 * inner["_map_stage"], 1e3 * (inner["_finish"] - inner["_map_stage"])]))
+"""
+
+PHASES = ["import numpy + pinocchio", "CLI package + parser", "library imports", "load_robot", "read session",
+          "calibrate()", "report + URDF text", "  calibrate: MAP stage", "  calibrate: _finish after MAP"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arm", default="ur5")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    import numpy as np
+
+    import urdfcal
+    from urdfcal.design import simulate
+    from urdfcal.model.robot import load_robot
+    from urdfcal.session.data import write_csv
+
+    for folder in urdfcal.__path__:
+        compileall.compile_dir(folder, quiet=1)
+    robot = load_robot(args.arm)
+    session = simulate.simulate_session(robot, np.random.default_rng(0))
+    d = simulate.all_distances(session)[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "data.csv"
+        write_csv(csv, session.dataset.with_distances([d]), robot.joint_names)
+        cmd = [sys.executable, "-c", CHILD, str(csv), args.arm, d.a, d.b, repr(d.metres), str(Path(tmp) / "o.urdf")]
+        runs = [json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=tmp,
+                                          env=dict(os.environ)).stdout) for _ in range(args.repeats)]
+    best = np.min(np.array(runs), axis=0)
+    print(f"{args.arm}, 48 samples: phases of a calibrate process [ms], best of {args.repeats} fresh processes")
+    for name, ms in zip(PHASES, best):
+        print(f"{name:<32} {ms:8.1f}")
+    print(f"{'urdfcal on top of the floor':<32} {best[1:7].sum():8.1f}")
+
+
+if __name__ == "__main__":
+    main()
