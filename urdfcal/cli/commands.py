@@ -5,7 +5,6 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
-import json
 import sys
 import tempfile
 import time
@@ -432,6 +431,8 @@ def cmd_evaluate(args) -> int:
         for name, res in results.items()
     }
     if args.json:
+        import json
+
         print(json.dumps(doc, indent=2))
         return 0
     print(f"{ds.n_samples} samples on {ds.n_points} points (nominal: URDF + pivot TCP fitted on this data)")
@@ -511,6 +512,8 @@ def _stage_session(plan, robot, session, truth_doc, folder: Path) -> None:
     note = f"urdfcal {__version__} simulate: the simulated true robot (seed {truth_doc['seed']})"
     plan.stage(folder / "true.urdf", render_model_urdf(robot, session.truth.model, tool, session.truth.tcp,
                                                        folder / "true.urdf", provenance=note))
+    import json
+
     plan.stage(folder / "truth.json", json.dumps(truth_doc, indent=2) + "\n")
 
 
@@ -618,6 +621,8 @@ def cmd_dh(args) -> int:
         return cmd_dh_convention(args, robot, chain)
     rows = dh.table(chain)
     if args.json:
+        import json
+
         print(json.dumps({"joints": rows, "base": chain.T_base_dh0.tolist(), "tool": chain.T_dhn_tool.tolist()}, indent=2))
         return 0
     from .arguments import dh_cell, transform_text

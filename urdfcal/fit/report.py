@@ -7,7 +7,7 @@ the result or the calibration at run time.
 
 from __future__ import annotations
 
-import json
+import functools
 import re
 from typing import TYPE_CHECKING
 
@@ -132,14 +132,19 @@ def _robust(result: CalibrationResult) -> dict | None:
     }
 
 
-_SCALAR_LIST = re.compile(r"\[\s*((?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\")(?:,\s*(?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\"))*)\s*\]")
+@functools.cache
+def _scalar_list() -> re.Pattern:
+    """A JSON list of plain values (compiled when a report is first written, not at import)."""
+    return re.compile(r"\[\s*((?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\")(?:,\s*(?:-?[0-9][0-9.eE+-]*|true|false|null|\"[^\"\n]*\"))*)\s*\]")
 
 
 def dumps(report: dict) -> str:
     """The report as indented JSON, with lists of plain values (line numbers, vectors) kept on
     one line so that they read, and grep, as one line."""
+    import json  # only when a report is written (a calibrate without --report needs no json)
+
     text = json.dumps(report, indent=2)
-    return _SCALAR_LIST.sub(lambda m: re.sub(r"\[\s+", "[", re.sub(r"\s+\]", "]", re.sub(r",\n\s*", ", ", m.group(0)))),
+    return _scalar_list().sub(lambda m: re.sub(r"\[\s+", "[", re.sub(r"\s+\]", "]", re.sub(r",\n\s*", ", ", m.group(0)))),
                             text) + "\n"
 
 
