@@ -75,11 +75,17 @@ def trans_z(dist):
     return T
 
 
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)
+
+
 def _eye_like(x):
     shape = np.shape(x)
     if not shape:  # one transform: the common case in the per-link loops
-        return np.eye(4)
-    return np.broadcast_to(np.eye(4), shape + (4, 4)).copy()
+        return _EYE4.copy()
+    out = np.empty(shape + (4, 4))
+    out[...] = _EYE4  # (a stack: cheaper than np.eye + broadcast_to + copy, once per elementary transform)
+    return out
 
 
 def inverse_transform(T: np.ndarray) -> np.ndarray:
