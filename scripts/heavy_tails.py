@@ -9,8 +9,15 @@ random configurations, base aligned, mm, mean over seeds) of
 - nominal: the URDF with the pivot TCP;
 - plain: ``calibrate(..., reject_outliers=False)`` (no screening, no robust stage);
 - urdfcal: the default ``calibrate``;
-- oracle: the same default ``calibrate`` on the session without the rows whose actual tip error
-  (the true arm's tip at the recorded angles, minus the true point) exceeds ``--oracle-k`` × 0.1 mm.
+- oracle: ``calibrate(..., reject_outliers=False)`` on the session without the rows whose actual
+  tip error (the true arm's tip at the recorded angles, minus the true point) exceeds
+  ``--oracle-k`` × 0.1 mm: it is told which rows are bad and trusts the rest (the default
+  ``calibrate`` would down-weight the rest's largest rows too, and so make the oracle worse and
+  the ratio look better; before the Student-t weights both gave the same figures, as the
+  Gaussian gate rarely opened on the truncated rows);
+- ideal: the default ``calibrate`` whose robust stage is given the true ν and the true t-scale
+  (``outliers.robust_fit(..., nu=ν, known_scale=0.1 mm)``): the Student-t maximum-likelihood fit
+  with nothing left to estimate about the noise, what robust weights can at best do.
 
 ``ratio`` is urdfcal / oracle (of the means; per-seed range in brackets); ``rej`` the rows
 rejected and ``dw`` the rows down-weighted below 0.5 (means per session); ``pred/act`` urdfcal's
@@ -19,17 +26,21 @@ seeds, range). A session that any of
 the three fits refuses (exit 2 in the CLI) is left out of the means and counted in ``refused``
 (as ``urdfcal/oracle/plain``).
 
+``ideal/o`` is ideal / oracle.
+
 Usage: python scripts/heavy_tails.py [--seeds 8] [--arms ur5,panda] [--nu 3,4,5] [--oracle-k 3] [--no-distance]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 
 import numpy as np
 
 from urdfcal.design import simulate
 from urdfcal.errors import UrdfcalError
+from urdfcal.fit import calibration, outliers
 from urdfcal.fit.calibration import calibrate
 from urdfcal.model.robot import load_robot
 
@@ -54,7 +65,7 @@ def main() -> None:
           f"(scale {TOUCH_SIGMA * 1e3:g} mm), {'no known distance' if similarity else 'one known distance'}; "
           f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
     print(f"{'arm':<7} {'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
-          f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8}")
+          f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8} {'ideal':>8} {'ideal/o':>8}")
     for name in args.arms.split(","):
         robot = load_robot(name)
         for nu in (float(v) for v in args.nu.split(",")):
@@ -74,7 +85,7 @@ def main() -> None:
                 error = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
                 bad = error > args.oracle_k * TOUCH_SIGMA
                 fits = {}
-                for key, data, kw in (("ours", ds, {}), ("oracle", ds.subset(~bad), {}),
+                for key, data, kw in (("ours", ds, {}), ("oracle", ds.subset(~bad), {"reject_outliers": False}),
                                       ("plain", ds, {"reject_outliers": False})):
                     try:
                         fits[key] = calibrate(robot, data, **kw)
@@ -82,10 +93,17 @@ def main() -> None:
                         refused[key] += 1
                 if len(fits) < 3:
                     continue
+                calibration.robust_fit = functools.partial(outliers.robust_fit, nu=nu, known_scale=TOUCH_SIGMA)
+                try:
+                    ideal = ev(calibrate(robot, ds))
+                except UrdfcalError:
+                    ideal = np.nan
+                finally:
+                    calibration.robust_fit = outliers.robust_fit
                 ours, plain, oracle = fits["ours"], fits["plain"], fits["oracle"]
                 rows.append((ev(ours, nominal=True), ev(plain), ev(ours), ev(oracle), int(bad.sum()),
                              len(ours.outliers), _down_weighted(ours),
-                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours)))
+                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours), ideal))
             a = np.array(rows, dtype=float)
             per_seed = a[:, 2] / a[:, 3]
             mean = a.mean(axis=0)
@@ -93,7 +111,8 @@ def main() -> None:
             pred = f"{mean[7]:.2f} ({a[:, 7].min():.2f}-{a[:, 7].max():.2f})"
             refusals = "/".join(map(str, refused.values()))
             print(f"{name:<7} {nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
-                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8}", flush=True)
+                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8} {np.nanmean(a[:, 8]):8.3f} "
+                  f"{np.nanmean(a[:, 8]) / mean[3]:8.3f}", flush=True)
 
 
 if __name__ == "__main__":

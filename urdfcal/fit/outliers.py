@@ -4,23 +4,30 @@ Real touch noise is heavy-tailed: a ball pressed into a socket at an extreme pos
 differently, so rows 3–6 noise levels from their point are common and carry information, while a
 true mis-touch (a socket missed) is millimetres off. After the data-only fit:
 
-1. **Gate.** The residual norms ‖x_j − x̄_g‖ are compared with the Gaussian limit: a Bonferroni
-   χ²₃ quantile at total false-alarm probability ``ALPHA`` times their robust scale
-   (σ̂ = median / 1.538, the median of a χ₃ variable). If no row exceeds it the data look
-   Gaussian and the fit is left exactly as it is (weights 1).
-2. **M-estimator.** Otherwise an iteratively re-weighted fit (IRLS) with Cauchy weights
-   w = 1/(1 + (r/(c·s))²) on each row's 3-D residual norm r (or Tukey's biweight), the scale s
-   re-estimated from the median of the norms at every round, and weighted point means. The
-   constants c give 95 % efficiency on Gaussian 3-D rows (``CAUCHY_C``, ``TUKEY_C``). √w
+1. **M-estimator (default: the Student-t likelihood).** An iteratively re-weighted fit (IRLS) in
+   which each row's 3-D residual norm r (distance to its point's weighted mean) gets the weight
+   of multivariate Student-t touch noise with ν = ``T_DF`` degrees of freedom,
+   w = 1/(1 + r²/(ν s²)) (the EM weight (ν + 3)/(ν + r²/s²) scaled to 1 at r = 0), and s the
+   t-scale by EM, s² = Σ w_EM r² / 3N, re-estimated at every round. This is the maximum-likelihood
+   fit under the same heavy-tailed model that sets the gross limit (item 3). It runs on every
+   session with noise: on Student-t sessions most of its gain comes from rows at 2–4 noise
+   levels that no Gaussian test flags (a fit absorbs part of a row's error into the parameters),
+   so gating it on "some row beyond the Gaussian limit" gave most of that gain away
+   (scripts/heavy_tails.py; docs/notes/tails.md). On Gaussian rows its efficiency is 0.885 per
+   row, which the MAP prior mostly makes up (scripts/accuracy.py). ``loss="cauchy"`` (the former
+   default: gated by a Bonferroni χ²₃ limit at false-alarm ``ALPHA``, c for 95 % Gaussian
+   efficiency, s from the median of the norms) and ``"tukey"`` remain for comparison. √w
    multiplies the row's residual and Jacobian rows, so the later stages (MAP, uncertainty) fit
    the same weighted problem.
-3. **Gross limit.** Rows beyond the norm that a row of a heavy-tailed noise model exceeds with
+2. **Gross limit.** Rows beyond the norm that a row of a heavy-tailed noise model exceeds with
    probability ``ALPHA`` / N are rejected: multivariate Student-t touch noise with ``GROSS_DF``
    degrees of freedom, its scale from the median of the norms (:func:`gross_limit`). With N = 48
    rows that is 17.7 Gaussian noise levels (1.8 mm at 0.1 mm noise), so a 5 mm mis-touch is
    named and a 1 mm one only down-weighted.
-4. **Effective sample count.** The noise level that weighs the prior and scales the covariance
-   is Huber's sandwich estimate for the M-estimator expressed as a weighted least-squares one:
+3. **Effective sample count.** The noise level that weighs the prior and scales the covariance
+   is, for the t weights, that of weighted least squares with the weights as relative row
+   precisions (:func:`precision_dof`); for the Cauchy and Tukey losses it is Huber's sandwich
+   estimate for the M-estimator expressed as a weighted least-squares one:
    σ_eff² (J_wᵀJ_w)⁻¹ ≈ s² E[w²R²/3] / E[w + w′R/3]² (JᵀJ)⁻¹, R = r/s. The caller divides the
    weighted cost by :attr:`RobustWeights.effective_dof`, which is the plain degrees of freedom
    for unit weights.
@@ -84,6 +91,21 @@ GROSS_DF = 4.0
 sets the gross limit: the middle of ν = 3–5. The limit is then 17.7 Gaussian noise levels for
 48 rows, 22.3 for 120 (1.8 and 2.2 mm at 0.1 mm noise), so a 5 mm mis-touch is named up to a
 noise level of 0.22 mm per axis on 120 rows; ν = 3 would allow 35 levels for 48 rows."""
+T_DF = GROSS_DF
+"""Degrees of freedom of the Student-t weights (``loss="t"``): the gross limit's model. ν = 3–6
+gave the same heavy-tailed accuracy within 3 % (docs/notes/tails.md); a larger ν costs more
+there, a smaller one more on Gaussian rows (efficiency 0.850 at ν = 3, 0.885 at 4, 0.909 at 5)."""
+T_C = math.sqrt(T_DF)
+"""The t weights as Cauchy weights: 1/(1 + (r/(c·s))²) with c = √ν in units of the t-scale s."""
+DF_GRID = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0)
+"""Degrees of freedom among which ``robust_fit(nu=None)`` chooses by likelihood (with the Gaussian)."""
+DF_ROUNDS = 1
+"""Re-weighting rounds at which ``robust_fit(nu=None)`` chooses ν; later rounds hold it. Chosen on
+the weighted fit's residuals again and again, ν drifts down (the weights tighten the core, the
+tail looks heavier: 4, 2, 1.5 on a ν = 3 Panda session) and the rounds never converge; chosen on
+the plain fit's residuals it is biased towards the Gaussian (the fit absorbs part of the tail)."""
+SCALE_ROUNDS = 200
+"""Most EM rounds for the t-scale (each is arithmetic on the N norms)."""
 WEIGHT_TOLERANCE = 1e-3
 """Largest change of any weight at which the re-weighting has converged."""
 ROUNDS = 20
@@ -97,6 +119,52 @@ def robust_sigma(norms: np.ndarray) -> float:
     """Per-axis noise level [m] from 3-D residual norms (N,), insensitive to a minority of
     outliers: their median over that of a χ₃ variable (the MAD about zero of the norms)."""
     return _median(norms) / CHI3_MEDIAN
+
+
+def t_scale(norms: np.ndarray, nu: float = T_DF) -> float:
+    """Maximum-likelihood scale s [m per axis] of 3-D multivariate Student-t residuals (ν = ``nu``)
+    with norms ``norms`` (N,) [m], by EM: s² ← Σ w r² / 3N with w = (ν + 3)/(ν + r²/s²), from the
+    median-based scale (0 for all-zero norms). A fixed point of the t likelihood in s."""
+    r2 = np.asarray(norms, dtype=float) ** 2
+    s2 = robust_sigma(np.asarray(norms, dtype=float)) ** 2
+    if s2 <= 0.0:
+        s2 = float(np.mean(r2)) / 3.0
+    if s2 <= 0.0:
+        return 0.0
+    for _ in range(SCALE_ROUNDS):
+        new = float(np.sum((nu + 3.0) / (nu + r2 / s2) * r2)) / (3.0 * len(r2))
+        if abs(new - s2) <= 1e-12 * s2:
+            return math.sqrt(new)
+        s2 = new
+    return math.sqrt(s2)
+
+
+def t_log_likelihood(norms: np.ndarray, scale: float, nu: float) -> float:
+    """Log-likelihood of 3-D residuals with norms ``norms`` (N,) [m] under isotropic multivariate
+    Student-t noise (ν = ``nu``, per-axis scale ``scale`` [m]); ν = inf: Gaussian."""
+    r2 = np.asarray(norms, dtype=float) ** 2 / scale**2
+    n = len(r2)
+    if math.isinf(nu):
+        return float(-n * (1.5 * math.log(2.0 * math.pi) + 3.0 * math.log(scale)) - 0.5 * np.sum(r2))
+    const = math.lgamma((nu + 3.0) / 2.0) - math.lgamma(nu / 2.0) - 1.5 * math.log(nu * math.pi) - 3.0 * math.log(scale)
+    return float(n * const - (nu + 3.0) / 2.0 * np.sum(np.log1p(r2 / nu)))
+
+
+def t_profile(norms: np.ndarray, grid: tuple[float, ...] = DF_GRID) -> tuple[float, float]:
+    """(ν, s): the degrees of freedom in ``grid`` or the Gaussian (ν = inf) and the scale [m per
+    axis] of largest likelihood for residual norms ``norms`` (N,) [m]; s by EM (:func:`t_scale`)."""
+    r2 = np.asarray(norms, dtype=float) ** 2
+    gauss = math.sqrt(float(np.mean(r2)) / 3.0)
+    if gauss <= 0.0:
+        return math.inf, 0.0
+    best = (t_log_likelihood(norms, gauss, math.inf), math.inf, gauss)
+    for nu in grid:
+        s = t_scale(norms, nu)
+        if s > 0.0:
+            ll = t_log_likelihood(norms, s, nu)
+            if ll > best[0]:
+                best = (ll, nu, s)
+    return best[1], best[2]
 
 
 def _median(v: np.ndarray) -> float:
@@ -123,16 +191,31 @@ def tukey_weights(norms: np.ndarray, scale: float, c: float = TUKEY_C) -> np.nda
     return np.where(z < 1.0, (1.0 - z**2) ** 2, 0.0)
 
 
-def _weight_slope(loss: str, norms: np.ndarray, scale: float) -> np.ndarray:
-    """dw/dR at R = r/s (per row), for the sandwich's derivative term."""
+def t_weights(norms: np.ndarray, scale: float, nu: float = T_DF) -> np.ndarray:
+    """Student-t IRLS weights w = 1/(1 + r²/(ν s²)) of residual norms ``norms`` (N,) [m] at t-scale
+    ``scale`` [m per axis]: the EM weights (ν + 3)/(ν + r²/s²) of the 3-D t likelihood, scaled
+    to 1 at r = 0 (the Cauchy form with c = √ν)."""
+    return cauchy_weights(norms, scale, math.sqrt(nu))
+
+
+def _weight_slope(loss: str, norms: np.ndarray, scale: float, c: float | None = None) -> np.ndarray:
+    """dw/dR at R = r/s (per row), for the sandwich's derivative term (``c``: the loss constant,
+    default ``CONSTANTS[loss]``)."""
     R = np.asarray(norms) / scale
-    if loss == "cauchy":
-        return -2.0 * R / CAUCHY_C**2 / (1.0 + (R / CAUCHY_C) ** 2) ** 2
-    z = R / TUKEY_C
-    return np.where(z < 1.0, -4.0 * R / TUKEY_C**2 * (1.0 - z**2), 0.0)
+    c = CONSTANTS[loss] if c is None else c
+    if loss in ("cauchy", "t"):
+        return -2.0 * R / c**2 / (1.0 + (R / c) ** 2) ** 2
+    z = R / c
+    return np.where(z < 1.0, -4.0 * R / c**2 * (1.0 - z**2), 0.0)
 
 
-LOSSES = {"cauchy": cauchy_weights, "tukey": tukey_weights}
+LOSSES = {"t": t_weights, "cauchy": cauchy_weights, "tukey": tukey_weights}
+CONSTANTS = {"t": T_C, "cauchy": CAUCHY_C, "tukey": TUKEY_C}
+SCALES = {"t": t_scale, "cauchy": robust_sigma, "tukey": robust_sigma}
+"""Per loss: its weight function, its constant c [scales] and the scale estimate it uses."""
+GATED = ("cauchy", "tukey")
+"""Losses that re-weight only when some row is beyond the Gaussian gate (the t likelihood runs
+on every session with noise)."""
 
 
 @functools.cache
@@ -188,13 +271,15 @@ class RobustWeights:
     """What the robust stage did to the rows it was given (N of them).
 
     Attributes:
-        loss: ``"cauchy"`` or ``"tukey"``.
-        c: the loss constant [noise scales].
-        weights: (N,) final IRLS weights in [0, 1] (all 1 when the gate found the data Gaussian).
+        loss: ``"t"`` (Student-t likelihood, the default), ``"cauchy"`` or ``"tukey"``.
+        c: the loss constant [noise scales] (√ν for ``"t"``; 0 when its likelihood chose the Gaussian).
+        weights: (N,) final IRLS weights in [0, 1] (all 1 when the stage did not run).
         distances: (N,) each row's distance [m] to its point's (weighted) mean at the robust
             solution.
-        scale: robust noise scale s [m per axis].
-        gate: Gaussian limit [m] that some row had to exceed for re-weighting.
+        scale: robust noise scale s [m per axis] (the t-scale by EM for ``"t"``, else from the
+            median of the norms).
+        gate: residual norm [m] that some row had to exceed for re-weighting: the Gaussian limit
+            for the gated losses, ``MIN_THRESHOLD`` for ``"t"`` (any session with noise).
         limit: gross limit [m] (heavy-tailed model); rows beyond it are ``rejected``.
         rejected: (N,) rows beyond the gross limit (plus rows of points left with < 2).
         reweighted: whether the IRLS ran (some row beyond the gate).
@@ -219,67 +304,107 @@ class RobustWeights:
         return float(self.weights.sum())
 
 
-def effective_dof(loss: str, weights: np.ndarray, distances: np.ndarray, scale: float, dof: float) -> float:
+def effective_dof(loss: str, weights: np.ndarray, distances: np.ndarray, scale: float, dof: float,
+                  c: float | None = None) -> float:
     """Degrees of freedom d with Σ w r² / d = σ_eff², the M-estimator's sandwich noise level
-    N · Σw · Σw²r² / (Σ(w + w′R/3))² / dof over the N rows (module docstring, item 4), so
-    d = dof · Σwr² · (Σ(w + w′R/3))² / (N · Σw · Σw²r²); ``dof`` for w ≡ 1."""
+    N · Σw · Σw²r² / (Σ(w + w′R/3))² / dof over the N rows (module docstring, item 3), so
+    d = dof · Σwr² · (Σ(w + w′R/3))² / (N · Σw · Σw²r²); ``dof`` for w ≡ 1. ``c`` is the loss
+    constant (default ``CONSTANTS[loss]``; √ν for ``"t"``)."""
     w = np.asarray(weights, dtype=float)
     r2 = np.asarray(distances, dtype=float) ** 2
     if scale <= 0 or np.all(w == 1.0):
         return float(dof)
     R = np.asarray(distances) / scale
-    a = float(np.sum(w + _weight_slope(loss, distances, scale) * R / 3.0))
+    a = float(np.sum(w + _weight_slope(loss, distances, scale, c) * R / 3.0))
     wr2, w2r2 = float(np.sum(w * r2)), float(np.sum(w * w * r2))
     if a <= 0 or w2r2 <= 0:
         return float(dof)
     return float(dof * wr2 * a * a / (len(w) * float(np.sum(w)) * w2r2))
 
 
+def precision_dof(weights: np.ndarray, dof: float) -> float:
+    """Degrees of freedom for the Student-t weights: ``dof`` · mean(w), so that Σ w r² / d is the
+    weighted noise level with the weights normalised to mean 1. The t model is a scale mixture,
+    row j Gaussian with precision λ_j/σ², E[λ] = 1; its weights estimate λ_j up to one factor, and
+    weighted least squares with known relative precisions takes σ² from the plain count with them
+    normalised (module docstring, item 1). Huber's sandwich (:func:`effective_dof`) instead treats
+    them as a loss and gives a noise level of 0.72 times the per-axis one on Gaussian rows, which
+    let the data outweigh the prior: held-out error 1.10x the Bayes fit on clean sessions
+    (scripts/accuracy.py, 3 seeds) against 1.00x with this count."""
+    w = np.asarray(weights, dtype=float)
+    return float(dof * np.mean(w)) if len(w) and np.mean(w) > 0 else float(dof)
+
+
 def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes: int, ftol: float, dof: float,
-               loss: str = "cauchy", alpha: float = ALPHA) -> tuple[RobustWeights, Objective, lm.LeastSquaresResult]:
+               loss: str = "t", alpha: float = ALPHA, nu: float | None = None,
+               known_scale: float | None = None) -> tuple[RobustWeights, Objective, lm.LeastSquaresResult]:
     """The robust stage after a data-only fit ``solution`` of ``objective`` (unweighted problem).
 
     Returns the weights and limits, the weighted objective (stage ``robust``; ``objective``
-    itself when the gate found the data Gaussian) and its data-only solution, whose cost over
-    ``RobustWeights.effective_dof`` is the noise level. ``dof`` is the plain degrees of freedom
-    (3N + distances − 3G − unknowns). The passes are counted in ``objective.counter``.
+    itself when the stage does not run: noise-free rows, rows the likelihood finds Gaussian, or
+    a gated loss with no row beyond the Gaussian limit) and its data-only solution, whose cost
+    over ``RobustWeights.effective_dof`` is the noise level. ``dof`` is the plain degrees of
+    freedom (3N + distances − 3G − unknowns). The passes are counted in ``objective.counter``.
+    ``nu`` fixes the t weights' degrees of freedom (None: chosen by likelihood at every round,
+    :func:`t_profile`) and ``known_scale`` [m per axis] gives a known t-scale instead of the EM
+    one (``loss="t"`` only; scripts/heavy_tails.py gives the true ones for its ideal column).
     """
     if loss not in LOSSES:
         raise ValueError(f"loss must be one of {sorted(LOSSES)}, got {loss!r}")
-    weigh = LOSSES[loss]
-    c = CAUCHY_C if loss == "cauchy" else TUKEY_C
     problem, group, n_points = objective.problem, objective.problem.group, objective.problem.n_points
     n = len(group)
 
     def norms_at(u, problem):
         return np.linalg.norm(problem.offsets(objective.tips(u)), axis=1)
 
+    chosen: list[float] = []  # the t degrees of freedom chosen at each round
+
+    def weigh(norms) -> tuple[np.ndarray, float, float]:
+        """(weights, scale, c) at residual norms ``norms``."""
+        if loss != "t":
+            sigma = robust_sigma(norms)
+            return LOSSES[loss](norms, max(sigma, MIN_THRESHOLD / CONSTANTS[loss])), sigma, CONSTANTS[loss]
+        if nu is not None:
+            df = nu
+        elif len(chosen) < DF_ROUNDS:
+            df = t_profile(norms)[0]
+        else:
+            df = chosen[-1]  # held: a choice flipping between neighbours of the grid would never converge
+        chosen.append(df)
+        scale = t_scale(norms, df) if not math.isinf(df) else math.sqrt(float(np.mean(norms**2)) / 3.0)
+        if known_scale is not None:
+            scale = float(known_scale)
+        if math.isinf(df):
+            return np.ones(n), scale, 0.0  # c = 0: the likelihood chose the Gaussian
+        return t_weights(norms, max(scale, MIN_THRESHOLD), df), scale, math.sqrt(df)
+
     u = solution.x
     norms = norms_at(u, problem)
-    sigma = robust_sigma(norms)
-    gate = threshold(sigma, n, alpha)
-    if sigma == 0.0 or norms.max() <= gate:
+    first, sigma, c = weigh(norms)
+    gate = threshold(robust_sigma(norms), n, alpha) if loss in GATED else MIN_THRESHOLD
+    if sigma == 0.0 or norms.max() <= gate or np.all(first == 1.0):
         ones = np.ones(n)
         return (RobustWeights(loss, c, ones, norms, sigma, gate, gross_limit(norms, alpha), np.zeros(n, dtype=bool),
                               False, float(dof)), objective, solution)
     weights = np.ones(n)
     robust, sol = objective, solution
+    new = first
     for _ in range(ROUNDS):
-        new = np.where(norms > MIN_THRESHOLD, weigh(norms, max(sigma, MIN_THRESHOLD / c)), 1.0)
+        new = np.where(norms > MIN_THRESHOLD, new, 1.0)
         kept = np.bincount(group, weights=new, minlength=n_points)
         new = np.where(kept[group] > 0, new, 1.0)  # a point whose every row redescends to 0 keeps them
         robust = replace(objective, problem=problem.reweighted(new), prior_weight=0.0, stage="robust")
         sol = robust.solve(u, max_passes, ftol)
         u = sol.x
         norms = norms_at(u, robust.problem)
-        sigma = robust_sigma(norms)
         done = np.max(np.abs(new - weights)) < WEIGHT_TOLERANCE
         weights = new
         if done:
             break
+        new, sigma, c = weigh(norms)
     limit = gross_limit(norms, alpha)
     rejected = norms > limit
     kept_rows = np.bincount(group[~rejected], minlength=n_points)
     rejected = rejected | (kept_rows[group] < 2)
-    eff = effective_dof(loss, weights, norms, sigma, dof)
+    eff = precision_dof(weights, dof) if loss == "t" else effective_dof(loss, weights, norms, sigma, dof, c)
     return RobustWeights(loss, c, weights, norms, sigma, gate, limit, rejected, True, eff), robust, sol

@@ -176,8 +176,10 @@ def summary_lines(report: dict, written_to: str | None = None) -> list[str]:
     robust = report.get("robust")
     if robust and robust["reweighted"]:
         low = sorted((r for r in robust["weights"] if r["weight"] < DOWN_WEIGHTED), key=lambda r: r["weight"])
-        lines.append(f"robust weights ({robust['loss']}, scale {robust['scale_mm']:.4f} mm; some row beyond the Gaussian "
-                     f"limit {robust['gate_mm']:.3f} mm): {len(low)} of {len(robust['weights'])} rows below "
+        why = (f"Student-t, nu = {robust['c'] ** 2:.3g} by likelihood" if robust["loss"] == "t"
+               else f"{robust['loss']}; some row beyond the Gaussian limit {robust['gate_mm']:.3f} mm")
+        lines.append(f"robust weights ({why}, scale {robust['scale_mm']:.4f} mm): {len(low)} of "
+                     f"{len(robust['weights'])} rows below "
                      f"{DOWN_WEIGHTED}, {robust['effective_samples']:.1f} effective rows; gross limit "
                      f"{robust['gross_limit_mm']:.2f} mm")
         for r in low[:SUMMARY_ROWS]:
