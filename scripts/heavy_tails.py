@@ -93,7 +93,8 @@ def main() -> None:
                         refused[key] += 1
                 if len(fits) < 3:
                     continue
-                calibration.robust_fit = functools.partial(outliers.robust_fit, nu=nu, known_scale=TOUCH_SIGMA)
+                calibration.robust_fit = functools.partial(outliers.robust_fit, loss="t", nu=nu,
+                                                           known_scale=TOUCH_SIGMA)
                 try:
                     ideal = ev(calibrate(robot, ds))
                 except UrdfcalError:

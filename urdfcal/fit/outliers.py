@@ -99,6 +99,10 @@ T_C = math.sqrt(T_DF)
 """The t weights as Cauchy weights: 1/(1 + (r/(c·s))²) with c = √ν in units of the t-scale s."""
 DF_GRID = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0)
 """Degrees of freedom among which ``robust_fit(nu=None)`` chooses by likelihood (with the Gaussian)."""
+DF_PENALTY = 3.0
+"""Log-likelihood a Student-t must gain over the Gaussian to be chosen: Akaike's price of its one
+more parameter ν. Without it the 2 × 10 sessions of ``accuracy.py --short`` chose a t by chance
+and lost 4-9 % against the Bayes fit."""
 DF_ROUNDS = 1
 """Re-weighting rounds at which ``robust_fit(nu=None)`` chooses ν; later rounds hold it. Chosen on
 the weighted fit's residuals again and again, ν drifts down (the weights tighten the core, the
@@ -150,14 +154,17 @@ def t_log_likelihood(norms: np.ndarray, scale: float, nu: float) -> float:
     return float(n * const - (nu + 3.0) / 2.0 * np.sum(np.log1p(r2 / nu)))
 
 
-def t_profile(norms: np.ndarray, grid: tuple[float, ...] = DF_GRID) -> tuple[float, float]:
+def t_profile(norms: np.ndarray, grid: tuple[float, ...] = DF_GRID,
+              penalty: float | None = None) -> tuple[float, float]:
     """(ν, s): the degrees of freedom in ``grid`` or the Gaussian (ν = inf) and the scale [m per
-    axis] of largest likelihood for residual norms ``norms`` (N,) [m]; s by EM (:func:`t_scale`)."""
+    axis] of largest likelihood for residual norms ``norms`` (N,) [m]; s by EM (:func:`t_scale`).
+    A t must beat the Gaussian by ``penalty`` (default ``DF_PENALTY``) in log-likelihood."""
+    penalty = DF_PENALTY if penalty is None else penalty
     r2 = np.asarray(norms, dtype=float) ** 2
     gauss = math.sqrt(float(np.mean(r2)) / 3.0)
     if gauss <= 0.0:
         return math.inf, 0.0
-    best = (t_log_likelihood(norms, gauss, math.inf), math.inf, gauss)
+    best = (t_log_likelihood(norms, gauss, math.inf) + penalty, math.inf, gauss)  # the t pays for ν
     for nu in grid:
         s = t_scale(norms, nu)
         if s > 0.0:
@@ -336,7 +343,7 @@ def precision_dof(weights: np.ndarray, dof: float) -> float:
 
 
 def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes: int, ftol: float, dof: float,
-               loss: str = "t", alpha: float = ALPHA, nu: float | None = None,
+               loss: str = "cauchy", alpha: float = ALPHA, nu: float | None = None,
                known_scale: float | None = None) -> tuple[RobustWeights, Objective, lm.LeastSquaresResult]:
     """The robust stage after a data-only fit ``solution`` of ``objective`` (unweighted problem).
 
@@ -402,6 +409,8 @@ def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes
         if done:
             break
         new, sigma, c = weigh(norms)
+    if loss != "t":
+        sigma = robust_sigma(norms)  # the scale at the final norms, as the weights' convergence test saw them
     limit = gross_limit(norms, alpha)
     rejected = norms > limit
     kept_rows = np.bincount(group[~rejected], minlength=n_points)
