@@ -1,12 +1,12 @@
 """Robust weights for heavy-tailed touches (method notes §16), against independent ground truth:
-the analytic Cauchy weight recomputed from the model's own tips, scipy's F distribution and
-quadrature, a Monte Carlo spread, and simulated truth."""
+the Student-t weight recomputed from the model's own tips with scipy's multivariate t, scipy's F
+distribution and quadrature, a Monte Carlo spread, and simulated truth."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import integrate, stats
+from scipy import integrate, optimize, stats
 
 from urdfcal.design import simulate
 from urdfcal.fit import outliers
@@ -49,22 +49,61 @@ def test_student_t_norm_tail_matches_scipy(nu):
     assert outliers.t3_norm_isf(p, nu) == pytest.approx(np.sqrt(3 * stats.f(3, nu).isf(p)), rel=1e-6)
 
 
-def test_fitted_weights_are_the_cauchy_weights_of_the_fitted_residuals(panda):
-    """At convergence each row's weight is 1/(1 + (r/(c·s))²) of its own distance r to its point's
-    weighted mean, recomputed here from the calibrated model's tips (s from their median)."""
+def _t_scale_by_scipy(r, nu):
+    """The t-scale maximising scipy's multivariate-t likelihood of residuals with norms r (N,)."""
+    x = np.zeros((len(r), 3))
+    x[:, 0] = r  # isotropic: only the norms matter
+
+    def nll(log_s):
+        return -stats.multivariate_t(np.zeros(3), np.exp(2 * log_s) * np.eye(3), df=nu).logpdf(x).sum()
+
+    return float(np.exp(optimize.minimize_scalar(nll, bounds=(np.log(r.min() + 1e-12), np.log(r.max())),
+                                                 method="bounded", options={"xatol": 1e-10}).x))
+
+
+def test_fitted_weights_are_the_student_t_weights_of_the_fitted_residuals(panda):
+    """At convergence each row's weight is 1/(1 + r²/(ν s²)) of its own distance r to its point's
+    weighted mean, recomputed here from the calibrated model's tips, s maximising scipy's
+    multivariate-t likelihood at the chosen ν."""
     s = simulate.simulate_session(panda, np.random.default_rng(2003), noise_df=3.0)
     ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
     result = calibrate(panda, ds, prior=Prior(enabled=False))
     rw = result.robust
-    assert rw.reweighted and rw.loss == "cauchy"
+    assert rw.reweighted and rw.loss == "t" and 1.0 <= rw.c**2 <= 10.0
     x = result.model.tips(ds.angles)
     w = rw.weights
     means = np.array([np.sum(w[ds.group == g, None] * x[ds.group == g], axis=0) / w[ds.group == g].sum()
                       for g in range(ds.n_points)])
     r = np.linalg.norm(x - means[ds.group], axis=1)
-    scale = np.median(r) / np.sqrt(stats.chi2(3).ppf(0.5))
-    np.testing.assert_allclose(w, 1 / (1 + (r / (outliers.CAUCHY_C * scale)) ** 2), atol=2e-3)
+    nu = rw.c**2
+    scale = _t_scale_by_scipy(r, nu)
+    assert rw.scale == pytest.approx(scale, rel=2e-3)
+    expected = np.where(r > outliers.MIN_THRESHOLD, 1 / (1 + r**2 / (nu * scale**2)), 1.0)  # rows at 10 um keep 1
+    np.testing.assert_allclose(w, expected, atol=2e-3)
     assert w.min() < 0.2  # the tail was really down-weighted
+
+
+@pytest.mark.parametrize("nu", [3.0, 4.0, 8.0])
+def test_t_scale_and_likelihood_match_scipy(nu):
+    rng = np.random.default_rng(1)
+    x = 2e-4 * rng.normal(size=(60, 3)) / np.sqrt(rng.chisquare(nu, size=(60, 1)) / nu)
+    r = np.linalg.norm(x, axis=1)
+    assert outliers.t_scale(r, nu) == pytest.approx(_t_scale_by_scipy(r, nu), rel=1e-5)
+    s = 1.7e-4
+    expected = stats.multivariate_t(np.zeros(3), s * s * np.eye(3), df=nu).logpdf(x).sum()
+    assert outliers.t_log_likelihood(r, s, nu) == pytest.approx(expected, rel=1e-9)
+    assert outliers.t_log_likelihood(r, s, np.inf) == pytest.approx(stats.norm(0, s).logpdf(x).sum(), rel=1e-9)
+
+
+def test_t_profile_finds_the_degrees_of_freedom():
+    """4000 rows of ν = 4 touches: ν within the grid's neighbours of 4 and the scale within 3 %;
+    Gaussian rows: ν = inf (or ≥ 30) and the scale their standard deviation."""
+    rng = np.random.default_rng(2)
+    z = 1e-4 * rng.normal(size=(4000, 3))
+    nu, s = outliers.t_profile(np.linalg.norm(z / np.sqrt(rng.chisquare(4.0, size=(4000, 1)) / 4.0), axis=1))
+    assert nu in (3.5, 4.0, 5.0) and s == pytest.approx(1e-4, rel=0.03)
+    nu, s = outliers.t_profile(np.linalg.norm(z, axis=1))
+    assert nu >= 30 and s == pytest.approx(1e-4, rel=0.03)
 
 
 @pytest.mark.parametrize("nu", [3.0, None])
@@ -94,9 +133,10 @@ def test_effective_dof_gives_the_monte_carlo_spread_of_a_robust_mean(nu):
 
 
 def test_heavy_tailed_sessions_beat_the_plain_fit_and_near_the_oracle():
-    """UR5, Student-t ν = 3 touches, 4 seeds: urdfcal better than least squares on all rows (0.87x
-    measured) and within 1.5x of the fit told which rows had a tip error above 0.3 mm (1.41x
-    measured here; scripts/heavy_tails.py: 1.34x over 8 other seeds)."""
+    """UR5, Student-t ν = 3 touches, 4 seeds: urdfcal better than least squares on all rows (0.82x
+    measured; 0.87x with the former gated Cauchy weights) and within 1.38x of the fit told which
+    rows had a tip error above 0.3 mm (1.35x measured here, 1.41x before; scripts/heavy_tails.py:
+    1.33x over 8 other seeds)."""
     robot = load_robot("ur5")
     ours, oracle, plain = [], [], []
     for seed in (2000, 2001, 2002, 2003):
@@ -106,8 +146,8 @@ def test_heavy_tailed_sessions_beat_the_plain_fit_and_near_the_oracle():
         ours.append(_held_out(robot, calibrate(robot, ds), s.truth))
         oracle.append(_held_out(robot, calibrate(robot, ds.subset(error <= 3e-4)), s.truth))
         plain.append(_held_out(robot, calibrate(robot, ds, reject_outliers=False), s.truth))
-    assert np.mean(ours) <= 0.92 * np.mean(plain)
-    assert np.mean(ours) <= 1.5 * np.mean(oracle)
+    assert np.mean(ours) <= 0.85 * np.mean(plain)
+    assert np.mean(ours) <= 1.38 * np.mean(oracle)
 
 
 def test_five_mm_mistouch_is_still_named_among_heavy_tailed_rows(panda):
@@ -124,9 +164,11 @@ def test_five_mm_mistouch_is_still_named_among_heavy_tailed_rows(panda):
     assert {r["line"] for r in report["rejections"]} == set(result.outliers)
 
 
-@pytest.mark.parametrize("name, seed", [("ur5", 3000), ("panda", 3001), ("panda", 3002)])
-def test_clean_gaussian_sessions_are_unchanged(name, seed):
-    """Gaussian touches: the robust stage leaves the fit as the plain one (held-out error within 1 %)."""
+@pytest.mark.parametrize("name, seed", [("ur5", 3000), ("panda", 3001), ("panda", 3002), ("ur5", 3003)])
+def test_clean_gaussian_sessions_are_left_alone_by_the_likelihood(name, seed):
+    """Gaussian touches: the Student-t likelihood does not beat the Gaussian's by ½ ln N, so the
+    fit is exactly the plain one (with Akaike's 1 instead of ½ ln N, and an earlier noise-level
+    count, ur5 seed 3000 chose a t and came out 1.08x the plain fit held out)."""
     robot = load_robot(name)
     s = simulate.simulate_session(robot, np.random.default_rng(seed))
     ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
@@ -134,7 +176,7 @@ def test_clean_gaussian_sessions_are_unchanged(name, seed):
     plain = calibrate(robot, ds, reject_outliers=False)
     assert result.outliers == []
     assert not result.robust.reweighted and result.report()["robust"]["weights"] == []
-    assert _held_out(robot, result, s.truth) == pytest.approx(_held_out(robot, plain, s.truth), rel=0.01)
+    assert _held_out(robot, result, s.truth) == pytest.approx(_held_out(robot, plain, s.truth), rel=1e-6)
     assert result.uncertainty.sigma == pytest.approx(plain.uncertainty.sigma, rel=1e-9)
 
 

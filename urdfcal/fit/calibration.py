@@ -8,7 +8,7 @@ and the checks that keep the result honest.
 2. Identified parameters by pivoted QR at the start point (:mod:`urdfcal.fit.identify`).
 3. A data-only Levenberg–Marquardt fit (:mod:`urdfcal.fit.lm`, analytic Jacobian) of the
    identified parameters from nominal; its scatter gives the noise level σ̂² = ‖r‖² / dof.
-   If its residuals are heavier-tailed than Gaussian, robust (Cauchy) weights by IRLS, rows
+   If its residuals are likelier Student-t than Gaussian, Student-t weights by IRLS, rows
    beyond a heavy-tailed limit left out (:mod:`urdfcal.fit.outliers`); the later stages fit the
    weighted rows and take the noise level with an effective number of degrees of freedom.
 4. A MAP fit adding prior residuals σ̂·(φ − φ_nominal)/σ_prior for the kinematic parameters
@@ -174,8 +174,8 @@ def calibrate(
         start: optional (params, tcp) to start from instead of nominal + pivot TCP (the prior
             stays centred on nominal); used to compare with fits started from the truth.
         reject_outliers: screen rows at nominal (:mod:`urdfcal.fit.screen`) and leave out gross
-            errors; after the fit, give rows robust weights when the residuals are heavier-tailed
-            than Gaussian and leave out those beyond the heavy-tailed limit
+            errors; after the fit, give rows Student-t weights when the residuals are likelier
+            Student-t than Gaussian and leave out those beyond the heavy-tailed limit
             (:mod:`urdfcal.fit.outliers`; ``result.robust`` has the weights).
         compliance: also consider joint compliance (q + c·τ_gravity per loaded joint); it is
             used only if the evidence favours it (``result.quality.compliance`` says).

@@ -4,33 +4,37 @@ Real touch noise is heavy-tailed: a ball pressed into a socket at an extreme pos
 differently, so rows 3–6 noise levels from their point are common and carry information, while a
 true mis-touch (a socket missed) is millimetres off. After the data-only fit:
 
-1. **M-estimator (default: the Student-t likelihood).** An iteratively re-weighted fit (IRLS) in
-   which each row's 3-D residual norm r (distance to its point's weighted mean) gets the weight
-   of multivariate Student-t touch noise with ν = ``T_DF`` degrees of freedom,
-   w = 1/(1 + r²/(ν s²)) (the EM weight (ν + 3)/(ν + r²/s²) scaled to 1 at r = 0), and s the
-   t-scale by EM, s² = Σ w_EM r² / 3N, re-estimated at every round. This is the maximum-likelihood
-   fit under the same heavy-tailed model that sets the gross limit (item 3). It runs on every
-   session with noise: on Student-t sessions most of its gain comes from rows at 2–4 noise
-   levels that no Gaussian test flags (a fit absorbs part of a row's error into the parameters),
-   so gating it on "some row beyond the Gaussian limit" gave most of that gain away
-   (scripts/heavy_tails.py; docs/notes/tails.md). On Gaussian rows its efficiency is 0.885 per
-   row, which the MAP prior mostly makes up (scripts/accuracy.py). ``loss="cauchy"`` (the former
-   default: gated by a Bonferroni χ²₃ limit at false-alarm ``ALPHA``, c for 95 % Gaussian
-   efficiency, s from the median of the norms) and ``"tukey"`` remain for comparison. √w
-   multiplies the row's residual and Jacobian rows, so the later stages (MAP, uncertainty) fit
-   the same weighted problem.
-2. **Gross limit.** Rows beyond the norm that a row of a heavy-tailed noise model exceeds with
+1. **Is the noise heavy-tailed?** On the plain fit's residual norms r_j (each row's distance to
+   its point's mean) the likelihood of isotropic multivariate Student-t noise, each ν of
+   ``DF_GRID`` with its maximum-likelihood scale (EM), is compared with the Gaussian's; a t must
+   win by Schwarz's ½ ln N for its extra parameter (:func:`t_profile`). When the Gaussian wins
+   (most clean sessions) the fit is left exactly as it is (weights 1).
+2. **M-estimator.** Otherwise an iteratively re-weighted fit (IRLS) with that ν held: each row
+   gets the t weight w = 1/(1 + r²/(ν s²)) (the EM weight (ν + 3)/(ν + r²/s²) scaled to 1 at
+   r = 0), the t-scale s re-estimated by EM at every round (s² = Σ w_EM r² / 3N), and weighted
+   point means: the maximum-likelihood fit under the model. This needs no row beyond a Gaussian
+   limit: on Student-t sessions part of its gain comes from rows 2–4 noise levels out, which no
+   Gaussian test flags (a fit absorbs part of a row's error into the parameters). ν is not
+   chosen again on the weighted fit's residuals: there it drifts down (the weights tighten the
+   core, the tail looks heavier: 4, 2, 1.5 on a ν = 3 Panda session) and the rounds never
+   converge. ``loss="cauchy"`` (the former default: Cauchy weights, c for 95 % Gaussian
+   efficiency, scale from the median of the norms, run only when some row is beyond a
+   Bonferroni χ²₃ limit at false-alarm ``ALPHA``) and ``"tukey"`` remain. √w multiplies the
+   row's residual and Jacobian rows, so the later stages (MAP, uncertainty) fit the same
+   weighted problem.
+3. **Gross limit.** Rows beyond the norm that a row of a heavy-tailed noise model exceeds with
    probability ``ALPHA`` / N are rejected: multivariate Student-t touch noise with ``GROSS_DF``
    degrees of freedom, its scale from the median of the norms (:func:`gross_limit`). With N = 48
    rows that is 17.7 Gaussian noise levels (1.8 mm at 0.1 mm noise), so a 5 mm mis-touch is
    named and a 1 mm one only down-weighted.
-3. **Effective sample count.** The noise level that weighs the prior and scales the covariance
-   is, for the t weights, that of weighted least squares with the weights as relative row
-   precisions (:func:`precision_dof`); for the Cauchy and Tukey losses it is Huber's sandwich
-   estimate for the M-estimator expressed as a weighted least-squares one:
-   σ_eff² (J_wᵀJ_w)⁻¹ ≈ s² E[w²R²/3] / E[w + w′R/3]² (JᵀJ)⁻¹, R = r/s. The caller divides the
-   weighted cost by :attr:`RobustWeights.effective_dof`, which is the plain degrees of freedom
-   for unit weights.
+4. **Effective sample count.** The noise level that weighs the prior and scales the covariance
+   is Huber's sandwich estimate for the M-estimator expressed as a weighted least-squares one:
+   σ_eff² (J_wᵀJ_w)⁻¹ ≈ s² E[w²R²/3] / E[w + w′R/3]² (JᵀJ)⁻¹, R = r/s, c = √ν for the t
+   weights. The caller divides the weighted cost by :attr:`RobustWeights.effective_dof`, which
+   is the plain degrees of freedom for unit weights. (Counting the t weights as relative
+   precisions instead, σ² = Σ w r² / (dof · mean w), made the noise level larger by
+   1/√mean w: UR5 heavy-tailed sessions gained 5-8 % from the stronger prior, but a 1 mm slip
+   on the real panda_2 distance passed the distance test.)
 """
 
 from __future__ import annotations
@@ -92,22 +96,16 @@ sets the gross limit: the middle of ν = 3–5. The limit is then 17.7 Gaussian 
 48 rows, 22.3 for 120 (1.8 and 2.2 mm at 0.1 mm noise), so a 5 mm mis-touch is named up to a
 noise level of 0.22 mm per axis on 120 rows; ν = 3 would allow 35 levels for 48 rows."""
 T_DF = GROSS_DF
-"""Degrees of freedom of the Student-t weights (``loss="t"``): the gross limit's model. ν = 3–6
-gave the same heavy-tailed accuracy within 3 % (docs/notes/tails.md); a larger ν costs more
-there, a smaller one more on Gaussian rows (efficiency 0.850 at ν = 3, 0.885 at 4, 0.909 at 5)."""
+"""Default degrees of freedom of :func:`t_weights` and :func:`t_scale` (``robust_fit`` chooses ν
+by likelihood unless given one). Always applied, ν = 4 cost 10 % on clean sessions (Gaussian
+efficiency 0.885 per row; 0.850 at ν = 3, 0.909 at 5)."""
 T_C = math.sqrt(T_DF)
 """The t weights as Cauchy weights: 1/(1 + (r/(c·s))²) with c = √ν in units of the t-scale s."""
 DF_GRID = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0)
 """Degrees of freedom among which ``robust_fit(nu=None)`` chooses by likelihood (with the Gaussian)."""
-DF_PENALTY = 3.0
-"""Log-likelihood a Student-t must gain over the Gaussian to be chosen: Akaike's price of its one
-more parameter ν. Without it the 2 × 10 sessions of ``accuracy.py --short`` chose a t by chance
-and lost 4-9 % against the Bayes fit."""
 DF_ROUNDS = 1
-"""Re-weighting rounds at which ``robust_fit(nu=None)`` chooses ν; later rounds hold it. Chosen on
-the weighted fit's residuals again and again, ν drifts down (the weights tighten the core, the
-tail looks heavier: 4, 2, 1.5 on a ν = 3 Panda session) and the rounds never converge; chosen on
-the plain fit's residuals it is biased towards the Gaussian (the fit absorbs part of the tail)."""
+"""Re-weighting rounds at which ``robust_fit(nu=None)`` chooses ν (the first: the plain fit's
+residuals); later rounds hold it (module docstring, item 2)."""
 SCALE_ROUNDS = 200
 """Most EM rounds for the t-scale (each is arithmetic on the N norms)."""
 WEIGHT_TOLERANCE = 1e-3
@@ -158,8 +156,11 @@ def t_profile(norms: np.ndarray, grid: tuple[float, ...] = DF_GRID,
               penalty: float | None = None) -> tuple[float, float]:
     """(ν, s): the degrees of freedom in ``grid`` or the Gaussian (ν = inf) and the scale [m per
     axis] of largest likelihood for residual norms ``norms`` (N,) [m]; s by EM (:func:`t_scale`).
-    A t must beat the Gaussian by ``penalty`` (default ``DF_PENALTY``) in log-likelihood."""
-    penalty = DF_PENALTY if penalty is None else penalty
+    A t must beat the Gaussian by ``penalty`` in log-likelihood; the default is Schwarz's price
+    ½ ln N of its one more parameter ν (Akaike's 1 let 2 × 10 sessions of ``accuracy.py --short``
+    choose a t by chance: a Panda seed at 2.96 mm instead of 2.21; 3 gave the heavy-tailed gain
+    back)."""
+    penalty = 0.5 * math.log(len(norms)) if penalty is None else penalty
     r2 = np.asarray(norms, dtype=float) ** 2
     gauss = math.sqrt(float(np.mean(r2)) / 3.0)
     if gauss <= 0.0:
@@ -329,21 +330,8 @@ def effective_dof(loss: str, weights: np.ndarray, distances: np.ndarray, scale: 
     return float(dof * wr2 * a * a / (len(w) * float(np.sum(w)) * w2r2))
 
 
-def precision_dof(weights: np.ndarray, dof: float) -> float:
-    """Degrees of freedom for the Student-t weights: ``dof`` · mean(w), so that Σ w r² / d is the
-    weighted noise level with the weights normalised to mean 1. The t model is a scale mixture,
-    row j Gaussian with precision λ_j/σ², E[λ] = 1; its weights estimate λ_j up to one factor, and
-    weighted least squares with known relative precisions takes σ² from the plain count with them
-    normalised (module docstring, item 1). Huber's sandwich (:func:`effective_dof`) instead treats
-    them as a loss and gives a noise level of 0.72 times the per-axis one on Gaussian rows, which
-    let the data outweigh the prior: held-out error 1.10x the Bayes fit on clean sessions
-    (scripts/accuracy.py, 3 seeds) against 1.00x with this count."""
-    w = np.asarray(weights, dtype=float)
-    return float(dof * np.mean(w)) if len(w) and np.mean(w) > 0 else float(dof)
-
-
 def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes: int, ftol: float, dof: float,
-               loss: str = "cauchy", alpha: float = ALPHA, nu: float | None = None,
+               loss: str = "t", alpha: float = ALPHA, nu: float | None = None,
                known_scale: float | None = None) -> tuple[RobustWeights, Objective, lm.LeastSquaresResult]:
     """The robust stage after a data-only fit ``solution`` of ``objective`` (unweighted problem).
 
@@ -352,8 +340,8 @@ def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes
     a gated loss with no row beyond the Gaussian limit) and its data-only solution, whose cost
     over ``RobustWeights.effective_dof`` is the noise level. ``dof`` is the plain degrees of
     freedom (3N + distances − 3G − unknowns). The passes are counted in ``objective.counter``.
-    ``nu`` fixes the t weights' degrees of freedom (None: chosen by likelihood at every round,
-    :func:`t_profile`) and ``known_scale`` [m per axis] gives a known t-scale instead of the EM
+    ``nu`` fixes the t weights' degrees of freedom (None: chosen by likelihood on the plain fit's
+    residuals, :func:`t_profile`, then held) and ``known_scale`` [m per axis] gives a known t-scale instead of the EM
     one (``loss="t"`` only; scripts/heavy_tails.py gives the true ones for its ideal column).
     """
     if loss not in LOSSES:
@@ -415,5 +403,5 @@ def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes
     rejected = norms > limit
     kept_rows = np.bincount(group[~rejected], minlength=n_points)
     rejected = rejected | (kept_rows[group] < 2)
-    eff = precision_dof(weights, dof) if loss == "t" else effective_dof(loss, weights, norms, sigma, dof, c)
+    eff = effective_dof(loss, weights, norms, sigma, dof, c if c > 0 else None)
     return RobustWeights(loss, c, weights, norms, sigma, gate, limit, rejected, True, eff), robust, sol
