@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
+import os
+
+# one BLAS thread, as the CLI runs (urdfcal.cli.main.BLAS_THREADS): the suite's products are small,
+# and on a shared 2-core machine OpenBLAS's threads made a 48-sample calibration twice as slow
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 import pinocchio as pin
 import pytest
 
