@@ -28,9 +28,21 @@ def test_a_calibration_imports_no_numpy_ma():
             "s = simulate.simulate_session(robot, np.random.default_rng(0))\n"
             "r = calibrate(robot, s.dataset)\n"
             "r.report(); r.summary()\n"
-            "print(r.quality.verdict().split(':')[0], 'numpy.ma' in sys.modules, 'zipfile' in sys.modules)\n")
+            "print(r.quality.verdict().split(':')[0], 'numpy.ma' in sys.modules, 'zipfile' in sys.modules,\n"
+            "      'numpy.polynomial' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
-    assert out[0] in ("GOOD", "WEAK") and out[1:] == ["False", "False"]
+    assert out[0] in ("GOOD", "WEAK") and out[1:] == ["False", "False", "False"]
+
+
+def test_gauss_legendre_rule_matches_numpys():
+    """The gross limit's quadrature (Golub-Welsch, to spare numpy.polynomial's import) against
+    numpy's leggauss, and integrating a degree-127 polynomial exactly."""
+    from urdfcal.fit import outliers
+
+    nodes, weights = outliers._gauss_legendre()
+    ref_nodes, ref_weights = np.polynomial.legendre.leggauss(64)
+    assert np.max(np.abs(nodes - ref_nodes)) < 1e-13 and np.max(np.abs(weights - ref_weights)) < 1e-13
+    assert abs(weights @ nodes**126 - 2.0 / 127.0) < 1e-13
 
 
 def test_not_xml_char_is_the_complement_of_the_xml_char_production():

@@ -235,8 +235,15 @@ on every session with noise)."""
 
 
 @functools.cache
-def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
-    return np.polynomial.legendre.leggauss(64)
+def _gauss_legendre(order: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [−1, 1] by Golub–Welsch: the eigenvalues of the
+    Jacobi matrix of the Legendre recurrence (off-diagonal k/√(4k² − 1)) and 2× the squared
+    first components of its eigenvectors (numpy.polynomial's ``leggauss`` costs a 3–4 ms import
+    in every calibrate process)."""
+    k = np.arange(1, order)
+    off = k / np.sqrt(4.0 * k * k - 1.0)
+    nodes, vectors = np.linalg.eigh(np.diag(off, 1) + np.diag(off, -1))
+    return nodes, 2.0 * vectors[0] ** 2
 
 
 def t3_norm_survival(x: float, nu: float) -> float:
