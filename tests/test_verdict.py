@@ -255,11 +255,13 @@ def test_f_quantile_matches_scipy():
         assert crossval.f_isf(p, d1, d2) == pytest.approx(stats.f.isf(p, d1, d2), rel=1e-9)
 
 
-@pytest.mark.parametrize("points, orientations, outcome", [(4, 12, verdict.GOOD), (2, 20, verdict.WEAK)])
-def test_a_widened_prior_is_said_and_caps_at_weak_without_cross_validation(ur5, points, orientations, outcome):
+@pytest.mark.parametrize("points, orientations, outcome", [(4, 12, verdict.GOOD), (2, 20, verdict.NOT_BETTER)])
+def test_a_widened_prior_is_said_and_needs_cross_validation(ur5, points, orientations, outcome):
     """An arm 5x further off than the tolerances: the evidence widens the origin families beyond 3x, the
     note says so in words; with 4 points the cross-validation agrees (GOOD allowed), with 2 it
-    cannot (WEAK at best). The truth agrees with both verdicts."""
+    cannot, and the result is not written (NOT-BETTER; --accept-weak writes it): a glitched row in a
+    two-point session widens the prior the same way and was written WEAK at 2.8x the nominal arm
+    (tests/test_short_robust.py). The truth agrees with GOOD; the withheld one would have improved."""
     s = simulate.simulate_session(ur5, np.random.default_rng(0), points=points, orientations=orientations,
                                   error_scale=5.0)
     # two distances where there are two (a lone distance 2-3 sigma off the scale of nominal lengths
@@ -272,6 +274,7 @@ def test_a_widened_prior_is_said_and_caps_at_weak_without_cross_validation(ur5, 
     assert q.crossval.agrees == (points >= 3) and q.verdict_outcome() == outcome
     assert ("the cross-validation agrees with the widened prior" in note) == (points >= 3)
     assert _truth_ratio(ur5, r, s.truth) <= (0.5 if outcome == verdict.GOOD else 1.0)
+    assert ("no point checks the others" in q.verdict()) == (points < 3)
 
 
 def test_each_known_distance_is_predicted_by_the_fit_without_it(ur5):

@@ -1001,6 +1001,10 @@ def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]
     if dropped:
         return (f"point(s) {', '.join(dropped)} had to be dropped (see the notes), so what is left is not sure enough: "
                 "record them again with the same tool and fixtures held still, and calibrate again")
+    if widened and ds.n_points < verdict.CROSSVAL_POINTS:
+        return (f"the prior had to be widened (see the notes) and {ds.n_points} points cannot check each other: touch "
+                f"at least {verdict.CROSSVAL_POINTS} points (or state the tolerances this URDF can be trusted to; "
+                "--accept-weak writes this result anyway)")
     if widened:
         return ("the prior had to be widened (see the notes): state the tolerances this URDF can be trusted to, "
                 "or touch more points so that each is checked by the others")

@@ -108,12 +108,14 @@ DF_ROUNDS = 1
 residuals); later rounds hold it (module docstring, item 2)."""
 MIN_RESIDUAL_SHARE = 2.0 / 3.0
 """The Student-t stage chooses a tail only when the plain fit's noise degrees of freedom are at
-least this share of the 3N residuals (4 × 12 sessions: 0.77; 2 × 10: 0.57). Below it each row
-keeps on average less than 2/3 of its noise, unevenly (its leverage), and that alone makes
-Gaussian residuals look heavy-tailed: on a clean 2 × 10 UR5 session (``accuracy.py --short`` seed
-8) a t with ν = 3 was chosen, its re-weighted fit absorbed its high-weight rows, the noise level
-fell to 0.010 mm (true 0.1) and the cross-validation refused the session. Such sessions keep the
-plain fit and the gross limit."""
+least this share of the 3N residuals (4 × 12 sessions: 0.75–0.78; 2 × 10: 0.50–0.57); below it
+the gated Cauchy stage runs instead. With fewer rows per unknown each row keeps on average less
+than 2/3 of its noise, unevenly (its leverage), and that alone makes Gaussian residuals look
+heavy-tailed: on a clean 2 × 10 UR5 session (``accuracy.py --short`` seed 8) a t with ν = 3 was
+chosen, its re-weighted fit absorbed its high-weight rows, the noise level fell to 0.010 mm
+(true 0.1) and the cross-validation refused the session. The plain fit alone is no answer
+either: it absorbs a gross row (a 20 mm glitch left every residual mm-sized), which the gated
+stage's re-weighting reveals and the gross limit names."""
 SCALE_ROUNDS = 200
 """Most EM rounds for the t-scale (each is arithmetic on the N norms)."""
 WEIGHT_TOLERANCE = 1e-3
@@ -392,12 +394,9 @@ def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes
     norms = norms_at(u, problem)
     if loss == "t" and nu is None and dof < MIN_RESIDUAL_SHARE * 3 * n:
         # too few rows per unknown to tell a heavy tail from the fit's uneven shrinking of the rows:
-        # the fit stays plain and only gross rows are left out
-        limit = gross_limit(norms, alpha)
-        rejected = norms > limit
-        rejected = rejected | (np.bincount(group[~rejected], minlength=n_points)[group] < 2)
-        return (RobustWeights(loss, 0.0, np.ones(n), norms, math.sqrt(float(np.mean(norms**2)) / 3.0), MIN_THRESHOLD,
-                              limit, rejected, False, float(dof)), objective, solution)
+        # the former gated Cauchy stage, which re-weights only when some row is beyond the Gaussian
+        # limit (a gross row the plain fit absorbed shows only once the others are re-weighted)
+        loss = "cauchy"
     first, sigma, c = weigh(norms)
     gate = threshold(robust_sigma(norms), n, alpha) if loss in GATED else MIN_THRESHOLD
     if sigma == 0.0 or norms.max() <= gate or np.all(first == 1.0):

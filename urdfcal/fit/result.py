@@ -26,6 +26,7 @@ from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
 from . import checks, identify
+from . import verdict as verdict_rules
 from .crossval import CrossValidation
 from .outliers import RobustWeights
 from .verdict import GOOD, NOT_BETTER, WEAK, NominalReference
@@ -157,8 +158,12 @@ class Quality:
                     f"{self.advice or f'touch at least {checks.MIN_POINTS} points spread over the workspace'}")
         if kind == GOOD:
             return f"{kind}: {figures}"
+        unchecked = (self.points < verdict_rules.CROSSVAL_POINTS and self.prior_scale is not None
+                     and max(self.prior_scale.values(), default=1.0) > verdict_rules.WIDENED_PRIOR)
         what = ("a sure improvement, not yet a good one" if kind == WEAK else
                 "the calibrated arm might be worse than nominal" if ratio >= 1.0 else
+                "better than nominal by the bound, but the data put the arm beyond its tolerances and no point "
+                "checks the others, so not surely" if unchecked else
                 "better than nominal by the bound, but the session lost a point, so not surely")
         return f"{kind}: {figures}: {what}; {self.advice or 'record more points and orientations, tilted in several directions'}"
 

@@ -44,7 +44,11 @@ GOOD_RATIO = 0.5
 
 WIDENED_PRIOR = 3.0
 """A family whose prior the evidence widened beyond this many times the stated tolerances makes
-the result WEAK unless the cross-validation agrees (the data may be bending the arm)."""
+the result WEAK unless the cross-validation agrees (the data may be bending the arm), and
+NOT-BETTER in a session of fewer than ``CROSSVAL_POINTS`` points, which nothing can check."""
+
+CROSSVAL_POINTS = 3
+"""Points needed for the leave-one-point-out cross-validation (each predicted by at least two)."""
 
 FROM_TOLERANCES = "the tolerances"
 FROM_SCATTER = "the nominal scatter in the session"
@@ -159,12 +163,16 @@ def outcome(bound: float, nominal: float, points: int, widened: bool = False, cr
 
     ``points`` below :data:`checks.MIN_POINTS` is NOT-BETTER (nothing checks the fit away from its
     one point); ``widened`` (a prior family beyond ``WIDENED_PRIOR``) without the cross-validation
-    agreeing caps the outcome at WEAK. ``dropped`` (a whole point of the session had to be left
+    agreeing caps the outcome at WEAK, and with fewer than ``CROSSVAL_POINTS`` points (no point can
+    be predicted from the others) makes it NOT-BETTER: one glitched row of a 2 × 10 Panda session
+    widened the rotations 6× and was written WEAK "up to 6.8 mm" at 16.4 mm, 2.8× the nominal arm. ``dropped`` (a whole point of the session had to be left
     out: another tool, a moved fixture) makes a WEAK result NOT-BETTER: the bound describes the
     model, and the session has shown an error the model does not; only a GOOD one is sure enough.
     """
     if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal:
         return NOT_BETTER
+    if widened and points < CROSSVAL_POINTS:
+        return NOT_BETTER  # the data say the arm is far off its URDF, and no point can check the others
     if bound <= GOOD_RATIO * nominal and not (widened and not crossval_agrees):
         return GOOD
     return NOT_BETTER if dropped else WEAK
