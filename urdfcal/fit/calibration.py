@@ -29,7 +29,6 @@ scaled for LM whatever the mix of metres and radians.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from dataclasses import fields as dataclass_fields
@@ -38,7 +37,7 @@ import numpy as np
 
 from ..errors import CalibrationError, DataError, RobotError
 from ..model import dh
-from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance_joints
+from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance, check_tolerance_joints
 from ..session.data import Dataset
 from . import checks, crossval, identify, lm, plausible, verdict
 from .cost import ChainKinematics, PivotProblem
@@ -121,11 +120,12 @@ class Prior:
 
 
 def _check_tolerance(value, what: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise CalibrationError(f"{what} must be a positive finite number, got {value!r}")
-    if value < MIN_TOLERANCE:
-        raise CalibrationError(f"{what} = {value:g} is below {MIN_TOLERANCE:g} (m or rad): "
-                               "no URDF is that exact, and it would freeze the parameters")
+    """The profile's tolerance rule (:func:`urdfcal.model.robot.check_tolerance`) for a ``Prior``
+    argument: a CalibrationError naming ``what``."""
+    try:
+        check_tolerance(value, what)
+    except RobotError as exc:
+        raise CalibrationError(str(exc)) from None
 
 
 FALLBACK_SCALE = (float(np.deg2rad(0.1)), 1e-3, 1e-3, float(np.deg2rad(0.1)), float(np.deg2rad(0.1)))
