@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 
 import numpy as np
 
@@ -59,31 +60,44 @@ def main() -> None:
     ap.add_argument("--nu", default="3,4,5")
     ap.add_argument("--oracle-k", type=float, default=3.0)
     ap.add_argument("--no-distance", action="store_true")
+    ap.add_argument("--mistouch", default="", metavar="MM,...",
+                    help="instead of Student-t noise: Gaussian noise and --mistouched rows this far off their point")
+    ap.add_argument("--mistouched", type=int, default=4, help="rows mis-touched per session with --mistouch")
     args = ap.parse_args()
+    mistouch = [float(v) * 1e-3 for v in args.mistouch.split(",") if v]
     similarity = args.no_distance
-    print(f"held-out tip error, RMS mm (mean over {args.seeds} seeds), 4 x 12 sessions, Student-t touch noise "
-          f"(scale {TOUCH_SIGMA * 1e3:g} mm), {'no known distance' if similarity else 'one known distance'}; "
-          f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
-    print(f"{'arm':<7} {'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
+    noise = (f"Gaussian touch noise ({TOUCH_SIGMA * 1e3:g} mm) and {args.mistouched} rows mis-touched" if mistouch
+             else f"Student-t touch noise (scale {TOUCH_SIGMA * 1e3:g} mm)")
+    told = ("oracle leaves out the mis-touched rows" if mistouch else
+            f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
+    print(f"held-out tip error, RMS mm (mean over {args.seeds} seeds), 4 x 12 sessions, {noise}, "
+          f"{'no known distance' if similarity else 'one known distance'}; {told}"
+          + ("; pred/act against the error with the base aligned (the scale error included)" if similarity else ""))
+    print(f"{'arm':<7} {'mm' if mistouch else 'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
           f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8} {'ideal':>8} {'ideal/o':>8}")
     for name in args.arms.split(","):
         robot = load_robot(name)
-        for nu in (float(v) for v in args.nu.split(",")):
+        for nu in (mistouch or [float(v) for v in args.nu.split(",")]):
             rows = []
             refused = {"ours": 0, "oracle": 0, "plain": 0}
             for seed in range(args.seeds):
-                s = simulate.simulate_session(robot, np.random.default_rng(2000 + seed), noise_df=nu)
+                rng = np.random.default_rng(2000 + seed)
+                s = (simulate.simulate_session(robot, rng, mistouches=args.mistouched, mistouch_distance=nu)
+                     if mistouch else simulate.simulate_session(robot, rng, noise_df=nu))
                 ds = s.dataset if similarity else s.dataset.with_distances(simulate.all_distances(s)[:1])
 
-                def ev(result, nominal=False):
+                def ev(result, nominal=False, aligned=similarity):
                     m = result.model
                     tips = simulate.dh_tips(m.chain, m.chain.params if nominal else m.params,
                                             m.tcp_nominal if nominal else m.tcp)
                     return simulate.held_out_error(robot, tips, s.truth, np.random.default_rng(7),
-                                                   similarity=similarity)["rms"] * 1e3
+                                                   similarity=aligned)["rms"] * 1e3
 
-                error = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
-                bad = error > args.oracle_k * TOUCH_SIGMA
+                if mistouch:
+                    bad = np.isin(np.arange(ds.n_samples), s.mistouched)
+                else:
+                    error = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
+                    bad = error > args.oracle_k * TOUCH_SIGMA
                 fits = {}
                 for key, data, kw in (("ours", ds, {}), ("oracle", ds.subset(~bad), {"reject_outliers": False}),
                                       ("plain", ds, {"reject_outliers": False})):
@@ -93,27 +107,30 @@ def main() -> None:
                         refused[key] += 1
                 if len(fits) < 3:
                     continue
-                calibration.robust_fit = functools.partial(outliers.robust_fit, loss="t", nu=nu,
-                                                           known_scale=TOUCH_SIGMA)
-                try:
-                    ideal = ev(calibrate(robot, ds))
-                except UrdfcalError:
-                    ideal = np.nan
-                finally:
-                    calibration.robust_fit = outliers.robust_fit
+                ideal = np.nan  # no Student-t model to be ideal for with --mistouch
+                if not mistouch:
+                    calibration.robust_fit = functools.partial(outliers.robust_fit, loss="t", nu=nu,
+                                                               known_scale=TOUCH_SIGMA)
+                    try:
+                        ideal = ev(calibrate(robot, ds))
+                    except UrdfcalError:
+                        pass
+                    finally:
+                        calibration.robust_fit = outliers.robust_fit
                 ours, plain, oracle = fits["ours"], fits["plain"], fits["oracle"]
                 rows.append((ev(ours, nominal=True), ev(plain), ev(ours), ev(oracle), int(bad.sum()),
                              len(ours.outliers), _down_weighted(ours),
-                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours), ideal))
+                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours, aligned=False), ideal))
             a = np.array(rows, dtype=float)
             per_seed = a[:, 2] / a[:, 3]
             mean = a.mean(axis=0)
             ratio = f"{mean[2] / mean[3]:.3f} ({per_seed.min():.2f}-{per_seed.max():.2f})"
             pred = f"{mean[7]:.2f} ({a[:, 7].min():.2f}-{a[:, 7].max():.2f})"
             refusals = "/".join(map(str, refused.values()))
-            print(f"{name:<7} {nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
-                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8} {np.nanmean(a[:, 8]):8.3f} "
-                  f"{np.nanmean(a[:, 8]) / mean[3]:8.3f}", flush=True)
+            ideal_mean = float(np.mean(a[:, 8])) if np.isfinite(a[:, 8]).any() else math.nan
+            ideal_text = "       -        -" if mistouch else f"{ideal_mean:8.3f} {ideal_mean / mean[3]:8.3f}"
+            print(f"{name:<7} {nu * 1e3 if mistouch else nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
+                  f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8} {ideal_text}", flush=True)
 
 
 if __name__ == "__main__":

@@ -224,31 +224,29 @@ def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: float, H: np.ndarray) -> float:
-    """S = rᵀ C⁻¹ r for one left-out point's centred, weighted tips ``r`` (3m,), their Jacobian
+    """S = rᵀ C⁺ r for one left-out point's centred, weighted tips ``r`` (3m,), their Jacobian
     ``J`` (3m, P), row weights ``w`` (m,), noise variance ``noise_var`` [m²] and the information
-    ``H`` (P, P) of the fit without the point:
+    ``H`` (P, P) of the fit without the point.
 
-        C = noise_var · (N ⊗ I₃) + J H⁻¹ Jᵀ,   N = A Aᵀ + ν νᵀ,   A = D^½ (I − 1 aᵀ),  a = w/Σw,
+    The weights are precisions, as the robust stage's are (the t weights are the E-step of a
+    scale mixture: row j's touch error e_j has variance noise_var / w_j): the weighted rows
+    √w_j (e_j − ē), ē the weighted mean, then have covariance noise_var · (I − ννᵀ) ⊗ I₃ with
+    ν = √w/‖√w‖, and
 
-    N the covariance of the centred, √w-weighted rows (D = diag w) with its one null direction
-    per axis, ν = √w/‖√w‖, filled so that C can be inverted (r and J are orthogonal to it). N is
-    D plus a rank-2 term, N = D + Q K Qᵀ with Q = [√w, w^{3/2}] and
-    K = [[‖w‖²/s² + 1/s, −1/s], [−1/s, 0]] (s = Σw), so C is a diagonal plus a rank-(6 + P)
-    term and Woodbury's identity gives S in O(m P²) instead of a dense (3m)³ solve (a point held
-    for 1,200 encoder reads: a 3,600 × 3,600 factorisation per point)."""
-    s = float(np.sum(w))
-    u, b = np.sqrt(w), w ** 1.5
-    K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
-    eye3 = np.eye(3)
-    Q = np.kron(np.column_stack([u, b]), eye3)  # (3m, 6), rows ordered (sample, axis) like r
-    d_inv = 1.0 / (noise_var * np.repeat(w, 3))
-    U = np.hstack([Q, J])
-    inner = np.zeros((6 + J.shape[1], 6 + J.shape[1]))
-    inner[:6, :6] = np.linalg.inv(noise_var * np.kron(K, eye3))
-    inner[6:, 6:] = H
-    inner += U.T @ (d_inv[:, None] * U)
-    v = U.T @ (d_inv * r)
-    return float(r @ (d_inv * r) - v @ np.linalg.solve(inner, v))
+        C = noise_var · (I − ννᵀ) ⊗ I₃ + J H⁻¹ Jᵀ.
+
+    r and J are orthogonal to ν ⊗ I₃, so filling that direction with noise_var leaves S as it is
+    and Woodbury's identity gives S = rᵀr/σ² − vᵀ (H + JᵀJ/σ²)⁻¹ v, v = Jᵀr/σ² (σ² = noise_var),
+    in O(m P²) instead of a dense (3m)³ solve (a point held for 1,200 encoder reads: a
+    3,600 × 3,600 factorisation per point). A row the robust stage down-weighted therefore counts
+    in S as its weight says: a 1 mm mis-touch at weight 0.02 is a 1 mm mis-touch, not 15 noise
+    levels of disagreement between the point and the others (taking the weights as sampling
+    weights, variance w_j · noise_var, did that: two mis-touched rows got a good point dropped)."""
+    if len(w) * 3 != len(r):
+        raise ValueError(f"r has {len(r)} rows for {len(w)} weights (3 per row expected)")
+    v = J.T @ r / noise_var
+    inner = H + J.T @ J / noise_var
+    return float(r @ r / noise_var - v @ np.linalg.solve(inner, v))
 
 
 def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> np.ndarray:
