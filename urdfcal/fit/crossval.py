@@ -8,9 +8,10 @@ the same objective — the prior, the compliance and any row weights included �
 weighted by ``LEFT_OUT_WEIGHT``, which removes them and the known distances that use them), then
 test whether g's tips still meet within their noise:
 
-    S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (centring of g's rows) + J_g Cov(u₋g) J_gᵀ
+    S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (I − ννᵀ) ⊗ I₃ + J_g Cov(u₋g) J_gᵀ,   ν = √w/‖√w‖
 
-against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points) — as σ̂²₋g is estimated, S_g/k
+against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points; the row weights w are
+precisions, :func:`point_statistic`) — as σ̂²₋g is estimated, S_g/k
 against F(k, dof₋g), k = 3(m_g − 1) (both degrees of freedom divided by the residuals' kurtosis
 ratio κ when the touches are heavy-tailed, :func:`tail_factor`). r_g are g's centred tips at the
 fit without it, J_g their Jacobian, Cov(u₋g) the posterior covariance of that fit (the
@@ -53,7 +54,8 @@ def tail_factor(r: np.ndarray) -> float:
     A sum of k squared residuals then varies κ times as much as χ²_k does, as χ²_{k/κ}·κ would
     (Box's correction): the test below compares S_g/k with F(k/κ, dof/κ). Gaussian rows give
     κ ≈ 1 and leave the test as it is; Student-t touches (ν = 3, even after the robust weights)
-    give κ ≈ 1.5–3, where the plain F test named a good point in 3 of 8 simulated Panda sessions.
+    give κ ≈ 1.5–3, where the plain F test named a good point in 3 of 8 simulated Panda sessions
+    (measured while the weights were still read as sampling weights, see :func:`point_statistic`).
     """
     e2 = np.asarray(r, dtype=float).ravel() ** 2
     m2 = float(np.mean(e2)) if e2.size else 0.0
@@ -63,9 +65,11 @@ def tail_factor(r: np.ndarray) -> float:
 STRUCTURE_FACTOR = 2.5
 """A point fails only when its statistic exceeds this many times the F limit: the cross-validation
 is for structured errors (a point touched with another tool or a moved fixture: 5 mm gives 4–30×
-the limit on simulated UR5 and Panda sessions), not for how far the touch noise departs from the
-Gaussian the F test assumes (Student-t touches, ν = 3, robustly weighted: up to 1.8×, which
-dropped a good point in 3 of 8 simulated Panda sessions; real sockets come near 1.2×)."""
+the limit on simulated UR5 and Panda sessions), not for how far real touch noise departs from the
+Gaussian the F test assumes (real sockets come near 1.2× the F limit). Clean simulated sessions,
+Gaussian or Student-t (ν = 3) touches robustly weighted, reach at most 0.16 of this limit (UR5
+and Panda, 8 seeds each); before :func:`point_statistic` read the weights as precisions the t
+sessions reached 1.8× the F limit and a good point was dropped in 3 of 8 Panda sessions."""
 
 
 PASSES = 2
