@@ -8,6 +8,8 @@ against the truth (500 random configurations, base aligned). Outcome per run:
 - ``repaired``: exit 0 with the bad row(s) named in the report, or a point dropped (the report
   counts fewer points than the data);
 - ``ok``: exit 0, nothing flagged;
+- ``named``: exit 0 with a WEAK verdict whose notes flag the known distance the mistake is in
+  (beyond ``checks.DISTANCE_Z_WARN`` of the arm's own scale, below the refusal limit);
 a written result whose verdict is WEAK (written once the CLI has three outcomes) adds `` WEAK``.
 Cases include "another tool N mm": fixed point p3 recorded with another tool whose tip is N mm
 (5, 20, 40) from the true TCP, every one of its rows re-solved by IK on the true arm (see
@@ -15,7 +17,9 @@ scripts/bench_harness.py ``another_tool``; arms with 6+ joints); its clean refer
 session without p3.
 The targets (issues 11, 23): no exit 0 with an arm worse than half the nominal error for a case
 with a mistake in it (a clean case — ``clean``, ``label whitespace``, an accepted tolerance —
-written as WEAK needs only to beat nominal); repaired runs within 1.3x of the clean fit (same
+written as WEAK needs only to beat nominal; a ``named`` one — a slip too small to refuse without
+refusing correct distances too, issue 23 — must be better than nominal and within its own 'up to'
+figure, as WEAK claims); repaired runs within 1.3x of the clean fit (same
 session without the bad row, or with the right distance). Tolerance flags and verdict words are
 read through bench_harness (``--prior-length-mm`` today, ``--tolerance-xyz-mm`` after issue 23).
 Issue 23's target for another tool wants >= 64 such sessions: ``--seeds 6`` gives 72 (2 arms x
@@ -40,6 +44,7 @@ from bench_harness import another_tool, report_verdict_word, tolerance_flag
 
 from urdfcal.cli.main import main as cli
 from urdfcal.design import simulate
+from urdfcal.fit import checks
 from urdfcal.fit.cost import ChainKinematics
 from urdfcal.model import dh
 from urdfcal.model.robot import load_robot
@@ -194,7 +199,12 @@ def main() -> None:
                     points = len({lab.strip() for lab in labels})
                     flagged = bool(report.get("outliers") or report.get("points", points) < points) if report else False
                     word = report_verdict_word(report)
-                    outcome = "refused" if rc != 0 else ("repaired" if flagged else "ok") + (" WEAK" if word == "WEAK" else "")
+                    # a known distance flagged in the notes (|z| > DISTANCE_Z_WARN) of a WEAK result: the
+                    # mistake is named to the user, and the 'up to' figure carries what it may cost
+                    named = bool(report) and word == "WEAK" and any(
+                        abs(d["z"]) > checks.DISTANCE_Z_WARN for d in report.get("distance_tests", []))
+                    outcome = "refused" if rc != 0 else ("named" if named else "repaired" if flagged else "ok") + (
+                        " WEAK" if word == "WEAK" else "")
                     if source is not s:
                         nominal_err = simulate.held_out_error(
                             robot, simulate.dh_tips(dh.chain_from_robot(robot), dh.chain_from_robot(robot).params, truth.tcp),
@@ -203,7 +213,12 @@ def main() -> None:
                     clean_data = name.startswith(CLEAN_DATA) or (name.startswith(tolerance_flag("translation")[2:])
                                                                  and rc == 0)
                     limit = 1.0 if clean_data and word == "WEAK" else 0.5
-                    if rc == 0 and err > limit * nominal_err:
+                    if named:  # WEAK's own claim: better than nominal, and within its 'up to' figure
+                        bound = report["predicted_workspace_bound_mm"] * 1e-3
+                        if err > min(bound, nominal_err):
+                            failures.append(f"{arm} {name} seed {seed}: named WEAK with {err * 1e3:.3f} mm beyond "
+                                            f"its bound {bound * 1e3:.3f} or nominal {nominal_err * 1e3:.3f}")
+                    elif rc == 0 and err > limit * nominal_err:
                         failures.append(f"{arm} {name} seed {seed}: exit 0 ({word}) with {err * 1e3:.3f} mm "
                                         f"(nominal {nominal_err * 1e3:.3f}, limit {limit:g}x)")
                     if outcome.startswith("repaired") and clean and err > 1.3 * clean:
@@ -225,7 +240,8 @@ def main() -> None:
         bad = sum(1 for o, e, nom, *_ in other if e is not None and e > 0.5 * nom)
         print(f"another tool (5-40 mm on one point): {len(other)} sessions, {sum(e is not None for _, e, *_ in other)} "
               f"written, {bad} written worse than 0.5x nominal (target 0 over >= 64 sessions)")
-    print("targets violated:" if failures else "targets met: no exit 0 worse than half nominal; repaired within 1.3x clean")
+    print("targets violated:" if failures else "targets met: no exit 0 worse than half nominal (a named WEAK: within its "
+          "bound and better than nominal); repaired within 1.3x clean")
     for f in failures:
         print("  " + f)
     raise SystemExit(1 if failures else 0)
