@@ -21,14 +21,24 @@ random configurations, base aligned, mm, mean over seeds) of
 
 ``ratio`` is urdfcal / oracle (of the means; per-seed range in brackets); ``rej`` the rows
 rejected and ``dw`` the rows down-weighted below 0.5 (means per session); ``pred/act`` urdfcal's
-predicted workspace error (``quality.predicted_workspace_rms``) over its measured one (mean over
-seeds, range). A session that any of
+predicted workspace error (``quality.predicted_workspace_rms``, a root-mean-square expectation)
+over the RMS over seeds of its measured one, base aligned (with and without a distance: the
+prediction includes the length scale's uncertainty), and in brackets the range of single seeds.
+(Not the mean of per-seed ratios: without a distance 97 % of the predicted variance is the one
+scale direction, the error of one session is |z| times its expectation, and E[1/|z|] diverges.) A session that any of
 the three fits refuses (exit 2 in the CLI) is left out of the means and counted in ``refused``
 (as ``urdfcal/oracle/plain``).
 
 ``ideal/o`` is ideal / oracle.
 
+``--mistouch MM,...``: instead of Student-t noise, Gaussian touch noise (0.1 mm per axis) with
+``--mistouched`` rows (4 of 48) touched MM mm off their point in a random direction
+(``simulate_session(..., mistouches=, mistouch_distance=)``, an unseated ball). The oracle is
+then told exactly which rows were mis-touched and fits the rest; there is no t model to be
+ideal for, so that column is empty.
+
 Usage: python scripts/heavy_tails.py [--seeds 8] [--arms ur5,panda] [--nu 3,4,5] [--oracle-k 3] [--no-distance]
+       [--mistouch 0.3,0.5,1,5] [--mistouched 4]
 """
 
 from __future__ import annotations
@@ -72,7 +82,8 @@ def main() -> None:
             f"oracle leaves out rows with tip error > {args.oracle_k:g} x {TOUCH_SIGMA * 1e3:g} mm")
     print(f"held-out tip error, RMS mm (mean over {args.seeds} seeds), 4 x 12 sessions, {noise}, "
           f"{'no known distance' if similarity else 'one known distance'}; {told}"
-          + ("; pred/act against the error with the base aligned (the scale error included)" if similarity else ""))
+          + ("; pred/act against the error with the base aligned (the scale error included)" if similarity else "")
+          + "; pred/act = predicted RMS / RMS over seeds of the actual (single seeds in brackets)")
     print(f"{'arm':<7} {'mm' if mistouch else 'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
           f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8} {'ideal':>8} {'ideal/o':>8}")
     for name in args.arms.split(","):
@@ -120,12 +131,14 @@ def main() -> None:
                 ours, plain, oracle = fits["ours"], fits["plain"], fits["oracle"]
                 rows.append((ev(ours, nominal=True), ev(plain), ev(ours), ev(oracle), int(bad.sum()),
                              len(ours.outliers), _down_weighted(ours),
-                             ours.quality.predicted_workspace_rms * 1e3 / ev(ours, aligned=False), ideal))
+                             ours.quality.predicted_workspace_rms * 1e3, ideal, ev(ours, aligned=False)))
             a = np.array(rows, dtype=float)
             per_seed = a[:, 2] / a[:, 3]
             mean = a.mean(axis=0)
             ratio = f"{mean[2] / mean[3]:.3f} ({per_seed.min():.2f}-{per_seed.max():.2f})"
-            pred = f"{mean[7]:.2f} ({a[:, 7].min():.2f}-{a[:, 7].max():.2f})"
+            single = a[:, 7] / a[:, 9]
+            pred = (f"{np.sqrt(np.mean(a[:, 7] ** 2) / np.mean(a[:, 9] ** 2)):.2f} "
+                    f"({single.min():.2f}-{single.max():.2f})")
             refusals = "/".join(map(str, refused.values()))
             ideal_mean = float(np.mean(a[:, 8])) if np.isfinite(a[:, 8]).any() else math.nan
             ideal_text = "       -        -" if mistouch else f"{ideal_mean:8.3f} {ideal_mean / mean[3]:8.3f}"
