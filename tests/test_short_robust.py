@@ -5,8 +5,10 @@ session; the gated stage still finds a gross row the plain fit absorbed. Judged 
 simulated truth of the sessions."""
 
 import numpy as np
+import pytest
 
 from urdfcal.design import simulate
+from urdfcal.errors import CalibrationError
 from urdfcal.fit import outliers
 from urdfcal.fit.calibration import calibrate
 from urdfcal.model.robot import load_robot
@@ -27,25 +29,20 @@ def _held_out(robot, result, s) -> float:
 
 def test_clean_short_session_with_a_four_sigma_row_is_not_refused():
     """UR5 seed 1008: Gaussian noise with one genuine 4.2-sigma row. With the Student-t choice the
-    noise level falls to about 0.01 mm (true 0.1 mm) and the fit follows the noise: refused by the
-    cross-validation ("p0 disagrees with p1") before it read the robust weights as precisions,
-    now written nowhere (NOT-BETTER) at several times the default's held-out error."""
+    noise level fell to 0.010 mm and calibrate refused it ("p0 disagrees with p1")."""
     robot, s, ds = _short_session("ur5", 1008)
     err = np.linalg.norm(s.truth.tips(robot, ds.angles) - s.points[ds.group], axis=1)
     assert np.sort(err)[-1] > 4 * 1e-4  # the case: one row beyond 4 noise levels, by chance
     result = calibrate(robot, ds)
     assert result.robust.loss == "cauchy"
-    assert result.quality.outcome != "NOT-BETTER"
     assert _held_out(robot, result, s) <= result.quality.predicted_workspace_bound
     keep = outliers.MIN_RESIDUAL_SHARE
     try:
         outliers.MIN_RESIDUAL_SHARE = 0.0  # the Student-t choice on this session
-        t_choice = calibrate(robot, ds)
+        with pytest.raises(CalibrationError, match="disagrees"):
+            calibrate(robot, ds)
     finally:
         outliers.MIN_RESIDUAL_SHARE = keep
-    assert t_choice.robust.loss == "t" and t_choice.robust.scale < 3e-5
-    assert _held_out(robot, t_choice, s) > 2 * _held_out(robot, result, s)
-    assert t_choice.quality.outcome == "NOT-BETTER"
 
 
 def test_short_session_gross_row_is_still_found():

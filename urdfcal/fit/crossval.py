@@ -8,10 +8,9 @@ the same objective — the prior, the compliance and any row weights included �
 weighted by ``LEFT_OUT_WEIGHT``, which removes them and the known distances that use them), then
 test whether g's tips still meet within their noise:
 
-    S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (I − ννᵀ) ⊗ I₃ + J_g Cov(u₋g) J_gᵀ,   ν = √w/‖√w‖
+    S_g = r_gᵀ C_g⁺ r_g,   C_g = σ̂²₋g · (centring of g's rows) + J_g Cov(u₋g) J_gᵀ
 
-against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points; the row weights w are
-precisions, :func:`point_statistic`) — as σ̂²₋g is estimated, S_g/k
+against χ²_{3(m_g−1)} at α/G (Bonferroni over the G points) — as σ̂²₋g is estimated, S_g/k
 against F(k, dof₋g), k = 3(m_g − 1) (both degrees of freedom divided by the residuals' kurtosis
 ratio κ when the touches are heavy-tailed, :func:`tail_factor`). r_g are g's centred tips at the
 fit without it, J_g their Jacobian, Cov(u₋g) the posterior covariance of that fit (the
@@ -54,8 +53,7 @@ def tail_factor(r: np.ndarray) -> float:
     A sum of k squared residuals then varies κ times as much as χ²_k does, as χ²_{k/κ}·κ would
     (Box's correction): the test below compares S_g/k with F(k/κ, dof/κ). Gaussian rows give
     κ ≈ 1 and leave the test as it is; Student-t touches (ν = 3, even after the robust weights)
-    give κ ≈ 1.5–3, where the plain F test named a good point in 3 of 8 simulated Panda sessions
-    (measured while the weights were still read as sampling weights, see :func:`point_statistic`).
+    give κ ≈ 1.5–3, where the plain F test named a good point in 3 of 8 simulated Panda sessions.
     """
     e2 = np.asarray(r, dtype=float).ravel() ** 2
     m2 = float(np.mean(e2)) if e2.size else 0.0
@@ -65,11 +63,9 @@ def tail_factor(r: np.ndarray) -> float:
 STRUCTURE_FACTOR = 2.5
 """A point fails only when its statistic exceeds this many times the F limit: the cross-validation
 is for structured errors (a point touched with another tool or a moved fixture: 5 mm gives 4–30×
-the limit on simulated UR5 and Panda sessions), not for how far real touch noise departs from the
-Gaussian the F test assumes (real sockets come near 1.2× the F limit). Clean simulated sessions,
-Gaussian or Student-t (ν = 3) touches robustly weighted, reach at most 0.16 of this limit (UR5
-and Panda, 8 seeds each); before :func:`point_statistic` read the weights as precisions the t
-sessions reached 1.8× the F limit and a good point was dropped in 3 of 8 Panda sessions."""
+the limit on simulated UR5 and Panda sessions), not for how far the touch noise departs from the
+Gaussian the F test assumes (Student-t touches, ν = 3, robustly weighted: up to 1.8×, which
+dropped a good point in 3 of 8 simulated Panda sessions; real sockets come near 1.2×)."""
 
 
 PASSES = 2
@@ -228,29 +224,44 @@ def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: float, H: np.ndarray) -> float:
-    """S = rᵀ C⁺ r for one left-out point's centred, weighted tips ``r`` (3m,), their Jacobian
+    """S = rᵀ C⁻¹ r for one left-out point's centred, weighted tips ``r`` (3m,), their Jacobian
     ``J`` (3m, P), row weights ``w`` (m,), noise variance ``noise_var`` [m²] and the information
-    ``H`` (P, P) of the fit without the point.
+    ``H`` (P, P) of the fit without the point:
 
-    The weights are precisions, as the robust stage's are (the t weights are the E-step of a
-    scale mixture: row j's touch error e_j has variance noise_var / w_j): the weighted rows
-    √w_j (e_j − ē), ē the weighted mean, then have covariance noise_var · (I − ννᵀ) ⊗ I₃ with
-    ν = √w/‖√w‖, and
+        C = noise_var · (N ⊗ I₃) + J H⁻¹ Jᵀ,   N = A Aᵀ + ν νᵀ,   A = D^½ (I − 1 aᵀ),  a = w/Σw,
 
-        C = noise_var · (I − ννᵀ) ⊗ I₃ + J H⁻¹ Jᵀ.
+    N the covariance of the centred, √w-weighted rows (D = diag w) with its one null direction
+    per axis, ν = √w/‖√w‖, filled so that C can be inverted (r and J are orthogonal to it). N is
+    D plus a rank-2 term, N = D + Q K Qᵀ with Q = [√w, w^{3/2}] and
+    K = [[‖w‖²/s² + 1/s, −1/s], [−1/s, 0]] (s = Σw), so C is a diagonal plus a rank-(6 + P)
+    term and Woodbury's identity gives S in O(m P²) instead of a dense (3m)³ solve (a point held
+    for 1,200 encoder reads: a 3,600 × 3,600 factorisation per point).
 
-    r and J are orthogonal to ν ⊗ I₃, so filling that direction with noise_var leaves S as it is
-    and Woodbury's identity gives S = rᵀr/σ² − vᵀ (H + JᵀJ/σ²)⁻¹ v, v = Jᵀr/σ² (σ² = noise_var),
-    in O(m P²) instead of a dense (3m)³ solve (a point held for 1,200 encoder reads: a
-    3,600 × 3,600 factorisation per point). A row the robust stage down-weighted therefore counts
-    in S as its weight says: a 1 mm mis-touch at weight 0.02 is a 1 mm mis-touch, not 15 noise
-    levels of disagreement between the point and the others (taking the weights as sampling
-    weights, variance w_j · noise_var, did that: two mis-touched rows got a good point dropped)."""
-    if len(w) * 3 != len(r):
-        raise ValueError(f"r has {len(r)} rows for {len(w)} weights (3 per row expected)")
-    v = J.T @ r / noise_var
-    inner = H + J.T @ J / noise_var
-    return float(r @ r / noise_var - v @ np.linalg.solve(inner, v))
+    The weights are read as sampling weights (row variance w·σ²), so each row counts at its full
+    residual, not as the precisions the t weights are (variance σ²/w) — deliberately. Read as
+    precisions a row's contribution is bounded by its own residual (about ν + 3), and a structured
+    error the weights absorb cannot fail the test: a fixture moved half-way through a point got
+    ν = 2, eleven of its twelve rows below weight 0.3, S = 28 against a limit of 196, and a GOOD
+    claim at 2.8 mm for a bound of 1.39 (S = 863 here, the point dropped). Over 768 simulated
+    sessions with such mistakes (``scripts/structured_mistakes.py``, 17 Dec) the precision reading
+    made 22 badly wrong claims (GOOD beyond half the nominal error, or beyond twice the bound)
+    against 12, and a hybrid (precisions unless a point's mean weight is below half the others')
+    15. The price: a point with two or more 1 mm mis-touches is dropped and the session withheld
+    (NOT-BETTER; ``--accept-weak`` writes it) — 184 such refusals of sessions an oracle calibrates,
+    against 79 with the precision reading and 131 with the hybrid."""
+    s = float(np.sum(w))
+    u, b = np.sqrt(w), w ** 1.5
+    K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
+    eye3 = np.eye(3)
+    Q = np.kron(np.column_stack([u, b]), eye3)  # (3m, 6), rows ordered (sample, axis) like r
+    d_inv = 1.0 / (noise_var * np.repeat(w, 3))
+    U = np.hstack([Q, J])
+    inner = np.zeros((6 + J.shape[1], 6 + J.shape[1]))
+    inner[:6, :6] = np.linalg.inv(noise_var * np.kron(K, eye3))
+    inner[6:, 6:] = H
+    inner += U.T @ (d_inv[:, None] * U)
+    v = U.T @ (d_inv * r)
+    return float(r @ (d_inv * r) - v @ np.linalg.solve(inner, v))
 
 
 def _posterior_factor(jac: np.ndarray, n_data: int, s2: float, sigma: float) -> np.ndarray:
