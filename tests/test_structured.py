@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from urdfcal.design import simulate
-from urdfcal.fit import crossval
+from urdfcal.fit import crossval, verdict
 from urdfcal.fit.calibration import calibrate
 from urdfcal.model.robot import load_robot
 from urdfcal.session.data import Dataset
@@ -58,3 +58,25 @@ def test_clean_controls_of_the_battery_keep_every_point(seed):
     assert result.dataset.n_points == 4 and not any(r.stage == "crossval" for r in result.rejections)
     assert _held_out(robot, result, s) <= result.quality.bound
 
+
+def test_two_points_with_a_second_tool_are_withheld_on_the_noise_they_leave():
+    """Panda seed 0: points p2 and p3 touched with a tool 20 mm off the true one, one known
+    distance. The fit cannot meet the points (noise 2.9 mm per axis against 0.1 true), the
+    evidence widens the prior 9x and the nominal scatter reads 24 mm, and the result was written
+    WEAK "up to 21 mm" at 33 mm, 6.6x the nominal arm. Now NOT-BETTER, noted and advised."""
+    robot = load_robot("panda")
+    s = simulate.simulate_session(robot, np.random.default_rng(3000))
+    ed = battery.two_tools(robot, s, [2, 3], 20e-3, np.random.default_rng([0, 2, 20]))
+    ds = Dataset.from_arrays(ed.angles, ed.labels, [simulate.all_distances(s)[0]])
+    result = calibrate(robot, ds)
+    assert result.uncertainty.sigma > verdict.NOISE_LIMIT
+    assert result.quality.outcome == verdict.NOT_BETTER
+    assert any("more than touch noise" in n for n in result.quality.notes)
+    assert "another tool" in result.quality.advice
+    nominal = battery.nominal_error(robot, s.truth)
+    assert _held_out(robot, result, s) > nominal  # withholding it is right: it is worse than the URDF
+
+
+def test_noise_beyond_the_limit_is_not_better_whatever_the_bound():
+    assert verdict.outcome(1e-4, 5e-3, 4, noise=verdict.NOISE_LIMIT * 1.01) == verdict.NOT_BETTER
+    assert verdict.outcome(1e-4, 5e-3, 4, noise=verdict.NOISE_LIMIT * 0.99) == verdict.GOOD

@@ -797,9 +797,14 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      for t in cv.failed_distances)
     dropped = sorted({r.point for r in rejections} - set(setup.dataset.labels))
     outcome = verdict.outcome(bound, reference.value, setup.dataset.n_points, bool(widened),
-                              cv is not None and cv.agrees, bool(dropped))
+                              cv is not None and cv.agrees, bool(dropped), sigma)
+    if sigma > verdict.NOISE_LIMIT:
+        notes.append(f"the calibrated tips still scatter {sigma * 1e3:.3f} mm per axis about their points, more than "
+                     f"touch noise ({verdict.NOISE_LIMIT * 1e3:g} mm is the limit): the points are not met by one arm "
+                     "and one tool")
     advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees), dropped,
-                     f"{distance_checks[0].a}-{distance_checks[0].b}" if doubted_scale else None)
+                     f"{distance_checks[0].a}-{distance_checks[0].b}" if doubted_scale else None,
+                     sigma > verdict.NOISE_LIMIT)
     quality = Quality(workspace, reference.value, prior_check, distance_checks, notes, setup.dataset.n_points,
                       prior_scale, choice, bound, scale_share, outcome=outcome, nominal=reference, crossval=cv,
                       advice=advice, fit_change_rms=fit_change)
@@ -992,9 +997,14 @@ def _widened_notes(prior_scale: dict[str, float] | None, origin: OriginTolerance
                "predicted by the others)")]
 
 
-def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str], doubted: str | None = None) -> str:
+def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str], doubted: str | None = None,
+            noisy: bool = False) -> str:
     """What would make a result that is short of GOOD better, in words."""
     ds = setup.dataset
+    if noisy:
+        return ("the tips scatter more than any touch noise (see the notes): were some points touched with another "
+                "tool, did a fixture move, is it the right robot, or has the arm that much play? Record again with "
+                "one tool and fixtures held still (--accept-weak writes this result anyway)")
     if doubted:
         return (f"the known distance {doubted} disagrees with the nominal link lengths' scale (see the notes) and alone "
                 "cannot be checked: re-measure it, and measure a second pair (e.g. p1-p2) so that the two check each other")

@@ -47,6 +47,17 @@ WIDENED_PRIOR = 3.0
 the result WEAK unless the cross-validation agrees (the data may be bending the arm), and
 NOT-BETTER in a session of fewer than ``CROSSVAL_POINTS`` points, which nothing can check."""
 
+NOISE_LIMIT = 4e-4
+"""m per axis: a calibrated session whose tips still scatter more than this about their points is
+NOT-BETTER. Touch noise is 0.05–0.3 mm (a ball in a socket, a point in a divot; the shipped real
+Panda recording 0.14–0.18 mm); beyond it the points are not met by one arm and one tool, and
+everything the verdict reads from the data (the noise level, the evidence's widening of the
+prior, the nominal scatter) has absorbed the mistake: two of four points touched with a second
+tool 5–20 mm off left 0.46–4.7 mm (64 simulated UR5 and Panda sessions,
+``scripts/structured_mistakes.py``), and 13 of them were written with a claim the truth broke —
+one WEAK "up to 21 mm" at 33 mm, 6.6x the nominal arm, its nominal reference inflated to 24 mm by
+the nominal scatter the second tool caused."""
+
 CROSSVAL_POINTS = 3
 """Points needed for the leave-one-point-out cross-validation (each predicted by at least two)."""
 
@@ -158,7 +169,7 @@ def nominal_reference(from_tolerances: float, kappa: float | None, shape: float 
 
 
 def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
-            dropped: bool = False) -> str:
+            dropped: bool = False, noise: float = 0.0) -> str:
     """GOOD, WEAK or NOT-BETTER (see the module docstring).
 
     ``points`` below :data:`checks.MIN_POINTS` is NOT-BETTER (nothing checks the fit away from its
@@ -168,8 +179,10 @@ def outcome(bound: float, nominal: float, points: int, widened: bool = False, cr
     widened the rotations 6× and was written WEAK "up to 6.8 mm" at 16.4 mm, 2.8× the nominal arm. ``dropped`` (a whole point of the session had to be left
     out: another tool, a moved fixture) makes a WEAK result NOT-BETTER: the bound describes the
     model, and the session has shown an error the model does not; only a GOOD one is sure enough.
+    ``noise`` [m per axis], the calibrated session's noise level, beyond :data:`NOISE_LIMIT` is
+    NOT-BETTER: the data do not fit one arm and one tool.
     """
-    if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal:
+    if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal or noise > NOISE_LIMIT:
         return NOT_BETTER
     if widened and points < CROSSVAL_POINTS:
         return NOT_BETTER  # the data say the arm is far off its URDF, and no point can check the others
