@@ -80,3 +80,22 @@ def test_two_points_with_a_second_tool_are_withheld_on_the_noise_they_leave():
 def test_noise_beyond_the_limit_is_not_better_whatever_the_bound():
     assert verdict.outcome(1e-4, 5e-3, 4, noise=verdict.NOISE_LIMIT * 1.01) == verdict.NOT_BETTER
     assert verdict.outcome(1e-4, 5e-3, 4, noise=verdict.NOISE_LIMIT * 0.99) == verdict.GOOD
+
+
+def test_mistouched_rows_of_a_failed_point_go_before_the_point():
+    """UR5 (heavy_tails.py --mistouch 1, seed 1): Gaussian 0.1 mm touches with four rows 1 mm
+    off, three of them on p1. p1 fails the cross-validation on those rows; they are left out
+    (named, stage crossval), p1 passes without them, and the session is written near the oracle
+    that is told the four rows — instead of p1 dropped whole and the session withheld."""
+    robot = load_robot("ur5")
+    s = simulate.simulate_session(robot, np.random.default_rng(2001), mistouches=4, mistouch_distance=1e-3)
+    ds = s.dataset.with_distances(simulate.all_distances(s)[:1])
+    assert sorted(s.mistouched.tolist()) == [14, 15, 16, 46]  # the case
+    result = calibrate(robot, ds)
+    crossval_lines = sorted(r.line for r in result.rejections if r.stage == "crossval")
+    assert crossval_lines == sorted(int(ds.lines[j]) for j in (14, 15, 16))
+    assert result.dataset.n_points == 4 and result.quality.outcome != verdict.NOT_BETTER
+    bad = np.isin(np.arange(ds.n_samples), s.mistouched)
+    oracle = calibrate(robot, ds.subset(~bad), reject_outliers=False)
+    assert _held_out(robot, result, s) < 1.2 * _held_out(robot, oracle, s)
+    assert _held_out(robot, result, s) <= result.quality.bound

@@ -195,20 +195,73 @@ def calibrate(
     chain = dh.chain_from_robot(robot) if chain is None else chain
     carried: tuple[list[Rejection], list[str]] = ([], [])
     current = dataset
+    thinned: set[str] = set()  # points whose mis-touched rows were left out once already
     while True:
         try:
             return _calibrate_session(robot, chain, current, prior, progress, max_iterations, start, reject_outliers,
                                       compliance, cross_validate, carried)
         except _Disagrees as exc:
-            current = _drop_point(current, exc.test, exc.cv, carried)
+            if exc.test.label not in thinned and (thin := _mistouched_rows(current, exc, carried)) is not None:
+                thinned.add(exc.test.label)
+                current = thin
+            else:
+                current = _drop_point(current, exc.test, exc.cv, carried)
 
 
 class _Disagrees(Exception):
-    """Internal: the cross-validation names a point the others disagree with (caught in calibrate)."""
+    """Internal: the cross-validation names a point the others disagree with (caught in calibrate).
+    ``robust`` and ``dataset``: the robust stage's weights and the rows they belong to (None when
+    the stage did not run)."""
 
     def __init__(self, test: crossval.PointTest, cv: crossval.CrossValidation):
         super().__init__(test.label)
         self.test, self.cv = test, cv
+        self.robust: RobustWeights | None = None
+        self.dataset: Dataset | None = None
+
+
+MISTOUCH_WEIGHT = 0.1
+"""A row the robust stage weighs below this (a t weight: 3√ν t-scales out, 5.2 at ν = 3) counts as a
+mis-touch when its point fails the cross-validation: those rows are left out and the point is
+tested again before it is dropped whole. Two or three 1 mm mis-touches among a point's twelve rows
+otherwise cost the whole point and withhold the session (44 of 576 battery sessions an oracle
+calibrates, ``scripts/structured_mistakes.py``); a structured error (a second tool, a fixture that
+moved) either has no such rows or fails again without them."""
+
+
+MISTOUCH_SHARE = 1.0 / 3.0
+"""At most this share of a failed point's rows is left out as mis-touches before the point is
+tested again (four of twelve); a point with more such rows is dropped whole: half of a point's
+rows weighed as mis-touches is a fixture that moved half-way, and leaving out the low-weight half
+kept some of the moved rows at moderate weights and under-stated the bound (10 more claims the
+truth broke in 192 moved-fixture sessions at one half, against 30 fewer refusals)."""
+
+
+def _mistouched_rows(ds: Dataset, exc: _Disagrees, carried: tuple[list[Rejection], list[str]]) -> Dataset | None:
+    """``ds`` without the failed point's rows the robust stage weighed as mis-touches (at least one,
+    at most ``MISTOUCH_SHARE`` of the point's rows), each reported in ``carried`` (stage ``crossval``); None when
+    there are none to try."""
+    robust, working, test = exc.robust, exc.dataset, exc.test
+    if robust is None or working is None or len(robust.weights) != working.n_samples:
+        return None
+    rows = working.group == working.labels.index(test.label)
+    low = np.flatnonzero(rows & (robust.weights < MISTOUCH_WEIGHT))
+    if not 0 < len(low) <= int(rows.sum()) * MISTOUCH_SHARE:
+        return None
+    drop = np.isin(ds.lines, working.lines[low])
+    if not drop.any():
+        return None
+    rejections, notes = carried
+    for j in low:
+        rejections.append(Rejection(
+            int(working.lines[j]), test.label, "crossval", float(robust.distances[j]),
+            f"{robust.distances[j] * 1e3:.2f} mm from its point, weight {robust.weights[j]:.2f}: a mis-touch? its point "
+            f"{test.label} disagreed with the others (test {test.statistic:.0f} > {test.limit:.0f}); left out and the "
+            "point tested again without it"))
+    notes.append(f"point {test.label} disagreed with {crossval.others_text(working.labels, test.label)} (test "
+                 f"{test.statistic:.0f} > {test.limit:.0f}); its {len(low)} row(s) weighed as mis-touches were left out "
+                 "and the point tested again")
+    return ds.subset(~drop)
 
 
 def _drop_point(ds: Dataset, test: crossval.PointTest, cv: crossval.CrossValidation,
@@ -289,7 +342,12 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
     choice = None
     if compliance:
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
-    result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice, cross_validate)
+    try:
+        result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice,
+                         cross_validate)
+    except _Disagrees as exc:
+        exc.robust, exc.dataset = robust, setup.dataset
+        raise
     return result if robust is None else replace(result, robust=robust)
 
 

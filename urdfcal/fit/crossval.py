@@ -246,9 +246,10 @@ def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: floa
     sessions with such mistakes (``scripts/structured_mistakes.py``, 17 Dec) the precision reading
     made 22 badly wrong claims (GOOD beyond half the nominal error, or beyond twice the bound)
     against 12, and a hybrid (precisions unless a point's mean weight is below half the others')
-    15. The price: a point with two or more 1 mm mis-touches is dropped and the session withheld
-    (NOT-BETTER; ``--accept-weak`` writes it) — 184 such refusals of sessions an oracle calibrates,
-    against 79 with the precision reading and 131 with the hybrid."""
+    15. The price, a point with two or more 1 mm mis-touches failing too (184 refusals of sessions
+    an oracle calibrates, against 79 with the precision reading and 131 with the hybrid), is paid
+    down by the caller: a failed point first loses its rows weighed as mis-touches and is tested
+    again (``calibration.MISTOUCH_WEIGHT``)."""
     s = float(np.sum(w))
     u, b = np.sqrt(w), w ** 1.5
     K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
