@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import CalibrationError, DataError, RobotError
 from ..model import dh
 from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance, check_tolerance_joints
-from ..session.data import Dataset
+from ..session.data import Dataset, check_distance_units
 from . import checks, crossval, identify, lm, plausible, verdict
 from .cost import ChainKinematics, PivotProblem
 from .objective import FINAL_FTOL, ML_FTOL, Compliance, Objective, PassCounter, Progress
@@ -403,6 +403,10 @@ def check_arguments(robot, dataset, prior=Prior(), max_iterations: int = 100) ->
         raise DataError(f"{where}: {dataset.angles.shape[1]} joint columns, but the chain of robot '{robot.name}' has "
                         f"{robot.n_joints} joints ({', '.join(robot.joint_names)}); give one column per chain joint, "
                         "in chain order")
+    single = [lab for lab, c in zip(dataset.labels, dataset.counts()) if c < 2]
+    if single:
+        raise DataError(f"{where}: point '{single[0]}' has a single sample; each point needs several orientations")
+    check_distance_units(robot, dataset.distances)  # a distance in mm for metres, before any work
     if not isinstance(prior, Prior):
         raise CalibrationError(f"prior= must be a Prior, not {type(prior).__name__}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
@@ -731,39 +735,69 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
             robot: Robot, rejections: list[Rejection], notes: list[str],
             choice: ComplianceChoice | None = None, cross_validate: bool = True) -> CalibrationResult:
-    """The MAP stage, then uncertainty, the checks and the result object."""
-    kin, problem, cols, scales, kinematic = setup.kin, setup.problem, setup.cols, setup.scales, setup.kinematic
-    n = setup.chain.n
-    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
-    extra = np.arange(P, P + m)
+    """The recipe after the data-only fit: MAP → plausibility → cross-validation → posterior →
+    known distances → scale → judge → the result object (each a function below)."""
     stage = _map_stage(setup, ml, sol, prior, max_iterations)
-    sigma, tau, W, prior_check = stage.sigma, stage.tau, stage.whiten, stage.prior_check
-    objective, final = stage.objective, stage.solution
     # on the final estimate: the data-only one may wander in weakly observed directions that the
     # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
-    _check_plausible(setup, objective, final.x, rejections)
-    cv = None
-    if cross_validate:  # before anything else: a point the others disagree with is dropped and all redone
-        cv_objective, cv_first, cv_dof = _crossval_problem(setup, robot, objective, final, m)
-        cv = crossval.cross_validate(cv_objective, final.x, cv_first, sigma, cv_dof, setup.dataset.labels)
-        if cv.worst is not None:
-            raise _Disagrees(cv.worst, cv)
+    _check_plausible(setup, stage.objective, stage.solution.x, rejections)
+    cv = _cross_validation(setup, robot, stage, len(sol.x) - len(setup.cols)) if cross_validate else None
+    post = _posterior(setup, ml, sol, stage, robot, choice)
+    distance_checks = _checked_distances(setup, sol, stage, post)
+    workspace_kin = ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    scaled = _length_scale(setup, post, stage, workspace_kin, notes)
+    quality = _judge(setup, stage, post, scaled, workspace_kin, distance_checks, cv, prior, rejections, notes)
+    return _result(setup, ml, sol, stage, post, scaled, quality, counter, robot, rejections)
 
+
+def _cross_validation(setup: _Setup, robot: Robot, stage: _MapStage, m: int) -> crossval.CrossValidation:
+    """Leave-one-point-out cross-validation of the MAP fit (``m`` compliances); raises
+    ``_Disagrees`` when a point disagrees with the others (it is dropped and all redone)."""
+    cv_objective, cv_first, cv_dof = _crossval_problem(setup, robot, stage.objective, stage.solution, m)
+    cv = crossval.cross_validate(cv_objective, stage.solution.x, cv_first, stage.sigma, cv_dof, setup.dataset.labels)
+    if cv.worst is not None:
+        raise _Disagrees(cv.worst, cv)
+    return cv
+
+
+@dataclass(frozen=True)
+class _Posterior:
+    """The MAP estimate and its uncertainty: DH ``params`` (n, 5) and ``tcp`` (3,), the session's
+    tips ``x1`` (N, 3) and their ∂/∂φ ``J1``, the data rows' Jacobian ``Jr1`` (solver units), the
+    prior information ``prior_info`` (Σ_SS(τ)⁻¹ = WᵀW, solver units, zeros on the tip),
+    the covariance ``cov_all`` of all unknowns, parameter σ ``std`` (5n + 3) and predicted tip
+    variances ``tip_var`` (N,), the compliance decision and values."""
+
+    params: np.ndarray
+    tcp: np.ndarray
+    x1: np.ndarray
+    J1: np.ndarray
+    Jr1: np.ndarray
+    prior_info: np.ndarray
+    cov_all: np.ndarray
+    std: np.ndarray
+    tip_var: np.ndarray
+    choice: ComplianceChoice | None
+    compliance_values: np.ndarray | None
+
+
+def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot,
+               choice: ComplianceChoice | None) -> _Posterior:
+    """The MAP estimate's parameters, covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ and tip variances."""
+    cols, scales, kinematic, n = setup.cols, setup.scales, setup.kinematic, setup.chain.n
+    objective, final, sigma, W = stage.objective, stage.solution, stage.sigma, stage.whiten
+    P, m = len(cols), len(sol.x) - len(cols)  # geometric unknowns, compliances
+    extra = np.arange(P, P + m)
     phi = objective.phi(final.x)
     params, tcp = phi[: 5 * n].reshape(n, 5), phi[5 * n :]
-    crit_before, rms_before = problem.criterion(setup.tips_nominal)
     x1 = objective.tips(final.x)  # at the compliance-deflected angles, if any
-    _, J1 = kin.tips(params, tcp, columns=cols)
-    n_data = len(sol.fun)
-    Jr1 = final.jac[:n_data]  # the data rows (the prior rows follow them)
-    crit_after, rms_after = problem.criterion(x1)
-
+    _, J1 = setup.kin.tips(params, tcp, columns=cols)
+    Jr1 = final.jac[: len(sol.fun)]  # the data rows (the prior rows follow them)
     prior_info = np.zeros((P + m, P + m))  # prior information Σ_SS(τ)⁻¹ = WᵀW (full), in solver units
     if objective is not ml:
         prior_info[np.ix_(kinematic, kinematic)] = W.T @ W
         prior_info[extra, extra] = 1.0
-    H = Jr1.T @ Jr1 + sigma**2 * prior_info
-    cov_all = sigma**2 * np.linalg.pinv(H)
+    cov_all = sigma**2 * np.linalg.pinv(Jr1.T @ Jr1 + sigma**2 * prior_info)
     cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
@@ -778,20 +812,23 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                               for i, k in enumerate(comp.joints)})
     Jx = (J1 * scales).reshape(-1, len(cols))
     tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
-    col_norm = np.linalg.norm(Jr1, axis=0)
-    sv = np.linalg.svd(Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
-    names = identify.parameter_names(setup.chain)
+    return _Posterior(params, tcp, x1, J1, Jr1, prior_info, cov_all, std, tip_var, choice, compliance_values)
 
-    # one distance is tested on the data-only fit: the MAP prior pulls the lengths back toward
-    # nominal and so hides part of a slip from the very comparison with the nominal lengths
-    # (panda, a 1 % slip: +2.6 sigma on the MAP lengths, written at 6.4 mm)
+
+def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -> list[checks.DistanceTest]:
+    """Each known distance tested; a DataError for one the data contradict (a slip, the wrong pair).
+
+    One distance is tested on the data-only fit: the MAP prior pulls the lengths back toward
+    nominal and so hides part of a slip from the very comparison with the nominal lengths
+    (panda, a 1 % slip: +2.6 sigma on the MAP lengths, written at 6.4 mm)."""
+    final, sigma = stage.solution, stage.sigma
     J_ml = sol.jac[: len(sol.fun)]
     cov_ml = sigma**2 * np.linalg.pinv(J_ml.T @ J_ml)
-    distance_checks = _distance_tests(setup, final.x, Jr1, final.fun[:n_data], x1, sigma, cov_all, tau, W,
-                                      data_only=(sol.x, cov_ml))
-    for t in distance_checks:
+    tests = _distance_tests(setup, final.x, post.Jr1, final.fun[: len(sol.fun)], post.x1, sigma, post.cov_all,
+                            stage.tau, stage.whiten, data_only=(sol.x, cov_ml))
+    for t in tests:
         if not t.passed:
-            others = [f"{o.a}-{o.b}" for o in distance_checks if o is not t]
+            others = [f"{o.a}-{o.b}" for o in tests if o is not t]
             against = (f"the other known distance(s) {', '.join(others)}: with them the data give" if others else
                        "the arm's own scale: without it the data and the nominal link lengths give")
             advice = ("one of them is wrong (a measuring slip or the wrong pair of points): re-measure them" if others
@@ -800,53 +837,88 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                            "origins are not trusted")
             raise DataError(
                 f"known distance {t.a}-{t.b} = {t.given:.6g} m disagrees with {against} {t.predicted:.4f} ± "
-                f"{t.std:.4f} m ({t.z:+.1f} sigma, limit {checks.DISTANCE_Z_LIMIT}: a correct distance is refused "
-                f"about once in 1000) — {advice}"
+                f"{t.std:.4f} m ({t.z:+.1f} sigma, limit {checks.DISTANCE_Z_LIMIT}: {checks.DISTANCE_Z_RATE_TEXT}) "
+                f"— {advice}"
             )
+    return tests
+
+
+@dataclass(frozen=True)
+class _Scaled:
+    """The estimate after the length scale is settled: ``params``, ``tcp``, the session's tips and
+    criterion, the relative scale σ without a known distance (0 with one), and ``reach`` [m], the
+    RMS spread of the workspace tips about their centroid (a scale error s moves them s·reach)."""
+
+    params: np.ndarray
+    tcp: np.ndarray
+    x1: np.ndarray
+    scale_std: float
+    reach: float
+
+
+def _length_scale(setup: _Setup, post: _Posterior, stage: _MapStage, workspace_kin: ChainKinematics,
+                  notes: list[str]) -> _Scaled:
+    """Without a known distance, the length scale of all nominal lengths instead of the held one
+    (method notes §5), with a note; with one, the estimate as it is."""
+    params, tcp, x1 = post.params, post.tcp, post.x1
     held_scale = [i for i, why in setup.selection.fixed.items() if why == identify.REASON_SCALE]
     # the workspace configurations' kinematics, shared by the spread, the nominal reference and the
     # accuracy (each pass is made once: the same values as one ChainKinematics each)
-    workspace_kin = ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
     reach = _workspace_spread(workspace_kin, params, tcp, keep_jacobian=not held_scale)
-    if len(distance_checks) == 1:
-        t = distance_checks[0]
-        notes.append(f"one known distance: it sets the scale and is checked only against the nominal link lengths "
-                     f"({t.std / t.given * 100:.2f}% = {t.std * 1e3:.1f} mm on it, 1 sigma); a slip smaller than "
-                     f"{2 * t.std * 1e3:.1f} mm goes unnoticed and scales the arm with it. Measure a second pair "
-                     "(e.g. p1-p2) and the two check each other")
-    doubted_scale = 0.0  # relative scale error a doubted single distance may carry (it alone sets the scale)
-    for t in distance_checks:
-        if abs(t.z) > checks.DISTANCE_Z_WARN:
-            rel = (t.given - t.predicted) / t.predicted
-            if len(distance_checks) == 1:
-                doubted_scale = abs(rel)
-            notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
-                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
-                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * reach * 1e3:.1f} mm RMS over the workspace"
-                         + (", which the 'up to' figure includes: a second distance would settle it" if doubted_scale
-                            else ", which the predicted accuracy does not include"))
     scale_std = 0.0
     if held_scale:  # no known distance: take the length scale from all nominal lengths, not the held one
-        params, tcp, scale_std = _scale_to_nominal_lengths(setup, params, tcp, held_scale, cov_all, tau)
-        x1 = kin.tips(params, tcp, jacobian=False)[0]
-        crit_after, rms_after = problem.criterion(x1)
+        params, tcp, scale_std = _scale_to_nominal_lengths(setup, params, tcp, held_scale, post.cov_all, stage.tau)
+        x1 = setup.kin.tips(params, tcp, jacobian=False)[0]
         notes.append(f"no known distance: the length scale is that of the nominal link lengths (±{scale_std * 100:.2f}%, "
                      f"{scale_std * reach * 1e3:.2f} mm RMS over the workspace, included in the prediction); "
                      "measure one distance between two points for an absolute scale")
+    return _Scaled(params, tcp, x1, scale_std, reach)
+
+
+def _slip(tests: list[checks.DistanceTest], reach: float, per_metre: float) -> tuple[float, str | None, str | None]:
+    """A single known distance's possible slip (nothing with 0 or ≥ 2 distances, which check each
+    other): (its mean square in the bound [m²], the slip line, the distance's name when its test
+    flags it). The apparent slip (given − predicted) moves the workspace tips by ``per_metre`` per
+    metre of it (:func:`_distance_effect`), at least the uniform scale it implies (``reach`` the
+    workspace tips' RMS spread). The slip enters the bound in proportion to the evidence for one
+    (:func:`verdict.slip_share`): a correct distance does not make a result WEAK at 20x its error,
+    and a slip the test cannot refuse is inside the bound."""
+    if len(tests) != 1:
+        return 0.0, None, None
+    t = tests[0]
+    unnoticed = checks.DISTANCE_Z_LIMIT * t.std
+    line = (f"if {t.a}-{t.b} is wrong by up to {unnoticed * 1e3:.1f} mm (what its test against the nominal link "
+            f"lengths cannot tell: {checks.DISTANCE_Z_LIMIT} sigma of {t.std * 1e3:.1f} mm) this scales the arm by up to "
+            f"{unnoticed / t.given * 100:.2f}%, {unnoticed / t.given * reach * 1e3:.1f} mm RMS over the workspace; "
+            "a second distance (e.g. p1-p2) checks it")
+    flagged = f"{t.a}-{t.b}" if abs(t.z) > checks.DISTANCE_Z_WARN else None
+    size = abs(t.given - t.predicted) + verdict.SLIP_UPPER * t.std  # the slip's 95 % upper value [m]
+    effect = size * max(reach / t.predicted, per_metre)  # at least the uniform scale it implies
+    return (verdict.slip_share(t.z) * effect) ** 2, line, flagged
+
+
+def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, workspace_kin: ChainKinematics,
+           tests: list[checks.DistanceTest], cv, prior: Prior, rejections: list[Rejection],
+           notes: list[str]) -> Quality:
+    """The verdict's figures (expected error, its bound in parts, the nominal reference) and the
+    one rule (:func:`verdict.decide`) that turns them into GOOD, WEAK or NOT-BETTER."""
+    sigma, tau = stage.sigma, stage.tau
+    for t in tests:
+        if abs(t.z) > checks.DISTANCE_Z_WARN:
+            rel = (t.given - t.predicted) / t.predicted
+            notes.append(f"known distance {t.a}-{t.b} = {t.given:.6g} m is {t.z:+.1f} sigma from the arm's own scale "
+                         f"({t.predicted:.4f} ± {t.std:.4f} m without it): check it — if it is wrong, the whole arm is "
+                         f"scaled by {rel * 100:+.2f}%, {abs(rel) * scaled.reach * 1e3:.1f} mm RMS over the workspace")
     reference = _nominal_reference(setup, workspace_kin,
                                    _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))), sigma)
-    workspace, bound, fit_change = _workspace_accuracy(setup, workspace_kin, params, tcp, Jr1, sigma, prior_info,
-                                                       final.x, scale_std)
-    # a single distance 2-3.3 sigma off the nominal lengths' scale: the bound allows for it being a
-    # slip (a 0.8 % slip on a Panda is 2.9 sigma: it cannot be refused, nor claimed GOOD as if sure)
-    bound = float(np.hypot(bound, doubted_scale * reach))
-    if choice is not None:
-        notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
-                     + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
-                     + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
-                        "in the report" if choice.used else ""))
+    accuracy = _workspace_accuracy(setup, workspace_kin, scaled.params, scaled.tcp, post.Jr1, sigma, post.prior_info,
+                                   stage.solution.x, scaled.scale_std, _distance_tolerance(setup))
+    slip_ms, slip_line, doubted = _slip(tests, scaled.reach, accuracy.per_metre)
+    bound = float(np.hypot(accuracy.bound, np.sqrt(slip_ms)))
+    parts = verdict.BoundParts.of(bound, *accuracy.mean_squares, slip_ms)
+    _compliance_note(post.choice, notes)
     prior_scale = dict(zip(checks.FAMILIES, map(float, tau))) if prior.enabled else None
-    scale_share = (SCALE_DOUBT * scale_std * reach / bound) ** 2 if bound > 0 else 0.0
+    scale_share = (parts.scale / bound) ** 2 if bound > 0 else 0.0
     widened = _widened_notes(prior_scale, setup.prior_model.origin, cv)
     notes.extend(widened)
     if cv is not None:
@@ -854,23 +926,42 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
                      f"it gives {t.predicted:.4f} ± {t.std:.4f} m ({t.z:+.1f} sigma) — a measuring slip?"
                      for t in cv.failed_distances)
     dropped = sorted({r.point for r in rejections} - set(setup.dataset.labels))
-    outcome = verdict.outcome(bound, reference.value, setup.dataset.n_points, bool(widened),
-                              cv is not None and cv.agrees, bool(dropped), sigma)
-    if sigma > verdict.NOISE_LIMIT:
-        notes.append(f"the calibrated tips still scatter {sigma * 1e3:.3f} mm per axis about their points, more than "
-                     f"touch noise ({verdict.NOISE_LIMIT * 1e3:g} mm is the limit): the points are not met by one arm "
-                     "and one tool")
-    advice = _advice(setup, scale_share, bool(widened) and not (cv is not None and cv.agrees), dropped,
-                     f"{distance_checks[0].a}-{distance_checks[0].b}" if doubted_scale else None,
-                     sigma > verdict.NOISE_LIMIT)
-    quality = Quality(workspace, reference.value, prior_check, distance_checks, notes, setup.dataset.n_points,
-                      prior_scale, choice, bound, scale_share, outcome=outcome, nominal=reference, crossval=cv,
-                      advice=advice, fit_change_rms=fit_change)
-    model = CalibratedModel(robot, setup.chain, params, tcp, setup.tcp_nominal, compliance_values)
+    agrees = cv is not None and cv.agrees
+    word, reason = verdict.decide(bound, reference.value, setup.dataset.n_points, bool(widened), agrees, dropped,
+                                  sigma, accuracy.spread)
+    advice = "" if word == verdict.GOOD else _advice(setup, scale_share, bool(widened) and not agrees, dropped,
+                                                     doubted if parts.slip > 0.5 * bound else None,
+                                                     sigma > verdict.NOISE_LIMIT, word)
+    judgement = verdict.Judgement(word, accuracy.expected, bound, reference.value, reason, advice, parts,
+                                  setup.dataset.n_points, reference, slip_line)
+    return Quality(accuracy.expected, reference.value, stage.prior_check, tests, notes, setup.dataset.n_points,
+                   prior_scale, post.choice, bound, scale_share, outcome=word, nominal=reference, crossval=cv,
+                   advice=advice, fit_change_rms=accuracy.fit_change, judgement=judgement)
+
+
+def _compliance_note(choice: ComplianceChoice | None, notes: list[str]) -> None:
+    if choice is not None:
+        notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
+                     + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
+                     + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
+                        "in the report" if choice.used else ""))
+
+
+def _result(setup: _Setup, ml: Objective, sol, stage: _MapStage, post: _Posterior, scaled: _Scaled, quality: Quality,
+            counter: PassCounter, robot: Robot, rejections: list[Rejection]) -> CalibrationResult:
+    """The grouped result object."""
+    problem, final, cols = setup.problem, stage.solution, setup.cols
+    crit_before, rms_before = problem.criterion(setup.tips_nominal)
+    crit_after, rms_after = problem.criterion(scaled.x1)
+    col_norm = np.linalg.norm(post.Jr1, axis=0)
+    sv = np.linalg.svd(post.Jr1 / np.where(col_norm > 0, col_norm, 1.0), compute_uv=False)
+    names = identify.parameter_names(setup.chain)
+    model = CalibratedModel(robot, setup.chain, scaled.params, scaled.tcp, setup.tcp_nominal, post.compliance_values)
     uncertainty = Uncertainty(
-        std=std, sigma=sigma, predicted_tip_rms=float(np.sqrt(np.mean(tip_var))),
+        std=post.std, sigma=stage.sigma, predicted_tip_rms=float(np.sqrt(np.mean(post.tip_var))),
         condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
-        damped=_damped_directions(Jr1, sigma, kinematic, cols, names, W) if objective is not ml else [],
+        damped=(_damped_directions(post.Jr1, stage.sigma, setup.kinematic, cols, names, stage.whiten)
+                if stage.objective is not ml else []),
     )
     solve = SolveSummary(x=final.x, cost=float(final.cost), jac=final.jac, status=int(final.status),
                          message=str(final.message), passes=counter.passes, history=counter.history)
@@ -905,6 +996,8 @@ def _distance_tests(setup: _Setup, u: np.ndarray, Jr: np.ndarray, r: np.ndarray,
     mean_var = sigma**2 * (1.0 / counts[problem.pairs[:, 0]] + 1.0 / counts[problem.pairs[:, 1]] + 2.0)
     labels = setup.dataset.labels
     pairs = [(labels[a], labels[b]) for a, b in problem.pairs]
+    stated = {(d.a, d.b): d.tolerance for d in setup.dataset.distances}
+    mean_var = mean_var + np.array([stated.get(ab, stated.get(ab[::-1], 0.0)) ** 2 for ab in pairs])  # as measured
     if len(pairs) == 1:
         where = _length_columns(setup)  # into u
         lengths = setup.cols[where]
@@ -953,12 +1046,28 @@ def _workspace_spread(kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray,
     return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
+@dataclass(frozen=True)
+class _Accuracy:
+    """The predicted workspace RMS tip error [m] of the calibrated model (``expected``) and its
+    bound (before a single distance's slip), the bound's mean squares [m²] by source (noise, prior,
+    scale), the RMS tip change the fit makes (``fit_change``) and the workspace tips' RMS
+    ``spread`` about their centroid [m]."""
+
+    expected: float
+    bound: float
+    mean_squares: tuple[float, float, float]
+    fit_change: float
+    spread: float
+    per_metre: float = 0.0
+    """RMS workspace tip change [m] per metre of error in a single known distance (0 otherwise)."""
+
+
 def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
                         sigma: float, prior_info: np.ndarray, u: np.ndarray,
-                        scale_std: float = 0.0) -> tuple[float, float, float]:
-    """Predicted workspace RMS tip error [m] of the calibrated model (expected, and the bound the
-    verdict uses), and the nominal model's error as the data show it: how far the calibration
-    moves the tips (base aligned); ``kin``: the kinematics of the workspace configurations.
+                        scale_std: float = 0.0, distance_scale: float = 0.0) -> _Accuracy:
+    """Predicted workspace RMS tip error of the calibrated model (expected, and the bound the
+    verdict uses, in parts), and the nominal model's error as the data show it: how far the
+    calibration moves the tips (base aligned); ``kin``: the kinematics of the workspace configurations.
 
     The prediction is the mean squared error of the estimate propagated to the tips of
     ``WORKSPACE_SAMPLES`` configurations: the posterior covariance σ̂²(JᵀJ + σ̂²Λ)⁻¹ with the
@@ -966,7 +1075,9 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     b = −σ̂²(JᵀJ + σ̂²Λ)⁻¹Λu with the estimate u standing in for the truth. The bound weakens the
     prior by ``PRIOR_DOUBT``² (Λ/d²): where only the tolerances hold a direction, a claim should
     not rest on them being exact. Without a known distance the scale's relative uncertainty
-    ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound).
+    ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound); with one, its stated
+    tolerance ``distance_scale`` (relative) does. The bound's parts split the covariance exactly,
+    σ²H⁻¹ = σ²H⁻¹AH⁻¹ (noise) + σ²H⁻¹(σ²Λ/d²)H⁻¹ (prior), the prior's pull counted with the prior.
     """
     chain, cols = setup.chain, setup.cols
     ext = np.asarray(cols, dtype=int)
@@ -976,19 +1087,53 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
     Q = checks.alignment_basis(x, scale=False)
     spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
-    out = []
+    out, parts = [], (0.0, 0.0, 0.0)
     for doubt in (1.0, checks.PRIOR_DOUBT):
-        H = JtJ + sigma**2 * prior_info / doubt**2
-        H_inv = np.linalg.pinv(H)
+        prior = sigma**2 * prior_info / doubt**2
+        H_inv = np.linalg.pinv(JtJ + prior)
         bias = np.zeros(len(ext))
-        bias[:P] = (-sigma**2 * H_inv @ (prior_info @ u / doubt**2))[:P]
+        bias[:P] = (-H_inv @ (prior @ u))[:P]
         cov = np.zeros((len(ext), len(ext)))
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
-        geometric = (checks.projected_rms(Ju, cov + np.outer(bias, bias), Q) if doubt == 1.0 else
-                     verdict.rms_quantile(Ju, cov, bias, Q))  # the bound: a quantile, not the mean
-        out.append(float(np.hypot(geometric, (1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std * spread)))
+        scale = np.hypot((1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std, distance_scale) * spread
+        if doubt == 1.0:
+            geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+        else:
+            geometric = verdict.rms_quantile(Ju, cov, bias, Q)  # the bound: a quantile, not the mean
+            noise_cov = np.zeros_like(cov)
+            noise_cov[:P, :P] = (sigma**2 * H_inv @ JtJ @ H_inv)[:P, :P]
+            noise_ms = checks.projected_rms(Ju, noise_cov, Q) ** 2
+            prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q) ** 2
+            parts = (noise_ms, max(prior_ms, 0.0), scale**2)
+        out.append(float(np.hypot(geometric, scale)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
-    return out[0], max(out), checks.aligned_rms(x_nominal, x)  # a weaker prior pulls less: keep the larger
+    # a weaker prior pulls less: keep the larger
+    return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread,
+                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q))
+
+
+def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray) -> float:
+    """RMS workspace tip change [m] (base aligned) per metre of error in the single known distance
+    (0 without exactly one): the fit's sensitivity to the given value, δu = H⁻¹ J_dᵀ w_d δd
+    (Gauss–Newton at the MAP solution, H = JᵀJ + σ²Λ; the distance row is w_d (d(u) − given)),
+    through the workspace Jacobian ``Ju``. A slipped distance scales the arm and, where the prior
+    holds lengths near nominal, bends it too: more than the slip's uniform scale alone."""
+    problem = setup.problem
+    if len(problem.pairs) != 1:
+        return 0.0
+    m, P = problem.n_tip_rows, Ju.shape[1]
+    row = J[m] * float(problem.pair_weights[0])
+    du = np.linalg.pinv(J.T @ J + prior) @ row
+    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q)
+
+
+def _distance_tolerance(setup: _Setup) -> float:
+    """The relative length-scale σ the known distances' stated tolerances leave (0 when they are
+    taken as exact, or there are none): the distances combined as independent measurements."""
+    ds = setup.dataset
+    if not ds.distances or any(d.tolerance <= 0.0 for d in ds.distances):
+        return 0.0
+    return float(1.0 / np.sqrt(sum((d.metres / d.tolerance) ** 2 for d in ds.distances)))
 
 
 def _prior_covariance(setup: _Setup, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -1056,23 +1201,22 @@ def _widened_notes(prior_scale: dict[str, float] | None, origin: OriginTolerance
 
 
 def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str], doubted: str | None = None,
-            noisy: bool = False) -> str:
-    """What would make a result that is short of GOOD better, in words."""
+            noisy: bool = False, word: str = verdict.WEAK) -> str:
+    """What would make a result that is short of GOOD better, in words (the verdict's reason is
+    said by the verdict itself, once)."""
     ds = setup.dataset
     if noisy:
-        return ("the tips scatter more than any touch noise (see the notes): were some points touched with another "
-                "tool, did a fixture move, is it the right robot, or has the arm that much play? Record again with "
-                "one tool and fixtures held still (--accept-weak writes this result anyway)")
+        return ("were some points touched with another tool, did a fixture move, is it the right robot, or has the "
+                "arm that much play? Record again with one tool and fixtures held still")
     if doubted:
         return (f"the known distance {doubted} disagrees with the nominal link lengths' scale (see the notes) and alone "
                 "cannot be checked: re-measure it, and measure a second pair (e.g. p1-p2) so that the two check each other")
     if dropped:
-        return (f"point(s) {', '.join(dropped)} had to be dropped (see the notes), so what is left is not sure enough: "
-                "record them again with the same tool and fixtures held still, and calibrate again")
+        return ("record the dropped point(s) again with the same tool and fixtures held still (the notes say why "
+                "they were dropped), and calibrate again")
     if widened and ds.n_points < verdict.CROSSVAL_POINTS:
-        return (f"the prior had to be widened (see the notes) and {ds.n_points} points cannot check each other: touch "
-                f"at least {verdict.CROSSVAL_POINTS} points (or state the tolerances this URDF can be trusted to; "
-                "--accept-weak writes this result anyway)")
+        return (f"touch at least {verdict.CROSSVAL_POINTS} points so that each is checked by the others (or state the "
+                "tolerances this URDF can be trusted to)")
     if widened:
         return ("the prior had to be widened (see the notes): state the tolerances this URDF can be trusted to, "
                 "or touch more points so that each is checked by the others")

@@ -54,6 +54,9 @@ DISTANCE_Z_LIMIT = 3.3
 without it is refused: a stated false-alarm rate of 0.1 % (two-sided normal) for a correct one;
 measured over simulated sessions in ``scripts/distance_alarm.py``."""
 
+DISTANCE_Z_RATE_TEXT = "a correct distance is refused about once in 1000"
+"""What the refusal message claims of ``DISTANCE_Z_LIMIT``; ``scripts/false_alarms.py`` measures it."""
+
 DISTANCE_Z_WARN = 2.0
 """Beyond this many standard deviations a known distance is flagged in the notes."""
 

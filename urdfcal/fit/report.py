@@ -81,7 +81,8 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
                         "from_tolerances_mm": q.nominal.from_tolerances * 1e3,
                         "from_scatter_mm": None if q.nominal.from_scatter is None else q.nominal.from_scatter * 1e3,
                         "scatter_ratio": q.nominal.scatter_ratio, "used": q.nominal.used, "text": q.nominal.describe()},
-                    "fit_change_mm": None if q.fit_change_rms is None else q.fit_change_rms * 1e3},
+                    "fit_change_mm": None if q.fit_change_rms is None else q.fit_change_rms * 1e3,
+                    **_judgement(q.judgement)},
         "crossval": None if q.crossval is None else {
             "points": [{"label": t.label, "samples": t.samples, "statistic": t.statistic, "dof": t.dof,
                         "limit": t.limit, "rms_mm": t.rms * 1e3, "passed": t.passed} for t in q.crossval.points],
@@ -200,5 +201,19 @@ def summary_lines(report: dict, written_to: str | None = None) -> list[str]:
     nominal = report["verdict"].get("nominal")
     if nominal:
         lines.append(nominal["text"])
+    if report["verdict"].get("parts_text"):
+        lines.append(report["verdict"]["parts_text"])
+    if report["verdict"].get("slip"):
+        lines.append("known distance: " + report["verdict"]["slip"])
     lines.append("verdict: " + report["verdict"]["text"])  # the form of `urdfcal assess`
     return lines
+
+
+def _judgement(j) -> dict:
+    """The verdict's word, reason, bound in parts [mm] and slip line, for the report."""
+    if j is None:
+        return {}
+    return {"word": j.word, "reason": j.reason,
+            "parts_mm": {"noise": j.parts.noise * 1e3, "prior": j.parts.prior * 1e3, "scale": j.parts.scale * 1e3,
+                         "slip": j.parts.slip * 1e3},
+            "parts_text": j.parts.describe(), "slip": j.slip}

@@ -29,7 +29,7 @@ from . import checks, identify
 from . import verdict as verdict_rules
 from .crossval import CrossValidation
 from .outliers import RobustWeights
-from .verdict import GOOD, NOT_BETTER, WEAK, NominalReference
+from .verdict import GOOD, NOT_BETTER, NominalReference
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,8 @@ class Quality:
     crossval: CrossValidation | None = None
     advice: str = ""
     fit_change_rms: float | None = None
+    judgement: verdict_rules.Judgement | None = None
+    """The verdict (:func:`urdfcal.fit.verdict.decide`): its word, figures, bound in parts and reason."""
 
     @property
     def bound(self) -> float:
@@ -148,24 +150,13 @@ class Quality:
     def verdict(self) -> str:
         """One line, ``GOOD: …``, ``WEAK: …`` or ``NOT-BETTER: …``: expected error, its bound and
         the nominal error over the workspace (mm), the bound's ratio to nominal, and for anything
-        short of GOOD the advice that would make it better."""
-        pred, bound, nom, ratio = self._figures()
-        kind = self.verdict_outcome()
-        source = f" from {self.nominal.used}" if self.nominal is not None else ""
-        figures = f"expected {pred} mm (up to {bound} mm; nominal {nom} mm{source}; {ratio:.2f}x)"
-        if self.points < checks.MIN_POINTS:
-            return (f"{kind}: {self.points} fixed point only: nothing checks the fit away from it ({figures}): "
-                    f"{self.advice or f'touch at least {checks.MIN_POINTS} points spread over the workspace'}")
-        if kind == GOOD:
-            return f"{kind}: {figures}"
-        unchecked = (self.points < verdict_rules.CROSSVAL_POINTS and self.prior_scale is not None
-                     and max(self.prior_scale.values(), default=1.0) > verdict_rules.WIDENED_PRIOR)
-        what = ("a sure improvement, not yet a good one" if kind == WEAK else
-                "the calibrated arm might be worse than nominal" if ratio >= 1.0 else
-                "better than nominal by the bound, but the data put the arm beyond its tolerances and no point "
-                "checks the others, so not surely" if unchecked else
-                "better than nominal by the bound, but the session lost a point, so not surely")
-        return f"{kind}: {figures}: {what}; {self.advice or 'record more points and orientations, tilted in several directions'}"
+        short of GOOD its reason and the advice that would make it better
+        (:meth:`urdfcal.fit.verdict.Judgement.line`)."""
+        if self.judgement is not None:
+            return self.judgement.line()
+        word = self.verdict_outcome()
+        return verdict_rules.Judgement(word, self.predicted_workspace_rms, self.bound, self.nominal_workspace_rms,
+                                       advice=self.advice, points=self.points, reference=self.nominal).line()
 
 
 @dataclass(frozen=True)
@@ -320,12 +311,13 @@ class CalibrationResult:
 
         return "\n".join(summary_lines(self.report()))
 
-    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False, accept_weak: bool = False,
-                   require_good: bool = False) -> Path:
+    def write_urdf(self, path: Path | str, tcp_name: str = "tcp", force: bool = False, write_not_better: bool = False,
+                   require_good: bool = False, accept_weak: bool | None = None) -> Path:
         """Write the corrected URDF (see :meth:`CalibratedModel.write_urdf`), as ``urdfcal
         calibrate`` would: a result that may not improve on nominal (NOT-BETTER) only with
-        ``accept_weak=True``, anything short of GOOD not at all with ``require_good=True``; the
-        session's own data file is never replaced (not even with ``force``).
+        ``write_not_better=True``, anything short of GOOD not at all with ``require_good=True``; the
+        session's own data file is never replaced (not even with ``force``). ``accept_weak`` is the
+        old name of ``write_not_better`` (deprecated: it never concerned WEAK results).
 
         Raises:
             CalibrationError: the verdict does not allow writing (the message names the argument).
@@ -333,10 +325,16 @@ class CalibrationResult:
         """
         from ..errors import CalibrationError
 
+        if accept_weak is not None:
+            import warnings
+
+            warnings.warn("write_urdf(accept_weak=...) is renamed write_not_better=...: it writes a NOT-BETTER result",
+                          DeprecationWarning, stacklevel=2)
+            write_not_better = write_not_better or bool(accept_weak)
         q = self.quality
         if require_good and not q.good:
             raise CalibrationError(f"verdict: {q.verdict()} (nothing written: require_good=True)")
-        if not q.improves and not accept_weak:
-            raise CalibrationError(f"verdict: {q.verdict()} (nothing written; accept_weak=True writes it anyway)")
+        if not q.improves and not write_not_better:
+            raise CalibrationError(f"verdict: {q.verdict()} (nothing written; write_not_better=True writes it anyway)")
         source = self.dataset.source
         return self.model.write_urdf(path, tcp_name, force, inputs=() if source is None else (source,))

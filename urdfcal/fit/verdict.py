@@ -168,27 +168,192 @@ def nominal_reference(from_tolerances: float, kappa: float | None, shape: float 
     return NominalReference(from_tolerances, from_scatter, kappa, used)
 
 
+MIN_SPREAD = 1e-3
+"""m: a workspace whose tips spread less than this about their centroid cannot be judged: the
+verdict integrates the error over configurations within the joint limits, and limits of [0, 0]
+(a URDF ``<limit>`` without ``lower``/``upper``) collapse them onto one pose, where every error
+is zero and any result would look GOOD."""
+
+MIN_NOMINAL = 1e-6
+"""m: a nominal reference below this is empty (nothing to improve on, or nothing measured)."""
+
+
+@dataclass(frozen=True)
+class BoundParts:
+    """What the bound is made of [m]: its four mean-square shares, each scaled so that the parts
+    add in quadrature to the bound (a part is bound·√(its share of the mean square)).
+
+    Attributes:
+        noise: the touch and encoder noise propagated through the fit (σ²H⁻¹AH⁻¹, A = JᵀJ).
+        prior: directions the data see weakly and the tolerance prior holds (σ²H⁻¹PH⁻¹ and
+            the prior's pull on the estimate, P the prior information).
+        scale: the length scale: without a known distance the nominal lengths' (× the scale
+            doubt), with one the distance's stated tolerance.
+        slip: a possible slip of a single known distance, in proportion to the evidence for one.
+    """
+
+    noise: float = 0.0
+    prior: float = 0.0
+    scale: float = 0.0
+    slip: float = 0.0
+
+    @staticmethod
+    def of(bound: float, noise_ms: float, prior_ms: float, scale_ms: float, slip_ms: float) -> "BoundParts":
+        """Parts of ``bound`` in proportion to the mean squares [m²] of each source."""
+        total = noise_ms + prior_ms + scale_ms + slip_ms
+        if not (total > 0.0 and bound > 0.0):
+            return BoundParts()
+        f = bound / math.sqrt(total)
+        return BoundParts(*(f * math.sqrt(max(v, 0.0)) for v in (noise_ms, prior_ms, scale_ms, slip_ms)))
+
+    def describe(self) -> str:
+        """One line: the parts in mm."""
+        names = (("noise", self.noise), ("weakly observed directions held by the prior", self.prior),
+                 ("length scale", self.scale), ("a possible slip of the known distance", self.slip))
+        return ("the 'up to' figure is made of (mm, adding in quadrature): "
+                + ", ".join(f"{name} {value * 1e3:.3f}" for name, value in names if value > 0.0 or name == "noise"))
+
+
+SLIP_PRIOR = 0.02
+"""Prior probability that a single known distance was measured wrong by more than its stated
+tolerance (a tape read off by a graduation, the wrong pair of points): the slip test's evidence
+(:func:`slip_probability`) updates it."""
+
+SLIP_WIDTH = 5.0
+"""A slip is taken to be this many test standard deviations in size (RMS): slips are tape
+graduations and mis-read digits, much larger than what the arm's own scale resolves."""
+
+
+def slip_probability(z: float) -> float:
+    """Posterior probability that a single known distance with test statistic ``z`` is a slip:
+    z ~ N(0, 1) if it is right, N(0, 1 + SLIP_WIDTH²) if it slipped, prior SLIP_PRIOR.
+    0.026 at |z| = 2, 0.24 at 3, 0.43 at the refusal limit 3.3."""
+    if not math.isfinite(z):
+        return 1.0
+    k2 = SLIP_WIDTH**2
+    log_lr = 0.5 * z * z * k2 / (1.0 + k2) - 0.5 * math.log1p(k2)
+    odds = SLIP_PRIOR / (1.0 - SLIP_PRIOR) * math.exp(min(log_lr, 700.0))
+    return odds / (1.0 + odds)
+
+
+def slip_share(z: float) -> float:
+    """How much of a single known distance's possible slip the bound carries, 0–1, from its test
+    ``z``: the slip's probability (:func:`slip_probability`) against the bound's tail
+    1 − ``BOUND_QUANTILE``, so that a slip likelier than the tail enters whole and a less likely one
+    in proportion: 0.03 at |z| = 0.5, 0.12 at 1, 0.53 at 2, whole from 2.3. A correct distance
+    (|z| < 1 in two sessions of three) carries little of it; a 10 mm slip on a Panda's longest pair
+    that its test sees (z = 2.2–3.3, below the refusal) nearly all or all of it. (Leaving an
+    unlikely slip out and raising the quantile instead, the exact mixture quantile, let a +2.6σ
+    slip be GOOD at 0.8x nominal.)"""
+    return min(1.0, slip_probability(z) / (1.0 - BOUND_QUANTILE))
+
+
+SLIP_UPPER = 1.645
+"""The slip a test statistic z implies is taken at its one-sided 95 % upper value, |z| + this
+standard deviations of the test (given − predicted underestimates a slip when the nominal lengths
+happen to err the same way: a 10 mm slip on a Panda read as 6.3 mm at +2.3σ)."""
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """The verdict on one calibrated session: the one sentence a user acts on.
+
+    Attributes:
+        word: ``GOOD``, ``WEAK`` or ``NOT-BETTER``.
+        expected: predicted workspace RMS tip error of the calibrated model [m] (base aligned).
+        bound: the ``BOUND_QUANTILE`` quantile of that error [m], the figure compared with nominal.
+        nominal: the nominal model's reference error [m] (``reference`` says where it comes from).
+        reason: why the word is not GOOD, said once ("" for GOOD).
+        advice: what would make it better ("" for GOOD).
+        parts: what the bound is made of.
+        points: fixed points the result rests on.
+        reference: both nominal figures and which one is used (None when not computed).
+        slip: the line on a single known distance's possible slip (None with 0 or ≥ 2 distances).
+    """
+
+    word: str
+    expected: float
+    bound: float
+    nominal: float
+    reason: str = ""
+    advice: str = ""
+    parts: BoundParts = BoundParts()
+    points: int = 0
+    reference: NominalReference | None = None
+    slip: str | None = None
+
+    @property
+    def ratio(self) -> float:
+        """bound / nominal, from the printed figures (3 decimals in mm), so the line agrees with itself."""
+        bound, nom = float(f"{self.bound * 1e3:.3f}"), float(f"{self.nominal * 1e3:.3f}")
+        return bound / nom if nom > 0 else math.inf
+
+    @property
+    def written(self) -> bool:
+        """GOOD or WEAK: a sure improvement, written by default."""
+        return self.word != NOT_BETTER
+
+    def figures(self) -> str:
+        source = f" from {self.reference.used}" if self.reference is not None else ""
+        return (f"expected {self.expected * 1e3:.3f} mm (up to {self.bound * 1e3:.3f} mm; nominal "
+                f"{self.nominal * 1e3:.3f} mm{source}; {self.ratio:.2f}x)")
+
+    def line(self) -> str:
+        """``WORD: figures[: reason; advice]``."""
+        if self.word == GOOD:
+            return f"{GOOD}: {self.figures()}"
+        tail = "; ".join(t for t in (self.reason, self.advice) if t)
+        return f"{self.word}: {self.figures()}" + (f": {tail}" if tail else "")
+
+
+def decide(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
+           dropped: tuple[str, ...] | list[str] = (), noise: float = 0.0,
+           spread: float = math.inf) -> tuple[str, str]:
+    """The one rule: (word, reason) for a calibrated session (reason "" for GOOD).
+
+    In order: a degenerate workspace (tips spread < ``MIN_SPREAD``) or an empty nominal reference
+    cannot be judged; fewer than :data:`checks.MIN_POINTS` points leave nothing to check the fit
+    away from its point; tips still scattering beyond ``NOISE_LIMIT`` [m per axis, ``noise``] are
+    not one arm and one tool; a bound not below nominal might make the arm worse; a prior the
+    evidence widened beyond ``WIDENED_PRIOR`` (``widened``) with fewer than ``CROSSVAL_POINTS``
+    points is unchecked — one glitched row of a 2 × 10 Panda session widened the rotations 6× and
+    was written WEAK "up to 6.8 mm" at 16.4 mm. GOOD when bound ≤ ``GOOD_RATIO``·nominal (unless
+    a widened prior is not confirmed by the cross-validation); otherwise a session that lost a
+    whole point (``dropped``: another tool, a moved fixture) is NOT-BETTER, as the bound describes
+    the model and the session has shown an error it does not; else WEAK.
+    """
+    if not spread >= MIN_SPREAD:
+        return NOT_BETTER, (f"cannot be judged: the configurations within the joint limits hold the tool tip within "
+                            f"{spread * 1e3:.3f} mm of one place (joint limits of zero width, e.g. a <limit> without "
+                            "lower/upper?), so every error over them is zero")
+    if not nominal >= MIN_NOMINAL:
+        return NOT_BETTER, "cannot be judged: the nominal model's reference error is zero, so nothing shows an improvement"
+    if points < checks.MIN_POINTS:
+        return NOT_BETTER, f"{points} fixed point only: nothing checks the fit away from it"
+    if noise > NOISE_LIMIT:
+        return NOT_BETTER, (f"the calibrated tips still scatter {noise * 1e3:.3f} mm per axis about their points, more "
+                            f"than touch noise (limit {NOISE_LIMIT * 1e3:g} mm): the points are not met by one arm and "
+                            "one tool")
+    if not bound < nominal:
+        return NOT_BETTER, "the calibrated arm might be worse than nominal"
+    if widened and points < CROSSVAL_POINTS:
+        return NOT_BETTER, ("better than nominal by the bound, but the data put the arm beyond its tolerances and no "
+                            "point checks the others, so not surely")
+    if bound <= GOOD_RATIO * nominal and not (widened and not crossval_agrees):
+        return GOOD, ""
+    if dropped:
+        return NOT_BETTER, (f"better than nominal by the bound, but the session lost point(s) {', '.join(dropped)}, "
+                            "so not surely")
+    if widened and not crossval_agrees:
+        return WEAK, ("a sure improvement, but the data put the arm beyond its tolerances and the cross-validation "
+                      "does not confirm it, so at best WEAK")
+    return WEAK, "a sure improvement, not yet a good one"
+
+
 def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
             dropped: bool = False, noise: float = 0.0) -> str:
-    """GOOD, WEAK or NOT-BETTER (see the module docstring).
-
-    ``points`` below :data:`checks.MIN_POINTS` is NOT-BETTER (nothing checks the fit away from its
-    one point); ``widened`` (a prior family beyond ``WIDENED_PRIOR``) without the cross-validation
-    agreeing caps the outcome at WEAK, and with fewer than ``CROSSVAL_POINTS`` points (no point can
-    be predicted from the others) makes it NOT-BETTER: one glitched row of a 2 × 10 Panda session
-    widened the rotations 6× and was written WEAK "up to 6.8 mm" at 16.4 mm, 2.8× the nominal arm. ``dropped`` (a whole point of the session had to be left
-    out: another tool, a moved fixture) makes a WEAK result NOT-BETTER: the bound describes the
-    model, and the session has shown an error the model does not; only a GOOD one is sure enough.
-    ``noise`` [m per axis], the calibrated session's noise level, beyond :data:`NOISE_LIMIT` is
-    NOT-BETTER: the data do not fit one arm and one tool.
-    """
-    if points < checks.MIN_POINTS or not (nominal > 0) or not bound < nominal or noise > NOISE_LIMIT:
-        return NOT_BETTER
-    if widened and points < CROSSVAL_POINTS:
-        return NOT_BETTER  # the data say the arm is far off its URDF, and no point can check the others
-    if bound <= GOOD_RATIO * nominal and not (widened and not crossval_agrees):
-        return GOOD
-    return NOT_BETTER if dropped else WEAK
+    """The word of :func:`decide` alone (``dropped``: whether a point was lost)."""
+    return decide(bound, nominal, points, widened, crossval_agrees, ("?",) if dropped else (), noise)[0]
 
 
 FAMILY_WORDS = {
