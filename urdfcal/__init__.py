@@ -33,6 +33,7 @@ _EXPORTS = {
     "read_socket_folders": "session.sockets",
     # calibration
     "calibrate": "fit.calibration", "Prior": "fit.calibration",
+    "judge_session": "fit.judge", "Judged": "fit.judge", "Judgement": "fit.verdict",
     "CalibrationResult": "fit.result", "CalibratedModel": "fit.result", "Uncertainty": "fit.result", "SolveSummary": "fit.result",
     "Scatter": "fit.result", "Quality": "fit.result", "Rejection": "fit.result",
     # kinematics and DH
@@ -53,7 +54,9 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time names load lazily
     from .fit.calibration import Prior, calibrate
     from .fit.cost import model_tips
     from .fit.evaluate import Consistency, consistency
+    from .fit.judge import Judged, judge_session
     from .fit.result import CalibratedModel, CalibrationResult, Quality, Rejection, Scatter, SolveSummary, Uncertainty
+    from .fit.verdict import Judgement
     from .model.dh import DHChain, chain_from_robot
     from .model.dh import table as dh_table
     from .model.robot import LoadOptions, Robot, list_profiles, load_robot

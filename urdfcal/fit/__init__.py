@@ -5,7 +5,7 @@ Levenberg–Marquardt (``objective``, ``lm``), what is identifiable (``identify`
 robust weights (``screen``, ``outliers``), a plan is not a recording (``plausible``), the prior
 in URDF terms (``tolerances``: Σ_φ from joint-origin tolerances), the statistical checks and
 evidence (``checks``), leave-one-point-out cross-validation (``crossval``), the three-outcome
-verdict (``verdict``), the calibration pipeline (``calibration``), its grouped result
+verdict (``verdict``: the one rule), the judge every command asks (``judge``), the calibration pipeline (``calibration``), its grouped result
 (``result``), the JSON report built from a result (``report``) and consistency figures for real
 data (``evaluate``, ``realdata``).
 
@@ -18,6 +18,9 @@ from .._lazy import lazy_exports
 
 _EXPORTS = {
     "calibrate": "calibration",
+    "judge_session": "judge",
+    "Judged": "judge",
+    "Judgement": "verdict",
     "Prior": "calibration",
     "CalibrationResult": "result",
     "pivot_tcp": "pivot",
