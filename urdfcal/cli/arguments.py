@@ -144,6 +144,37 @@ def distances_from_args(raw) -> list:
     return out
 
 
+def add_distance_tolerance_arg(p: argparse.ArgumentParser) -> None:
+    """``--distance-tolerance-mm``: the known distances' standard uncertainty as measured."""
+    p.add_argument("--distance-tolerance-mm", type=float, default=None, metavar="MM",
+                   help="standard uncertainty of each known distance as measured (default 0: exact, a caliper on a "
+                        "machined plate; a tape measure: 0.5). Its test and the bound's scale part carry it")
+
+
+def distance_tolerance(args) -> float:
+    """``--distance-tolerance-mm`` in metres (0 when not given); a bad value is one DataError line."""
+    from ..errors import DataError
+
+    given = getattr(args, "distance_tolerance_mm", None)
+    if given is None:
+        return 0.0
+    if not (np.isfinite(given) and 0.0 <= given <= MAX_DISTANCE_TOLERANCE_MM):
+        raise DataError(f"--distance-tolerance-mm {given:g}: give the distance's standard uncertainty in millimetres, "
+                        f"0 to {MAX_DISTANCE_TOLERANCE_MM:g}")
+    return given * 1e-3
+
+
+MAX_DISTANCE_TOLERANCE_MM = 50.0
+"""mm: a larger uncertainty is no known distance (or metres typed for millimetres)."""
+
+
+def with_tolerance(distances: list, tolerance: float) -> list:
+    """The distances with ``tolerance`` [m] as their stated uncertainty."""
+    from dataclasses import replace
+
+    return [replace(d, tolerance=tolerance) for d in distances] if tolerance else list(distances)
+
+
 def load_session(args, robot):
     """The session of ``--data`` (``--degrees``) with ``--distance`` / ``--distances``, fully checked
     for ``robot`` (:func:`urdfcal.session.data.read_session`); its warnings go to stderr."""
@@ -155,6 +186,7 @@ def load_session(args, robot):
     given = distances_from_args(getattr(args, "distance", []))
     if getattr(args, "distances", None):
         given += read_distances(args.distances)
+    given = with_tolerance(given, distance_tolerance(args))
     ds = read_session(args.data, robot, distances=given, degrees=args.degrees)
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)

@@ -40,6 +40,9 @@ class Distance:
     metres: float
     origin: str = field(default="--distance", compare=False)
     """Where it was given (``--distance``, or ``file:line``), for error messages."""
+    tolerance: float = 0.0
+    """m: its standard uncertainty as measured (``--distance-tolerance``); 0 takes it as exact (a
+    caliper on a machined plate). The distance's test and the bound's scale part carry it."""
 
 
 class FrozenList(list):
@@ -223,7 +226,56 @@ def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:
     others = [name for name in robot.model.names[1:] if name not in robot.joint_names]
     ds = read_csv(Path(path), robot.joint_names, degrees=degrees, prismatic=robot.prismatic, limits=robot.joint_limits(),
                   other_joints=others)
-    return ds.with_distances(distances)
+    ds = ds.with_distances(distances)
+    check_distance_units(robot, ds.distances)
+    return ds
+
+
+TOOL_ALLOWANCE = 0.5
+"""m: how far beyond the tool frame a pointer may reach, on each of the two points (a long
+probe): the largest distance two touched points can be apart is the tool frame's workspace
+diameter plus twice this."""
+
+
+def reach_limit(robot) -> float:
+    """The largest distance [m] two points the arm touches can be apart: the diameter of the tool
+    frame's positions over configurations spread within the joint limits, plus 2·``TOOL_ALLOWANCE``."""
+    x = robot.frame_poses(robot.spread_angles(REACH_SAMPLES))[:, :3, 3]
+    d2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=2)
+    return float(np.sqrt(d2.max())) + 2.0 * TOOL_ALLOWANCE
+
+
+MIN_DISTANCE_GUESS = 0.01
+"""m: no unit is suggested that would make the distance shorter than this (the shortest accepted)."""
+
+REACH_SAMPLES = 200
+"""Configurations the tool frame's workspace diameter is taken over."""
+
+UNIT_FACTORS = ((1000.0, "millimetres"), (100.0, "centimetres"))
+"""(factor to metres, unit name) of the units a distance typed for metres is likely in."""
+
+
+def check_distance_units(robot, distances) -> None:
+    """Refuse, before any work, a known distance no two points of this arm can be apart: a value in
+    millimetres (or centimetres, inches) given for metres. The message names where it was given
+    and the value in metres it probably meant.
+
+    Raises:
+        DataError: one line naming the distance's origin (``--distance A B V`` or ``file:line``).
+    """
+    limit = None
+    for d in distances:
+        if not isinstance(d, Distance) or not (math.isfinite(d.metres) and d.metres > 0):
+            continue  # Dataset.with_distances refuses those, naming them
+        if limit is None:
+            limit = reach_limit(robot)
+        if d.metres <= limit:
+            continue
+        guesses = [f"{unit} ({d.metres / f:.6g} m)" for f, unit in UNIT_FACTORS
+                   if MIN_DISTANCE_GUESS <= d.metres / f <= limit]
+        hint = (f"is it in {' or '.join(guesses)}? Give it in metres" if guesses else "give the distance in metres")
+        raise DataError(f"{d.origin}: {d.metres:g} m is farther apart than any two points robot '{robot.name}' can "
+                        f"touch (at most {limit:.2f} m): {hint}")
 
 
 LIMIT_MARGIN = float(np.deg2rad(2.0))
@@ -465,6 +517,9 @@ def check_distances(ds: Dataset, distances: list[Distance]) -> list[Distance]:
             raise DataError(f"{d.origin}: '{d.a}' to itself")
         if not (math.isfinite(d.metres) and d.metres > 0):
             raise DataError(f"{d.origin}: {d.a} {d.b} {d.metres} is not a positive finite length in metres")
+        if not (isinstance(d.tolerance, (int, float)) and math.isfinite(d.tolerance) and 0.0 <= d.tolerance < d.metres):
+            raise DataError(f"{d.origin}: tolerance {d.tolerance!r} is not a standard uncertainty in metres "
+                            "(finite, >= 0, below the distance)")
         key = frozenset((d.a, d.b))
         if key in out and out[key].metres != d.metres:
             raise DataError(f"{d.origin}: {d.a} {d.b} given twice with different values ({out[key].metres}, {d.metres})")
