@@ -5,6 +5,7 @@ The library calls they wrap return plain results; everything written or printed 
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -12,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, UrdfcalError
+from ..errors import CalibrationError, DataError, UrdfcalError
 from .arguments import (
+    add_distance_tolerance_arg,
     add_robot_args,
     add_tolerance_args,
     load_session,
@@ -140,9 +142,10 @@ def _add_calibration_args(p) -> None:
                    help="also consider joint compliance under gravity (used only if the evidence favours it)")
     p.add_argument("--fixed-prior", action="store_true",
                    help="hold the tolerances as stated (default: the data may widen them, per family)")
-    p.add_argument("--accept-weak", action="store_true",
+    p.add_argument("--write-not-better", action="store_true",
                    help="also write a NOT-BETTER result, one that might not improve on nominal (default: exit 2, "
                         "nothing written; GOOD and WEAK results are written)")
+    p.add_argument("--accept-weak", action="store_true", dest="accept_weak", help=argparse.SUPPRESS)
     p.add_argument("--require-good", action="store_true",
                    help="exit 2 and write nothing unless the verdict is GOOD (for pipelines)")
 
@@ -176,6 +179,7 @@ def _add_distance_args(p) -> None:
         help="known distance between fixed points A and B (repeatable)",
     )
     p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
+    add_distance_tolerance_arg(p)
 
 
 def _add_simulation_args(p) -> None:
@@ -258,7 +262,6 @@ def _progress(stage: str, iteration: int, cost: float) -> None:
 
 def cmd_calibrate(args) -> int:
     from ..files import OutputPlan
-    from ..fit.calibration import calibrate
     from ..fit.report import build_report, summary_lines
     from ..fit.report import dumps as report_dumps
     from ..model.robot import load_robot
@@ -276,9 +279,10 @@ def cmd_calibrate(args) -> int:
         ds = load_session(args, robot)
         if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
-        if args.accept_weak and args.require_good:
-            raise UrdfcalError("--accept-weak and --require-good contradict each other: give one of them")
-        result = calibrate(robot, ds, prior=prior, progress=_progress, compliance=args.compliance)
+        _write_not_better(args)
+        if args.write_not_better and args.require_good:
+            raise UrdfcalError("--write-not-better and --require-good contradict each other: give one of them")
+        result = _judged(robot, ds, prior, args)
         report = build_report(robot, ds, result)
         _check_verdict(args, result.quality)
         model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
@@ -327,13 +331,33 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _judged(robot, ds, prior, args):
+    """The calibration and its verdict, as every command judges (:mod:`urdfcal.fit.judge`); a
+    session calibrate refuses is the verdict ``REFUSED`` (exit 2, nothing written)."""
+    from ..fit.judge import judge_session
+
+    judged = judge_session(robot, ds, prior, compliance=args.compliance, progress=_progress)
+    if judged.result is None:
+        raise CalibrationError(f"{args.data}: verdict: {judged.line()}")
+    return judged.result
+
+
 def _check_verdict(args, quality) -> None:
-    """Refuse to write what the verdict does not allow: NOT-BETTER without --accept-weak,
+    """Refuse to write what the verdict does not allow: NOT-BETTER without --write-not-better,
     anything short of GOOD with --require-good (exit 2, nothing written)."""
     if args.require_good and not quality.good:
         raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written: --require-good)")
-    if not quality.improves and not args.accept_weak:
-        raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written; --accept-weak writes it anyway)")
+    if not quality.improves and not args.write_not_better:
+        raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written; --write-not-better writes it "
+                           "anyway)")
+
+
+def _write_not_better(args) -> None:
+    """The retired spelling ``--accept-weak`` still works, with one line saying its new name."""
+    if getattr(args, "accept_weak", False):
+        print("urdfcal: warning: --accept-weak is renamed --write-not-better (it writes a NOT-BETTER result; WEAK "
+              "results are written anyway)", file=sys.stderr)
+        args.write_not_better = True
 
 
 def _plot_pngs(robot, result) -> dict[str, bytes]:

@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UrdfcalError
 from .arguments import (
+    add_distance_tolerance_arg,
     add_robot_args,
     add_tolerance_args,
     nonnegative_float,
@@ -37,11 +37,12 @@ def register(sub) -> None:
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B (repeatable)")
     p.add_argument("--distances", type=Path, help="CSV of known distances a,b,metres (from import-sockets)")
+    add_distance_tolerance_arg(p)
     _add_noise_args(p)
     p.add_argument("--max-tilt-deg", type=positive_float, default=40.0,
                    help="tilt of the extra orientations suggested is 3/4 of this (default 40 deg)")
     p.add_argument("--fit", action="store_true",
-                   help="also run the calibration: use the data's own noise level and print its verdict")
+                   help="(always on now: assess runs calibrate's fit and gives its verdict)")
     add_tolerance_args(p)
     p.set_defaults(func=cmd_assess)
 
@@ -97,53 +98,91 @@ def _print_weak(weak) -> None:
 
 
 def cmd_assess(args) -> int:
-    from ..design.plan import assess
-    from ..errors import CalibrationError
-    from ..fit.calibration import calibrate
+    """``assess``: calibrate's verdict on the session (the same judge), with what the session
+    determines and how to make it better. A plan (rows not yet recorded) gets the verdict of a
+    simulated recording of it, said as "expected"."""
+    from ..fit.judge import judge_session
     from .arguments import load_session
 
     prior = prior_from_args(args)
     robot = _load_robot(args)
-    ds = load_session(args, robot)
-    sigma, fitted, refused = None, None, None
+    ds = load_session(args, robot)  # every input checked (distance units too) before any work
     planned = _plan_note(robot, ds)
     if planned is not None:
-        print(f"note: {planned}; assessed as planned (calibrate refuses it)")
-        refused = planned if args.fit else None
-    elif args.fit:
-        try:
-            fitted = calibrate(robot, ds, prior=prior)
-            sigma = max(fitted.uncertainty.sigma, SIGMA_FLOOR)
-        except CalibrationError as exc:
-            refused = " ".join(str(exc).splitlines())
-    a = assess(robot, ds, _noise(args), prior=prior, sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
-    nominal_source = "from the tolerances"
-    if fitted is not None and fitted.quality.nominal is not None:
-        # one nominal figure: the one calibrate's verdict is judged against (issue 24 item 8)
-        a = replace(a, nominal_rms=fitted.quality.nominal_workspace_rms)
-        nominal_source = f"as calibrate judges it, from {fitted.quality.nominal.used}"
-    print(f"session {args.data}: {a.n_samples} samples on {a.n_points} points, "
-          f"{len(ds.distances)} known distance(s)")
+        print(f"note: {planned}; calibrate would refuse this session as it is")
+        judged, what = _expected_judgement(robot, ds, args, prior), "expected verdict of a simulated recording of it"
+    else:
+        judged, what = judge_session(robot, ds, prior), "verdict"
+    sigma = None if judged.result is None else max(judged.result.uncertainty.sigma, SIGMA_FLOOR)
+    print(f"session {args.data}: {ds.n_samples} samples on {ds.n_points} points, {len(ds.distances)} known distance(s)")
+    _print_design(robot, ds, args, prior, sigma, judged)
+    print(f"{what}: {judged.line()}")
+    if planned is None:
+        print("calibrate would " + {"GOOD": "write the result (exit 0)",
+                                    "WEAK": "write the result (exit 0); with --require-good it writes nothing (exit 2)",
+                                    "NOT-BETTER": "write nothing (exit 2; --write-not-better writes it)",
+                                    "REFUSED": "refuse the session (exit 2)"}[judged.word])
+    return 2 if judged.word == "REFUSED" and planned is None else 0
+
+
+def _print_design(robot, ds, args, prior, sigma, judged) -> None:
+    """What the session determines and its weak directions (linearised at nominal, with the fit's
+    noise level when there is a fit), for advice; the verdict is the judge's, not this."""
+    from ..design.plan import assess
+    from ..errors import CalibrationError
+
+    try:
+        a = assess(robot, ds, _noise(args), prior=prior, sigma=sigma, max_tilt=float(np.deg2rad(args.max_tilt_deg)))
+    except CalibrationError as exc:  # no TCP from these orientations: the verdict says so
+        print(f"design: {' '.join(str(exc).split())}")
+        return
     print(f"identifiable parameters: {a.identified} of {a.structural} (a rich session's)")
-    source = (f"the data's own after a fit, at least {SIGMA_FLOOR * 1e3:g} mm" if sigma is not None
+    source = (f"the data's own after the fit, at least {SIGMA_FLOOR * 1e3:g} mm" if sigma is not None
               else "--touch-mm and --encoder-urad")
-    print(f"noise assumed: {a.sigma * 1e3:.3f} mm per axis ({source})")
-    print(f"predicted workspace error after calibrating: {a.predicted_rms * 1e3:.3f} mm RMS "
-          f"(nominal {nominal_source}: {a.nominal_rms * 1e3:.3f} mm)")
+    print(f"noise: {a.sigma * 1e3:.3f} mm per axis ({source})")
     if not ds.distances:
-        print("  no known distance: the length scale rests on one nominal length being right to its tolerance; "
-              "in simulation the real scale error is often several times larger (see docs/results.md) — give one --distance")
+        print("  no known distance: the length scale rests on the nominal link lengths — give one --distance")
     _print_weak(a.weak)
-    print(f"{'verdict' if fitted is None else 'verdict before fitting (expected error, no bound)'}: {a.verdict()}")
-    if fitted is not None:
-        if fitted.quality.nominal is not None:
-            print(f"calibrate's verdict compares with the {fitted.quality.nominal.describe()}")
-        print(f"calibrate's verdict: {fitted.quality.verdict()}")
-        print(f"calibrate would {'write the result (exit 0)' if fitted.quality.improves else 'write nothing (exit 2)'}"
-              + ("" if fitted.quality.good else "; with --require-good it writes nothing (exit 2)"))
-    if refused is not None:
-        print(f"calibrate would refuse this session: {refused}")
-    return 0
+    q = None if judged.result is None else judged.result.quality
+    if q is not None:
+        if q.nominal is not None:
+            print(q.nominal.describe())
+        if q.judgement is not None:
+            print(q.judgement.parts.describe())
+            if q.judgement.slip:
+                print(f"known distance: {q.judgement.slip}")
+
+
+EXPECTED_DRAWS = 3
+"""Simulated recordings of a plan ``assess`` judges; the worst word is said (an expectation must
+not be more optimistic than calibrate on a recording)."""
+
+
+def _expected_judgement(robot, plan_ds, args, prior):
+    """The judge's verdict on simulated recordings of the plan ``plan_ds``: true arms drawn from
+    the tolerances, the touch noise of --touch-mm; the worst of ``EXPECTED_DRAWS`` draws."""
+    from ..design.rehearsal import rehearse
+    from ..fit.judge import REFUSED, judge_session
+    from ..fit.verdict import OUTCOMES
+
+    order = {w: i for i, w in enumerate((*OUTCOMES, REFUSED))}
+    worst = None
+    for seed in range(EXPECTED_DRAWS):
+        r = rehearse(robot, plan_ds.with_distances([]), np.random.default_rng(seed), touch_sigma=args.touch_mm * 1e-3,
+                     encoder_sigma=args.encoder_urad * 1e-6)
+        ds = r.session.dataset.with_distances(_same_pairs(plan_ds, r.session))
+        judged = judge_session(robot, ds, prior, data_errors_refuse=True)
+        if worst is None or order[judged.word] > order[worst.word]:
+            worst = judged
+    return worst
+
+
+def _same_pairs(plan_ds, session) -> list:
+    """The simulated session's true distances between the pairs the plan's distances name."""
+    from ..design.simulate import all_distances
+
+    wanted = {(d.a, d.b) for d in plan_ds.distances}
+    return [d for d in all_distances(session) if (d.a, d.b) in wanted]
 
 
 def _plan_note(robot, ds) -> str | None:

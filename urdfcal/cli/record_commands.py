@@ -21,7 +21,9 @@ import numpy as np
 
 from ..errors import DataError, UrdfcalError
 from .arguments import (
+    add_distance_tolerance_arg,
     add_robot_args,
+    add_tolerance_args,
     nonnegative_float,
     nonnegative_int,
     output_file,
@@ -54,6 +56,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=output_file, help="pivot CSV the captured rows are appended to")
     p.add_argument("--distance", nargs=3, action="append", default=[], metavar=("A", "B", "METRES"),
                    help="known distance between fixed points A and B, for the live verdict (repeatable)")
+    add_distance_tolerance_arg(p)
     p.add_argument("--serve", nargs="?", const=0, default=None, type=port_number, metavar="PORT",
                    help="show the live page on 127.0.0.1 (the view --serve server; on PORT, or the first free port from 7000) "
                         "and keep serving it after the recording until Ctrl-C")
@@ -73,6 +76,7 @@ def register(sub) -> None:
     p.add_argument("--touch-mm", type=positive_float, default=0.1, help="touch noise per axis (sim, verdict; default 0.1 mm)")
     p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (sim, verdict; default 20 urad)")
     p.add_argument("--errors", type=nonnegative_float, default=1.0, help="sim: geometric error scale (default 1)")
+    add_tolerance_args(p)
     p.set_defaults(func=cmd_record)
 
 
@@ -241,18 +245,24 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     from ..design.capture import Capture, OffPlan
     from ..design.plan import Noise
     from ..files import write_atomically
+    from ..session.data import check_distance_units
     from ..session.holds import HoldTracker
     from ..session.live import ChainReader, RowLog
-    from .arguments import distances_from_args
+    from .arguments import distance_tolerance, distances_from_args, prior_from_args, with_tolerance
 
+    prior = prior_from_args(args)  # flags first: nothing is read or recorded with a bad one
     robot = _load_robot(args)
     if args.source == "sim" and args.plan is None:
         raise UrdfcalError("--source sim needs --plan (the simulated operator records a plan's rows)")
+    distances = with_tolerance(distances_from_args(args.distance), distance_tolerance(args))
+    check_distance_units(robot, distances)  # a distance in mm for metres is refused before the first pose
     targets = _read_plan(robot, args.plan) if args.plan else None
+    if targets is not None:
+        _check_planned_distances(targets, distances)
     resumed = _check_out(args, robot)
-    distances = distances_from_args(args.distance)
     noise = Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
-    capture = Capture(robot, targets, tol=args.tol_mm * 1e-3, min_poses=args.min_poses, noise=noise, distances=distances)
+    capture = Capture(robot, targets, tol=args.tol_mm * 1e-3, min_poses=args.min_poses, noise=noise, distances=distances,
+                      prior=prior)
     rehearsal = None
     if args.source == "sim":
         rehearsal = _write_truth(args, robot)
@@ -375,12 +385,12 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
             _finish_file(args, capture, robot, source_name, log, write_atomically)
             raise
         _finish_file(args, capture, robot, source_name, log, write_atomically)
-        hint = capture.distances
-        if not hint and rehearsal is not None:  # the sim's known distance, as printed at the start
+        hint = []
+        if not capture.distances and rehearsal is not None:  # the sim's known distance, as printed at the start
             from ..design.simulate import all_distances
 
             hint = _chained(all_distances(rehearsal.session))
-        _summary(capture, stats, say, args, interrupted, hint)
+        _summary(capture, stats, say, args, interrupted, capture.distances, hint)
         if page is not None and not interrupted:
             say(f"serving the live page at {page.url} until Ctrl-C")
             try:
@@ -453,26 +463,43 @@ def _announce_next(capture, say, page) -> None:
 
 
 def _after_row(capture, say, page, quiet: bool = False) -> None:
-    was_good = capture.last is not None and capture.last.verdict().startswith("GOOD")
-    a = capture.assess()
+    """The word the rows so far would get from calibrate (the one judge), after each captured row."""
+    was_good = capture.last is not None and capture.last.word == "GOOD"
+    judged = capture.judge()
     k = len(capture.rows)
     total = capture.targets.n_rows if capture.targets is not None else None
     progress = f"{len(capture.done())}/{total}" if total else f"{k} rows"
-    if a is None:
-        say(f"  [{progress}] verdict: not yet (a pivot fit needs more rows and orientations)")
-    elif a.identified < a.structural:  # the predicted error of undetermined parameters means nothing
-        say(f"  [{progress}] verdict: {a.verdict()}")
+    if judged is None:
+        say(f"  [{progress}] verdict so far: not yet (calibrate needs two points with three orientations each)")
     else:
-        say(f"  [{progress}] predicted workspace error {a.predicted_rms * 1e3:.3f} mm (nominal {a.nominal_rms * 1e3:.3f}); "
-            f"verdict: {a.verdict()}")
-        if a.verdict().startswith("GOOD") and not was_good and not quiet:
-            say(f"the session is GOOD: {a.verdict()[len('GOOD: '):]}")
+        say(f"  [{progress}] verdict so far: {judged.line()}")
+        if judged.word == "GOOD" and not was_good and not quiet:
+            rest = ("; the plan is not complete: go on" if capture.targets is not None and capture.next_planned() is not None
+                    else "")
+            say(f"the rows so far are GOOD{rest}")
     if page is not None:
-        page.progress(len(capture.done()) if total else k, total, a.verdict() if a else "not yet", capture.history,
-                      a.nominal_rms if a else None)
+        nominal = judged.result.quality.nominal_workspace_rms if judged is not None and judged.result else None
+        page.progress(len(capture.done()) if total else k, total, judged.line() if judged else "not yet",
+                      capture.history, nominal)
 
 
-def _summary(capture, stats, say, args, interrupted: bool, distances) -> None:
+def _check_planned_distances(targets, distances) -> None:
+    """A known distance between two planned points, against the plan's own distance between them
+    (the nominal model's): a unit or label mistake is refused before the first pose."""
+    from ..fit.checks import distance_at_nominal
+
+    names = list(targets.names)
+    for d in distances:
+        if d.a in names and d.b in names:
+            nominal = float(np.linalg.norm(targets.points[names.index(d.a)] - targets.points[names.index(d.b)]))
+            reason = distance_at_nominal(d.a, d.b, d.metres, nominal)
+            if reason is not None:
+                raise DataError(f"{d.origin}: {reason} (the plan's points are {nominal:.4f} m apart)")
+
+
+def _summary(capture, stats, say, args, interrupted: bool, distances, hint=()) -> None:
+    """The recording's last lines: what was captured, calibrate's verdict on the CSV as written, and
+    the calibrate command that gives it (every option given); ``hint``: distances to measure."""
     ds_rows = len(capture.rows)
     points = sorted({c.label for c in capture.rows})
     wall = time.perf_counter() - stats.start
@@ -484,12 +511,57 @@ def _summary(capture, stats, say, args, interrupted: bool, distances) -> None:
         say(f"  capture latency after the hold ended: median {np.median(lat):.3f} s, max {lat.max():.3f} s (wall)")
     if capture.targets is not None:
         left = capture.targets.n_rows - len(capture.done())
+        missing = sorted(set(capture.targets.names) - set(points))
         if left:
-            say(f"  {left} planned rows not captured yet: run again with --resume to continue")
-    if capture.last is not None:
-        say(f"verdict: {capture.last.verdict()}")
-    dist = " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in distances) or "--distance A B METRES"
-    say(f"next: urdfcal calibrate {args.robot} --data {args.out} {dist} --out calibrated.urdf")
+            say(f"  {left} planned rows not captured yet" + (f" (point(s) {', '.join(missing)} not touched at all)"
+                                                             if missing else "") + ": run again with --resume to continue")
+    used = [d for d in distances if d.a in points and d.b in points]
+    for d in distances:
+        if d not in used:
+            say(f"  known distance {d.a}-{d.b} not used: its points are not both recorded")
+    if ds_rows and args.out.exists():
+        say(f"verdict: {_final_judgement(args, capture, used).line()}")
+    say(f"next: {_calibrate_command(args, used)}")
+    if hint:
+        say("  with the known distance(s) measured (sim: the true ones): add "
+            + " ".join(f"--distance {d.a} {d.b} {d.metres!r}" for d in hint))
+    elif not used:
+        say("  measure a distance between two points (e.g. p0-p1) and add --distance A B METRES for an absolute scale")
+
+
+def _final_judgement(args, capture, distances):
+    """calibrate's verdict on the CSV as written (read back as calibrate reads it: the same word)."""
+    from ..fit.judge import judge_session
+    from ..session.data import read_session
+
+    ds = read_session(args.out, capture.robot, distances=distances)
+    return judge_session(capture.robot, ds, capture.prior, data_errors_refuse=True)
+
+
+def _calibrate_command(args, distances) -> str:
+    """The calibrate command that judges this recording as record did: every robot-loading and
+    tolerance option the user gave, and the known distances."""
+    import shlex
+
+    from .arguments import TOLERANCE_FLAGS
+
+    words = ["urdfcal", "calibrate", args.robot]
+    for flag, name in (("--base-frame", "base_frame"), ("--tool-frame", "tool_frame"), ("--kinematics", "kinematics")):
+        if getattr(args, name, None) is not None:
+            words += [flag, str(getattr(args, name))]
+    for flag, name in (("--package-dir", "package_dir"), ("--xacro-arg", "xacro_arg")):
+        for value in getattr(args, name, []) or []:
+            words += [flag, value]
+    words += ["--data", str(args.out)]
+    for d in distances:
+        words += ["--distance", d.a, d.b, repr(d.metres)]
+    if getattr(args, "distance_tolerance_mm", None) is not None:
+        words += ["--distance-tolerance-mm", f"{args.distance_tolerance_mm:g}"]
+    for flag, _, _, _ in TOLERANCE_FLAGS:
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is not None:
+            words += [flag, f"{value:g}"]
+    return shlex.join([*words, "--out", "calibrated.urdf"])
 
 
 DEMO_TCP = (0.0, 0.0, 0.1)

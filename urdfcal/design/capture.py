@@ -15,8 +15,8 @@ Labels:
 A row is flagged as a likely mis-seat when the screening of all rows so far
 (:func:`urdfcal.fit.screen.screen_rows`, the test ``calibrate`` applies) flags it.
 
-After each row, :func:`urdfcal.design.plan.assess` (without the advice search) judges the rows so
-far; its predicted workspace error is kept per row for the live plot.
+After each row, the one judge (:func:`urdfcal.fit.judge.judge_session`, what ``calibrate`` says)
+judges the rows so far; its expected workspace error is kept per row for the live plot.
 
 No I/O and no printing: the command writes the rows and prints the events.
 """
@@ -29,13 +29,17 @@ import numpy as np
 
 from ..errors import UrdfcalError
 from ..fit.calibration import Prior
+from ..fit.judge import Judged, judge_session
 from ..fit.screen import screen_rows
-from ..model import dh
 from ..model.robot import Robot
 from ..session import holds
 from ..session.data import Dataset, Distance
-from .plan import Assessment, Design, Noise, assess, observable_basis
+from .plan import Noise
 from .rehearsal import PlanTargets
+
+JUDGE_MIN_ROWS = 3
+"""The rows so far are judged once two points have this many each (a pivot fit needs three
+orientations a point)."""
 
 SCREEN_MIN_ROWS = 3
 """A point's rows are screened once it has this many (a pivot fit needs three)."""
@@ -76,9 +80,9 @@ class Capture:
     noise: Noise = Noise()
     distances: list[Distance] = field(default_factory=list)
     rows: list[Captured] = field(default_factory=list)
-    history: list[tuple[int, float]] = field(default_factory=list)  # (rows, predicted RMS [m])
-    last: Assessment | None = None
-    _bases: dict = field(default_factory=dict)  # has_distance -> observable basis (fixed per robot)
+    history: list[tuple[int, float]] = field(default_factory=list)  # (rows, expected RMS [m])
+    last: Judged | None = None
+    prior: Prior = Prior()
 
     # --- labels -------------------------------------------------------------------------
 
@@ -179,20 +183,17 @@ class Capture:
         return (f"its tip is {s.distances[-1] * 1e3:.1f} mm from {ds.labels[g]}'s other tips (the screening flags rows "
                 f"beyond {s.radius * 1e3:.1f} mm): re-seat the tip and hold this pose again")
 
-    def assess(self) -> Assessment | None:
-        """The assessment of the rows so far (no advice search), or None while it cannot be made
-        (too few rows or points for a pivot fit); appended to :attr:`history`."""
-        if len(self.rows) < 3:
-            return None
+    def judge(self) -> Judged | None:
+        """The verdict ``calibrate`` would give on the rows so far (:func:`urdfcal.fit.judge.judge_session`,
+        the one judge), or None while no fit can be tried (fewer than ``JUDGE_MIN_ROWS`` rows per
+        point on two points); the expected error of each judged session is kept in :attr:`history`."""
         ds = self.dataset()
-        has_distance = bool(ds.distances)
-        try:
-            if has_distance not in self._bases:
-                chain = dh.chain_from_robot(self.robot)
-                self._bases[has_distance] = observable_basis(self.robot, Design.of(self.robot, chain, Prior(), has_distance))
-            a = assess(self.robot, ds, self.noise, advise=False, basis=self._bases[has_distance])
-        except (UrdfcalError, np.linalg.LinAlgError):
+        enough = ds.counts() >= JUDGE_MIN_ROWS
+        if np.sum(enough) < 2:
             return None
-        self.last = a
-        self.history.append((len(self.rows), a.predicted_rms))
-        return a
+        ds = ds.subset(enough[ds.group])  # a point just begun is judged once it has its first orientations
+        judged = judge_session(self.robot, ds, self.prior, data_errors_refuse=True)
+        self.last = judged
+        if judged.result is not None:
+            self.history.append((len(self.rows), judged.result.quality.predicted_workspace_rms))
+        return judged

@@ -260,12 +260,14 @@ def weak_directions(F: np.ndarray, design: Design, basis: np.ndarray, top: int =
     return out
 
 
-# --- judging a recorded session -------------------------------------------------------------
+# --- what a recorded session determines ---------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Assessment:
-    """What calibrating a session can be expected to give (see the module docstring)."""
+    """The linearised design view of a recorded session at nominal: what it determines, the
+    workspace error that predicts and its weak directions, for advice. It gives no verdict: the one
+    judge (:func:`urdfcal.fit.judge.judge_session`, what ``calibrate`` says) does."""
 
     n_samples: int
     n_points: int
@@ -279,23 +281,6 @@ class Assessment:
     @property
     def ratio(self) -> float:
         return self.predicted_rms / self.nominal_rms if self.nominal_rms > 0 else float("inf")
-
-    def verdict(self) -> str:
-        """One line: will calibrating this session clearly improve on nominal?"""
-        pred, nom = self.predicted_rms * 1e3, self.nominal_rms * 1e3
-        if self.identified < self.structural:
-            return (f"INSUFFICIENT: the session determines {self.identified} of the {self.structural} identifiable "
-                    "parameters: touch more points spread over the workspace, each in orientations tilted in several "
-                    "directions")
-        if self.n_points < checks.MIN_POINTS:
-            return (f"WEAK: {self.n_points} fixed point only (expected {pred:.3f} mm over the workspace, nominal "
-                    f"{nom:.3f} mm): touch at least {checks.MIN_POINTS} points spread over the workspace")
-        if self.ratio > checks.WEAK_RATIO:
-            return (f"WEAK: calibrating is expected to give {pred:.3f} mm over the workspace against {nom:.3f} mm "
-                    f"for nominal ({self.ratio:.2f}x, needs <= {checks.WEAK_RATIO}x): record more points and "
-                    "orientations, tilted in several directions")
-        return (f"GOOD: calibrating is expected to give {pred:.3f} mm over the workspace (nominal {nom:.3f} mm, "
-                f"{self.ratio:.2f}x)")
 
 
 def session_jacobians(robot: Robot, chain: dh.DHChain, dataset: Dataset, tcp: np.ndarray | None = None):
