@@ -44,7 +44,7 @@ THREE_OUTCOMES_FLAG = "--require-good"
 WRITTEN_WORDS = {"GOOD"}
 WRITTEN_WORDS_THREE = {"GOOD", "WEAK"}
 """First word of ``quality.verdict()`` for which the CLI writes the result (exit 0) without
-``--accept-weak``; any other word (WEAK today, REFUSED/NOT-BETTER after the merge) is a refusal."""
+``--write-not-better``; any other word (WEAK today, REFUSED/NOT-BETTER after the merge) is a refusal."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -82,7 +82,7 @@ def verdict_word(quality) -> str:
 
 
 def written(word: str) -> bool:
-    """Whether the CLI (no --accept-weak, no --require-good) writes a result with this verdict word."""
+    """Whether the CLI (no --write-not-better, no --require-good) writes a result with this verdict word."""
     return word in (WRITTEN_WORDS_THREE if three_outcomes() else WRITTEN_WORDS)
 
 

@@ -193,7 +193,7 @@ def main() -> None:
                         src_labels = [source.dataset.labels[g] for g in source.dataset.group]
                         src_angles = source.dataset.angles
                         rc0, urdf0, _, _ = _run(robot, folder, f"ref{key}", [src_labels[i] for i in keep], src_angles[keep],
-                                                ref_dist, ["--accept-weak"])
+                                                ref_dist, ["--write-not-better"])
                         clean_cache[key] = _held_out(robot, urdf0, truth) if urdf0 else None
                     clean = clean_cache[key]
                     points = len({lab.strip() for lab in labels})

@@ -20,7 +20,7 @@ without one true known distance (p0-p1), several seeds. Cases:
 
 Each session runs through ``urdfcal calibrate`` in process (written CSV, URDF and JSON report; the
 verdict word from the report). The oracle is the same session without exactly the bad rows (case 2:
-without p2 and p3; case 5: the session itself), run with ``--accept-weak`` so that it always writes.
+without p2 and p3; case 5: the session itself), run with ``--write-not-better`` so that it always writes.
 Judged against the truth (held-out RMS tip error over 500 random configurations, base aligned,
 ``simulate.held_out_error`` on the written URDF), nominal = the nominal arm with the true tip:
 - wrong claim: exit 0 and (GOOD with truth > 0.5x nominal, or truth > the report's
@@ -286,7 +286,7 @@ def main() -> None:
                         truth = held_out(robot, urdf, source.truth) if urdf else None
                         keep = [i for i in range(len(ed.labels)) if i not in set(ed.bad)]
                         rc0, urdf0, _, _ = run(robot, folder, stem + "-oracle", [ed.labels[i] for i in keep],
-                                               ed.angles[keep], dist, ["--accept-weak"])
+                                               ed.angles[keep], dist, ["--write-not-better"])
                         oracle = held_out(robot, urdf0, source.truth) if urdf0 else None
                         word = report_verdict_word(report) if rc == 0 else "refused"
                         bound = (report or {}).get("predicted_workspace_bound_mm")

@@ -87,7 +87,7 @@ def test_degrees_hint(capsys, tmp_path, good_csv):
     assert rc == 2 and "use --degrees" in err
     out = tmp_path / "deg.urdf"
     # (a 3 x 10 session without a distance: weak, truthfully — written on request)
-    assert main(["calibrate", "ur5", "--data", str(path), "--degrees", "--out", str(out), "--accept-weak"]) == 0
+    assert main(["calibrate", "ur5", "--data", str(path), "--degrees", "--out", str(out), "--write-not-better"]) == 0
     assert out.exists()
 
 

@@ -215,7 +215,7 @@ def test_assess_says_a_plan_is_a_plan(ur5_plan_and_recording, capsys):
     assert main(["assess", "ur5", "--data", str(plan), "--fit"]) == 0
     said = capsys.readouterr().out
     assert "note: " in said and "looks like a plan" in said and "calibrate would refuse this session" in said
-    assert "calibrate's verdict" not in said
+    assert "expected verdict of a simulated recording of it: " in said  # the judge's word on a recording of it
 
 
 # --- 4: export checks that the calibration belongs to the robot -----------------------------------

@@ -116,9 +116,9 @@ def test_hook_smoke_case_cli(capsys, tmp_path, ur5):
 
 
 @pytest.mark.parametrize("value, message", [
-    (lambda d: d * 1000, "millimetres? give metres"),
-    (lambda d: d * 100, "centimetres? give metres"),
-    (lambda d: 1e9, "x the nominal distance"),
+    (lambda d: d * 1000, "is it in millimetres"),
+    (lambda d: d * 100, "centimetres"),
+    (lambda d: 1e9, "farther apart than any two points"),
     (lambda d: 1e-300, "below 0.01 m"),
     (lambda d: d * 1.01, "disagrees with the arm's own scale"),
     (lambda d: d + 0.010, "disagrees with the arm's own scale"),
@@ -264,13 +264,13 @@ def test_short_sessions_that_do_not_help_are_weak(panda, seed):
 
 
 def test_one_point_session_is_weak(capsys, tmp_path, ur5):
-    """One point: nothing cross-checks the fit — NOT-BETTER, refused unless --accept-weak."""
+    """One point: nothing cross-checks the fit — NOT-BETTER, refused unless --write-not-better."""
     s = simulate.simulate_session(ur5, np.random.default_rng(5), points=1, orientations=40)
     result = calibrate(ur5, s.dataset)
     assert result.quality.weak and not result.quality.improves and "1 fixed point only" in result.quality.verdict()
     rc, err, _ = _cli(capsys, tmp_path, ur5, _labels(s.dataset), s.dataset.angles)
-    assert rc == 2 and "NOT-BETTER" in err and "--accept-weak" in err
-    rc, _, report = _cli(capsys, tmp_path, ur5, _labels(s.dataset), s.dataset.angles, "--accept-weak")
+    assert rc == 2 and "NOT-BETTER" in err and "--write-not-better" in err
+    rc, _, report = _cli(capsys, tmp_path, ur5, _labels(s.dataset), s.dataset.angles, "--write-not-better")
     assert rc == 0 and report["verdict"]["weak"] is True
 
 
@@ -324,7 +324,7 @@ def test_out_of_limit_values_warn_not_refuse(capsys, tmp_path, ur5, ur5_session)
     data = tmp_path / "data.csv"
     write_csv(data, Dataset.from_arrays(angles, _labels(ds)), ur5.joint_names)
     out = tmp_path / "o.urdf"
-    assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--accept-weak"]) == 0 and out.exists()
+    assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--write-not-better"]) == 0 and out.exists()
     err = capsys.readouterr().err
     assert "warning:" in err and "shoulder_pan_joint" in err and "(2 row(s))" in err
 

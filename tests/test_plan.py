@@ -18,7 +18,7 @@ from urdfcal.design.simulate import (
     simulate_session,
     solve_position_ik,
 )
-from urdfcal.session.data import Distance, read_csv
+from urdfcal.session.data import Distance, read_csv, write_csv
 
 TCP = [0.02, 0.01, 0.1]
 
@@ -93,14 +93,21 @@ def test_plan_bad_input_one_line_exit_2(tmp_path, capsys, argv, words):
 def test_assess_cli_prints_verdict_and_advice(ur5_plan, capsys):
     assert main(["assess", "ur5", "--data", str(ur5_plan)]) == 0
     text = capsys.readouterr().out
-    assert "identifiable parameters: 20 of 20" in text and "verdict: GOOD" in text
+    assert "identifiable parameters: 20 of 20" in text and "weak directions" in text
+    # a plan is not a recording: its word is the judge's on simulated recordings of it (no distance: WEAK)
+    assert "expected verdict of a simulated recording of it: WEAK" in text and "length scale" in text
 
 
-def test_assess_one_point_session_is_weak(ur5):
+def test_assess_one_point_session_is_not_better(ur5, tmp_path, capsys):
+    """One point: nothing checks the fit away from it. The design view still names the weak
+    directions; the verdict is calibrate's (NOT-BETTER), the same in assess."""
     session = simulate_session(ur5, np.random.default_rng(2), points=1, orientations=12)
-    a = assess(ur5, session.dataset)
-    assert a.verdict().startswith("WEAK") and a.weak
-    assert "1 fixed point only" in a.verdict()
+    assert assess(ur5, session.dataset).weak
+    data = tmp_path / "one.csv"
+    write_csv(data, session.dataset, ur5.joint_names)
+    assert main(["assess", "ur5", "--data", str(data)]) == 0
+    said = capsys.readouterr().out
+    assert "verdict: NOT-BETTER" in said and "1 fixed point only" in said
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])

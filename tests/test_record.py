@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import urdfcal
 import pytest
 
 from urdfcal.design import simulate
@@ -122,8 +124,8 @@ def _held_out(robot, path: Path, truth, distance) -> float:
 
 
 def test_sim_loop_labels_every_row_and_calibrates_like_hand_written_rows(cli, panda, plan_file, tmp_path):
-    """record --source sim: every planned row captured once, in order, labelled with its point; GOOD
-    once complete; the recording calibrates within 1.10x of the same poses written by hand
+    """record --source sim: every planned row captured once, in order, labelled with its point; its
+    last word is calibrate's on the CSV it wrote; the recording calibrates within 1.10x of the same poses written by hand
     (simulate --plan, same seed), judged against the simulated truth."""
     out = tmp_path / "recorded.csv"
     t0 = time.perf_counter()
@@ -135,7 +137,9 @@ def test_sim_loop_labels_every_row_and_calibrates_like_hand_written_rows(cli, pa
     got = read_csv(out, panda.joint_names)
     assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
     assert _plan_rows(out) == list(range(1, 25))
-    assert "plan complete: 24 of 24" in text and "verdict: GOOD" in text
+    assert "plan complete: 24 of 24" in text
+    last = [line for line in text.splitlines() if line.startswith("verdict: ")]
+    assert len(last) == 1 and last[0] == "verdict: " + urdfcal.judge_session(panda, read_csv(out, panda.joint_names)).line()
     assert "captured p0 orientation 1/8" in text
     distance = re.search(r"--distance (p0) (p1) (\S+)", text).groups()
     assert (tmp_path / "recorded.truth.json").is_file() and (tmp_path / "recorded.true.urdf").is_file()

@@ -74,5 +74,5 @@ def test_widened_prior_in_a_two_point_session_is_not_written():
     assert _held_out(robot, result, s) > nominal  # the claim it made was wrong
     assert max(result.quality.prior_scale.values()) > 3.0
     text = result.quality.verdict()
-    assert text.startswith("NOT-BETTER") and "touch at least 3 points" in text and "--accept-weak" in text
+    assert text.startswith("NOT-BETTER") and "touch at least 3 points" in text and "no point checks the others" in text
     assert not result.quality.improves

@@ -71,7 +71,7 @@ def test_two_points_with_a_second_tool_are_withheld_on_the_noise_they_leave():
     result = calibrate(robot, ds)
     assert result.uncertainty.sigma > verdict.NOISE_LIMIT
     assert result.quality.outcome == verdict.NOT_BETTER
-    assert any("more than touch noise" in n for n in result.quality.notes)
+    assert "more than touch noise" in result.quality.verdict()  # the reason, said once
     assert "another tool" in result.quality.advice
     nominal = battery.nominal_error(robot, s.truth)
     assert _held_out(robot, result, s) > nominal  # withholding it is right: it is worse than the URDF

@@ -93,10 +93,10 @@ def test_not_better_session_is_withheld_and_truly_no_clear_gain(ur5, tmp_path):
     assert q.bound >= q.nominal_workspace_rms
     assert q.verdict().startswith("NOT-BETTER: expected ")
     out = tmp_path / "cal.urdf"
-    with pytest.raises(CalibrationError, match=r"accept_weak=True"):
+    with pytest.raises(CalibrationError, match=r"write_not_better=True"):
         r.write_urdf(out)
     assert not out.exists()
-    assert r.write_urdf(out, accept_weak=True) == out and out.exists()
+    assert r.write_urdf(out, write_not_better=True) == out and out.exists()
     with pytest.raises(CalibrationError, match=r"require_good=True"):
         r.write_urdf(tmp_path / "other.urdf", require_good=True)
 
@@ -222,7 +222,7 @@ def test_write_urdf_never_replaces_the_session_csv(ur5, tmp_path):
     assert r.write_urdf(tmp_path / "cal.urdf").exists()
 
 
-@pytest.mark.parametrize("flags, code", [((), 0), (("--require-good",), 2), (("--accept-weak", "--require-good"), 2)])
+@pytest.mark.parametrize("flags, code", [((), 0), (("--require-good",), 2), (("--write-not-better", "--require-good"), 2)])
 def test_require_good_exit_code_on_a_weak_session(z1, tmp_path, capsys, flags, code):
     """The WEAK session of the test above (truth: 0.5-1x nominal): written by default, exit 2 and
     nothing written with --require-good."""
@@ -239,14 +239,14 @@ def test_require_good_exit_code_on_a_weak_session(z1, tmp_path, capsys, flags, c
         assert len(err) == 1 and ("--require-good" in err[0])
 
 
-def test_not_better_cli_exit_2_unless_accept_weak(ur5, tmp_path, capsys):
+def test_not_better_cli_exit_2_unless_write_not_better(ur5, tmp_path, capsys):
     s, ds = _session(ur5, 5, 2, 10, 25, False)
     data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
     write_csv(data, ds, ur5.joint_names)
     assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out)]) == 2 and not out.exists()
     err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("[")]
-    assert len(err) == 1 and "verdict: NOT-BETTER" in err[0] and "--accept-weak" in err[0]
-    assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--accept-weak"]) == 0 and out.exists()
+    assert len(err) == 1 and "verdict: NOT-BETTER" in err[0] and "--write-not-better" in err[0]
+    assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--write-not-better"]) == 0 and out.exists()
 
 
 def test_f_quantile_matches_scipy():
@@ -259,7 +259,7 @@ def test_f_quantile_matches_scipy():
 def test_a_widened_prior_is_said_and_needs_cross_validation(ur5, points, orientations, outcome):
     """An arm 5x further off than the tolerances: the evidence widens the origin families beyond 3x, the
     note says so in words; with 4 points the cross-validation agrees (GOOD allowed), with 2 it
-    cannot, and the result is not written (NOT-BETTER; --accept-weak writes it): a glitched row in a
+    cannot, and the result is not written (NOT-BETTER; --write-not-better writes it): a glitched row in a
     two-point session widens the prior the same way and was written WEAK at 2.8x the nominal arm
     (tests/test_short_robust.py). The truth agrees with GOOD; the withheld one would have improved."""
     s = simulate.simulate_session(ur5, np.random.default_rng(0), points=points, orientations=orientations,
@@ -327,3 +327,14 @@ def test_a_doubted_single_distance_widens_the_bound_instead_of_claiming_good():
     assert "second pair" in q.advice
     right = calibrate(panda, s.dataset.with_distances([d]))
     assert right.quality.verdict_outcome() == verdict.GOOD
+
+
+def test_retired_accept_weak_still_writes_with_one_deprecation_line(ur5, tmp_path, capsys):
+    """``--accept-weak`` (the old name of --write-not-better) writes the same NOT-BETTER result and
+    says once what it is called now."""
+    s, ds = _session(ur5, 5, 2, 10, 25, False)
+    data, out = tmp_path / "data.csv", tmp_path / "cal.urdf"
+    write_csv(data, ds, ur5.joint_names)
+    assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--accept-weak"]) == 0 and out.exists()
+    err = [line for line in capsys.readouterr().err.splitlines() if "--accept-weak" in line]
+    assert len(err) == 1 and "renamed --write-not-better" in err[0]

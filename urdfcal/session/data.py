@@ -238,18 +238,22 @@ diameter plus twice this."""
 
 
 def reach_limit(robot) -> float:
-    """The largest distance [m] two points the arm touches can be apart: the diameter of the tool
-    frame's positions over configurations spread within the joint limits, plus 2·``TOOL_ALLOWANCE``."""
-    x = robot.frame_poses(robot.spread_angles(REACH_SAMPLES))[:, :3, 3]
-    d2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=2)
-    return float(np.sqrt(d2.max())) + 2.0 * TOOL_ALLOWANCE
+    """The largest distance [m] two points the arm touches can be apart, whatever its joint limits:
+    twice the chain's length from its first joint to the tool frame (the sum of the joint
+    placements' translations, the tool frame's offset and each prismatic joint's travel), plus
+    2·``TOOL_ALLOWANCE`` for the probe."""
+    model = robot.model
+    length = sum(float(np.linalg.norm(model.jointPlacements[j].translation)) for j in robot.joint_ids[1:])
+    length += float(np.linalg.norm(model.frames[robot.tool_frame_id].placement.translation))
+    lo, hi = robot.joint_limits()
+    prismatic = np.asarray(robot.prismatic, dtype=bool)
+    travel = np.maximum(np.abs(lo), np.abs(hi))[prismatic]
+    length += float(np.sum(travel[np.isfinite(travel)]))
+    return 2.0 * length + 2.0 * TOOL_ALLOWANCE
 
 
 MIN_DISTANCE_GUESS = 0.01
 """m: no unit is suggested that would make the distance shorter than this (the shortest accepted)."""
-
-REACH_SAMPLES = 200
-"""Configurations the tool frame's workspace diameter is taken over."""
 
 UNIT_FACTORS = ((1000.0, "millimetres"), (100.0, "centimetres"))
 """(factor to metres, unit name) of the units a distance typed for metres is likely in."""
