@@ -194,7 +194,7 @@ def test_factory_calibration_becomes_the_nominal_robot(tmp_path, capsys):
     assert "UR DH profile" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name, expect", [("ur5e", None), ("UR10E", None), ("franka", "'panda'"), ("fr3", "fr3_link8"),
+@pytest.mark.parametrize("name, expect", [("ur5e", None), ("UR10E", None), ("franka", "'fr3'"), ("fr3", None),
                                           ("ur20", "ur5e")])
 def test_robot_names_get_a_useful_answer(name, expect, capsys):
     code = main(["dh", name])

@@ -78,7 +78,8 @@ def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
                        help="also inline meshes from DIR in an --html page (repeatable)")
     p.add_argument("--kinematics", type=Path, metavar="YAML",
                    help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
-                        "as export --format ur-kinematics writes) as the nominal robot")
+                        "as export --format ur-kinematics writes); fr3 / fer / fp3 profiles: franka_description's "
+                        "kinematics.yaml (as export --format franka-kinematics writes): the nominal robot")
 
 
 def robot_options(args):

@@ -12,12 +12,15 @@ import numpy as np
 from ..errors import RobotError, UrdfcalError
 from .arguments import add_robot_args, dh_cell, output_file, robot_options, transform_text
 
-FORMATS = ("ur-kinematics", "origins")
+FORMATS = ("ur-kinematics", "origins", "franka-kinematics")
 ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
 CHECK_CONFIGURATIONS = 200
 """Configurations on which the written UR file is checked against the robot it describes."""
 CHECK_TOLERANCE = 1e-6
 """[m, rad] largest tool0 position / axis difference allowed between the macro and the URDF."""
+FRANKA_CHECK_TOLERANCE = 1e-9
+"""[m, rad] largest link8 position / rotation difference allowed between franka_description's
+chain from the written kinematics.yaml and the URDF."""
 
 
 def register(sub) -> None:
@@ -27,7 +30,13 @@ def register(sub) -> None:
     p.add_argument("--calibrated", type=Path, help="URDF written by urdfcal calibrate (default: export the nominal ROBOT)")
     p.add_argument("--format", required=True, choices=FORMATS,
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
-                        "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
+                        "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix); franka-kinematics: "
+                        "franka_description's robots/<arm>/kinematics.yaml; ros-package: a description package "
+                        "folder (package.xml, CMakeLists.txt, urdf/, config/, README.md)")
+    p.add_argument("--mesh-package", metavar="NAME",
+                   help="ros-package: point the URDF's meshes at the installed vendor package NAME "
+                        "(franka_description, ur_description; found by --package-dir NAME=DIR or the ROS "
+                        "environment), matching each mesh by its folder and file name; default: copy the meshes")
     p.add_argument("--out", required=True, type=output_file, help="file to write")
     p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
                    help="TCP link of the calibrated URDF, exported with origins (default tcp; --tcp-name is an alias)")
@@ -74,8 +83,18 @@ def cmd_export(args) -> int:
     with OutputPlan(inputs, force=args.force) as plan:
         plan.file(args.out, "--out")
         calibrated = _load_calibrated(args, robot) if args.calibrated else None
+        if args.format == "ros-package":
+            from .ros_package import stage_package
+
+            lines = stage_package(args, robot, calibrated, plan)
+            plan.publish()
+            for line in lines:
+                print(line)
+            return 0
         if args.format == "ur-kinematics":
             text, lines = _ur_kinematics(args, robot, calibrated)
+        elif args.format == "franka-kinematics":
+            text, lines = _franka_kinematics(args, robot, calibrated)
         else:
             text, lines = _origins(args, robot, calibrated)
         plan.stage(args.out, text)
@@ -116,6 +135,50 @@ def _ur_kinematics(args, robot, calibrated) -> tuple[str, list[str]]:
              f"hash {kin.hash()}",
              f"pass it as kinematics_params_file:={args.out} (ur_robot_driver / ur_description)"]
     return text, lines
+
+
+def _franka_kinematics(args, robot, calibrated) -> tuple[str, list[str]]:
+    from .. import __version__
+    from ..model.franka_kinematics import render_kinematics_yaml
+    from ..outputs import exports
+
+    values = exports.franka_kinematics(robot, calibrated)
+    target = calibrated or robot
+    angles = target.random_angles(np.random.default_rng(0), CHECK_CONFIGURATIONS)
+    pos, ang = exports.franka_chain_error(target, values, angles)
+    if not (pos <= FRANKA_CHECK_TOLERANCE and ang <= FRANKA_CHECK_TOLERANCE):  # never misdescribe the arm
+        raise RobotError(f"{args.calibrated or robot.urdf_path}: franka_description's chain from the exported values is "
+                         f"{pos:.2e} m / {ang:.2e} rad off the URDF's {robot.tool_frame}; nothing written")
+    source = f"calibrated URDF {args.calibrated.name}" if calibrated else f"nominal {robot.urdf_path.name}"
+    comment = [f"urdfcal {__version__} export (format franka-kinematics), {_now()}",
+               f"robot {robot.name} ({robot.base_frame} -> {robot.tool_frame}); values from the {source}"]
+    note = _urdfcal_comment(calibrated) if calibrated else None
+    if note:
+        comment.append(f"calibration: {note}")
+    comment += [f"checked: franka_description's franka_arm.xacro chain with these values matches the URDF's "
+                f"{robot.tool_frame} within {pos:.1e} m / {ang:.1e} rad",
+                f"  over {CHECK_CONFIGURATIONS} random configurations; zero offsets are folded into the joint origins",
+                "use: replace franka_description/robots/<arm>/kinematics.yaml with this file (or pass it to the "
+                "franka_robot macro's kinematics parameter)"]
+    tcp = _tcp_note(calibrated, args.tcp_frame) if calibrated else None
+    if tcp:
+        comment.append(tcp)
+    text = render_kinematics_yaml(values, comment)
+    lines = [f"wrote {args.out}: franka_description kinematics ({source}); xacro chain vs URDF "
+             f"{robot.tool_frame} within {pos:.1e} m / {ang:.1e} rad"]
+    if tcp:
+        lines.append(tcp)
+    return text, lines
+
+
+def _tcp_note(calibrated, tcp_frame: str | None) -> str | None:
+    """Where the calibrated URDF's TCP sits on link8 (the YAML has no place for it), or None."""
+    if not tcp_frame or not any(f.name == tcp_frame for f in calibrated.model.frames):
+        return None
+    T = calibrated.frame_poses(np.zeros((1, calibrated.n_joints)), frame=tcp_frame)[0]
+    T = np.linalg.inv(calibrated.frame_poses(np.zeros((1, calibrated.n_joints)))[0]) @ T
+    return (f"the calibrated TCP '{tcp_frame}' is at {' '.join(f'{v:.6f}' for v in T[:3, 3])} m in "
+            f"{calibrated.tool_frame} (not in this file: set it as the tool / hand TCP)")
 
 
 def _origins(args, robot, calibrated) -> tuple[str, list[str]]:

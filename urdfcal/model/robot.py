@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import RobotError
+from .franka_kinematics import FrankaTable
 from .packages import PackageResolver
 from .ur_dh import URTable
 from .xmlsafe import (
@@ -138,6 +139,7 @@ class Profile:
     source: Path | None = None
     ur_dh: "URTable | None" = None
     tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
+    franka: "FrankaTable | None" = None
 
 
 @dataclass(frozen=True)
@@ -149,8 +151,9 @@ class LoadOptions:
         xacro_args: (name, value) pairs passed to xacro as ``name:=value``.
         mesh_dirs: extra folders whose meshes the viewer may inline in a page.
         environ: the ROS variables to use (``ROS_PACKAGE_PATH``, ``AMENT_PREFIX_PATH``).
-        ur_kinematics: a UR kinematics YAML (``--kinematics``: the controller's factory
-            calibration) whose joint origins replace a UR DH profile's nominal ones.
+        ur_kinematics: a kinematics YAML (``--kinematics``) whose joint origins replace a
+            profile's nominal ones: UR's (the controller's factory calibration) for a UR DH
+            profile, franka_description's ``kinematics.yaml`` for a ``[franka]`` profile.
     """
 
     package_dirs: tuple[tuple[str, Path], ...] = ()
@@ -355,8 +358,13 @@ def read_profile(path: Path) -> Profile:
         from .ur_dh import read_table
 
         table = read_table(raw["ur_dh"], str(path))
-    elif "urdf" not in raw:
-        raise RobotError(f"{path}: profile has no 'urdf' key (nor a [ur_dh] table)")
+    franka = None
+    if "franka" in raw:
+        from .franka_kinematics import read_table as read_franka
+
+        franka = read_franka(raw["franka"], str(path))
+    elif "ur_dh" not in raw and "urdf" not in raw:
+        raise RobotError(f"{path}: profile has no 'urdf' key (nor a [ur_dh] or [franka] table)")
     joints = raw.get("joints", {})
     if not all(isinstance(v, (int, float)) for v in joints.values()):
         raise RobotError(f"{path}: [joints] values must be numbers")
@@ -368,6 +376,7 @@ def read_profile(path: Path) -> Profile:
         source=Path(path),
         ur_dh=table,
         tolerances=_read_tolerances(raw["tolerances"], Path(path)) if "tolerances" in raw else ToleranceSpec(),
+        franka=franka,
     )
 
 
@@ -393,10 +402,9 @@ def _unknown_robot(spec: str) -> RobotError:
     lowered = spec.lower().replace("-", "_")
     if lowered in _FRANKA_NAMES:
         return RobotError(
-            f"'{spec}': the Franka Emika Panda is the profile 'panda' (panda_link0 -> panda_link8). For a Franka "
-            "Research 3 (FR3), whose joint limits differ, give its URDF: expand franka_description's "
-            "robots/fr3/fr3.urdf.xacro (xacro, or pass the .xacro with --package-dir franka_description=DIR) and "
-            "use --base-frame fr3_link0 --tool-frame fr3_link8")
+            f"'{spec}': the Franka arms are the profiles 'fr3', 'fer', 'fp3' (franka_description's values, "
+            "<arm>_link0 -> <arm>_link8) and 'panda' (example-robot-data's Panda URDF); or give franka_description's "
+            "robots/<arm>/<arm>.urdf.xacro with --package-dir franka_description=DIR")
     names = list(dict.fromkeys(list_profiles() + bundled_names()))
     by_lower = {n.lower(): n for n in names}
     import difflib  # only for this message
@@ -490,10 +498,16 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         profile = read_profile(path)
     elif profile_name is not None:
         profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
-    if options.ur_kinematics is not None and (profile is None or profile.ur_dh is None):
-        raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH profile; "
-                         f"give one of {', '.join(ur_profiles())} (LoadOptions.ur_kinematics in Python)")
-    if profile is not None and profile.ur_dh is not None and profile.source is not None:
+    if options.ur_kinematics is not None and (profile is None or (profile.ur_dh is None and profile.franka is None)):
+        raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH or Franka profile; "
+                         f"give one of {', '.join(ur_profiles())}, fr3, fer, fp3 (LoadOptions.ur_kinematics in Python)")
+    if profile is not None and profile.franka is not None and profile.source is not None:
+        from .franka_kinematics import franka_description
+
+        name, urdf_path = profile.source.stem, profile.source  # the URDF is generated from its table
+        resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
+        xml, files = franka_description(name, profile.franka, profile.source, options.ur_kinematics)
+    elif profile is not None and profile.ur_dh is not None and profile.source is not None:
         name = profile.source.stem
         urdf_path = profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)

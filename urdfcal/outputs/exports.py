@@ -504,3 +504,83 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
                      f"joint '{name}' is turned {np.rad2deg(turn):.1f} deg from its nominal origin "
                      f"(a calibration turns it by at most {np.rad2deg(np.sqrt(2.0) * MAX_ANGLE_CHANGE):.1f} deg)")
     return None if worst is None else f"not the same robot as {nominal.name} (not a calibration of it): {worst[1]}"
+
+
+# --- franka_description kinematics.yaml -------------------------------------------------------
+
+def _franka_prefix(robot: Robot) -> str:
+    """The chain's frame prefix (``fr3_``); RobotError unless it is franka_description's layout:
+    seven revolute joints ``<prefix>joint1`` … ``joint7`` from ``<prefix>link0`` to ``<prefix>link8``."""
+    names = list(robot.joint_names)
+    prefix = names[0][: -len("joint1")] if names and names[0].endswith("joint1") else ""
+    expected = [f"{prefix}joint{k}" for k in range(1, 8)]
+    if names != expected or any(t == "prismatic" for t in robot.joint_types):
+        raise RobotError(f"robot '{robot.name}': franka-kinematics needs the seven revolute joints joint1 ... joint7 "
+                         f"of a Franka arm (fr3_joint1 ...); its chain {robot.base_frame} -> {robot.tool_frame} has "
+                         f"{len(names)} joint(s) ({', '.join(names)})")
+    for what, frame, want in (("base", robot.base_frame, f"{prefix}link0"), ("tool", robot.tool_frame, f"{prefix}link8")):
+        if frame != want:
+            raise RobotError(f"robot '{robot.name}': franka-kinematics describes {prefix}link0 -> {prefix}link8; the "
+                             f"chain's {what} frame is {frame} (give --{what}-frame {want})")
+    return prefix
+
+
+def _axis_frame(axis: np.ndarray) -> np.ndarray:
+    """A rotation (3, 3) taking z onto the unit ``axis`` (the smallest turn; identity for z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, axis))
+    v = np.cross(z, axis)
+    s = float(np.linalg.norm(v))
+    if s < 1e-15:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    return pin.exp3(v / s * np.arctan2(s, c))
+
+
+def franka_origins(robot: Robot) -> np.ndarray:
+    """The joint origins O_1 … O_8 (8, 4, 4) franka_description's macro needs to build the robot's
+    chain ``<prefix>link0 → <prefix>link8``: C_0 = link0, C_k = joint k's frame at q = 0 turned
+    so that z is its axis (zero offsets are in it), O_k = C_{k−1}⁻¹·C_k, O_8 = C_7⁻¹·T_link8."""
+    _franka_prefix(robot)
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, robot.configurations(np.zeros(robot.n_joints))[0])
+    C_prev = data.oMf[robot.base_frame_id].homogeneous
+    axes = joint_axes_local(robot)
+    O = np.empty((8, 4, 4))
+    for k, jid in enumerate(robot.joint_ids):
+        C = data.oMi[jid].homogeneous @ _homogeneous(_axis_frame(axes[k] / np.linalg.norm(axes[k])))
+        O[k] = dh.inverse_transform(C_prev) @ C
+        C_prev = C
+    O[7] = dh.inverse_transform(C_prev) @ data.oMf[robot.tool_frame_id].homogeneous
+    return O
+
+
+def franka_kinematics(nominal: Robot, calibrated: Robot | None = None) -> np.ndarray:
+    """The kinematics.yaml values (8, 6): x y z [m] roll pitch yaw [rad] of joint1 … joint8, for
+    the nominal robot or for ``calibrated`` (rotations on the rpy branch nearest the nominal's)."""
+    prefix = _franka_prefix(nominal)
+    O_nom = franka_origins(nominal)
+    rpy_nom = np.array([rpy_branches(O_nom[k][:3, :3])[0] for k in range(8)])
+    if calibrated is None:
+        return _crumbs(np.hstack([O_nom[:, :3, 3], rpy_nom]))
+    if _franka_prefix(calibrated) != prefix:
+        raise RobotError(f"robot '{calibrated.name}': its joints have another prefix than {nominal.name}'s")
+    O = franka_origins(calibrated)
+    rpy = np.array([rpy_near(O[k][:3, :3], rpy_nom[k]) for k in range(8)])
+    return _crumbs(np.hstack([O[:, :3, 3], rpy]))
+
+
+def _crumbs(values: np.ndarray) -> np.ndarray:
+    """|v| < 1e-12 as 0 (rounding crumbs of a matrix → rpy round trip); all other digits kept."""
+    return np.where(np.abs(values) < 1e-12, 0.0, values)
+
+
+def franka_chain_error(robot: Robot, values: np.ndarray, angles: np.ndarray) -> tuple[float, float]:
+    """Largest link8 position [m] and rotation [rad] difference between franka_description's
+    chain built from ``values`` (8, 6) and the robot's own, at chain angles (N, 7)."""
+    from ..model.franka_kinematics import chain_forward, origins
+
+    A = chain_forward(origins(values), angles)
+    B = robot.frame_poses(angles)
+    pos = float(np.max(np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)))
+    ang = max(float(np.linalg.norm(pin.log3(a[:3, :3].T @ b[:3, :3]))) for a, b in zip(A, B))
+    return pos, ang
