@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import RobotError, UrdfcalError
 from .arguments import add_robot_args, dh_cell, output_file, robot_options, transform_text
 
-FORMATS = ("ur-kinematics", "origins", "franka-kinematics")
+FORMATS = ("ur-kinematics", "origins", "franka-kinematics", "ros-package")
 ORIGIN_SUFFIXES = {".yaml": "yaml", ".yml": "yaml", ".json": "json", ".xml": "xml", ".xacro": "xml"}
 CHECK_CONFIGURATIONS = 200
 """Configurations on which the written UR file is checked against the robot it describes."""
@@ -37,7 +37,9 @@ def register(sub) -> None:
                    help="ros-package: point the URDF's meshes at the installed vendor package NAME "
                         "(franka_description, ur_description; found by --package-dir NAME=DIR or the ROS "
                         "environment), matching each mesh by its folder and file name; default: copy the meshes")
-    p.add_argument("--out", required=True, type=output_file, help="file to write")
+    p.add_argument("--out", required=True, help="file to write (ros-package: the package folder; its name is the package's)")
+    p.add_argument("--maintainer", help="ros-package: maintainer name in package.xml (default 'urdfcal user')")
+    p.add_argument("--maintainer-email", help="ros-package: maintainer e-mail in package.xml (default user@example.com)")
     p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
                    help="TCP link of the calibrated URDF, exported with origins (default tcp; --tcp-name is an alias)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
@@ -74,6 +76,15 @@ def cmd_export(args) -> int:
     from ..files import OutputPlan
     from ..model.robot import load_robot
 
+    if args.format == "ros-package":
+        args.out = Path(args.out)
+    else:
+        import argparse
+
+        try:
+            args.out = output_file(args.out)
+        except argparse.ArgumentTypeError as exc:
+            raise UrdfcalError(f"--out: {exc}") from None
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
     if args.format == "origins" and args.calibrated is None:
         raise UrdfcalError("export --format origins: give --calibrated CAL.urdf (the origins it corrected)")
@@ -81,7 +92,8 @@ def cmd_export(args) -> int:
         raise UrdfcalError(f"--out {args.out}: give a .yaml, .yml, .json, .xml or .xacro file for --format origins")
     inputs = list(robot.source_files) + ([args.calibrated] if args.calibrated else [])
     with OutputPlan(inputs, force=args.force) as plan:
-        plan.file(args.out, "--out")
+        if args.format != "ros-package":
+            plan.file(args.out, "--out")
         calibrated = _load_calibrated(args, robot) if args.calibrated else None
         if args.format == "ros-package":
             from .ros_package import stage_package
