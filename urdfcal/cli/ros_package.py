@@ -154,9 +154,9 @@ def stage_package(args, robot, calibrated, plan) -> list[str]:
     for rel, content in staged.items():
         plan.file(out / rel, "--out")
         plan.stage(out / rel, content)
-    for src, rel in copies.items():
-        plan.file(out / rel, "--out")
-        plan.stage(out / rel, src.read_bytes())
+    for src, copy in copies.items():
+        plan.file(out / copy, "--out")
+        plan.stage(out / copy, src.read_bytes())
     lines = [f"wrote {args.out}: ROS package '{name}' (package.xml, CMakeLists.txt, README.md, urdf/{robot.name}.urdf"
              + (f", config/{kin[0]}" if kin else "") + (f", {len(copies)} mesh(es) in meshes/" if copies else "") + ")"]
     if mesh_package:
