@@ -28,7 +28,8 @@ def register(sub) -> None:
     _add_import_args(p)
     p.set_defaults(func=cmd_import_bag)
 
-    p = sub.add_parser("import-stream", help="the same for a joint stream CSV (header time,<joint names>)")
+    p = sub.add_parser("import-stream", help="the same for a joint stream CSV (header time,<joint names>), "
+                       "'rostopic echo -p' or 'ros2 topic echo --csv' output of /joint_states")
     add_robot_args(p, html=False)
     p.add_argument("stream", type=Path, help="CSV: time [s],<joint names> (extra columns ignored)")
     _add_import_args(p)
@@ -66,8 +67,10 @@ def cmd_import_bag(args) -> int:
 
 def cmd_import_stream(args) -> int:
     from ..session.bags import read_stream_csv
+    from ..session.ros_echo import read_echo  # ROS 1 / ROS 2 echo files, per-joint columns; else None
 
-    return _import(args, [args.stream], lambda names: read_stream_csv(args.stream, names), "rows")
+    return _import(args, [args.stream], lambda names: read_echo(args.stream, names) or read_stream_csv(args.stream, names),
+                   "rows")
 
 
 def _import(args, recording_files, read, what: str) -> int:
