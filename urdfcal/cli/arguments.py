@@ -150,12 +150,16 @@ def load_session(args, robot):
     for ``robot`` (:func:`urdfcal.session.data.read_session`); its warnings go to stderr."""
     import sys
 
+    from ..errors import DataError
     from ..session.data import read_session
+    from ..session.ros_echo import session_pointer
     from ..session.sockets import read_distances
 
     given = distances_from_args(getattr(args, "distance", []))
     if getattr(args, "distances", None):
         given += read_distances(args.distances)
+    if (pointer := session_pointer(args.data, robot.joint_names)) is not None:  # a ROS echo file: import-stream
+        raise DataError(pointer)
     ds = read_session(args.data, robot, distances=given, degrees=args.degrees)
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)

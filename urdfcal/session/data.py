@@ -250,10 +250,6 @@ def read_csv(path: Path, joint_names: list[str], degrees: bool = False, prismati
     """
     path = Path(path)
     text = read_text(path, "data")
-    from .ros_echo import session_pointer  # here: ros_echo reads through this module
-
-    if (pointer := session_pointer(text, path, joint_names)) is not None:
-        raise DataError(pointer)
     ds = parse_csv(text, joint_names, degrees=degrees, prismatic=prismatic, source=path, other_joints=other_joints)
     if limits is not None:
         ds = replace(ds, warnings=ds.warnings + check_limits(ds, joint_names, limits[0], limits[1], prismatic, degrees))

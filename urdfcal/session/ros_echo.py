@@ -246,10 +246,22 @@ def _read_columns(path: Path, lines: list[tuple[int, str]], joint_names: list[st
     return _finish(path, None, seconds, values, velocities, len(lines) - 1)
 
 
-def session_pointer(text: str, path: Path, joint_names: list[str]) -> str | None:
-    """For ``calibrate --data``: one line saying that ``text`` is a joint-state recording and
-    what reads it, or None when it is none of the layouts."""
-    kind = layout(text, joint_names)
+def session_pointer(path: Path, joint_names: list[str]) -> str | None:
+    """For ``calibrate --data``: one line saying that the file is a joint-state recording and
+    what reads it, or None when it is none of the layouts (or unreadable: the pivot CSV reader
+    then says why). Reads the first lines only."""
+    head: list[str] = []
+    if not Path(path).is_file():  # a FIFO or device would block; the pivot CSV reader refuses it
+        return None
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            for line in f:
+                head.append(line)
+                if line.strip() and not line.lstrip().startswith("#"):
+                    break
+    except (OSError, UnicodeDecodeError):
+        return None
+    kind = layout("".join(head), joint_names)
     if kind is None:
         return None
     return (f"{path}: this is {describe(kind)} (a recording of joint states, not a pivot CSV); turn it into one with "
