@@ -65,7 +65,30 @@ def register(sub) -> None:
     add_tolerance_args(p)
     p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
+    _add_pendant_args(p)
     p.set_defaults(func=cmd_plan)
+
+
+def _add_pendant_args(p) -> None:
+    p.add_argument("--format", choices=("csv", "ur-pendant"), default="csv",
+                   help="--out as csv (the pivot CSV of rows to record, default) or ur-pendant (a sheet for the teach "
+                        "pendant: degrees on the turn nearest the previous pose, tilt and spin in words)")
+    p.add_argument("--urscript", type=output_file, metavar="FILE",
+                   help="also write a URScript program that moves (movej, slowly) to a hover pose above each point")
+    p.add_argument("--hover-mm", type=positive_float, default=30.0,
+                   help="--urscript: the tip this far above the point along the tool axis (default 30 mm)")
+
+
+def _stage_pendant(out, args, robot, plan, tcp) -> None:
+    """The ur-pendant sheet (as --out) and the --urscript program, staged in ``out``."""
+    from ..design import pendant
+
+    hovers = pendant.hover_poses(robot, plan.angles, plan.labels, plan.points, tcp, args.hover_mm * 1e-3) \
+        if args.urscript else None
+    if args.format == "ur-pendant":
+        out.stage(args.out, pendant.sheet(robot, plan.angles, plan.labels, plan.points, tcp, hovers))
+    if hovers is not None:
+        out.stage(args.urscript, pendant.urscript(robot, hovers))
 
 
 def _add_noise_args(p) -> None:
@@ -183,6 +206,8 @@ def cmd_plan(args) -> int:
 
     with OutputPlan(list(robot.source_files), force=args.force) as out:
         out.file(args.out, "--out")
+        if args.urscript:
+            out.file(args.urscript, "--urscript")
         t0 = time.perf_counter()
         collisions = None if args.no_collision else _collision_checker(robot)
         req = PlanRequest(tcp=tcp, orientations=args.orientations, n_points=n_points, points=points,
@@ -191,7 +216,9 @@ def cmd_plan(args) -> int:
         plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions, _plan_progress(t0))
         elapsed = time.perf_counter() - t0
         ds = plan.dataset()
-        out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
+        if args.format == "csv":
+            out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
+        _stage_pendant(out, args, robot, plan, tcp)  # --format ur-pendant, --urscript
         out.publish()
     print(f"planned {len(plan.angles)} rows on {len(plan.points)} points in {elapsed:.1f} s -> {args.out}")
     for g, X in enumerate(plan.points):
