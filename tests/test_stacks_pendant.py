@@ -61,7 +61,13 @@ def test_sheet_is_the_plan_in_pendant_degrees(ur5e, planned):
         theirs = ds.angles[ds.group == g]
         assert len(mine) == len(theirs)
         previous = None
-        for (degrees, tilt, rad, _), row in zip(mine, theirs):
+        used = []
+        for degrees, tilt, rad, _ in mine:
+            # the plan's row of this pose (the sheet lists a point's rows in its own visiting order)
+            turns_all = (rad[None] - theirs) / (2 * np.pi)
+            k = int(np.argmin(np.abs(turns_all - np.round(turns_all)).max(axis=1)))
+            used.append(k)
+            row = theirs[k]
             assert np.abs(degrees - np.rad2deg(rad)).max() < 0.006  # two decimals of the same value
             # the same pose: each joint a whole number of turns from the plan's row
             turns = (rad - row) / (2 * np.pi)
@@ -75,6 +81,8 @@ def test_sheet_is_the_plan_in_pendant_degrees(ur5e, planned):
             if previous is not None:
                 assert np.abs(degrees - previous).max() <= 180.0  # no jump > 180 deg within a point
             previous = degrees
+        assert sorted(used) == list(range(len(theirs)))  # every planned row once
+        assert used[0] == 0  # from the plan's first pose (the hover pose's)
     assert set(points) == {"p0", "p1"}
 
 

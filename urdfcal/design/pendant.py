@@ -6,6 +6,9 @@ pendant shows them, each turn said in words, and a URScript program to the hover
   point's rows are put on the turns, within the joint limits, along which no joint turns more
   than 180° between consecutive poses (where the limits allow; else it is said), with the least
   turning, the first pose nearest 0.
+- **Order.** A point's poses are listed from the plan's first one by nearest neighbour (the
+  smallest largest joint change next): ``record`` labels a hold by its nearest planned point, so
+  the order within a point is free, and this one keeps the turns between poses small.
 - **Tilt and spin in words.** The tool's tilt is the angle between its z axis (flange → tip) and
   −z of the base frame; the flange leans toward the horizontal direction opposite the tip's
   offset, said as a direction of the base frame (+x, +x+y, …) and its azimuth. The spin is the
@@ -70,6 +73,41 @@ def _turns_path(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
         pick.append(int(b[pick[-1]]))
     pick.reverse()
     return np.array([options[i][j] for i, j in enumerate(pick)])
+
+
+def _nearest_turns(values: np.ndarray, reference: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   revolute: np.ndarray) -> np.ndarray:
+    """``values`` (m, n) with each revolute joint on its turn within [lo, hi] nearest ``reference`` (n,)."""
+    out = np.array(values, dtype=float)
+    for k in np.flatnonzero(revolute):
+        c = out[:, k, None] + TWO_PI * np.arange(-3, 4)[None, :]
+        c = np.where((c >= lo[k] - 1e-12) & (c <= hi[k] + 1e-12), c, np.inf)
+        best = np.argmin(np.abs(c - reference[k]), axis=1)
+        pick = c[np.arange(len(c)), best]
+        out[:, k] = np.where(np.isfinite(pick), pick, out[:, k])
+    return out
+
+
+def visiting_order(robot: Robot, angles: np.ndarray, labels: list[str]) -> list[int]:
+    """Row indices, point by point (in order of first appearance), each point's rows from its
+    first one on by nearest neighbour: the next row is the unvisited one whose largest joint
+    change from the current row is smallest, each joint on its turn (within the limits) nearest
+    the current value. A plan's rows of a point are a set (``record`` labels a hold by its
+    nearest planned point), so the operator may take them in this order."""
+    lo, hi = robot.joint_limits()
+    revolute = np.array([t != "prismatic" for t in robot.joint_types])
+    order: list[int] = []
+    for label in dict.fromkeys(labels):
+        rest = [i for i, lab in enumerate(labels) if lab == label]
+        current = rest.pop(0)
+        value = np.asarray(angles[current], dtype=float)
+        order.append(current)
+        while rest:
+            near = _nearest_turns(angles[rest], value, lo, hi, revolute)
+            pick = int(np.argmin(np.abs(near - value).max(axis=1)))
+            current, value = rest.pop(pick), near[pick]
+            order.append(current)
+    return order
 
 
 def largest_jumps(angles: np.ndarray, labels: list[str]) -> np.ndarray:
@@ -150,8 +188,11 @@ def hover_poses(robot: Robot, angles: np.ndarray, labels: list[str], points: np.
 
 def sheet(robot: Robot, angles: np.ndarray, labels: list[str], points: np.ndarray, tcp: np.ndarray,
           hovers: list[Hover] | None = None) -> str:
-    """The pendant sheet: per point, its rows in degrees (unwound: see :func:`unwind`) with the
+    """The pendant sheet: per point, its rows in visiting order (:func:`visiting_order`), in degrees
+    (unwound: see :func:`unwind`) with the
     tilt and spin in words, the largest joint change from the previous pose, and the radians."""
+    order = visiting_order(robot, angles, labels)
+    angles, labels = np.asarray(angles)[order], [labels[i] for i in order]
     rows = unwind(robot, angles, labels)
     jumps = largest_jumps(rows, labels)
     poses = robot.frame_poses(rows)
