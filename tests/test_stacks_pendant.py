@@ -122,7 +122,7 @@ def test_urscript_hovers_above_each_point(ur5e, planned):
         "urdfcal_hover()")
     moves = [np.array([float(v) for v in m.split(",")]) for m in re.findall(r"movej\(\[([^\]]+)\]", text)]
     ds = read_csv(planned / "plan.csv", ur5e.joint_names)
-    _, points = parse_sheet((planned / "sheet.txt").read_text())
+    sheet_rows, points = parse_sheet((planned / "sheet.txt").read_text())
     assert len(moves) == 2 and len(re.findall(r"^  freedrive_mode\(\)$", text, re.M)) == 2 and text.count("end_freedrive_mode()") == 2
     lo, hi = ur5e.joint_limits()
     for g, q in enumerate(moves):
@@ -133,6 +133,8 @@ def test_urscript_hovers_above_each_point(ur5e, planned):
         gap = X - tip
         assert np.linalg.norm(gap) == pytest.approx(0.040, abs=2e-4)  # points printed to 0.1 mm
         assert np.dot(gap / np.linalg.norm(gap), T[:3, 2]) > 0.999  # along the tool axis, tip above
+        # on the turns of the sheet's first pose of the point: going on to it turns no joint far
+        assert np.abs(np.rad2deg(q) - sheet_rows[f"p{g}"][0][0]).max() < 90.0
         first = ds.angles[ds.group == ds.labels.index(f"p{g}")][0]
         R_first = ur5e.frame_poses(first[None])[0][:3, :3]
         assert np.abs(R_first - T[:3, :3]).max() < 1e-6  # the orientation of the point's first pose

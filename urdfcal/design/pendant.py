@@ -6,9 +6,10 @@ pendant shows them, each turn said in words, and a URScript program to the hover
   point's rows are put on the turns, within the joint limits, along which no joint turns more
   than 180° between consecutive poses (where the limits allow; else it is said), with the least
   turning, the first pose nearest 0.
-- **Order.** A point's poses are listed from the plan's first one by nearest neighbour (the
-  smallest largest joint change next): ``record`` labels a hold by its nearest planned point, so
-  the order within a point is free, and this one keeps the turns between poses small.
+- **Order.** A point's poses are listed from the plan's first one in an order along which every
+  joint fits its limits turning at most 180° between poses (nearest neighbour, then swaps):
+  ``record`` labels a hold by its nearest planned point, so the order within a point is free; a
+  UR joint's ±360° can otherwise force a turn the long way round.
 - **Tilt and spin in words.** The tool's tilt is the angle between its z axis (flange → tip) and
   −z of the base frame; the flange leans toward the horizontal direction opposite the tip's
   offset, said as a direction of the base frame (+x, +x+y, …) and its azimuth. The spin is the
@@ -75,39 +76,64 @@ def _turns_path(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.array([options[i][j] for i, j in enumerate(pick)])
 
 
-def _nearest_turns(values: np.ndarray, reference: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                   revolute: np.ndarray) -> np.ndarray:
-    """``values`` (m, n) with each revolute joint on its turn within [lo, hi] nearest ``reference`` (n,)."""
-    out = np.array(values, dtype=float)
-    for k in np.flatnonzero(revolute):
-        c = out[:, k, None] + TWO_PI * np.arange(-3, 4)[None, :]
-        c = np.where((c >= lo[k] - 1e-12) & (c <= hi[k] + 1e-12), c, np.inf)
-        best = np.argmin(np.abs(c - reference[k]), axis=1)
-        pick = c[np.arange(len(c)), best]
-        out[:, k] = np.where(np.isfinite(pick), pick, out[:, k])
-    return out
+def _order_cost(rows: np.ndarray, revolute: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """(how far the rows (m, n), visited in order, miss fitting the limits [rad], largest change
+    [rad]): each step taken the shorter way round (≤ π per revolute joint), the order fits when
+    for every joint a turn of the first value puts the whole excursion within [lo, hi]."""
+    d = np.diff(rows, axis=0)
+    d[:, revolute] = (d[:, revolute] + np.pi) % TWO_PI - np.pi
+    path = np.vstack([np.zeros(rows.shape[1]), np.cumsum(d, axis=0)])
+    a = lo - path.min(axis=0) - rows[0]  # the first value's turn 2πk must lie in [a, b]
+    b = hi - path.max(axis=0) - rows[0]
+    k = TWO_PI * np.arange(-3, 4)[:, None]
+    miss = (np.maximum(a - k, 0.0) + np.maximum(k - b, 0.0)).min(axis=0)
+    return float(np.where(revolute & np.isfinite(miss), miss, 0.0).sum()), float(np.abs(d).max()) if len(d) else 0.0
 
 
-def visiting_order(robot: Robot, angles: np.ndarray, labels: list[str]) -> list[int]:
+def visiting_order(robot: Robot, angles: np.ndarray, labels: list[str], swaps: int = 3000) -> list[int]:
     """Row indices, point by point (in order of first appearance), each point's rows from its
-    first one on by nearest neighbour: the next row is the unvisited one whose largest joint
-    change from the current row is smallest, each joint on its turn (within the limits) nearest
-    the current value. A plan's rows of a point are a set (``record`` labels a hold by its
-    nearest planned point), so the operator may take them in this order."""
+    first one (the hover pose's) in an order along which no joint needs to turn more than 180°
+    between consecutive poses within its limits, with the smallest largest change: nearest
+    neighbour first (each joint the shorter way round), then pairwise swaps that lower
+    (excess over the limits, largest change) — a fixed, seeded search. A plan's rows of a point
+    are a set (``record`` labels a hold by its nearest planned point), so the operator may take
+    them in this order."""
     lo, hi = robot.joint_limits()
     revolute = np.array([t != "prismatic" for t in robot.joint_types])
+    rng = np.random.default_rng(0)
     order: list[int] = []
     for label in dict.fromkeys(labels):
         rest = [i for i, lab in enumerate(labels) if lab == label]
-        current = rest.pop(0)
-        value = np.asarray(angles[current], dtype=float)
-        order.append(current)
+        walk = [rest.pop(0)]
         while rest:
-            near = _nearest_turns(angles[rest], value, lo, hi, revolute)
-            pick = int(np.argmin(np.abs(near - value).max(axis=1)))
-            current, value = rest.pop(pick), near[pick]
-            order.append(current)
+            d = angles[rest] - angles[walk[-1]]
+            d[:, revolute] = (d[:, revolute] + np.pi) % TWO_PI - np.pi
+            walk.append(rest.pop(int(np.argmin(np.abs(d).max(axis=1)))))
+        best = _order_cost(angles[walk], revolute, lo, hi)
+        if len(walk) > 2:
+            idle = 0
+            for _ in range(swaps):
+                i, j = rng.integers(1, len(walk), 2)
+                if i == j:
+                    continue
+                walk[i], walk[j] = walk[j], walk[i]
+                cost = _order_cost(angles[walk], revolute, lo, hi)
+                if cost < best:
+                    best, idle = cost, 0
+                else:
+                    walk[i], walk[j] = walk[j], walk[i]
+                    idle += 1
+                    if idle > 300 and best[0] == 0.0:
+                        break
+        order += walk
     return order
+
+
+def arrange(robot: Robot, angles: np.ndarray, labels: list[str]) -> tuple[list[int], np.ndarray, list[str]]:
+    """(visiting order, its rows unwound (N, n) [rad], their labels): what the sheet lists."""
+    order = visiting_order(robot, angles, labels)
+    ordered_labels = [labels[i] for i in order]
+    return order, unwind(robot, np.asarray(angles)[order], ordered_labels), ordered_labels
 
 
 def largest_jumps(angles: np.ndarray, labels: list[str]) -> np.ndarray:
@@ -172,16 +198,22 @@ class Hover:
 
 def hover_poses(robot: Robot, angles: np.ndarray, labels: list[str], points: np.ndarray, tcp: np.ndarray,
                 height: float) -> list[Hover]:
-    """One hover pose per point (in label order p0, p1, …), from the point's first row."""
+    """One hover pose per point (in label order p0, p1, …), above the sheet's first pose of the
+    point (:func:`arrange`), each joint on the turn nearest that pose's."""
+    _, rows, ordered = arrange(robot, angles, labels)
+    lo, hi = robot.joint_limits()
     out = []
     for g, X in enumerate(points):
         label = f"p{g}"
-        first = next(i for i, lab in enumerate(labels) if lab == label)
-        R = robot.frame_poses(angles[first][None])[0][:3, :3]
-        start = robot.configurations(angles[first][None])[0]
-        a = pose_at(robot, robot.model, X - height * R[:, 2], tcp, R, [start], margin=0.0)
-        if a is not None:
-            a = unwind(robot, np.vstack([angles[first], a]), [label, label])[1]
+        first = rows[ordered.index(label)]  # the sheet's first pose of the point, on its turns
+        R = robot.frame_poses(first[None])[0][:3, :3]
+        a = pose_at(robot, robot.model, X - height * R[:, 2], tcp, R, [robot.configurations(first[None])[0]], margin=0.0)
+        if a is not None:  # each joint on its turn nearest the first pose's
+            for k, kind in enumerate(robot.joint_types):
+                if kind != "prismatic":
+                    c = a[k] + TWO_PI * np.arange(-3, 4)
+                    c = c[(c >= lo[k] - 1e-12) & (c <= hi[k] + 1e-12)]
+                    a[k] = c[np.argmin(np.abs(c - first[k]))] if len(c) else a[k]
         out.append(Hover(label, np.asarray(X, dtype=float), a, height))
     return out
 
@@ -191,9 +223,7 @@ def sheet(robot: Robot, angles: np.ndarray, labels: list[str], points: np.ndarra
     """The pendant sheet: per point, its rows in visiting order (:func:`visiting_order`), in degrees
     (unwound: see :func:`unwind`) with the
     tilt and spin in words, the largest joint change from the previous pose, and the radians."""
-    order = visiting_order(robot, angles, labels)
-    angles, labels = np.asarray(angles)[order], [labels[i] for i in order]
-    rows = unwind(robot, angles, labels)
+    _, rows, labels = arrange(robot, angles, labels)
     jumps = largest_jumps(rows, labels)
     poses = robot.frame_poses(rows)
     deg = np.rad2deg(rows)
