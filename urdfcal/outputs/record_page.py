@@ -29,6 +29,10 @@ TIP_MAGNIFICATION = 10.0
 TIP_RADIUS = 0.006  # m
 LIVE_PERIOD = 0.1  # s: the live arm's pose is refreshed at most this often
 EVENTS_SHOWN = 8
+FRAME_POSES = 24
+"""Planned rows (at most, evenly picked) whose link origins the camera keeps in view."""
+FRAME_PAD = 0.08
+"""[m] margin around each framing point (a link's half-width)."""
 
 PAGE_CSS = """
 body { margin: 0; font-family: sans-serif; }
@@ -129,13 +133,46 @@ PAGE_JS = r"""
     } catch (e) { /* the recording ended: keep the last state */ }
     setTimeout(poll, 200);
   }
-  viewer.set_3d_pane_size();
-  const cam = viewer.camera;
-  const c = D.camera;
-  cam.position.set(c.position[0], c.position[2], -c.position[1]);
-  viewer.controls.target.set(c.target[0], c.target[2], -c.target[1]);
-  viewer.controls.update();
-  window.urdfcal = {state: state, apply: apply};
+  function frame() {
+    // fit every framing point (the arm over the planned poses, the fixture points) into the view
+    // right of the panel: for each sideways shift s of the target, the nearest camera distance
+    // that fits is closed-form; keep the best (as the offline viewer frames its scene)
+    viewer.set_3d_pane_size();
+    const cam = viewer.camera;
+    cam.fov = 40; cam.updateProjectionMatrix();
+    const v3 = (p) => new THREE.Vector3(p[0], p[1], p[2]);
+    const t0 = v3(D.camera.target), back = v3(D.camera.direction).normalize();
+    const right = new THREE.Vector3().crossVectors(back.clone().negate(), new THREE.Vector3(0, 0, 1)).normalize();
+    const up = new THREE.Vector3().crossVectors(right, back.clone().negate());
+    const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.9, tanH = tanV * cam.aspect;
+    const panel = document.getElementById("urdfcal-live");
+    const f = Math.min(0.45, (panel.offsetLeft + panel.offsetWidth + 8) / Math.max(1, window.innerWidth));
+    const g = 0.03;
+    const rel = D.camera.frame.map(v3).map((p) => p.sub(t0));
+    const X = rel.map((r) => r.dot(right)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
+    const pad = D.camera.pad;
+    const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
+    let best = [Infinity, 0];
+    for (let i = 0; i <= 200; i++) {
+      const s = span * (i / 100 - 1);
+      let dist = 0;
+      for (let j = 0; j < rel.length; j++) {
+        const x = X[j] - s;
+        dist = Math.max(dist, Z[j] + Math.max((x + pad) / (tanH * (1 - 2 * g)), (pad - x) / (tanH * (1 - 2 * f)),
+                                              (Math.abs(Y[j]) + pad) / tanV));
+      }
+      if (dist < best[0]) best = [dist, s];
+    }
+    const t = t0.clone().add(right.clone().multiplyScalar(best[1]));
+    const c = t.clone().add(back.multiplyScalar(best[0]));
+    cam.position.set(c.x, c.z, -c.y);  // the camera's parent is y-up: world (x, y, z) -> (x, z, -y)
+    viewer.controls.target.set(t.x, t.z, -t.y);
+    viewer.controls.update();
+    viewer.set_dirty();
+  }
+  frame();
+  window.addEventListener("resize", frame);
+  window.urdfcal = {state: state, apply: apply, frame: frame};
   poll();
 })();
 """
@@ -277,6 +314,17 @@ class LivePage:
             links.append(name)
             boxes.append(M.translation)
         commands.append({"type": "set_property", "path": "/Axes", "property": "visible", "value": False})
+        # a neutral scene (the offline viewer's background), the grid on the base plane
+        commands.append({"type": "set_property", "path": "/Background", "property": "top_color", "value": [0.97, 0.97, 0.98]})
+        commands.append({"type": "set_property", "path": "/Background", "property": "bottom_color",
+                         "value": [0.80, 0.83, 0.87]})
+        frame_pts = self._framing_points()
+        base = self._T_world_base[:3, 3]
+        radius = max(float(np.linalg.norm(frame_pts - base, axis=1).max()), 0.2)
+        cell = float(10.0 ** np.round(np.log10(radius / 5)))
+        grid = np.diag([cell / 0.5] * 3 + [1.0])
+        grid[:3, 3] = [0.0, 0.0, base[2]]
+        commands.append({"type": "set_transform", "path": "/Grid", "matrix": grid.T.ravel().tolist()})
         pts = np.array(boxes) if boxes else np.zeros((1, 3))
         if self.targets is not None:
             P = self.targets.points @ self._T_world_base[:3, :3].T + self._T_world_base[:3, 3]
@@ -286,15 +334,20 @@ class LivePage:
                                  "object": viz._sphere(POINT_COLOURS[g % len(POINT_COLOURS)], 0.5)})
                 commands.append({"type": "set_transform", "path": f"/meshcat/points/{g}",
                                  "matrix": _sphere_matrix(X, 0.5 * TIP_RADIUS)})
-        target = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-        radius = max(float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))), 0.5)
-        position = target + radius * np.array([1.2, -1.2, 0.9])
+        everything = np.vstack([pts, frame_pts])
+        target = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
+        toward = (self.targets.points.mean(axis=0)[:2] if self.targets is not None else np.array([1.0, 0.0]))
+        toward = self._T_world_base[:2, :2] @ toward
+        azimuth = float(np.arctan2(toward[1], toward[0])) - np.deg2rad(35) if np.linalg.norm(toward) > 1e-6 else -np.pi / 4
+        elevation = np.deg2rad(28)
+        direction = [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
         page_data = {
             "commands": [base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in commands],
             "links": links, "ghost_color": viz.GHOST_COLOR,
             "spheres": {str(c): viz._sphere(c) for c in POINT_COLOURS},
             "total": self.targets.n_rows if self.targets is not None else 0,
-            "camera": {"target": target.tolist(), "position": position.tolist()},
+            "camera": {"target": target.tolist(), "direction": [float(v) for v in direction],
+                       "frame": everything.tolist(), "pad": FRAME_PAD},
         }
         return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(self.title)}</title><style>{PAGE_CSS}</style></head>
@@ -314,6 +367,18 @@ class LivePage:
 <script>{PAGE_JS}</script>
 </body></html>
 """
+
+    def _framing_points(self) -> np.ndarray:
+        """(K, 3) world points the camera keeps in view [m]: the link origins over the planned rows
+        (or, without a plan, over spread configurations: the arm's reach) and the base."""
+        rows = (self.targets.angles if self.targets is not None else self.robot.spread_angles(24))
+        rows = rows[:: max(1, len(rows) // FRAME_POSES)]
+        model, data = self.robot.model, self.robot.model.createData()
+        out = [self._T_world_base[:3, 3]]
+        for q in self.robot.configurations(rows):
+            pin.forwardKinematics(model, data, q)
+            out += [data.oMi[j].translation.copy() for j in range(1, model.njoints)]
+        return np.array(out)
 
     def start(self, port: int | None = None) -> str:
         """Serve the page on 127.0.0.1 (:attr:`url`); the status at ``/status``."""
