@@ -499,7 +499,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     elif profile_name is not None:
         profile = read_profile(PROFILES_DIR / f"{profile_name}.toml")
     if options.ur_kinematics is not None and (profile is None or (profile.ur_dh is None and profile.franka is None)):
-        raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH or Franka profile; "
+        raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH profile nor a Franka profile; "
                          f"give one of {', '.join(ur_profiles())}, fr3, fer, fp3 (LoadOptions.ur_kinematics in Python)")
     if profile is not None and profile.franka is not None and profile.source is not None:
         from .franka_kinematics import franka_description
