@@ -78,7 +78,8 @@ def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
                        help="also inline meshes from DIR in an --html page (repeatable)")
     p.add_argument("--kinematics", type=Path, metavar="YAML",
                    help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
-                        "as export --format ur-kinematics writes) as the nominal robot")
+                        "as export --format ur-kinematics writes); fr3 / fer / fp3 profiles: franka_description's "
+                        "kinematics.yaml (as export --format franka-kinematics writes): the nominal robot")
 
 
 def robot_options(args):
@@ -180,13 +181,17 @@ def load_session(args, robot):
     for ``robot`` (:func:`urdfcal.session.data.read_session`); its warnings go to stderr."""
     import sys
 
+    from ..errors import DataError
     from ..session.data import read_session
+    from ..session.ros_echo import session_pointer
     from ..session.sockets import read_distances
 
     given = distances_from_args(getattr(args, "distance", []))
     if getattr(args, "distances", None):
         given += read_distances(args.distances)
     given = with_tolerance(given, distance_tolerance(args))
+    if (pointer := session_pointer(args.data, robot.joint_names)) is not None:  # a ROS echo file: import-stream
+        raise DataError(pointer)
     ds = read_session(args.data, robot, distances=given, degrees=args.degrees)
     for warning in ds.warnings:
         print(f"urdfcal: warning: {warning}", file=sys.stderr)
