@@ -19,10 +19,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-import urdfcal
 import pytest
 
+import urdfcal
 from urdfcal.design import simulate
 from urdfcal.design.recording import simulate_recording
 from urdfcal.design.rehearsal import PlanTargets, operator_stream, rehearse
