@@ -1,8 +1,11 @@
-"""The real Franka Panda socket recording shipped with urdfcal, and its held-out protocol.
+"""The real Franka Panda socket recordings shipped with urdfcal, and their held-out protocol.
 
-``DATA_DIR`` is the MUKCa recording (``urdfcal/data/mukca-panda_2``, MIT, see its LICENSE and
+``DATA_DIR`` is the MUKCa recording ``urdfcal/data/mukca-panda_2`` (MIT, see its LICENSE and
 README): nine placements of a plate with two sockets 0.050 m apart, each a folder of
-``hole_0.csv`` / ``hole_1.csv`` (7 joint angles per row, rad). The dataset authors' protocol:
+``hole_0.csv`` / ``hole_1.csv`` (7 joint angles per row, rad). ``PANDA_7_DIR`` is a second
+Panda of the same project (``urdfcal/data/mukca-panda_7``): the same plate at two placements,
+``front`` (trained on) and ``right`` (held out). ``RECORDINGS`` lists the splits judged on them.
+The dataset authors' protocol:
 calibrate on some placements, then on each held-out placement report
 
 - consistency: RMS distance of the computed ball centres to their socket's mean, averaged over
@@ -23,9 +26,34 @@ from ..session.sockets import read_socket_folders
 from .evaluate import consistency
 
 DATA_DIR = Path(str(resources.files("urdfcal") / "data" / "mukca-panda_2"))
+PANDA_7_DIR = Path(str(resources.files("urdfcal") / "data" / "mukca-panda_7"))
 SOCKET_SPACING = 0.05  # m between the two sockets of the plate
 DEFAULT_TRAIN = ("front_center", "front_left")
 JOINTS = 7
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One held-out split of a shipped recording: its name, folder and training placements (the
+    other placements are held out); ``published`` the dataset authors' own held-out (consistency,
+    distortion) [m] on that split, when they give one."""
+
+    name: str
+    folder: Path
+    train: tuple[str, ...]
+    published: tuple[float, float] | None = None
+
+    @property
+    def held_out(self) -> list[str]:
+        return [p for p in placements(self.folder) if p not in self.train]
+
+
+RECORDINGS = (
+    Recording("panda_2", DATA_DIR, DEFAULT_TRAIN, (0.526e-3, 0.162e-3)),
+    Recording("panda_7", PANDA_7_DIR, ("front",), (0.324e-3, 0.090e-3)),
+)
+"""The splits scripts/real_data.py judges: panda_2 trained on its two front placements (seven held
+out), panda_7 trained on ``front`` and judged on ``right``."""
 
 
 def placements(folder: Path = DATA_DIR) -> list[str]:
