@@ -339,6 +339,8 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         # after GROSS_PASSES keep their (tiny) weights
         ml, sol, robust = weighted, weighted_sol, found
         setup = replace(setup, dof=found.effective_dof)
+        if found.depth is not None and found.depth.found:
+            notes.append(found.depth.note())
     choice = None
     if compliance:
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)

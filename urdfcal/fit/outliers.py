@@ -27,7 +27,18 @@ true mis-touch (a socket missed) is millimetres off. After the data-only fit:
    degrees of freedom, its scale from the median of the norms (:func:`gross_limit`). With N = 48
    rows that is 17.7 Gaussian noise levels (1.8 mm at 0.1 mm noise), so a 5 mm mis-touch is
    named and a 1 mm one only down-weighted.
-4. **Effective sample count.** The noise level that weighs the prior and scales the covariance
+4. **Model error is not a mis-touch** (:func:`depth_structure`). A ball that is not seated sits
+   off its socket in any direction but *into* the fixture; noise and mis-touches have no
+   preferred direction. When the rows the t weights push down (below ``DEPTH_WEIGHT``) lie along
+   their point's approach axis (the mean direction from the tip back to the tool frame) far more
+   than isotropic rows do, and on both sides of the socket, they are one depth error shared by
+   many touches (tool length, the arm yielding to the pressing force, seating depth), which a
+   held-out placement needs: the stage then keeps every row at weight 1 (rows beyond the gross
+   limit are still rejected) and says why. Measured on the real recordings: the panda_7 ``front``
+   placement's 24 such rows give z = +6.3 (half of them inward; down-weighting them cost 20 % held
+   out), panda_2's two front placements +1.5 (two lifted balls and isotropic rows, kept), and
+   simulated Student-t and mis-touch sessions −1.5…+0.5.
+5. **Effective sample count.** The noise level that weighs the prior and scales the covariance
    is Huber's sandwich estimate for the M-estimator expressed as a weighted least-squares one:
    σ_eff² (J_wᵀJ_w)⁻¹ ≈ s² E[w²R²/3] / E[w + w′R/3]² (JᵀJ)⁻¹, R = r/s, c = √ν for the t
    weights. The caller divides the weighted cost by :attr:`RobustWeights.effective_dof`, which
@@ -291,6 +302,77 @@ def gross_limit(norms: np.ndarray, alpha: float = ALPHA, nu: float = GROSS_DF) -
     return max(scale * t3_norm_isf(alpha / max(n, 1), nu), MIN_THRESHOLD)
 
 
+DEPTH_WEIGHT = 0.5
+"""Rows the t weights put below this are the ones :func:`depth_structure` examines (the rows the
+summary lists as down-weighted)."""
+DEPTH_Z = 3.09
+"""One-sided limit (α = 0.001) on the z score of those rows' mean squared cosine with their
+approach axis against the isotropic 1/3 (variance 4/45 per row): beyond it they lie along the
+axis."""
+DEPTH_MIN_ROWS = 5
+"""Fewer down-weighted rows than this are never read as a depth error (mis-touches are few)."""
+DEPTH_INWARD = 0.25
+"""At least this share of those rows must point into the fixture: rows all outward along the axis
+are balls lifted out of their sockets, i.e. mis-touches."""
+
+
+@dataclass(frozen=True)
+class DepthStructure:
+    """Where the down-weighted rows of a robust fit point (:func:`depth_structure`).
+
+    Attributes:
+        rows: number of rows with weight below ``DEPTH_WEIGHT``.
+        cos2: their mean squared cosine with their point's approach axis (1/3 for isotropic rows).
+        z: (cos2 − 1/3) / √(4/45 / rows), the one-sided score against isotropic rows.
+        inward: share of them pointing into the fixture (against the approach axis).
+    """
+
+    rows: int
+    cos2: float
+    z: float
+    inward: float
+
+    @property
+    def found(self) -> bool:
+        """Whether the rows are a depth error shared by many touches rather than mis-touches."""
+        return self.rows >= DEPTH_MIN_ROWS and self.z > DEPTH_Z and self.inward >= DEPTH_INWARD
+
+    def note(self) -> str:
+        return (f"robust weights not used: the {self.rows} rows they would push down lie along their socket's "
+                f"approach axis (mean cos² {self.cos2:.2f} against 1/3 for mis-touches and noise, z = {self.z:+.1f}), "
+                f"{self.inward * 100:.0f}% of them into the fixture, where no mis-touch goes: a depth error shared by "
+                "many touches (tool length, the arm yielding to the pressing force), kept at full weight")
+
+
+def approach_axes(tool_origins: np.ndarray, tips: np.ndarray, group: np.ndarray, n_points: int) -> np.ndarray:
+    """(N, 3) unit approach axis of each row's point [base frame]: the mean over the point's rows
+    of the unit direction from the tip to the tool frame origin (both (N, 3) [m]); pointing out of
+    the socket, towards the arm."""
+    d = np.asarray(tool_origins, dtype=float) - np.asarray(tips, dtype=float)
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    mean = np.zeros((n_points, 3))
+    np.add.at(mean, group, d)
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+    return mean[group]
+
+
+def depth_structure(offsets: np.ndarray, axes: np.ndarray, weights: np.ndarray) -> DepthStructure:
+    """Direction test of the rows a robust fit down-weights: ``offsets`` (N, 3) [m] each row's tip
+    minus its point's mean, ``axes`` (N, 3) unit approach axes (:func:`approach_axes`),
+    ``weights`` (N,) the robust weights. For isotropic rows (noise, mis-touches in any direction)
+    the squared cosine with a fixed axis has mean 1/3 and variance 4/45."""
+    low = np.asarray(weights) < DEPTH_WEIGHT
+    k = int(low.sum())
+    if k == 0:
+        return DepthStructure(0, 1.0 / 3.0, 0.0, 0.0)
+    e = np.asarray(offsets, dtype=float)[low]
+    along = np.sum(e * np.asarray(axes)[low], axis=1)
+    norms = np.linalg.norm(e, axis=1)
+    cos = np.where(norms > 0, along / np.where(norms > 0, norms, 1.0), 0.0)
+    cos2 = float(np.mean(cos**2))
+    return DepthStructure(k, cos2, (cos2 - 1.0 / 3.0) / math.sqrt(4.0 / 45.0 / k), float(np.mean(cos < 0)))
+
+
 @dataclass(frozen=True)
 class RobustWeights:
     """What the robust stage did to the rows it was given (N of them).
@@ -310,6 +392,9 @@ class RobustWeights:
         reweighted: whether the IRLS ran (some row beyond the gate).
         effective_dof: degrees of freedom that turn the weighted sum of squares into σ_eff²
             (equal to the plain ``dof`` for unit weights).
+        depth: the direction test of the rows the t weights pushed down (None when the IRLS did
+            not run); when it ``found`` a depth error the weights were not used (all 1,
+            ``reweighted`` False).
     """
 
     loss: str
@@ -322,6 +407,7 @@ class RobustWeights:
     rejected: np.ndarray
     reweighted: bool
     effective_dof: float
+    depth: DepthStructure | None = None
 
     @property
     def effective_samples(self) -> float:
@@ -425,5 +511,12 @@ def robust_fit(objective: Objective, solution: lm.LeastSquaresResult, max_passes
     rejected = norms > limit
     kept_rows = np.bincount(group[~rejected], minlength=n_points)
     rejected = rejected | (kept_rows[group] < 2)
+    params, _ = robust.split(u)
+    tips = robust.tips(u)
+    depth = depth_structure(robust.problem.offsets(tips), approach_axes(
+        robust.kin.tool_poses(params)[:, :3, 3], tips, group, n_points), weights)
+    if depth.found:  # model error along the approach axis, not mis-touches: the plain fit stands
+        return (RobustWeights(loss, c, np.ones(n), norms_at(solution.x, problem), sigma, gate, limit, rejected, False,
+                              float(dof), depth), objective, solution)
     eff = effective_dof(loss, weights, norms, sigma, dof, c if c > 0 else None)
-    return RobustWeights(loss, c, weights, norms, sigma, gate, limit, rejected, True, eff), robust, sol
+    return RobustWeights(loss, c, weights, norms, sigma, gate, limit, rejected, True, eff, depth), robust, sol

@@ -88,3 +88,88 @@ def held_out(models: Mapping[str, Callable[[np.ndarray], np.ndarray]], names, fo
             cons[column], dist[column] = float(res.rms.mean()), float(abs(res.distance_errors[0]))
         rows.append(HeldOutRow(name, cons, dist))
     return rows
+
+
+PLAIN_UNITS = 1e-3
+"""Solver unit of the plain fit's unknowns: 1 mm for translations and the tool tip, 1 mrad for
+rotations and zero offsets (it sets which minimum-norm solution the redundant set lands on)."""
+PLAIN_RCOND = 1e-8
+"""Singular values below this fraction of the largest are the plain fit's redundant directions
+(left where they start: the minimum-norm step)."""
+
+
+@dataclass(frozen=True)
+class PlainFit:
+    """A plain joint-origin least-squares calibration (:func:`plain_joint_origin_fit`).
+
+    Attributes:
+        origins: (n, 6) twist (v [m], ω [rad]) applied to each chain joint's placement in its
+            parent frame (placement ← placement · exp(twist)).
+        offsets: (n,) zero offsets [rad] added to the joint angles.
+        tcp: (3,) tool tip in the tool frame [m].
+        rms: RMS residual norm of the fitted rows [m]; iterations: Gauss–Newton steps taken.
+    """
+
+    robot: object
+    origins: np.ndarray
+    offsets: np.ndarray
+    tcp: np.ndarray
+    rms: float
+    iterations: int
+
+    def tips(self, angles: np.ndarray) -> np.ndarray:
+        """Tips (N, 3) [m, base frame] at chain angles (N, n)."""
+        return _plain_tips(self.robot, self.origins, self.offsets, self.tcp, np.asarray(angles, dtype=float))
+
+
+def _plain_tips(robot, origins: np.ndarray, offsets: np.ndarray, tcp: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    model = robot.model.copy()
+    for jid, d in zip(robot.joint_ids, origins):
+        model.jointPlacements[jid] = robot.model.jointPlacements[jid] * pin.exp6(pin.Motion(d[:3], d[3:]))
+    T = robot.frame_poses(angles + offsets, model)
+    return T[:, :3, :3] @ tcp + T[:, :3, 3]
+
+
+def plain_joint_origin_fit(robot, dataset, iterations: int = 30) -> PlainFit:
+    """The simplest calibrator, as a reference: 6 parameters per chain joint origin (a twist of its
+    placement), a zero offset per joint and the tool tip, fitted by Gauss–Newton to the pivot
+    residuals of ``dataset`` (tips about their point means, plus its known distances) — no prior,
+    no robust weights, no screening, no cross-validation. The Jacobian is by central differences;
+    each step is the minimum-norm one in ``PLAIN_UNITS`` (the redundant directions stay at zero),
+    so the result does not depend on the solver's path. Revolute joints only."""
+    from ..session.data import Dataset  # noqa: F401  (type of ``dataset``)
+    from .cost import PivotProblem
+    from .pivot import pivot_tcp
+
+    problem = PivotProblem.from_dataset(dataset)
+    n = robot.n_joints
+    angles = dataset.angles
+    tcp0, _, _ = pivot_tcp(robot.frame_poses(angles), dataset.group, dataset.n_points)
+    z = np.concatenate([np.zeros(7 * n), tcp0 / PLAIN_UNITS])
+
+    def residuals(z):
+        x = z * PLAIN_UNITS
+        return problem.residuals(_plain_tips(robot, x[: 6 * n].reshape(n, 6), x[6 * n: 7 * n], x[7 * n:], angles))[0]
+
+    r = residuals(z)
+    steps = 0
+    for steps in range(1, iterations + 1):
+        h = 1e-4  # solver units: 0.1 µm, 0.1 µrad
+        J = np.empty((len(r), len(z)))
+        for i in range(len(z)):
+            e = np.zeros(len(z))
+            e[i] = h
+            J[:, i] = (residuals(z + e) - residuals(z - e)) / (2.0 * h)
+        step = -np.linalg.pinv(J, rcond=PLAIN_RCOND) @ r
+        z = z + step
+        new = residuals(z)
+        done = abs(float(r @ r) - float(new @ new)) <= 1e-10 * float(r @ r)
+        r = new
+        if done:
+            break
+    x = z * PLAIN_UNITS
+    tips = _plain_tips(robot, x[: 6 * n].reshape(n, 6), x[6 * n: 7 * n], x[7 * n:], angles)
+    rms = float(np.sqrt(np.mean(np.sum(problem.offsets(tips) ** 2, axis=1))))
+    return PlainFit(robot, x[: 6 * n].reshape(n, 6), x[6 * n: 7 * n], x[7 * n:], rms, steps)
