@@ -132,3 +132,87 @@ def test_demo_real_prints_the_held_out_table(capsys):
     assert cal_cons < 0.526 < 5.0 < nominal_cons  # below the dataset authors' tool, nominal mm off
     assert cal_dist < 0.162 < nominal_dist
     assert np.mean([v[1] for k, v in rows.items() if k != "mean"]) == pytest.approx(cal_cons, abs=1e-3)
+
+
+@pytest.fixture(scope="module")
+def real_splits():
+    """Each shipped split: (recording, urdfcal result, held-out rows for urdfcal and plain LSQ)."""
+    robot = load_robot("panda")
+    out = {}
+    for rec in realdata.RECORDINGS:
+        train = realdata.read_placements(rec.train, rec.folder)
+        result = calibrate(robot, train)
+        plain = realdata.plain_joint_origin_fit(robot, train)
+        rows = realdata.held_out({"u": result.model.tips, "p": plain.tips}, rec.held_out, rec.folder)
+        out[rec.name] = (rec, result, {c: (np.mean([r.consistency[c] for r in rows]),
+                                           np.mean([r.distortion[c] for r in rows])) for c in ("u", "p")})
+    return out
+
+
+def test_panda_7_held_out_is_below_the_published_calibration(real_splits):
+    """Train on front, judge on right: the dataset authors' own calibration scores 0.324 / 0.090 mm.
+    Its large rows lie along the sockets' approach axis on both sides (a depth error, not
+    mis-touches), so the robust weights are not used and the session says why (0.389 / 0.022 mm
+    when they were)."""
+    rec, result, held = real_splits["panda_7"]
+    cons, dist = held["u"]
+    assert cons <= 0.320e-3 and dist <= 0.090e-3
+    assert result.robust.depth is not None and result.robust.depth.found and not result.robust.reweighted
+    assert np.all(result.robust.weights == 1.0) and result.rejections == []
+    assert any(n.startswith("robust weights not used") for n in result.quality.notes)
+
+
+def test_panda_2_mistouches_are_still_named(real_splits):
+    """The two rows of front_left/1 (CSV lines 113 and 114 of the training set) are balls lifted out of
+    their socket (1.4 and 1.9 mm, pointing out of it): still weighed as mis-touches, the depth test
+    quiet, and the held-out consistency below the dataset authors' 0.526 mm."""
+    rec, result, held = real_splits["panda_2"]
+    rw, ds = result.robust, result.dataset
+    low = np.flatnonzero(rw.weights < 0.1)
+    assert [(ds.labels[ds.group[j]], int(ds.lines[j])) for j in low] == [("front_left/1", 113), ("front_left/1", 114)]
+    assert rw.reweighted and not rw.depth.found
+    assert held["u"][0] < 0.49e-3 < 0.526e-3
+
+
+@pytest.mark.parametrize("name", [r.name for r in realdata.RECORDINGS])
+def test_never_worse_than_a_plain_least_squares_calibrator(real_splits, name):
+    """On every shipped real split urdfcal's held-out consistency is within 2 % of a plain joint-origin
+    least-squares fit of the same training rows (measured: 0.93x on panda_2, 0.95x on panda_7)."""
+    _, _, held = real_splits[name]
+    assert held["u"][0] <= 1.02 * held["p"][0]
+
+
+def test_plain_fit_recovers_a_simulated_arm():
+    """The plain reference is a calibrator: on noise-free simulated touches (true errors drawn in
+    joint-origin space, its own model) it predicts other points of the same true arm to < 1 µm."""
+    robot = load_robot("panda")
+    s = simulate.simulate_session(robot, np.random.default_rng(11), touch_sigma=0.0, encoder_sigma=0.0)
+    d = simulate.all_distances(s)[0]
+    fit = realdata.plain_joint_origin_fit(robot, s.dataset.with_distances([d]))
+    assert fit.rms < 1e-7
+    other = simulate.simulate_session(robot, np.random.default_rng(12), touch_sigma=0.0, encoder_sigma=0.0,
+                                      truth=s.truth)
+    held = consistency(fit.tips(other.dataset.angles), other.dataset.with_distances(simulate.all_distances(other)))
+    nominal = consistency(realdata.plain_joint_origin_fit(robot, s.dataset, iterations=0).tips(other.dataset.angles),
+                          other.dataset)
+    assert held.rms.max() < 1e-6 and np.abs(held.distance_errors).max() < 1e-6
+    assert nominal.rms.mean() > 1e-3  # nominal is millimetres off: the test can fail
+
+
+def test_shipped_panda_7_is_the_published_recording():
+    """Package data: MUKCa panda_7 with its licence, two placements, the joint files' row counts,
+    and every file covered by pyproject's package-data globs (so the wheel carries it)."""
+    import fnmatch
+    import tomllib
+
+    folder = realdata.PANDA_7_DIR
+    assert "MIT License" in (folder / "LICENSE").read_text() and "platonics" in (folder / "LICENSE").read_text()
+    assert realdata.placements(folder) == ["front", "right"]
+    counts = [read_socket_folders([folder / p], 7, 0.05).counts().tolist() for p in ("front", "right")]
+    assert counts == [[31, 30], [29, 30]]
+    globs = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())[
+        "tool"]["setuptools"]["package-data"]["urdfcal"]
+    package = folder.parents[1]
+    for path in folder.rglob("*"):
+        if path.is_file():
+            assert any(fnmatch.fnmatch(path.relative_to(package).as_posix(), g) for g in globs), path

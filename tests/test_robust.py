@@ -201,3 +201,46 @@ def test_noise_df_is_checked(panda):
 
     with pytest.raises(CalibrationError, match="noise_df"):
         simulate.simulate_session(panda, np.random.default_rng(0), noise_df=0.0)
+
+
+def test_depth_score_of_isotropic_rows_is_standard_normal():
+    """The depth test's null: for rows in random directions (noise, mis-touches) cos² with a fixed
+    axis is Beta(1/2, 1) (scipy: mean 1/3, variance 4/45), so z over k rows has mean 0 and
+    standard deviation 1 (Monte Carlo, 4000 sets of 20 rows), and the one-sided limit is rarely
+    passed."""
+    assert stats.beta(0.5, 1.0).mean() == pytest.approx(1.0 / 3.0)
+    assert stats.beta(0.5, 1.0).var() == pytest.approx(4.0 / 45.0)
+    rng = np.random.default_rng(5)
+    axes = np.tile([0.0, 0.0, 1.0], (20, 1))
+    def rows():  # multivariate Student-t (ν = 3): a Gaussian row over one √(χ²/ν) per row, isotropic
+        return rng.standard_normal((20, 3)) / np.sqrt(rng.chisquare(3.0, (20, 1)) / 3.0)
+
+    z = np.array([outliers.depth_structure(rows(), axes, np.zeros(20)).z for _ in range(4000)])
+    assert abs(z.mean()) < 0.05 and z.std() == pytest.approx(1.0, abs=0.05)
+    assert np.mean(z > outliers.DEPTH_Z) < 0.004  # α = 0.001 nominal; the Beta's skew adds a little
+
+
+def test_depth_error_on_both_sides_is_found_and_lifted_balls_are_not():
+    """Rows far out along their approach axis into and out of the socket are a shared depth error;
+    the same rows all outward are balls lifted out of their sockets (mis-touches)."""
+    rng = np.random.default_rng(6)
+    axes = np.tile([0.0, 0.0, 1.0], (24, 1))
+    along = rng.normal(scale=0.1, size=(24, 3)) + np.outer(rng.choice([-1.0, 1.0], 24) * 0.8, [0, 0, 1])
+    both = outliers.depth_structure(along, axes, np.zeros(24))
+    assert both.found and both.z > 6 and 0.25 < both.inward < 0.75
+    lifted = along.copy()
+    lifted[:, 2] = np.abs(lifted[:, 2])
+    assert not outliers.depth_structure(lifted, axes, np.zeros(24)).found
+    assert not outliers.depth_structure(along[:4], axes[:4], np.zeros(4)).found  # too few rows
+    weights = np.where(np.arange(24) < 20, 1.0, 0.0)  # only the down-weighted rows count
+    assert outliers.depth_structure(along, axes, weights).rows == 4
+
+
+def test_approach_axes_point_from_the_tip_back_to_the_tool_frame():
+    """Per point, the mean unit direction tip → tool origin (two points, hand-made rows)."""
+    tips = np.zeros((4, 3))
+    origins = np.array([[0.0, 0.0, 0.2], [0.1, 0.0, 0.1732], [0.0, 0.3, 0.0], [0.0, 0.2, 0.0]])
+    axes = outliers.approach_axes(origins, tips, np.array([0, 0, 1, 1]), 2)
+    expected = np.array([0.5, 0.0, 1.0 + 0.866]) / np.linalg.norm([0.5, 0.0, 1.866])
+    np.testing.assert_allclose(axes[:2], [expected, expected], atol=1e-4)
+    np.testing.assert_allclose(axes[2:], [[0, 1, 0], [0, 1, 0]], atol=1e-12)
