@@ -36,7 +36,7 @@ true mis-touch (a socket missed) is millimetres off. After the data-only fit:
    held-out placement needs: the stage then keeps every row at weight 1 (rows beyond the gross
    limit are still rejected) and says why. Measured on the real recordings: the panda_7 ``front``
    placement's 24 such rows give z = +6.0 (half of them inward; down-weighting them cost 20 % held
-   out), panda_2's two front placements +1.5 (two lifted balls and isotropic rows, kept), and
+   out), panda_2's two front placements +1.3 (two lifted balls and isotropic rows, kept), and
    simulated Student-t and mis-touch sessions −1.5…+0.5.
 5. **Effective sample count.** The noise level that weighs the prior and scales the covariance
    is Huber's sandwich estimate for the M-estimator expressed as a weighted least-squares one:

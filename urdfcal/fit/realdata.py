@@ -22,6 +22,8 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from ..model.robot import Robot
+from ..session.data import Dataset
 from ..session.sockets import read_socket_folders
 from .evaluate import consistency
 
@@ -110,7 +112,7 @@ class PlainFit:
         rms: RMS residual norm of the fitted rows [m]; iterations: Gauss–Newton steps taken.
     """
 
-    robot: object
+    robot: Robot
     origins: np.ndarray
     offsets: np.ndarray
     tcp: np.ndarray
@@ -122,7 +124,7 @@ class PlainFit:
         return _plain_tips(self.robot, self.origins, self.offsets, self.tcp, np.asarray(angles, dtype=float))
 
 
-def _plain_tips(robot, origins: np.ndarray, offsets: np.ndarray, tcp: np.ndarray, angles: np.ndarray) -> np.ndarray:
+def _plain_tips(robot: Robot, origins: np.ndarray, offsets: np.ndarray, tcp: np.ndarray, angles: np.ndarray) -> np.ndarray:
     import pinocchio as pin
 
     model = robot.model.copy()
@@ -132,14 +134,13 @@ def _plain_tips(robot, origins: np.ndarray, offsets: np.ndarray, tcp: np.ndarray
     return T[:, :3, :3] @ tcp + T[:, :3, 3]
 
 
-def plain_joint_origin_fit(robot, dataset, iterations: int = 30) -> PlainFit:
+def plain_joint_origin_fit(robot: Robot, dataset: Dataset, iterations: int = 30) -> PlainFit:
     """The simplest calibrator, as a reference: 6 parameters per chain joint origin (a twist of its
     placement), a zero offset per joint and the tool tip, fitted by Gauss–Newton to the pivot
     residuals of ``dataset`` (tips about their point means, plus its known distances) — no prior,
     no robust weights, no screening, no cross-validation. The Jacobian is by central differences;
     each step is the minimum-norm one in ``PLAIN_UNITS`` (the redundant directions stay at zero),
     so the result does not depend on the solver's path. Revolute joints only."""
-    from ..session.data import Dataset  # noqa: F401  (type of ``dataset``)
     from .cost import PivotProblem
     from .pivot import pivot_tcp
 
