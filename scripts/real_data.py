@@ -17,9 +17,10 @@ the socket means - 0.050 m|, mm), averaged over the held-out placements. Columns
 
 Below the table: the rows urdfcal down-weighted as mis-touches (weight < 0.1, by CSV line) and its
 notes on the robust stage. --per-placement prints each held-out placement; --compliance adds a
-column for ``calibrate(..., compliance=True)``; --data DIR --train a,b runs another recording.
+column for ``calibrate(..., compliance=True)``; --train a,b runs panda_2 on another split, with
+--data DIR another recording.
 
-Usage: python scripts/real_data.py [--per-placement] [--compliance] [--no-floor] [--data DIR --train a,b]
+Usage: python scripts/real_data.py [--per-placement] [--compliance] [--no-floor] [[--data DIR] --train a,b]
 """
 
 from __future__ import annotations
@@ -70,10 +71,11 @@ def main() -> None:
     args = ap.parse_args()
     robot = load_robot("panda")
     recordings = list(realdata.RECORDINGS)
-    if args.data is not None:
+    if args.data is not None or args.train:
         if not args.train:
             ap.error("--data needs --train")
-        recordings = [realdata.Recording(args.data.name, args.data, tuple(args.train.split(",")))]
+        folder = realdata.DATA_DIR if args.data is None else args.data
+        recordings = [realdata.Recording(folder.name, folder, tuple(args.train.split(",")))]
 
     columns = ["urdfcal", "no robust", "plain LSQ"] + (["+compliance"] if args.compliance else [])
     lines, details, per_placement = [], [], []
