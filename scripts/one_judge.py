@@ -8,7 +8,7 @@
 3. A distance typed in millimetres (1000 × the true metres): refused by every command that takes
    one, before any work (record: before the first pose, nothing created).
 
-Usage: python scripts/one_judge.py [--arms ur5,panda,z1] [--seeds 2] [--record-seeds 2]
+Usage: python scripts/one_judge.py [--arms ur5,panda,z1] [--seeds 2] [--record-arms ur5,panda,kinova] [--record-seeds 2]
 """
 
 from __future__ import annotations
@@ -72,6 +72,8 @@ def sweep(arms, seeds, folder: Path) -> None:
 
 
 def records(arms, seeds, folder: Path) -> None:
+    """``record --source sim`` of a 3 x 8 plan per arm (arms the planner cannot place three points
+    for with a 0.1 m pointer are skipped and said)."""
     print("\n2. record's last word vs calibrate on the CSV it wrote")
     print(f"{'arm':<7} {'seed':>4} {'distance':<8} {'rows':>4} {'record':>11} {'calibrate':>11} {'same':>5}")
     same = total = 0
@@ -112,10 +114,12 @@ def millimetres(arm: str, folder: Path) -> None:
     d = simulate.all_distances(s)[0]
     mm = ["--distance", d.a, d.b, f"{d.metres * 1000:.1f}"]
     plan = folder / f"{arm}-plan.csv"
+    _run(["calibrate", arm, "--data", str(data), "--distance", d.a, d.b, repr(d.metres), "--out",
+          str(folder / "ok.urdf"), "--force"])
     cases = {
         "calibrate": ["calibrate", arm, "--data", str(data), *mm, "--out", str(folder / "mm.urdf")],
         "assess": ["assess", arm, "--data", str(data), *mm],
-        "evaluate": ["evaluate", arm, "--data", str(data), *mm, "--calibrated", str(folder / "c.urdf")],
+        "evaluate": ["evaluate", arm, "--data", str(data), *mm, "--calibrated", str(folder / "ok.urdf")],
         "record (sim, plan)": ["record", arm, "--source", "sim", "--plan", str(plan), *mm, "--out",
                                str(folder / "mm-rec.csv")],
         "record (stdin, no plan)": ["record", arm, "--source", "stdin", *mm, "--out", str(folder / "mm-rec2.csv")],
@@ -133,6 +137,7 @@ def millimetres(arm: str, folder: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arms", default="ur5,panda,z1")
+    ap.add_argument("--record-arms", default="ur5,panda,kinova")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--record-seeds", type=int, default=2)
     args = ap.parse_args()
@@ -140,7 +145,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         sweep(arms, args.seeds, folder)
-        records(arms, args.record_seeds, folder)
+        records(args.record_arms.split(","), args.record_seeds, folder)
         millimetres(arms[0], folder)
 
 

@@ -564,11 +564,13 @@ def cmd_demo(args) -> int:
             out, report_path = plan.file(folder / "calibrated.urdf"), plan.file(folder / "report.json")
             session, truth_doc = _simulate(robot, args)
             _stage_session(plan, robot, session, truth_doc, folder)
-            d = truth_doc["distances"][0]
-            ds = session.dataset
-            ds = ds.with_distances([Distance(d["a"], d["b"], d["metres"])])
+            # the two distances plan --known-distance asks for (p0-p1, p1-p2): they check each other
+            pairs = {(d["a"], d["b"]): d for d in truth_doc["distances"]}
+            chosen = [pairs[p] for p in (("p0", "p1"), ("p1", "p2")) if p in pairs] or truth_doc["distances"][:1]
+            ds = session.dataset.with_distances([Distance(d["a"], d["b"], d["metres"]) for d in chosen])
             print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
-                  f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
+                  f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance(s) "
+                  + ", ".join(f"{d['a']}-{d['b']}" for d in chosen))
             result = calibrate(robot, ds, progress=_progress)
             report = build_report(robot, ds, result)
             for line in summary_lines(report, str(report_path)):

@@ -931,6 +931,7 @@ def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, w
     agrees = cv is not None and cv.agrees
     word, reason = verdict.decide(bound, reference.value, setup.dataset.n_points, bool(widened), agrees, dropped,
                                   sigma, accuracy.spread)
+    doubted = doubted or (f"{tests[0].a}-{tests[0].b}" if len(tests) == 1 else None)
     advice = "" if word == verdict.GOOD else _advice(setup, scale_share, bool(widened) and not agrees, dropped,
                                                      doubted if parts.slip > 0.5 * bound else None,
                                                      sigma > verdict.NOISE_LIMIT, word)
@@ -1211,8 +1212,9 @@ def _advice(setup: _Setup, scale_share: float, widened: bool, dropped: list[str]
         return ("were some points touched with another tool, did a fixture move, is it the right robot, or has the "
                 "arm that much play? Record again with one tool and fixtures held still")
     if doubted:
-        return (f"the known distance {doubted} disagrees with the nominal link lengths' scale (see the notes) and alone "
-                "cannot be checked: re-measure it, and measure a second pair (e.g. p1-p2) so that the two check each other")
+        return (f"most of the bound is a possible slip of the only known distance {doubted}, which its test against the "
+                "nominal link lengths cannot rule out: re-measure it, and measure a second pair (e.g. p1-p2) so that the "
+                "two check each other")
     if dropped:
         return ("record the dropped point(s) again with the same tool and fixtures held still (the notes say why "
                 "they were dropped), and calibrate again")
