@@ -17,9 +17,12 @@ comes from two figures that do not depend on the fitted parameters:
   its size (uniform scale) part kept — scatter cannot see size — is the data's figure.
 
 The smaller of the two is used (a claim of improvement must hold against both), and the result
-says which. Three outcomes follow (:func:`outcome`): GOOD when E⁺ ≤ ``GOOD_RATIO``·E₀, WEAK when
-E⁺ < E₀ (a sure improvement, written), NOT-BETTER otherwise (it might make the arm worse) — and
-also a would-be WEAK result of a session that lost a whole point (another tool, a moved fixture).
+says which. One rule, :func:`decide`, turns the figures into GOOD (E⁺ ≤ ``GOOD_RATIO``·E₀), WEAK
+(E⁺ < E₀, a sure improvement, written) or NOT-BETTER (it might make the arm worse; also a would-be
+WEAK result of a session that lost a whole point, and a session that cannot be judged), with the
+one reason that decided it; :class:`Judgement` is that verdict with its figures, the bound in parts
+(:class:`BoundParts`) and a single known distance's slip line (:func:`slip_share`: how much of a
+possible slip the bound carries). :mod:`urdfcal.fit.judge` is where every command asks for it.
 
 Arrays in, values out; lengths in m; tips in the base frame.
 """
