@@ -4,7 +4,7 @@ and ``demo --record`` (called from :mod:`urdfcal.cli.commands`).
 The loop: a source's joint states (:mod:`urdfcal.session.live`, or the simulated operator of
 :mod:`urdfcal.design.rehearsal`) → :class:`~urdfcal.session.holds.HoldTracker` → one labelled row
 per held pose (:class:`~urdfcal.design.capture.Capture`), appended to ``--out`` crash-safe
-(:class:`~urdfcal.session.live.RowLog`), one terminal line per event, the live page with
+(:class:`~urdfcal.files.GrowingFile`: created exclusively, locked, replaced only at the first row), one terminal line per event, the live page with
 ``--serve`` (:mod:`urdfcal.outputs.record_page`).
 """
 
@@ -139,11 +139,9 @@ def _header(robot, source: str) -> list[str]:
     return [f"# urdfcal record: {robot.name} from {source}", "point," + ",".join(robot.joint_names)]
 
 
-def _read_back(path: Path, robot) -> tuple[list[tuple[str, np.ndarray]], int]:
-    """Rows of a file ``record`` wrote (for ``--resume``), and bytes of a partial last line dropped."""
-    from ..session.live import complete_lines
-
-    text, dropped = complete_lines(path)
+def _read_back(log, robot) -> list[tuple[str, np.ndarray]]:
+    """Rows of a file ``record`` wrote (for ``--resume``: the open, locked file's complete lines)."""
+    path, text = log.path, log.old_text
     rows = []
     header = None
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -164,29 +162,22 @@ def _read_back(path: Path, robot) -> tuple[list[tuple[str, np.ndarray]], int]:
         if len(values) != robot.n_joints or not np.all(np.isfinite(values)):
             raise DataError(f"{path}:{lineno}: not a row of {robot.n_joints} finite joint values")
         rows.append((fields[0].strip(), values))
-    return rows, dropped
+    return rows
 
 
 def _row_line(label: str, angles: np.ndarray) -> str:
     return f"{label}," + ",".join(repr(float(v)) for v in angles)
 
 
-def _check_out(args, robot) -> bool:
-    """Whether --out is resumed; refuses an existing file without --resume / --force, and inputs."""
-    from ..files import OutputPlan
+def _open_out(args, robot):
+    """--out, taken for this run (:class:`~urdfcal.files.GrowingFile`: refused when it exists without
+    --resume / --force, is an input or another recorder's; created exclusively and locked)."""
+    from ..files import GrowingFile
 
     if args.resume and args.force:
         raise UrdfcalError("--resume and --force: give one (continue the file, or replace it)")
-    inputs = [*robot.source_files, *( [args.plan] if args.plan else [])]
-    exists = args.out.exists()
-    if exists and not (args.resume or args.force):
-        raise UrdfcalError(f"--out {args.out} exists: --resume to continue it, --force to replace it")
-    if exists and not args.out.is_file():
-        raise UrdfcalError(f"--out {args.out} is not a regular file")
-    with OutputPlan(inputs, force=True) as plan:  # the output guard's checks (not an input, folder exists)
-        plan.file(args.out, "--out")
-        plan.discard()
-    return exists and args.resume
+    inputs = [*robot.source_files, *([args.plan] if args.plan else [])]
+    return GrowingFile(args.out, [], inputs, force=args.force, resume=args.resume, what="--out").open()
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -218,7 +209,7 @@ def _source(args, robot, rehearsal):
 
     spec = args.source
     if spec == "stdin":
-        return TextSource(sys.stdin, "stdin")
+        return TextSource(sys.stdin, "stdin", robot.joint_names)
     if spec == "sim":
         from ..design.rehearsal import SimSource
 
@@ -237,37 +228,54 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     """The ``record`` command (``on_page(url)``: called once the live page is served, for tests;
     ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo;
     ``source``: a source object to read instead of ``--source``'s, e.g. a
-    :class:`~urdfcal.session.live.FrankaSource` sharing a connection)."""
-    from ..design.capture import Capture, OffPlan
-    from ..design.plan import Noise
-    from ..files import write_atomically
-    from ..session.holds import HoldTracker
-    from ..session.live import ChainReader, RowLog
-    from .arguments import distances_from_args
+    :class:`~urdfcal.session.live.FrankaSource` sharing a connection).
 
+    ``--out`` is taken (created exclusively and locked) before anything else happens and
+    released at the end: removed if no row was captured; the sim source's truth files are
+    staged and published only when ``--out`` holds rows."""
     robot = _load_robot(args)
     if args.source == "sim" and args.plan is None:
         raise UrdfcalError("--source sim needs --plan (the simulated operator records a plan's rows)")
     targets = _read_plan(robot, args.plan) if args.plan else None
-    resumed = _check_out(args, robot)
+    log = _open_out(args, robot)
+    truth: list = []  # the sim source's staged truth files (an OutputPlan)
+    try:
+        return _record(args, robot, targets, log, truth, on_page, sim_distance, source)
+    finally:
+        try:
+            if log.written:
+                for plan in truth:
+                    plan.publish()
+        finally:
+            for plan in truth:
+                plan.discard()
+            log.close()
+
+
+def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool, source) -> int:
+    from ..design.capture import Capture, OffPlan
+    from ..design.plan import Noise
+    from ..session.holds import HoldTracker
+    from ..session.live import ChainReader, UnitCheck
+    from .arguments import distances_from_args
+
+    resumed = log.resumed
     distances = distances_from_args(args.distance)
     noise = Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
     capture = Capture(robot, targets, tol=args.tol_mm * 1e-3, min_poses=args.min_poses, noise=noise, distances=distances)
     rehearsal = None
     if args.source == "sim":
-        rehearsal = _write_truth(args, robot)
+        rehearsal = _write_truth(args, robot, truth)
         if sim_distance:
             from ..design.simulate import all_distances
 
             capture.distances.append(all_distances(rehearsal.session)[0])
     old_rows: list = []
     if resumed:
-        old_rows, dropped = _read_back(args.out, robot)
-        if dropped:
-            import os
-
-            os.truncate(args.out, args.out.stat().st_size - dropped)
-            print(f"{args.out}: dropped a partial last line ({dropped} bytes) before continuing")
+        old_rows = _read_back(log, robot)
+        if log.dropped:
+            log.cut_partial_line()
+            print(f"{args.out}: dropped a partial last line ({log.dropped} bytes) before continuing")
         for label, values in old_rows:
             capture.add(None, values, label)
     if rehearsal is not None and capture.done():  # the simulated operator goes on where the file stops
@@ -277,8 +285,8 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
         rehearsal = restream(rehearsal, left, np.random.default_rng(args.seed + 1), encoder_sigma=args.encoder_urad * 1e-6)
     source = source if source is not None else _source(args, robot, rehearsal)
     source_name = getattr(source, "name", args.source)
-    log = RowLog(args.out, _header(robot, source_name), exists=resumed)
-    # with --force an existing file is replaced by the first captured row (O_TRUNC), not before:
+    log.header = _header(robot, source_name)
+    # with --force an existing file is replaced by the first captured row (a rename), not before:
     # a run that fails or captures nothing leaves it as it was
     page = None
     if args.serve is not None:
@@ -299,6 +307,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
         _after_row(capture, say, page, quiet=True)
     _announce_next(capture, say, page)
     reader = ChainReader(robot.joint_names, source_name)
+    units = UnitCheck(robot.joint_names, robot.prismatic, *robot.joint_limits(), source=source_name)
     tracker = HoldTracker(robot.n_joints, min_hold_s=args.min_hold_s, max_speed=args.max_speed, trim_s=args.trim_s)
     stats = _Stats(time.perf_counter())
     pending_t: list[float] = []
@@ -349,10 +358,11 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
                 if sample is None:
                     continue
                 t, q = sample
+                units.sample(t, q, msg.where)  # degrees, ms stamps: refused before any sample is used
                 pending_t.append(t)
                 pending_q.append(q)
                 now = time.perf_counter()
-                if now - last_push >= PUSH_WALL_S or pending_t[-1] - pending_t[0] >= PUSH_STREAM_S:
+                if units.passed and (now - last_push >= PUSH_WALL_S or pending_t[-1] - pending_t[0] >= PUSH_STREAM_S):
                     handle(tracker.push(np.array(pending_t), np.array(pending_q)))
                     stats.stream_s = t - reader.first
                     if page is not None:
@@ -365,6 +375,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
                             say("  hold still …")
                 if complete and page is None and targets is not None and args.source != "stdin":
                     break  # a live source never ends: every planned row is in
+            units.finish()
             if pending_t:
                 handle(tracker.push(np.array(pending_t), np.array(pending_q)))
             handle(tracker.finish())
@@ -372,9 +383,9 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
         except KeyboardInterrupt:
             interrupted = True
         except DataError:
-            _finish_file(args, capture, robot, source_name, log, write_atomically)
+            _finish_file(args, capture, robot, source_name, log)
             raise
-        _finish_file(args, capture, robot, source_name, log, write_atomically)
+        _finish_file(args, capture, robot, source_name, log)
         hint = capture.distances
         if not hint and rehearsal is not None:  # the sim's known distance, as printed at the start
             from ..design.simulate import all_distances
@@ -395,20 +406,39 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     return 0
 
 
-def _write_truth(args, robot):
-    """The sim source's rehearsal, with its truth written beside --out (``<out>.truth.json``,
-    ``<out>.true.urdf``) and the known distance to pass printed."""
-    from ..files import OutputPlan
+TRUTH_KEYS = ("seed", "errors", "noise", "tcp", "points")
+"""What a resumed sim recording must share with the first part's truth file (the same simulated arm)."""
+
+
+def _write_truth(args, robot, staged: list):
+    """The sim source's rehearsal, with its truth staged beside --out (``<out>.truth.json``,
+    ``<out>.true.urdf``; appended to ``staged``, published by :func:`record` once --out holds
+    rows) and the known distance to pass printed. With --resume, the first part's truth file
+    must describe the same simulated arm (seed, errors, noise), and is kept."""
+    from ..files import OutputPlan, read_input_text
 
     r = _rehearsal(robot, args.plan, args)
     doc = _truth_doc(robot, r.session, args, args.plan)
     truth_json, true_urdf = args.out.with_suffix(".truth.json"), args.out.with_suffix(".true.urdf")
-    with OutputPlan([*robot.source_files, args.plan], force=args.force or args.resume) as plan:
+    old = None
+    if args.resume and truth_json.exists():
+        try:
+            old = json.loads(read_input_text(truth_json, "truth", DataError))
+        except json.JSONDecodeError:
+            raise DataError(f"{truth_json}: not the truth file record --source sim wrote (not JSON)") from None
+        new = json.loads(json.dumps(doc))
+        differ = [k for k in TRUTH_KEYS if not isinstance(old, dict) or old.get(k) != new.get(k)]
+        if differ:
+            was = f" (seed {old.get('seed')!r})" if isinstance(old, dict) and "seed" in old else ""
+            raise UrdfcalError(f"--resume: {truth_json} describes another simulated arm{was}: its {differ[0]} differs; "
+                               "give the first part's --seed, --errors, --touch-mm and --encoder-urad")
+    if old is None:
+        plan = OutputPlan([*robot.source_files, args.plan], force=args.force or args.resume)
+        staged.append(plan)
         plan.file(truth_json, "--out")
         plan.file(true_urdf, "--out")
         plan.stage(truth_json, json.dumps(doc, indent=2) + "\n")
         plan.stage(true_urdf, _true_urdf(robot, r.session, true_urdf, args.seed))
-        plan.publish()
     print(f"sim: a simulated true {robot.name} (seed {args.seed}); truth in {truth_json} and {true_urdf}")
     from ..design.simulate import all_distances
 
@@ -427,18 +457,17 @@ def _chained(distances: list) -> list:
     return chained or distances[:1]
 
 
-def _finish_file(args, capture, robot, source_name, log, write_atomically) -> None:
+def _finish_file(args, capture, robot, source_name, log) -> None:
     """Without a plan: rewrite --out with the labelling of the whole recording, if it changed a label."""
     final = capture.final_labels()
-    if capture.targets is not None or final == [c.label for c in capture.rows] or not args.out.exists():
+    if capture.targets is not None or final == [c.label for c in capture.rows] or not log.written:
         return
-    log.close()
-    lines = _header(robot, source_name)
+    lines: list[str] = []
     for label, c in zip(final, capture.rows):
         if c.hold is not None:
             lines.append(f"# {label} hold {c.hold.start:.2f}-{c.hold.end:.2f} s")
         lines.append(_row_line(label, c.angles))
-    write_atomically(args.out, "\n".join(lines) + "\n", force=True)
+    log.replace_all(lines)
     capture.rows[:] = [type(c)(lab, c.planned, c.angles, c.hold, c.distance, c.misseat) for lab, c in zip(final, capture.rows)]
 
 

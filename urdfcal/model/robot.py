@@ -344,11 +344,11 @@ def read_profile(path: Path) -> Profile:
     ``base_frame``, ``tool_frame``, ``[joints]``, and optionally ``[tolerances]`` with ``xyz_mm``,
     ``rpy_deg``, ``offset_deg`` and per-joint ``[tolerances.joints.NAME]`` tables with the same
     keys, ``offset_mm`` for a prismatic joint)."""
+    from ..files import SMALL_INPUT_LIMIT, read_input_text
+
     try:
-        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise RobotError(f"{path}: cannot read profile ({exc.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raw = tomllib.loads(read_input_text(path, "profile", RobotError, SMALL_INPUT_LIMIT))
+    except tomllib.TOMLDecodeError as exc:
         raise RobotError(f"{path}: malformed profile ({exc})") from None
     table = None
     if "ur_dh" in raw:

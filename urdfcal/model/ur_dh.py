@@ -122,20 +122,10 @@ def _matrix_rpy(R: np.ndarray) -> tuple[float, float, float]:
 def read_kinematics_yaml(path: Path) -> np.ndarray:
     """The six joint origins O_k (6, 4, 4) of a UR kinematics YAML (``kinematics:`` with the
     segments of :data:`SEGMENTS`, each x y z [m] roll pitch yaw [rad]; ``hash`` is ignored)."""
-    import yaml
+    from ..files import SMALL_INPUT_LIMIT, load_yaml, quoted, read_input_text
 
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotError(f"--kinematics {path}: cannot read it ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise RobotError(f"--kinematics {path}: not UTF-8 text (give the controller's kinematics YAML)") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise RobotError(f"--kinematics {path}:{line} is not valid YAML") from None
+    text = read_input_text(path, "--kinematics YAML", RobotError, SMALL_INPUT_LIMIT)
+    doc = load_yaml(text, f"--kinematics {path}", RobotError)
     kin = doc.get("kinematics") if isinstance(doc, dict) else None
     if not isinstance(kin, dict):
         raise RobotError(f"--kinematics {path}: no 'kinematics:' mapping (expected UR's calibration YAML with "
@@ -149,7 +139,7 @@ def read_kinematics_yaml(path: Path) -> np.ndarray:
         for key in KEYS:
             v = entry.get(key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise RobotError(f"--kinematics {path}: kinematics {seg} {key} must be a finite number (got {v!r})")
+                raise RobotError(f"--kinematics {path}: kinematics {seg} {key} must be a finite number (got {quoted(v)})")
             values.append(float(v))
         placements[k] = np.eye(4)
         placements[k][:3, :3] = _rpy_matrix(*values[3:])

@@ -10,9 +10,7 @@ DTD is how entity expansion ("billion laughs") and external entities get in.
 from __future__ import annotations
 
 import codecs
-import os
 import re
-import stat
 import xml.etree.ElementTree as ET
 import xml.parsers.expat
 from dataclasses import dataclass
@@ -106,15 +104,10 @@ def check_no_dtd(text: str, where: str = "XML") -> None:
 
 def read_urdf(path: Path) -> XmlText:
     """The decoded text of a URDF file after checking it is readable, DTD-free, well-formed XML."""
+    from ..files import read_input
+
     path = Path(path)
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):  # a FIFO or device would block or never end
-            raise RobotError(f"{path}: is not a regular file; give a URDF file")
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise RobotError(f"{path}: no such URDF file") from None
-    except OSError as exc:
-        raise RobotError(f"{path}: cannot read URDF ({exc.strerror})") from None
+    data = read_input(path, "URDF", RobotError)  # a regular file (a FIFO or device would block or never end)
     doc = decode_xml(data, str(path))
     check_no_dtd(doc.text, str(path))
     return doc

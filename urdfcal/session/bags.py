@@ -12,8 +12,6 @@ Errors are :class:`~urdfcal.errors.DataError`, one line naming the file (and top
 
 from __future__ import annotations
 
-import io
-import math
 import sqlite3
 import struct
 from dataclasses import dataclass
@@ -177,61 +175,32 @@ def _stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messa
 
 def read_stream_csv(path: Path, joint_names: list[str]) -> JointStream:
     """A joint stream CSV: header ``time,<joint names>`` (extra columns ignored, any order),
-    time in seconds, ``#`` lines are comments. Errors name the file and line."""
+    time in seconds, ``#`` lines are comments; read by the parser ``record --source stdin``
+    uses (:func:`urdfcal.session.live.stream_messages`), JSON lines included, and its stamps
+    checked to be seconds (:class:`~urdfcal.session.live.UnitCheck`). Errors name the file and line."""
     from .data import read_text
+    from .live import ChainReader, UnitCheck, stream_messages
 
     path = Path(path)
-    lines = read_text(path, "stream").splitlines()
-    head = next((k for k, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")), None)
-    if head is None:
+    lines = read_text(path, "stream").splitlines(keepends=True)
+    if not any(line.strip() and not line.lstrip().startswith("#") for line in lines):
         raise DataError(f"{path}: empty file (expected a header 'time,<joint names>')")
-    header = [h.strip() for h in lines[head].split(",")]
-    if "time" not in header:
-        raise DataError(f"{path}:{head + 1}: no 'time' column (expected a header 'time,<joint names>')")
-    if len(set(header)) != len(header):
-        dup = next(h for h in header if header.count(h) > 1)
-        raise DataError(f"{path}:{head + 1}: duplicate column '{dup}'")
-    missing = [j for j in joint_names if j not in header]
-    if missing:
-        raise DataError(_missing_message(f"{path}:{head + 1}", missing, [h for h in header if h != "time"]))
-    cols = [header.index("time")] + [header.index(j) for j in joint_names]
-    body_lines = [(k + 1, line) for k, line in enumerate(lines[head + 1:], start=head + 1)
-                  if line.strip() and not line.lstrip().startswith("#")]
-    if not body_lines:
+    reader = ChainReader(list(joint_names), str(path))
+    units = UnitCheck(list(joint_names), source=str(path))
+    times, rows = [], []
+    for msg in stream_messages(lines, str(path), list(joint_names), line_ends=False, where_of=lambda k: f"{path}:{k}"):
+        sample = reader.convert(msg)
+        if sample is None:
+            continue
+        units.sample(sample[0], sample[1], msg.where)
+        times.append(sample[0])
+        rows.append(sample[1])
+    if not rows and reader.messages == 0:
         raise DataError(f"{path}: header only, no samples")
-    try:
-        data = np.loadtxt(io.StringIO("\n".join(line for _, line in body_lines)), delimiter=",", usecols=cols,
-                          ndmin=2)
-        if data.shape[1] != len(cols):
-            raise ValueError("columns")
-    except ValueError:
-        data = None
-    if data is None or len(data) != len(body_lines):
-        _find_bad_line(path, body_lines, header, cols)
-        raise DataError(f"{path}: unreadable stream CSV")  # (_find_bad_line names the line first)
-    for k in range(len(data)):
-        if not math.isfinite(data[k].sum()):
-            lineno = body_lines[k][0]
-            raise DataError(f"{path}:{lineno}: a value is not finite")
-    times = data[:, 0]
-    if np.any(np.diff(times) <= 0):
-        k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise DataError(f"{path}:{body_lines[k][0]}: time {float(times[k])!r} does not increase "
-                        f"(previous {float(times[k - 1])!r})")
-    return JointStream(times - times[0], data[:, 1:], None, float(times[0]), path, len(data))
-
-
-def _find_bad_line(path: Path, body_lines, header, cols) -> None:
-    for lineno, line in body_lines:
-        fields = [f.strip() for f in line.split(",")]
-        if len(fields) != len(header):
-            raise DataError(f"{path}:{lineno}: {len(fields)} fields, header has {len(header)}")
-        for c in cols:
-            try:
-                float(fields[c])
-            except ValueError:
-                raise DataError(f"{path}:{lineno}: column '{header[c]}': '{fields[c][:80]}' is not a number") from None
-    raise DataError(f"{path}: unreadable stream CSV")
+    reader.fail_if_unused()
+    units.finish()
+    t = np.array(times)
+    return JointStream(t - t[0], np.array(rows), None, float(t[0]), path, len(rows))
 
 
 # --- writing (tests, benchmark) ---------------------------------------------------------------

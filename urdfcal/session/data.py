@@ -184,17 +184,12 @@ class Dataset:
 
 
 def read_text(path: Path, what: str) -> str:
-    """A UTF-8 text input (a byte-order mark dropped); one-line errors naming the file and
-    ``what`` it is (``data``, ``stream``, ``distances``)."""
-    path = Path(path)
-    try:
-        return path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such {what} file") from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text (byte {exc.start}); save the {what} file as UTF-8") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+    """A UTF-8 text input (a byte-order mark dropped) through the input layer
+    (:func:`urdfcal.files.read_input`: a regular file, size-limited); one-line errors naming the
+    file and ``what`` it is (``data``, ``stream``, ``distances``)."""
+    from ..files import read_input_text
+
+    return read_input_text(Path(path), what, DataError)
 
 
 def read_session(path, robot, distances=(), degrees: bool = False) -> Dataset:

@@ -11,12 +11,13 @@ Adapters (the simulated arm, ``sim``, is a design-layer source: :mod:`urdfcal.de
 
 - :class:`TextSource` (``--source stdin``): JSON lines ``{"name": [...], "position": [...],
   "stamp": t}`` (``stamp`` in s, or ``{"sec": s, "nanosec": ns}``), or CSV with the header
-  ``time,<joint names>``; the first non-blank, non-``#`` line decides which.
+  ``time,<joint names>``; the first non-blank, non-``#`` line decides which. The one text-stream
+  parser, :func:`stream_messages` (also ``import-stream``'s), tries the layouts of :data:`LAYOUTS`.
 - :class:`FrankaSource` (``--source franka:HOST``): reads the state of a Franka arm through
   ``franky-control`` (the ``franka`` extra), read-only: it never commands motion.
 
-:class:`RowLog` appends lines to the output file with one ``write`` each and an ``fsync``, so a
-kill leaves every captured row and never a half line.
+:class:`UnitCheck` refuses a stream in degrees or with stamps in milliseconds before any
+sample is used. (The growing output file is :class:`urdfcal.files.GrowingFile`.)
 
 Errors are :class:`~urdfcal.errors.DataError`, one line naming the source and its line.
 """
@@ -25,11 +26,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Iterator, TextIO
+from typing import Callable, Iterable, Iterator, TextIO
 
 import numpy as np
 
@@ -73,6 +72,9 @@ class ChainReader:
         order = self._orders.get(msg.names, False)
         if order is False:
             index = {name: i for i, name in enumerate(msg.names)}
+            if len(index) != len(msg.names):
+                twice = next(n for n in msg.names if msg.names.count(n) > 1)
+                raise DataError(f"{msg.where}: joint {_quote(twice)} is named twice in one message")
             present = [j for j in self.joint_names if j in index]
             if not present and msg.header:  # every message will name the same joints: say so now
                 raise DataError(_missing_message(msg.header, list(self.joint_names), msg.names))
@@ -94,11 +96,11 @@ class ChainReader:
         values = np.asarray(msg.positions, dtype=float)[order]
         if not np.all(np.isfinite(values)):
             bad = self.joint_names[int(np.flatnonzero(~np.isfinite(values))[0])]
-            raise DataError(f"{msg.where}: joint {bad} is not finite ({values[self.joint_names.index(bad)]!r})")
+            raise DataError(f"{msg.where}: joint {bad} is not finite ({float(values[self.joint_names.index(bad)])!r})")
         if not math.isfinite(msg.time):
-            raise DataError(f"{msg.where}: time {msg.time!r} is not finite")
+            raise DataError(f"{msg.where}: time {float(msg.time)!r} is not finite")
         if self._last is not None and msg.time <= self._last:
-            raise DataError(f"{msg.where}: time {msg.time!r} does not increase (previous {self._last!r})")
+            raise DataError(f"{msg.where}: time {float(msg.time)!r} does not increase (previous {float(self._last)!r})")
         if self._last is None:
             self.first = msg.time
         self._last = msg.time
@@ -118,87 +120,220 @@ class ChainReader:
 
 def _stamp(value, where: str) -> float:
     if isinstance(value, dict):
-        try:
-            nanosec = value["nanosec"] if "nanosec" in value else value.get("nsec", 0)
-            return float(value["sec"]) + 1e-9 * float(nanosec)
-        except (KeyError, TypeError, ValueError):
-            raise DataError(f"{where}: 'stamp' {json.dumps(value)[:80]} is not seconds nor {{sec, nanosec}}") from None
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise DataError(f"{where}: 'stamp' {str(value)[:80]!r} is not a number of seconds") from None
+        sec = value.get("sec")
+        nanosec = value["nanosec"] if "nanosec" in value else value.get("nsec", 0)
+        if not (_is_number(sec) and _is_number(nanosec)):
+            raise DataError(f"{where}: 'stamp' {_quote(json.dumps(value))} is not seconds nor {{sec, nanosec}}")
+        return float(sec) + 1e-9 * float(nanosec)
+    if not _is_number(value):
+        raise DataError(f"{where}: 'stamp' {_quote(value)} is not a number of seconds")
+    return float(value)
 
 
-class TextSource:
-    """JSON lines or ``time,<joint names>`` CSV from a text stream (see the module docstring)."""
+def _is_number(value) -> bool:
+    """A JSON number (not a boolean, not a string of digits)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
-    def __init__(self, stream: TextIO, name: str = "stdin"):
-        self.stream, self.name = stream, name
 
-    def messages(self) -> Iterator[JointMessage]:
-        header: list[str] | None = None
-        header_where = ""
-        kind = None
-        lineno = 0
-        for raw in self.stream:
-            lineno += 1
-            where = f"{self.name} line {lineno}"
-            complete = raw.endswith("\n")
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            if kind is None:
-                kind = "json" if line.startswith("{") else "csv"
-                if kind == "csv":
-                    header = [h.strip() for h in line.split(",")]
-                    if "time" not in header:
-                        raise DataError(f"{where}: neither a JSON message nor a CSV header 'time,<joint names>' "
-                                        f"(got '{line[:80]}')")
-                    if len(set(header)) != len(header):
-                        raise DataError(f"{where}: duplicate column '{next(h for h in header if header.count(h) > 1)}'")
-                    header_where = where
-                    continue
-            try:
-                msg = self._json(line, where) if kind == "json" else self._csv(line, header or [], where, header_where)
-            except DataError:
-                if not complete:  # the last line, cut off: the source went away mid-message
-                    raise DataError(f"{where}: the stream ended in the middle of a line (the source dropped?)") from None
-                raise
-            yield msg
+def _quote(value) -> str:
+    from ..files import quoted
 
-    @staticmethod
-    def _json(line: str, where: str) -> JointMessage:
+    return quoted(value)
+
+
+# --- stream layouts --------------------------------------------------------------------------------
+#
+# A layout is a function ``layout(first_line, where, wanted) -> LineParser | None``: given the first
+# non-blank, non-``#`` line of a text stream (BOM removed), it returns a parser if it recognises the
+# layout, else None. A parser has ``header`` (True when the first line was a header, consumed) and
+# ``parse(line, where) -> JointMessage``. ``wanted`` is the chain's joint names (a CSV layout then
+# converts only those columns and time: extra columns are ignored, whatever they hold) or None
+# (all columns). :data:`LAYOUTS` lists the layouts tried, in order; a new one (e.g. ``rostopic echo
+# -p`` output) is a function of the same signature added to it before :func:`time_csv` (which
+# takes any line with a ``time`` column).
+
+
+@dataclass(frozen=True)
+class LineParser:
+    """How to read the lines of one stream layout (see above)."""
+
+    header: bool
+    parse: Callable[[str, str], JointMessage]
+
+
+def json_lines(first: str, where: str, wanted: list[str] | None) -> LineParser | None:
+    """``{"name": [...], "position": [...], "stamp": t}`` per line (``stamp`` in s, or
+    ``{"sec": s, "nanosec": ns}``); ``position`` a list of numbers or null (not finite)."""
+    if not first.startswith("{"):
+        return None
+
+    def parse(line: str, where: str) -> JointMessage:
         try:
             doc = json.loads(line)
         except json.JSONDecodeError as exc:
             raise DataError(f"{where}: not a JSON message ({exc.msg} at column {exc.colno})") from None
+        except RecursionError:
+            raise DataError(f"{where}: not a joint-state message (nested too deep)") from None
         if not isinstance(doc, dict) or "name" not in doc or "position" not in doc:
-            raise DataError(f"{where}: a message needs 'name', 'position' and 'stamp' (got {line[:80]})")
+            raise DataError(f"{where}: a message needs 'name', 'position' and 'stamp' (got {_quote(line)})")
         if "stamp" not in doc:
             raise DataError(f"{where}: no 'stamp' (time [s]) in the message")
         names, positions = doc["name"], doc["position"]
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise DataError(f"{where}: 'name' must be a list of joint names")
-        try:
-            values = np.array([float("nan") if v is None else float(v) for v in positions], dtype=float)
-        except (TypeError, ValueError):
-            raise DataError(f"{where}: 'position' must be a list of numbers") from None
+        if not isinstance(positions, list) or not all(v is None or _is_number(v) for v in positions):
+            raise DataError(f"{where}: 'position' must be a list of numbers (got {_quote(positions)})")
+        values = np.array([float("nan") if v is None else float(v) for v in positions], dtype=float)
         return JointMessage(tuple(names), values, _stamp(doc["stamp"], where), where)
 
-    @staticmethod
-    def _csv(line: str, header: list[str], where: str, header_where: str) -> JointMessage:
+    return LineParser(False, parse)
+
+
+def time_csv(first: str, where: str, wanted: list[str] | None) -> LineParser | None:
+    """CSV with the header ``time,<joint names>`` (any order; extra columns ignored, comma-separated)."""
+    header = [h.strip() for h in first.split(",")]
+    if "time" not in header:
+        return None
+    if len(set(header)) != len(header):
+        raise DataError(f"{where}: duplicate column {_quote(next(h for h in header if header.count(h) > 1))}")
+    header_where = where
+    k_time = header.index("time")
+    if wanted is not None and any(j not in header for j in wanted):
+        from .bags import _missing_message
+
+        raise DataError(_missing_message(where, [j for j in wanted if j not in header],
+                                         [h for h in header if h != "time"]))
+    cols = [i for i, h in enumerate(header) if i != k_time and (wanted is None or h in wanted)]
+    names = tuple(header[i] for i in cols)
+
+    def number(text: str, column: str, where: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            raise DataError(f"{where}: column {_quote(column)}: {_quote(text)} is not a number") from None
+
+    def parse(line: str, where: str) -> JointMessage:
         fields = [f.strip() for f in line.split(",")]
         if len(fields) != len(header):
             raise DataError(f"{where}: {len(fields)} fields, header has {len(header)}")
-        values = []
-        for name, text in zip(header, fields):
-            try:
-                values.append(float(text))
-            except ValueError:
-                raise DataError(f"{where}: column '{name}': '{text[:80]}' is not a number") from None
-        k = header.index("time")
-        names = tuple(h for i, h in enumerate(header) if i != k)
-        return JointMessage(names, np.array([v for i, v in enumerate(values) if i != k]), values[k], where, header_where)
+        values = np.array([number(fields[i], header[i], where) for i in cols])
+        return JointMessage(names, values, number(fields[k_time], "time", where), where, header_where)
+
+    return LineParser(True, parse)
+
+
+LAYOUTS: tuple[Callable[[str, str, list[str] | None], LineParser | None], ...] = (json_lines, time_csv)
+"""The stream layouts :func:`stream_messages` tries, in order (see above)."""
+
+
+def stream_messages(lines: Iterable[str], name: str, wanted: list[str] | None = None, line_ends: bool = True,
+                    where_of: Callable[[int], str] | None = None) -> Iterator[JointMessage]:
+    """Joint messages of a text stream (``record --source stdin``, ``import-stream``): the one parser.
+
+    Args:
+        lines: the stream's lines, each with its line end (as a file iterates).
+        name: the source, for messages (``stdin``, a file name).
+        wanted: the chain's joint names (see :data:`LAYOUTS`), or None.
+        line_ends: a live stream: a last line without its line end is refused (the source went
+            away mid-line; a number cut short would still read as a number). A file is read as
+            saved (its last line may lack the line end).
+        where_of: ``lineno -> text`` naming a line in messages (default ``"{name} line {lineno}"``).
+
+    A byte-order mark is dropped, blank and ``#`` lines skipped; the first other line picks the
+    layout. Raises DataError, one line naming the source and line.
+    """
+    where_of = where_of or (lambda k: f"{name} line {k}")
+    parser: LineParser | None = None
+    for lineno, raw in enumerate(lines, start=1):
+        if lineno == 1:
+            raw = raw.removeprefix("\ufeff")
+        where = where_of(lineno)
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        if line_ends and not raw.endswith("\n"):
+            raise DataError(f"{where}: the stream ended in the middle of a line (the source dropped?)")
+        if parser is None:
+            parser = next((p for p in (layout(line, where, wanted) for layout in LAYOUTS) if p is not None), None)
+            if parser is None:
+                raise DataError(f"{where}: neither a JSON message nor a CSV header 'time,<joint names>' "
+                                f"(got {_quote(line)})")
+            if parser.header:
+                continue
+        yield parser.parse(line, where)
+
+
+class TextSource:
+    """JSON lines or ``time,<joint names>`` CSV from a text stream (see :func:`stream_messages`)."""
+
+    def __init__(self, stream: TextIO, name: str = "stdin", wanted: list[str] | None = None):
+        self.stream, self.name, self.wanted = stream, name, wanted
+
+    def messages(self) -> Iterator[JointMessage]:
+        return stream_messages(self.stream, self.name, self.wanted)
+
+
+# --- units ------------------------------------------------------------------------------------------
+
+UNIT_SAMPLES = 20
+"""Chain samples a stream's time stamps are judged on before any is used."""
+
+MAX_STEP_S = 0.5
+"""s: the largest median step between a stream's first time stamps: a joint-state stream
+publishes at 10 Hz or faster, and a hold (0.5 s) needs several samples; stamps in ms (a
+100 Hz stream stepping 10 'seconds') or ns step far more."""
+
+
+class UnitCheck:
+    """The units of a joint stream, checked where it enters: angles in radians (``calibrate``'s
+    degree rule: a revolute value beyond ±4π cannot be an angle in radians, and one beyond
+    2π + 0.5 outside the URDF limits is degrees) and stamps in seconds (the median step of the
+    first :data:`UNIT_SAMPLES` samples at most :data:`MAX_STEP_S`).
+
+    Feed every chain sample to :meth:`sample`; :attr:`passed` turns True once the stamps are
+    judged (hold the samples back until then); call :meth:`finish` at the end of the stream.
+    """
+
+    def __init__(self, joint_names: list[str], prismatic=None, lower=None, upper=None, source: str = "stream"):
+        n = len(joint_names)
+        self.joint_names, self.source = list(joint_names), source
+        self.revolute = ~np.asarray(prismatic if prismatic is not None else np.zeros(n, dtype=bool), dtype=bool)
+        self.lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+        self.upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
+        self._times: list[float] = []
+        self._first_where = ""
+        self.passed = False
+
+    def sample(self, t: float, q: np.ndarray, where: str = "") -> None:
+        """Check one chain sample (time [s], values (n,)); DataError naming ``where``."""
+        from .data import LIMIT_MARGIN, MAX_ANGLE
+
+        a = np.abs(q)
+        wild = self.revolute & ((a > MAX_ANGLE) | ((a > 2 * np.pi + 0.5) & ((q < self.lower - LIMIT_MARGIN) |
+                                                                          (q > self.upper + LIMIT_MARGIN))))
+        if wild.any():
+            k = int(np.flatnonzero(wild)[0])
+            raise DataError(f"{where or self.source}: joint '{self.joint_names[k]}' = {float(q[k]):.6g} cannot be a "
+                            "joint angle in radians — the stream looks like degrees: send radians (nothing recorded)")
+        if not self.passed:
+            if not self._times:
+                self._first_where = where
+            self._times.append(float(t))
+            if len(self._times) >= UNIT_SAMPLES:
+                self.finish()
+
+    def finish(self) -> None:
+        """Judge the stamps seen (at the end of a short stream); DataError for non-seconds."""
+        if self.passed:
+            return
+        if len(self._times) >= 3:
+            step = float(np.median(np.diff(self._times)))
+            if step > MAX_STEP_S:
+                unit = "milliseconds" if step < 1e5 else "nanoseconds"
+                raise DataError(f"{self._first_where or self.source}: the time stamps step {step:.6g} per sample "
+                                f"(median of the first {len(self._times)}): {unit}? give time in seconds "
+                                "(nothing recorded)")
+        self.passed = True
 
 
 FRANKA_EXTRA = "pip install 'urdfcal[franka]'"
@@ -254,41 +389,3 @@ class FrankaSource:
     def close(self) -> None:
         """End the stream (from another thread): :meth:`messages` returns after its current sample."""
         self._stop = True
-
-
-class RowLog:
-    """Lines appended to ``path``, each with a single ``os.write`` followed by ``fsync``: a kill
-    loses no appended line and leaves no half line. Created on the first append (``header``
-    lines first), so a run that captures nothing leaves no file."""
-
-    def __init__(self, path: Path, header: list[str], exists: bool = False):
-        self.path, self.header = Path(path), list(header)
-        self._fd: int | None = None
-        self._exists = exists
-
-    def append(self, lines: list[str]) -> None:
-        if self._fd is None:
-            flags = os.O_WRONLY | os.O_APPEND | (0 if self._exists else os.O_CREAT | os.O_TRUNC)
-            self._fd = os.open(self.path, flags, 0o644)
-            if not self._exists:
-                lines = self.header + lines
-                self._exists = True
-        data = "".join(line.rstrip("\n") + "\n" for line in lines).encode("utf-8")
-        os.write(self._fd, data)
-        os.fsync(self._fd)
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-
-
-def complete_lines(path: Path) -> tuple[str, int]:
-    """(text of ``path`` up to its last complete line, bytes dropped after it): what ``--resume``
-    continues from, should a power cut have left a partial last line."""
-    data = Path(path).read_bytes()
-    end = data.rfind(b"\n") + 1
-    try:
-        return data[:end].decode("utf-8"), len(data) - end
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not UTF-8 text (not a file urdfcal record wrote?)") from None
