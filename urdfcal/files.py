@@ -244,8 +244,9 @@ class OutputPlan:
         return t.path
 
     def stage(self, path: Path | str, data: bytes | str) -> Path:
-        """Stage ``data`` (str is written as UTF-8) for the output ``path``."""
-        raw = data.encode("utf-8") if isinstance(data, str) else data
+        """Stage ``data`` (str is written as UTF-8; a character UTF-8 cannot hold, such as an
+        undecodable file name's escape, becomes '?') for the output ``path``."""
+        raw = data.encode("utf-8", "replace") if isinstance(data, str) else data
         def fill(tmp: Path) -> None:
             tmp.write_bytes(raw)
 

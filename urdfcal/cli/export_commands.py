@@ -29,8 +29,9 @@ def register(sub) -> None:
                    help="ur-kinematics: ur_description's kinematics YAML; origins: the chain joints' <origin> "
                         "(.yaml/.yml, .json, or .xml/.xacro snippets, by --out's suffix)")
     p.add_argument("--out", required=True, type=output_file, help="file to write")
-    p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default="tcp",
-                   help="TCP link of the calibrated URDF, exported with origins (default tcp; --tcp-name is an alias)")
+    p.add_argument("--tcp-frame", "--tcp-name", dest="tcp_frame", default=None,
+                   help="TCP link of the calibrated URDF, exported with origins (default tcp when it has one; "
+                        "--tcp-name is an alias)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (a regular file that is not an input)")
     p.set_defaults(func=cmd_export)
 
@@ -42,10 +43,14 @@ def _now() -> str:
 def _load_calibrated(args, robot):
     """The --calibrated URDF with the nominal robot's base and tool frames: the same chain, each
     joint within a plausible calibration's change (``exports.calibration_mismatch``)."""
+    import dataclasses
+
     from ..model.robot import load_robot
     from ..outputs.exports import calibration_mismatch
 
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
+    # --kinematics describes ROBOT (a UR DH profile), not the calibrated URDF
+    options = dataclasses.replace(robot_options(args), ur_kinematics=None)
+    calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, options)
     mismatch = calibration_mismatch(robot, calibrated)
     if mismatch is not None:
         raise UrdfcalError(f"{args.calibrated}: {mismatch}; give the URDF that urdfcal calibrate wrote for this "
@@ -122,7 +127,8 @@ def _origins(args, robot, calibrated) -> tuple[str, list[str]]:
     from .. import __version__
     from ..outputs import exports
 
-    extra = (args.tcp_frame + "_joint",) if args.tcp_frame else ()
+    extra = (_tcp_joint(args, calibrated),)
+    extra = tuple(e for e in extra if e)
     origins = exports.joint_origins(robot, calibrated, extra)
     doc = exports.origins_document(origins)
     note = _urdfcal_comment(calibrated)
@@ -140,6 +146,21 @@ def _origins(args, robot, calibrated) -> tuple[str, list[str]]:
     lines = [f"wrote {args.out}: the <origin> of {len(origins)} joints"]
     lines += [f'  <joint name="{o.name}">  {exports.origin_element(o.xyz, o.rpy)}' for o in origins]
     return text, lines
+
+
+def _tcp_joint(args, calibrated) -> str | None:
+    """The TCP joint exported with the origins: ``<tcp-frame>_joint``, which the calibrated URDF
+    must have when --tcp-frame is given (the default 'tcp' only when it has it)."""
+    from ..model.robot import frame_hint
+
+    name = args.tcp_frame or "tcp"
+    joints = {j.get("name") for j in calibrated.urdf_root().findall("joint")}
+    if f"{name}_joint" in joints:
+        return f"{name}_joint"
+    if args.tcp_frame is None:
+        return None
+    raise RobotError(f"--tcp-frame {args.tcp_frame}: {args.calibrated} has no TCP link '{args.tcp_frame}' (joint "
+                     f"'{args.tcp_frame}_joint'){frame_hint(calibrated.model, args.tcp_frame)}")
 
 
 def _origins_yaml(header: list[str], doc: dict) -> str:

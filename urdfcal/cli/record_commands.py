@@ -300,6 +300,7 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
         + (f"; resumed with {len(old_rows)} rows" if resumed else "") + "; Ctrl-C to stop")
     if page is not None:
         page.start(args.serve or None)
+        page.server.close_zmq()  # as view --serve: the page polls /status, no local process may send scene commands
         say(f"live page: {page.url}")
         if on_page is not None:
             on_page(page.url)

@@ -292,9 +292,28 @@ def find_frame(model: pin.Model, name: str) -> int:
         return int(model.getFrameId(name, pin.FrameType.BODY))
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
     if not matches:
-        raise RobotError(f"unknown frame '{name}' in robot '{model.name}'")
+        raise RobotError(f"unknown frame {_frame_text(name)} in robot '{model.name}'{frame_hint(model, name)}")
     bodies = [i for i in matches if model.frames[i].type == pin.FrameType.BODY]
     return (bodies or matches)[0]
+
+
+def _frame_text(name: str) -> str:
+    return repr(name if len(name) <= 80 else name[:77] + "...")
+
+
+def frame_hint(model: pin.Model, name: str) -> str:
+    """'; did you mean ...?' for an unknown frame ``name`` (close names, or names containing it),
+    or the links when none is close."""
+    import difflib
+
+    names = list(dict.fromkeys(f.name for f in model.frames if f.name != "universe"))
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
+    close += [n for n in names if name and name.lower() in n.lower() and n not in close][: 3 - len(close)]
+    if close:
+        return f"; did you mean {' or '.join(repr(c) for c in close)}?"
+    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.name != "universe"]
+    shown = ", ".join(links[:12]) + (", ..." if len(links) > 12 else "")
+    return f" (its links: {shown})"
 
 
 def carrying_link(model: pin.Model, frame_id: int) -> str:
@@ -527,7 +546,27 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     check_tolerance_joints(profile.tolerances, robot.joint_names, f"{profile.source}: [tolerances.joints]")
     robot.tolerances = profile.tolerances
     _check_mimic(robot, xml)
+    _check_chain_limits(robot)
     return robot
+
+
+def _check_chain_limits(robot: Robot) -> None:
+    """Refuse a chain joint whose ``<limit>`` cannot be its range: a revolute or prismatic joint
+    without ``lower`` or ``upper`` (URDF reads a missing one as 0, so the joint could not move)
+    or with ``lower`` > ``upper``. (Joints outside the chain are held still: not checked.)"""
+    chain = set(robot.joint_names)
+    for joint in robot.urdf_root().findall("joint"):
+        name, kind, limit = joint.get("name"), joint.get("type"), joint.find("limit")
+        if name not in chain or kind not in {"revolute", "prismatic"} or limit is None:
+            continue
+        missing = [a for a in ("lower", "upper") if limit.get(a) is None]
+        if missing:
+            raise RobotError(f"{robot.urdf_path}: {kind} joint '{name}': <limit> has no {' or '.join(missing)} "
+                             f"(URDF reads it as 0, so the joint could not move); give lower and upper")
+        lower, upper = float(limit.get("lower", "0")), float(limit.get("upper", "0"))
+        if lower > upper:
+            raise RobotError(f"{robot.urdf_path}: {kind} joint '{name}': <limit> lower {lower:g} > upper {upper:g}; "
+                             "swap them")
 
 
 MAX_LINKS = 5000
@@ -541,7 +580,7 @@ def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
     or link names, ``<origin>`` values that are not three finite numbers (NaN, ``1e400``),
     non-finite joint limits, and moving joints whose axis is the zero vector (Pinocchio cannot
     normalise it)."""
-    root = ET.fromstring(xml)
+    root = parse_robot_xml(xml, str(urdf_path), keep_pis=False)
     links = len(root.findall("link"))
     if links > MAX_LINKS:
         raise RobotError(f"{urdf_path}: {links} links; urdfcal reads URDFs of at most {MAX_LINKS} links (Pinocchio's "
@@ -569,6 +608,9 @@ def _check_joint_elements(urdf_path: Path, xml: bytes) -> None:
                 raise RobotError(f"{urdf_path}: joint '{name}': limit {attribute}='{text[:40]}' is not a finite number")
         if joint.get("type") not in {"revolute", "continuous", "prismatic"}:
             continue
+        if limit is None and joint.get("type") != "continuous":
+            raise RobotError(f"{urdf_path}: {joint.get('type')} joint '{name}' has no <limit> (a URDF needs one: "
+                             "<limit lower=... upper=... effort=... velocity=.../>)")
         axis = joint.find("axis")
         xyz = None if axis is None else axis.get("xyz")
         if xyz is None:
@@ -600,7 +642,7 @@ def _finite_triple(urdf_path: Path, owner: str, element: str, attribute: str, te
 
 def _check_mimic(robot: Robot, xml: bytes) -> None:
     """Refuse a chain whose joints mimic others: the recorded angles would not be independent."""
-    root = ET.fromstring(xml)
+    root = parse_robot_xml(xml, str(robot.urdf_path), keep_pis=False)
     for joint in root.iter("joint"):
         mimic = joint.find("mimic")
         if mimic is not None and joint.get("name") in robot.joint_names:

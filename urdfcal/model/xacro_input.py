@@ -15,6 +15,10 @@ While urdfcal expands a xacro, every expression is first checked on its syntax t
 - in ``$(eval ...)``, calls a builtin outside a small arithmetic set (``$(eval)`` otherwise
   sees all of Python's builtins, ``open`` and ``eval`` included).
 
+And ``**``, ``<<`` and ``*`` are evaluated through guards that refuse a result beyond
+:data:`MAX_RESULT_BITS` bits or a sequence repeated beyond :data:`MAX_REPEAT` items (``${9**9**9}``
+would otherwise compute for hours); a macro that calls itself ends in one line, not a traceback.
+
 ``python.vars`` refuses classes and lists only names without a leading ``_``, and ``xacro.load_yaml`` reads only files
 under the xacro's own folder and package, the packages found by ``$(find)`` and the folders given
 as ``--package-dir``.
@@ -41,6 +45,13 @@ _INTROSPECTION = frozenset({
 _EVAL_BUILTINS = {name: getattr(builtins, name) for name in (
     "abs", "min", "max", "round", "int", "float", "str", "bool", "len", "pow", "True", "False", "None")}
 """The builtins ``$(eval ...)`` may use (roslaunch's own examples need no more)."""
+
+
+MAX_RESULT_BITS = 4096
+"""Bits an integer ``**``, ``<<`` or ``*`` in a xacro expression may produce (no URDF value needs more)."""
+
+MAX_REPEAT = 1_000_000
+"""Items a string or list repetition (``'a' * n``) in a xacro expression may produce."""
 
 
 class _Refused(Exception):
@@ -82,6 +93,58 @@ def check_expression(expr: str, eval_builtins: Iterable[str] | None = None) -> N
         if eval_builtins is not None and isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
             if node.func.id not in eval_builtins:
                 raise _Refused(f"call of '{node.func.id}' (allowed in $(eval): {', '.join(sorted(eval_builtins))})")
+
+
+def _bits(value) -> int:
+    return abs(value).bit_length() if isinstance(value, int) else 0
+
+
+def _guard_pow(a, b):
+    if isinstance(a, int) and isinstance(b, int) and b > 0 and abs(a) > 1 and b * _bits(a) > MAX_RESULT_BITS:
+        raise _Refused(f"an integer power of more than {MAX_RESULT_BITS} bits (a URDF value never needs one)")
+    return a ** b
+
+
+def _guard_shift(a, b):
+    if isinstance(a, int) and isinstance(b, int) and b > 0 and b + _bits(a) > MAX_RESULT_BITS:
+        raise _Refused(f"a shift to more than {MAX_RESULT_BITS} bits (a URDF value never needs one)")
+    return a << b
+
+
+def _guard_mul(a, b):
+    if isinstance(a, int) and isinstance(b, int) and _bits(a) + _bits(b) > MAX_RESULT_BITS:
+        raise _Refused(f"an integer product of more than {MAX_RESULT_BITS} bits (a URDF value never needs one)")
+    for seq, n in ((a, b), (b, a)):
+        if isinstance(seq, (str, bytes, list, tuple)) and isinstance(n, int) and len(seq) * n > MAX_REPEAT:
+            raise _Refused(f"a repetition of more than {MAX_REPEAT} items")
+    return a * b
+
+
+_GUARDS = {ast.Pow: "urdfcal_guard_pow", ast.LShift: "urdfcal_guard_shift", ast.Mult: "urdfcal_guard_mul"}
+_GUARD_FUNCTIONS = {"urdfcal_guard_pow": _guard_pow, "urdfcal_guard_shift": _guard_shift,
+                    "urdfcal_guard_mul": _guard_mul}
+
+
+class _GuardArithmetic(ast.NodeTransformer):
+    """``a ** b`` → ``urdfcal_guard_pow(a, b)`` (and ``<<``, ``*``): the guards bound the result."""
+
+    def visit_BinOp(self, node: ast.BinOp):
+        self.generic_visit(node)
+        name = _GUARDS.get(type(node.op))
+        if name is None:
+            return node
+        return ast.copy_location(ast.Call(ast.Name(name, ast.Load()), [node.left, node.right], []), node)
+
+
+def guarded_code(expr: str):
+    """The compiled expression with ``**``, ``<<`` and ``*`` through the guards (None on a syntax
+    error: xacro's own compile reports it)."""
+    try:
+        tree = ast.parse(expr.strip(), mode="eval")
+    except SyntaxError:
+        return None
+    tree = ast.fix_missing_locations(_GuardArithmetic().visit(tree))
+    return compile(tree, "<expression>", "eval")
 
 
 def _inside(path: Path, roots: list[Path]) -> bool:
@@ -130,9 +193,15 @@ def _guarded(path: Path, package_root: Callable[[str], Path | None], unfound: li
     def safe_eval(expr, globals, locals=None):
         try:
             check_expression(expr)
+            code = guarded_code(expr)
+            if code is None:
+                return original_safe_eval(expr, globals, locals)
+            for name, guard in _GUARD_FUNCTIONS.items():  # xacro's symbol table (restored after)
+                dict.__setitem__(globals, name, guard)
+            globals.update(__builtins__={})  # disable default builtins, as xacro does
+            return eval(code, globals, locals)
         except _Refused as exc:
             raise refuse(f"expression '${{{_shown(expr)}}}' refused: {exc}") from None
-        return original_safe_eval(expr, globals, locals)
 
     original_eval = substitution_args._eval
 
@@ -148,7 +217,12 @@ def _guarded(path: Path, package_root: Callable[[str], Path | None], unfound: li
         functions = {"arg": arg,
                      "dirname": lambda: substitution_args._eval_dirname(context["filename"])}
         functions.update(substitution_args._eval_dict)
-        return str(eval(s, {"__builtins__": dict(_EVAL_BUILTINS)}, substitution_args._DictWrapper(context["arg"], functions)))
+        code = guarded_code(s)
+        scope = {"__builtins__": dict(_EVAL_BUILTINS), **_GUARD_FUNCTIONS}
+        try:
+            return str(eval(code if code is not None else s, scope, substitution_args._DictWrapper(context["arg"], functions)))
+        except _Refused as exc:
+            raise refuse(f"expression '$(eval {_shown(s)})' refused: {exc}") from None
 
     original_load_yaml = xacro.load_yaml
 
@@ -175,6 +249,8 @@ def _guarded(path: Path, package_root: Callable[[str], Path | None], unfound: li
     try:
         yield
     finally:
+        for name in _GUARD_FUNCTIONS:
+            dict.pop(table, name, None)
         xacro.safe_eval, substitution_args._eval, substitution_args._eval_find = original_safe_eval, original_eval, original_find
         dict.__setitem__(table, "load_yaml", saved["load_yaml"])
         dict.__setitem__(table["xacro"], "load_yaml", saved["xacro.load_yaml"])
@@ -212,7 +288,10 @@ def expand_xacro(path: Path, args: dict[str, str], package_root: Callable[[str],
         raise RobotError(f"{path}: xacro: malformed XML ({exc})") from None
     except OSError as exc:
         raise RobotError(f"{path}: xacro: cannot read {exc.filename or ''} ({exc.strerror})") from None
-    except (NameError, SyntaxError, TypeError, ValueError, ZeroDivisionError, AttributeError, KeyError, IndexError) as exc:
+    except RecursionError:
+        raise RobotError(f"{path}: xacro: macros or includes nested too deep (a macro that calls itself, or a file "
+                         "that includes itself?)") from None
+    except (NameError, SyntaxError, TypeError, ValueError, ArithmeticError, AttributeError, KeyError, IndexError) as exc:
         if refused:
             raise RobotError(f"{path}: xacro: {refused[0]} (expanding a xacro runs its expressions)") from None
         raise RobotError(f"{path}: xacro: {type(exc).__name__}: {_one_line(exc)}") from None

@@ -139,6 +139,12 @@ def parse_robot_xml(text: str | bytes, where: str, what: str = "", keep_pis: boo
         root = parser.close()
     except ET.ParseError as exc:
         raise RobotError(f"{where}: {label}malformed XML ({exc})") from None
+    except RecursionError:
+        raise RobotError(f"{where}: {label}elements nested too deep for a URDF") from None
+    if isinstance(root.tag, str) and root.tag.startswith("{"):  # a default xmlns (Pinocchio ignores it)
+        for element in root.iter():
+            if isinstance(element.tag, str) and element.tag.startswith("{"):
+                element.tag = element.tag.split("}", 1)[1]
     if root.tag != "robot":
         raise RobotError(f"{where}: {label}root element is <{root.tag}>, expected <robot>")
     return root

@@ -475,6 +475,35 @@ def origins_document(origins: list[JointOrigin]) -> dict:
     return doc
 
 
+AXIS_TOLERANCE = 1e-9
+"""Largest difference per component between a chain joint's ``<axis xyz>`` in the calibrated and
+the nominal URDF (``calibrate`` copies axes: a turned, reversed or scaled axis is another robot)."""
+
+FRAME_TOLERANCE = 1e-6
+"""[m, rad] Largest change of the base or tool frame on its joint (``calibrate`` leaves links as
+they are: a moved flange is another robot, or a hand edit)."""
+
+
+def _urdf_axes(robot: Robot) -> dict[str, np.ndarray]:
+    """``<axis xyz>`` of each chain joint as written in the URDF (default 1 0 0), not normalised."""
+    axes = {name: np.array([1.0, 0.0, 0.0]) for name in robot.joint_names}
+    for joint in robot.urdf_root().findall("joint"):
+        name = joint.get("name")
+        axis = joint.find("axis")
+        if name in axes and axis is not None and axis.get("xyz") is not None:
+            axes[name] = _parse_triple(axis.get("xyz"), f"{robot.urdf_path}: joint '{name}' axis xyz")
+    return axes
+
+
+def _frame_in_joint(robot: Robot, frame: str) -> np.ndarray | None:
+    """The frame's placement (4, 4) on the joint that carries it, or None if the robot has no such frame."""
+    if not any(f.name == frame for f in robot.model.frames):
+        return None
+    from ..model.robot import find_frame
+
+    return robot.model.frames[find_frame(robot.model, frame)].placement.homogeneous
+
+
 def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
     """Why ``calibrated`` cannot be a calibration of ``nominal``, or None when it can be.
 
@@ -484,12 +513,26 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
     ``MAX_ANGLE_CHANGE`` times the nominal offset's length (an upstream angle correction swings
     it), and a rotation of at most ``√2·MAX_ANGLE_CHANGE`` (see :mod:`urdfcal.fit.checks`).
     A UR10 URDF given as the calibration of a UR5 moves the elbow by 194 mm and is named here.
+    The chain joints must also have the same types and ``<axis>`` (as written, within
+    :data:`AXIS_TOLERANCE`), and the base and tool frames the same place on their joints
+    (:data:`FRAME_TOLERANCE`): ``calibrate`` changes joint origins and nothing else of the chain.
     """
     from ..fit.checks import MAX_ANGLE_CHANGE, MAX_LENGTH_CHANGE
 
     if list(calibrated.joint_names) != list(nominal.joint_names):
         return (f"its chain ({', '.join(calibrated.joint_names)}) differs from {nominal.name}'s "
                 f"({', '.join(nominal.joint_names)})")
+    if list(calibrated.joint_types) != list(nominal.joint_types):
+        k = next(i for i, (a, b) in enumerate(zip(calibrated.joint_types, nominal.joint_types)) if a != b)
+        return (f"not the same robot as {nominal.name}: joint '{nominal.joint_names[k]}' is {calibrated.joint_types[k]}, "
+                f"{nominal.joint_types[k]} in {nominal.name}")
+    axes_nominal, axes_calibrated = _urdf_axes(nominal), _urdf_axes(calibrated)
+    for name in nominal.joint_names:
+        a, b = axes_nominal[name], axes_calibrated[name]
+        if not np.allclose(a, b, rtol=0.0, atol=AXIS_TOLERANCE):
+            return (f"not the same robot as {nominal.name} (not a calibration of it): joint '{name}' has axis "
+                    f"'{' '.join(number_text(v) for v in b)}', nominal '{' '.join(number_text(v) for v in a)}' "
+                    "(a calibration changes origins, never an axis)")
     worst = None
     for name, jn, jc in zip(nominal.joint_names, nominal.joint_ids, calibrated.joint_ids):
         a, b = nominal.model.jointPlacements[jn], calibrated.model.jointPlacements[jc]
@@ -503,4 +546,14 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
             worst = (turn / (np.sqrt(2.0) * MAX_ANGLE_CHANGE),
                      f"joint '{name}' is turned {np.rad2deg(turn):.1f} deg from its nominal origin "
                      f"(a calibration turns it by at most {np.rad2deg(np.sqrt(2.0) * MAX_ANGLE_CHANGE):.1f} deg)")
+    for role, frame in (("base frame", nominal.base_frame), ("tool frame", nominal.tool_frame)):
+        a, b = _frame_in_joint(nominal, frame), _frame_in_joint(calibrated, frame)
+        if a is None or b is None:
+            continue
+        shift = float(np.linalg.norm(b[:3, 3] - a[:3, 3]))
+        turn = float(np.linalg.norm(pin.log3(a[:3, :3].T @ b[:3, :3])))
+        if shift > FRAME_TOLERANCE or turn > FRAME_TOLERANCE:
+            return (f"not the same robot as {nominal.name} (not a calibration of it): its {role} {frame} sits "
+                    f"{shift * 1e3:.3f} mm / {np.rad2deg(turn):.3f} deg from where {nominal.name}'s is on its joint "
+                    "(a calibration moves joint origins only)")
     return None if worst is None else f"not the same robot as {nominal.name} (not a calibration of it): {worst[1]}"

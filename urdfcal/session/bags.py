@@ -60,8 +60,10 @@ def _bag_errors() -> tuple:
     from rosbags.serde import SerdeError
 
     # a file that is no bag at all: rosbags decodes the ROS 1 magic line as UTF-8 first
+    # a file cut short inside a record: the mcap reader's ord() of an empty read (TypeError), or
+    # a length field beyond the data (ValueError, IndexError)
     return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError, OSError,
-            UnicodeDecodeError)
+            UnicodeDecodeError, TypeError, ValueError, IndexError)
 
 
 def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
@@ -76,6 +78,12 @@ def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
     path = Path(path)
     if not path.exists():
         raise DataError(f"{path}: no such bag (give a ROS 1 .bag file, or a ROS 2 bag folder, .mcap or .db3 file)")
+    import os
+    import stat
+
+    mode = os.stat(path).st_mode
+    if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode)):  # a FIFO would block, a device never end
+        raise DataError(f"{path}: is not a regular file nor a folder; give a bag file or a ROS 2 bag folder")
     if path.is_file() and path.stat().st_size == 0:
         raise DataError(f"{path}: empty file, not a bag")
     errors = _bag_errors()
