@@ -552,6 +552,7 @@ class GrowingFile:
         self._created = False  # this object created the target (new mode)
         self._written = False  # something was appended
         self._identity: tuple[int, int] | None = None
+        self._notes: list[str] = []  # comment lines waiting for the first row (:meth:`note`)
         self.resumed = False
         self.old_text = ""
         self.dropped = 0
@@ -655,12 +656,22 @@ class GrowingFile:
         if self._fd is not None and self.dropped:
             os.ftruncate(self._fd, os.fstat(self._fd).st_size - self.dropped)
 
+    def note(self, lines: list[str]) -> None:
+        """Lines (comments) that belong in the file only beside rows: appended at once to a file
+        that holds rows, else kept until the next :meth:`append` (dropped if none comes)."""
+        if self._written:
+            self.append(lines)
+        else:
+            self._notes.extend(lines)
+
     def append(self, lines: list[str]) -> None:
         """Append ``lines`` (the header first, on the first append of a new file)."""
         if self._fd is None:
             raise OutputError(f"{self.what} {self.path}: internal error, appended before open() or after close()")
+        lines = self._notes + list(lines)
+        self._notes = []
         if not self._written:
-            lines = self.header + list(lines)
+            lines = self.header + lines
         data = "".join(line.rstrip("\n") + "\n" for line in lines).encode("utf-8", "replace")
         os.write(self._fd, data)
         os.fsync(self._fd)

@@ -327,7 +327,7 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
             held = f"held {hold.end - hold.start + 2 * args.trim_s:.1f} s"
             if isinstance(item, OffPlan):
                 stats.off_plan += 1
-                log.append([f"# off plan: hold {hold.start:.2f}-{hold.end:.2f} s, {item.distance * 1e3:.1f} mm from "
+                log.note([f"# off plan: hold {hold.start:.2f}-{hold.end:.2f} s, {item.distance * 1e3:.1f} mm from "
                             f"{item.nearest}: not a row"])
                 say(f"  off plan ({held}): the tip is {item.distance * 1e3:.0f} mm from {item.nearest}, the nearest "
                     f"planned point (tolerance {args.tol_mm:g} mm): not captured; seat the tip on a planned point")

@@ -1,0 +1,100 @@
+"""Issue 34's adversarial battery: every input a command reads and every file it writes, attacked
+as a user or an attacker would (see ``adversarial_cases.py``). Each case runs one real
+``urdfcal`` process and asserts the one-line message, the exit status (2, or the documented
+success), the deadline, and that nothing was created or changed. Two races are tested here
+directly: two recorders on one ``--out``, and a symbolic link planted after ``record`` started.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from adversarial_cases import ROOT, build_cases, judge, order, prepare, stream_csv  # noqa: E402
+
+CODE = ROOT  # this checkout
+
+
+@pytest.fixture(scope="module")
+def battery(tmp_path_factory):
+    d = tmp_path_factory.mktemp("adversarial")
+    return d, {c.name: c for c in order(build_cases(d))}
+
+
+def _names():
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        return [c.name for c in order(build_cases(Path(d)))]
+
+
+@pytest.mark.parametrize("name", _names())
+def test_case(battery, name):
+    d, cases = battery
+    case = cases[name]
+    prepare(case, CODE, d)
+    ok, outcome, run = judge(case, CODE, d)
+    assert ok, f"{name}: {outcome}\n{run.err[-2000:]}"
+
+
+def _recorder(out: Path, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(CODE), OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "ur5", "--tool-frame", "tool0", "--source",
+                             "stdin", "--out", str(out), *extra], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env, text=True)
+
+
+def _wait_line(proc: subprocess.Popen, text: str, deadline: float = 60.0) -> str:
+    end = time.monotonic() + deadline
+    assert proc.stdout is not None
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if text in line:
+            return line
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f"no line with {text!r}: {proc.stderr.read() if proc.stderr else ''}")
+
+
+@pytest.mark.parametrize("mode", [[], ["--resume"], ["--force"]])
+def test_two_recorders_on_one_out(tmp_path, mode):
+    """While one recorder holds --out, a second one (plain, --resume or --force) is refused in one
+    line and changes nothing; the first then records every row of its stream."""
+    from urdfcal.model.robot import load_robot
+
+    out = tmp_path / "rec.csv"
+    stream = stream_csv(load_robot("ur5"))
+    first = _recorder(out)
+    _wait_line(first, "recording ur5")
+    assert out.exists()  # taken (created exclusively and locked) at the start
+    second = _recorder(out, *mode)
+    _, err = second.communicate(stream, timeout=60)
+    assert second.returncode == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "another process (a second urdfcal record?) is writing it" in lines[0], err
+    first_out, _ = first.communicate(stream, timeout=60)
+    assert first.returncode == 0
+    rows = [line for line in out.read_text().splitlines() if line and not line.startswith(("#", "point"))]
+    assert len(rows) == 6 and "stream ended: 6 rows" in first_out
+
+
+def test_symlink_planted_after_start_is_not_written_through(tmp_path):
+    """Swapping --out for a symbolic link to another file after record started: the other file is
+    not written (the recorder writes the file it created, by its descriptor)."""
+    from urdfcal.model.robot import load_robot
+
+    out, victim = tmp_path / "rec.csv", tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    first = _recorder(out)
+    _wait_line(first, "recording ur5")
+    out.unlink()
+    os.symlink(victim, out)
+    first.communicate(stream_csv(load_robot("ur5")), timeout=60)
+    assert victim.read_text() == "precious\n"
+    assert out.is_symlink()
