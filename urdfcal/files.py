@@ -385,8 +385,8 @@ INPUT_LIMIT = 512 * 1024 * 1024
 for an hour is ~300 MB; beyond is a mistake (a disk image, a video) and reading it would exhaust
 memory."""
 
-SMALL_INPUT_LIMIT = 16 * 1024 * 1024
-"""Bytes: the largest configuration file read (profiles, UR kinematics YAML, distance files)."""
+SMALL_INPUT_LIMIT = 1024 * 1024
+"""Bytes: the largest configuration file read (profiles, UR kinematics YAML: a few KB)."""
 
 YAML_MAX_DEPTH = 32
 """Nesting levels a YAML document may have (a UR kinematics file has 3)."""
@@ -469,9 +469,24 @@ def load_yaml(text: str, where: str, error: type[Exception] = UrdfcalError, max_
     """A YAML document of plain values (PyYAML's safe loader), refusing anchors and aliases
     and nesting deeper than ``max_depth``; ``where`` names the file in the one-line errors.
 
-    The events are scanned first (PyYAML's parser keeps a stack, it does not recurse), so
-    nothing is composed (recursively) or expanded before the checks pass.
+    The events are scanned first (:func:`check_yaml`; PyYAML's parser keeps a stack, it does
+    not recurse), so nothing is composed (recursively) or expanded before the checks pass.
     """
+    import yaml
+
+    check_yaml(text, where, error, max_depth)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        m = getattr(exc, "problem_mark", None)
+        line = f":{m.line + 1}" if m is not None else ""
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise error(f"{where}{line}: is not valid YAML ({' '.join(str(problem).split())[:QUOTE_LIMIT]})") from None
+
+
+def check_yaml(text: str, where: str, error: type[Exception] = UrdfcalError, max_depth: int = YAML_MAX_DEPTH) -> None:
+    """Refuse YAML text with anchors or aliases, or nested deeper than ``max_depth`` (see
+    :func:`load_yaml`), before any loader composes it (xacro's ``load_yaml`` included)."""
     import yaml
 
     def mark(event) -> str:
@@ -490,12 +505,11 @@ def load_yaml(text: str, where: str, error: type[Exception] = UrdfcalError, max_
                     raise error(f"{where}{mark(event)}: YAML nested more than {max_depth} levels deep; refused")
             elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
                 depth -= 1
-        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         m = getattr(exc, "problem_mark", None)
         line = f":{m.line + 1}" if m is not None else ""
         problem = getattr(exc, "problem", None) or "syntax error"
-        raise error(f"{where}{line}: not valid YAML ({' '.join(str(problem).split())[:QUOTE_LIMIT]})") from None
+        raise error(f"{where}{line}: is not valid YAML ({' '.join(str(problem).split())[:QUOTE_LIMIT]})") from None
 
 
 # --- a file that grows while the command runs -------------------------------------------------------

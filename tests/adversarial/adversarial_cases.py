@@ -295,9 +295,25 @@ def build_cases(d: Path) -> list[Case]:
     os.symlink("/dev/zero", d / "zero.yaml")
     add("1 --kinematics: a symlink to /dev/zero", ["dh", "ur5e", "--kinematics", d / "zero.yaml"],
         message=r"zero\.yaml: is a character device; give a regular")
-    (d / "big.yaml").write_text(UR_KINEMATICS.replace("x: 0, y: 0, z: 0.1625", "x: '" + "x" * 3_000_000 + "', y: 0, z: 0.1625"))
-    add("1 --kinematics: a 3 MB value is not quoted whole", ["dh", "ur5e", "--kinematics", d / "big.yaml"],
+    (d / "big.yaml").write_text(UR_KINEMATICS.replace("x: 0, y: 0, z: 0.1625", "x: '" + "x" * 900_000 + "', y: 0, z: 0.1625"))
+    add("1 --kinematics: a 900 KB value is not quoted whole", ["dh", "ur5e", "--kinematics", d / "big.yaml"],
         message=r"must be a finite number \(got 'x{10,80}\.\.\.'\)$")
+
+    (d / "kin_laughs").mkdir()
+    (d / "kin_laughs" / "k.yaml").write_text(billion_laughs())
+    (d / "kin_laughs" / "r.urdf.xacro").write_text(
+        '<?xml version="1.0"?>\n<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="r">\n'
+        '  <xacro:property name="k" value="${xacro.load_yaml(\'k.yaml\')}"/>\n  <link name="a${len(str(k))}"/>\n</robot>\n')
+    (d / "huge.yaml").write_bytes(b"kinematics: {}\n" + b"#" * (2 << 20) + b"\n")
+    add("1 --kinematics: a 2 MB file", ["dh", "ur5e", "--kinematics", d / "huge.yaml"],
+        message=r"huge\.yaml: 2\.0 MB, more than the 1\.0 MB urdfcal reads as a --kinematics YAML file")
+    add("1 xacro load_yaml of a billion-laughs file", ["dh", d / "kin_laughs" / "r.urdf.xacro", "--tool-frame", "a"],
+        message=r"load_yaml\('k\.yaml'\) refused: .*anchors and aliases")
+    os.symlink("/dev/zero", d / "zero.urdf")
+    add("1 URDF: a symlink to /dev/zero", ["dh", d / "zero.urdf", "--tool-frame", "tool0"],
+        message=r"zero\.urdf: is a character device; give a regular URDF file")
+    add("1 profile: a FIFO", ["dh", _mkfifo(d / "prof.toml"), "--tool-frame", "tool0"],
+        message=r"prof\.toml: is a FIFO; give a regular profile file")
 
     # 2. the growing --out of record (the two-recorder race is test_two_recorders_on_one_out)
     stream = stream_csv(ur5).encode()

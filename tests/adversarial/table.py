@@ -16,13 +16,15 @@ from adversarial_cases import ROOT, build_cases, judge, order, prepare  # noqa: 
 
 
 def _recorder(code: Path, out: Path, *extra: str):
+    """``record --source stdin`` of ``code`` (run in --out's folder: the current folder comes
+    first on a ``python -m`` path)."""
     import os
     import subprocess
 
     env = dict(os.environ, PYTHONPATH=str(code), OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "ur5", "--tool-frame", "tool0", "--source",
                              "stdin", "--out", str(out), *extra], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env, text=True)
+                            stderr=subprocess.PIPE, env=env, text=True, cwd=out.parent)
 
 
 def races(code: Path, d: Path) -> list[str]:

@@ -127,8 +127,8 @@ def _origins(args, robot, calibrated) -> tuple[str, list[str]]:
     from .. import __version__
     from ..outputs import exports
 
-    extra = (_tcp_joint(args, calibrated),)
-    extra = tuple(e for e in extra if e)
+    tcp_joint = _tcp_joint(args, calibrated)
+    extra = (tcp_joint,) if tcp_joint else ()
     origins = exports.joint_origins(robot, calibrated, extra)
     doc = exports.origins_document(origins)
     note = _urdfcal_comment(calibrated)

@@ -300,6 +300,7 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
         + (f"; resumed with {len(old_rows)} rows" if resumed else "") + "; Ctrl-C to stop")
     if page is not None:
         page.start(args.serve or None)
+        assert page.server is not None, "started"
         page.server.close_zmq()  # as view --serve: the page polls /status, no local process may send scene commands
         say(f"live page: {page.url}")
         if on_page is not None:
@@ -308,7 +309,8 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
         _after_row(capture, say, page, quiet=True)
     _announce_next(capture, say, page)
     reader = ChainReader(robot.joint_names, source_name)
-    units = UnitCheck(robot.joint_names, robot.prismatic, *robot.joint_limits(), source=source_name)
+    lower, upper = robot.joint_limits()
+    units = UnitCheck(robot.joint_names, robot.prismatic, lower, upper, source=source_name)
     tracker = HoldTracker(robot.n_joints, min_hold_s=args.min_hold_s, max_speed=args.max_speed, trim_s=args.trim_s)
     stats = _Stats(time.perf_counter())
     pending_t: list[float] = []

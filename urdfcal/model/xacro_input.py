@@ -231,6 +231,12 @@ def _guarded(path: Path, package_root: Callable[[str], Path | None], unfound: li
         if not _inside(target, roots):
             raise refuse(f"load_yaml('{filename}') refused: the file is outside the xacro's folders and packages "
                          "(give its package with --package-dir NAME=DIR, LoadOptions.package_dirs in Python)")
+        from ..files import check_yaml, read_input_text  # a regular file, size-limited, no aliases
+
+        try:
+            check_yaml(read_input_text(target, "YAML", _Refused), f"load_yaml('{filename}')", _Refused)
+        except _Refused as exc:
+            raise refuse(f"load_yaml('{filename}') refused: {exc}") from None
         return original_load_yaml(filename)
 
     def public_vars(*args):

@@ -547,9 +547,10 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
                      f"joint '{name}' is turned {np.rad2deg(turn):.1f} deg from its nominal origin "
                      f"(a calibration turns it by at most {np.rad2deg(np.sqrt(2.0) * MAX_ANGLE_CHANGE):.1f} deg)")
     for role, frame in (("base frame", nominal.base_frame), ("tool frame", nominal.tool_frame)):
-        a, b = _frame_in_joint(nominal, frame), _frame_in_joint(calibrated, frame)
-        if a is None or b is None:
+        fa, fb = _frame_in_joint(nominal, frame), _frame_in_joint(calibrated, frame)
+        if fa is None or fb is None:
             continue
+        a, b = fa, fb
         shift = float(np.linalg.norm(b[:3, 3] - a[:3, 3]))
         turn = float(np.linalg.norm(pin.log3(a[:3, :3].T @ b[:3, :3])))
         if shift > FRAME_TOLERANCE or turn > FRAME_TOLERANCE:

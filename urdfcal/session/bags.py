@@ -48,9 +48,9 @@ class JointStream:
 
 
 def _missing_message(where: str, missing: list[str], names) -> str:
-    have = ", ".join(list(names)[:12]) or "none"
-    return (f"{where}: chain joint(s) {', '.join(missing)} not in the joint states (they name: {have}); "
-            "record the arm's joints or pick the right --topic / --tool-frame")
+    from .live import missing_message
+
+    return missing_message(where, missing, names)
 
 
 def _bag_errors() -> tuple:

@@ -52,6 +52,13 @@ class JointMessage:
     """Where the names were given once for every message (a CSV header line), or ''."""
 
 
+def missing_message(where: str, missing: list[str], names) -> str:
+    """The one line for a stream or bag whose messages lack chain joints."""
+    have = ", ".join(list(names)[:12]) or "none"
+    return (f"{where}: chain joint(s) {', '.join(missing)} not in the joint states (they name: {have}); "
+            "record the arm's joints or pick the right --topic / --tool-frame")
+
+
 class ChainReader:
     """Messages → (time [s], chain-order values (n,)) with the checks of the module docstring."""
 
@@ -66,8 +73,6 @@ class ChainReader:
 
     def convert(self, msg: JointMessage) -> tuple[float, np.ndarray] | None:
         """The chain sample of ``msg``, or None for a message naming no chain joint."""
-        from .bags import _missing_message
-
         self.messages += 1
         order = self._orders.get(msg.names, False)
         if order is False:
@@ -77,12 +82,12 @@ class ChainReader:
                 raise DataError(f"{msg.where}: joint {_quote(twice)} is named twice in one message")
             present = [j for j in self.joint_names if j in index]
             if not present and msg.header:  # every message will name the same joints: say so now
-                raise DataError(_missing_message(msg.header, list(self.joint_names), msg.names))
+                raise DataError(missing_message(msg.header, list(self.joint_names), msg.names))
             if not present:
                 order = None
             elif len(present) < len(self.joint_names):
                 missing = [j for j in self.joint_names if j not in index]
-                raise DataError(_missing_message(msg.where, missing, msg.names))
+                raise DataError(missing_message(msg.where, missing, msg.names))
             else:
                 order = np.array([index[j] for j in self.joint_names])
             self._orders[msg.names] = order
@@ -109,12 +114,10 @@ class ChainReader:
 
     def fail_if_unused(self) -> None:
         """At the end of a stream (or after many messages): refuse a stream that never named the chain."""
-        from .bags import _missing_message
-
         if self.used == 0:
             if self.messages == 0:
                 raise DataError(f"{self.source}: no joint states arrived (an empty stream)")
-            raise DataError(_missing_message(f"{self.source}: {self.messages} message(s) and none names the chain",
+            raise DataError(missing_message(f"{self.source}: {self.messages} message(s) and none names the chain",
                                              list(self.joint_names), self._seen_names))
 
 
@@ -124,7 +127,7 @@ def _stamp(value, where: str) -> float:
         nanosec = value["nanosec"] if "nanosec" in value else value.get("nsec", 0)
         if not (_is_number(sec) and _is_number(nanosec)):
             raise DataError(f"{where}: 'stamp' {_quote(json.dumps(value))} is not seconds nor {{sec, nanosec}}")
-        return float(sec) + 1e-9 * float(nanosec)
+        return float(sec) + 1e-9 * float(nanosec)  # type: ignore[arg-type]  # checked numbers
     if not _is_number(value):
         raise DataError(f"{where}: 'stamp' {_quote(value)} is not a number of seconds")
     return float(value)
@@ -199,9 +202,7 @@ def time_csv(first: str, where: str, wanted: list[str] | None) -> LineParser | N
     header_where = where
     k_time = header.index("time")
     if wanted is not None and any(j not in header for j in wanted):
-        from .bags import _missing_message
-
-        raise DataError(_missing_message(where, [j for j in wanted if j not in header],
+        raise DataError(missing_message(where, [j for j in wanted if j not in header],
                                          [h for h in header if h != "time"]))
     cols = [i for i, h in enumerate(header) if i != k_time and (wanted is None or h in wanted)]
     names = tuple(header[i] for i in cols)
