@@ -138,8 +138,11 @@ def judge(case: Case, code_dir: Path, cwd: Path) -> tuple[bool, str, Run]:
     before = _snapshot(case.untouched)
     run, verdict = run_process(case.argv, code_dir, cwd, case.stdin, case.deadline, case.wait_for, case.during)
     problems = []
+    # not judged: pyzmq's deprecation warning, and meshcat's own "Port: 6000 in use, trying
+    # another..." (its ZMQ port search, printed before urdfcal closes that port; other processes
+    # on a shared machine hold the first ones)
     err_lines = [line for line in run.err.splitlines() if line.strip() and "DeprecationWarning" not in line
-                 and "import zmq.eventloop" not in line]
+                 and "import zmq.eventloop" not in line and not re.match(r"Port: \d+ in use, trying another", line)]
     if run.code is None:
         problems.append(f"still running after {case.deadline:.0f} s (killed)")
     elif run.code != case.expect:
@@ -498,6 +501,11 @@ def build_cases(d: Path) -> list[Case]:
         add(f"10 export: a joint axis {label}",
             ["export", "ur5", "--calibrated", axis_variant(axis, file), "--format", "origins", "--out",
              d / f"o_{file}.yaml"], absent=[d / f"o_{file}.yaml"], message=r"joint 'elbow_joint' has axis")
+    (d / "flange.urdf").write_text(text.replace('<origin rpy="-1.57079632679 0 0" xyz="0 0.0823 0"/>',
+                                                '<origin rpy="-1.57079632679 0 0" xyz="0 0.0923 0"/>', 1))
+    add("10 export: the tool frame moved 10 mm on its joint",
+        ["export", "ur5", "--tool-frame", "tool0", "--calibrated", d / "flange.urdf", "--format", "origins", "--out",
+         d / "o_flange.yaml"], absent=[d / "o_flange.yaml"], message=r"its tool frame tool0 sits 10\.000 mm")
     add("10 export: a --tcp-frame typo",
         ["export", "ur5", "--calibrated", d / "cal.urdf", "--format", "origins", "--tcp-frame", "tpc", "--out",
          d / "tcp.yaml"], absent=[d / "tcp.yaml"], message=r"--tcp-frame tpc: .* has no TCP link 'tpc'.*did you mean 'tcp'")

@@ -546,6 +546,8 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
             worst = (turn / (np.sqrt(2.0) * MAX_ANGLE_CHANGE),
                      f"joint '{name}' is turned {np.rad2deg(turn):.1f} deg from its nominal origin "
                      f"(a calibration turns it by at most {np.rad2deg(np.sqrt(2.0) * MAX_ANGLE_CHANGE):.1f} deg)")
+    if worst is not None:
+        return f"not the same robot as {nominal.name} (not a calibration of it): {worst[1]}"
     for role, frame in (("base frame", nominal.base_frame), ("tool frame", nominal.tool_frame)):
         fa, fb = _frame_in_joint(nominal, frame), _frame_in_joint(calibrated, frame)
         if fa is None or fb is None:
@@ -557,4 +559,4 @@ def calibration_mismatch(nominal: Robot, calibrated: Robot) -> str | None:
             return (f"not the same robot as {nominal.name} (not a calibration of it): its {role} {frame} sits "
                     f"{shift * 1e3:.3f} mm / {np.rad2deg(turn):.3f} deg from where {nominal.name}'s is on its joint "
                     "(a calibration moves joint origins only)")
-    return None if worst is None else f"not the same robot as {nominal.name} (not a calibration of it): {worst[1]}"
+    return None
