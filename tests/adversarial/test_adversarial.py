@@ -98,3 +98,30 @@ def test_symlink_planted_after_start_is_not_written_through(tmp_path):
     first.communicate(stream_csv(load_robot("ur5")), timeout=60)
     assert victim.read_text() == "precious\n"
     assert out.is_symlink()
+
+
+def test_export_origins_copy_the_calibrated_text(tmp_path):
+    """``export --format origins`` gives each joint's xyz / rpy exactly as the calibrated URDF
+    writes them (``-0.0`` included), read back from the URDF with ElementTree."""
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+    import yaml
+
+    from urdfcal.cli.main import main
+    from urdfcal.design import simulate
+    from urdfcal.fit.calibration import calibrate
+    from urdfcal.model.robot import load_robot
+
+    ur5 = load_robot("ur5")
+    s = simulate.simulate_session(ur5, np.random.default_rng(0), points=4, orientations=12)
+    cal = tmp_path / "cal.urdf"
+    calibrate(ur5, s.dataset).write_urdf(cal, accept_weak=True)
+    cal.write_text(cal.read_text().replace('rpy="0.0 0.0 0.0"', 'rpy="0.0 -0.0 0.0"'))  # as a fit can write it
+    out = tmp_path / "o.yaml"
+    assert main(["export", "ur5", "--calibrated", str(cal), "--format", "origins", "--out", str(out)]) == 0
+    doc = yaml.safe_load(out.read_text())
+    written = {j.get("name"): j.find("origin") for j in ET.parse(cal).getroot().findall("joint")}
+    assert set(ur5.joint_names) <= set(doc)
+    for name, entry in doc.items():
+        assert entry["xyz"] == written[name].get("xyz") and entry["rpy"] == written[name].get("rpy"), name

@@ -451,8 +451,9 @@ def joint_origins(nominal: Robot, calibrated: Robot, extra: tuple[str, ...] = ()
 
 
 def origin_attributes(xyz: np.ndarray, rpy: np.ndarray) -> tuple[str, str]:
-    """The ``xyz`` and ``rpy`` attribute texts (shortest round-trip decimals)."""
-    return " ".join(number_text(v) for v in xyz), " ".join(number_text(v) for v in rpy)
+    """The ``xyz`` and ``rpy`` attribute texts (shortest round-trip decimals, ``-0.0`` kept: the
+    text ``calibrate`` wrote in the URDF, character for character)."""
+    return " ".join(repr(float(v)) for v in xyz), " ".join(repr(float(v)) for v in rpy)
 
 
 def origin_element(xyz: np.ndarray, rpy: np.ndarray) -> str:
