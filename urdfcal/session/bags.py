@@ -195,19 +195,20 @@ def read_stream_csv(path: Path, joint_names: list[str]) -> JointStream:
         raise DataError(f"{path}: empty file (expected a header 'time,<joint names>')")
     reader = ChainReader(list(joint_names), str(path))
     units = UnitCheck(list(joint_names), source=str(path))
-    times, rows = [], []
+    times, rows, wheres = [], [], []
     for msg in stream_messages(lines, str(path), list(joint_names), line_ends=False, where_of=lambda k: f"{path}:{k}"):
         sample = reader.convert(msg)
         if sample is None:
             continue
-        units.sample(sample[0], sample[1], msg.where)
         times.append(sample[0])
         rows.append(sample[1])
+        wheres.append(msg.where)
     if not rows and reader.messages == 0:
         raise DataError(f"{path}: header only, no samples")
     reader.fail_if_unused()
-    units.finish()
     t = np.array(times)
+    units.values(np.array(rows), wheres)
+    units.times(t, wheres[0])
     return JointStream(t - t[0], np.array(rows), None, float(t[0]), path, len(rows))
 
 

@@ -279,6 +279,9 @@ class TextSource:
 UNIT_SAMPLES = 20
 """Chain samples a stream's time stamps are judged on before any is used."""
 
+DEGREE_HINT = 2 * np.pi + 0.5
+"""rad: a revolute value beyond this, outside the URDF limits, is degrees (``calibrate``'s hint)."""
+
 MAX_STEP_S = 0.5
 """s: the largest median step between a stream's first time stamps: a joint-state stream
 publishes at 10 Hz or faster, and a hold (0.5 s) needs several samples; stamps in ms (a
@@ -307,21 +310,34 @@ class UnitCheck:
 
     def sample(self, t: float, q: np.ndarray, where: str = "") -> None:
         """Check one chain sample (time [s], values (n,)); DataError naming ``where``."""
-        from .data import LIMIT_MARGIN, MAX_ANGLE
-
-        a = np.abs(q)
-        wild = self.revolute & ((a > MAX_ANGLE) | ((a > 2 * np.pi + 0.5) & ((q < self.lower - LIMIT_MARGIN) |
-                                                                          (q > self.upper + LIMIT_MARGIN))))
-        if wild.any():
-            k = int(np.flatnonzero(wild)[0])
-            raise DataError(f"{where or self.source}: joint '{self.joint_names[k]}' = {float(q[k]):.6g} cannot be a "
-                            "joint angle in radians — the stream looks like degrees: send radians (nothing recorded)")
+        if max(map(abs, q.tolist())) > DEGREE_HINT:  # rare: the full rule only then (it costs 10x)
+            self.values(q[None, :], [where])
         if not self.passed:
             if not self._times:
                 self._first_where = where
             self._times.append(float(t))
             if len(self._times) >= UNIT_SAMPLES:
                 self.finish()
+
+    def values(self, q: np.ndarray, wheres) -> None:
+        """The degree rule on samples (T, n) at once; ``wheres[k]`` names sample k in the error."""
+        from .data import LIMIT_MARGIN, MAX_ANGLE
+
+        a = np.abs(q)
+        wild = self.revolute & ((a > MAX_ANGLE) | ((a > DEGREE_HINT) & ((q < self.lower - LIMIT_MARGIN) |
+                                                                       (q > self.upper + LIMIT_MARGIN))))
+        if wild.any():
+            row, k = (int(v) for v in np.argwhere(wild)[0])
+            raise DataError(f"{wheres[row] or self.source}: joint '{self.joint_names[k]}' = {float(q[row, k]):.6g} "
+                            "cannot be a joint angle in radians — the stream looks like degrees: send radians "
+                            "(nothing recorded)")
+
+    def times(self, t: np.ndarray, first_where: str = "") -> None:
+        """The stamp rule on a whole stream's times (T,) at once."""
+        if not self.passed:
+            self._first_where = first_where
+            self._times = [float(v) for v in t[:UNIT_SAMPLES]]
+            self.finish()
 
     def finish(self) -> None:
         """Judge the stamps seen (at the end of a short stream); DataError for non-seconds."""
