@@ -275,6 +275,57 @@ def _free_port() -> int:
 
 # --- the cases ----------------------------------------------------------------------------------
 
+CASE_NAMES = (
+    '5 calibrate --html with a non-UTF-8 data file name',
+    '1 --kinematics: billion laughs (2 KB of aliases)',
+    '1 --kinematics: [[[...]]] 20,000 deep',
+    '1 --kinematics: a FIFO',
+    '1 --kinematics: a symlink to /dev/zero',
+    '1 --kinematics: a 900 KB value is not quoted whole',
+    '1 --kinematics: a 2 MB file',
+    '1 xacro load_yaml of a billion-laughs file',
+    '1 URDF: a symlink to /dev/zero',
+    '1 profile: a FIFO',
+    '2 record --force on a hard link: the other name keeps its content',
+    '2 record --out a symlink (with --force)',
+    '3 record: a stream in degrees, with a plan',
+    '3 record: a stream in degrees, no plan',
+    '3 record: millisecond stamps (20 holds)',
+    '3 import-stream: millisecond stamps',
+    '4 assess --data FIFO',
+    '4 evaluate --data FIFO',
+    '4 record --plan FIFO',
+    '5 import-bag: an 8-byte .mcap (its magic only)',
+    '5 xacro: a macro that calls itself',
+    '5 xacro: ${9**9**9}',
+    '6 record --serve: listening ports while recording',
+    '7 record stdin: the last line cut inside its number',
+    '7 record stdin: "position": "123456"',
+    '7 record stdin: true as a position',
+    '7 record stdin: a joint named twice in one message',
+    '7 record stdin: an extra text column (documented: ignored)',
+    '7 record stdin: a byte-order mark',
+    '7 record stdin: NaN shown as nan',
+    '8 record: a run that captured nothing leaves no --out',
+    '8 record --plan: only holds off the plan leave no --out',
+    '8 record --source sim --serve TAKEN_PORT leaves no truth files',
+    '8 record --source sim --resume with another --seed',
+    '9 URDF: a revolute <limit> without lower/upper',
+    '9 URDF: lower > upper',
+    '9 URDF: a revolute joint without <limit>',
+    '9 URDF: a default xmlns on <robot> (Pinocchio loads it)',
+    "9 unknown frame 'tool' when 'tool0' exists",
+    '10 export: a joint axis turned 90 deg',
+    '10 export: a joint axis reversed',
+    '10 export: a joint axis scaled x2',
+    '10 export: the tool frame moved 10 mm on its joint',
+    '10 export: a --tcp-frame typo',
+    '10 export ur5e --kinematics Y --calibrated C (C of that arm)',
+)
+"""The cases :func:`build_cases` builds, in :func:`order` (pytest collects them by name without
+building the files; ``test_every_case_is_collected`` keeps the two in step)."""
+
+
 def build_cases(d: Path) -> list[Case]:
     """Every case of issue 34, its files built in the folder ``d`` (which must be empty)."""
     from urdfcal.model.robot import load_robot

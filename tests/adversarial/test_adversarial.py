@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from adversarial_cases import ROOT, build_cases, judge, order, prepare, stream_csv  # noqa: E402
+from adversarial_cases import CASE_NAMES, ROOT, build_cases, judge, order, prepare, stream_csv  # noqa: E402
 
 CODE = ROOT  # this checkout
 
@@ -27,14 +27,11 @@ def battery(tmp_path_factory):
     return d, {c.name: c for c in order(build_cases(d))}
 
 
-def _names():
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        return [c.name for c in order(build_cases(Path(d)))]
+def test_every_case_is_collected(battery):
+    assert list(battery[1]) == list(CASE_NAMES)
 
 
-@pytest.mark.parametrize("name", _names())
+@pytest.mark.parametrize("name", CASE_NAMES)
 def test_case(battery, name):
     d, cases = battery
     case = cases[name]
