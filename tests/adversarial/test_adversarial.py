@@ -122,3 +122,29 @@ def test_export_origins_copy_the_calibrated_text(tmp_path):
     assert set(ur5.joint_names) <= set(doc)
     for name, entry in doc.items():
         assert entry["xyz"] == written[name].get("xyz") and entry["rpy"] == written[name].get("rpy"), name
+
+
+def test_a_new_stream_layout_is_one_function():
+    """A layout added beside json_lines/time_csv (here: ``stamp;name=value;...``) is read by the
+    same parser, with its rules (byte-order mark, comments, a cut last line) unchanged."""
+    import numpy as np
+
+    from urdfcal.errors import DataError
+    from urdfcal.session.live import LAYOUTS, JointMessage, LineParser, stream_messages
+
+    def pairs(first, where, wanted):
+        if ";" not in first or "=" not in first:
+            return None
+
+        def parse(line, where):
+            stamp, *items = line.split(";")
+            names, values = zip(*(item.split("=") for item in items))
+            return JointMessage(tuple(names), np.array([float(v) for v in values]), float(stamp), where)
+
+        return LineParser(False, parse)
+
+    lines = ["\ufeff# a comment\n", "0.0;a=1;b=2\n", "0.01;b=4;a=3\n"]
+    got = list(stream_messages(lines, "s", layouts=(pairs, *LAYOUTS)))
+    assert [m.names for m in got] == [("a", "b"), ("b", "a")] and got[1].positions.tolist() == [4.0, 3.0]
+    with pytest.raises(DataError, match="s line 2: the stream ended in the middle of a line"):
+        list(stream_messages(["0.0;a=1\n", "0.01;a=1"], "s", layouts=(pairs, *LAYOUTS)))

@@ -228,7 +228,9 @@ LAYOUTS: tuple[Callable[[str, str, list[str] | None], LineParser | None], ...] =
 
 
 def stream_messages(lines: Iterable[str], name: str, wanted: list[str] | None = None, line_ends: bool = True,
-                    where_of: Callable[[int], str] | None = None) -> Iterator[JointMessage]:
+                    where_of: Callable[[int], str] | None = None,
+                    layouts: tuple[Callable[[str, str, list[str] | None], LineParser | None], ...] = LAYOUTS,
+                    ) -> Iterator[JointMessage]:
     """Joint messages of a text stream (``record --source stdin``, ``import-stream``): the one parser.
 
     Args:
@@ -239,6 +241,8 @@ def stream_messages(lines: Iterable[str], name: str, wanted: list[str] | None = 
             away mid-line; a number cut short would still read as a number). A file is read as
             saved (its last line may lack the line end).
         where_of: ``lineno -> text`` naming a line in messages (default ``"{name} line {lineno}"``).
+        layouts: the layouts tried on the first line, in order (default :data:`LAYOUTS`; a module
+            of another layer or a sibling can pass its own without this module importing it).
 
     A byte-order mark is dropped, blank and ``#`` lines skipped; the first other line picks the
     layout. Raises DataError, one line naming the source and line.
@@ -255,7 +259,7 @@ def stream_messages(lines: Iterable[str], name: str, wanted: list[str] | None = 
         if line_ends and not raw.endswith("\n"):
             raise DataError(f"{where}: the stream ended in the middle of a line (the source dropped?)")
         if parser is None:
-            parser = next((p for p in (layout(line, where, wanted) for layout in LAYOUTS) if p is not None), None)
+            parser = next((p for p in (layout(line, where, wanted) for layout in layouts) if p is not None), None)
             if parser is None:
                 raise DataError(f"{where}: neither a JSON message nor a CSV header 'time,<joint names>' "
                                 f"(got {_quote(line)})")
@@ -267,11 +271,11 @@ def stream_messages(lines: Iterable[str], name: str, wanted: list[str] | None = 
 class TextSource:
     """JSON lines or ``time,<joint names>`` CSV from a text stream (see :func:`stream_messages`)."""
 
-    def __init__(self, stream: TextIO, name: str = "stdin", wanted: list[str] | None = None):
-        self.stream, self.name, self.wanted = stream, name, wanted
+    def __init__(self, stream: TextIO, name: str = "stdin", wanted: list[str] | None = None, layouts=LAYOUTS):
+        self.stream, self.name, self.wanted, self.layouts = stream, name, wanted, tuple(layouts)
 
     def messages(self) -> Iterator[JointMessage]:
-        return stream_messages(self.stream, self.name, self.wanted)
+        return stream_messages(self.stream, self.name, self.wanted, layouts=self.layouts)
 
 
 # --- units ------------------------------------------------------------------------------------------
