@@ -120,20 +120,11 @@ def chain_forward(O: np.ndarray, angles: np.ndarray) -> np.ndarray:
 def read_kinematics_yaml(path: Path) -> np.ndarray:
     """The (8, 6) values of a franka_description ``kinematics.yaml`` (``joint1`` … ``joint8``,
     each ``kinematic:`` with x y z [m] roll pitch yaw [rad]); one-line RobotError naming the entry."""
-    import yaml
+    from ..files import SMALL_INPUT_LIMIT, load_yaml, quoted, read_input_text
 
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotError(f"--kinematics {path}: cannot read it ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise RobotError(f"--kinematics {path}: not UTF-8 text (give franka_description's kinematics.yaml)") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise RobotError(f"--kinematics {path}:{line} is not valid YAML") from None
+    # the one input layer: a regular file of at most 1 MB, YAML without anchors, aliases or deep nesting
+    text = read_input_text(path, "--kinematics YAML", RobotError, SMALL_INPUT_LIMIT)
+    doc = load_yaml(text, f"--kinematics {path}", RobotError)
     if not isinstance(doc, dict):
         raise RobotError(f"--kinematics {path}: expected franka_description's kinematics.yaml (joint1 ... joint8)")
     values = np.empty((8, 6))
@@ -146,7 +137,7 @@ def read_kinematics_yaml(path: Path) -> np.ndarray:
         for i, key in enumerate(KEYS):
             v = kin.get(key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise RobotError(f"--kinematics {path}: {entry} kinematic {key} must be a finite number (got {v!r})")
+                raise RobotError(f"--kinematics {path}: {entry} kinematic {key} must be a finite number (got {quoted(v)})")
             values[k, i] = float(v)
     return values
 

@@ -12,8 +12,6 @@ Errors are :class:`~urdfcal.errors.DataError`, one line naming the file (and top
 
 from __future__ import annotations
 
-import io
-import math
 import sqlite3
 import struct
 from dataclasses import dataclass
@@ -50,9 +48,9 @@ class JointStream:
 
 
 def _missing_message(where: str, missing: list[str], names) -> str:
-    have = ", ".join(list(names)[:12]) or "none"
-    return (f"{where}: chain joint(s) {', '.join(missing)} not in the joint states (they name: {have}); "
-            "record the arm's joints or pick the right --topic / --tool-frame")
+    from .live import missing_message
+
+    return missing_message(where, missing, names)
 
 
 def _bag_errors() -> tuple:
@@ -62,8 +60,10 @@ def _bag_errors() -> tuple:
     from rosbags.serde import SerdeError
 
     # a file that is no bag at all: rosbags decodes the ROS 1 magic line as UTF-8 first
+    # a file cut short inside a record: the mcap reader's ord() of an empty read (TypeError), or
+    # a length field beyond the data (ValueError, IndexError)
     return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, struct.error, EOFError, OSError,
-            UnicodeDecodeError)
+            UnicodeDecodeError, TypeError, ValueError, IndexError)
 
 
 def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
@@ -78,6 +78,12 @@ def read_bag(path: Path, topic: str, joint_names: list[str]) -> JointStream:
     path = Path(path)
     if not path.exists():
         raise DataError(f"{path}: no such bag (give a ROS 1 .bag file, or a ROS 2 bag folder, .mcap or .db3 file)")
+    import os
+    import stat
+
+    mode = os.stat(path).st_mode
+    if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode)):  # a FIFO would block, a device never end
+        raise DataError(f"{path}: is not a regular file nor a folder; give a bag file or a ROS 2 bag folder")
     if path.is_file() and path.stat().st_size == 0:
         raise DataError(f"{path}: empty file, not a bag")
     errors = _bag_errors()
@@ -145,10 +151,10 @@ def _collect(reader, conns, path: Path, topic: str, joint_names: list[str]) -> J
         raise DataError(_missing_message(f"{where}", missing, next(iter(orders))))
     stamp_array = np.array(stamps)
     clock = stamp_array if np.all(stamp_array > 0) else np.array(recorded)
-    return _stream(clock, np.array(rows), np.array(vels) if has_velocity else None, path, messages, where)
+    return joint_stream(clock, np.array(rows), np.array(vels) if has_velocity else None, path, messages, where)
 
 
-def _stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messages: int, where: str) -> JointStream:
+def joint_stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messages: int, where: str) -> JointStream:
     """Refuse time stamps that jump backwards (as the stream CSV does), drop exact duplicate
     stamps (a message logged twice), and check values."""
     back = np.flatnonzero(np.diff(clock) < 0)
@@ -177,61 +183,33 @@ def _stream(clock: np.ndarray, values: np.ndarray, velocities, path: Path, messa
 
 def read_stream_csv(path: Path, joint_names: list[str]) -> JointStream:
     """A joint stream CSV: header ``time,<joint names>`` (extra columns ignored, any order),
-    time in seconds, ``#`` lines are comments. Errors name the file and line."""
+    time in seconds, ``#`` lines are comments; read by the parser ``record --source stdin``
+    uses (:func:`urdfcal.session.live.stream_messages`), JSON lines included, and its stamps
+    checked to be seconds (:class:`~urdfcal.session.live.UnitCheck`). Errors name the file and line."""
     from .data import read_text
+    from .live import ChainReader, UnitCheck, stream_messages
 
     path = Path(path)
-    lines = read_text(path, "stream").splitlines()
-    head = next((k for k, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")), None)
-    if head is None:
+    lines = read_text(path, "stream").splitlines(keepends=True)
+    if not any(line.strip() and not line.lstrip().startswith("#") for line in lines):
         raise DataError(f"{path}: empty file (expected a header 'time,<joint names>')")
-    header = [h.strip() for h in lines[head].split(",")]
-    if "time" not in header:
-        raise DataError(f"{path}:{head + 1}: no 'time' column (expected a header 'time,<joint names>')")
-    if len(set(header)) != len(header):
-        dup = next(h for h in header if header.count(h) > 1)
-        raise DataError(f"{path}:{head + 1}: duplicate column '{dup}'")
-    missing = [j for j in joint_names if j not in header]
-    if missing:
-        raise DataError(_missing_message(f"{path}:{head + 1}", missing, [h for h in header if h != "time"]))
-    cols = [header.index("time")] + [header.index(j) for j in joint_names]
-    body_lines = [(k + 1, line) for k, line in enumerate(lines[head + 1:], start=head + 1)
-                  if line.strip() and not line.lstrip().startswith("#")]
-    if not body_lines:
+    reader = ChainReader(list(joint_names), str(path))
+    units = UnitCheck(list(joint_names), source=str(path))
+    times, rows, wheres = [], [], []
+    for msg in stream_messages(lines, str(path), list(joint_names), line_ends=False, where_of=lambda k: f"{path}:{k}"):
+        sample = reader.convert(msg)
+        if sample is None:
+            continue
+        times.append(sample[0])
+        rows.append(sample[1])
+        wheres.append(msg.where)
+    if not rows and reader.messages == 0:
         raise DataError(f"{path}: header only, no samples")
-    try:
-        data = np.loadtxt(io.StringIO("\n".join(line for _, line in body_lines)), delimiter=",", usecols=cols,
-                          ndmin=2)
-        if data.shape[1] != len(cols):
-            raise ValueError("columns")
-    except ValueError:
-        data = None
-    if data is None or len(data) != len(body_lines):
-        _find_bad_line(path, body_lines, header, cols)
-        raise DataError(f"{path}: unreadable stream CSV")  # (_find_bad_line names the line first)
-    for k in range(len(data)):
-        if not math.isfinite(data[k].sum()):
-            lineno = body_lines[k][0]
-            raise DataError(f"{path}:{lineno}: a value is not finite")
-    times = data[:, 0]
-    if np.any(np.diff(times) <= 0):
-        k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise DataError(f"{path}:{body_lines[k][0]}: time {float(times[k])!r} does not increase "
-                        f"(previous {float(times[k - 1])!r})")
-    return JointStream(times - times[0], data[:, 1:], None, float(times[0]), path, len(data))
-
-
-def _find_bad_line(path: Path, body_lines, header, cols) -> None:
-    for lineno, line in body_lines:
-        fields = [f.strip() for f in line.split(",")]
-        if len(fields) != len(header):
-            raise DataError(f"{path}:{lineno}: {len(fields)} fields, header has {len(header)}")
-        for c in cols:
-            try:
-                float(fields[c])
-            except ValueError:
-                raise DataError(f"{path}:{lineno}: column '{header[c]}': '{fields[c][:80]}' is not a number") from None
-    raise DataError(f"{path}: unreadable stream CSV")
+    reader.fail_if_unused()
+    t = np.array(times)
+    units.values(np.array(rows), wheres)
+    units.times(t, wheres[0])
+    return JointStream(t - t[0], np.array(rows), None, float(t[0]), path, len(rows))
 
 
 # --- writing (tests, benchmark) ---------------------------------------------------------------

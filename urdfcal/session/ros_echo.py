@@ -90,7 +90,7 @@ def read_echo(path: Path, joint_names: list[str]) -> "JointStream | None":
 
 def _pick(path: Path, lineno: int, names: list[str], joint_names: list[str]) -> list[int] | None:
     """Index of each chain joint among a row's names; None when the row names none of them."""
-    from .bags import _missing_message
+    from .live import missing_message
 
     where = f"{path}:{lineno}"
     for j in joint_names:
@@ -101,7 +101,7 @@ def _pick(path: Path, lineno: int, names: list[str], joint_names: list[str]) -> 
         return None
     missing = [j for j in joint_names if j not in names]
     if missing:
-        raise DataError(_missing_message(where, missing, names))
+        raise DataError(missing_message(where, missing, names))
     return [names.index(j) for j in joint_names]
 
 
@@ -115,7 +115,7 @@ def _floats(path: Path, lineno: int, cells: list[str], what: str) -> np.ndarray:
 
 def _finish(path, stamps_ns: list[int] | None, seconds: list[float] | None, values, velocities, messages: int) -> "JointStream":
     """A JointStream of the rows read (integer-nanosecond stamps kept exact before converting)."""
-    from .bags import _stream
+    from .bags import joint_stream
 
     if not values:
         raise DataError(f"{path}: no message names the chain joints")
@@ -126,7 +126,7 @@ def _finish(path, stamps_ns: list[int] | None, seconds: list[float] | None, valu
     else:
         clock, offset = np.asarray(seconds, dtype=float), 0.0
     vel = np.array(velocities) if velocities and all(v is not None for v in velocities) else None
-    stream = _stream(clock, np.array(values), vel, path, messages, str(path))
+    stream = joint_stream(clock, np.array(values), vel, path, messages, str(path))
     return replace(stream, t0=stream.t0 + offset)
 
 
@@ -225,9 +225,9 @@ def _read_columns(path: Path, lines: list[tuple[int, str]], joint_names: list[st
         if len(given) == 2:
             raise DataError(f"{where}: joint '{j}' has two position columns ('{j}' and '{j}{POSITION_SUFFIX}'); keep one")
         if not given:
-            from .bags import _missing_message
+            from .live import missing_message
 
-            raise DataError(_missing_message(where, [j], header))
+            raise DataError(missing_message(where, [j], header))
         pos_cols.append(header.index(given[0]))
         vel_cols.append(header.index(j + VELOCITY_SUFFIX) if j + VELOCITY_SUFFIX in header else None)
     if header.count("time") > 1:
