@@ -36,6 +36,10 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         for i in range(len(phi))
         if held.get(i) != REASON_STRUCTURE
     ]
+    from .check import posterior_covariance
+    from .pivot import group_means
+
+    positions = group_means(result.model.tips(dataset.angles), dataset.group, dataset.n_points)  # for `check --point-from`
     distances = []
     if dataset.distances:
         from .evaluate import consistency
@@ -61,8 +65,9 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
                 "samples": int(c),
                 "rms_before_mm": float(b * 1e3),
                 "rms_after_mm": float(a * 1e3),
+                "position": X.tolist(),
             }
-            for lab, c, b, a in zip(dataset.labels, counts, result.scatter.rms_before, result.scatter.rms_after)
+            for lab, c, b, a, X in zip(dataset.labels, counts, result.scatter.rms_before, result.scatter.rms_after, positions)
         ],
         "distances": distances,
         "identified": result.identified_names,
@@ -71,6 +76,8 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         "parameters": parameters,
         "damped": result.uncertainty.damped,
         "noise_sigma_mm": result.uncertainty.sigma * 1e3,
+        "covariance": posterior_covariance(result.solve.jac, result.uncertainty.sigma, result.uncertainty.std,
+                                           result.selection.identified).tolist(),  # of "identified", m and rad
         "predicted_tip_rms_mm": result.uncertainty.predicted_tip_rms * 1e3,
         "predicted_workspace_rms_mm": q.predicted_workspace_rms * 1e3,
         "predicted_workspace_bound_mm": None if q.predicted_workspace_bound is None else q.predicted_workspace_bound * 1e3,

@@ -350,3 +350,18 @@ def write_calibrated_urdf(
     model, T_jointn_tool = calibrated_model(robot, chain, params)
     data = render_model_urdf(robot, model, T_jointn_tool, tcp, out_path, tcp_name, provenance)
     return write_atomically(out_path, data, inputs=robot.source_files or (robot.urdf_path,), force=force)
+
+
+def with_joint_xyz(path: Path, joint: str, xyz: np.ndarray) -> bytes:
+    """The bytes of URDF file ``path`` with only the ``xyz`` of ``joint``'s first ``<origin>``
+    replaced by ``xyz`` (3,) [m] (byte-identical everywhere else: a new tool's tip in a
+    calibrated URDF, ``urdfcal check --out``)."""
+    doc = read_urdf(path)
+    layout = _layout(doc.text, str(path))
+    found = layout.joints.get(joint)
+    if found is None or found.origin is None:
+        raise RobotError(f"{path}: no joint '{joint}' with an <origin> (the TCP joint calibrate writes)")
+    s, e = found.origin
+    src = layout.source
+    tag = _set_attributes(src[s:e].decode("utf-8"), {"xyz": " ".join(repr(float(v)) for v in xyz)})
+    return (src[:s] + tag.encode("utf-8") + src[e:]).decode("utf-8").encode(doc.codec, errors="xmlcharrefreplace")
