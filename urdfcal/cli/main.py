@@ -55,6 +55,7 @@ COMMANDS = {
     "import-bag": "bag_commands", "import-stream": "bag_commands",
     "plan": "plan_commands", "assess": "plan_commands",
     "record": "record_commands",
+    "check": "check_commands",
 }
 """Sub-command name -> the module in this package that registers and runs it."""
 

@@ -53,7 +53,7 @@ DETECT_POWER = 0.95
 STATED_DOF = 1e4
 """Degrees of freedom of a stated (not estimated) noise level: F(d, 10⁴) is χ²_d / d to 0.1 %."""
 
-INVISIBLE = 1e-9
+INVISIBLE = 1e-6
 """A joint's zero change whose tip motion keeps less than this share (norm) outside the span of
 the tip and the free points cannot be seen by the check at all."""
 
@@ -314,6 +314,12 @@ class Screws:
         """(N, 3, n) tip motion per joint zero for tip ``tcp`` (:func:`zero_columns`)."""
         return zero_columns(T, tcp, self.axes, self.origins, self.prismatic)
 
+    def columns_at(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3, n) the same with each sample's tip exactly on its fitted point ``points`` (N, 3)."""
+        rotary = np.cross(self.axes, points[:, None, :] - self.origins)
+        cols = np.where(np.asarray(self.prismatic, dtype=bool)[None, :, None], self.axes, rotary)
+        return np.transpose(cols, (0, 2, 1))
+
 
 def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screws, noise: CheckNoise,
                   known: list[KnownPoint] = (), false_alarm: float = FALSE_ALARM,
@@ -349,6 +355,10 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
     residuals = (np.linalg.solve(W, r[: 3 * N])).reshape(N, 3)
     columns = screws.columns(T, theta[:3])
     h, share = _outside_span(A, columns, W)
+    # what no check of this kind sees is exact only for noise-free tips: joint 1 moves a tip on
+    # its point by a constant (so at the points), the last joint turns the tip with the tool (so
+    # at the tips); either form being in the fit's span makes the joint invisible
+    share = np.minimum(share, _outside_span(A, screws.columns_at(theta[3:].reshape(n_groups, 3)[group]), W)[1])
     C = _whitened_columns(A, columns, W)
     lam = detection_noncentrality(dof, noise.dof, limit)
     changes = []
