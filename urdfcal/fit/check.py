@@ -36,6 +36,7 @@ calibrated model, points and tips in its base frame.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -246,6 +247,7 @@ def _solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]
     return theta, r, float(r @ r)
 
 
+@functools.lru_cache(maxsize=256)
 def detection_noncentrality(dof: int, noise_dof: float, limit: float, power: float = DETECT_POWER) -> float:
     """λ with P(T > ``limit``) = ``power`` when S/σ² is noncentral χ²(dof, λ) over σ̂²/σ² ~ χ²_ν/ν
     (Patnaik: χ²(d, λ) ≈ c·χ²_h, c = (d + 2λ)/(d + λ), h = (d + λ)²/(d + 2λ))."""
@@ -264,6 +266,7 @@ def detection_noncentrality(dof: int, noise_dof: float, limit: float, power: flo
     return 0.5 * (lo + hi)
 
 
+@functools.lru_cache(maxsize=256)
 def limit_for(dof: int, noise_dof: float, false_alarm: float = FALSE_ALARM) -> float:
     """T's limit: the F(dof, ν) quantile at 1 − ``false_alarm``."""
     return float(f_isf(false_alarm, dof, noise_dof))
