@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import urdfcal
-from urdfcal.design.check_plan import rezeroed, simulate_check, tool_change, with_tool
+from urdfcal.design.check_plan import plan_check, rezeroed, simulate_check, simulate_planned_check, tool_change, with_tool
 from urdfcal.design.simulate import all_distances, simulate_session
 from urdfcal.errors import UrdfcalError
 from urdfcal.fit import check as ck
@@ -53,8 +53,7 @@ def run(robot, cal, report, ds, known_label=None, stated=None):
     if stated is not None:
         noise, model_cov = ck.CheckNoise(stated, ck.STATED_DOF), None
     else:
-        dof = 3 * report["samples"] - 3 * report["points"] - len(report["identified"])
-        noise = ck.CheckNoise(report["noise_sigma_mm"] * 1e-3, float(dof))
+        noise = ck.report_noise(report)
         model_cov = ck.report_tip_covariance(robot, ck.report_model(robot, report), ds.angles, T)
     known = []
     if known_label is not None:
@@ -78,7 +77,8 @@ def main() -> None:
     for arm in args.arms.split(","):
         robot = urdfcal.load_robot(arm)
         r = {"arm": arm, "same": [], "stated": [], "known": [], "drift": [], "tool": [], "detect": [], "named": [],
-             "ambiguous": [], "tcp_err": [], "grades": [], "tool_known": [], "tcp_err_known": []}
+             "ambiguous": [], "tcp_err": [], "grades": [], "tool_known": [], "tcp_err_known": [],
+             "planned_same": [], "planned_drift": [], "planned_named": []}
         for c in range(args.calibrations):
             rng = np.random.default_rng([args.seed, c, sum(map(ord, arm))])
             try:
@@ -93,19 +93,28 @@ def main() -> None:
                 r["same"].append(res.holds)
                 r["stated"].append(run(robot, cal, report, ds, stated=1e-4).holds)
                 r["detect"].append([x.detectable for x in res.changes])
-            g = 1
-            ref = s.dataset.angles[s.dataset.group == g][0]
+            g = 1  # re-touched about the point's middle orientation
+            rows_g = s.dataset.angles[s.dataset.group == g]
+            z = robot.frame_poses(rows_g)[:, :3, 2]
+            ref = rows_g[int(np.argmax(z @ z.mean(axis=0)))]
             for _ in range(max(args.checks // 4, 1)):
                 ds = simulate_check(robot, s.truth, rng, point=s.points[g], reference=ref, label="p1")
                 r["known"].append(run(robot, cal, report, ds, known_label="p1").holds)
+            # the planned check: designed on the nominal arm for the pointer's design tip (1 mm off the true one)
+            planned = plan_check(robot, s.truth.tcp + rng.normal(0.0, 1e-3, 3), rng, pool=40).dataset()
+            for _ in range(max(args.checks // 8, 1)):
+                r["planned_same"].append(run(robot, cal, report, simulate_planned_check(robot, s.truth, rng, planned)).holds)
             for joint in (1, 2, 3, 4):  # joints 2-5
                 for _ in range(max(args.checks // 8, 1)):
                     delta = np.deg2rad(args.drift_deg) * rng.choice([-1.0, 1.0])
-                    ds = simulate_check(robot, rezeroed(robot, s.truth, joint, delta), rng)
-                    res = run(robot, cal, report, ds)
+                    drifted = rezeroed(robot, s.truth, joint, delta)
+                    res = run(robot, cal, report, simulate_check(robot, drifted, rng))
                     r["drift"].append(not res.holds)
                     r["named"].append(res.explained_by == [joint])
                     r["ambiguous"].append(joint in res.explained_by and len(res.explained_by) > 1)
+                    res = run(robot, cal, report, simulate_planned_check(robot, drifted, rng, planned))
+                    r["planned_drift"].append(not res.holds)
+                    r["planned_named"].append(res.explained_by == [joint])
             for _ in range(max(args.checks // 4, 1)):
                 change = tool_change(rng)
                 ds = simulate_check(robot, with_tool(s.truth, s.truth.tcp + change), rng)
@@ -125,20 +134,25 @@ def main() -> None:
         return f"{100 * np.mean(v):.1f}% of {len(v)}" if len(v) else "-"
 
     print("\nSame arm, same tool: HOLDS (limit set for a 1.0% false-alarm rate)")
-    print(f"{'arm':<8} {'calibrations':<22} {'new point, report':>22} {'p1 re-touched':>18} {'stated 0.1 mm only':>20}")
+    print(f"{'arm':<8} {'calibrations':<22} {'new point, report':>22} {'p1 re-touched':>18} {'planned':>16} "
+          f"{'stated 0.1 mm only':>20}")
     for r in rows:
         grades = ", ".join(f"{g} {r['grades'].count(g)}" for g in sorted(set(r["grades"])))
-        print(f"{r['arm']:<8} {grades:<22} {rate(r['same']):>22} {rate(r['known']):>18} {rate(r['stated']):>20}")
-    every = [h for r in rows for h in r["same"] + r["known"]]
+        print(f"{r['arm']:<8} {grades:<22} {rate(r['same']):>22} {rate(r['known']):>18} {rate(r['planned_same']):>16} "
+              f"{rate(r['stated']):>20}")
+    every = [h for r in rows for h in r["same"] + r["known"] + r["planned_same"]]
     fa = 1.0 - float(np.mean(every))
     half = 1.96 * math.sqrt(max(fa * (1 - fa), 1e-12) / len(every))
     print(f"all, with the report: observed false-alarm rate {100 * fa:.2f}% of {len(every)} checks "
           f"(95% interval {100 * max(fa - half, 0):.2f}-{100 * (fa + half):.2f}%), stated 1.00%")
 
-    print(f"\nOne of joints 2-5 re-zeroed by {args.drift_deg:g} deg (8 orientations, new point)")
-    print(f"{'arm':<8} {'DRIFTED':>16} {'joint named':>16} {'among several':>16}")
+    print(f"\nOne of joints 2-5 re-zeroed by {args.drift_deg:g} deg (8 orientations at a new point: random, or "
+          "planned by plan --check)")
+    print(f"{'arm':<8} {'random: DRIFTED':>18} {'joint named':>16} {'among several':>16} {'planned: DRIFTED':>18} "
+          f"{'joint named':>16}")
     for r in rows:
-        print(f"{r['arm']:<8} {rate(r['drift']):>16} {rate(r['named']):>16} {rate(r['ambiguous']):>16}")
+        print(f"{r['arm']:<8} {rate(r['drift']):>18} {rate(r['named']):>16} {rate(r['ambiguous']):>16} "
+              f"{rate(r['planned_drift']):>18} {rate(r['planned_named']):>16}")
 
     print("\nNew tool (tip 20-40 mm elsewhere), same arm: HOLDS, and |reported TCP change - true change|")
     print(f"{'arm':<8} {'point':<12} {'HOLDS':>16} {'median mm':>10} {'95% mm':>8} {'max mm':>8} {'<= 0.5 mm':>16}")

@@ -40,7 +40,7 @@ def calibration(tmp_path_factory):
 def _check(c, ds, known_label=None):
     robot, cal, doc = c["robot"], c["cal"], c["doc"]
     T, axes, origins = ck.chain_screws(cal, ds.angles)
-    noise = ck.CheckNoise(doc["noise_sigma_mm"] * 1e-3, 3 * doc["samples"] - 3 * doc["points"] - len(doc["identified"]))
+    noise = ck.report_noise(doc)
     known = []
     if known_label:
         entry = next(p for p in doc["per_point"] if p["label"] == known_label)

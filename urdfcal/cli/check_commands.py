@@ -74,12 +74,10 @@ def _read_report(path: Path) -> dict:
 
 
 def _noise(args, report: dict | None, report_path: Path | None):
-    from ..fit.check import STATED_DOF, CheckNoise
+    from ..fit.check import STATED_DOF, CheckNoise, report_noise
 
     if report is not None:
-        dof = 3 * int(report["samples"]) - 3 * int(report["points"]) - len(report["identified"])
-        return CheckNoise(float(report["noise_sigma_mm"]) * 1e-3, float(max(dof, 1)), 0.0,
-                          f"the calibration's noise level ({report_path}, {max(dof, 1)} degrees of freedom)")
+        return report_noise(report, str(report_path))
     return CheckNoise(args.touch_mm * 1e-3, STATED_DOF, 0.0, "--touch-mm (stated)")
 
 
@@ -318,3 +316,53 @@ def _print(robot, result, noise, tcp_old, ds, notes) -> None:
         print(f"note: {note}")
     print(f"verdict: {result.verdict}" + (": the calibration holds (a new tool is not drift)" if result.holds
                                           else ": the arm is not the calibrated one"))
+
+
+def cmd_plan_check(args) -> int:
+    """``plan ROBOT --check``: ~8 orientations at one point that make a check most sensitive to
+    every joint's zero, written as a pivot CSV, with the smallest change it detects per joint."""
+    from ..design.check_plan import detectable_drift, plan_check
+    from ..design.plan import Noise, load_collision_checker
+    from ..files import OutputPlan
+    from ..fit.check import STATED_DOF, CheckNoise
+    from ..model.robot import load_robot
+    from ..session.data import write_csv
+
+    if not (0.0 < args.max_tilt_deg <= 90.0) or not np.isfinite(args.max_tilt_deg):
+        raise UrdfcalError(f"--max-tilt-deg {args.max_tilt_deg:g}: give an angle in (0, 90] deg")
+    tcp = np.array(args.tcp, dtype=float)
+    if not np.all(np.isfinite(tcp)) or not 1e-3 <= np.linalg.norm(tcp) <= 2.0:
+        raise UrdfcalError(f"--tcp {' '.join(map(str, args.tcp))}: give the tool tip in metres (three finite "
+                           "numbers, e.g. 0 0 0.1; a tip in mm would be 1000x too far)")
+    if len(args.point) > 1:
+        raise UrdfcalError(f"plan --check plans one point; {len(args.point)} --point given")
+    point = np.array(args.point[0], dtype=float) if args.point else None
+    if point is not None and (not np.all(np.isfinite(point)) or np.linalg.norm(point) > 5.0):
+        raise UrdfcalError("--point: give three finite numbers in metres (the base frame)")
+    robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
+    noise = Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
+    with OutputPlan(list(robot.source_files), force=args.force) as out:
+        out.file(args.out, "--out")
+        collisions = None if args.no_collision else load_collision_checker(robot)
+        plan = plan_check(robot, tcp, np.random.default_rng(args.seed), point, args.orientations, args.pool,
+                          float(np.deg2rad(args.max_tilt_deg)), noise, collisions=collisions)
+        ds = plan.dataset("c0")
+        out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
+        out.publish()
+    known = detectable_drift(robot, plan.angles, tcp, CheckNoise(plan.sigma, STATED_DOF), True, plan.point)
+
+    def cells(values) -> str:
+        return ", ".join(f"{name} {'-' if not np.isfinite(v) else (f'{v * 1e3:.3f} mm' if kind == 'prismatic' else f'{np.rad2deg(v):.3f} deg')}"
+                         for name, kind, v in zip(robot.joint_names, robot.joint_types, values))
+
+    X = plan.point
+    print(f"planned a check of {len(plan.angles)} orientations at {X[0]: .4f} {X[1]: .4f} {X[2]: .4f} m (base frame "
+          f"{robot.base_frame}) from {plan.pool} feasible candidates -> {args.out}")
+    print(f"self-collision: {'not checked (--no-collision)' if args.no_collision else 'not checked: no collision geometry' if collisions is None else 'checked'}")
+    print(f"noise: {plan.sigma * 1e3:.3f} mm per axis at the tip (touch + encoders)")
+    print(f"smallest zero change it detects (95%, 1% false alarms), a new point: {cells(plan.detectable)}")
+    print(f"  a random {len(plan.angles)} of the same candidates (median): {cells(plan.random)}")
+    print(f"  the point re-touched (check --point-from, its calibrated position known): {cells(known)}")
+    print("  '-': no check of this kind sees it (joint 1 at a new point: the point absorbs it; the last joint: "
+          "a new tip absorbs it)")
+    return 0

@@ -65,6 +65,8 @@ def register(sub) -> None:
     add_tolerance_args(p)
     p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
+    p.add_argument("--check", action="store_true", help="plan a check of a calibration instead (urdfcal check): "
+                   "--orientations at one point, most sensitive to every joint's zero")
     p.set_defaults(func=cmd_plan)
 
 
@@ -161,6 +163,10 @@ def _plan_note(robot, ds) -> str | None:
 
 
 def cmd_plan(args) -> int:
+    if args.check:
+        from .check_commands import cmd_plan_check
+
+        return cmd_plan_check(args)
     from ..design.plan import PlanRequest, plan_session
     from ..files import OutputPlan
     from ..session.data import write_csv

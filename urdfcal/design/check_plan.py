@@ -103,6 +103,18 @@ def simulate_check(robot: Robot, truth: TrueRobot, rng: np.random.Generator, ori
     return Dataset.from_arrays(angles, [label] * orientations)
 
 
+def simulate_planned_check(robot: Robot, truth: TrueRobot, rng: np.random.Generator, plan: Dataset,
+                           touch_sigma: float = 1e-4, encoder_sigma: float = 20e-6) -> Dataset:
+    """What an operator records for a planned check (:func:`plan_check`) on the true arm: each
+    planned orientation seated on the planned point by the true arm
+    (:func:`urdfcal.design.rehearsal.seat_rows`), with touch [m] and encoder [rad] noise."""
+    from .rehearsal import PlanTargets, seat_rows
+
+    held = seat_rows(robot, PlanTargets.of(robot, plan), truth, rng, touch_sigma)
+    written = held + rng.normal(0.0, encoder_sigma, held.shape) * ~robot.prismatic
+    return Dataset.from_arrays(written, [plan.labels[g] for g in plan.group])
+
+
 @dataclass(frozen=True)
 class CheckPlan:
     """A planned check: chain ``angles`` (K, n) touching ``point`` [m, base frame]; the smallest
@@ -121,8 +133,11 @@ class CheckPlan:
         return Dataset.from_arrays(self.angles, [label] * len(self.angles))
 
 
-def _detectable(robot: Robot, rows: np.ndarray, tcp: np.ndarray, noise: check.CheckNoise, known: bool,
-                point: np.ndarray) -> np.ndarray:
+def detectable_drift(robot: Robot, rows: np.ndarray, tcp: np.ndarray, noise: check.CheckNoise, known: bool,
+                     point: np.ndarray) -> np.ndarray:
+    """Smallest zero change per joint (n,) [rad or m; inf: never seen] a check of chain angles
+    ``rows`` (K, n) touching ``point`` with tip ``tcp`` detects with 95% power (nominal model;
+    ``known``: the point's position known to the noise of 12 touches, as ``--point-from`` has it)."""
     T, axes, origins = check.chain_screws(robot, rows)
     cols = check.zero_columns(T, tcp, axes, origins, robot.prismatic)
     kp = [check.KnownPoint(0, point, noise.std / np.sqrt(12.0))] if known else []
@@ -131,11 +146,13 @@ def _detectable(robot: Robot, rows: np.ndarray, tcp: np.ndarray, noise: check.Ch
 
 def plan_check(robot: Robot, tcp: np.ndarray, rng: np.random.Generator, point: np.ndarray | None = None,
                orientations: int = 8, pool: int = 60, max_tilt: float = np.deg2rad(40.0),
-               noise: Noise = Noise(), noise_dof: float = check.STATED_DOF, known: bool = False) -> CheckPlan:
+               noise: Noise = Noise(), noise_dof: float = check.STATED_DOF, known: bool = False,
+               collisions=None) -> CheckPlan:
     """Plan a check: ``orientations`` rows at ``point`` (or a reachable point above the base
     plane) picked greedily from a pool of ``pool`` feasible ones so that the worst-seen joint's
     smallest detectable zero change is smallest (``known``: the point's position is known, as
-    with ``check --point-from``, which lets the first joint be seen).
+    with ``check --point-from``, which lets the first joint be seen; ``collisions``: a
+    :class:`urdfcal.design.plan.CollisionChecker` the candidates must pass, or None).
 
     Raises:
         UrdfcalError: no point with at least ``orientations`` + 2 feasible orientations was found.
@@ -155,7 +172,7 @@ def plan_check(robot: Robot, tcp: np.ndarray, rng: np.random.Generator, point: n
         seeds = seeds_at(robot, X, tcp, rng, tries=12)
         if not seeds:
             continue
-        rows, _ = candidate_pool(robot, X, tcp, seeds, rng, max_tilt, pool)
+        rows, _ = candidate_pool(robot, X, tcp, seeds, rng, max_tilt, pool, collisions)
         if len(rows) >= orientations + 2:
             found = (X, rows)
             break
@@ -169,7 +186,7 @@ def plan_check(robot: Robot, tcp: np.ndarray, rng: np.random.Generator, point: n
     cn = check.CheckNoise(sigma, noise_dof)
 
     def worst(idx: list[int]) -> float:
-        d = _detectable(robot, rows[idx], tcp, cn, known, X)
+        d = detectable_drift(robot, rows[idx], tcp, cn, known, X)
         seen = d[np.isfinite(d)]
         return float(seen.max()) if len(seen) else np.inf
 
@@ -183,7 +200,7 @@ def plan_check(robot: Robot, tcp: np.ndarray, rng: np.random.Generator, point: n
         rest = [i for i in range(len(rows)) if i not in picks]
         scores = [worst(picks + [i]) for i in rest]
         picks.append(rest[int(np.argmin(scores))])
-    detectable = _detectable(robot, rows[picks], tcp, cn, known, X)
-    draws = [_detectable(robot, rows[rng.choice(len(rows), orientations, replace=False)], tcp, cn, known, X)
+    detectable = detectable_drift(robot, rows[picks], tcp, cn, known, X)
+    draws = [detectable_drift(robot, rows[rng.choice(len(rows), orientations, replace=False)], tcp, cn, known, X)
              for _ in range(20)]
     return CheckPlan(rows[picks], X, detectable, np.median(np.array(draws), axis=0), sigma, len(rows))

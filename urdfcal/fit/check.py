@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -301,7 +301,9 @@ def _outside_span(A: np.ndarray, columns: np.ndarray, W: np.ndarray) -> tuple[np
     perp = C - Q @ (Q.T @ C)
     h = np.sum(perp**2, axis=0)
     total = np.sum(C**2, axis=0)
-    return h, np.sqrt(h / np.maximum(total, 1e-300))
+    share = np.sqrt(h / np.maximum(total, 1e-300))
+    # a joint that does not move the tip at all (its axis through the tip) is not seen either
+    return h, np.where(total > 1e-18 * max(float(total.max()), 1e-300), share, 0.0)
 
 
 @dataclass(frozen=True)
@@ -350,7 +352,12 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
         raise ValueError(f"{len(T)} samples on {n_groups} point(s) leave no degree of freedom to test")
     theta, r, S = _solve(A, b)
     if model_cov is not None:  # at the tip just found: its lever sets how the model's errors move it
-        A, b, W = _design(T, group, n_groups, std, known, model_cov(theta[:3]) if callable(model_cov) else model_cov)
+        M = model_cov(theta[:3]) if callable(model_cov) else np.asarray(model_cov)
+        # a known point was placed by the same model near there: its error is of the model's size too
+        # (its correlation with the check's, which would shrink the difference, is not counted)
+        var = np.diag(M).reshape(-1, 3).mean(axis=1)
+        known = [replace(kp, std=float(math.sqrt(kp.std**2 + var[group == kp.group].mean()))) for kp in known]
+        A, b, W = _design(T, group, n_groups, std, known, M)
         theta, r, S = _solve(A, b)
     cov = np.linalg.pinv(A.T @ A)
     limit = limit_for(dof, noise.dof, false_alarm)
@@ -500,3 +507,17 @@ def report_tip_covariance(robot: Robot, model: ReportModel, angles: np.ndarray, 
         return kin.tips(model.params, p_dh, columns=model.columns)[1]
 
     return tip_covariance(T_dh, jacobian_at, model.cov, T_tool)
+
+
+def report_noise(report: dict, source: str = "the calibration report") -> CheckNoise:
+    """The per-axis touch noise of a calibration from its report: the calibrated tips' scatter
+    about their points over all fitted rows (``rms_scatter_after_mm``, 3-D RMS over
+    ``samples``) on 3·samples − 3·points − identified degrees of freedom. Not the fit's own
+    ``noise_sigma_mm``: after robust re-weighting that is the core's scale of heavy-tailed
+    weights (0.07 mm for 0.1 mm Gaussian touches in one simulated Panda session), and a check's
+    scatter is a plain sum of squares."""
+    samples, points = int(report["samples"]), int(report["points"])
+    dof = max(3 * samples - 3 * points - len(report["identified"]), 1)
+    rms = float(report.get("rms_scatter_after_mm", report["noise_sigma_mm"] * math.sqrt(3.0))) * 1e-3
+    sigma = math.sqrt(samples * rms**2 / dof)
+    return CheckNoise(sigma, float(dof), 0.0, f"{source}: the calibrated tips' scatter, {dof} degrees of freedom")
