@@ -138,7 +138,7 @@ def _explain(robot, result) -> list[str]:
     def amount(k, value) -> str:
         return f"{value * 1e3:+.3f} mm" if robot.joint_types[k] == "prismatic" else f"{np.rad2deg(value):+.3f} deg"
 
-    lines = []
+    lines: list[str] = []
     if result.holds:
         return lines
     names = [robot.joint_names[k] for k in result.explained_by]
@@ -230,7 +230,7 @@ def cmd_check(args) -> int:
         noise = _noise(args, report, report_path)
         T, axes, origins = check.chain_screws(calibrated, ds.angles)
         known = []
-        if point_report is not None:
+        if point_report is not None and point_path is not None:
             kp = _known_point(point_report, point_path, args.point_from[1], ds, noise.sigma)
             from ..fit.pivot import group_means
 

@@ -38,10 +38,12 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..model.dh import DHChain
 from ..model.robot import Robot, joint_axes_local
 from .crossval import f_isf, f_sf
 
@@ -273,7 +275,7 @@ def limit_for(dof: int, noise_dof: float, false_alarm: float = FALSE_ALARM) -> f
 
 
 def sensitivity(T: np.ndarray, group: np.ndarray, n_groups: int, columns: np.ndarray, noise: CheckNoise,
-                known: list[KnownPoint] = (), false_alarm: float = FALSE_ALARM,
+                known: Sequence[KnownPoint] = (), false_alarm: float = FALSE_ALARM,
                 model_cov: np.ndarray | None = None) -> np.ndarray:
     """Smallest zero change per joint (n,) [rad or m] a check with these poses detects with
     :data:`DETECT_POWER` (inf where it cannot see it); ``columns`` (N, 3, n) from
@@ -327,7 +329,7 @@ class Screws:
 
 
 def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screws, noise: CheckNoise,
-                  known: list[KnownPoint] = (), false_alarm: float = FALSE_ALARM,
+                  known: Sequence[KnownPoint] = (), false_alarm: float = FALSE_ALARM,
                   model_cov=None) -> CheckResult:
     """Check a session against the calibrated chain.
 
@@ -408,7 +410,7 @@ def frame_tip(robot: Robot, frame: str) -> np.ndarray:
     return rel[0, :3, 3]
 
 
-def posterior_covariance(jac: np.ndarray, sigma: float, std: np.ndarray, identified: list[int]) -> np.ndarray:
+def posterior_covariance(jac: np.ndarray, sigma: float, std: np.ndarray, identified: Sequence[int] | np.ndarray) -> np.ndarray:
     """The calibration's posterior covariance of its identified parameters (P, P) [φ units: m,
     rad], from its final Jacobian ``jac`` (solver units, data rows then prior rows: JᵀJ is the
     posterior information over σ̂²), its noise level ``sigma`` and the standard deviations
@@ -441,7 +443,7 @@ class ReportModel:
     the nominal robot's DH ``chain`` with ``params`` (n, 5) and ``tcp`` (3,) [m, its tool frame],
     the identified flat φ ``columns`` and their posterior ``cov`` (P, P) [m, rad]."""
 
-    chain: object
+    chain: DHChain
     params: np.ndarray
     tcp: np.ndarray
     columns: np.ndarray
