@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -249,3 +250,22 @@ def test_cli_bad_input_is_one_line_exit_2(calibration, sessions, capsys, tmp_pat
                           "--out", tmp_path / "o.urdf")
     assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o.urdf").exists()
+
+
+def test_plan_check_rows_touch_one_point_and_see_joints_2_to_6(capsys, tmp_path):
+    """plan --check: 8 rows whose nominal tips are one point (to 1e-6 m), detecting a 0.5 deg zero
+    change of joints 2-6 at a new point (printed), joint 1 and 7 marked unseen."""
+    out = tmp_path / "check_plan.csv"
+    code = main(["plan", "panda", "--check", "--tcp", "0.02", "0.01", "0.1", "--no-collision", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0
+    robot = urdfcal.load_robot("panda")
+    ds = urdfcal.read_session(out, robot)
+    assert ds.n_samples == 8 and ds.n_points == 1
+    T = robot.frame_poses(ds.angles)
+    tips = T[:, :3, :3] @ np.array([0.02, 0.01, 0.1]) + T[:, :3, 3]
+    assert np.max(np.linalg.norm(tips - tips.mean(axis=0), axis=1)) < 1e-6
+    line = next(ln for ln in text.splitlines() if ln.startswith("smallest zero change it detects"))
+    cells = dict(re.findall(r"(panda_joint\d) (-|[0-9.]+)", line.split(": ", 1)[1]))
+    assert cells["panda_joint1"] == "-" and cells["panda_joint7"] == "-"
+    assert all(0 < float(cells[f"panda_joint{k}"]) < 0.5 for k in range(2, 7))
