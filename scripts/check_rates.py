@@ -78,7 +78,7 @@ def main() -> None:
         robot = urdfcal.load_robot(arm)
         r = {"arm": arm, "same": [], "stated": [], "known": [], "drift": [], "tool": [], "detect": [], "named": [],
              "ambiguous": [], "tcp_err": [], "grades": [], "tool_known": [], "tcp_err_known": [],
-             "planned_same": [], "planned_drift": [], "planned_named": []}
+             "planned_same": [], "planned_drift": [], "planned_named": [], "wrong": []}
         for c in range(args.calibrations):
             rng = np.random.default_rng([args.seed, c, sum(map(ord, arm))])
             try:
@@ -112,9 +112,11 @@ def main() -> None:
                     r["drift"].append(not res.holds)
                     r["named"].append(res.explained_by == [joint])
                     r["ambiguous"].append(joint in res.explained_by and len(res.explained_by) > 1)
+                    r["wrong"].append(bool(res.explained_by) and joint not in res.explained_by)
                     res = run(robot, cal, report, simulate_planned_check(robot, drifted, rng, planned))
                     r["planned_drift"].append(not res.holds)
                     r["planned_named"].append(res.explained_by == [joint])
+                    r["wrong"].append(bool(res.explained_by) and joint not in res.explained_by)
             for _ in range(max(args.checks // 4, 1)):
                 change = tool_change(rng)
                 ds = simulate_check(robot, with_tool(s.truth, s.truth.tcp + change), rng)
@@ -149,10 +151,12 @@ def main() -> None:
     print(f"\nOne of joints 2-5 re-zeroed by {args.drift_deg:g} deg (8 orientations at a new point: random, or "
           "planned by plan --check)")
     print(f"{'arm':<8} {'random: DRIFTED':>18} {'joint named':>16} {'among several':>16} {'planned: DRIFTED':>18} "
-          f"{'joint named':>16}")
+          f"{'joint named':>16} {'another named':>16}")
     for r in rows:
         print(f"{r['arm']:<8} {rate(r['drift']):>18} {rate(r['named']):>16} {rate(r['ambiguous']):>16} "
-              f"{rate(r['planned_drift']):>18} {rate(r['planned_named']):>16}")
+              f"{rate(r['planned_drift']):>18} {rate(r['planned_named']):>16} {rate(r['wrong']):>16}")
+    print("(another named: the joints the check says could explain it leave out the one re-zeroed; random and "
+          "planned checks together)")
 
     print("\nNew tool (tip 20-40 mm elsewhere), same arm: HOLDS, and |reported TCP change - true change|")
     print(f"{'arm':<8} {'point':<12} {'HOLDS':>16} {'median mm':>10} {'95% mm':>8} {'max mm':>8} {'<= 0.5 mm':>16}")
