@@ -141,13 +141,15 @@ def _synthetic(rng, n=8, sigma=1e-4):
 
 
 def test_false_alarm_and_detection_rates_match_monte_carlo():
-    """Exact Gaussian data: the limit is called on ~1% of correct checks, and a change of the
-    'detectable' size is called on ~95% (4.5σ binomial bounds over 20000 draws; the statistic of
-    each draw is the residual's norm outside the fit's span, checked against check_session on some)."""
+    """Exact Gaussian data, a noise level estimated on 50 degrees of freedom: each test's limit is
+    called on its share of correct checks (T on 0.5 %, the one joint's drop on 0.5 %, both together
+    at most 1 %), and a change of the 'detectable' size is called by the better test alone on 95 %
+    (4.5σ binomial bounds over 20000 draws; the statistics of each draw are projections outside
+    the fit's span, checked against check_session on some)."""
     rng = np.random.default_rng(0)
     T, screws, p = _synthetic(rng)
     sigma, n = 1e-4, len(T)
-    noise = ck.CheckNoise(sigma, 50.0)  # a noise level estimated on 50 degrees of freedom
+    noise = ck.CheckNoise(sigma, 50.0)
     group = np.zeros(n, dtype=int)
     cols = screws.columns(T, p)
     detectable = ck.sensitivity(T, group, 1, cols, noise)[0]
@@ -155,26 +157,37 @@ def test_false_alarm_and_detection_rates_match_monte_carlo():
     A[:, :3] = T[:, :3, :3].reshape(3 * n, 3)
     A[:, 3:] = np.tile(-np.eye(3), (n, 1))
     Q = np.linalg.qr(A)[0]
+    c = cols[:, :, 0].reshape(-1)
+    c_perp = c - Q @ (Q.T @ c)
     trials = 20000
     e = rng.normal(0, sigma, (trials, 3 * n))
     s_hat = sigma * np.sqrt(rng.chisquare(noise.dof, trials) / noise.dof)  # the estimated level's own scatter
 
-    def statistic(r):
+    def statistics(r, s2):
         perp = r - (r @ Q) @ Q.T
-        return np.sum(perp**2, axis=1) / (3 * n - 6) / s_hat**2
+        return np.sum(perp**2, axis=-1) / (3 * n - 6) / s2, (perp @ c_perp) ** 2 / (c_perp @ c_perp) / s2
 
-    limit = ck.check_session(T, group, 1, screws, noise).limit
-    drift = -(cols[:, :, 0] * detectable).reshape(-1)  # the calibrated model's tip at reading + δ is on X
-    for k in range(3):  # the projection is check_session's statistic
+    ref = ck.check_session(T, group, 1, screws, noise)
+    drift = -c * detectable  # the calibrated model's tip at reading + δ is on X
+    for k in range(3):  # the projections are check_session's statistics
         v = e[k] + drift
         Tn = T.copy()
         Tn[:, :3, 3] += v.reshape(n, 3)
         res = ck.check_session(Tn, group, 1, screws, ck.CheckNoise(s_hat[k], noise.dof))
-        perp = v - Q @ (Q.T @ v)
-        assert res.statistic == pytest.approx(perp @ perp / (3 * n - 6) / s_hat[k] ** 2, rel=1e-9)
-    for r, expected in ((e, 0.01), (e + drift, 0.95)):
-        rate = float(np.mean(statistic(r) > limit))
-        assert abs(rate - expected) < 4.5 * math.sqrt(expected * (1 - expected) / trials), (rate, expected)
+        t_all, t_joint = statistics(v, s_hat[k] ** 2)
+        assert res.statistic == pytest.approx(t_all, rel=1e-9)
+        assert res.joint_statistic == pytest.approx(t_joint, rel=0.02)  # its column at the tip it fits
+
+    def bound(p):
+        return 4.5 * math.sqrt(p * (1 - p) / trials)
+
+    t_all, t_joint = statistics(e, s_hat**2)
+    assert abs(np.mean(t_all > ref.limit) - 0.005) < bound(0.005)
+    assert abs(np.mean(t_joint > ref.joint_limit) - 0.005) < bound(0.005)
+    assert np.mean((t_all > ref.limit) | (t_joint > ref.joint_limit)) < 0.01 + bound(0.01)
+    t_all, t_joint = statistics(e + drift, s_hat**2)
+    best = max(np.mean(t_all > ref.limit), np.mean(t_joint > ref.joint_limit))
+    assert abs(best - 0.95) < bound(0.95)
 
 
 def test_report_of_another_calibration_is_refused(calibration):

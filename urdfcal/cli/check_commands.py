@@ -173,12 +173,15 @@ def _doc(robot, result, noise, tcp_old, known, data_path, notes) -> dict:
         unit = "m" if robot.joint_types[c.joint] == "prismatic" else "rad"
         finite = (lambda v: float(v) if math.isfinite(v) else None)  # noqa: E731
         return {"name": robot.joint_names[c.joint], "unit": unit, "estimate": finite(c.estimate), "std": finite(c.std),
-                "statistic": finite(c.statistic), "limit": finite(c.limit), "explains": c.explains,
+                "statistic": finite(c.statistic), "limit": finite(c.limit), "reduction": finite(c.reduction),
+                "explains": c.explains,
                 "detectable": finite(c.detectable)}
 
     return {
         "robot": robot.name, "data": str(data_path), "verdict": result.verdict, "statistic": result.statistic,
         "dof": result.dof, "limit": result.limit, "false_alarm": result.false_alarm,
+        "joint_statistic": result.joint_statistic,
+        "joint_limit": result.joint_limit if math.isfinite(result.joint_limit) else None,
         "noise": {"sigma_mm": noise.sigma * 1e3, "dof": noise.dof, "source": noise.source},
         "tool_frame": robot.tool_frame, "tcp": result.tcp.tolist(), "tcp_std": result.tcp_std.tolist(),
         "tcp_calibrated": tcp_old.tolist(), "tcp_change": (result.tcp - tcp_old).tolist(),
@@ -297,8 +300,9 @@ def _print(robot, result, noise, tcp_old, ds, notes) -> None:
     mm = lambda v: " ".join(f"{x * 1e3:+.3f}" for x in v)  # noqa: E731
     print(f"{ds.n_samples} samples on {ds.n_points} point(s); noise {noise.sigma * 1e3:.4f} mm per axis from {noise.source}")
     print(f"tip scatter under the calibrated model: {np.sqrt(np.mean(result.residuals**2)) * 1e3:.4f} mm RMS per axis")
-    print(f"statistic {result.statistic:.3f} (F-distributed with {result.dof} and {noise.dof:.0f} degrees of freedom); "
-          f"limit {result.limit:.3f}, set for a false-alarm rate of {result.false_alarm:.1%}")
+    print(f"statistic {result.statistic:.3f} (F-distributed with {result.dof} and {noise.dof:.0f} degrees of freedom), "
+          f"limit {result.limit:.3f}; largest drop one joint's zero makes {result.joint_statistic:.2f} (F with 1 and "
+          f"{noise.dof:.0f}), limit {result.joint_limit:.2f}; together set for a false-alarm rate of {result.false_alarm:.1%}")
     print(f"TCP in {robot.tool_frame}: [{', '.join(f'{v:.6f}' for v in result.tcp)}] m "
           f"(± {mm(result.tcp_std).replace('+', '')} mm); change from the calibrated URDF's: {mm(result.tcp - tcp_old)} mm "
           f"({np.linalg.norm(result.tcp - tcp_old) * 1e3:.3f} mm)")

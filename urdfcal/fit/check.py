@@ -12,23 +12,28 @@ The test. With per-axis tip noise σ (the calibration's own noise level σ̂, es
 degrees of freedom), plus the calibrated model's own error at a new point (``model``, per
 axis), the whitened residual sum of squares S of a correct calibration is σ²χ²_d with
 d = 3N − 3 − 3·(points not known) degrees of freedom; since σ̂² is itself χ²_ν/ν-distributed,
-T = S / (d σ̂²) is F(d, ν). The check says HOLDS when T is at most the F(d, ν) quantile at
-1 − ``false_alarm``, DRIFTED otherwise; the rate at which correct calibrations are called
-DRIFTED is measured by ``scripts/check_rates.py``.
+T = S / (d σ̂²) is F(d, ν). A zero change of one joint concentrates in one direction, which a
+second test sees sooner: the drop of S when that joint's change is fitted (below) is F(1, ν)
+for an unchanged joint. The check says HOLDS when T is at most its F(d, ν) quantile at
+1 − α/2 and every seen joint's drop at most its F(1, ν) quantile at 1 − α/(2m) (m joints seen;
+α = ``false_alarm``: by Bonferroni a correct calibration is DRIFTED at most α), DRIFTED
+otherwise; the rate at which correct calibrations are called DRIFTED is measured by
+``scripts/check_rates.py``.
 
 What changed. A zero change δ_k of chain joint k (the joint is at reading + δ_k) moves the tip
 by c_jk δ_k with c_jk = ∂x_j/∂q_k = w_k × (x_j − o_k) (axis w_k through o_k, base frame; w_k
 for a prismatic joint). Each joint in turn is added to the linear fit as one more unknown:
 δ̂_k with its σ, and the statistic left after it. A joint whose change leaves a statistic within
-its limit explains the drift; when one alone does, the check names it; when several do, it says
+its limit, and whose own drop of S is significant at α, explains the drift; when one alone does, the check names it; when several do, it says
 the check cannot tell them apart; when none does, that no single zero change explains it.
 Some changes no check of this kind can see: the part of c_k that a shifted point or a new tip
 absorbs (joint 1 about a new point; the last joint, whose zero turns the tool about its axis,
 exactly like a new tool) — their detectable change is infinite.
 
 Sensitivity. With c_k's part outside the fit's span (whitened) of squared norm h_k, a change δ
-gives the noncentrality λ = δ² h_k; the smallest change detected with probability
-``DETECT_POWER`` is √(λ*/h_k), λ* from the noncentral F (Patnaik's approximation).
+gives the noncentrality λ = δ² h_k in both tests; the smallest change detected with
+probability ``DETECT_POWER`` is √(λ*/h_k), λ* the smaller of the two tests' (noncentral F,
+Patnaik's approximation): either test calling it is enough.
 
 Arrays in, values out; lengths in m, angles in rad; the tip in the tool frame of the
 calibrated model, points and tips in its base frame.
@@ -105,6 +110,9 @@ class JointChange:
         std: its standard deviation (inf when the check cannot see it).
         statistic: T left after fitting it (nan when invisible); ``limit`` its limit.
         detectable: smallest change the check detects with :data:`DETECT_POWER` (inf: never).
+        reduction: how much fitting it lowers S (whitened: F(1, ν) for an unchanged joint, nan when
+            invisible); ``reduction_limit`` its F(1, ν) quantile at 1 − false_alarm: a joint is
+            named only if its change is itself that significant.
     """
 
     joint: int
@@ -113,6 +121,8 @@ class JointChange:
     statistic: float
     limit: float
     detectable: float
+    reduction: float = math.nan
+    reduction_limit: float = math.inf
 
     @property
     def visible(self) -> bool:
@@ -120,8 +130,8 @@ class JointChange:
 
     @property
     def explains(self) -> bool:
-        """A change of this joint's zero alone accounts for the scatter."""
-        return self.visible and self.statistic <= self.limit
+        """A change of this joint's zero alone accounts for the scatter, and is significant."""
+        return self.visible and self.statistic <= self.limit and self.reduction > self.reduction_limit
 
 
 @dataclass(frozen=True)
@@ -146,7 +156,10 @@ class CheckResult:
         points: (G, 3) fitted points [m, base frame].
         residuals: (N, 3) tips minus their points [m] under the fitted tip.
         statistic: T = S / (d σ²), S the whitened residual sum of squares; ``dof`` d.
-        limit: T's limit (F(d, ν) at 1 − ``false_alarm``).
+        limit: T's limit (F(d, ν) at 1 − ``false_alarm``/2).
+        joint_statistic: the largest drop of S one joint's zero makes (F(1, ν) each);
+            ``joint_limit`` its limit, F(1, ν) at 1 − ``false_alarm``/(2m) for the m joints seen
+            (Bonferroni: with T's half, a correct calibration is DRIFTED at most ``false_alarm``).
         noise: the noise the test assumes.
         changes: one :class:`JointChange` per chain joint, in chain order.
         point_move: with known points, the fit with them set free (None without).
@@ -163,10 +176,12 @@ class CheckResult:
     noise: CheckNoise
     changes: list[JointChange] = field(default_factory=list)
     point_move: PointMove | None = None
+    joint_statistic: float = 0.0
+    joint_limit: float = math.inf
 
     @property
     def holds(self) -> bool:
-        return self.statistic <= self.limit
+        return self.statistic <= self.limit and self.joint_statistic <= self.joint_limit
 
     @property
     def verdict(self) -> str:
@@ -252,7 +267,13 @@ def _solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]
 @functools.lru_cache(maxsize=256)
 def detection_noncentrality(dof: int, noise_dof: float, limit: float, power: float = DETECT_POWER) -> float:
     """λ with P(T > ``limit``) = ``power`` when S/σ² is noncentral χ²(dof, λ) over σ̂²/σ² ~ χ²_ν/ν
-    (Patnaik: χ²(d, λ) ≈ c·χ²_h, c = (d + 2λ)/(d + λ), h = (d + λ)²/(d + 2λ))."""
+    (Patnaik: χ²(d, λ) ≈ c·χ²_h, c = (d + 2λ)/(d + λ), h = (d + λ)²/(d + 2λ)); for one degree of
+    freedom √T is a noncentral t, whose normal approximation (t(1 − 1/4ν) − √λ)/√(1 + t²/2ν) is
+    closer (Patnaik's put 94.0 % where 95 % was asked, on ν = 50)."""
+    if dof == 1:
+        t = math.sqrt(limit)
+        z = _normal_quantile(power)
+        return (t * (1.0 - 1.0 / (4.0 * noise_dof)) + z * math.sqrt(1.0 + t * t / (2.0 * noise_dof))) ** 2
 
     def power_of(lam: float) -> float:
         c = (dof + 2 * lam) / (dof + lam)
@@ -265,6 +286,15 @@ def detection_noncentrality(dof: int, noise_dof: float, limit: float, power: flo
     for _ in range(80):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if power_of(mid) < power else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _normal_quantile(p: float) -> float:
+    """z with P(Z < z) = p (bisection of erfc)."""
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if 0.5 * math.erfc(-mid / math.sqrt(2.0)) < p else (lo, mid)
     return 0.5 * (lo + hi)
 
 
@@ -282,9 +312,25 @@ def sensitivity(T: np.ndarray, group: np.ndarray, n_groups: int, columns: np.nda
     :func:`zero_columns`. Needs no tips: this is what a planner ranks candidate poses by."""
     A, _, W = _design(T, group, n_groups, noise.std, list(known), model_cov)
     dof = len(A) - A.shape[1]
-    h = _outside_span(A, columns, W)
-    lam = detection_noncentrality(dof, noise.dof, limit_for(dof, noise.dof, false_alarm))
-    return np.where(h[1] > INVISIBLE, np.sqrt(lam / np.maximum(h[0], 1e-300)), np.inf)
+    h, share = _outside_span(A, columns, W)
+    visible = share > INVISIBLE
+    lam = _detection(dof, noise.dof, false_alarm, int(np.sum(visible)))
+    return np.where(visible, np.sqrt(lam / np.maximum(h, 1e-300)), np.inf)
+
+
+def _split(false_alarm: float, seen: int) -> tuple[float, float]:
+    """The false-alarm rate of T's test and of each of the ``seen`` joints' tests (Bonferroni)."""
+    return (false_alarm / 2.0, false_alarm / (2.0 * seen)) if seen else (false_alarm, 0.0)
+
+
+def _detection(dof: int, noise_dof: float, false_alarm: float, seen: int) -> float:
+    """The noncentrality a single joint's change needs to be DRIFTED with :data:`DETECT_POWER`:
+    the smaller of T's test and that joint's own (either one calls it)."""
+    a_all, a_joint = _split(false_alarm, seen)
+    lam = detection_noncentrality(dof, noise_dof, limit_for(dof, noise_dof, a_all))
+    if seen:
+        lam = min(lam, detection_noncentrality(1, noise_dof, limit_for(1, noise_dof, a_joint)))
+    return lam
 
 
 def _whitened_columns(A: np.ndarray, columns: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -362,7 +408,6 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
         A, b, W = _design(T, group, n_groups, std, known, M)
         theta, r, S = _solve(A, b)
     cov = np.linalg.pinv(A.T @ A)
-    limit = limit_for(dof, noise.dof, false_alarm)
     N = len(T)
     residuals = (np.linalg.solve(W, r[: 3 * N])).reshape(N, 3)
     columns = screws.columns(T, theta[:3])
@@ -372,9 +417,14 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
     # at the tips); either form being in the fit's span makes the joint invisible
     share = np.minimum(share, _outside_span(A, screws.columns_at(theta[3:].reshape(n_groups, 3)[group]), W)[1])
     C = _whitened_columns(A, columns, W)
-    lam = detection_noncentrality(dof, noise.dof, limit)
+    seen = int(np.sum(share > INVISIBLE))
+    a_all, a_joint = _split(false_alarm, seen)
+    limit = limit_for(dof, noise.dof, a_all)
+    joint_limit = limit_for(1, noise.dof, a_joint) if seen else math.inf
+    lam = _detection(dof, noise.dof, false_alarm, seen)
     changes = []
     limit_1 = limit_for(dof - 1, noise.dof, false_alarm) if dof > 1 else math.inf
+    named = limit_for(1, noise.dof, false_alarm)
     for k in range(columns.shape[2]):
         detectable = math.sqrt(lam / h[k]) if share[k] > INVISIBLE else math.inf
         if not math.isfinite(detectable) or dof < 2:
@@ -384,7 +434,7 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
         theta_k, _, S_k = _solve(Ak, b)
         var = np.linalg.pinv(Ak.T @ Ak)[-1, -1]
         changes.append(JointChange(k, float(theta_k[-1]), float(math.sqrt(max(var, 0.0))),
-                                   S_k / (dof - 1), limit_1, detectable))
+                                   S_k / (dof - 1), limit_1, detectable, S - S_k, named))
     point_move = None
     if known:
         A_free, b_free = A[: 3 * N], b[: 3 * N]
@@ -395,7 +445,9 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
             point_move = PointMove(S_f / free_dof, limit_for(free_dof, noise.dof, false_alarm), shift)
     return CheckResult(tcp=theta[:3], tcp_cov=cov[:3, :3], points=theta[3:].reshape(n_groups, 3), residuals=residuals,
                        statistic=S / dof, dof=dof, limit=limit, false_alarm=false_alarm, noise=noise,
-                       changes=changes, point_move=point_move)
+                       changes=changes, point_move=point_move,
+                       joint_statistic=max((c.reduction for c in changes if c.visible), default=0.0),
+                       joint_limit=joint_limit)
 
 
 def frame_tip(robot: Robot, frame: str) -> np.ndarray:
