@@ -11,7 +11,7 @@ sessions of 8 orientations are simulated on the *true* arm and checked as `urdfc
 - one of joints 2-5 re-zeroed by --drift-deg (0.5) after the calibration, at a new point;
 - a new tool (tip moved 20-40 mm in a random direction), same arm, at a new point.
 
-Run:  OPENBLAS_NUM_THREADS=1 python scripts/check_rates.py            (about 6 min on one core)
+Run:  OPENBLAS_NUM_THREADS=1 python scripts/check_rates.py            (about 2.5 min of CPU)
       python scripts/check_rates.py --arms panda --calibrations 2 --checks 8   (a quick look)
 """
 
@@ -67,7 +67,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arms", default="panda,ur5e,kinova,xarm7")
     ap.add_argument("--calibrations", type=int, default=8, help="calibrations per arm (seeds)")
-    ap.add_argument("--checks", type=int, default=32, help="same-arm new-point checks per calibration")
+    ap.add_argument("--checks", type=int, default=48, help="same-arm new-point checks per calibration")
     ap.add_argument("--drift-deg", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -78,7 +78,7 @@ def main() -> None:
         robot = urdfcal.load_robot(arm)
         r = {"arm": arm, "same": [], "stated": [], "known": [], "drift": [], "tool": [], "detect": [], "named": [],
              "ambiguous": [], "tcp_err": [], "grades": [], "tool_known": [], "tcp_err_known": [],
-             "planned_same": [], "planned_drift": [], "planned_named": [], "wrong": []}
+             "planned_same": [], "planned_drift": [], "planned_named": [], "wrong": [], "by_T": [], "by_joint": []}
         for c in range(args.calibrations):
             rng = np.random.default_rng([args.seed, c, sum(map(ord, arm))])
             try:
@@ -91,6 +91,8 @@ def main() -> None:
                 ds = simulate_check(robot, s.truth, rng)
                 res = run(robot, cal, report, ds)
                 r["same"].append(res.holds)
+                r["by_T"].append(res.statistic > res.limit)
+                r["by_joint"].append(res.joint_statistic > res.joint_limit)
                 r["stated"].append(run(robot, cal, report, ds, stated=1e-4).holds)
                 r["detect"].append([x.detectable for x in res.changes])
             g = 1  # re-touched about the point's middle orientation
@@ -147,6 +149,9 @@ def main() -> None:
     half = 1.96 * math.sqrt(max(fa * (1 - fa), 1e-12) / len(every))
     print(f"all, with the report: observed false-alarm rate {100 * fa:.2f}% of {len(every)} checks "
           f"(95% interval {100 * max(fa - half, 0):.2f}-{100 * (fa + half):.2f}%), stated 1.00%")
+    by_t, by_j = (float(np.mean([x for r in rows for x in r[k]])) for k in ("by_T", "by_joint"))
+    print(f"new point: DRIFTED by the scatter's test {100 * by_t:.2f}% (set for 0.50%), by a joint's own test "
+          f"{100 * by_j:.2f}% (set for 0.50%)")
 
     print(f"\nOne of joints 2-5 re-zeroed by {args.drift_deg:g} deg (8 orientations at a new point: random, or "
           "planned by plan --check)")
