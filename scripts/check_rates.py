@@ -78,7 +78,7 @@ def main() -> None:
         robot = urdfcal.load_robot(arm)
         r = {"arm": arm, "same": [], "stated": [], "known": [], "drift": [], "tool": [], "detect": [], "named": [],
              "ambiguous": [], "tcp_err": [], "grades": [], "tool_known": [], "tcp_err_known": [],
-             "planned_same": [], "planned_drift": [], "planned_named": [], "wrong": [], "by_T": [], "by_joint": []}
+             "planned_same": [], "planned_drift": [], "planned_named": [], "wrong": [], "by_T": [], "by_joint": [], "z": []}
         for c in range(args.calibrations):
             rng = np.random.default_rng([args.seed, c, sum(map(ord, arm))])
             try:
@@ -115,6 +115,9 @@ def main() -> None:
                     r["named"].append(res.explained_by == [joint])
                     r["ambiguous"].append(joint in res.explained_by and len(res.explained_by) > 1)
                     r["wrong"].append(bool(res.explained_by) and joint not in res.explained_by)
+                    if res.explained_by == [joint]:
+                        c = res.changes[joint]
+                        r["z"].append((c.estimate - delta) / c.std)
                     res = run(robot, cal, report, simulate_planned_check(robot, drifted, rng, planned))
                     r["planned_drift"].append(not res.holds)
                     r["planned_named"].append(res.explained_by == [joint])
@@ -162,6 +165,9 @@ def main() -> None:
               f"{rate(r['planned_drift']):>18} {rate(r['planned_named']):>16} {rate(r['wrong']):>16}")
     print("(another named: the joints the check says could explain it leave out the one re-zeroed; random and "
           "planned checks together)")
+    z = np.array([x for r in rows for x in r["z"]])
+    print(f"named alone (random checks): the estimated change minus the true one, over its σ: mean {z.mean():+.2f}, "
+          f"RMS {np.sqrt(np.mean(z**2)):.2f}, within 3σ {100 * np.mean(np.abs(z) <= 3):.1f}% of {len(z)}")
 
     print("\nNew tool (tip 20-40 mm elsewhere), same arm: HOLDS, and |reported TCP change - true change|")
     print(f"{'arm':<8} {'point':<12} {'HOLDS':>16} {'median mm':>10} {'95% mm':>8} {'max mm':>8} {'<= 0.5 mm':>16}")

@@ -107,7 +107,8 @@ class JointChange:
         joint: index in the chain.
         estimate: δ̂ [rad, m for a prismatic joint]: the joint is at its reading + δ̂ under the
             calibration (nan when the check cannot see it).
-        std: its standard deviation (inf when the check cannot see it).
+        std: its standard deviation (inf when the check cannot see it), scaled by the root of
+            ``statistic`` when that is above 1.
         statistic: T left after fitting it (nan when invisible); ``limit`` its limit.
         detectable: smallest change the check detects with :data:`DETECT_POWER` (inf: never).
         reduction: how much fitting it lowers S (whitened: F(1, ν) for an unchanged joint, nan when
@@ -432,7 +433,9 @@ def check_session(T: np.ndarray, group: np.ndarray, n_groups: int, screws: Screw
             continue
         Ak = np.hstack([A, C[:, k:k + 1]])
         theta_k, _, S_k = _solve(Ak, b)
-        var = np.linalg.pinv(Ak.T @ Ak)[-1, -1]
+        # σ scaled by the scatter left (when above the noise): a 0.5° change is already curved at
+        # the tips by ~0.02 mm, and the model's own error is not all in the noise model
+        var = np.linalg.pinv(Ak.T @ Ak)[-1, -1] * max(1.0, S_k / (dof - 1))
         changes.append(JointChange(k, float(theta_k[-1]), float(math.sqrt(max(var, 0.0))),
                                    S_k / (dof - 1), limit_1, detectable, S - S_k, named))
     point_move = None
