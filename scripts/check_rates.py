@@ -116,8 +116,8 @@ def main() -> None:
                     r["ambiguous"].append(joint in res.explained_by and len(res.explained_by) > 1)
                     r["wrong"].append(bool(res.explained_by) and joint not in res.explained_by)
                     if res.explained_by == [joint]:
-                        c = res.changes[joint]
-                        r["z"].append((c.estimate - delta) / c.std)
+                        change = res.changes[joint]
+                        r["z"].append((change.estimate - delta) / change.std)
                     res = run(robot, cal, report, simulate_planned_check(robot, drifted, rng, planned))
                     r["planned_drift"].append(not res.holds)
                     r["planned_named"].append(res.explained_by == [joint])

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, UrdfcalError
+from ..errors import DataError, RobotError, UrdfcalError
 from .arguments import add_robot_args, output_file, positive_float, robot_options
 
 TOUCH_MM_RANGE = (1e-3, 5.0)
@@ -208,7 +208,10 @@ def cmd_check(args) -> int:
 
     alpha = _check_flags(args)
     robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(args))
-    calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
+    try:
+        calibrated = load_robot(str(args.calibrated), robot.base_frame, robot.tool_frame, robot_options(args))
+    except RobotError as exc:
+        raise RobotError(f"--calibrated {args.calibrated}: {exc} (give the URDF calibrate wrote for {robot.name})") from None
     if calibrated.joint_names != robot.joint_names:
         raise UrdfcalError(f"{args.calibrated}: its chain ({', '.join(calibrated.joint_names)}) is not {robot.name}'s "
                            f"({', '.join(robot.joint_names)})")
