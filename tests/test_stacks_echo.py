@@ -202,3 +202,24 @@ def test_calibrate_points_at_import_stream(kind, rec, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "urdfcal import-stream ROBOT" in err, err
     assert not (tmp_path / "cal.urdf").exists()
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2", "ros2-message-info", "columns-position", "columns-plain"])
+def test_record_from_stdin_reads_the_echo_layouts_as_import_stream_does(kind, robot, rec, tmp_path, monkeypatch,
+                                                                        capsys):
+    """The same echo output piped into ``record --source stdin`` (one stream parser: the layouts are
+    line parsers too) gives the rows import-stream gives: each held pose once."""
+    import io
+    import sys
+
+    path = tmp_path / "js.csv"
+    WRITERS[kind](path, rec)
+    monkeypatch.setattr(sys, "stdin", io.StringIO(path.read_text()))
+    out = tmp_path / "live.csv"
+    rc = main(["record", "ur5", "--source", "stdin", "--out", str(out), "--min-poses", "3"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    live = check_poses(robot, rec, out)
+    assert main(["import-stream", "ur5", str(path), "--out", str(tmp_path / "file.csv"), "--min-poses", "3"]) == 0
+    filed = read_csv(tmp_path / "file.csv", robot.joint_names)
+    assert np.abs(np.sort(live.angles, axis=0) - np.sort(filed.angles, axis=0)).max() < JITTER  # hold windows differ by a sample

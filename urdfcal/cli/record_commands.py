@@ -213,7 +213,10 @@ def _source(args, robot, rehearsal):
 
     spec = args.source
     if spec == "stdin":
-        return TextSource(sys.stdin, "stdin", robot.joint_names)
+        from ..session.live import LAYOUTS
+        from ..session.ros_echo import LINE_LAYOUTS  # rostopic echo -p, ros2 topic echo --csv, per-joint columns
+
+        return TextSource(sys.stdin, "stdin", robot.joint_names, layouts=(*LINE_LAYOUTS, *LAYOUTS))
     if spec == "sim":
         from ..design.rehearsal import SimSource
 

@@ -266,3 +266,110 @@ def session_pointer(path: Path, joint_names: list[str]) -> str | None:
         return None
     return (f"{path}: this is {describe(kind)} (a recording of joint states, not a pivot CSV); turn it into one with "
             f"'urdfcal import-stream ROBOT {path} --out session.csv', then calibrate that")
+
+
+# --- the same layouts line by line, for a live stream (record --source stdin) -----------------------
+#
+# Each is a stream layout of :mod:`urdfcal.session.live` (``layout(first_line, where, wanted) ->
+# LineParser | None``): ``record`` passes them to its text source before the plain ones, so what
+# ``import-stream`` reads from a file ``record`` reads from a pipe (``rostopic echo -p
+# /joint_states | urdfcal record ROBOT --source stdin …``). A message gives its joints by name; the
+# chain reader matches them, skips a message of another publisher and refuses a joint named twice.
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.split(",")]
+
+
+def _numbers(where: str, cells: list[str], what: str) -> np.ndarray:
+    try:
+        return np.array([float(c) for c in cells])
+    except ValueError:
+        bad = next(c for c in cells if not _is_number(c))
+        raise DataError(f"{where}: {what}: '{bad[:80]}' is not a number") from None
+
+
+def ros1_lines(first: str, where: str, wanted: list[str] | None):
+    """``rostopic echo -p`` output (header ``%time,field.…``), line by line; times [s] from the
+    integer-nanosecond header stamp (``%time`` when it is 0)."""
+    from .live import JointMessage, LineParser
+
+    if not ROS1_HEADER.match(first):
+        return None
+    header = _cells(first)
+    columns: dict[str, list[int]] = {"name": [], "position": []}
+    for i, h in enumerate(header):
+        m = ROS1_ARRAY.match(h)
+        if m and m.group(1) in columns:
+            columns[m.group(1)].append(i)
+    if not columns["name"] or len(columns["position"]) != len(columns["name"]):
+        raise DataError(f"{where}: a 'rostopic echo -p' header without field.name0... and as many field.position0... "
+                        "columns: is it a sensor_msgs/JointState topic?")
+    stamp_col = header.index("field.header.stamp") if "field.header.stamp" in header else None
+
+    def parse(line: str, where: str):
+        cells = _cells(line)
+        if len(cells) != len(header):
+            raise DataError(f"{where}: {len(cells)} fields, header has {len(header)} (a message with another number "
+                            "of joints: record one publisher's topic)")
+        try:
+            stamp = int(cells[stamp_col]) if stamp_col is not None else 0
+            ns = stamp if stamp > 0 else int(cells[0])
+        except ValueError:
+            raise DataError(f"{where}: time '{cells[0][:40]}' is not integer nanoseconds") from None
+        names = tuple(cells[i] for i in columns["name"])
+        return JointMessage(names, _numbers(where, [cells[i] for i in columns["position"]], "position"), ns * 1e-9, where)
+
+    return LineParser(True, parse)
+
+
+def ros2_lines(first: str, where: str, wanted: list[str] | None):
+    """``ros2 topic echo --csv`` output (no header; names inside each row), line by line."""
+    from .live import JointMessage, LineParser
+
+    cells = _cells(first)
+    if not (re.fullmatch(r"\d+", cells[0]) and any(c and not _is_number(c) for c in cells[1:])):
+        return None
+
+    def parse(line: str, where: str):
+        path, _, lineno = where.rpartition(":")
+        stamp, names, positions, _ = _split_ros2(Path(path or where), int(lineno) if lineno.isdigit() else 0, _cells(line))
+        return JointMessage(tuple(names), _numbers(where, positions, "position"), stamp * 1e-9, where)
+
+    return LineParser(False, parse)
+
+
+def columns_lines(first: str, where: str, wanted: list[str] | None):
+    """A header ``time`` + per joint ``<joint>`` or ``<joint>_position`` (velocity and effort columns
+    ignored), line by line; None unless some wanted joint is given as ``<joint>_position``."""
+    from .live import JointMessage, LineParser
+
+    header = _cells(first)
+    if wanted is None or "time" not in header or not any(j + POSITION_SUFFIX in header for j in wanted):
+        return None
+    cols = []
+    for j in wanted:
+        given = [c for c in (j, j + POSITION_SUFFIX) if c in header]
+        if len(given) != 1 or header.count(given[0]) > 1:
+            from .live import missing_message
+
+            if not given:
+                raise DataError(missing_message(where, [j], header))
+            raise DataError(f"{where}: joint '{j}' has {'two position columns' if len(given) == 2 else 'a column named twice'}"
+                            "; keep one")
+        cols.append(header.index(given[0]))
+    t_col = header.index("time")
+    names = tuple(wanted)
+
+    def parse(line: str, where: str):
+        cells = _cells(line)
+        if len(cells) != len(header):
+            raise DataError(f"{where}: {len(cells)} fields, header has {len(header)}")
+        t = float(_numbers(where, [cells[t_col]], "column 'time'")[0])
+        return JointMessage(names, _numbers(where, [cells[c] for c in cols], "position"), t, where)
+
+    return LineParser(True, parse)
+
+
+LINE_LAYOUTS = (ros1_lines, ros2_lines, columns_lines)
+"""The echo layouts as stream layouts, tried before :data:`urdfcal.session.live.LAYOUTS`."""
