@@ -86,3 +86,40 @@ def test_hover_move_on_franky_sim(sim):
     with pytest.raises(DataError) as info:
         mover.move_to(start, "p2")
     assert "\n" not in str(info.value) and "p2" in str(info.value)
+
+
+def test_record_moves_to_each_points_hover_once_before_its_first_row(tmp_path, capsys):
+    """record --move-to-hover's wiring, with the sim operator and a stand-in for the arm's mover:
+    one move per point, announced before that point's first capture, in the plan's order; the
+    flag without franka:HOST and a plan is one line, exit 2, nothing created."""
+    import argparse
+
+    from urdfcal.cli import record_commands
+    from urdfcal.cli.main import main
+
+    plan = tmp_path / "plan.csv"
+    assert main(["plan", "ur5", "--points", "2", "--orientations", "4", "--tcp", "0", "0", "0.1", "--no-collision",
+                 "--out", str(plan)]) == 0
+    capsys.readouterr()
+    calls = []
+
+    def mover(label, say):
+        calls.append(label)
+        say(f"  [hover] {label}")
+
+    parser = argparse.ArgumentParser()
+    record_commands.register(parser.add_subparsers())
+    out = tmp_path / "rec.csv"
+    args = parser.parse_args(["record", "ur5", "--source", "sim", "--plan", str(plan), "--out", str(out)])
+    assert record_commands.record(args, mover=mover) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert calls == ["p0", "p1"]
+    for label in calls:
+        hover = lines.index(f"  [hover] {label}")
+        first = next(i for i, line in enumerate(lines) if line.startswith(f"captured {label} "))
+        assert hover < first
+    assert main(["record", "ur5", "--source", "sim", "--plan", str(plan), "--out", str(tmp_path / "x.csv"),
+                 "--move-to-hover"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--move-to-hover needs --source franka:HOST" in err[0]
+    assert not (tmp_path / "x.csv").exists()

@@ -76,6 +76,12 @@ def register(sub) -> None:
     p.add_argument("--touch-mm", type=positive_float, default=0.1, help="touch noise per axis (sim, verdict; default 0.1 mm)")
     p.add_argument("--encoder-urad", type=nonnegative_float, default=20.0, help="encoder noise (sim, verdict; default 20 urad)")
     p.add_argument("--errors", type=nonnegative_float, default=1.0, help="sim: geometric error scale (default 1)")
+    p.add_argument("--move-to-hover", action="store_true",
+                   help="franka:HOST with --plan: before each point's first planned pose, franky moves the arm at 10%% "
+                        "speed to a hover pose --hover-mm above it, after a yes on the terminal; guide the last "
+                        "centimetres by hand (any error or Ctrl-C stops the arm)")
+    p.add_argument("--hover-mm", type=positive_float, default=40.0,
+                   help="--move-to-hover: how far back along the tool axis the hover pose holds the tip (default 40 mm)")
     add_tolerance_args(p)
     p.set_defaults(func=cmd_record)
 
@@ -231,7 +237,7 @@ def cmd_record(args) -> int:
     return record(args)
 
 
-def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
+def record(args, on_page=None, sim_distance: bool = False, source=None, mover=None) -> int:
     """The ``record`` command (``on_page(url)``: called once the live page is served, for tests;
     ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo;
     ``source``: a source object to read instead of ``--source``'s, e.g. a
@@ -248,6 +254,9 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     robot = _load_robot(args)
     if args.source == "sim" and args.plan is None:
         raise UrdfcalError("--source sim needs --plan (the simulated operator records a plan's rows)")
+    if getattr(args, "move_to_hover", False) and (args.plan is None or not args.source.startswith("franka:")):
+        raise UrdfcalError("--move-to-hover needs --source franka:HOST and --plan (franky moves the arm to a hover "
+                           "pose above each planned point)")
     distances = with_tolerance(distances_from_args(args.distance), distance_tolerance(args))
     check_distance_units(robot, distances)  # a distance in mm for metres is refused before the first pose
     targets = _read_plan(robot, args.plan) if args.plan else None
@@ -256,7 +265,7 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
     log = _open_out(args, robot)
     truth: list = []  # the sim source's staged truth files (an OutputPlan)
     try:
-        return _record(args, robot, targets, log, truth, on_page, sim_distance, source, prior, distances)
+        return _record(args, robot, targets, log, truth, on_page, sim_distance, source, prior, distances, mover)
     finally:
         try:
             if log.written:
@@ -268,7 +277,8 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
             log.close()
 
 
-def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool, source, prior, distances) -> int:
+def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool, source, prior, distances,
+            mover=None) -> int:
     from ..design.capture import Capture, OffPlan
     from ..design.plan import Noise
     from ..session.holds import HoldTracker
@@ -300,6 +310,8 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
         rehearsal = restream(rehearsal, left, np.random.default_rng(args.seed + 1), encoder_sigma=args.encoder_urad * 1e-6)
     source = source if source is not None else _source(args, robot, rehearsal)
     source_name = getattr(source, "name", args.source)
+    if getattr(args, "move_to_hover", False) and mover is None:
+        mover = _hover_mover(args, robot, targets, source)
     log.header = _header(robot, source_name)
     # with --force an existing file is replaced by the first captured row (a rename), not before:
     # a run that fails or captures nothing leaves it as it was
@@ -322,7 +334,7 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
             on_page(page.url)
     if resumed and capture.rows:
         _after_row(capture, say, page, quiet=True)
-    _announce_next(capture, say, page)
+    _announce_next(capture, say, page, mover)
     reader = ChainReader(robot.joint_names, source_name)
     lower, upper = robot.joint_limits()
     units = UnitCheck(robot.joint_names, robot.prismatic, lower, upper, source=source_name)
@@ -367,7 +379,7 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
                 complete = True
                 say(f"plan complete: {len(capture.done())} of {total} planned rows captured")
             elif not complete:
-                _announce_next(capture, say, page)
+                _announce_next(capture, say, page, mover)
 
     try:
         try:
@@ -489,7 +501,7 @@ def _finish_file(args, capture, robot, source_name, log) -> None:
     capture.rows[:] = [type(c)(lab, c.planned, c.angles, c.hold, c.distance, c.misseat) for lab, c in zip(final, capture.rows)]
 
 
-def _announce_next(capture, say, page) -> None:
+def _announce_next(capture, say, page, mover=None) -> None:
     r = capture.next_planned()
     if r is None:
         return
@@ -497,6 +509,52 @@ def _announce_next(capture, say, page) -> None:
     say(f"next: {t.describe(r)} (planned row {r + 1} of {t.n_rows}) — move there and hold still")
     if page is not None:
         page.next_pose(r)
+    label = t.labels[r]
+    if mover is not None and not any(c.label == label for c in capture.rows):
+        mover(label, say)
+
+
+class _Hover:
+    """``--move-to-hover``: moves the arm once to each point's hover pose, before its first row
+    (``mover``: a :class:`urdfcal.session.franka_motion.HoverMover`; ``hovers`` by label)."""
+
+    def __init__(self, mover, hovers: dict):
+        self.mover, self.hovers = mover, hovers
+        self.done: set[str] = set()
+
+    def __call__(self, label: str, say) -> None:
+        if label in self.done:
+            return
+        self.done.add(label)
+        hover = self.hovers.get(label)
+        if hover is None or hover.angles is None:
+            say(f"  no hover pose above {label} within the joint limits: guide the arm there by hand")
+            return
+        if self.mover.move_to(hover.angles, f"{label} ({hover.height * 1e3:.0f} mm above it)"):
+            say(f"  at the hover pose above {label}: guide the tip the last {hover.height * 1e3:.0f} mm by hand")
+        else:
+            say(f"  not moved: guide the arm to {label} by hand")
+
+
+def _hover_mover(args, robot, targets, source):
+    """The ``--move-to-hover`` helper for a franka source with a plan (one line otherwise)."""
+    from ..design.pendant import hover_poses
+    from ..session.franka_motion import HoverMover
+
+    hovers = hover_poses(robot, targets.angles, list(targets.labels), targets.points, targets.tcp, args.hover_mm * 1e-3)
+    lo, hi = robot.joint_limits()
+    return _Hover(HoverMover(source.robot, lo, hi, confirm=_ask_terminal, name=source.name), {h.label: h for h in hovers})
+
+
+def _ask_terminal(question: str) -> bool:
+    """yes/no on the terminal; no terminal (a pipe, CI) answers no: nothing moves unasked."""
+    if not sys.stdin.isatty():
+        print(f"{question}no (no terminal to confirm on)", flush=True)
+        return False
+    try:
+        return input(question).strip().lower() in ("y", "yes")
+    except EOFError:
+        return False
 
 
 def _after_row(capture, say, page, quiet: bool = False) -> None:
