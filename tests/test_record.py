@@ -379,7 +379,10 @@ def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
     partial = [s for s in seen if 0 < int(s["progress"].split()[0]) < 24]
     assert partial and all(s["ghost"] and s["next"].startswith("next: p") for s in partial)
     last = seen[-1]
-    assert last["progress"].startswith("24 of 24") and last["verdict"].startswith("GOOD"), last
+    assert last["progress"].startswith("24 of 24"), last
+    # the page's last word is the judge's on the rows (calibrate's on the CSV it wrote; no distance given)
+    recorded = read_csv(tmp_path / "rec.csv", panda.joint_names)
+    assert last["verdict"] == urdfcal.judge_session(panda, recorded).line(), last
     assert not last["ghost"] and last["tips"] == 3 and last["dots"] >= 20
 
 
