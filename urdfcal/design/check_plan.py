@@ -26,7 +26,7 @@ from ..fit import check
 from ..model.robot import Robot, joint_axes_local
 from ..session.data import Dataset
 from .plan import MIN_HEIGHT, Noise, candidate_pool, seeds_at
-from .simulate import TrueRobot, angles_from_configurations, simulate_session, solve_ik
+from .simulate import TrueRobot, angles_from_configurations, simulate_session, solve_ik, tilted_about
 
 
 def rezeroed(robot: Robot, truth: TrueRobot, joint: int, delta: float) -> TrueRobot:
@@ -50,17 +50,6 @@ def tool_change(rng: np.random.Generator, low: float = 0.02, high: float = 0.04)
     """A random tip change (3,) [m]: a uniform direction, a length uniform in [low, high]."""
     v = rng.normal(size=3)
     return v / np.linalg.norm(v) * rng.uniform(low, high)
-
-
-def _tilted_about(R_ref: np.ndarray, rng: np.random.Generator, max_tilt: float, max_spin: float) -> np.ndarray:
-    """R_ref tilted by up to ``max_tilt`` (uniform over the cap) and spun up to ``max_spin`` about the tool axis."""
-    approach = R_ref[:, 2]
-    helper = np.array([1.0, 0, 0]) if abs(approach[0]) < 0.9 else np.array([0, 1.0, 0])
-    u = np.cross(approach, helper)
-    u /= np.linalg.norm(u)
-    phi = rng.uniform(0, 2 * np.pi)
-    axis = np.cos(phi) * u + np.sin(phi) * np.cross(approach, u)
-    return pin.exp3(axis * max_tilt * np.sqrt(rng.uniform())) @ R_ref @ pin.exp3(np.array([0, 0, rng.uniform(-max_spin, max_spin)]))
 
 
 def simulate_check(robot: Robot, truth: TrueRobot, rng: np.random.Generator, orientations: int = 8,
@@ -88,7 +77,7 @@ def simulate_check(robot: Robot, truth: TrueRobot, rng: np.random.Generator, ori
     q_ref = robot.configurations(reference)[0]
     rows: list[np.ndarray] = []
     for _ in range(20 * orientations):
-        R = _tilted_about(T_ref[:3, :3], rng, max_tilt, max_spin)
+        R = tilted_about(T_ref[:3, :3], rng, max_tilt, max_spin)
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = point + rng.normal(0.0, touch_sigma, 3) - R @ truth.tcp

@@ -242,7 +242,9 @@ def _reachable_rows(robot: Robot, truth: "TrueRobot", tip: np.ndarray, a_ref: np
     return angles if tilt <= max_tilt + 1e-12 else None
 
 
-def _tilted(R_ref: np.ndarray, rng, max_tilt: float, max_spin: float) -> np.ndarray:
+def tilted_about(R_ref: np.ndarray, rng: np.random.Generator, max_tilt: float, max_spin: float) -> np.ndarray:
+    """``R_ref`` tilted by up to ``max_tilt`` [rad] (uniform over the cap) about a random horizontal
+    axis of the tool and spun up to ``max_spin`` [rad] about the tool axis."""
     approach = R_ref[:, 2]
     helper = np.array([1.0, 0, 0]) if abs(approach[0]) < 0.9 else np.array([0, 1.0, 0])
     u = np.cross(approach, helper)
@@ -332,7 +334,7 @@ def simulate_session(
             if time.process_time() - started > search_seconds:
                 break  # refused above, with what was found
             tries += 1
-            R = None if few_joints else _tilted(T_ref[:3, :3], rng, max_tilt, max_spin)
+            R = None if few_joints else tilted_about(T_ref[:3, :3], rng, max_tilt, max_spin)
             draw = rng.normal(0.0, touch_sigma, 3)
             if noise_df is not None:
                 draw = draw / np.sqrt(rng.chisquare(noise_df) / noise_df)
