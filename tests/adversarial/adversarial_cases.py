@@ -433,10 +433,10 @@ def build_cases(d: Path) -> list[Case]:
     write_csv(d / name, s.dataset, ur5.joint_names)
     from urdfcal.fit.calibration import calibrate
 
-    calibrate(ur5, s.dataset).write_urdf(d / "cal.urdf", accept_weak=True)  # for the export and evaluate cases
+    calibrate(ur5, s.dataset).write_urdf(d / "cal.urdf", write_not_better=True)  # for the export and evaluate cases
     add("5 calibrate --html with a non-UTF-8 data file name",
         ["calibrate", "ur5", "--data", d / name, "--out", d / "cal2.urdf", "--html", d / "cal.html",
-         "--report-html", d / "rep.html", "--accept-weak"], expect=0, message=r"wrote .*rep\.html", deadline=60.0)
+         "--report-html", d / "rep.html", "--write-not-better"], expect=0, message=r"wrote .*rep\.html", deadline=60.0)
 
     # 6. record --serve: one port, meshcat's ZMQ port closed
     def ports(proc, out):

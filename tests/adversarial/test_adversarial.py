@@ -113,7 +113,7 @@ def test_export_origins_copy_the_calibrated_text(tmp_path):
     ur5 = load_robot("ur5")
     s = simulate.simulate_session(ur5, np.random.default_rng(0), points=4, orientations=12)
     cal = tmp_path / "cal.urdf"
-    calibrate(ur5, s.dataset).write_urdf(cal, accept_weak=True)
+    calibrate(ur5, s.dataset).write_urdf(cal, write_not_better=True)
     cal.write_text(cal.read_text().replace('rpy="0.0 0.0 0.0"', 'rpy="0.0 -0.0 0.0"'))  # as a fit can write it
     out = tmp_path / "o.yaml"
     assert main(["export", "ur5", "--calibrated", str(cal), "--format", "origins", "--out", str(out)]) == 0
