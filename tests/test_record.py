@@ -323,61 +323,78 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swi
 
 
 def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
-    """record --serve with the sim source: in the page, the progress counts up, the ghost shows the
-    next planned pose while rows are missing and goes when the plan is complete, tips appear per
-    point, the plot gains a dot per row, and GOOD appears once the plan is complete; the status is
-    refused under a foreign Host."""
+    """record --serve, fed the simulated operator's stream hold by hold (stdin, as a pipe from a
+    robot would): after each row the page shows the progress counted up, the ghost shows the next
+    planned pose while rows are missing and goes when the plan is complete, tips appear per point,
+    the plot gains a dot per row, and GOOD appears once the plan is complete; the status is
+    refused under a foreign Host. Each step waits on the page (generous deadlines), never on the
+    clock: a loaded machine makes it slower, not wrong."""
     sync_api = pytest.importorskip("playwright.sync_api")
     if not Path(CHROMIUM).exists():
         pytest.skip("no Chromium on this machine")
     import urllib.error
     import urllib.request
 
+    plan = read_csv(plan_file, panda.joint_names)
+    rehearsal = rehearse(panda, plan, np.random.default_rng(0))
+    stream = [f"{float(t)!r}," + ",".join(repr(float(v)) for v in q) + "\n"
+              for t, q in zip(rehearsal.times, rehearsal.values)]
+    # the stream in six pieces, each up to the start of the hold after its last row (a row is
+    # captured once the arm has left it): after piece j, 4 (j + 1) rows are in
+    ends = [int(np.searchsorted(rehearsal.times, rehearsal.holds[r, 0])) for r in range(4, 24, 4)] + [len(stream)]
+    snapshot = """() => ({
+        progress: document.getElementById('urdfcal-progress').textContent,
+        verdict: document.getElementById('urdfcal-verdict').textContent,
+        next: document.getElementById('urdfcal-next').textContent,
+        ghost: viewer.scene_tree.find(['meshcat', 'ghost']).object.visible,
+        tips: Object.keys(viewer.scene_tree.find(['meshcat', 'tips']).children).length,
+        dots: document.querySelectorAll('#urdfcal-plot .urdfcal-dot').length})"""
     seen = []
     with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)  # before: it takes seconds
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         page = browser.new_page(viewport={"width": 1000, "height": 800})
-        p = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "sim", "--plan",
-                              str(plan_file), "--out", str(tmp_path / "rec.csv"), "--serve", "--speed", "10"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen([sys.executable, "-m", "urdfcal", "record", "panda", "--source", "stdin", "--plan",
+                              str(plan_file), "--out", str(tmp_path / "rec.csv"), "--serve"],
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        lines = _lines_of(p)
         try:
-            url = None
-            while url is None:
-                line = p.stdout.readline()
-                assert line, p.stderr.read()
-                m = re.search(r"live page: (\S+)", line)
-                url = m.group(1) if m else None
-            page.goto(url)
-            page.wait_for_function("() => window.urdfcal !== undefined", timeout=60_000)
+            assert _wait_for(lines, "live page: ", 120), lines
+            url = next(re.search(r"live page: (\S+)", line).group(1) for line in lines if line.startswith("live page: "))
+            page.goto(url, timeout=120_000)
+            page.wait_for_function("() => window.urdfcal !== undefined", timeout=120_000)
             status = url.replace("/view", "/status")
             port = url.rsplit(":", 1)[1].split("/")[0]
             request = urllib.request.Request(status, headers={"Host": f"evil.example:{port}"})
             with pytest.raises(urllib.error.HTTPError, match="403"):
-                urllib.request.urlopen(request, timeout=5)
-            deadline = time.time() + 90
-            while time.time() < deadline:
-                seen.append(page.evaluate("""() => ({
-                    progress: document.getElementById('urdfcal-progress').textContent,
-                    verdict: document.getElementById('urdfcal-verdict').textContent,
-                    next: document.getElementById('urdfcal-next').textContent,
-                    ghost: viewer.scene_tree.find(['meshcat', 'ghost']).object.visible,
-                    tips: Object.keys(viewer.scene_tree.find(['meshcat', 'tips']).children).length,
-                    dots: document.querySelectorAll('#urdfcal-plot .urdfcal-dot').length})"""))
-                if seen[-1]["progress"].startswith("24 of 24") and seen[-1]["verdict"].startswith("GOOD"):
-                    break
-                page.wait_for_timeout(200)
+                urllib.request.urlopen(request, timeout=30)
+            p.stdin.write("time," + ",".join(panda.joint_names) + "\n")
+            begin = 0
+            for j, end in enumerate(ends):
+                p.stdin.write("".join(stream[begin:end]))
+                p.stdin.flush()
+                begin = end
+                if j == len(ends) - 1:
+                    p.stdin.close()  # the stream ends: the last hold is in, the page stays served
+                rows = 4 * (j + 1)
+                page.wait_for_function(f"() => parseInt(document.getElementById('urdfcal-progress').textContent) >= {rows}",
+                                       timeout=120_000)
+                seen.append(page.evaluate(snapshot))
+            page.wait_for_function("() => document.getElementById('urdfcal-verdict').textContent.startsWith('GOOD')"
+                                   " && !viewer.scene_tree.find(['meshcat', 'ghost']).object.visible", timeout=120_000)
+            seen.append(page.evaluate(snapshot))
         finally:
             browser.close()
             p.send_signal(signal.SIGINT)
-            out, err = p.communicate(timeout=30)
-    assert p.returncode == 0, err
-    done = [int(s["progress"].split()[0]) for s in seen if s["progress"][0].isdigit()]
-    assert len(set(done)) >= 5 and done == sorted(done), done  # counted up while the page watched
-    partial = [s for s in seen if 0 < int(s["progress"].split()[0]) < 24]
-    assert partial and all(s["ghost"] and s["next"].startswith("next: p") for s in partial)
+            p.wait(60)
+    assert p.returncode == 0, p.stderr.read()
+    done = [int(s["progress"].split()[0]) for s in seen[:-1]]
+    assert done == [4, 8, 12, 16, 20, 24], done  # counted up while the page watched
+    partial = seen[:5]
+    assert all(s["ghost"] and s["next"].startswith("next: p") for s in partial), partial
+    assert [s["tips"] for s in partial] == [1, 1, 2, 2, 3], partial  # the plan's rows: p0 x 8, p1 x 8, p2 x 8
     last = seen[-1]
     assert last["progress"].startswith("24 of 24") and last["verdict"].startswith("GOOD"), last
-    assert not last["ghost"] and last["tips"] == 3 and last["dots"] >= 20
+    assert not last["ghost"] and last["tips"] == 3 and last["dots"] >= 20, last
 
 
 # --- the Franka adapter against franky-sim ----------------------------------------------------------
@@ -452,8 +469,8 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
                              "--out", str(cli_out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = _lines_of(proc)
     try:
-        assert _wait_for(lines, "recording panda", 60), lines
-        time.sleep(1.0)
+        assert _wait_for(lines, "recording panda", 120), lines
+        assert _wait_for(lines, "  hold still", 120), lines  # the record loop reads the arm's states
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(20)
@@ -482,12 +499,35 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
         def move(q):
             robot.move(franky.JointMotion(np.asarray(q).tolist()))
 
+        def said(text: str) -> int:
+            return sum(line.startswith(text) for line in printed.getvalue().splitlines())
+
+        def still_after_capture(r: int) -> bool:
+            """Whether the loop said "hold still" after its r-th capture (the arm settled on row r + 1)."""
+            lines = printed.getvalue().splitlines()
+            captured = [i for i, line in enumerate(lines) if line.startswith("captured ")]
+            after = captured[r - 1] + 1 if r else 0
+            return len(captured) >= r and any(line.startswith("  hold still") for line in lines[after:])
+
+        def wait_until(condition, what: str) -> None:
+            deadline = time.time() + 120  # generous: a loaded machine is slower, not wrong
+            while not condition():
+                if time.time() > deadline:
+                    raise RuntimeError(f"no {what} within 120 s")
+                time.sleep(0.05)
+
         def operator():
+            # each step waits on what the record loop says: it saw the arm still (the simulated arm
+            # settles under impedance control, at the pace the simulator gets), then two seconds more
+            # of holding (the states' time stamps are the host's clock), then on to the next row;
+            # the row just left is captured before the arm settles on the next one
             try:
-                for q in plan.angles:
+                for r, q in enumerate(plan.angles):
                     move(q)
-                    time.sleep(2.5)  # the simulated arm settles (about 1 s: impedance control), then holds still
+                    wait_until(lambda: still_after_capture(r), f"hold at planned row {r + 1}")
+                    time.sleep(2.0)
                 move(plan.angles[-1] + 0.1)  # and away: the last hold ends
+                wait_until(lambda: said("plan complete") >= 1, "complete plan")
             except (franky.Exception, RuntimeError) as exc:
                 failures.append(exc)
 
@@ -495,7 +535,6 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
 
         def operator_then_stop():
             operator()
-            time.sleep(3.0)
             source.close()  # the record loop ends by itself once every row is in; this only bounds it
 
         mover = threading.Thread(target=operator_then_stop, daemon=True)
