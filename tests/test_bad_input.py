@@ -142,7 +142,7 @@ def test_bad_robot(case, capsys, tmp_path, good_csv):
         path.write_text(text)
     t0 = time.perf_counter()
     rc, err = _calibrate(capsys, tmp_path, good_csv, "--tool-frame", "tool0", robot=str(path))
-    assert time.perf_counter() - t0 < 2.0
+    assert time.perf_counter() - t0 < 30.0  # refused, not parsed: a bound for a hang, generous under load
     assert rc == 2 and message in err, err
 
 

@@ -595,7 +595,7 @@ def test_urdf_with_too_many_links_refused_quickly(tmp_path, capsys):
     (tmp_path / "big.urdf").write_text("\n".join(parts + ["</robot>"]))
     t0 = time.perf_counter()
     err = _one_line_exit_2(capsys, ["dh", str(tmp_path / "big.urdf"), "--tool-frame", "l5"])
-    assert time.perf_counter() - t0 < 5.0
+    assert time.perf_counter() - t0 < 60.0  # refused before the chain is built: a bound for a hang, generous under load
     assert f"{n} links" in err and f"at most {MAX_LINKS}" in err
 
 

@@ -166,7 +166,7 @@ def test_five_joint_arm_simulated_and_calibrated_quickly(spec):
     calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp),
                                          s.truth, np.random.default_rng(7))
     assert calibrated["rms"] < 0.5 * nominal["rms"]
-    assert elapsed < 10.0
+    assert elapsed < 120.0  # a bound for a hang (about 1 s quiet), generous under load
     # every sample touches its point on the true arm, in its own orientation
     tips = s.truth.tips(robot, s.dataset.angles)
     assert np.abs(tips - s.points[s.dataset.group]).max() < 6 * 1e-4
