@@ -7,6 +7,11 @@ import os
 # one BLAS thread, as the CLI runs (urdfcal.cli.main.BLAS_THREADS): the suite's products are small,
 # and on a shared 2-core machine OpenBLAS's threads made a 48-sample calibration twice as slow
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# the suite's decimated meshes (urdfcal.outputs.viz.mesh_cache_dir) go to a folder of its own, not the user's
+if "URDFCAL_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["URDFCAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="urdfcal-test-cache-")
 
 import numpy as np  # noqa: E402
 import pinocchio as pin

@@ -48,10 +48,18 @@ def _one_line_error(capsys, argv, expected: str):
 
 
 def test_profiles_are_package_data():
-    import urdfcal.robots
+    import importlib.util
+    from pathlib import Path
 
-    # the top-level robots/ folder is the package urdfcal.robots (mapped by pyproject's package-dir)
-    assert PROFILES_DIR == __import__("pathlib").Path(urdfcal.robots.__file__).parent
+    import urdfcal
+
+    # the top-level robots/ folder is the package urdfcal.robots (mapped by pyproject's package-dir);
+    # a checkout's urdfcal/ imported as it is (beside a wheel install it shadows) reads its robots/
+    spec = importlib.util.find_spec("urdfcal.robots")
+    if spec is not None:
+        assert PROFILES_DIR == Path(spec.origin).parent
+    else:
+        assert PROFILES_DIR == Path(urdfcal.__file__).resolve().parents[1] / "robots"
     assert {"ur5", "panda", "kinova"} <= {p.stem for p in PROFILES_DIR.glob("*.toml")}
     robot = load_robot("ur5")
     assert (PROFILES_DIR / "ur5.toml").resolve() in robot.source_files

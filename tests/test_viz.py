@@ -149,6 +149,44 @@ def test_ur5_page_is_light(calibrated_ur5):
     assert small.faces.max() < len(small.vertices) and np.all(np.ptp(np.sort(small.faces, 1), axis=1) > 0)
 
 
+def test_meshes_are_decimated_once_and_read_back_from_the_cache(monkeypatch, tmp_path):
+    """visual_parts against Pinocchio's own load of the URDF (visual_geometry): the same objects,
+    links and placements, each mesh within a cache cell of the file's triangles; a second call
+    reads the cache (one entry per mesh file) and parses no mesh file, with identical meshes."""
+    from scipy.spatial import cKDTree
+
+    monkeypatch.setenv("URDFCAL_CACHE_DIR", str(tmp_path))
+    robot = load_robot("ur5")
+    reference = viz.visual_geometry(robot, robot.model, ghost=False).geometryObjects
+    first = viz.visual_parts(robot, robot.model)
+    entries = sorted(p.name for p in viz.mesh_cache_dir().iterdir())
+    assert len(entries) == len({o.meshPath for o in reference}) == 7 and all(e.endswith(".npz") for e in entries)
+    assert [o.name for o, _ in first] == [o.name for o in reference]
+    for (obj, mesh), ref in zip(first, reference):
+        assert obj.parentJoint == ref.parentJoint and obj.placement.isApprox(ref.placement)
+        full = viz._mesh_of(ref.geometry)
+        extent = float(np.ptp(full.vertices, axis=0).max())
+        d, _ = cKDTree(mesh.vertices).query(full.vertices[np.unique(full.faces)])
+        assert d.max() <= viz.CACHE_CELL_FRACTION * extent * np.sqrt(3) + 1e-6
+        assert len(mesh.faces) <= len(full.faces)
+
+    def no_mesh_files(*args, **kwargs):
+        raise AssertionError("a mesh file was parsed although every mesh is in the cache")
+
+    monkeypatch.setattr(viz, "visual_geometry", no_mesh_files)
+    second = viz.visual_parts(robot, robot.model)
+    assert [o.name for o, _ in second] == [o.name for o, _ in first]
+    for (a, ma), (b, mb) in zip(first, second):
+        assert a.parentJoint == b.parentJoint and a.placement.isApprox(b.placement)
+        np.testing.assert_array_equal(ma.vertices, mb.vertices)
+        np.testing.assert_array_equal(ma.faces, mb.faces)
+    mesh_file = tmp_path / "m.stl"
+    mesh_file.write_bytes(b"solid x\nendsolid x\n")
+    key = viz._mesh_key(mesh_file, "1 1 1")
+    mesh_file.write_bytes(b"solid y\nendsolid y\n")
+    assert viz._mesh_key(mesh_file, "1 1 1") != key != viz._mesh_key(mesh_file, "2 2 2")  # a changed file: a new entry
+
+
 def test_plots_are_rendered_with_literal_labels(calibrated_ur5):
     from PIL import Image
 

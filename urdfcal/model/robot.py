@@ -35,16 +35,23 @@ from .xmlsafe import (
 )
 
 
-def _package_dir(name: str) -> Path:
+def _package_dir(name: str, checkout: Path | None = None) -> Path:
     """The folder of an installed (non-zipped) package, found without importing it or
-    importlib.resources (which brings zipfile and its readers: ~3 ms of every process)."""
+    importlib.resources (which brings zipfile and its readers: ~3 ms of every process).
+    ``checkout``: where a source checkout keeps it, used when the package is not found (the
+    checkout's ``urdfcal/`` imported as it is, e.g. the tests run from the checkout beside a
+    wheel install, whose ``urdfcal`` the checkout's shadows)."""
     spec = importlib.util.find_spec(name)
-    if spec is None or not spec.submodule_search_locations:
-        raise RobotError(f"the package {name} is not installed: reinstall urdfcal")
-    return Path(next(iter(spec.submodule_search_locations)))
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    if checkout is not None and (checkout / "__init__.py").is_file():
+        return checkout
+    raise RobotError(f"the package {name} is not installed: reinstall urdfcal")
 
 
-PROFILES_DIR = _package_dir("urdfcal.robots")
+PROFILES_DIR = _package_dir("urdfcal.robots", Path(__file__).resolve().parents[2] / "robots")
+"""The robot profiles: the package ``urdfcal.robots`` (the top-level ``robots/`` of the source,
+which the wheel and an editable install map there), or a checkout's ``robots/``."""
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}

@@ -160,9 +160,9 @@ class LivePage:
         self.robot, self.targets = robot, targets
         self.title = title or f"urdfcal record: {robot.name}"
         self._lock = threading.Lock()
-        self._geom = viz.visual_geometry(robot, robot.model, ghost=False)
+        self._parts = viz.visual_parts(robot, robot.model)  # (geometry object, mesh or None) per visual
         self._data = robot.model.createData()
-        self._names = [f"{i:02d}_{obj.name}".replace("/", "_") for i, obj in enumerate(self._geom.geometryObjects)]
+        self._names = [f"{i:02d}_{obj.name}".replace("/", "_") for i, (obj, _) in enumerate(self._parts)]
         pin.framesForwardKinematics(robot.model, self._data, robot.q_reference)  # the base's place: no chain joint
         self._T_world_base = self._data.oMf[robot.base_frame_id].homogeneous.copy()
         self._version = 0
@@ -187,7 +187,7 @@ class LivePage:
         q = self.robot.configurations(np.asarray(angles, dtype=float))[0]
         pin.forwardKinematics(self.robot.model, self._data, q)
         return {name: _matrix((self._data.oMi[obj.parentJoint] * obj.placement).homogeneous)
-                for name, obj in zip(self._names, self._geom.geometryObjects)}
+                for name, (obj, _) in zip(self._names, self._parts)}
 
     def live(self, angles: np.ndarray) -> None:
         now = time.perf_counter()
@@ -265,8 +265,7 @@ class LivePage:
         commands: list[dict] = []
         boxes = []
         links = []
-        for name, obj in zip(self._names, self._geom.geometryObjects):
-            mesh = viz._mesh_of(obj.geometry)
+        for name, (obj, mesh) in zip(self._names, self._parts):
             lowered = (viz._mesh_object(viz.decimate(mesh, 1e-3), viz.CALIBRATED_COLOR, f"mesh-{name}") if mesh is not None
                        else viz._primitive_object(obj, viz.CALIBRATED_COLOR))
             if lowered is None:

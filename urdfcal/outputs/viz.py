@@ -18,7 +18,6 @@ bound to 127.0.0.1 only, in a background thread, and serves the page for ``view 
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import io
 import threading
@@ -102,6 +101,8 @@ class LocalServer:
         self._error: BaseException | None = None
 
         def run():
+            import asyncio
+
             asyncio.set_event_loop(asyncio.new_event_loop())
             try:
                 self.bridge = _LocalBridge(host="127.0.0.1", port=port)
@@ -295,6 +296,116 @@ def visual_geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.Geometry
     return geom
 
 
+# --- the meshes, decimated once per file and kept in the user's cache ----------------------------
+
+MESH_CACHE_VERSION = 1
+CACHE_CELL_FRACTION = 1.0 / 1500
+"""A mesh is kept decimated with cells of this fraction of its own largest extent: at most the
+cell the page decimates to (1/1500 of the scene's diagonal, which spans the mesh)."""
+
+
+def mesh_cache_dir() -> Path:
+    """Where decimated meshes are kept between runs: ``$URDFCAL_CACHE_DIR/meshes-v1``, else
+    ``$XDG_CACHE_HOME/urdfcal/meshes-v1`` (default ``~/.cache/urdfcal/meshes-v1``); one ``.npz``
+    per mesh file and scale, named by the SHA-256 of the file's bytes and the scale (a changed
+    file is a new entry). Deleting the folder is always safe."""
+    import os
+
+    own = os.environ.get("URDFCAL_CACHE_DIR")
+    base = Path(own) if own else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "urdfcal"
+    return base / f"meshes-v{MESH_CACHE_VERSION}"
+
+
+def _mesh_key(path: Path, scale: str) -> str | None:
+    import hashlib
+
+    try:
+        digest = hashlib.sha256(Path(path).read_bytes())
+    except OSError:
+        return None
+    digest.update(f"\0scale={scale}".encode())
+    return digest.hexdigest()
+
+
+def _cached_mesh(key: str) -> MeshData | None:
+    try:
+        with np.load(mesh_cache_dir() / f"{key}.npz") as f:
+            return MeshData(np.asarray(f["vertices"], dtype=np.float32), np.asarray(f["faces"], dtype=np.int64))
+    except (OSError, KeyError, ValueError):  # absent, unreadable or cut short: load the file again
+        return None
+
+
+def _keep_mesh(key: str, mesh: MeshData) -> None:
+    """Store ``mesh`` under ``key`` (written to a temporary name, then renamed: a reader never sees
+    half a file); a cache that cannot be written is skipped."""
+    import os
+    import tempfile
+
+    folder = mesh_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, vertices=mesh.vertices, faces=mesh.faces.astype(np.uint32))
+            os.replace(tmp, folder / f"{key}.npz")
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError:
+        pass
+
+
+def _for_cache(mesh: MeshData) -> MeshData:
+    extent = float(np.ptp(mesh.vertices, axis=0).max()) if len(mesh.vertices) else 0.0
+    return decimate(mesh, CACHE_CELL_FRACTION * extent) if extent > 0 else mesh
+
+
+def visual_parts(robot: Robot, model: pin.Model) -> list[tuple[pin.GeometryObject, MeshData | None]]:
+    """The visual geometry objects of ``model`` (as :func:`visual_geometry`, same order and names)
+    with each mesh's vertices and triangles in its link's frame [m] (None for a primitive shape).
+
+    Meshes come from the user's cache (:func:`mesh_cache_dir`) when every one is there, decimated
+    once (cells of :data:`CACHE_CELL_FRACTION` of the mesh's size): then the URDF is read with
+    placeholder shapes and no mesh file is parsed. Otherwise the files are loaded and the cache
+    filled. A geometry object is matched to its ``<visual>`` by link and order within the link,
+    as Pinocchio reads them."""
+    desc = visual_description(robot)
+    root = ET.fromstring(desc.xml)
+    keys: dict[tuple[str, int], str | None] = {}
+    for link in root.iter("link"):
+        for k, visual in enumerate(link.findall("visual")):
+            mesh = visual.find("geometry/mesh")
+            if mesh is not None:
+                keys[(link.get("name", ""), k)] = _mesh_key(Path(mesh.get("filename", "")), mesh.get("scale", "1 1 1"))
+    cached = {key: _cached_mesh(key) for key in set(keys.values()) if key is not None}
+    if keys and all(key is not None and cached[key] is not None for key in keys.values()):
+        for geometry in root.iter("geometry"):
+            for mesh in geometry.findall("mesh"):
+                geometry.remove(mesh)
+                ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+        geom = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.VISUAL)
+        loaded = None
+    else:
+        geom = visual_geometry(robot, model, ghost=False)
+        loaded = [_mesh_of(obj.geometry) for obj in geom.geometryObjects]
+    parts: list[tuple[pin.GeometryObject, MeshData | None]] = []
+    seen: dict[int, int] = {}
+    for i, obj in enumerate(geom.geometryObjects):
+        k = seen.get(obj.parentFrame, 0)
+        seen[obj.parentFrame] = k + 1
+        key = keys.get((model.frames[obj.parentFrame].name, k))
+        if loaded is None:
+            parts.append((obj, cached[key] if key is not None else None))
+            continue
+        mesh = loaded[i]
+        if mesh is not None and key is not None:
+            mesh = _for_cache(mesh)
+            _keep_mesh(key, mesh)
+        parts.append((obj, mesh))
+    return parts
+
+
 # --- the scene -------------------------------------------------------------------------------------
 
 
@@ -457,11 +568,10 @@ def _pose(M: pin.SE3) -> list:
 def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, magnification: float | None = None) -> ScenePage:
     """The before/after scene: calibrated arm (solid), nominal ghost (one copy of each mesh,
     cloned by the page), magnified tip clouds, points, TCP, grid at the base plane."""
-    geom = visual_geometry(robot, robot.model, ghost=False)
+    meshes = visual_parts(robot, robot.model)
     nominal_data, calibrated_data = robot.model.createData(), calibrated_model.createData()
     pin.forwardKinematics(robot.model, nominal_data, scene.q)
     pin.forwardKinematics(calibrated_model, calibrated_data, scene.q)
-    meshes = [(obj, _mesh_of(obj.geometry)) for obj in geom.geometryObjects]
     boxes = []  # world-frame vertex boxes of the calibrated arm, for framing and decimation
     for obj, mesh in meshes:
         M = calibrated_data.oMi[obj.parentJoint] * obj.placement
