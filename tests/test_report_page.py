@@ -6,6 +6,7 @@ import base64
 import html
 import json
 import re
+import xml.etree.ElementTree as ET
 
 import numpy as np
 
@@ -13,6 +14,8 @@ from urdfcal.cli.main import main
 from urdfcal.design import simulate
 from urdfcal.model.robot import load_robot
 from urdfcal.session.data import write_csv
+
+SVG = "{http://www.w3.org/2000/svg}"
 
 
 def test_report_page_carries_the_json_report(tmp_path, capsys):
@@ -43,9 +46,21 @@ def test_report_page_carries_the_json_report(tmp_path, capsys):
         assert f["name"] in text and f["reason"] in text
     for dd in report["damped"]:
         assert all(c["name"] in text for c in dd["components"])
-    # the three plots as inline PNGs, the 3-D view inline: nothing is fetched
-    pngs = re.findall(r"src='data:image/png;base64,([^']+)'", page)
-    assert len(pngs) == 3 and all(base64.b64decode(p)[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    # the three plots as inline SVGs (drawn without matplotlib), the 3-D view inline: nothing is fetched
+    svgs = [base64.b64decode(p) for p in re.findall(r"src='data:image/svg\+xml;base64,([^']+)'", page)]
+    assert len(svgs) == 3 and "matplotlib" not in " ".join(svg.decode() for svg in svgs)
+    scatter, clouds, convergence = (ET.fromstring(svg) for svg in svgs)
+    bars = {(b.get("class"), round(float(b.get("data-mm")), 4)) for b in scatter.iter(f"{SVG}rect") if b.get("data-mm")}
+    assert bars == {(f"bar {m}", round(p[f"rms_{w}_mm"], 4)) for p in report["per_point"]
+                    for m, w in (("nominal", "before"), ("calibrated", "after"))}
+    heights = {b.get("class"): [] for b in scatter.iter(f"{SVG}rect") if b.get("data-mm")}
+    for b in scatter.iter(f"{SVG}rect"):
+        if b.get("data-mm"):
+            heights[b.get("class")].append(float(b.get("height")) / float(b.get("data-mm")))
+    assert np.ptp(sum(heights.values(), [])) < 1e-3 * np.mean(sum(heights.values(), []))  # drawn to one scale
+    tips = [c for c in clouds.iter(f"{SVG}circle") if "tip" in (c.get("class") or "")]
+    assert len(tips) == 2 * report["samples"]
+    assert [pl.get("data-stage") for pl in convergence.iter(f"{SVG}polyline")]  # a line per LM stage
     view = html.unescape(re.search(r'srcdoc="([^"]*)"', page).group(1))
     assert "urdfcal-legend" in view and "MeshCat.Viewer" in view and "session.csv" in view
     assert not re.search(r"<(script|img|link|iframe)[^>]+(src|href)=['\"]?https?:", page + view)

@@ -294,15 +294,17 @@ def cmd_calibrate(args) -> int:
             page = _static_page(robot, model, scene, args.data.name)
             if args.html:
                 plan.stage(args.html, page)
-        if args.plots or args.report_html:
+        if args.plots:
             pngs = _plot_pngs(robot, result)
             for path in plot_paths:
                 plan.stage(path, pngs[path.name])
         if args.report_html:
             from ..outputs.report_page import render_report_page
+            from ..outputs.svg_plots import render_svg_plots
             from ..outputs.viz import page_title
 
-            plan.stage(args.report_html, render_report_page(report, pngs, page, page_title(robot, args.data.name)))
+            svgs = render_svg_plots(*_plot_arguments(result))  # drawn directly: no matplotlib for the page
+            plan.stage(args.report_html, render_report_page(report, svgs, page, page_title(robot, args.data.name)))
         plan.publish()
     for line in summary_lines(report, str(args.report) if args.report else None):
         print(line)
@@ -336,14 +338,18 @@ def _check_verdict(args, quality) -> None:
         raise UrdfcalError(f"{args.data}: verdict: {quality.verdict()} (nothing written; --accept-weak writes it anyway)")
 
 
+def _plot_arguments(result) -> tuple:
+    """What the plots draw of a calibration result (the one place the plots read result fields)."""
+    angles = result.dataset.angles
+    return (result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after, result.model.nominal_tips(angles),
+            result.model.tips(angles), result.dataset.group, result.solve.history)
+
+
 def _plot_pngs(robot, result) -> dict[str, bytes]:
-    """The PNG plots of a calibration result (the one place the plots read result fields)."""
+    """The PNG plots of a calibration result (``--plots``: matplotlib, Agg)."""
     from ..outputs.plots import render_plots
 
-    angles = result.dataset.angles
-    return render_plots(result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after,
-                        result.model.nominal_tips(angles), result.model.tips(angles), result.dataset.group,
-                        result.solve.history)
+    return render_plots(*_plot_arguments(result))
 
 
 def cmd_view(args) -> int:

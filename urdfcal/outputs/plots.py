@@ -1,5 +1,7 @@
-"""PNG plots of a calibration (matplotlib, imported only here): per-point scatter before and
-after, each point's tip cloud in 2-D, and the LM convergence curve.
+"""PNG plots of a calibration for ``--plots`` (matplotlib on its Agg canvas, imported only here,
+without pyplot): per-point scatter before and after, each point's tip cloud in 2-D, and the LM
+convergence curve. The report page draws the same figures as SVG without matplotlib
+(:mod:`urdfcal.outputs.svg_plots`).
 
 The plots are rendered to bytes; the caller writes them (see :mod:`urdfcal.outputs`). Point
 labels are shown as literal text: matplotlib's math parsing is off, so a label like ``$\\foo{$``
@@ -40,12 +42,22 @@ def plain_log_ticks(ax) -> None:
     ax.yaxis.set_minor_formatter(ticker.NullFormatter())
 
 
-def _png(plt, fig) -> bytes:
+def _png(fig) -> bytes:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     return buf.getvalue()
+
+
+def _subplots(nrows: int = 1, ncols: int = 1, **kwargs):
+    """A figure on the Agg canvas and its axes, without pyplot (its import and figure manager
+    cost a second or more and nothing here shows a window)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=kwargs.pop("figsize", None))
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
 def render_plots(labels, rms_before, rms_after, tips_before, tips_after, group, history) -> dict[str, bytes]:
@@ -55,17 +67,14 @@ def render_plots(labels, rms_before, rms_after, tips_before, tips_after, group, 
     """
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
-        return _render(plt, [str(lab) for lab in labels], rms_before, rms_after, tips_before, tips_after, group, history)
+        return _render([str(lab) for lab in labels], rms_before, rms_after, tips_before, tips_after, group, history)
 
 
-def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, history) -> dict[str, bytes]:
+def _render(labels, rms_before, rms_after, tips_before, tips_after, group, history) -> dict[str, bytes]:
     pngs = []
 
-    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(labels) + 2), 4))
+    fig, ax = _subplots(figsize=(max(6, 0.5 * len(labels) + 2), 4))
     idx = np.arange(len(labels))
     ax.bar(idx - 0.2, np.asarray(rms_before) * 1e3, 0.4, label="nominal", color="#d62728")
     ax.bar(idx + 0.2, np.asarray(rms_after) * 1e3, 0.4, label="calibrated", color="#2ca02c")
@@ -73,11 +82,11 @@ def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, 
     ax.set_ylabel("RMS distance to point mean [mm]")
     ax.set_title("Tip scatter per fixed point")
     ax.legend()
-    pngs.append(_png(plt, fig))
+    pngs.append(_png(fig))
 
     cols = min(len(labels), 4)
     rows = int(np.ceil(len(labels) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    fig, axes = _subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
     for g, lab in enumerate(labels):
         ax = axes[g // cols][g % cols]
         for tips, color, name in ((tips_before, "#d62728", "nominal"), (tips_after, "#2ca02c", "calibrated")):
@@ -92,9 +101,9 @@ def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, 
         axes[k // cols][k % cols].axis("off")
     axes[0][0].legend(fontsize=8)
     fig.suptitle("Computed tips around each point estimate (x-y projection, base frame)")
-    pngs.append(_png(plt, fig))
+    pngs.append(_png(fig))
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = _subplots(figsize=(6, 4))
     for stage in dict.fromkeys(s for s, _, _ in history):
         pts = [(i, c) for s, i, c in history if s == stage]
         ax.semilogy([i for i, _ in pts], [2 * c for _, c in pts], "o-", label=stage)
@@ -106,5 +115,5 @@ def _render(plt, labels, rms_before, rms_after, tips_before, tips_after, group, 
     ax.set_ylabel("sum of squared residuals")
     ax.set_title("Convergence")
     ax.legend()
-    pngs.append(_png(plt, fig))
+    pngs.append(_png(fig))
     return dict(zip(PLOT_FILES, pngs))

@@ -1,8 +1,9 @@
 """One self-contained HTML report of a calibration: the JSON report's numbers in readable form,
-the PNG plots and the 3-D view (inlined), no network needed.
+the plots (SVG, :mod:`urdfcal.outputs.svg_plots`; PNG also shown) and the 3-D view (inlined),
+no network needed.
 
 Pure text in, text out: :func:`render_report_page` takes the report dict of
-:func:`urdfcal.fit.report.build_report`, the plots' PNG bytes and the view's HTML.
+:func:`urdfcal.fit.report.build_report`, the plots' bytes and the view's HTML.
 """
 
 from __future__ import annotations
@@ -58,9 +59,10 @@ def shown_path(path: str, folder: Path) -> str:
         return p.name
 
 
-def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, title: str,
+def render_report_page(report: dict, figures: dict[str, bytes], view_html: str, title: str,
                        folder: Path | None = None) -> str:
-    """The report page (HTML text). ``pngs``: plot file name -> PNG bytes (shown in order);
+    """The report page (HTML text). ``figures``: plot file name -> its bytes, SVG (``.svg``) or
+    PNG (shown in order);
     ``view_html``: the self-contained 3-D page, embedded as an iframe's ``srcdoc``; ``folder``:
     paths are shown relative to it (default the working folder), see :func:`shown_path`."""
     r = report
@@ -113,8 +115,9 @@ def render_report_page(report: dict, pngs: dict[str, bytes], view_html: str, tit
     if r["notes"]:
         out.append("<h2>Notes</h2><ul>" + "".join(f"<li>{_e(n)}</li>" for n in r["notes"]) + "</ul>")
     out.append("<h2>Plots</h2>")
-    for name, png in pngs.items():
-        out.append(f"<div><img alt='{_e(name)}' src='data:image/png;base64,{base64.b64encode(png).decode('ascii')}'></div>")
+    for name, data in figures.items():
+        mime = "image/svg+xml" if name.lower().endswith(".svg") else "image/png"
+        out.append(f"<div><img alt='{_e(name)}' src='data:{mime};base64,{base64.b64encode(data).decode('ascii')}'></div>")
     out.append("<h2>3-D view</h2><p class='small'>drag to rotate, scroll to zoom; the slider in its legend sets the magnification</p>")
     out.append(f"<iframe title='3-D view' srcdoc=\"{html.escape(view_html, quote=True)}\"></iframe>")
     out.append("</body></html>\n")
