@@ -398,11 +398,11 @@ def visual_parts(robot: Robot, model: pin.Model) -> list[tuple[pin.GeometryObjec
         if loaded is None:
             parts.append((obj, cached[key] if key is not None else None))
             continue
-        mesh = loaded[i]
-        if mesh is not None and key is not None:
-            mesh = _for_cache(mesh)
-            _keep_mesh(key, mesh)
-        parts.append((obj, mesh))
+        data = loaded[i]
+        if data is not None and key is not None:
+            data = _for_cache(data)
+            _keep_mesh(key, data)
+        parts.append((obj, data))
     return parts
 
 
