@@ -153,3 +153,25 @@ def test_assess_bad_input_one_line_exit_2(ur5_plan, tmp_path, monkeypatch, capsy
     assert main(["assess", "ur5", *base, *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("urdfcal: error:") and words in err
+
+
+@pytest.mark.parametrize("arm", ["ur5e", "panda", "talos_arm"])
+def test_batched_ik_is_solve_ik(arm):
+    """solve_ik_batch (the planner's pools, numpy on the DH chain) against solve_ik (Pinocchio, one
+    target at a time) from the same starts: the same targets reached, the same solutions (to 1e-9
+    rad), and each solution puts Pinocchio's tool frame on its target."""
+    from urdfcal.design.simulate import solve_ik, solve_ik_batch
+    from urdfcal.model import dh
+    from urdfcal.model.robot import load_robot
+
+    robot = load_robot(arm)
+    rng = np.random.default_rng(3)
+    goal = robot.random_angles(rng, 60, margin=0.3)
+    T = robot.frame_poses(goal)
+    starts = np.clip(goal + rng.normal(0.0, 0.5, goal.shape), *robot.joint_limits())
+    a, ok = solve_ik_batch(robot, dh.chain_from_robot(robot), T, starts)
+    one = [solve_ik(robot, robot.model, T[k], robot.configurations(starts[k])[0]) for k in range(len(T))]
+    assert ok.tolist() == [q is not None for q in one] and 20 < ok.sum() < 60
+    serial = angles_from_configurations(robot, np.array([q for q in one if q is not None]))
+    np.testing.assert_allclose(a[ok], serial, atol=1e-9)
+    np.testing.assert_allclose(robot.frame_poses(a[ok]), T[ok], atol=1e-9)

@@ -47,7 +47,7 @@ from ..fit.tolerances import whitening
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
-from .simulate import angles_from_configurations, solve_ik, solve_position_ik
+from .simulate import angles_from_configurations, solve_ik, solve_ik_batch, solve_position_ik
 
 TCP_PRIOR = 1e-6
 """Prior information on the tool tip (solver units of 1 cm): practically none, but it keeps
@@ -597,16 +597,37 @@ def candidate_pool(robot: Robot, point: np.ndarray, tcp: np.ndarray, seeds: list
                    count: int, collisions: CollisionChecker | None = None) -> tuple[np.ndarray, int]:
     """Up to ``count`` feasible configurations (K, n) with the nominal tip on ``point`` and the tool
     within ``max_tilt`` of −z; also how many orientations were tried."""
+    # as pose_at per orientation in turn (try t from seed t, then seed t + 1), but the IK of a
+    # chunk of orientations solved at once (solve_ik_batch); the generator is rewound to where
+    # the one-by-one loop would have stopped, so the same orientations are drawn either way
+    chain = dh.chain_from_robot(robot)  # (a few ms)
+    starts = angles_from_configurations(robot, np.array(seeds))
     rows: list[np.ndarray] = []
     tried = 0
     while len(rows) < count and tried < 3 * count:
-        tried += 1
-        R = tilted(rng, max_tilt)
-        start = [seeds[tried % len(seeds)], seeds[(tried + 1) % len(seeds)]] if len(seeds) > 1 else seeds
-        a = pose_at(robot, robot.model, point, tcp, R, start)
-        if a is None or (collisions is not None and collisions.collides(a)):
-            continue
-        rows.append(a)
+        state = rng.bit_generator.state
+        m = min(3 * count - tried, 2 * (count - len(rows)) + 8)
+        T = np.array([_pose(tilted(rng, max_tilt), point, tcp) for _ in range(m)])
+        t = tried + 1 + np.arange(m)
+        a, ok = solve_ik_batch(robot, chain, T, starts[t % len(starts)])
+        ok &= within_margin(robot, a)
+        if len(starts) > 1 and not ok.all():
+            redo = np.flatnonzero(~ok)
+            a2, ok2 = solve_ik_batch(robot, chain, T[redo], starts[(t[redo] + 1) % len(starts)])
+            a[redo], ok[redo] = a2, ok2 & within_margin(robot, a2)
+        used = m
+        for j in np.flatnonzero(ok):
+            if collisions is not None and collisions.collides(a[j]):
+                continue
+            rows.append(a[j])
+            if len(rows) >= count:
+                used = int(j) + 1
+                break
+        if used < m:
+            rng.bit_generator.state = state
+            for _ in range(used):
+                tilted(rng, max_tilt)
+        tried += used
     return np.array(rows).reshape(-1, robot.n_joints), tried
 
 
@@ -699,6 +720,13 @@ def distance_information(points: np.ndarray, means: list[np.ndarray], counts: li
     return out
 
 
+def _det3(M: np.ndarray) -> np.ndarray:
+    """Determinants (K,) of 3 x 3 matrices (K, 3, 3), written out (slogdet's LU costs 10x more here)."""
+    return (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
+            - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
+            + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0]))
+
+
 def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
                      prior: np.ndarray, start: np.ndarray | None = None) -> list[list[int]]:
     """Greedy log-det selection of ``quota`` rows per point from candidate Jacobians ``Js[g]``
@@ -721,7 +749,7 @@ def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
             D = Js[g] - means[g]
             w = (counts[g] / (counts[g] + 1.0) if counts[g] else 1.0) / sigma**2
             M = np.eye(3) + w * (D @ Hinv) @ D.transpose(0, 2, 1)
-            gain = np.linalg.slogdet(M)[1]
+            gain = np.log(_det3(M))  # (M is I + positive semi-definite: det >= 1)
             gain[~alive[g]] = -np.inf
             k = int(np.argmax(gain))
             if gain[k] > best[0]:

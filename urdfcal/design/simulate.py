@@ -164,6 +164,89 @@ def solve_ik(robot: Robot, model: pin.Model, T_base_target: np.ndarray, q0: np.n
     return q if _within_limits(robot, q) else None
 
 
+def _log3(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (K, 3) of rotations (K, 3, 3) (Pinocchio's log3, batched)."""
+    cos = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    theta = np.arccos(cos)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    sin = np.sin(theta)
+    small = theta < 1e-4
+    factor = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
+    out = factor[:, None] * vee
+    for k in np.flatnonzero(theta > np.pi - 1e-3):  # near a half turn the antisymmetric part vanishes
+        out[k] = pin.log3(R[k])
+    return out
+
+
+def _log6(T: np.ndarray) -> np.ndarray:
+    """Twists (K, 6) [linear, angular] of transforms (K, 4, 4) (Pinocchio's log6, batched)."""
+    w = _log3(T[:, :3, :3])
+    theta = np.linalg.norm(w, axis=1)
+    W = pin_skew_batch(w)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    alpha = np.where(small, 1.0 / 12.0 + theta**2 / 720.0, (1.0 - t * np.sin(t) / (2.0 * (1.0 - np.cos(t)))) / t**2)
+    V_inv = np.eye(3) - 0.5 * W + alpha[:, None, None] * (W @ W)
+    return np.concatenate([np.einsum("kij,kj->ki", V_inv, T[:, :3, 3]), w], axis=1)
+
+
+def pin_skew_batch(v: np.ndarray) -> np.ndarray:
+    """Skew matrices (K, 3, 3) of vectors (K, 3): [v]x u = v x u."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
+
+
+def solve_ik_batch(robot: Robot, chain, T_base_target: np.ndarray, starts: np.ndarray, iterations: int = 60,
+                   damping: float = 1e-10, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`solve_ik` for K targets at once, on the nominal DH model ``chain`` (the URDF's
+    chain exactly, :func:`urdfcal.model.dh.chain_from_robot`): targets T_base_tool (K, 4, 4),
+    starting chain angles (K, n). Returns (angles (K, n), ok (K,)): ok where the pose error fell
+    below 1e-9 and the angles are within the limits (continuous joints wrapped to ±π).
+
+    The same damped least-squares step as solve_ik (body-frame error, LOCAL Jacobian), each
+    target on its own until its error is below ``tol``; numpy throughout, no Python loop over
+    targets."""
+    a = np.array(starts, dtype=float, copy=True)
+    K, n = a.shape
+    prismatic = np.asarray(chain.prismatic, dtype=bool)
+    L = dh.link_part(chain.params, chain.prismatic)
+    active = np.ones(K, dtype=bool)
+    err = np.full((K, 6), np.inf)
+    for _ in range(iterations):
+        idx = np.flatnonzero(active)
+        if not len(idx):
+            break
+        T = np.broadcast_to(chain.T_base_dh0, (len(idx), 4, 4)).copy()
+        z = np.empty((len(idx), n, 3))
+        o = np.empty((len(idx), n, 3))
+        for k in range(n):
+            z[:, k], o[:, k] = T[:, :3, 2], T[:, :3, 3]  # joint k turns about (slides along) z of this frame
+            T = T @ dh.joint_part(chain.params[k], chain.prismatic[k], a[idx, k]) @ L[k]
+        T = T @ chain.T_dhn_tool
+        e = _log6(dh.inverse_transform(T) @ T_base_target[idx])
+        err[idx] = e
+        done = np.linalg.norm(e, axis=1) < tol
+        active[idx[done]] = False
+        keep = ~done
+        idx, T, z, o, e = idx[keep], T[keep], z[keep], o[keep], e[keep]
+        if not len(idx):
+            break
+        lever = T[:, None, :3, 3] - o
+        v = np.where(prismatic[None, :, None], z, np.cross(z, lever))
+        w = np.where(prismatic[None, :, None], 0.0, z)
+        Rt = np.swapaxes(T[:, :3, :3], 1, 2)
+        J = np.concatenate([Rt @ np.swapaxes(v, 1, 2), Rt @ np.swapaxes(w, 1, 2)], axis=1)  # (k, 6, n) LOCAL
+        A = J @ np.swapaxes(J, 1, 2) + damping * np.eye(6)
+        a[idx] += np.einsum("kji,kj->ki", J, np.linalg.solve(A, e[:, :, None])[:, :, 0])
+    continuous = np.array([t == "continuous" for t in robot.joint_types])
+    a[:, continuous] = np.arctan2(np.sin(a[:, continuous]), np.cos(a[:, continuous]))
+    lo, hi = robot.joint_limits()
+    ok = (np.linalg.norm(err, axis=1) <= 1e-9) & np.all((a >= lo - 1e-9) & (a <= hi + 1e-9), axis=1)
+    return a, ok
+
+
 def _tip_jacobian(robot: Robot, model: pin.Model, data, q: np.ndarray, tcp: np.ndarray):
     """(tip [m, base frame], position Jacobian (3, n), angular Jacobian (3, n)) in the base frame."""
     pin.framesForwardKinematics(model, data, q)
