@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -50,7 +51,11 @@ def test_calibrate_command_writes_urdf_and_report(simulated, tmp_path, capsys):
             "--distance", d["a"], d["b"], repr(d["metres"]), "--out", str(out), "--report", str(rep)]
     assert main(argv) == 0
     captured = capsys.readouterr()
-    assert "[fit] iteration" in captured.err and "RMS scatter" in captured.out
+    assert captured.err == "" and "RMS scatter" in captured.out  # no terminal: no progress line
+    assert main(argv + ["--force", "--verbose"]) == 0
+    steps = re.findall(r"^\[(fit|map)\] pass +(\d+)  cost (\S+)$", capsys.readouterr().err, flags=re.M)
+    passes = [int(k) for _, k, _ in steps]
+    assert {"fit", "map"} <= {s for s, _, _ in steps} and passes == sorted(passes)  # passes count up over the stages
     report = json.loads(rep.read_text())
     assert REPORT_KEYS <= set(report)
     assert len(report["identified"]) == 21 and report["converged"] and report["outliers"] == []

@@ -167,7 +167,8 @@ def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
         raise RuntimeError("mesh loader crashed\nsecond line")
 
     monkeypatch.setattr(viz, "static_page", broken_page)
-    argv = _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots")
+    argv = _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots",
+                "--verbose")
     rc, err = _run(capsys, argv)
     assert rc == 2 and "[fit]" in err and "--html: cannot build the page" in _one_error(err) and "mesh loader crashed" in err
     assert outputs() == [] and _tree(work) == before
@@ -290,3 +291,30 @@ def test_html_pages_from_calibrate_and_view(work, capsys):
     assert rc == 2 and "exists (use --force" in _one_error(err) and (work / "v.html").read_bytes() == page
     rc, err = _run(capsys, view + ["--force"])
     assert rc == 0 and (work / "v.html").read_bytes() != page
+
+
+def test_progress_line_only_on_a_terminal_and_after_a_second():
+    """cli.progress.StageBar: silent on a pipe; on a terminal nothing in the first second, then one
+    line redrawn in place (the bar's filled share is done/total), cleared by close()."""
+    import io
+
+    from urdfcal.cli.progress import BAR_WIDTH, StageBar
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    now = [0.0]
+    pipe, tty = io.StringIO(), Terminal()
+    quiet, bar = StageBar("plan", pipe, clock=lambda: now[0]), StageBar("plan", tty, clock=lambda: now[0])
+    for b in (quiet, bar):
+        b.update("candidate point 1 of 4", 1, 4)
+    assert pipe.getvalue() == "" and tty.getvalue() == ""
+    now[0] = 1.5
+    for b in (quiet, bar):
+        b.update("candidate point 3 of 4", 3, 4)
+    line = tty.getvalue()
+    assert pipe.getvalue() == "" and line.startswith("\rplan: candidate point 3 of 4 [") and line.endswith("] 3/4")
+    assert line.count("#") == round(0.75 * BAR_WIDTH) and line.count("#") + line.count("-") == BAR_WIDTH
+    bar.close()
+    assert tty.getvalue().endswith("\r" + " " * (len(line) - 1) + "\r")

@@ -281,7 +281,7 @@ def test_damped_line_refers_to_a_report_only_when_one_is_written():
 def test_plan_reports_progress_and_its_time(tmp_path, capsys):
     out = tmp_path / "plan.csv"
     assert main(["plan", "ur5", "--tcp", "0", "0", "0.1", "--points", "2", "--orientations", "6", "--pool", "20",
-                 "--no-collision", "--out", str(out)]) == 0
+                 "--no-collision", "--out", str(out), "--verbose"]) == 0
     captured = capsys.readouterr()
     stages = [line for line in captured.err.splitlines() if line.startswith("plan: ")]
     assert any("candidate point 1 of" in s for s in stages) and any("comparing" in s for s in stages)

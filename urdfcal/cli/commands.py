@@ -50,6 +50,9 @@ def _register_calibrate(sub) -> None:
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
     p.add_argument("--report-html", type=output_file, help="one self-contained HTML report: numbers, plots and the 3-D view")
+    p.add_argument("--verbose", action="store_true",
+                   help="print each accepted LM step on stderr (stage, kinematics passes, cost); without it a "
+                        "terminal shows one progress line")
     p.set_defaults(func=cmd_calibrate)
 
 
@@ -252,8 +255,23 @@ def _provenance(data_name: str, report: dict) -> str:
             f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm RMS")
 
 
-def _progress(stage: str, iteration: int, cost: float) -> None:
-    print(f"[{stage}] iteration {iteration:3d}  cost {cost:.6e}", file=sys.stderr)
+class _FitProgress:
+    """calibrate's progress: with ``verbose`` a stderr line per accepted LM step (stage, the
+    kinematics passes so far, the cost); otherwise a bar on a terminal (cli.progress)."""
+
+    def __init__(self, verbose: bool = False):
+        from .progress import StageBar
+
+        self.verbose, self.bar = verbose, StageBar("calibrate")
+        if verbose:
+            print("[stage] kinematics passes so far (all stages), cost = 1/2 sum of squared residuals after each "
+                  "accepted LM step", file=sys.stderr)
+
+    def __call__(self, stage: str, passes: int, cost: float) -> None:
+        if self.verbose:
+            print(f"[{stage}] pass {passes:3d}  cost {cost:.6e}", file=sys.stderr)
+        else:
+            self.bar.update(f"{stage} stage", detail=f"{passes} kinematics passes, cost {cost:.3g}")
 
 
 def cmd_calibrate(args) -> int:
@@ -278,7 +296,8 @@ def cmd_calibrate(args) -> int:
             _check_sample(args.sample, ds)
         if args.accept_weak and args.require_good:
             raise UrdfcalError("--accept-weak and --require-good contradict each other: give one of them")
-        result = calibrate(robot, ds, prior=prior, progress=_progress, compliance=args.compliance)
+        progress = _FitProgress(getattr(args, "verbose", False))
+        result = calibrate(robot, ds, prior=prior, progress=progress, compliance=args.compliance)
         report = build_report(robot, ds, result)
         _check_verdict(args, result.quality)
         model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
@@ -289,12 +308,14 @@ def cmd_calibrate(args) -> int:
         if args.html or args.report_html:
             from ..outputs import viz
 
+            progress.bar.update("the 3-D page")
             sample = min(args.sample, result.dataset.n_samples - 1)  # outlier rows may have gone
             scene, model = viz.scene_data(robot, result.dataset, result=result, sample=sample)
             page = _static_page(robot, model, scene, args.data.name)
             if args.html:
                 plan.stage(args.html, page)
         if args.plots:
+            progress.bar.update("the plots")
             pngs = _plot_pngs(robot, result)
             for path in plot_paths:
                 plan.stage(path, pngs[path.name])
@@ -306,6 +327,7 @@ def cmd_calibrate(args) -> int:
             svgs = render_svg_plots(*_plot_arguments(result))  # drawn directly: no matplotlib for the page
             plan.stage(args.report_html, render_report_page(report, svgs, page, page_title(robot, args.data.name)))
         plan.publish()
+    progress.bar.close()
     for line in summary_lines(report, str(args.report) if args.report else None):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
@@ -551,7 +573,7 @@ def cmd_demo(args) -> int:
             ds = ds.with_distances([Distance(d["a"], d["b"], d["metres"])])
             print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
                   f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
-            result = calibrate(robot, ds, progress=_progress)
+            result = calibrate(robot, ds, progress=_FitProgress())
             report = build_report(robot, ds, result)
             for line in summary_lines(report, str(report_path)):
                 print(line)
@@ -596,7 +618,7 @@ def cmd_demo_real(args) -> int:
           f"--distance {realdata.SOCKET_SPACING} --out panda_sockets.csv --distances-out panda_distances.csv")
     print("  urdfcal calibrate panda --data panda_sockets.csv --distances panda_distances.csv --out panda_cal.urdf")
     t0 = time.perf_counter()
-    result = calibrate(robot, train, progress=_progress)
+    result = calibrate(robot, train, progress=_FitProgress())
     wall = time.perf_counter() - t0
     models = {
         "nominal": result.model.nominal_tips,

@@ -79,7 +79,10 @@ def _terminate(signum, frame):
 
 
 def _say(message: str) -> None:
+    from .progress import clear_progress
+
     try:
+        clear_progress()  # a progress line on the terminal: the message starts a clean line
         print(message, file=sys.stderr, flush=True)
     except (BrokenPipeError, ValueError):
         pass

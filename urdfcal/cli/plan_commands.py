@@ -65,6 +65,9 @@ def register(sub) -> None:
     add_tolerance_args(p)
     p.add_argument("--out", required=True, type=output_file, help="pivot CSV to write (rows to record)")
     p.add_argument("--force", action="store_true", help="replace an existing output file (not an input)")
+    p.add_argument("--verbose", action="store_true",
+                   help="print each planning stage on stderr with the time so far (without it a terminal shows one "
+                        "progress line)")
     p.set_defaults(func=cmd_plan)
 
 
@@ -188,7 +191,9 @@ def cmd_plan(args) -> int:
         req = PlanRequest(tcp=tcp, orientations=args.orientations, n_points=n_points, points=points,
                           max_tilt=float(np.deg2rad(args.max_tilt_deg)), noise=_noise(args), prior=prior,
                           pool=args.pool, known_distance=args.known_distance)
-        plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions, _plan_progress(t0))
+        progress = _plan_progress(t0, args.verbose)
+        plan = plan_session(robot, req, np.random.default_rng(args.seed), collisions, progress)
+        progress.bar.close()
         elapsed = time.perf_counter() - t0
         ds = plan.dataset()
         out.stage_with(args.out, lambda tmp: write_csv(tmp, ds, robot.joint_names))
@@ -223,16 +228,28 @@ def cmd_plan(args) -> int:
     return 0
 
 
-def _plan_progress(t0: float):
-    """A progress callback for plan_session: each stage as one stderr line with the time so far
-    (a 3 x 8 plan takes a few seconds: inverse kinematics and the collision check dominate)."""
-    import sys
-    import time
+class _PlanProgress:
+    """A progress callback for plan_session, ``(text, done, total)``: with ``verbose`` each stage
+    as one stderr line with the time so far, otherwise a bar on a terminal (cli.progress). (A 3 x 8
+    plan takes seconds: inverse kinematics and the collision check dominate.)"""
 
-    def say(text: str) -> None:
-        print(f"plan: {time.perf_counter() - t0:5.1f} s  {text}", file=sys.stderr, flush=True)
+    def __init__(self, t0: float, verbose: bool):
+        from .progress import StageBar
 
-    return say
+        self.t0, self.verbose, self.bar = t0, verbose, StageBar("plan")
+
+    def __call__(self, text: str, done: int | None = None, total: int | None = None) -> None:
+        import sys
+        import time
+
+        if self.verbose:
+            print(f"plan: {time.perf_counter() - self.t0:5.1f} s  {text}", file=sys.stderr, flush=True)
+        else:
+            self.bar.update(text, done, total)
+
+
+def _plan_progress(t0: float, verbose: bool = True) -> _PlanProgress:
+    return _PlanProgress(t0, verbose)
 
 
 def _collision_checker(robot):

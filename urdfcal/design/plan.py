@@ -672,7 +672,8 @@ def _candidate_points(robot: Robot, req: PlanRequest, rng, collisions, progress=
             skipped += 1
         if progress is not None and len(points) > len(pools_reported):
             pools_reported.append(len(pools[-1]))
-            progress(f"candidate point {len(points)} of {want} ({tried + 1} tried, {len(pools[-1])} configurations)")
+            progress(f"candidate point {len(points)} of {want} ({tried + 1} tried, {len(pools[-1])} configurations)",
+                     len(points), want)
         if len(points) >= want or not remaining:
             break
         ref = np.array(points) if points else X[None]
@@ -788,9 +789,10 @@ RANDOM_DRAWS = 9
 
 
 def plan_session(robot: Robot, req: PlanRequest, rng: np.random.Generator,
-                 collisions: CollisionChecker | None = None, progress: Callable[[str], None] | None = None) -> Plan:
+                 collisions: CollisionChecker | None = None, progress: Callable[..., None] | None = None) -> Plan:
     """Plan a pivot session (see the module docstring). ``progress`` (optional) is called with a
-    line of text at each stage (candidate points found, subsets compared).
+    line of text at each stage (candidate points found, subsets compared), and how far the stage
+    is (found, wanted) where it counts.
 
     Raises:
         UrdfcalError: a given point is not reachable tool-down, or too few points are.
