@@ -573,7 +573,7 @@ def cmd_demo(args) -> int:
             ds = ds.with_distances([Distance(d["a"], d["b"], d["metres"])])
             print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
                   f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance {d['a']}-{d['b']}")
-            result = calibrate(robot, ds, progress=_FitProgress())
+            result = calibrate(robot, ds, progress=None)
             report = build_report(robot, ds, result)
             for line in summary_lines(report, str(report_path)):
                 print(line)
@@ -618,7 +618,7 @@ def cmd_demo_real(args) -> int:
           f"--distance {realdata.SOCKET_SPACING} --out panda_sockets.csv --distances-out panda_distances.csv")
     print("  urdfcal calibrate panda --data panda_sockets.csv --distances panda_distances.csv --out panda_cal.urdf")
     t0 = time.perf_counter()
-    result = calibrate(robot, train, progress=_FitProgress())
+    result = calibrate(robot, train, progress=None)
     wall = time.perf_counter() - t0
     models = {
         "nominal": result.model.nominal_tips,
