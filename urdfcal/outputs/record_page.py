@@ -266,8 +266,8 @@ class LivePage:
         boxes = []
         links = []
         for name, (obj, mesh) in zip(self._names, self._parts):
-            lowered = (viz._mesh_object(viz.decimate(mesh, 1e-3), viz.CALIBRATED_COLOR, f"mesh-{name}") if mesh is not None
-                       else viz._primitive_object(obj, viz.CALIBRATED_COLOR))
+            lowered = (viz.mesh_object(viz.decimate(mesh, 1e-3), viz.CALIBRATED_COLOR, f"mesh-{name}") if mesh is not None
+                       else viz.primitive_object(obj, viz.CALIBRATED_COLOR))
             if lowered is None:
                 continue
             M = data.oMi[obj.parentJoint] * obj.placement
@@ -282,7 +282,7 @@ class LivePage:
             pts = np.vstack([pts, P])
             for g, X in enumerate(P):
                 commands.append({"type": "set_object", "path": f"/meshcat/points/{g}",
-                                 "object": viz._sphere(POINT_COLOURS[g % len(POINT_COLOURS)], 0.5)})
+                                 "object": viz.sphere_object(POINT_COLOURS[g % len(POINT_COLOURS)], 0.5)})
                 commands.append({"type": "set_transform", "path": f"/meshcat/points/{g}",
                                  "matrix": _sphere_matrix(X, 0.5 * TIP_RADIUS)})
         target = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
@@ -291,7 +291,7 @@ class LivePage:
         page_data = {
             "commands": [base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in commands],
             "links": links, "ghost_color": viz.GHOST_COLOR,
-            "spheres": {str(c): viz._sphere(c) for c in POINT_COLOURS},
+            "spheres": {str(c): viz.sphere_object(c) for c in POINT_COLOURS},
             "total": self.targets.n_rows if self.targets is not None else 0,
             "camera": {"target": target.tolist(), "position": position.tolist()},
         }
@@ -307,9 +307,9 @@ class LivePage:
 <div id="urdfcal-points"></div>
 <div class="small">captured tips around each point, scatter &times;{TIP_MAGNIFICATION:g}; ghost: the next planned pose</div>
 <div id="urdfcal-events"></div></div>
-<script>{viz._viewer_js()}</script>
+<script>{viz.viewer_js()}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
-<script type="application/json" id="urdfcal-data">{viz._script_json(page_data)}</script>
+<script type="application/json" id="urdfcal-data">{viz.script_json(page_data)}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """

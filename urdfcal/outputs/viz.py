@@ -511,7 +511,7 @@ def _packed(x: np.ndarray) -> dict:
             "normalized": False}
 
 
-def _mesh_object(mesh: MeshData, color: int, name: str) -> dict:
+def mesh_object(mesh: MeshData, color: int, name: str) -> dict:
     """three.js JSON of one indexed mesh (normals are computed by the viewer)."""
     index = mesh.faces.astype(np.uint16 if len(mesh.vertices) < 65536 else np.uint32)
     geometry = {"uuid": f"{name}-geometry", "type": "BufferGeometry",
@@ -522,7 +522,7 @@ def _mesh_object(mesh: MeshData, color: int, name: str) -> dict:
                        "matrix": list(np.eye(4).ravel())}}
 
 
-def _primitive_object(geometry_object, color: int) -> dict | None:
+def primitive_object(geometry_object, color: int) -> dict | None:
     import meshcat.geometry as mg
     from pinocchio.visualize.meshcat_visualizer import loadPrimitive
 
@@ -532,7 +532,7 @@ def _primitive_object(geometry_object, color: int) -> dict | None:
     return mg.Mesh(shape, mg.MeshLambertMaterial(color=color)).lower()
 
 
-def _sphere(color: int, opacity: float = 1.0) -> dict:
+def sphere_object(color: int, opacity: float = 1.0) -> dict:
     """three.js JSON of a unit sphere (scaled by its node's transform)."""
     name = f"sphere-{color:06x}-{opacity:g}"
     geometry = {"uuid": name + "-geometry", "type": "SphereGeometry", "radius": 1.0, "widthSegments": 20, "heightSegments": 14}
@@ -598,8 +598,8 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
     for i, (obj, mesh) in enumerate(meshes):
         name = f"{i:02d}_{obj.name}".replace("/", "_")
         color = CALIBRATED_COLOR if moved[obj.parentJoint] else OTHER_COLOR
-        lowered = (_mesh_object(decimate(mesh, cell), color, f"mesh-{i}") if mesh is not None
-                   else _primitive_object(obj, color))
+        lowered = (mesh_object(decimate(mesh, cell), color, f"mesh-{i}") if mesh is not None
+                   else primitive_object(obj, color))
         if lowered is None:
             continue
         M_cal = calibrated_data.oMi[obj.parentJoint] * obj.placement
@@ -625,12 +625,12 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
         offsets = tips - means[scene.group]  # each model around its own point estimate
         for i in map(int, shown):
             add("set_object", f"/meshcat/tips/{model}/{i}",
-                object=_sphere(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
+                object=sphere_object(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
         clouds[model] = {"index": shown.tolist(), "offset": offsets[shown].tolist()}
     for g, p in enumerate(scene.points):
-        add("set_object", f"/meshcat/points/{g}", object=_sphere(POINT))
+        add("set_object", f"/meshcat/points/{g}", object=sphere_object(POINT))
         add("set_transform", f"/meshcat/points/{g}", matrix=_scaled(p, 0.25 * MARKER_FRACTION * k * spread))
-    add("set_object", "/meshcat/tcp", object=_sphere(TCP))
+    add("set_object", "/meshcat/tcp", object=sphere_object(TCP))
     add("set_transform", "/meshcat/tcp", matrix=_scaled(scene.tcp, max(0.004, 0.01 * radius)))
 
     # the grid: at the base plane, cells about a fifth of the scene radius (meshcat's: 0.5 m)
@@ -893,7 +893,7 @@ PAGE_JS = r"""
 """
 
 
-def _script_json(doc) -> str:
+def script_json(doc) -> str:
     """JSON safe inside <script> (no "</" can close it)."""
     import json
 
@@ -910,7 +910,7 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     import umsgpack
 
     built = build_scene(robot, calibrated_model, scene, magnification)
-    viewer_js = _viewer_js()
+    viewer = viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
     shown = built.data["clouds"]["nominal"]["index"]
     legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1, built.data["n_other"])
@@ -918,15 +918,15 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
 <body><div id="meshcat-pane"></div>
 {legend}
-<script>{viewer_js}</script>
+<script>{viewer}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
-<script type="application/json" id="urdfcal-data">{_script_json(data)}</script>
+<script type="application/json" id="urdfcal-data">{script_json(data)}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """
 
 
-def _viewer_js() -> str:
+def viewer_js() -> str:
     """meshcat's viewer bundle (three.js included), found without importing meshcat (IPython)."""
     import importlib.util
     from pathlib import Path

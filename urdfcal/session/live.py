@@ -53,6 +53,13 @@ class JointMessage:
     """Where the names were given once for every message (a CSV header line), or ''."""
 
 
+def _missing_message(where: str, missing: list[str], names) -> str:
+    """The one line for a stream whose messages lack chain joints (what they name instead)."""
+    have = ", ".join(list(names)[:12]) or "none"
+    return (f"{where}: chain joint(s) {', '.join(missing)} not in the joint states (they name: {have}); "
+            "send the arm's joint states, or pick the chain's --base-frame / --tool-frame")
+
+
 class ChainReader:
     """Messages → (time [s], chain-order values (n,)) with the checks of the module docstring."""
 
@@ -67,8 +74,6 @@ class ChainReader:
 
     def convert(self, msg: JointMessage) -> tuple[float, np.ndarray] | None:
         """The chain sample of ``msg``, or None for a message naming no chain joint."""
-        from .bags import _missing_message
-
         self.messages += 1
         order = self._orders.get(msg.names, False)
         if order is False:
@@ -107,8 +112,6 @@ class ChainReader:
 
     def fail_if_unused(self) -> None:
         """At the end of a stream (or after many messages): refuse a stream that never named the chain."""
-        from .bags import _missing_message
-
         if self.used == 0:
             if self.messages == 0:
                 raise DataError(f"{self.source}: no joint states arrived (an empty stream)")
