@@ -270,6 +270,11 @@ def record(args, on_page=None, sim_distance: bool = False, source=None) -> int:
             print(f"{args.out}: dropped a partial last line ({dropped} bytes) before continuing")
         for label, values in old_rows:
             capture.add(None, values, label)
+        if targets is not None and capture.next_planned() is None:  # nothing left: no stream to wait for
+            print(f"{args.out}: the plan is complete ({len(capture.done())} of {targets.n_rows} planned rows "
+                  f"captured); nothing left to record")
+            print(f"next: urdfcal calibrate {args.robot} --data {args.out} --distance A B METRES --out calibrated.urdf")
+            return 0
     if rehearsal is not None and capture.done():  # the simulated operator goes on where the file stops
         from ..design.rehearsal import restream
 
