@@ -190,8 +190,41 @@ def test_factory_calibration_becomes_the_nominal_robot(tmp_path, capsys):
     assert main(["dh", "ur5e", "--kinematics", str(other)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--kinematics" in err and "another arm model" in err
-    assert main(["dh", "ur5", "--kinematics", str(yaml_path)]) == 2  # not a DH profile: said so
+    assert main(["dh", "ur5", "--kinematics", str(yaml_path)]) == 2  # a UR5e's file for a UR5 (CB3): another model
+    assert "another arm model" in capsys.readouterr().err
+    assert main(["dh", "panda", "--kinematics", str(yaml_path)]) == 2  # not a UR arm: said so
     assert "UR DH profile" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("model", ["ur3", "ur5", "ur10"])
+def test_cb3_factory_calibration_becomes_the_nominal_robot(model, tmp_path, capsys):
+    """The CB3 arms take their controller's YAML too: a perturbed arm (simulate) written as UR's
+    YAML and loaded back with --kinematics has the true arm's FK, against example-robot-data's
+    URDF (the default nominal) off by millimetres; the profile's table is UR's published one."""
+    from urdfcal.model.robot import LoadOptions
+
+    sim, yaml_path = tmp_path / "sim", tmp_path / "factory.yaml"
+    assert main(["simulate", model, "--out", str(sim), "--seed", "2", "--points", "3", "--orientations", "6"]) == 0
+    assert main(["export", model, "--calibrated", str(sim / "true.urdf"), "--format", "ur-kinematics",
+                 "--out", str(yaml_path)]) == 0
+    true = load_robot(str(sim / "true.urdf"), "base", "tool0")
+    nominal = load_robot(model)
+    factory = load_robot(model, options=LoadOptions(ur_kinematics=yaml_path))
+    assert nominal.urdf_path.name == f"{model}_robot.urdf" and yaml_path.resolve() in factory.source_files
+    assert factory.joint_names == nominal.joint_names
+    q = nominal.random_angles(np.random.default_rng(5), 30)
+    gap = np.abs(factory.frame_poses(q)[:, :3, 3] - true.frame_poses(q)[:, :3, 3]).max()
+    nominal_gap = np.abs(nominal.frame_poses(q)[:, :3, 3] - true.frame_poses(q)[:, :3, 3]).max()
+    assert gap < 1e-9 < 1e-4 < nominal_gap
+    from urdfcal.model.robot import PROFILES_DIR, read_profile
+
+    table = read_profile(PROFILES_DIR / f"{model}.toml").ur_dh
+    from test_robots import UR_PUBLISHED as CB3_PUBLISHED
+
+    d1, a2, a3, d4, d5, d6 = CB3_PUBLISHED[model]
+    np.testing.assert_allclose(table.d, [d1, 0, 0, d4, d5, d6], atol=1e-12)
+    np.testing.assert_allclose(table.a, [0, a2, a3, 0, 0, 0], atol=1e-12)
+    capsys.readouterr()
 
 
 @pytest.mark.parametrize("name, expect", [("ur5e", None), ("UR10E", None), ("franka", "'panda'"), ("fr3", "fr3_link8"),

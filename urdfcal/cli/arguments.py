@@ -77,7 +77,7 @@ def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
         p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
                        help="also inline meshes from DIR in an --html page (repeatable)")
     p.add_argument("--kinematics", type=Path, metavar="YAML",
-                   help="UR e-Series profiles: the controller's factory calibration (UR kinematics YAML, "
+                   help="UR profiles (e-Series and ur3, ur5, ur10): the controller's factory calibration (UR kinematics YAML, "
                         "as export --format ur-kinematics writes) as the nominal robot")
 
 

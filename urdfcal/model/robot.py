@@ -145,6 +145,9 @@ class Profile:
     source: Path | None = None
     ur_dh: "URTable | None" = None
     tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
+    generated: bool = False
+    """True for a profile with a [ur_dh] table and no URDF: the URDF is generated from the table.
+    A profile with both (the CB3 arms) loads its URDF, and its table checks a --kinematics file."""
 
 
 @dataclass(frozen=True)
@@ -375,6 +378,7 @@ def read_profile(path: Path) -> Profile:
         source=Path(path),
         ur_dh=table,
         tolerances=_read_tolerances(raw["tolerances"], Path(path)) if "tolerances" in raw else ToleranceSpec(),
+        generated=table is not None and "urdf" not in raw,
     )
 
 
@@ -411,8 +415,8 @@ def _unknown_robot(spec: str) -> RobotError:
     close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
     hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
     if re.fullmatch(r"ur\d+e?", lowered):  # no "did you mean": another UR model has other kinematics
-        hint = (f"; the Universal Robots arms are {', '.join(ur_profiles())} (from UR's DH tables) and ur3, ur5, ur10 "
-                "(example-robot-data URDFs); for another model give its URDF (ur_description)")
+        hint = (f"; the Universal Robots arms are {', '.join(ur_profiles())} (UR's DH tables; ur3, ur5, ur10 load "
+                "example-robot-data's URDFs); for another model give its URDF (ur_description)")
     return RobotError(
         f"'{spec}' is neither a URDF file (.urdf, .xacro), a profile ({', '.join(list_profiles())}), "
         f"nor an example-robot-data robot name{hint}"
@@ -500,7 +504,8 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
     if options.ur_kinematics is not None and (profile is None or profile.ur_dh is None):
         raise RobotError(f"--kinematics {options.ur_kinematics}: robot '{spec}' is not a UR DH profile; "
                          f"give one of {', '.join(ur_profiles())} (LoadOptions.ur_kinematics in Python)")
-    if profile is not None and profile.ur_dh is not None and profile.source is not None:
+    if (profile is not None and profile.ur_dh is not None and profile.source is not None
+            and (profile.generated or options.ur_kinematics is not None)):
         name = profile.source.stem
         urdf_path = profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
