@@ -90,3 +90,16 @@ def test_readme_python_lines_are_the_package_docstrings():
     block = readme.split("```python\n", 1)[1].split("```", 1)[0].splitlines()
     doc = [line.strip() for line in urdfcal.__doc__.split("::", 1)[1].strip().split("\n\n", 1)[0].splitlines()]
     assert len(block) == 6 and block == doc
+
+
+def test_readme_python_example_runs_as_written(tmp_path):
+    """The README's Python block, run as written in a fresh process from a copy of what a clone
+    has (examples/): exit 0, a GOOD summary, and the URDF written."""
+    import shutil
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    run = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "verdict: GOOD" in run.stdout and (tmp_path / "ur5_calibrated.urdf").is_file(), run.stdout

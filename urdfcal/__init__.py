@@ -1,10 +1,11 @@
 """urdfcal: kinematic calibration of serial arms from pivot (fixed-point) touches.
 
-Five lines from a URDF and a pivot CSV to a corrected URDF::
+Five lines from a URDF and a pivot CSV to a corrected URDF (run from the repository: the CSV is
+``examples/ur5_pivots.csv``, a simulated UR5 session)::
 
     import urdfcal
-    robot = urdfcal.load_robot("ur5_robot.urdf", base_frame="base_link", tool_frame="tool0")
-    session = urdfcal.read_session("pivots.csv", robot, distances=[("p0", "p1", 0.05)])
+    robot = urdfcal.load_robot("ur5")  # or load_robot("arm.urdf", base_frame="base_link", tool_frame="tool0")
+    session = urdfcal.read_session("examples/ur5_pivots.csv", robot, distances=[("p0", "p1", 1.0621186059199124)])
     result = urdfcal.calibrate(robot, session)
     result.write_urdf("ur5_calibrated.urdf")
     print(result.summary())
