@@ -76,3 +76,14 @@ def test_package_is_clean_under_mypy():
     assert (root / "urdfcal" / "py.typed").exists()
     run = subprocess.run([sys.executable, "-m", "mypy"], cwd=root, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout[-3000:]
+
+
+def test_write_urdf_refusal_names_the_path_once(tmp_path, ur5):
+    s = simulate.simulate_session(ur5, np.random.default_rng(4), points=3, orientations=8)
+    d = simulate.all_distances(s)[0]
+    result = urdfcal.calibrate(ur5, s.dataset.with_distances([d]))
+    out = tmp_path / "cal.urdf"
+    out.write_text("mine")
+    with pytest.raises(urdfcal.UrdfcalError) as err:
+        result.write_urdf(out)
+    assert str(err.value).count(str(out)) == 1 and "exists" in str(err.value) and out.read_text() == "mine"

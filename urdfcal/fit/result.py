@@ -225,7 +225,7 @@ class CalibratedModel:
 
         path = Path(path)
         with OutputPlan([*self.robot.source_files, *inputs], force=force) as plan:
-            plan.file(path, str(path))
+            plan.file(path, "write_urdf")  # messages: "write_urdf PATH: ..." (the path once)
             plan.stage(path, self.urdf(path, tcp_name, provenance))
             plan.publish()
         return path
