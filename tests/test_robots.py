@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -225,3 +226,15 @@ def test_source_files_name_the_inputs(synthetic_urdf):
     robot = load_robot(str(synthetic_urdf), tool_frame="flange")
     assert robot.source_files == (synthetic_urdf.resolve(),)
     assert isinstance(robot.model, pin.Model) and robot.urdf_xml == synthetic_urdf.read_bytes()
+
+
+def test_mistyped_frame_and_joint_names_get_did_you_mean(capsys, tmp_path):
+    """One line, exit 2, naming the closest real names (the URDF's frames, the chain's joints)."""
+    _one_line_error(capsys, ["dh", "ur5", "--tool-frame", "tool00"], "unknown frame 'tool00' in robot 'ur5'; did you mean 'tool0'?")
+    _one_line_error(capsys, ["dh", "panda", "--base-frame", "panda_lnk0"], "did you mean 'panda_link0'")
+    csv = tmp_path / "bad.csv"
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    csv.write_text((examples / "ur5_pivots.csv").read_text().replace("elbow_joint", "elbow_jiont", 1))
+    err = _one_line_error(capsys, ["calibrate", "ur5", "--data", str(csv), "--out", str(tmp_path / "o.urdf")],
+                          "unknown column 'elbow_jiont'")
+    assert err.endswith("did you mean 'elbow_joint'?") and not (tmp_path / "o.urdf").exists()

@@ -19,3 +19,15 @@ class CalibrationError(UrdfcalError):
 
 class OutputError(UrdfcalError):
     """An output path cannot be written as asked (exists, is an input, not a regular file...)."""
+
+
+def did_you_mean(name: str, candidates) -> str:
+    """``"; did you mean 'x'?"`` for the candidate names closest to a mistyped ``name`` (case
+    ignored; up to two), or ``""`` when none is close. For the one-line messages above."""
+    import difflib  # only for a message
+
+    by_lower: dict[str, str] = {}
+    for c in candidates:
+        by_lower.setdefault(str(c).lower(), str(c))
+    close = difflib.get_close_matches(str(name).lower(), list(by_lower), n=2, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""

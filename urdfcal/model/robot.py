@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import RobotError
+from ..errors import RobotError, did_you_mean
 from .packages import PackageResolver
 from .ur_dh import URTable
 from .xmlsafe import (
@@ -130,7 +130,7 @@ def check_tolerance_joints(spec: ToleranceSpec, joint_names: list[str], where: s
     for name in spec.joints:
         if name not in joint_names:
             raise RobotError(f"{where}: tolerance override for '{name}', which is no joint of the chain "
-                             f"(chain joints: {', '.join(joint_names)})")
+                             f"(chain joints: {', '.join(joint_names)}){did_you_mean(name, joint_names)}")
 
 
 @dataclass(frozen=True)
@@ -302,7 +302,7 @@ def find_frame(model: pin.Model, name: str) -> int:
         return int(model.getFrameId(name, pin.FrameType.BODY))
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
     if not matches:
-        raise RobotError(f"unknown frame '{name}' in robot '{model.name}'")
+        raise RobotError(f"unknown frame '{name}' in robot '{model.name}'{did_you_mean(name, [f.name for f in model.frames])}")
     bodies = [i for i in matches if model.frames[i].type == pin.FrameType.BODY]
     return (bodies or matches)[0]
 
@@ -649,7 +649,7 @@ def _make_robot(name, urdf_path, packages, model, base, tool, joint_values) -> R
     q_ref = pin.neutral(model)
     for jname, value in joint_values.items():
         if not model.existJointName(jname):
-            raise RobotError(f"profile sets unknown joint '{jname}'")
+            raise RobotError(f"profile sets unknown joint '{jname}'{did_you_mean(jname, list(model.names)[1:])}")
         jid = model.getJointId(jname)
         if jid in path:
             continue

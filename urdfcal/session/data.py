@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -436,7 +436,8 @@ def _check_header(header, joint_names, where, lineno, other_joints=frozenset()) 
         named = ", ".join(f"'{_short(u)}'" for u in unknown[:5]) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
         word = "column" if len(unknown) == 1 else "columns"
         raise DataError(f"{where}:{lineno}: unknown {word} {named}: neither a chain joint, another joint of the URDF "
-                        f"nor a time column (chain joints: {', '.join(joint_names)})")
+                        f"nor a time column (chain joints: {', '.join(joint_names)})"
+                        f"{did_you_mean(unknown[0], [*joint_names, *other_joints])}")
     missing = [j for j in joint_names if j not in header]
     if missing:
         raise DataError(f"{where}:{lineno}: chain joint '{missing[0]}' has no column")
