@@ -318,3 +318,27 @@ def test_progress_line_only_on_a_terminal_and_after_a_second():
     assert line.count("#") == round(0.75 * BAR_WIDTH) and line.count("#") + line.count("-") == BAR_WIDTH
     bar.close()
     assert tty.getvalue().endswith("\r" + " " * (len(line) - 1) + "\r")
+
+
+def test_help_lists_commands_in_workflow_order_with_an_example_each(capsys):
+    """urdfcal --help: the sub-commands in a session's order; each command's --help ends with its
+    example, which the parser accepts as written; the robot-loading flags are one group."""
+    import shlex
+
+    from urdfcal.cli.main import EXAMPLES, WORKFLOW, build_parser
+
+    parser = build_parser([])
+    sub = next(a for a in parser._actions if a.dest == "command")
+    listed = list(sub.choices)
+    assert listed == [name for name in WORKFLOW if name in listed] and set(listed) <= set(WORKFLOW)
+    for name in listed:
+        example = EXAMPLES[name]
+        argv = shlex.split(example.split("  (")[0].split(" <")[0])[1:]
+        assert argv[0] == name
+        build_parser(argv).parse_args(argv)  # a usage error would exit 2
+        command = build_parser([name])._subparsers._group_actions[0].choices[name]
+        helptext = command.format_help()
+        assert helptext.rstrip().endswith(example), helptext[-300:]
+        if "--tool-frame" in helptext and name != "demo":
+            group = helptext.split("robot model:", 1)
+            assert len(group) == 2 and "--tool-frame" in group[1] and "--package-dir" in group[1], name

@@ -67,16 +67,17 @@ def add_robot_args(p: argparse.ArgumentParser, html: bool = True) -> None:
     """The robot positional argument, its frames and the file-resolution options
     (``--allow-mesh-dir`` only where the command can write an HTML page: ``html``)."""
     p.add_argument("robot", help="URDF or xacro path, profile (urdfcal/robots/*.toml or its name) or example-robot-data name")
-    p.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
-    p.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
-    p.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR",
+    g = p.add_argument_group("robot model", "how ROBOT is read (the defaults suit the shipped profiles)")
+    g.add_argument("--base-frame", help="frame the chain starts at (default: the profile's or the URDF root)")
+    g.add_argument("--tool-frame", help="frame the tool is fixed to (default: the profile's)")
+    g.add_argument("--package-dir", action="append", default=[], metavar="NAME=DIR",
                    help="folder of ROS package NAME, for package://NAME/... and $(find NAME) (repeatable)")
-    p.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
+    g.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
                    help="argument of a .xacro robot (repeatable)")
     if html:
-        p.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
+        g.add_argument("--allow-mesh-dir", action="append", default=[], type=Path, metavar="DIR",
                        help="also inline meshes from DIR in an --html page (repeatable)")
-    p.add_argument("--kinematics", type=Path, metavar="YAML",
+    g.add_argument("--kinematics", type=Path, metavar="YAML",
                    help="UR profiles (e-Series and ur3, ur5, ur10): the controller's factory calibration (UR kinematics YAML, "
                         "as export --format ur-kinematics writes) as the nominal robot")
 

@@ -59,6 +59,43 @@ COMMANDS = {
 """Sub-command name -> the module in this package that registers and runs it."""
 
 
+WORKFLOW = ("plan", "record", "assess", "calibrate", "check", "view", "export", "evaluate", "import-bag",
+            "import-stream", "import-sockets", "simulate", "demo", "dh")
+"""The order ``urdfcal --help`` lists the sub-commands in: a session's workflow, then the tools."""
+
+EXAMPLES = {
+    "plan": "urdfcal plan ur5e --tcp 0 0 0.1 --points 3 --orientations 8 --out plan.csv",
+    "record": "urdfcal record ur5e --source stdin --plan plan.csv --out session.csv < joint_states.csv",
+    "assess": "urdfcal assess ur5e --data session.csv --distance p0 p1 0.05",
+    "calibrate": "urdfcal calibrate ur5e --data session.csv --distance p0 p1 0.05 --out calibrated.urdf --report-html report.html",
+    "view": "urdfcal view ur5e --data session.csv --calibrated calibrated.urdf --html view.html",
+    "export": "urdfcal export ur5e --calibrated calibrated.urdf --format ur-kinematics --out calibration.yaml",
+    "evaluate": "urdfcal evaluate ur5e --data other_session.csv --calibrated calibrated.urdf --distance p0 p1 0.05",
+    "import-bag": "urdfcal import-bag ur5e session.bag --topic /joint_states --out session.csv",
+    "import-stream": "urdfcal import-stream ur5e joint_states.csv --out session.csv",
+    "import-sockets": "urdfcal import-sockets plate_a plate_b --joints j1,j2,j3,j4,j5,j6 --distance 0.05 --out session.csv "
+                      "--distances-out distances.csv",
+    "simulate": "urdfcal simulate ur5e --out sim   (then: urdfcal calibrate ur5e --data sim/data.csv ...)",
+    "demo": "urdfcal demo",
+    "dh": "urdfcal dh ur5e --convention craig",
+}
+"""One example per sub-command, shown at the end of its --help."""
+
+
+def _in_workflow_order(sub, parsers: dict) -> None:
+    """List the sub-commands in WORKFLOW order (help and usage) and give each its example."""
+    rank = {name: k for k, name in enumerate(WORKFLOW)}
+    key = lambda name: (rank.get(name, len(rank)), name)  # noqa: E731
+    sub._choices_actions.sort(key=lambda action: key(action.dest))
+    ordered = sorted(parsers.items(), key=lambda item: key(item[0]))
+    parsers.clear()
+    parsers.update(ordered)  # the same dict argparse reads the usage line and the commands from
+    for name, command in parsers.items():
+        if name in EXAMPLES and command.epilog is None:
+            command.epilog = f"example:\n  {EXAMPLES[name]}"
+            command.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` naming a sub-command, only that command's module is imported
     (a ``calibrate`` process loads nothing of the bag reader, the planner or the viewer)."""
@@ -71,6 +108,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         module = importlib.import_module(f".{name}", __package__)
         # a module of many commands may add just the one that runs (its REGISTER table)
         getattr(module, "REGISTER", {}).get(named, module.register)(sub)
+    _in_workflow_order(sub, sub.choices)
     return parser
 
 
