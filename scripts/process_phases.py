@@ -3,8 +3,9 @@
 Simulates the 48-sample session of scripts/benchmark.py (4 points x 12, one known distance),
 writes it as a pivot CSV, then in a fresh process follows ``cmd_calibrate`` step by step:
 importing numpy and pinocchio (the import floor's work), the CLI package and its parser, the
-library modules calibrate uses, ``load_robot``, reading the session, ``calibrate()`` (its MAP
-stage and ``_finish`` shown apart) and the report and URDF text. Each phase is the best of
+library modules calibrate uses, ``load_robot``, reading the session, ``calibrate()`` (by stage:
+screening at nominal, the fit (setup and the ML LM), the robust stage, the MAP stage, the
+cross-validation, and the judging: uncertainty and verdict) and the report and URDF text (write). Each phase is the best of
 ``--repeats`` fresh processes (cold: the first calibration of the process), in ms. As the CLI
 runs: one BLAS thread, urdfcal's bytecode cached (compiled first, as pip does).
 
@@ -43,18 +44,25 @@ robot = load_robot(args.robot, args.base_frame, args.tool_frame, robot_options(a
 t.append(time.perf_counter())
 ds = load_session(args, robot)
 t.append(time.perf_counter())
+from urdfcal.fit import crossval
 inner = {}
-for name in ("_map_stage", "_finish"):
-    f = getattr(calibration, name)
+for module, name in ((calibration, "screen_rows"), (calibration, "robust_fit"), (calibration, "_map_stage"),
+                     (calibration, "_finish"), (crossval, "cross_validate")):
+    f = getattr(module, name)
     def timed(*p, _f=f, _n=name, **k):
         s = time.perf_counter()
         try:
             return _f(*p, **k)
         finally:
             inner[_n] = inner.get(_n, 0.0) + time.perf_counter() - s
-    setattr(calibration, name, timed)
+    setattr(module, name, timed)
+s0 = time.perf_counter()
 result = calibration.calibrate(robot, ds)
 t.append(time.perf_counter())
+whole = t[-1] - s0
+g = lambda n: inner.get(n, 0.0)
+stages = [g("screen_rows"), whole - g("screen_rows") - g("robust_fit") - g("_finish"), g("robust_fit"), g("_map_stage"),
+          g("cross_validate"), g("_finish") - g("_map_stage") - g("cross_validate")]
 report = build_report(robot, ds, result)
 model, T = calibrated_model(robot, result.model.chain, result.model.params)
 render_model_urdf(robot, model, T, result.model.tcp, args.out, args.tcp_frame, provenance="x")
@@ -62,11 +70,13 @@ summary_lines(report)
 t.append(time.perf_counter())
 steps = [1e3 * (y - x) for x, y in zip(t, t[1:])]
 import json
-print(json.dumps(steps + [1e3 * inner["_map_stage"], 1e3 * (inner["_finish"] - inner["_map_stage"])]))
+print(json.dumps(steps + [1e3 * x for x in stages]))
 """
 
 PHASES = ["import numpy + pinocchio", "CLI package + parser", "library imports", "load_robot", "read session",
-          "calibrate()", "report + URDF text", "  calibrate: MAP stage", "  calibrate: _finish after MAP"]
+          "calibrate()", "report + URDF text (write)", "  calibrate: screen at nominal", "  calibrate: fit (setup + ML LM)",
+          "  calibrate: robust (weights, gross rows)", "  calibrate: MAP stage", "  calibrate: cross-validation",
+          "  calibrate: judge (uncertainty, verdict)"]
 
 
 def main() -> None:
@@ -95,8 +105,8 @@ def main() -> None:
     best = np.min(np.array(runs), axis=0)
     print(f"{args.arm}, 48 samples: phases of a calibrate process [ms], best of {args.repeats} fresh processes")
     for name, ms in zip(PHASES, best):
-        print(f"{name:<32} {ms:8.1f}")
-    print(f"{'urdfcal on top of the floor':<32} {best[1:7].sum():8.1f}")
+        print(f"{name:<42} {ms:8.1f}")
+    print(f"{'urdfcal on top of the floor':<42} {best[1:7].sum():8.1f}")
 
 
 if __name__ == "__main__":
