@@ -292,3 +292,24 @@ def test_scaled_mesh_is_sent_once_in_metres(tmp_path):
     # k from the 1-2-5 series: the RMS scatter here is 1 mm, the scene radius ~0.2 m
     assert built.magnification in {m * 10.0**e for e in range(0, 4) for m in (1, 2, 5)}
     assert 0.3 <= built.magnification * viz.overall_rms(tips, scene.group, 2) / (0.1 * 0.2) <= 3
+
+
+def test_primitive_shapes_lower_as_pinocchios_meshcat_viewer_does():
+    """primitive_object (written out: Pinocchio's viewer module imports trimesh and viser) against
+    pinocchio.visualize's loadPrimitive + meshcat's lowering: the same three.js geometry and matrix."""
+    import coal
+    import meshcat.geometry as mg
+    import pinocchio as pin
+    from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+
+    shapes = [coal.Box(0.1, 0.2, 0.3), coal.Sphere(0.05), coal.Cylinder(0.04, 0.3), coal.Cone(0.05, 0.2)]
+    for k, shape in enumerate(shapes):
+        obj = pin.GeometryObject(f"s{k}", 0, pin.SE3.Identity(), shape)
+        ours, ref = viz.primitive_object(obj, 0x123456), mg.Mesh(loadPrimitive(obj), mg.MeshLambertMaterial(color=0x123456)).lower()
+        a, b = ours["geometries"][0], ref["geometries"][0]
+        assert a["type"] == b["type"] and {k for k in a if k != "uuid"} <= set(b), (a, b)
+        for key in a:
+            if key not in ("uuid", "type"):
+                assert np.allclose(a[key], b[key]), (key, a[key], b[key])
+        np.testing.assert_allclose(ours["object"]["matrix"], np.array(ref["object"]["matrix"], dtype=float))
+        assert ours["materials"][0]["color"] == 0x123456

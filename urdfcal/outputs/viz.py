@@ -522,14 +522,36 @@ def mesh_object(mesh: MeshData, color: int, name: str) -> dict:
                        "matrix": list(np.eye(4).ravel())}}
 
 
-def primitive_object(geometry_object, color: int) -> dict | None:
-    import meshcat.geometry as mg
-    from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+_Y_TO_Z = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+"""three.js cylinders run along y, URDF ones along z: a quarter turn about x."""
 
-    shape = loadPrimitive(geometry_object)
-    if shape is None:
+
+def primitive_object(geometry_object, color: int) -> dict | None:
+    """three.js JSON of a primitive shape (box, sphere, cylinder; a cone, and a capsule as its
+    cylinder, as Pinocchio's meshcat viewer draws them), or None for another kind of geometry.
+    Written here: Pinocchio's viewer module imports trimesh and viser (over a second)."""
+    import coal
+
+    g = geometry_object.geometry
+    name = f"shape-{geometry_object.name}"
+    matrix = np.eye(4)
+    if isinstance(g, coal.Box):
+        w, h, d = (2.0 * np.asarray(g.halfSide, dtype=float)).tolist()
+        geometry = {"type": "BoxGeometry", "width": w, "height": h, "depth": d}
+    elif isinstance(g, coal.Sphere):
+        geometry = {"type": "SphereGeometry", "radius": float(g.radius), "widthSegments": 20, "heightSegments": 20}
+    elif isinstance(g, (coal.Cylinder, coal.Capsule, coal.Cone)):
+        bottom = 0.0 if isinstance(g, coal.Cone) else float(g.radius)  # (a cone: as Pinocchio's viewer draws it)
+        geometry = {"type": "CylinderGeometry", "radiusTop": float(g.radius), "radiusBottom": bottom,
+                    "height": 2.0 * float(g.halfLength), "radialSegments": 50}
+        matrix = _Y_TO_Z
+    else:
         return None
-    return mg.Mesh(shape, mg.MeshLambertMaterial(color=color)).lower()
+    geometry["uuid"] = name + "-geometry"
+    material = {"uuid": name + "-material", "type": "MeshLambertMaterial", "color": color}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [geometry], "materials": [material],
+            "object": {"uuid": name, "type": "Mesh", "geometry": geometry["uuid"], "material": material["uuid"],
+                       "matrix": matrix.ravel().tolist()}}  # as meshcat lowers it (a cylinder is symmetric)
 
 
 def sphere_object(color: int, opacity: float = 1.0) -> dict:
