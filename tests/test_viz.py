@@ -313,3 +313,11 @@ def test_primitive_shapes_lower_as_pinocchios_meshcat_viewer_does():
                 assert np.allclose(a[key], b[key]), (key, a[key], b[key])
         np.testing.assert_allclose(ours["object"]["matrix"], np.array(ref["object"]["matrix"], dtype=float))
         assert ours["materials"][0]["color"] == 0x123456
+
+
+def test_generated_ur_arms_say_they_are_drawn_as_cylinders():
+    robot = load_robot("ur5e")
+    notes = viz.mesh_notes(robot)
+    assert any("ur5e is drawn with plain cylinders" in n for n in notes)
+    assert all(mesh is None for _, mesh in viz.visual_parts(robot, robot.model))  # no meshes indeed
+    assert not any("cylinders" in n for n in viz.mesh_notes(load_robot("ur5")))  # example-robot-data's meshes

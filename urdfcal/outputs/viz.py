@@ -249,6 +249,9 @@ def mesh_notes(robot: Robot) -> list[str]:
     """One line per kind of mesh the view cannot show (for the command to print), or none."""
     desc = visual_description(robot)
     notes = []
+    if robot.urdf_path.suffix.lower() == ".toml":  # a URDF generated from a profile's UR DH table
+        notes.append(f"view: {robot.name} is drawn with plain cylinders: its URDF is generated from UR's DH table "
+                     "(no meshes; for ur_description's, pass its URDF)")
     if desc.unresolved:
         names = sorted({uri[len("package://"):].partition("/")[0] for uri in desc.unresolved if uri.startswith("package://")})
         where = ", ".join(f"--package-dir {n}=DIR" for n in names) or "--package-dir NAME=DIR"
