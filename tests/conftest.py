@@ -9,9 +9,12 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # the suite's decimated meshes (urdfcal.outputs.viz.mesh_cache_dir) go to a folder of its own, not the user's
 if "URDFCAL_CACHE_DIR" not in os.environ:
+    import atexit
+    import shutil
     import tempfile
 
     os.environ["URDFCAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="urdfcal-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["URDFCAL_CACHE_DIR"], ignore_errors=True)
 
 import numpy as np  # noqa: E402
 import pinocchio as pin
