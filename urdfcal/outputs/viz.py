@@ -364,48 +364,54 @@ def _for_cache(mesh: MeshData) -> MeshData:
     return decimate(mesh, CACHE_CELL_FRACTION * extent) if extent > 0 else mesh
 
 
-def visual_parts(robot: Robot, model: pin.Model) -> list[tuple[pin.GeometryObject, MeshData | None]]:
+def visual_parts(robot: Robot, model: pin.Model, use_cache: bool = True) -> list[tuple[pin.GeometryObject, MeshData | None]]:
     """The visual geometry objects of ``model`` (as :func:`visual_geometry`, same order and names)
     with each mesh's vertices and triangles in its link's frame [m] (None for a primitive shape).
 
     Meshes come from the user's cache (:func:`mesh_cache_dir`) when every one is there, decimated
     once (cells of :data:`CACHE_CELL_FRACTION` of the mesh's size): then the URDF is read with
-    placeholder shapes and no mesh file is parsed. Otherwise the files are loaded and the cache
-    filled. A geometry object is matched to its ``<visual>`` by link and order within the link,
-    as Pinocchio reads them."""
+    placeholder shapes and no mesh file is parsed. Otherwise (or with ``use_cache=False``) the
+    files are loaded and the cache filled. A geometry object is matched to its ``<visual>`` by
+    link and order within the link, as Pinocchio reads them; a file load checks the match by the
+    mesh's path, and a cached read falls back to loading the files unless every mesh is matched
+    once."""
     desc = visual_description(robot)
     root = ET.fromstring(desc.xml)
-    keys: dict[tuple[str, int], str | None] = {}
+    keys: dict[tuple[str, int], tuple[str | None, str]] = {}  # (link, visual) -> (cache key, mesh file)
     for link in root.iter("link"):
         for k, visual in enumerate(link.findall("visual")):
             mesh = visual.find("geometry/mesh")
             if mesh is not None:
-                keys[(link.get("name", ""), k)] = _mesh_key(Path(mesh.get("filename", "")), mesh.get("scale", "1 1 1"))
-    cached = {key: _cached_mesh(key) for key in set(keys.values()) if key is not None}
-    if keys and all(key is not None and cached[key] is not None for key in keys.values()):
+                filename = mesh.get("filename", "")
+                keys[(link.get("name", ""), k)] = (_mesh_key(Path(filename), mesh.get("scale", "1 1 1")), filename)
+    cached = {key: _cached_mesh(key) for key, _ in keys.values() if key is not None} if use_cache else {}
+    hit = use_cache and bool(keys) and all(key is not None and cached[key] is not None for key, _ in keys.values())
+    if hit:
         for geometry in root.iter("geometry"):
             for mesh in geometry.findall("mesh"):
                 geometry.remove(mesh)
                 ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
         geom = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.VISUAL)
-        loaded = None
     else:
         geom = visual_geometry(robot, model, ghost=False)
-        loaded = [_mesh_of(obj.geometry) for obj in geom.geometryObjects]
     parts: list[tuple[pin.GeometryObject, MeshData | None]] = []
     seen: dict[int, int] = {}
-    for i, obj in enumerate(geom.geometryObjects):
+    matched = 0
+    for obj in geom.geometryObjects:
         k = seen.get(obj.parentFrame, 0)
         seen[obj.parentFrame] = k + 1
-        key = keys.get((model.frames[obj.parentFrame].name, k))
-        if loaded is None:
+        key, filename = keys.get((model.frames[obj.parentFrame].name, k), (None, ""))
+        if hit:
+            matched += key is not None
             parts.append((obj, cached[key] if key is not None else None))
             continue
-        data = loaded[i]
-        if data is not None and key is not None:
+        data = _mesh_of(obj.geometry)
+        if data is not None and key is not None and obj.meshPath == filename:
             data = _for_cache(data)
             _keep_mesh(key, data)
         parts.append((obj, data))
+    if hit and matched != len(keys):  # the visuals did not pair up as expected: read the files
+        return visual_parts(robot, model, use_cache=False)
     return parts
 
 
