@@ -167,7 +167,8 @@ def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
         raise RuntimeError("mesh loader crashed\nsecond line")
 
     monkeypatch.setattr(viz, "static_page", broken_page)
-    argv = _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots")
+    argv = _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--html", work / "v.html", "--plots", work / "plots",
+                "--verbose")
     rc, err = _run(capsys, argv)
     assert rc == 2 and "[fit]" in err and "--html: cannot build the page" in _one_error(err) and "mesh loader crashed" in err
     assert outputs() == [] and _tree(work) == before
@@ -290,3 +291,55 @@ def test_html_pages_from_calibrate_and_view(work, capsys):
     assert rc == 2 and "exists (use --force" in _one_error(err) and (work / "v.html").read_bytes() == page
     rc, err = _run(capsys, view + ["--force"])
     assert rc == 0 and (work / "v.html").read_bytes() != page
+
+
+def test_progress_line_only_on_a_terminal_and_after_a_second():
+    """cli.progress.StageBar: silent on a pipe; on a terminal nothing in the first second, then one
+    line redrawn in place (the bar's filled share is done/total), cleared by close()."""
+    import io
+
+    from urdfcal.cli.progress import BAR_WIDTH, StageBar
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    now = [0.0]
+    pipe, tty = io.StringIO(), Terminal()
+    quiet, bar = StageBar("plan", pipe, clock=lambda: now[0]), StageBar("plan", tty, clock=lambda: now[0])
+    for b in (quiet, bar):
+        b.update("candidate point 1 of 4", 1, 4)
+    assert pipe.getvalue() == "" and tty.getvalue() == ""
+    now[0] = 1.5
+    for b in (quiet, bar):
+        b.update("candidate point 3 of 4", 3, 4)
+    line = tty.getvalue()
+    assert pipe.getvalue() == "" and line.startswith("\rplan: candidate point 3 of 4 [") and line.endswith("] 3/4")
+    assert line.count("#") == round(0.75 * BAR_WIDTH) and line.count("#") + line.count("-") == BAR_WIDTH
+    bar.close()
+    assert tty.getvalue().endswith("\r" + " " * (len(line) - 1) + "\r")
+
+
+def test_help_lists_commands_in_workflow_order_with_an_example_each(capsys):
+    """urdfcal --help: the sub-commands in a session's order; each command's --help ends with its
+    example, which the parser accepts as written; the robot-loading flags are one group."""
+    import shlex
+
+    from urdfcal.cli.main import EXAMPLES, WORKFLOW, build_parser
+
+    parser = build_parser([])
+    sub = next(a for a in parser._actions if a.dest == "command")
+    listed = list(sub.choices)
+    assert listed == [name for name in WORKFLOW if name in listed] and set(listed) <= set(WORKFLOW)
+    assert set(listed) <= set(EXAMPLES)  # every command has its example
+    for name in (n for n in listed if n in EXAMPLES):
+        example = EXAMPLES[name]
+        argv = shlex.split(example.split("  (")[0].split(" <")[0])[1:]
+        assert argv[0] == name
+        build_parser(argv).parse_args(argv)  # a usage error would exit 2
+        command = build_parser([name])._subparsers._group_actions[0].choices[name]
+        helptext = command.format_help()
+        assert helptext.rstrip().endswith(example), helptext[-300:]
+        if "--tool-frame" in helptext and name != "demo":
+            group = helptext.split("robot model:", 1)
+            assert len(group) == 2 and "--tool-frame" in group[1] and "--package-dir" in group[1], name

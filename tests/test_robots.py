@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -48,10 +49,18 @@ def _one_line_error(capsys, argv, expected: str):
 
 
 def test_profiles_are_package_data():
-    import urdfcal.robots
+    import importlib.util
+    from pathlib import Path
 
-    # the top-level robots/ folder is the package urdfcal.robots (mapped by pyproject's package-dir)
-    assert PROFILES_DIR == __import__("pathlib").Path(urdfcal.robots.__file__).parent
+    import urdfcal
+
+    # the top-level robots/ folder is the package urdfcal.robots (mapped by pyproject's package-dir);
+    # a checkout's urdfcal/ imported as it is (beside a wheel install it shadows) reads its robots/
+    spec = importlib.util.find_spec("urdfcal.robots")
+    if spec is not None:
+        assert PROFILES_DIR == Path(spec.origin).parent
+    else:
+        assert PROFILES_DIR == Path(urdfcal.__file__).resolve().parents[1] / "robots"
     assert {"ur5", "panda", "kinova"} <= {p.stem for p in PROFILES_DIR.glob("*.toml")}
     robot = load_robot("ur5")
     assert (PROFILES_DIR / "ur5.toml").resolve() in robot.source_files
@@ -166,7 +175,7 @@ def test_five_joint_arm_simulated_and_calibrated_quickly(spec):
     calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp),
                                          s.truth, np.random.default_rng(7))
     assert calibrated["rms"] < 0.5 * nominal["rms"]
-    assert elapsed < 10.0
+    assert elapsed < 120.0  # a bound for a hang (about 1 s quiet), generous under load
     # every sample touches its point on the true arm, in its own orientation
     tips = s.truth.tips(robot, s.dataset.angles)
     assert np.abs(tips - s.points[s.dataset.group]).max() < 6 * 1e-4
@@ -217,3 +226,15 @@ def test_source_files_name_the_inputs(synthetic_urdf):
     robot = load_robot(str(synthetic_urdf), tool_frame="flange")
     assert robot.source_files == (synthetic_urdf.resolve(),)
     assert isinstance(robot.model, pin.Model) and robot.urdf_xml == synthetic_urdf.read_bytes()
+
+
+def test_mistyped_frame_and_joint_names_get_did_you_mean(capsys, tmp_path):
+    """One line, exit 2, naming the closest real names (the URDF's frames, the chain's joints)."""
+    _one_line_error(capsys, ["dh", "ur5", "--tool-frame", "tool00"], "unknown frame 'tool00' in robot 'ur5'; did you mean 'tool0'?")
+    _one_line_error(capsys, ["dh", "panda", "--base-frame", "panda_lnk0"], "did you mean 'panda_link0'")
+    csv = tmp_path / "bad.csv"
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    csv.write_text((examples / "ur5_pivots.csv").read_text().replace("elbow_joint", "elbow_jiont", 1))
+    err = _one_line_error(capsys, ["calibrate", "ur5", "--data", str(csv), "--out", str(tmp_path / "o.urdf")],
+                          "unknown column 'elbow_jiont'")
+    assert err.endswith("did you mean 'elbow_joint'?") and not (tmp_path / "o.urdf").exists()

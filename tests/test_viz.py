@@ -149,6 +149,44 @@ def test_ur5_page_is_light(calibrated_ur5):
     assert small.faces.max() < len(small.vertices) and np.all(np.ptp(np.sort(small.faces, 1), axis=1) > 0)
 
 
+def test_meshes_are_decimated_once_and_read_back_from_the_cache(monkeypatch, tmp_path):
+    """visual_parts against Pinocchio's own load of the URDF (visual_geometry): the same objects,
+    links and placements, each mesh within a cache cell of the file's triangles; a second call
+    reads the cache (one entry per mesh file) and parses no mesh file, with identical meshes."""
+    from scipy.spatial import cKDTree
+
+    monkeypatch.setenv("URDFCAL_CACHE_DIR", str(tmp_path))
+    robot = load_robot("ur5")
+    reference = viz.visual_geometry(robot, robot.model, ghost=False).geometryObjects
+    first = viz.visual_parts(robot, robot.model)
+    entries = sorted(p.name for p in viz.mesh_cache_dir().iterdir())
+    assert len(entries) == len({o.meshPath for o in reference}) == 7 and all(e.endswith(".npz") for e in entries)
+    assert [o.name for o, _ in first] == [o.name for o in reference]
+    for (obj, mesh), ref in zip(first, reference):
+        assert obj.parentJoint == ref.parentJoint and obj.placement.isApprox(ref.placement)
+        full = viz._mesh_of(ref.geometry)
+        extent = float(np.ptp(full.vertices, axis=0).max())
+        d, _ = cKDTree(mesh.vertices).query(full.vertices[np.unique(full.faces)])
+        assert d.max() <= viz.CACHE_CELL_FRACTION * extent * np.sqrt(3) + 1e-6
+        assert len(mesh.faces) <= len(full.faces)
+
+    def no_mesh_files(*args, **kwargs):
+        raise AssertionError("a mesh file was parsed although every mesh is in the cache")
+
+    monkeypatch.setattr(viz, "visual_geometry", no_mesh_files)
+    second = viz.visual_parts(robot, robot.model)
+    assert [o.name for o, _ in second] == [o.name for o, _ in first]
+    for (a, ma), (b, mb) in zip(first, second):
+        assert a.parentJoint == b.parentJoint and a.placement.isApprox(b.placement)
+        np.testing.assert_array_equal(ma.vertices, mb.vertices)
+        np.testing.assert_array_equal(ma.faces, mb.faces)
+    mesh_file = tmp_path / "m.stl"
+    mesh_file.write_bytes(b"solid x\nendsolid x\n")
+    key = viz._mesh_key(mesh_file, "1 1 1")
+    mesh_file.write_bytes(b"solid y\nendsolid y\n")
+    assert viz._mesh_key(mesh_file, "1 1 1") != key != viz._mesh_key(mesh_file, "2 2 2")  # a changed file: a new entry
+
+
 def test_plots_are_rendered_with_literal_labels(calibrated_ur5):
     from PIL import Image
 
@@ -254,3 +292,32 @@ def test_scaled_mesh_is_sent_once_in_metres(tmp_path):
     # k from the 1-2-5 series: the RMS scatter here is 1 mm, the scene radius ~0.2 m
     assert built.magnification in {m * 10.0**e for e in range(0, 4) for m in (1, 2, 5)}
     assert 0.3 <= built.magnification * viz.overall_rms(tips, scene.group, 2) / (0.1 * 0.2) <= 3
+
+
+def test_primitive_shapes_lower_as_pinocchios_meshcat_viewer_does():
+    """primitive_object (written out: Pinocchio's viewer module imports trimesh and viser) against
+    pinocchio.visualize's loadPrimitive + meshcat's lowering: the same three.js geometry and matrix."""
+    import coal
+    import meshcat.geometry as mg
+    import pinocchio as pin
+    from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+
+    shapes = [coal.Box(0.1, 0.2, 0.3), coal.Sphere(0.05), coal.Cylinder(0.04, 0.3), coal.Cone(0.05, 0.2)]
+    for k, shape in enumerate(shapes):
+        obj = pin.GeometryObject(f"s{k}", 0, pin.SE3.Identity(), shape)
+        ours, ref = viz.primitive_object(obj, 0x123456), mg.Mesh(loadPrimitive(obj), mg.MeshLambertMaterial(color=0x123456)).lower()
+        a, b = ours["geometries"][0], ref["geometries"][0]
+        assert a["type"] == b["type"] and {k for k in a if k != "uuid"} <= set(b), (a, b)
+        for key in a:
+            if key not in ("uuid", "type"):
+                assert np.allclose(a[key], b[key]), (key, a[key], b[key])
+        np.testing.assert_allclose(ours["object"]["matrix"], np.array(ref["object"]["matrix"], dtype=float))
+        assert ours["materials"][0]["color"] == 0x123456
+
+
+def test_generated_ur_arms_say_they_are_drawn_as_cylinders():
+    robot = load_robot("ur5e")
+    notes = viz.mesh_notes(robot)
+    assert any("ur5e is drawn with plain cylinders" in n for n in notes)
+    assert all(mesh is None for _, mesh in viz.visual_parts(robot, robot.model))  # no meshes indeed
+    assert not any("cylinders" in n for n in viz.mesh_notes(load_robot("ur5")))  # example-robot-data's meshes

@@ -52,6 +52,9 @@ def _register_calibrate(sub) -> None:
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
     p.add_argument("--report-html", type=output_file, help="one self-contained HTML report: numbers, plots and the 3-D view")
+    p.add_argument("--verbose", action="store_true",
+                   help="print each accepted LM step on stderr (stage, kinematics passes, cost); without it a "
+                        "terminal shows one progress line")
     p.set_defaults(func=cmd_calibrate)
 
 
@@ -256,8 +259,23 @@ def _provenance(data_name: str, report: dict) -> str:
             f"predicted tip error {report['predicted_tip_rms_mm']:.4f} mm RMS")
 
 
-def _progress(stage: str, iteration: int, cost: float) -> None:
-    print(f"[{stage}] iteration {iteration:3d}  cost {cost:.6e}", file=sys.stderr)
+class _FitProgress:
+    """calibrate's progress: with ``verbose`` a stderr line per accepted LM step (stage, the
+    kinematics passes so far, the cost); otherwise a bar on a terminal (cli.progress)."""
+
+    def __init__(self, verbose: bool = False):
+        from .progress import StageBar
+
+        self.verbose, self.bar = verbose, StageBar("calibrate")
+        if verbose:
+            print("[stage] kinematics passes so far (all stages), cost = 1/2 sum of squared residuals after each "
+                  "accepted LM step", file=sys.stderr)
+
+    def __call__(self, stage: str, passes: int, cost: float) -> None:
+        if self.verbose:
+            print(f"[{stage}] pass {passes:3d}  cost {cost:.6e}", file=sys.stderr)
+        else:
+            self.bar.update(f"{stage} stage", detail=f"{passes} kinematics passes, cost {cost:.3g}")
 
 
 def cmd_calibrate(args) -> int:
@@ -282,7 +300,8 @@ def cmd_calibrate(args) -> int:
         _write_not_better(args)
         if args.write_not_better and args.require_good:
             raise UrdfcalError("--write-not-better and --require-good contradict each other: give one of them")
-        result = _judged(robot, ds, prior, args)
+        progress = _FitProgress(getattr(args, "verbose", False))
+        result = _judged(robot, ds, prior, args, progress)
         report = build_report(robot, ds, result)
         _check_verdict(args, result.quality)
         model, T_jointn_tool = calibrated_model(robot, result.model.chain, result.model.params)
@@ -293,21 +312,26 @@ def cmd_calibrate(args) -> int:
         if args.html or args.report_html:
             from ..outputs import viz
 
+            progress.bar.update("the 3-D page")
             sample = min(args.sample, result.dataset.n_samples - 1)  # outlier rows may have gone
             scene, model = viz.scene_data(robot, result.dataset, result=result, sample=sample)
             page = _static_page(robot, model, scene, args.data.name)
             if args.html:
                 plan.stage(args.html, page)
-        if args.plots or args.report_html:
+        if args.plots:
+            progress.bar.update("the plots")
             pngs = _plot_pngs(robot, result)
             for path in plot_paths:
                 plan.stage(path, pngs[path.name])
         if args.report_html:
             from ..outputs.report_page import render_report_page
+            from ..outputs.svg_plots import render_svg_plots
             from ..outputs.viz import page_title
 
-            plan.stage(args.report_html, render_report_page(report, pngs, page, page_title(robot, args.data.name)))
+            svgs = render_svg_plots(*_plot_arguments(result))  # drawn directly: no matplotlib for the page
+            plan.stage(args.report_html, render_report_page(report, svgs, page, page_title(robot, args.data.name)))
         plan.publish()
+    progress.bar.close()
     for line in summary_lines(report, str(args.report) if args.report else None):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
@@ -331,12 +355,12 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _judged(robot, ds, prior, args):
+def _judged(robot, ds, prior, args, progress=None):
     """The calibration and its verdict, as every command judges (:mod:`urdfcal.fit.judge`); a
     session calibrate refuses is the verdict ``REFUSED`` (exit 2, nothing written)."""
     from ..fit.judge import judge_session
 
-    judged = judge_session(robot, ds, prior, compliance=args.compliance, progress=_progress)
+    judged = judge_session(robot, ds, prior, compliance=args.compliance, progress=progress)
     if judged.result is None:
         raise CalibrationError(f"{args.data}: verdict: {judged.line()}")
     return judged.result
@@ -360,14 +384,18 @@ def _write_not_better(args) -> None:
         args.write_not_better = True
 
 
+def _plot_arguments(result) -> tuple:
+    """What the plots draw of a calibration result (the one place the plots read result fields)."""
+    angles = result.dataset.angles
+    return (result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after, result.model.nominal_tips(angles),
+            result.model.tips(angles), result.dataset.group, result.solve.history)
+
+
 def _plot_pngs(robot, result) -> dict[str, bytes]:
-    """The PNG plots of a calibration result (the one place the plots read result fields)."""
+    """The PNG plots of a calibration result (``--plots``: matplotlib, Agg)."""
     from ..outputs.plots import render_plots
 
-    angles = result.dataset.angles
-    return render_plots(result.dataset.labels, result.scatter.rms_before, result.scatter.rms_after,
-                        result.model.nominal_tips(angles), result.model.tips(angles), result.dataset.group,
-                        result.solve.history)
+    return render_plots(*_plot_arguments(result))
 
 
 def cmd_view(args) -> int:
@@ -571,7 +599,7 @@ def cmd_demo(args) -> int:
             print(f"simulated {robot.name}: {ds.n_samples} samples on {ds.n_points} points, "
                   f"touch noise {args.touch_mm} mm, encoder noise {args.encoder_urad} urad; known distance(s) "
                   + ", ".join(f"{d['a']}-{d['b']}" for d in chosen))
-            result = calibrate(robot, ds, progress=_progress)
+            result = calibrate(robot, ds, progress=None)
             report = build_report(robot, ds, result)
             for line in summary_lines(report, str(report_path)):
                 print(line)
@@ -616,7 +644,7 @@ def cmd_demo_real(args) -> int:
           f"--distance {realdata.SOCKET_SPACING} --out panda_sockets.csv --distances-out panda_distances.csv")
     print("  urdfcal calibrate panda --data panda_sockets.csv --distances panda_distances.csv --out panda_cal.urdf")
     t0 = time.perf_counter()
-    result = calibrate(robot, train, progress=_progress)
+    result = calibrate(robot, train, progress=None)
     wall = time.perf_counter() - t0
     models = {
         "nominal": result.model.nominal_tips,

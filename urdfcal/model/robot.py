@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import RobotError
+from ..errors import RobotError, did_you_mean
 from .franka_kinematics import FrankaTable
 from .packages import PackageResolver
 from .ur_dh import URTable
@@ -36,16 +36,23 @@ from .xmlsafe import (
 )
 
 
-def _package_dir(name: str) -> Path:
+def _package_dir(name: str, checkout: Path | None = None) -> Path:
     """The folder of an installed (non-zipped) package, found without importing it or
-    importlib.resources (which brings zipfile and its readers: ~3 ms of every process)."""
+    importlib.resources (which brings zipfile and its readers: ~3 ms of every process).
+    ``checkout``: where a source checkout keeps it, used when the package is not found (the
+    checkout's ``urdfcal/`` imported as it is, e.g. the tests run from the checkout beside a
+    wheel install, whose ``urdfcal`` the checkout's shadows)."""
     spec = importlib.util.find_spec(name)
-    if spec is None or not spec.submodule_search_locations:
-        raise RobotError(f"the package {name} is not installed: reinstall urdfcal")
-    return Path(next(iter(spec.submodule_search_locations)))
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    if checkout is not None and (checkout / "__init__.py").is_file():
+        return checkout
+    raise RobotError(f"the package {name} is not installed: reinstall urdfcal")
 
 
-PROFILES_DIR = _package_dir("urdfcal.robots")
+PROFILES_DIR = _package_dir("urdfcal.robots", Path(__file__).resolve().parents[2] / "robots")
+"""The robot profiles: the package ``urdfcal.robots`` (the top-level ``robots/`` of the source,
+which the wheel and an editable install map there), or a checkout's ``robots/``."""
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 _CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
@@ -124,7 +131,7 @@ def check_tolerance_joints(spec: ToleranceSpec, joint_names: list[str], where: s
     for name in spec.joints:
         if name not in joint_names:
             raise RobotError(f"{where}: tolerance override for '{name}', which is no joint of the chain "
-                             f"(chain joints: {', '.join(joint_names)})")
+                             f"(chain joints: {', '.join(joint_names)}){did_you_mean(name, joint_names)}")
 
 
 @dataclass(frozen=True)
@@ -140,6 +147,9 @@ class Profile:
     ur_dh: "URTable | None" = None
     tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
     franka: "FrankaTable | None" = None
+    generated: bool = False
+    """True for a profile with a [ur_dh] table and no URDF: the URDF is generated from the table.
+    A profile with both (the CB3 arms) loads its URDF, and its table checks a --kinematics file."""
 
 
 @dataclass(frozen=True)
@@ -396,6 +406,7 @@ def read_profile(path: Path) -> Profile:
         ur_dh=table,
         tolerances=_read_tolerances(raw["tolerances"], Path(path)) if "tolerances" in raw else ToleranceSpec(),
         franka=franka,
+        generated=table is not None and "urdf" not in raw,
     )
 
 
@@ -431,8 +442,8 @@ def _unknown_robot(spec: str) -> RobotError:
     close = difflib.get_close_matches(spec.lower(), list(by_lower), n=3, cutoff=0.6)
     hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
     if re.fullmatch(r"ur\d+e?", lowered):  # no "did you mean": another UR model has other kinematics
-        hint = (f"; the Universal Robots arms are {', '.join(ur_profiles())} (from UR's DH tables) and ur3, ur5, ur10 "
-                "(example-robot-data URDFs); for another model give its URDF (ur_description)")
+        hint = (f"; the Universal Robots arms are {', '.join(ur_profiles())} (UR's DH tables; ur3, ur5, ur10 load "
+                "example-robot-data's URDFs); for another model give its URDF (ur_description)")
     return RobotError(
         f"'{spec}' is neither a URDF file (.urdf, .xacro), a profile ({', '.join(list_profiles())}), "
         f"nor an example-robot-data robot name{hint}"
@@ -526,7 +537,8 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         name, urdf_path = profile.source.stem, profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
         xml, files = franka_description(name, profile.franka, profile.source, options.ur_kinematics)
-    elif profile is not None and profile.ur_dh is not None and profile.source is not None:
+    elif (profile is not None and profile.ur_dh is not None and profile.source is not None
+            and (profile.generated or options.ur_kinematics is not None)):
         name = profile.source.stem
         urdf_path = profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
@@ -693,7 +705,7 @@ def _make_robot(name, urdf_path, packages, model, base, tool, joint_values) -> R
     q_ref = pin.neutral(model)
     for jname, value in joint_values.items():
         if not model.existJointName(jname):
-            raise RobotError(f"profile sets unknown joint '{jname}'")
+            raise RobotError(f"profile sets unknown joint '{jname}'{did_you_mean(jname, list(model.names)[1:])}")
         jid = model.getJointId(jname)
         if jid in path:
             continue

@@ -197,9 +197,9 @@ class LivePage:
         self.robot, self.targets = robot, targets
         self.title = title or f"urdfcal record: {robot.name}"
         self._lock = threading.Lock()
-        self._geom = viz.visual_geometry(robot, robot.model, ghost=False)
+        self._parts = viz.visual_parts(robot, robot.model)  # (geometry object, mesh or None) per visual
         self._data = robot.model.createData()
-        self._names = [f"{i:02d}_{obj.name}".replace("/", "_") for i, obj in enumerate(self._geom.geometryObjects)]
+        self._names = [f"{i:02d}_{obj.name}".replace("/", "_") for i, (obj, _) in enumerate(self._parts)]
         pin.framesForwardKinematics(robot.model, self._data, robot.q_reference)  # the base's place: no chain joint
         self._T_world_base = self._data.oMf[robot.base_frame_id].homogeneous.copy()
         self._version = 0
@@ -224,7 +224,7 @@ class LivePage:
         q = self.robot.configurations(np.asarray(angles, dtype=float))[0]
         pin.forwardKinematics(self.robot.model, self._data, q)
         return {name: _matrix((self._data.oMi[obj.parentJoint] * obj.placement).homogeneous)
-                for name, obj in zip(self._names, self._geom.geometryObjects)}
+                for name, (obj, _) in zip(self._names, self._parts)}
 
     def live(self, angles: np.ndarray) -> None:
         now = time.perf_counter()
@@ -302,10 +302,9 @@ class LivePage:
         commands: list[dict] = []
         boxes = []
         links = []
-        for name, obj in zip(self._names, self._geom.geometryObjects):
-            mesh = viz._mesh_of(obj.geometry)
-            lowered = (viz._mesh_object(viz.decimate(mesh, 1e-3), viz.CALIBRATED_COLOR, f"mesh-{name}") if mesh is not None
-                       else viz._primitive_object(obj, viz.CALIBRATED_COLOR))
+        for name, (obj, mesh) in zip(self._names, self._parts):
+            lowered = (viz.mesh_object(viz.decimate(mesh, 1e-3), viz.CALIBRATED_COLOR, f"mesh-{name}") if mesh is not None
+                       else viz.primitive_object(obj, viz.CALIBRATED_COLOR))
             if lowered is None:
                 continue
             M = data.oMi[obj.parentJoint] * obj.placement
@@ -331,7 +330,7 @@ class LivePage:
             pts = np.vstack([pts, P])
             for g, X in enumerate(P):
                 commands.append({"type": "set_object", "path": f"/meshcat/points/{g}",
-                                 "object": viz._sphere(POINT_COLOURS[g % len(POINT_COLOURS)], 0.5)})
+                                 "object": viz.sphere_object(POINT_COLOURS[g % len(POINT_COLOURS)], 0.5)})
                 commands.append({"type": "set_transform", "path": f"/meshcat/points/{g}",
                                  "matrix": _sphere_matrix(X, 0.5 * TIP_RADIUS)})
         everything = np.vstack([pts, frame_pts])
@@ -344,7 +343,7 @@ class LivePage:
         page_data = {
             "commands": [base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in commands],
             "links": links, "ghost_color": viz.GHOST_COLOR,
-            "spheres": {str(c): viz._sphere(c) for c in POINT_COLOURS},
+            "spheres": {str(c): viz.sphere_object(c) for c in POINT_COLOURS},
             "total": self.targets.n_rows if self.targets is not None else 0,
             "camera": {"target": target.tolist(), "direction": [float(v) for v in direction],
                        "frame": everything.tolist(), "pad": FRAME_PAD},
@@ -361,9 +360,9 @@ class LivePage:
 <div id="urdfcal-points"></div>
 <div class="small">captured tips around each point, scatter &times;{TIP_MAGNIFICATION:g}; ghost: the next planned pose</div>
 <div id="urdfcal-events"></div></div>
-<script>{viz._viewer_js()}</script>
+<script>{viz.viewer_js()}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
-<script type="application/json" id="urdfcal-data">{viz._script_json(page_data)}</script>
+<script type="application/json" id="urdfcal-data">{viz.script_json(page_data)}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """

@@ -18,7 +18,6 @@ bound to 127.0.0.1 only, in a background thread, and serves the page for ``view 
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import io
 import threading
@@ -102,6 +101,8 @@ class LocalServer:
         self._error: BaseException | None = None
 
         def run():
+            import asyncio
+
             asyncio.set_event_loop(asyncio.new_event_loop())
             try:
                 self.bridge = _LocalBridge(host="127.0.0.1", port=port)
@@ -248,6 +249,9 @@ def mesh_notes(robot: Robot) -> list[str]:
     """One line per kind of mesh the view cannot show (for the command to print), or none."""
     desc = visual_description(robot)
     notes = []
+    if robot.urdf_path.suffix.lower() == ".toml":  # a URDF generated from a profile's UR DH table
+        notes.append(f"view: {robot.name} is drawn with plain cylinders: its URDF is generated from UR's DH table "
+                     "(no meshes; for ur_description's, pass its URDF)")
     if desc.unresolved:
         names = sorted({uri[len("package://"):].partition("/")[0] for uri in desc.unresolved if uri.startswith("package://")})
         where = ", ".join(f"--package-dir {n}=DIR" for n in names) or "--package-dir NAME=DIR"
@@ -293,6 +297,122 @@ def visual_geometry(robot: Robot, model: pin.Model, ghost: bool) -> pin.Geometry
             obj.meshPath = ""
             obj.meshColor = GHOST_RGBA
     return geom
+
+
+# --- the meshes, decimated once per file and kept in the user's cache ----------------------------
+
+MESH_CACHE_VERSION = 1
+CACHE_CELL_FRACTION = 1.0 / 1500
+"""A mesh is kept decimated with cells of this fraction of its own largest extent: at most the
+cell the page decimates to (1/1500 of the scene's diagonal, which spans the mesh)."""
+
+
+def mesh_cache_dir() -> Path:
+    """Where decimated meshes are kept between runs: ``$URDFCAL_CACHE_DIR/meshes-v1``, else
+    ``$XDG_CACHE_HOME/urdfcal/meshes-v1`` (default ``~/.cache/urdfcal/meshes-v1``); one ``.npz``
+    per mesh file and scale, named by the SHA-256 of the file's bytes and the scale (a changed
+    file is a new entry). Deleting the folder is always safe."""
+    import os
+
+    own = os.environ.get("URDFCAL_CACHE_DIR")
+    base = Path(own) if own else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "urdfcal"
+    return base / f"meshes-v{MESH_CACHE_VERSION}"
+
+
+def _mesh_key(path: Path, scale: str) -> str | None:
+    import hashlib
+
+    try:
+        digest = hashlib.sha256(Path(path).read_bytes())
+    except OSError:
+        return None
+    digest.update(f"\0scale={scale}".encode())
+    return digest.hexdigest()
+
+
+def _cached_mesh(key: str) -> MeshData | None:
+    try:
+        with np.load(mesh_cache_dir() / f"{key}.npz") as f:
+            return MeshData(np.asarray(f["vertices"], dtype=np.float32), np.asarray(f["faces"], dtype=np.int64))
+    except (OSError, KeyError, ValueError):  # absent, unreadable or cut short: load the file again
+        return None
+
+
+def _keep_mesh(key: str, mesh: MeshData) -> None:
+    """Store ``mesh`` under ``key`` (written to a temporary name, then renamed: a reader never sees
+    half a file); a cache that cannot be written is skipped."""
+    import os
+    import tempfile
+
+    folder = mesh_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, vertices=mesh.vertices, faces=mesh.faces.astype(np.uint32))
+            os.replace(tmp, folder / f"{key}.npz")
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError:
+        pass
+
+
+def _for_cache(mesh: MeshData) -> MeshData:
+    extent = float(np.ptp(mesh.vertices, axis=0).max()) if len(mesh.vertices) else 0.0
+    return decimate(mesh, CACHE_CELL_FRACTION * extent) if extent > 0 else mesh
+
+
+def visual_parts(robot: Robot, model: pin.Model, use_cache: bool = True) -> list[tuple[pin.GeometryObject, MeshData | None]]:
+    """The visual geometry objects of ``model`` (as :func:`visual_geometry`, same order and names)
+    with each mesh's vertices and triangles in its link's frame [m] (None for a primitive shape).
+
+    Meshes come from the user's cache (:func:`mesh_cache_dir`) when every one is there, decimated
+    once (cells of :data:`CACHE_CELL_FRACTION` of the mesh's size): then the URDF is read with
+    placeholder shapes and no mesh file is parsed. Otherwise (or with ``use_cache=False``) the
+    files are loaded and the cache filled. A geometry object is matched to its ``<visual>`` by
+    link and order within the link, as Pinocchio reads them; a file load checks the match by the
+    mesh's path, and a cached read falls back to loading the files unless every mesh is matched
+    once."""
+    desc = visual_description(robot)
+    root = ET.fromstring(desc.xml)
+    keys: dict[tuple[str, int], tuple[str | None, str]] = {}  # (link, visual) -> (cache key, mesh file)
+    for link in root.iter("link"):
+        for k, visual in enumerate(link.findall("visual")):
+            mesh = visual.find("geometry/mesh")
+            if mesh is not None:
+                filename = mesh.get("filename", "")
+                keys[(link.get("name", ""), k)] = (_mesh_key(Path(filename), mesh.get("scale", "1 1 1")), filename)
+    cached = {key: _cached_mesh(key) for key, _ in keys.values() if key is not None} if use_cache else {}
+    hit = use_cache and bool(keys) and all(key is not None and cached[key] is not None for key, _ in keys.values())
+    if hit:
+        for geometry in root.iter("geometry"):
+            for mesh in geometry.findall("mesh"):
+                geometry.remove(mesh)
+                ET.SubElement(geometry, "sphere", radius=repr(MISSING_MESH_RADIUS))
+        geom = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.VISUAL)
+    else:
+        geom = visual_geometry(robot, model, ghost=False)
+    parts: list[tuple[pin.GeometryObject, MeshData | None]] = []
+    seen: dict[int, int] = {}
+    matched = 0
+    for obj in geom.geometryObjects:
+        k = seen.get(obj.parentFrame, 0)
+        seen[obj.parentFrame] = k + 1
+        key, filename = keys.get((model.frames[obj.parentFrame].name, k), (None, ""))
+        if hit:
+            matched += key is not None
+            parts.append((obj, cached[key] if key is not None else None))
+            continue
+        data = _mesh_of(obj.geometry)
+        if data is not None and key is not None and obj.meshPath == filename:
+            data = _for_cache(data)
+            _keep_mesh(key, data)
+        parts.append((obj, data))
+    if hit and matched != len(keys):  # the visuals did not pair up as expected: read the files
+        return visual_parts(robot, model, use_cache=False)
+    return parts
 
 
 # --- the scene -------------------------------------------------------------------------------------
@@ -400,7 +520,7 @@ def _packed(x: np.ndarray) -> dict:
             "normalized": False}
 
 
-def _mesh_object(mesh: MeshData, color: int, name: str) -> dict:
+def mesh_object(mesh: MeshData, color: int, name: str) -> dict:
     """three.js JSON of one indexed mesh (normals are computed by the viewer)."""
     index = mesh.faces.astype(np.uint16 if len(mesh.vertices) < 65536 else np.uint32)
     geometry = {"uuid": f"{name}-geometry", "type": "BufferGeometry",
@@ -411,17 +531,39 @@ def _mesh_object(mesh: MeshData, color: int, name: str) -> dict:
                        "matrix": list(np.eye(4).ravel())}}
 
 
-def _primitive_object(geometry_object, color: int) -> dict | None:
-    import meshcat.geometry as mg
-    from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+_Y_TO_Z = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+"""three.js cylinders run along y, URDF ones along z: a quarter turn about x."""
 
-    shape = loadPrimitive(geometry_object)
-    if shape is None:
+
+def primitive_object(geometry_object, color: int) -> dict | None:
+    """three.js JSON of a primitive shape (box, sphere, cylinder; a cone, and a capsule as its
+    cylinder, as Pinocchio's meshcat viewer draws them), or None for another kind of geometry.
+    Written here: Pinocchio's viewer module imports trimesh and viser (over a second)."""
+    import coal
+
+    g = geometry_object.geometry
+    name = f"shape-{geometry_object.name}"
+    matrix = np.eye(4)
+    if isinstance(g, coal.Box):
+        w, h, d = (2.0 * np.asarray(g.halfSide, dtype=float)).tolist()
+        geometry = {"type": "BoxGeometry", "width": w, "height": h, "depth": d}
+    elif isinstance(g, coal.Sphere):
+        geometry = {"type": "SphereGeometry", "radius": float(g.radius), "widthSegments": 20, "heightSegments": 20}
+    elif isinstance(g, (coal.Cylinder, coal.Capsule, coal.Cone)):
+        bottom = 0.0 if isinstance(g, coal.Cone) else float(g.radius)  # (a cone: as Pinocchio's viewer draws it)
+        geometry = {"type": "CylinderGeometry", "radiusTop": float(g.radius), "radiusBottom": bottom,
+                    "height": 2.0 * float(g.halfLength), "radialSegments": 50}
+        matrix = _Y_TO_Z
+    else:
         return None
-    return mg.Mesh(shape, mg.MeshLambertMaterial(color=color)).lower()
+    geometry["uuid"] = name + "-geometry"
+    material = {"uuid": name + "-material", "type": "MeshLambertMaterial", "color": color}
+    return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [geometry], "materials": [material],
+            "object": {"uuid": name, "type": "Mesh", "geometry": geometry["uuid"], "material": material["uuid"],
+                       "matrix": matrix.ravel().tolist()}}  # as meshcat lowers it (a cylinder is symmetric)
 
 
-def _sphere(color: int, opacity: float = 1.0) -> dict:
+def sphere_object(color: int, opacity: float = 1.0) -> dict:
     """three.js JSON of a unit sphere (scaled by its node's transform)."""
     name = f"sphere-{color:06x}-{opacity:g}"
     geometry = {"uuid": name + "-geometry", "type": "SphereGeometry", "radius": 1.0, "widthSegments": 20, "heightSegments": 14}
@@ -457,11 +599,10 @@ def _pose(M: pin.SE3) -> list:
 def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, magnification: float | None = None) -> ScenePage:
     """The before/after scene: calibrated arm (solid), nominal ghost (one copy of each mesh,
     cloned by the page), magnified tip clouds, points, TCP, grid at the base plane."""
-    geom = visual_geometry(robot, robot.model, ghost=False)
+    meshes = visual_parts(robot, robot.model)
     nominal_data, calibrated_data = robot.model.createData(), calibrated_model.createData()
     pin.forwardKinematics(robot.model, nominal_data, scene.q)
     pin.forwardKinematics(calibrated_model, calibrated_data, scene.q)
-    meshes = [(obj, _mesh_of(obj.geometry)) for obj in geom.geometryObjects]
     boxes = []  # world-frame vertex boxes of the calibrated arm, for framing and decimation
     for obj, mesh in meshes:
         M = calibrated_data.oMi[obj.parentJoint] * obj.placement
@@ -488,8 +629,8 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
     for i, (obj, mesh) in enumerate(meshes):
         name = f"{i:02d}_{obj.name}".replace("/", "_")
         color = CALIBRATED_COLOR if moved[obj.parentJoint] else OTHER_COLOR
-        lowered = (_mesh_object(decimate(mesh, cell), color, f"mesh-{i}") if mesh is not None
-                   else _primitive_object(obj, color))
+        lowered = (mesh_object(decimate(mesh, cell), color, f"mesh-{i}") if mesh is not None
+                   else primitive_object(obj, color))
         if lowered is None:
             continue
         M_cal = calibrated_data.oMi[obj.parentJoint] * obj.placement
@@ -515,12 +656,12 @@ def build_scene(robot: Robot, calibrated_model: pin.Model, scene: SceneData, mag
         offsets = tips - means[scene.group]  # each model around its own point estimate
         for i in map(int, shown):
             add("set_object", f"/meshcat/tips/{model}/{i}",
-                object=_sphere(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
+                object=sphere_object(color, NOMINAL_OPACITY if model == "nominal" else 1.0))
         clouds[model] = {"index": shown.tolist(), "offset": offsets[shown].tolist()}
     for g, p in enumerate(scene.points):
-        add("set_object", f"/meshcat/points/{g}", object=_sphere(POINT))
+        add("set_object", f"/meshcat/points/{g}", object=sphere_object(POINT))
         add("set_transform", f"/meshcat/points/{g}", matrix=_scaled(p, 0.25 * MARKER_FRACTION * k * spread))
-    add("set_object", "/meshcat/tcp", object=_sphere(TCP))
+    add("set_object", "/meshcat/tcp", object=sphere_object(TCP))
     add("set_transform", "/meshcat/tcp", matrix=_scaled(scene.tcp, max(0.004, 0.01 * radius)))
 
     # the grid: at the base plane, cells about a fifth of the scene radius (meshcat's: 0.5 m)
@@ -783,7 +924,7 @@ PAGE_JS = r"""
 """
 
 
-def _script_json(doc) -> str:
+def script_json(doc) -> str:
     """JSON safe inside <script> (no "</" can close it)."""
     import json
 
@@ -800,7 +941,7 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     import umsgpack
 
     built = build_scene(robot, calibrated_model, scene, magnification)
-    viewer_js = _viewer_js()
+    viewer = viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
     shown = built.data["clouds"]["nominal"]["index"]
     legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1, built.data["n_other"])
@@ -808,15 +949,15 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
 <body><div id="meshcat-pane"></div>
 {legend}
-<script>{viewer_js}</script>
+<script>{viewer}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
-<script type="application/json" id="urdfcal-data">{_script_json(data)}</script>
+<script type="application/json" id="urdfcal-data">{script_json(data)}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """
 
 
-def _viewer_js() -> str:
+def viewer_js() -> str:
     """meshcat's viewer bundle (three.js included), found without importing meshcat (IPython)."""
     import importlib.util
     from pathlib import Path
