@@ -333,7 +333,8 @@ def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
     """record --serve, fed the simulated operator's stream hold by hold (stdin, as a pipe from a
     robot would): after each row the page shows the progress counted up, the ghost shows the next
     planned pose while rows are missing and goes when the plan is complete, tips appear per point,
-    the plot gains a dot per row, and GOOD appears once the plan is complete; the status is
+    the plot gains a dot per judged row (from the row that gives a second point its third
+    orientation), and calibrate's word on the rows appears once the plan is complete; the status is
     refused under a foreign Host. Each step waits on the page (generous deadlines), never on the
     clock: a loaded machine makes it slower, not wrong."""
     sync_api = pytest.importorskip("playwright.sync_api")
@@ -386,7 +387,9 @@ def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
                 page.wait_for_function(f"() => parseInt(document.getElementById('urdfcal-progress').textContent) >= {rows}",
                                        timeout=120_000)
                 seen.append(page.evaluate(snapshot))
-            page.wait_for_function("() => document.getElementById('urdfcal-verdict').textContent.startsWith('GOOD')"
+            page.wait_for_function("() => /^(GOOD|WEAK|NOT-BETTER|REFUSED):/.test("
+                                   "document.getElementById('urdfcal-verdict').textContent)"
+                                   " && parseInt(document.getElementById('urdfcal-progress').textContent) >= 24"
                                    " && !viewer.scene_tree.find(['meshcat', 'ghost']).object.visible", timeout=120_000)
             seen.append(page.evaluate(snapshot))
         finally:
@@ -404,7 +407,7 @@ def test_live_page_in_headless_chromium(panda, plan_file, tmp_path):
     # the page's last word is the judge's on the rows (calibrate's on the CSV it wrote; no distance given)
     recorded = read_csv(tmp_path / "rec.csv", panda.joint_names)
     assert last["verdict"] == urdfcal.judge_session(panda, recorded).line(), last
-    assert not last["ghost"] and last["tips"] == 3 and last["dots"] >= 20, last
+    assert not last["ghost"] and last["tips"] == 3 and last["dots"] == 24 - 10, last  # judged from row 11 (p1's 3rd)
 
 
 # --- the Franka adapter against franky-sim ----------------------------------------------------------

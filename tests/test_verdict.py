@@ -48,7 +48,10 @@ def _other_tool(robot, seed, offset, distance):
 
 
 def test_good_session_is_good_and_truly_at_most_half_nominal(ur5):
-    s, ds = _session(ur5, 0, 4, 12, 40, True)
+    """A good session: 4 x 12, the two distances plan --known-distance asks for (p0-p1, p1-p2;
+    with one alone at -2 sigma its possible slip would rightly keep it from GOOD)."""
+    s, ds = _session(ur5, 0, 4, 12, 40, False)
+    ds = ds.with_distances([d for d in simulate.all_distances(s) if (d.a, d.b) in (("p0", "p1"), ("p1", "p2"))])
     r = calibrate(ur5, ds)
     q = r.quality
     assert q.verdict_outcome() == verdict.GOOD and q.good and q.improves

@@ -5,7 +5,7 @@ Five lines from a URDF and a pivot CSV to a corrected URDF (run from the reposit
 
     import urdfcal
     robot = urdfcal.load_robot("ur5")  # or load_robot("arm.urdf", base_frame="base_link", tool_frame="tool0")
-    session = urdfcal.read_session("examples/ur5_pivots.csv", robot, distances=[("p0", "p1", 1.0621186059199124)])
+    session = urdfcal.read_session("examples/ur5_pivots.csv", robot, distances=[("p0", "p1", 1.0621186059199124), ("p1", "p2", 0.5590437336043317)])
     result = urdfcal.calibrate(robot, session)
     result.write_urdf("ur5_calibrated.urdf")
     print(result.summary())
