@@ -57,19 +57,22 @@ def register(sub) -> None:
 
 def _read_report(path: Path) -> dict:
     """A calibrate JSON report, checked for what the check reads (DataError naming the file)."""
+    from ..files import quoted, read_input_text
+
+    text = read_input_text(path, "calibration report", DataError)  # the one input layer: a regular file, size-limited
     try:
-        report = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read the calibration report ({exc.strerror})") from None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not a JSON report of urdfcal calibrate ({exc})") from None
+        report = json.loads(text)
+    except ValueError as exc:
+        raise DataError(f"{path}: not a JSON report of urdfcal calibrate ({quoted(str(exc))})") from None
+    except RecursionError:
+        raise DataError(f"{path}: not a JSON report of urdfcal calibrate (nested too deep)") from None
     need = ("noise_sigma_mm", "samples", "points", "identified", "parameters", "tcp", "per_point")
     missing = [k for k in need if not isinstance(report, dict) or k not in report]
     if missing:
         raise DataError(f"{path}: no '{missing[0]}' key: give the JSON report urdfcal calibrate --report wrote")
     sigma = report["noise_sigma_mm"]
     if not isinstance(sigma, (int, float)) or not (1e-4 <= sigma <= 10.0):
-        raise DataError(f"{path}: noise_sigma_mm = {sigma!r} is not a touch noise level in mm (1e-4 to 10)")
+        raise DataError(f"{path}: noise_sigma_mm = {quoted(sigma)} is not a touch noise level in mm (1e-4 to 10)")
     return report
 
 
