@@ -48,7 +48,7 @@ def read_socket_folders(folders: list[Path], n_joints: int, spacing: float | Non
 
 def _read_rows(path: Path, n_joints: int) -> list[list[float]]:
     rows = []
-    for lineno, fields in enumerate(csv.reader(io.StringIO(path.read_text(encoding="utf-8-sig"))), start=1):
+    for lineno, fields in enumerate(csv.reader(io.StringIO(read_text(path, "socket"))), start=1):
         if not fields or fields[0].lstrip().startswith("#"):
             continue
         if len(fields) != n_joints:
