@@ -300,8 +300,10 @@ def test_kill_loses_nothing_and_resume_completes_the_plan(cli, panda, plan_file,
     assert sorted(_plan_rows(out)) == list(range(1, 25))
     assert [got.labels[g] for g in got.group] == [plan.labels[g] for g in plan.group]
     complete = out.read_bytes()  # resumed once more: nothing left, said so, exit 0, the file as it was
-    code, text, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", out, "--resume"])
+    code, text, err = cli(["record", "panda", "--source", "sim", "--plan", plan_file, "--out", out, "--resume",
+                           "--seed", "2"])
     assert code == 0 and "the plan is complete (24 of 24 planned rows captured)" in text, (text, err)
+    assert "next: urdfcal calibrate panda --data" in text and "verdict: " in text
     assert out.read_bytes() == complete
 
 

@@ -288,6 +288,13 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
     noise = Noise(touch=args.touch_mm * 1e-3, encoder=args.encoder_urad * 1e-6)
     capture = Capture(robot, targets, tol=args.tol_mm * 1e-3, min_poses=args.min_poses, noise=noise, distances=distances,
                       prior=prior)
+    rehearsal = None
+    if args.source == "sim":  # (a resumed sim recording must be of the same simulated arm, complete or not)
+        rehearsal = _write_truth(args, robot, truth)
+        if sim_distance:
+            from ..design.simulate import all_distances
+
+            capture.distances.append(all_distances(rehearsal.session)[0])
     old_rows: list = []
     if resumed:
         old_rows = _read_back(log, robot)
@@ -302,13 +309,6 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
             print(f"verdict: {_final_judgement(args, capture, distances).line()}")
             print(f"next: {_calibrate_command(args, distances)}")
             return 0
-    rehearsal = None
-    if args.source == "sim":  # (after the resume check: a complete file needs no simulated arm)
-        rehearsal = _write_truth(args, robot, truth)
-        if sim_distance:
-            from ..design.simulate import all_distances
-
-            capture.distances.append(all_distances(rehearsal.session)[0])
     if rehearsal is not None and capture.done():  # the simulated operator goes on where the file stops
         from ..design.rehearsal import restream
 
