@@ -239,7 +239,7 @@ def cmd_record(args) -> int:
 
 def record(args, on_page=None, sim_distance: bool = False, source=None, mover=None) -> int:
     """The ``record`` command (``on_page(url)``: called once the live page is served, for tests;
-    ``sim_distance``: the sim source's true p0-p1 distance is the known distance, for the demo;
+    ``sim_distance``: the sim source's true p0-p1 and p1-p2 distances are the known ones, for the demo;
     ``source``: a source object to read instead of ``--source``'s, e.g. a
     :class:`~urdfcal.session.live.FrankaSource` sharing a connection).
 
@@ -291,10 +291,10 @@ def _record(args, robot, targets, log, truth: list, on_page, sim_distance: bool,
     rehearsal = None
     if args.source == "sim":  # (a resumed sim recording must be of the same simulated arm, complete or not)
         rehearsal = _write_truth(args, robot, truth)
-        if sim_distance:
+        if sim_distance:  # the true distances plan --known-distance asks for (p0-p1, p1-p2)
             from ..design.simulate import all_distances
 
-            capture.distances.append(all_distances(rehearsal.session)[0])
+            capture.distances.extend(_chained(all_distances(rehearsal.session)))
     old_rows: list = []
     if resumed:
         old_rows = _read_back(log, robot)
@@ -671,7 +671,7 @@ DEMO_TCP = (0.0, 0.0, 0.1)
 
 def demo_record(args) -> int:
     """``demo --record``: plan a 3 x 8 session, record it from the sim source, calibrate the
-    recording with the true p0-p1 distance and compare it with the truth (held-out error)."""
+    recording with the true p0-p1 and p1-p2 distances and compare it with the truth (held-out error)."""
     import argparse
     import tempfile
 
@@ -701,10 +701,10 @@ def demo_record(args) -> int:
         out.unlink()
     record(rec, sim_distance=True)
     truth_doc = json.loads(out.with_suffix(".truth.json").read_text(encoding="utf-8"))
-    d = truth_doc["distances"][0]
     from ..session.data import Distance
 
-    ds = read_session(out, robot, distances=[Distance(d["a"], d["b"], d["metres"])])
+    chosen = _chained([Distance(d["a"], d["b"], d["metres"]) for d in truth_doc["distances"]])
+    ds = read_session(out, robot, distances=chosen)
     r = _rehearsal(robot, plan_path, rec)
     result = calibrate(robot, ds)
     rng = np.random.default_rng(12345)
@@ -713,7 +713,8 @@ def demo_record(args) -> int:
     rng = np.random.default_rng(12345)
     calibrated = simulate.held_out_error(robot, simulate.dh_tips(result.model.chain, result.model.params, result.model.tcp),
                                          r.session.truth, rng)
-    print(f"calibrated the recording ({ds.n_samples} rows, known distance {d['a']}-{d['b']}): {result.quality.verdict()}")
+    print(f"calibrated the recording ({ds.n_samples} rows, known distance(s) {', '.join(f'{d.a}-{d.b}' for d in chosen)}): "
+          f"{result.quality.verdict()}")
     print("held-out tool-tip error against the truth (500 random configurations, base aligned):")
     print(f"  nominal    RMS {nominal['rms'] * 1e3:8.4f} mm   max {nominal['max'] * 1e3:8.4f} mm")
     print(f"  calibrated RMS {calibrated['rms'] * 1e3:8.4f} mm   max {calibrated['max'] * 1e3:8.4f} mm")
