@@ -618,3 +618,16 @@ def test_serve_port_is_used_and_a_taken_port_is_one_line(cli, tmp_path):
     code, _, err = cli(["record", "panda", "--source", "sim", "--plan", tmp_path / "p.csv", "--out", tmp_path / "r.csv",
                         "--serve", "80"])
     assert code == 2 and "outside 1024-65535" in err
+
+
+def test_demo_record_calibrates_its_recording_well_below_nominal(cli, tmp_path):
+    """demo --record: plan, record from the sim source, calibrate with the two true distances; the
+    recording's word equals calibrate's, and the held-out error against the simulated truth is
+    below half the nominal's (what GOOD claims)."""
+    code, text, err = cli(["demo", "--record", "--out", tmp_path / "demo"])
+    assert code == 0, err
+    words = re.findall(r"^verdict: ([A-Z-]+)", text, re.M) + re.findall(r"known distance\(s\) p0-p1, p1-p2\): ([A-Z-]+)", text)
+    assert len(words) == 2 and words[0] == words[1] == "GOOD", text[-1500:]
+    nominal = float(re.search(r"nominal\s+RMS\s+([0-9.]+) mm", text).group(1))
+    calibrated = float(re.search(r"calibrated RMS\s+([0-9.]+) mm", text).group(1))
+    assert calibrated < 0.5 * nominal
