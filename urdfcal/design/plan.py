@@ -735,7 +735,9 @@ def greedy_d_optimal(Js: list[np.ndarray], quota: int, sigma: float,
             D = Js[g] - means[g]
             w = (counts[g] / (counts[g] + 1.0) if counts[g] else 1.0) / sigma**2
             M = np.eye(3) + w * (D @ Hinv) @ D.transpose(0, 2, 1)
-            gain = np.log(_det3(M))  # (M is I + positive semi-definite: det >= 1)
+            det = _det3(M)  # (M is I + positive semi-definite: det >= 1; a candidate whose Jacobian is not finite is none)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                gain = np.where(np.isfinite(det) & (det > 0.0), np.log(np.where(det > 0.0, det, 1.0)), -np.inf)
             gain[~alive[g]] = -np.inf
             k = int(np.argmax(gain))
             if gain[k] > best[0]:
