@@ -356,7 +356,7 @@ def decide(bound: float, nominal: float, points: int, widened: bool = False, cro
 def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
             dropped: bool = False, noise: float = 0.0) -> str:
     """The word of :func:`decide` alone (``dropped``: whether a point was lost)."""
-    return decide(bound, nominal, points, widened, crossval_agrees, ("?",) if dropped else (), noise)[0]
+    return decide(bound, nominal, points, widened, crossval_agrees, ("a point",) if dropped else (), noise)[0]
 
 
 FAMILY_WORDS = {
