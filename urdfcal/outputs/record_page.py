@@ -134,41 +134,13 @@ PAGE_JS = r"""
     setTimeout(poll, 200);
   }
   function frame() {
-    // fit every framing point (the arm over the planned poses, the fixture points) into the view
-    // right of the panel: for each sideways shift s of the target, the nearest camera distance
-    // that fits is closed-form; keep the best (as the offline viewer frames its scene)
+    // the arm over the planned poses and the fixture points, right of the panel
     viewer.set_3d_pane_size();
-    const cam = viewer.camera;
-    cam.fov = 40; cam.updateProjectionMatrix();
-    const v3 = (p) => new THREE.Vector3(p[0], p[1], p[2]);
-    const t0 = v3(D.camera.target), back = v3(D.camera.direction).normalize();
-    const right = new THREE.Vector3().crossVectors(back.clone().negate(), new THREE.Vector3(0, 0, 1)).normalize();
-    const up = new THREE.Vector3().crossVectors(right, back.clone().negate());
-    const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.9, tanH = tanV * cam.aspect;
     const panel = document.getElementById("urdfcal-live");
-    const f = Math.min(0.45, (panel.offsetLeft + panel.offsetWidth + 8) / Math.max(1, window.innerWidth));
-    const g = 0.03;
-    const rel = D.camera.frame.map(v3).map((p) => p.sub(t0));
-    const X = rel.map((r) => r.dot(right)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
-    const pad = D.camera.pad;
-    const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
-    let best = [Infinity, 0];
-    for (let i = 0; i <= 200; i++) {
-      const s = span * (i / 100 - 1);
-      let dist = 0;
-      for (let j = 0; j < rel.length; j++) {
-        const x = X[j] - s;
-        dist = Math.max(dist, Z[j] + Math.max((x + pad) / (tanH * (1 - 2 * g)), (pad - x) / (tanH * (1 - 2 * f)),
-                                              (Math.abs(Y[j]) + pad) / tanV));
-      }
-      if (dist < best[0]) best = [dist, s];
-    }
-    const t = t0.clone().add(right.clone().multiplyScalar(best[1]));
-    const c = t.clone().add(back.multiplyScalar(best[0]));
-    cam.position.set(c.x, c.z, -c.y);  // the camera's parent is y-up: world (x, y, z) -> (x, z, -y)
-    viewer.controls.target.set(t.x, t.z, -t.y);
-    viewer.controls.update();
-    viewer.set_dirty();
+    const left = Math.min(0.45, (panel.offsetLeft + panel.offsetWidth + 8) / Math.max(1, window.innerWidth));
+    const points = D.camera.frame.map((p) => new THREE.Vector3(p[0], p[1], p[2]));
+    urdfcalFitCamera(viewer, D.camera.target, D.camera.direction, points, points.map(() => D.camera.pad), left, 0.03,
+                     0.9);
   }
   frame();
   window.addEventListener("resize", frame);
@@ -363,6 +335,7 @@ class LivePage:
 <script>{viz.viewer_js()}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
 <script type="application/json" id="urdfcal-data">{viz.script_json(page_data)}</script>
+<script>{viz.CAMERA_FIT_JS}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """

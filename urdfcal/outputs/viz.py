@@ -792,6 +792,44 @@ body { margin: 0; font-family: sans-serif; }
   background: rgba(255,255,255,0.8); padding: 0 4px; border-radius: 3px; white-space: nowrap; transform: translateY(-50%); }
 """
 
+CAMERA_FIT_JS = r"""
+function urdfcalFitCamera(viewer, target, direction, points, pads, left, right, fill) {
+  // fit every point (THREE.Vector3, world frame; each with its radius in pads) into the view
+  // between a left and a right margin (fractions of the width), filling ``fill`` of its height:
+  // for each sideways shift s of the target, the nearest camera distance that fits is
+  // closed-form; keep the best. The camera looks along -direction at target [m, world z up].
+  const THREE = MeshCat.THREE;
+  const cam = viewer.camera;
+  cam.fov = 40; cam.updateProjectionMatrix();
+  const t0 = new THREE.Vector3(target[0], target[1], target[2]);
+  const back = new THREE.Vector3(direction[0], direction[1], direction[2]).normalize();
+  const side = new THREE.Vector3().crossVectors(back.clone().negate(), new THREE.Vector3(0, 0, 1)).normalize();
+  const up = new THREE.Vector3().crossVectors(side, back.clone().negate());
+  const tanV = Math.tan(cam.fov * Math.PI / 360) * fill, tanH = tanV * cam.aspect;
+  const rel = points.map((p) => p.clone().sub(t0));
+  const X = rel.map((r) => r.dot(side)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
+  const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
+  let best = [Infinity, 0];
+  for (let i = 0; i <= 200; i++) {
+    const s = span * (i / 100 - 1);
+    let dist = 0;
+    for (let j = 0; j < rel.length; j++) {
+      const x = X[j] - s;  // screen x in [-(1 - 2 left), 1 - 2 right] * tanH * depth
+      dist = Math.max(dist, Z[j] + Math.max((x + pads[j]) / (tanH * (1 - 2 * right)), (pads[j] - x) / (tanH * (1 - 2 * left)),
+                                            (Math.abs(Y[j]) + pads[j]) / tanV));
+    }
+    if (dist < best[0]) best = [dist, s];
+  }
+  const t = t0.clone().add(side.clone().multiplyScalar(best[1]));
+  const c = t.clone().add(back.multiplyScalar(best[0]));
+  cam.position.set(c.x, c.z, -c.y);  // the camera's parent is y-up: world (x, y, z) -> (x, z, -y)
+  viewer.controls.target.set(t.x, t.z, -t.y);
+  viewer.controls.update();
+  viewer.set_dirty();
+}
+"""
+"""The camera fit both pages (the before/after page, the live page) frame their scene with."""
+
 PAGE_JS = r"""
 (function () {
   const THREE = MeshCat.THREE;
@@ -849,39 +887,14 @@ PAGE_JS = r"""
     viewer.set_dirty();
   }
   function frame(k) {
-    // fit every framing point into the part of the view right of the legend: for each sideways
-    // shift s of the target, the nearest camera distance that fits is closed-form; keep the best
-    const cam = viewer.camera;
-    cam.fov = 40; cam.updateProjectionMatrix();
-    const t0 = v3(D.camera.target), back = v3(D.camera.direction).normalize();
-    const up0 = new THREE.Vector3(0, 0, 1), right = new THREE.Vector3().crossVectors(back.clone().negate(), up0).normalize();
-    const up = new THREE.Vector3().crossVectors(right, back.clone().negate());
-    const tanV = Math.tan(cam.fov * Math.PI / 360) * 0.92, tanH = tanV * cam.aspect;
+    // the framing points and the tips' markers, right of the legend (room for the labels on the right)
     const legend = document.getElementById("urdfcal-legend");
-    const f = Math.min(0.45, (legend.offsetLeft + legend.offsetWidth + 8) / Math.max(1, window.innerWidth));
-    const g = Math.min(0.1, 40 / Math.max(1, window.innerWidth));  // room for the point labels on the right
+    const left = Math.min(0.45, (legend.offsetLeft + legend.offsetWidth + 8) / Math.max(1, window.innerWidth));
+    const right = Math.min(0.1, 40 / Math.max(1, window.innerWidth));
     const tips = tipPositions("nominal", k), r = D.marker * k * D.spread;
-    const rel = D.camera.frame.map(v3).concat(tips).map((p) => p.sub(t0));
-    const pad = rel.map((_, j) => (j < D.camera.frame.length ? 0 : r));  // a marker's radius
-    const X = rel.map((r) => r.dot(right)), Y = rel.map((r) => r.dot(up)), Z = rel.map((r) => r.dot(back));
-    const span = Math.max(...X.map(Math.abs), ...Y.map(Math.abs), 1e-3);
-    let best = [Infinity, 0];
-    for (let i = 0; i <= 200; i++) {
-      const s = span * (i / 100 - 1);
-      let dist = 0;
-      for (let j = 0; j < rel.length; j++) {
-        const x = X[j] - s;  // screen x in [-(1 - 2f), 1 - 2g] * tanH * depth
-        dist = Math.max(dist, Z[j] + Math.max((x + pad[j]) / (tanH * (1 - 2 * g)), (pad[j] - x) / (tanH * (1 - 2 * f)),
-                                              (Math.abs(Y[j]) + pad[j]) / tanV));
-      }
-      if (dist < best[0]) best = [dist, s];
-    }
-    const t = t0.clone().add(right.clone().multiplyScalar(best[1]));
-    const c = t.clone().add(back.multiplyScalar(best[0]));
-    cam.position.set(c.x, c.z, -c.y);  // the camera's parent is y-up: world (x, y, z) -> (x, z, -y)
-    viewer.controls.target.set(t.x, t.z, -t.y);
-    viewer.controls.update();
-    viewer.set_dirty();
+    const points = D.camera.frame.map(v3).concat(tips);
+    urdfcalFitCamera(viewer, D.camera.target, D.camera.direction, points,
+                     points.map((_, j) => (j < D.camera.frame.length ? 0 : r)), left, right, 0.92);
   }
   // each point's label, on screen just right of its (magnified) cloud: the legend's rows by name
   const labelEls = D.labels.map((text) => {
@@ -952,6 +965,7 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
 <script>{viewer}</script>
 <script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));</script>
 <script type="application/json" id="urdfcal-data">{script_json(data)}</script>
+<script>{CAMERA_FIT_JS}</script>
 <script>{PAGE_JS}</script>
 </body></html>
 """
