@@ -29,7 +29,10 @@ scale direction, the error of one session is |z| times its expectation, and E[1/
 the three fits refuses (exit 2 in the CLI) is left out of the means and counted in ``refused``
 (as ``urdfcal/oracle/plain``).
 
-``ideal/o`` is ideal / oracle.
+``ideal/o`` is ideal / oracle; ``u/ideal`` urdfcal / ideal (of the means; ± its standard error
+from the paired seeds, by the delta method): the issue-30 target is ≤ 1.05. Eight seeds leave
+this ratio a ±4–5 % sampling error (the 8-seed UR5 figures 1.06–1.11 became 1.01–1.04 with 24
+seeds), hence the default of 24.
 
 ``--mistouch MM,...``: instead of Student-t noise, Gaussian touch noise (0.1 mm per axis) with
 ``--mistouched`` rows (4 of 48) touched MM mm off their point in a random direction
@@ -37,7 +40,7 @@ the three fits refuses (exit 2 in the CLI) is left out of the means and counted 
 then told exactly which rows were mis-touched and fits the rest; there is no t model to be
 ideal for, so that column is empty.
 
-Usage: python scripts/heavy_tails.py [--seeds 8] [--arms ur5,panda] [--nu 3,4,5] [--oracle-k 3] [--no-distance]
+Usage: python scripts/heavy_tails.py [--seeds 24] [--arms ur5,panda] [--nu 3,4,5] [--oracle-k 3] [--no-distance]
        [--mistouch 0.3,0.5,1,5] [--mistouched 4]
 """
 
@@ -65,7 +68,7 @@ def _down_weighted(result) -> int:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--seeds", type=int, default=24)
     ap.add_argument("--arms", default="ur5,panda")
     ap.add_argument("--nu", default="3,4,5")
     ap.add_argument("--oracle-k", type=float, default=3.0)
@@ -85,7 +88,7 @@ def main() -> None:
           + ("; pred/act against the error with the base aligned (the scale error included)" if similarity else "")
           + "; pred/act = predicted RMS / RMS over seeds of the actual (single seeds in brackets)")
     print(f"{'arm':<7} {'mm' if mistouch else 'nu':>3} {'nominal':>8} {'plain':>8} {'urdfcal':>8} {'oracle':>8} {'ratio (range)':>20} "
-          f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8} {'ideal':>8} {'ideal/o':>8}")
+          f"{'left out':>8} {'rej':>5} {'dw':>5} {'pred/act (range)':>17} {'refused':>8} {'ideal':>8} {'ideal/o':>8} {'u/ideal':>13}")
     for name in args.arms.split(","):
         robot = load_robot(name)
         for nu in (mistouch or [float(v) for v in args.nu.split(",")]):
@@ -141,7 +144,14 @@ def main() -> None:
                     f"({single.min():.2f}-{single.max():.2f})")
             refusals = "/".join(map(str, refused.values()))
             ideal_mean = float(np.mean(a[:, 8])) if np.isfinite(a[:, 8]).any() else math.nan
-            ideal_text = "       -        -" if mistouch else f"{ideal_mean:8.3f} {ideal_mean / mean[3]:8.3f}"
+            if mistouch or not math.isfinite(ideal_mean):
+                ideal_text = "       -        -             -"
+            else:
+                both = np.isfinite(a[:, 8])
+                u, i = a[both, 2], a[both, 8]
+                r = float(u.mean() / i.mean())
+                se = float(np.std(u - r * i, ddof=1) / (np.sqrt(len(u)) * i.mean())) if len(u) > 1 else math.nan
+                ideal_text = f"{ideal_mean:8.3f} {ideal_mean / mean[3]:8.3f} {r:7.3f}±{se:.3f}"
             print(f"{name:<7} {nu * 1e3 if mistouch else nu:3g} {mean[0]:8.3f} {mean[1]:8.3f} {mean[2]:8.3f} {mean[3]:8.3f} {ratio:>20} "
                   f"{mean[4]:8.1f} {mean[5]:5.1f} {mean[6]:5.1f} {pred:>17} {refusals:>8} {ideal_text}", flush=True)
 
