@@ -15,7 +15,11 @@ prediction would say. Columns:
 
 - ``pred/E``: urdfcal's prediction over E (median over the draws, range over designs);
 - ``act/E in``: fraction of single sessions whose actual error is within 0.5–2× of E — the best
-  any prediction can do on single seeds;
+  any prediction can do on single seeds (E from all the design's draws, the session's own
+  included: with few draws this flatters the perfect prediction, which then knows part of the
+  answer);
+- ``LOO in``: the same with E taken from the design's other draws only (a prediction that does
+  not see the session it predicts; with few draws E's own sampling error then costs it a little);
 - ``pred/act in``: the same fraction for urdfcal's own prediction (what ``accuracy.py`` counts);
 - ``k``: the effective number of directions, 2 / var(act²/E²) (χ²_k/k has variance 2/k).
 
@@ -50,12 +54,12 @@ def main() -> None:
     what = "4 x 12 sessions" if args.ordinary else "short sessions (2 x 10, tilt 25 deg)"
     print(f"{what}, {'no known distance' if args.no_distance else 'one known distance'}; per design {args.draws} arms drawn from the tolerances; "
           f"{args.designs} designs per arm")
-    print(f"{'arm':<13} {'sessions':>8} {'pred/E median (range)':>22} {'act/E in 0.5-2':>15} "
+    print(f"{'arm':<13} {'sessions':>8} {'pred/E median (range)':>22} {'act/E in 0.5-2':>15} {'LOO in':>7} "
           f"{'pred/act in 0.5-2':>18} {'k':>6}")
-    totals = {"best": [], "ours": []}
+    totals = {"best": [], "loo": [], "ours": []}
     for name in args.arms.split(","):
         robot = load_robot(name)
-        pred_e, best_in, ours_in, ks, n = [], [], [], [], 0
+        pred_e, best_in, loo_in, ours_in, ks, n = [], [], [], [], [], 0
         for design in range(args.designs):
             tcp = simulate.perturb(robot, np.random.default_rng(5000 + design)).tcp
             act, pred = [], []
@@ -75,18 +79,23 @@ def main() -> None:
             E = float(np.sqrt(np.mean(act**2)))
             pred_e.append(float(np.median(pred / E)))
             best_in += list((act / E >= 0.5) & (act / E <= 2.0))
+            E_loo = np.sqrt((np.sum(act**2) - act**2) / (len(act) - 1))
+            loo_in += list((act / E_loo >= 0.5) & (act / E_loo <= 2.0))
             ratio = pred / act
             ours_in += list((ratio >= 0.5) & (ratio <= 2.0))
             v = float(np.var(act**2 / E**2))
             ks.append(2.0 / v if v > 0 else np.inf)
             n += len(act)
         totals["best"] += best_in
+        totals["loo"] += loo_in
         totals["ours"] += ours_in
         rng_text = f"{np.median(pred_e):.2f} ({min(pred_e):.2f}-{max(pred_e):.2f})" if pred_e else "-"
-        print(f"{name:<13} {n:8d} {rng_text:>22} {np.mean(best_in):15.0%} {np.mean(ours_in):18.0%} "
+        print(f"{name:<13} {n:8d} {rng_text:>22} {np.mean(best_in):15.0%} {np.mean(loo_in):7.0%} {np.mean(ours_in):18.0%} "
               f"{np.median(ks) if ks else np.nan:6.1f}", flush=True)
-    print(f"all: single sessions within 0.5-2x of their expected error {np.mean(totals['best']):.0%} "
-          f"(a perfect prediction); of urdfcal's prediction {np.mean(totals['ours']):.0%}")
+    n_all = len(totals["ours"])
+    print(f"all ({n_all} sessions): single sessions within 0.5-2x of their expected error {np.mean(totals['best']):.1%} "
+          f"(a perfect prediction; {np.mean(totals['loo']):.1%} with E from the other draws); of urdfcal's prediction "
+          f"{np.mean(totals['ours']):.1%} (binomial standard error {np.sqrt(np.mean(totals['ours']) * (1 - np.mean(totals['ours'])) / max(n_all, 1)):.1%})")
 
 
 if __name__ == "__main__":
