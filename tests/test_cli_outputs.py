@@ -174,43 +174,51 @@ def test_failures_after_the_fit_leave_no_output(work, capsys, monkeypatch):
     assert outputs() == [] and _tree(work) == before
     monkeypatch.undo()
 
-    from urdfcal.outputs import plots
+    from urdfcal.outputs import plots, svg_plots
 
     def broken(*args, **kwargs):
-        raise ValueError("matplotlib exploded")
+        raise ValueError("the plots exploded")
 
-    monkeypatch.setattr(plots, "render_plots", broken)
-    with pytest.raises(ValueError):  # an unexpected error still leaves nothing behind
-        main([str(a) for a in _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--plots", work / "plots")])
-    capsys.readouterr()
-    assert outputs() == [] and _tree(work) == before
+    for module, name, extra in ((svg_plots, "render_svg_plots", []), (plots, "render_plots", ["--plots-format", "png"])):
+        monkeypatch.setattr(module, name, broken)
+        with pytest.raises(ValueError):  # an unexpected error still leaves nothing behind
+            main([str(a) for a in _cal(work, "--out", work / "o.urdf", "--report", work / "r.json", "--plots", work / "plots",
+                                       *extra)])
+        capsys.readouterr()
+        assert outputs() == [] and _tree(work) == before
 
 
-def test_plots_obey_the_output_rules(work, capsys):
+@pytest.mark.parametrize("fmt,magic", [("svg", b"<svg "), ("png", b"\x89PNG")])
+def test_plots_obey_the_output_rules(work, capsys, fmt, magic):
     plots = work / "plots"
     plots.mkdir()
-    (plots / "scatter.png").write_bytes(b"mine")
-    (plots / "clouds.png").symlink_to(work / "data.csv")
+    (plots / f"scatter.{fmt}").write_bytes(b"mine")
+    (plots / f"clouds.{fmt}").symlink_to(work / "data.csv")
     data = (work / "data.csv").read_bytes()
-    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots))
-    assert rc == 2 and "scatter.png: exists (use --force" in _one_error(err)
-    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots, "--force"))
-    assert rc == 2 and "clouds.png: is a symbolic link" in _one_error(err)
-    assert (plots / "scatter.png").read_bytes() == b"mine" and (work / "data.csv").read_bytes() == data
+    flags = ["--plots", plots] + (["--plots-format", fmt] if fmt != "svg" else [])
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", *flags))
+    assert rc == 2 and f"scatter.{fmt}: exists (use --force" in _one_error(err)
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", *flags, "--force"))
+    assert rc == 2 and f"clouds.{fmt}: is a symbolic link" in _one_error(err)
+    assert (plots / f"scatter.{fmt}").read_bytes() == b"mine" and (work / "data.csv").read_bytes() == data
     assert not (work / "o.urdf").exists()
-    (plots / "clouds.png").unlink()
-    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", plots, "--force"))
+    (plots / f"clouds.{fmt}").unlink()
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", *flags, "--force"))
     assert rc == 0, err
-    assert all((plots / n).read_bytes().startswith(b"\x89PNG") for n in ("scatter.png", "clouds.png", "convergence.png"))
-    assert sorted(p.name for p in plots.iterdir()) == ["clouds.png", "convergence.png", "scatter.png"]
+    names = [f"{n}.{fmt}" for n in ("clouds", "convergence", "scatter")]
+    assert all((plots / n).read_bytes().startswith(magic) for n in names)
+    assert sorted(p.name for p in plots.iterdir()) == names
 
 
 def test_labels_matplotlib_cannot_typeset(work, capsys):
     text = (work / "data.csv").read_text().replace("p0,", "$\\foo{$,")
     (work / "data.csv").write_text(text)
-    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", work / "plots"))
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", work / "plots", "--plots-format", "png"))
     assert rc == 0, err
     assert (work / "plots" / "clouds.png").read_bytes().startswith(b"\x89PNG")
+    rc, err = _run(capsys, _cal(work, "--out", work / "o.urdf", "--plots", work / "plots", "--force"))
+    assert rc == 0, err
+    assert "$\\foo{$" in (work / "plots" / "clouds.svg").read_text()  # SVG: escaped text, never markup
 
 
 def test_provenance_comment_and_simulate_folder(work, capsys):

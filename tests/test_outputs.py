@@ -122,7 +122,7 @@ def test_failure_before_publish_leaves_nothing_and_removes_created_folders(tmp_p
 SIGTERM_SCRIPT = textwrap.dedent(
     """
     import os, signal, sys, time
-    from urdfcal.outputs import plots
+    from urdfcal.outputs import svg_plots
     from urdfcal.cli.main import main
 
     def killed(*args, **kwargs):  # the URDF and report are staged by now
@@ -130,7 +130,7 @@ SIGTERM_SCRIPT = textwrap.dedent(
         time.sleep(5)
         raise SystemExit("SIGTERM did not interrupt")
 
-    plots.render_plots = killed
+    svg_plots.render_svg_plots = killed
     sys.exit(main(sys.argv[1:]))
     """
 )

@@ -28,7 +28,10 @@ from .arguments import (
     robot_options,
 )
 
-PLOTS_HELP = "folder for PNG plots (scatter.png, clouds.png, convergence.png; created if missing)"
+PLOTS_HELP = ("folder for the plots (scatter, clouds, convergence; created if missing): SVG drawn directly, or PNG "
+              "with --plots-format png")
+PLOTS_FORMAT_HELP = ("svg (default: scatter.svg, clouds.svg, convergence.svg, no extra library) or png (scatter.png, "
+                     "clouds.png, convergence.png through matplotlib, about a second more)")
 
 
 def _register_dh(sub) -> None:
@@ -51,6 +54,7 @@ def _register_calibrate(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace existing output files (regular files that are not inputs)")
     _add_view_args(p)
     p.add_argument("--plots", type=Path, help=PLOTS_HELP)
+    p.add_argument("--plots-format", choices=PLOT_FORMATS, default=None, help=PLOTS_FORMAT_HELP)
     p.add_argument("--report-html", type=output_file, help="one self-contained HTML report: numbers, plots and the 3-D view")
     p.add_argument("--verbose", action="store_true",
                    help="print each accepted LM step on stderr (stage, kinematics passes, cost); without it a "
@@ -204,14 +208,30 @@ def _inputs(robot, *paths) -> list:
     return [*robot.source_files, *(p for p in paths if p is not None)]
 
 
-def _declare_plots(plan, folder: Path | None) -> list[Path]:
-    """Declare the PNG files of ``--plots FOLDER`` (the folder is created if missing)."""
+PLOT_FORMATS = ("svg", "png")
+"""``--plots-format`` choices; the first is the default."""
+
+
+def _plots_format(args) -> str:
+    """The format of ``--plots`` (svg unless ``--plots-format png``); the format without the folder
+    is refused (it would do nothing)."""
+    if args.plots_format is not None and args.plots is None:
+        raise UrdfcalError(f"--plots-format {args.plots_format}: give --plots DIR too (the folder the plots go to)")
+    return args.plots_format or PLOT_FORMATS[0]
+
+
+def _declare_plots(plan, folder: Path | None, fmt: str) -> list[Path]:
+    """Declare the files of ``--plots FOLDER`` in format ``fmt`` (svg or png; the folder is
+    created if missing)."""
     if folder is None:
         return []
-    from ..outputs.plots import PLOT_FILES
+    if fmt == "png":
+        from ..outputs.plots import PLOT_FILES as names
+    else:
+        from ..outputs.svg_plots import SVG_FILES as names
 
     plan.folder(folder, "--plots")
-    return [plan.file(folder / name, "--plots") for name in PLOT_FILES]
+    return [plan.file(folder / name, "--plots") for name in names]
 
 
 def _check_sample(sample: int, ds) -> None:
@@ -293,7 +313,8 @@ def cmd_calibrate(args) -> int:
         for path, what in ((args.report, "--report"), (args.html, "--html"), (args.report_html, "--report-html")):
             if path is not None:
                 plan.file(path, what)
-        plot_paths = _declare_plots(plan, args.plots)
+        plot_format = _plots_format(args)
+        plot_paths = _declare_plots(plan, args.plots, plot_format)
         ds = load_session(args, robot)
         if args.html or args.plots or args.report_html:
             _check_sample(args.sample, ds)
@@ -318,17 +339,20 @@ def cmd_calibrate(args) -> int:
             page = _static_page(robot, model, scene, args.data.name)
             if args.html:
                 plan.stage(args.html, page)
-        if args.plots:
+        svgs: dict[str, bytes] = {}
+        if (args.plots and plot_format == "svg") or args.report_html:
+            from ..outputs.svg_plots import render_svg_plots
+
             progress.bar.update("the plots")
-            pngs = _plot_pngs(robot, result)
+            svgs = render_svg_plots(*_plot_arguments(result))  # drawn directly: no matplotlib
+        if args.plots:
+            figures = _plot_pngs(result) if plot_format == "png" else svgs
             for path in plot_paths:
-                plan.stage(path, pngs[path.name])
+                plan.stage(path, figures[path.name])
         if args.report_html:
             from ..outputs.report_page import render_report_page
-            from ..outputs.svg_plots import render_svg_plots
             from ..outputs.viz import page_title
 
-            svgs = render_svg_plots(*_plot_arguments(result))  # drawn directly: no matplotlib for the page
             plan.stage(args.report_html, render_report_page(report, svgs, page, page_title(robot, args.data.name)))
         plan.publish()
     progress.bar.close()
@@ -391,8 +415,8 @@ def _plot_arguments(result) -> tuple:
             result.model.tips(angles), result.dataset.group, result.solve.history)
 
 
-def _plot_pngs(robot, result) -> dict[str, bytes]:
-    """The PNG plots of a calibration result (``--plots``: matplotlib, Agg)."""
+def _plot_pngs(result) -> dict[str, bytes]:
+    """The PNG plots of a calibration result (``--plots-format png``: matplotlib, Agg)."""
     from ..outputs.plots import render_plots
 
     return render_plots(*_plot_arguments(result))

@@ -1,7 +1,7 @@
-"""PNG plots of a calibration for ``--plots`` (matplotlib on its Agg canvas, imported only here,
-without pyplot): per-point scatter before and after, each point's tip cloud in 2-D, and the LM
-convergence curve. The report page draws the same figures as SVG without matplotlib
-(:mod:`urdfcal.outputs.svg_plots`).
+"""PNG plots of a calibration for ``--plots-format png`` (matplotlib on its Agg canvas, imported
+only here, without pyplot): per-point scatter before and after, each point's tip cloud in 2-D, and
+the LM convergence curve. ``--plots`` (by default) and the report page draw the same figures as
+SVG without matplotlib (:mod:`urdfcal.outputs.svg_plots`).
 
 The plots are rendered to bytes; the caller writes them (see :mod:`urdfcal.outputs`). Point
 labels are shown as literal text: matplotlib's math parsing is off, so a label like ``$\\foo{$``

@@ -1,7 +1,8 @@
-"""The report page's plots as SVG text, drawn directly (no matplotlib: its import and layout cost
-seconds, the page needs three simple charts): per-point scatter before and after, each point's
-tip cloud in 2-D, and the LM convergence curve. The same figures as :mod:`urdfcal.outputs.plots`
-draws as PNGs for ``--plots``.
+"""The plots of a calibration as SVG text, drawn directly (no matplotlib: its import and layout cost
+a second or more, and these are three simple charts): per-point scatter before and after, each
+point's tip cloud in 2-D, and the LM convergence curve. The report page and ``--plots`` (its
+default format) show these; :mod:`urdfcal.outputs.plots` draws the same figures as PNGs for
+``--plots-format png``.
 
 Arrays in, SVG text out (UTF-8 bytes, keyed by file name). Lengths on the charts in mm; tips in
 the robot's base frame. Labels are written as escaped text, never markup.
