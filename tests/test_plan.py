@@ -182,3 +182,86 @@ def test_batched_ik_is_solve_ik(arm):
     serial = angles_from_configurations(robot, np.array([q for q in one if q is not None]))
     np.testing.assert_allclose(a[ok], serial, atol=1e-9)
     np.testing.assert_allclose(robot.frame_poses(a[ok]), T[ok], atol=1e-9)
+
+
+# --- which collision pairs the planner checks ---------------------------------------------------
+
+
+def _pair_names(geom, pairs) -> set[tuple[str, str]]:
+    return {(geom.geometryObjects[p.first].name, geom.geometryObjects[p.second].name) for p in pairs}
+
+
+def test_collision_pairs_left_out_touch_nowhere_in_their_joints_range(panda):
+    """Of the pairs the Panda's checker leaves out, those that do not overlap in most
+    configurations (the rule before neighbours were left out) are moved by no chain joint (their
+    contact constant: checked once here) or by one alone, swept over that joint's range (inside
+    the planner's limit margin) in 2 deg steps: none touches anywhere, so leaving them out
+    changes no plan. Those kept are moved by two or more joints."""
+    import pinocchio as pin
+
+    from urdfcal.design.plan import chain_joints_between, load_collision_checker
+
+    checker = load_collision_checker(panda)
+    geom = checker.geom.copy()
+    kept = _pair_names(geom, geom.collisionPairs)
+    geom.addAllCollisionPairs()
+    parent = [o.parentJoint for o in geom.geometryObjects]
+    moving = lambda p: chain_joints_between(panda, parent[p.first], parent[p.second])  # noqa: E731
+    assert all(len(moving(p)) >= 2 for p in geom.collisionPairs if _pair_names(geom, [p]) <= kept)
+    left = [pin.CollisionPair(p.first, p.second) for p in geom.collisionPairs if _pair_names(geom, [p]) - kept]  # copies
+    geom.removeAllCollisionPairs()
+    for p in left:
+        geom.addCollisionPair(p)
+    data, mdata = pin.GeometryData(geom), panda.model.createData()
+    spread = panda.configurations(panda.spread_angles(24))
+    hits = np.zeros(len(left))
+    for q in spread:
+        pin.computeCollisions(panda.model, mdata, geom, data, q, False)
+        hits += [r.isCollision() for r in data.collisionResults]
+    lo, hi = panda.joint_limits()
+    middle = panda.spread_angles(1)[0]
+    neighbours = [k for k in range(len(left)) if hits[k] <= 0.5 * len(spread)]
+    assert checker.n_pairs == 75 and len(neighbours) == checker.n_neighbours == 41
+    swept = 0
+    for k in neighbours:
+        joints = moving(left[k])
+        assert len(joints) <= 1
+        values = [middle]
+        if joints:
+            values = []
+            for angle in np.arange(lo[joints[0]] + LIMIT_MARGIN, hi[joints[0]] - LIMIT_MARGIN + 1e-9, np.deg2rad(2.0)):
+                values.append(middle.copy())
+                values[-1][joints[0]] = angle
+            swept += 1
+        for a in values:
+            pin.updateGeometryPlacements(panda.model, mdata, geom, data, panda.configurations(a)[0])
+            assert not pin.computeCollision(geom, data, k), (_pair_names(geom, [left[k]]), np.rad2deg(a))
+    assert swept == 12  # link0-link1, link2-link3, link6-link7, and link6 against the hand and its 8 finger pads
+
+
+def test_neighbours_that_fold_onto_each_other_near_a_limit_stay_checked(tmp_path):
+    """A two-link arm of boxes whose second link folds back onto the first beyond 162 deg of its
+    joint (limit 166 deg): the pair is moved by that joint alone but touches at the inset limit,
+    so it stays checked, and a configuration there collides; the base and the first link, which
+    touch nowhere, are left out."""
+    from urdfcal.design.plan import load_collision_checker
+
+    def box(size, xyz):
+        return f'<collision><origin xyz="{xyz}"/><geometry><box size="{size}"/></geometry></collision>'
+
+    def joint(name, parent, child, xyz, axis, limit):
+        return (f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>'
+                f'<origin xyz="{xyz}"/><axis xyz="{axis}"/><limit lower="-{limit}" upper="{limit}" effort="1" '
+                'velocity="1"/></joint>')
+
+    urdf = tmp_path / "fold.urdf"
+    urdf.write_text("".join([
+        '<robot name="fold">', f'<link name="base">{box("0.1 0.1 0.05", "0 0 0.025")}</link>',
+        joint("j1", "base", "l1", "0 0 0.1", "0 0 1", 2.0), f'<link name="l1">{box("0.3 0.05 0.05", "0.15 0 0")}</link>',
+        joint("j2", "l1", "l2", "0.3 0 0", "0 1 0", 2.9), f'<link name="l2">{box("0.3 0.05 0.05", "0.3 0 0")}</link>',
+        joint("j3", "l2", "tool", "0.45 0 0", "1 0 0", 3.0), '<link name="tool"/>', "</robot>"]))
+    robot = urdfcal.load_robot(str(urdf), tool_frame="tool")
+    checker = load_collision_checker(robot)
+    assert _pair_names(checker.geom, checker.geom.collisionPairs) == {("base_0", "l2_0"), ("l1_0", "l2_0")}
+    assert checker.n_neighbours == 1  # base-l1
+    assert checker.collides(np.array([1.5, 2.85, 0.0])) and not checker.collides(np.array([1.5, 2.0, 0.0]))

@@ -448,16 +448,47 @@ def seeds_at(robot: Robot, point: np.ndarray, tcp: np.ndarray, rng: np.random.Ge
     return out
 
 
+def chain_joints_between(robot: Robot, joint_a: int, joint_b: int) -> list[int]:
+    """Chain indices (0 … n−1) of the chain joints on the kinematic-tree path between the bodies of
+    Pinocchio joints ``joint_a`` and ``joint_b``: the joints that move those two bodies against
+    each other (joints outside the chain are held, so they move nothing)."""
+    def ancestors(j: int) -> set[int]:
+        out = set()
+        while j > 0:
+            out.add(j)
+            j = robot.model.parents[j]
+        return out
+
+    chain = {int(j): k for k, j in enumerate(robot.joint_ids)}
+    return sorted(chain[j] for j in ancestors(joint_a) ^ ancestors(joint_b) if j in chain)
+
+
 class CollisionChecker:
     """Self-collision of the robot's collision geometry (Pinocchio + coal).
 
-    Pairs of bodies that touch in most of a spread of configurations (neighbouring links whose
-    meshes overlap at the joint) are not checked: without an SRDF they are the adjacent pairs.
+    Which pairs of bodies are checked is decided once per checker, from the kinematic tree, a
+    spread of ``samples`` configurations and the joint limits. Not checked:
+
+    - pairs that no chain joint moves against each other (one body, or bodies joined by fixed
+      joints or joints held outside the chain, as a hand and its fingers): their contact never
+      changes, always (overlapping meshes) or never;
+    - pairs that touch in most of the spread (meshes overlapping at a joint);
+    - pairs that a single chain joint moves against each other (neighbouring links and what is
+      fixed to them, an SRDF's "Adjacent" pairs) and that touch nowhere on a sample of that
+      joint's range: the spread and the joint's two limits, inset by ``LIMIT_MARGIN`` (where two
+      sides of a joint fold onto each other). Their meshes meet at the joint, so coal descends
+      to their finest level on every check: they took 95 % of a Panda's check time. A pair that
+      touches near a limit (a Kinova's link 4 and 5 within 18 deg of joint 5's) stays checked.
+
+    ``n_pairs`` pairs are checked; ``n_neighbours`` more, which do not overlap in most of the
+    spread, were left out by the first and last rules.
     """
 
     def __init__(self, robot: Robot, geom: pin.GeometryModel, samples: int = 24):
         self.robot, self.geom = robot, geom
         geom.addAllCollisionPairs()
+        parent = [o.parentJoint for o in geom.geometryObjects]
+        moving = [chain_joints_between(robot, parent[p.first], parent[p.second]) for p in geom.collisionPairs]
         data = pin.GeometryData(geom)
         mdata = robot.model.createData()
         hits = np.zeros(len(geom.collisionPairs))
@@ -465,8 +496,27 @@ class CollisionChecker:
         for q in configs:
             pin.computeCollisions(robot.model, mdata, geom, data, q, False)
             hits += [r.isCollision() for r in data.collisionResults]
-        for k in reversed(np.flatnonzero(hits > 0.5 * len(configs))):
-            geom.removeCollisionPair(geom.collisionPairs[int(k)])
+        lo, hi = robot.joint_limits()
+        inset = np.minimum(LIMIT_MARGIN, 0.25 * (hi - lo))
+        middle = robot.spread_angles(1)[0]
+        for j in sorted({m[0] for m in moving if len(m) == 1}):
+            pairs = [k for k, m in enumerate(moving) if m == [j] and not hits[k]]
+            for limit in (lo[j] + inset[j], hi[j] - inset[j]):
+                if not np.isfinite(limit):
+                    continue
+                angles = middle.copy()
+                angles[j] = limit
+                pin.updateGeometryPlacements(robot.model, mdata, geom, data, robot.configurations(angles)[0])
+                for k in pairs:
+                    hits[k] += pin.computeCollision(geom, data, k)
+        overlapping = hits > 0.5 * len(configs)
+        neighbours = [not overlapping[k] and (not m or (len(m) == 1 and not hits[k])) for k, m in enumerate(moving)]
+        self.n_neighbours = int(sum(neighbours))
+        kept = [pin.CollisionPair(p.first, p.second) for k, p in enumerate(geom.collisionPairs)
+                if not (neighbours[k] or overlapping[k])]  # copies: the list's own entries go with it
+        geom.removeAllCollisionPairs()
+        for pair in kept:
+            geom.addCollisionPair(pair)
         self.data = pin.GeometryData(geom)
         self.mdata = robot.model.createData()
 
