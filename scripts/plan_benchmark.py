@@ -6,9 +6,11 @@ For each arm and seed: a true arm (``urdfcal.design.simulate.perturb``, its tool
 configuration moved to the nearest one that puts the true tip on its point (position IK on the
 true model from the planned configuration), with touch and encoder noise. Both are calibrated
 by ``urdfcal.calibrate`` (with the true distance p0-p1 when ``--distance``) and scored by the
-held-out tip error over 500 random configurations (base frame aligned).
+held-out tip error over 500 random configurations (base frame aligned). ``--collision`` plans
+with the self-collision check of the robot's collision geometry, as ``urdfcal plan`` does (the
+default plans without it).
 
-    python scripts/plan_benchmark.py [--seeds 5] [--points 3] [--orientations 8] [--distance]
+    python scripts/plan_benchmark.py [--seeds 5] [--points 3] [--orientations 8] [--distance] [--collision]
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import time
 import numpy as np
 
 import urdfcal
-from urdfcal.design.plan import PlanRequest, plan_session, tilt_of, within_margin
+from urdfcal.design.plan import PlanRequest, load_collision_checker, plan_session, tilt_of, within_margin
 from urdfcal.design.simulate import (
     all_distances,
     angles_from_configurations,
@@ -63,14 +65,19 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=3)
     ap.add_argument("--orientations", type=int, default=8)
     ap.add_argument("--distance", action="store_true", help="both sessions get the true distance p0-p1")
+    ap.add_argument("--collision", action="store_true", help="plan with the self-collision check (as urdfcal plan)")
     args = ap.parse_args()
     print(f"{args.points} points x {args.orientations} orientations, touch {TOUCH * 1e3:g} mm, encoders "
-          f"{ENCODER * 1e6:g} urad, {'with' if args.distance else 'without'} a known distance; held-out RMS [mm]")
+          f"{ENCODER * 1e6:g} urad, {'with' if args.distance else 'without'} a known distance, "
+          f"{'with' if args.collision else 'without'} the self-collision check; held-out RMS [mm]")
     print(f"{'robot':7s} {'seed':>4s} {'random':>8s} {'planned':>8s} {'ratio':>6s} {'pred.plan':>9s} "
           f"{'plan s':>6s} {'max tilt':>8s} {'in limits':>9s}")
     for name in args.robots:
         robot = urdfcal.load_robot(name)
         ratios = []
+        t0 = time.perf_counter()
+        collisions = load_collision_checker(robot) if args.collision else None
+        t_checker = time.perf_counter() - t0
         for seed in range(args.seeds):
             rng = np.random.default_rng(seed)
             truth = perturb(robot, rng)
@@ -78,8 +85,9 @@ def main() -> None:
             ds_r = session.dataset
             t0 = time.perf_counter()
             plan = plan_session(robot, PlanRequest(tcp=truth.tcp, orientations=args.orientations, n_points=args.points,
-                                                   known_distance=args.distance), np.random.default_rng(100 + seed))
-            t_plan = time.perf_counter() - t0
+                                                   known_distance=args.distance), np.random.default_rng(100 + seed),
+                                collisions)
+            t_plan = time.perf_counter() - t0 + (t_checker if seed == 0 else 0.0)  # the checker is built once
             ds_p = execute(robot, truth, plan, rng)
             if args.distance:
                 ds_r = ds_r.with_distances(all_distances(session)[:1])
