@@ -9,7 +9,9 @@ alike; the table gives each command's median [s] and its ratio to the median of 
 in the same run. The first ``--html`` with an empty mesh cache is timed apart (cold).
 
 Targets (issue 35): --html / --report-html / --plots <= 1.5x plain calibrate; view --html
-<= 1.5 s; plan ur5e 3x8 <= 2 s; plan panda 3x8 (a 7-joint arm, as an FR3) <= 3 s.
+<= 1.5 s; plan ur5e 3x8 <= 2 s; plan fr3 3x8 <= 3 s, and plan panda 3x8 (a 7-joint arm like the
+FR3, with collision meshes: the FR3 profile has none) too. ``--plots`` draws SVG;
+``--plots-format png`` (matplotlib) is timed for comparison.
 
 Usage: python scripts/speed_benchmark.py [--runs 5]
 """
@@ -63,10 +65,13 @@ def main() -> None:
             "calibrate --html": cal + ["--html", str(tmp / "v.html")],
             "calibrate --report-html": cal + ["--report-html", str(tmp / "r.html")],
             "calibrate --plots": cal + ["--plots", str(tmp / "plots")],
+            "calibrate --plots png": cal + ["--plots", str(tmp / "png"), "--plots-format", "png"],
             "view --html": py + ["view", "ur5", "--data", str(data), "--calibrated", str(tmp / "o.urdf"), "--html",
                                  str(tmp / "w.html"), "--force"],
             "plan ur5e 3x8": py + ["plan", "ur5e", "--points", "3", "--orientations", "8", "--tcp", "0", "0", "0.1",
                                    "--out", str(tmp / "p1.csv"), "--force"],
+            "plan fr3 3x8": py + ["plan", "fr3", "--points", "3", "--orientations", "8", "--tcp", "0", "0", "0.1",
+                                  "--out", str(tmp / "p3.csv"), "--force"],
             "plan panda 3x8": py + ["plan", "panda", "--points", "3", "--orientations", "8", "--tcp", "0", "0", "0.1",
                                     "--out", str(tmp / "p2.csv"), "--force"],
         }
