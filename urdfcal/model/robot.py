@@ -25,7 +25,7 @@ import pinocchio as pin
 from ..errors import RobotError, did_you_mean
 from .franka_kinematics import FrankaTable
 from .packages import PackageResolver
-from .ur_dh import URTable
+from .ur_dh import URMeshes, URTable
 from .xmlsafe import (
     check_no_dtd,
     parse_robot_xml,
@@ -150,6 +150,8 @@ class Profile:
     generated: bool = False
     """True for a profile with a [ur_dh] table and no URDF: the URDF is generated from the table.
     A profile with both (the CB3 arms) loads its URDF, and its table checks a --kinematics file."""
+    ur_meshes: "URMeshes | None" = None
+    """ur_description's visual meshes for a URDF generated from [ur_dh] ([ur_meshes])."""
 
 
 @dataclass(frozen=True)
@@ -191,6 +193,8 @@ class Robot:
         joint_types: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per chain joint.
         q_reference: Full Pinocchio configuration used for joints outside the chain.
         tolerances: The profile's joint-origin tolerances (``[tolerances]``; empty without).
+        visuals_note: One line for pages and commands when the visuals are stand-ins (a URDF
+            generated from a profile's table draws cylinders), saying how to get meshes; or "".
     """
 
     name: str
@@ -206,6 +210,7 @@ class Robot:
     urdf_xml: bytes = b""
     source_files: tuple[Path, ...] = ()
     tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
+    visuals_note: str = ""
 
     def urdf_tree(self) -> ET.ElementTree:
         """The plain URDF as an ElementTree (comments kept)."""
@@ -382,11 +387,14 @@ def read_profile(path: Path) -> Profile:
         raw = tomllib.loads(read_input_text(path, "profile", RobotError, SMALL_INPUT_LIMIT))
     except tomllib.TOMLDecodeError as exc:
         raise RobotError(f"{path}: malformed profile ({exc})") from None
-    table = None
+    table = meshes = None
     if "ur_dh" in raw:
-        from .ur_dh import read_table
+        from .ur_dh import read_meshes, read_table
 
         table = read_table(raw["ur_dh"], str(path))
+        meshes = read_meshes(raw["ur_meshes"], str(path)) if "ur_meshes" in raw else None
+    elif "ur_meshes" in raw:
+        raise RobotError(f"{path}: [ur_meshes] without a [ur_dh] table (the meshes are for the arm generated from it)")
     franka = None
     if "franka" in raw:
         from .franka_kinematics import read_table as read_franka
@@ -407,6 +415,7 @@ def read_profile(path: Path) -> Profile:
         tolerances=_read_tolerances(raw["tolerances"], Path(path)) if "tolerances" in raw else ToleranceSpec(),
         franka=franka,
         generated=table is not None and "urdf" not in raw,
+        ur_meshes=meshes,
     )
 
 
@@ -490,18 +499,38 @@ def ur_profiles() -> list[str]:
     return [name for name in list_profiles() if "[ur_dh]" in (PROFILES_DIR / f"{name}.toml").read_text(encoding="utf-8")]
 
 
-def _ur_description(name: str, table: URTable, profile_path: Path, kinematics: Path | None) -> tuple[bytes, tuple[Path, ...]]:
-    """URDF bytes of a UR DH profile (its table, or a kinematics YAML checked against it) and the
-    files read for it."""
+UR_DESCRIPTION_SOURCES = ("a clone of github.com/UniversalRobots/Universal_Robots_ROS2_Description, or "
+                          "/opt/ros/<distro>/share/ur_description")
+"""Where a user gets ur_description (said when its meshes are not found)."""
+
+
+def _ur_description(name: str, table: URTable, profile_path: Path, kinematics: Path | None,
+                    meshes: URMeshes | None = None) -> tuple[bytes, tuple[Path, ...]]:
+    """URDF bytes of a UR DH profile (its table, or a kinematics YAML checked against it; visuals
+    ``meshes`` or cylinders) and the files read for it."""
     from . import ur_dh
 
     if kinematics is None:
         origins = ur_dh.origins_from_table(table)
-        return ur_dh.urdf_text(name, table, origins, f"the DH table of {profile_path.name}").encode("utf-8"), (profile_path,)
+        text = ur_dh.urdf_text(name, table, origins, f"the DH table of {profile_path.name}", meshes)
+        return text.encode("utf-8"), (profile_path,)
     origins = ur_dh.read_kinematics_yaml(kinematics)
     ur_dh.check_plausible(origins, table, kinematics, name)
-    text = ur_dh.urdf_text(name, table, origins, f"the kinematics file {Path(kinematics).name} ({profile_path.name}'s masses)")
+    text = ur_dh.urdf_text(name, table, origins, f"the kinematics file {Path(kinematics).name} ({profile_path.name}'s masses)",
+                           meshes)
     return text.encode("utf-8"), (profile_path, Path(kinematics))
+
+
+def _ur_visuals(name: str, profile: Profile, resolver: PackageResolver) -> tuple[URMeshes | None, str]:
+    """The meshes a generated UR arm is drawn with (ur_description's, when the resolver finds the
+    package) and, when it is drawn with cylinders instead, the line that says so."""
+    meshes = profile.ur_meshes
+    if meshes is not None and resolver.package_root(meshes.package) is not None:
+        return meshes, ""
+    if meshes is None:
+        return None, f"{name} is drawn with plain cylinders: its URDF is generated from a DH table (no [ur_meshes] in its profile)"
+    return None, (f"{name} is drawn with plain cylinders: its URDF is generated from a DH table; give --package-dir "
+                  f"{meshes.package}=DIR for {meshes.package}'s meshes ({UR_DESCRIPTION_SOURCES})")
 
 
 def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None = None,
@@ -537,13 +566,17 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         name, urdf_path = profile.source.stem, profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
         xml, files = franka_description(name, profile.franka, profile.source, options.ur_kinematics)
+        note = (f"{name} is drawn with plain cylinders: its URDF is generated from franka_description's values "
+                "(for its meshes, load franka_description's xacro)")
     elif (profile is not None and profile.ur_dh is not None and profile.source is not None
             and (profile.generated or options.ur_kinematics is not None)):
         name = profile.source.stem
         urdf_path = profile.source  # the URDF is generated from its table
         resolver = PackageResolver.from_environment(urdf_path, options.package_dirs, dict(options.environ), options.mesh_dirs)
-        xml, files = _ur_description(name, profile.ur_dh, profile.source, options.ur_kinematics)
+        meshes, note = _ur_visuals(name, profile, resolver)
+        xml, files = _ur_description(name, profile.ur_dh, profile.source, options.ur_kinematics, meshes)
     else:
+        note = ""
         if profile is not None:
             urdf_path, _ = _resolve_urdf(profile.urdf, profile.source)
             name = profile.source.stem if profile.source is not None else profile.urdf
@@ -569,6 +602,7 @@ def load_robot(spec: str, base_frame: str | None = None, tool_frame: str | None 
         raise RobotError(f"robot '{name}': no tool frame given (use --tool-frame, tool_frame= in Python)")
     robot = _make_robot(name, urdf_path, resolver, model, base, tool, profile.joint_values)
     robot.urdf_xml, robot.source_files = xml, tuple(Path(f).resolve() for f in files)
+    robot.visuals_note = note
     check_tolerance_joints(profile.tolerances, robot.joint_names, f"{profile.source}: [tolerances.joints]")
     robot.tolerances = profile.tolerances
     _check_mimic(robot, xml)

@@ -23,7 +23,11 @@ controller's factory calibration as ur_robot_driver's calibration tool writes it
 ``export --format ur-kinematics`` writes) gives the six origins O_k directly (URDF rpy).
 
 Masses are UR's published link masses, each centre of mass at the middle of its link (a rough
-figure: only ``--compliance`` uses it); visuals are plain cylinders; no collision geometry.
+figure: only ``--compliance`` uses it); no collision geometry. Visuals are plain cylinders from
+each joint to the next, or, for a profile with a ``[ur_meshes]`` table when the caller found
+ur_description (``--package-dir ur_description=DIR``, or ROS's package paths), ur_description's
+own visual meshes (``package://ur_description/meshes/<model>/visual/*.dae``, none copied here)
+placed as its macro places them (:data:`VISUAL_RPY`, :func:`visual_origins`).
 """
 
 from __future__ import annotations
@@ -64,6 +68,56 @@ class URTable:
     alpha: np.ndarray
     mass: np.ndarray
     limit: float = 2.0 * math.pi
+
+
+VISUAL_RPY = ((0.0, 0.0, math.pi), (0.0, 0.0, math.pi), (math.pi / 2, 0.0, -math.pi / 2), (math.pi / 2, 0.0, -math.pi / 2),
+              (math.pi / 2, 0.0, 0.0), (0.0, 0.0, 0.0), (math.pi / 2, 0.0, 0.0))
+"""URDF rpy [rad] of each link's visual mesh in its link frame, base_link_inertia then shoulder_link
+… wrist_3_link (:data:`LINKS`), as ur_description's ``urdf/ur_macro.xacro`` places them (the same
+for every model; the translations along z are the profile's ``[ur_meshes] offsets``)."""
+
+
+@dataclass(frozen=True)
+class URMeshes:
+    """Where an arm's visual meshes are in ur_description and how far along z its macro shifts them.
+
+    Attributes:
+        files: (7,) mesh paths inside the package, for :data:`LINKS` in order (its
+            ``config/<model>/visual_parameters.yaml`` ``mesh: path:`` entries).
+        offsets: (5,) [m] shifts along the link's z axis of the upper arm and forearm meshes
+            (``shoulder_offset``, ``elbow_offset`` of its ``physical_parameters.yaml``) and of the
+            three wrist meshes (``visual_offset`` of its ``visual_parameters.yaml``).
+        package: the ROS package they are in.
+    """
+
+    files: tuple[str, ...]
+    offsets: tuple[float, ...]
+    package: str = "ur_description"
+
+
+def read_meshes(raw: object, where: str) -> URMeshes:
+    """The ``[ur_meshes]`` table of a profile: ``files`` (7 paths inside the package), ``offsets``
+    (5 numbers [m]) and optionally ``package`` (default ur_description)."""
+    if not isinstance(raw, dict):
+        raise RobotError(f"{where}: [ur_meshes] must be a table with keys files, offsets")
+    files, offsets, package = raw.get("files"), raw.get("offsets"), raw.get("package", "ur_description")
+    if (not isinstance(files, list) or len(files) != len(LINKS)
+            or not all(isinstance(f, str) and f and not f.startswith("/") and ".." not in f.split("/") for f in files)):
+        raise RobotError(f"{where}: [ur_meshes] files must be a list of {len(LINKS)} paths inside the package "
+                         f"(for {', '.join(LINKS)})")
+    if (not isinstance(offsets, list) or len(offsets) != 5
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in offsets)):
+        raise RobotError(f"{where}: [ur_meshes] offsets must be a list of 5 finite numbers [m] (shoulder, elbow, "
+                         "wrist 1-3)")
+    if not isinstance(package, str) or not package or "/" in package:
+        raise RobotError(f"{where}: [ur_meshes] package must be a ROS package name")
+    return URMeshes(tuple(files), tuple(float(x) for x in offsets), package)
+
+
+def visual_origins(meshes: URMeshes) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+    """(xyz [m], rpy [rad]) of each link's visual mesh in its link frame (:data:`LINKS` in order)."""
+    shifts = (0.0, 0.0, *meshes.offsets)
+    return [((0.0, 0.0, z), rpy) for z, rpy in zip(shifts, VISUAL_RPY)]
 
 
 def read_table(raw: object, where: str) -> URTable:
@@ -178,16 +232,26 @@ def _origin(T: np.ndarray) -> str:
     return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
 
 
-def urdf_text(name: str, table: URTable, origins: np.ndarray, source: str) -> str:
+def _mesh_visual(meshes: URMeshes, k: int) -> str:
+    """The ``<visual>`` of link :data:`LINKS` [k]: ur_description's mesh where its macro puts it."""
+    xyz, rpy = visual_origins(meshes)[k]
+    return (f'<visual><origin xyz="{" ".join(repr(v + 0.0) for v in xyz)}" rpy="{" ".join(repr(v + 0.0) for v in rpy)}"/>'
+            f'<geometry><mesh filename="package://{meshes.package}/{meshes.files[k]}"/></geometry></visual>')
+
+
+def urdf_text(name: str, table: URTable, origins: np.ndarray, source: str, meshes: URMeshes | None = None) -> str:
     """URDF text of the arm with joint origins (6, 4, 4) (from :func:`origins_from_table` or
-    :func:`read_kinematics_yaml`); ``source`` is said in a comment."""
+    :func:`read_kinematics_yaml`); ``source`` is said in a comment. Visuals: ur_description's
+    meshes (``meshes``), else cylinders."""
+    base_visual = (_mesh_visual(meshes, 0) if meshes is not None else
+                   '<visual><origin xyz="0 0 0.04"/><geometry><cylinder radius="0.075" length="0.08"/></geometry></visual>')
+    drawn = f"visual meshes of {meshes.package}" if meshes is not None else "cylinders as visuals"
     out = ['<?xml version="1.0"?>', f'<robot name="{name}">',
-           f"  <!-- generated by urdfcal from {source}; link layout of ur_description's ur_macro.xacro -->",
+           f"  <!-- generated by urdfcal from {source}; link layout of ur_description's ur_macro.xacro; {drawn} -->",
            '  <link name="base_link"/>', '  <link name="base"/>',
            '  <joint name="base_link-base_fixed_joint" type="fixed"><parent link="base_link"/><child link="base"/>'
            f'<origin xyz="0 0 0" rpy="0 0 {math.pi!r}"/></joint>',
-           '  <link name="base_link_inertia"><visual><origin xyz="0 0 0.04"/><geometry><cylinder radius="0.075" '
-           'length="0.08"/></geometry></visual></link>',
+           f'  <link name="base_link_inertia">{base_visual}</link>',
            '  <joint name="base_link-base_link_inertia" type="fixed"><parent link="base_link"/>'
            f'<child link="base_link_inertia"/><origin xyz="0 0 0" rpy="0 0 {math.pi!r}"/></joint>']
     next_origins = list(origins[1:]) + [np.eye(4)]
@@ -197,7 +261,9 @@ def urdf_text(name: str, table: URTable, origins: np.ndarray, source: str) -> st
         com = " ".join(repr(float(v) / 2.0 + 0.0) for v in next_origins[k][:3, 3])
         length = max(float(np.linalg.norm(next_origins[k][:3, 3])), 0.05)
         visual = ""
-        if np.linalg.norm(next_origins[k][:3, 3]) > 1e-6:
+        if meshes is not None:
+            visual = _mesh_visual(meshes, k + 1)
+        elif np.linalg.norm(next_origins[k][:3, 3]) > 1e-6:
             p = next_origins[k][:3, 3]
             direction = p / np.linalg.norm(p)
             # a cylinder (along its z) from this joint to the next: turn z onto the direction

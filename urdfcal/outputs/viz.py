@@ -249,9 +249,8 @@ def mesh_notes(robot: Robot) -> list[str]:
     """One line per kind of mesh the view cannot show (for the command to print), or none."""
     desc = visual_description(robot)
     notes = []
-    if robot.urdf_path.suffix.lower() == ".toml":  # a URDF generated from a profile's UR DH table
-        notes.append(f"view: {robot.name} is drawn with plain cylinders: its URDF is generated from UR's DH table "
-                     "(no meshes; for ur_description's, pass its URDF)")
+    if robot.visuals_note:  # a URDF generated from a profile's table: cylinders (the page says it too)
+        notes.append(f"view: {robot.visuals_note}")
     if desc.unresolved:
         names = sorted({uri[len("package://"):].partition("/")[0] for uri in desc.unresolved if uri.startswith("package://")})
         where = ", ".join(f"--package-dir {n}=DIR" for n in names) or "--package-dir NAME=DIR"
@@ -746,7 +745,7 @@ def scene_data(robot: Robot, dataset, result=None, calibrated=None, sample: int 
 # --- the page --------------------------------------------------------------------------------------
 
 
-def _legend(scene: SceneData, k: float, title: str, step: int, n_other: int = 0) -> str:
+def _legend(scene: SceneData, k: float, title: str, step: int, n_other: int = 0, visuals_note: str = "") -> str:
     import html
 
     G = len(scene.labels)
@@ -758,6 +757,8 @@ def _legend(scene: SceneData, k: float, title: str, step: int, n_other: int = 0)
     swatch = lambda c, text, extra="": (f'<div><span class="sw" style="background:#{c:06x};{extra}"></span>{text}</div>')  # noqa: E731
     note = f"<div class='small'>(one sample in {step} drawn)</div>" if step > 1 else ""
     other = swatch(OTHER_COLOR, "other links (not in the chain)") if n_other else ""
+    if visuals_note:  # stand-in visuals (cylinders), and how to get the meshes
+        note += f"<div class='small' id='urdfcal-visuals'>{html.escape(visuals_note)}</div>"
     return f"""<div id="urdfcal-legend">
 <div class="title">{html.escape(title)}</div>
 <div class="k">errors &times;<span id="urdfcal-k">{k:g}</span>
@@ -957,7 +958,8 @@ def page_html(robot: Robot, calibrated_model: pin.Model, scene: SceneData, title
     viewer = viewer_js()
     data = dict(built.data, commands=[base64.b64encode(umsgpack.packb(c)).decode("ascii") for c in built.commands])
     shown = built.data["clouds"]["nominal"]["index"]
-    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1, built.data["n_other"])
+    legend = _legend(scene, built.magnification, title, shown[1] - shown[0] if len(shown) > 1 else 1, built.data["n_other"],
+                     robot.visuals_note)
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{PAGE_CSS}</style></head>
 <body><div id="meshcat-pane"></div>
