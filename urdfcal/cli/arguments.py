@@ -185,10 +185,11 @@ def load_session(args, robot):
     from ..errors import DataError
     from ..session.data import read_session
     from ..session.ros_echo import session_pointer
-    from ..session.sockets import read_distances
 
     given = distances_from_args(getattr(args, "distance", []))
     if getattr(args, "distances", None):
+        from ..session.sockets import read_distances
+
         given += read_distances(args.distances)
     given = with_tolerance(given, distance_tolerance(args))
     if (pointer := session_pointer(args.data, robot.joint_names)) is not None:  # a ROS echo file: import-stream

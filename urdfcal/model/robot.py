@@ -18,14 +18,17 @@ import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import RobotError, did_you_mean
-from .franka_kinematics import FrankaTable
 from .packages import PackageResolver
 from .ur_dh import URMeshes, URTable
+
+if TYPE_CHECKING:  # the Franka tables are read only for a Franka profile (their module costs ~2 ms to import)
+    from .franka_kinematics import FrankaTable
 from .xmlsafe import (
     check_no_dtd,
     parse_robot_xml,
