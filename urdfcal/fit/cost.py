@@ -49,7 +49,67 @@ def _inverse_transport(M: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarra
     return np.concatenate([lin, (Rt @ w[..., None])[..., 0]], axis=-1)
 
 
-def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class TwistLayout:
+    """What :func:`placement_twists` needs of a chain that does not depend on its parameters:
+    where each link's twists go in Xi and Z, and the θ (and prismatic d) twists, which are
+    Ad(K⁻¹) of the joint axis for the constant placement K = ``T_dh_joint``. Built once per
+    :class:`ChainKinematics` (the twists are asked for at every kinematics pass)."""
+
+    n: int
+    fixed_rows: np.ndarray  # (F,) rows of Xi of the constant twists
+    fixed_cols: np.ndarray  # (F,) their columns
+    fixed_values: np.ndarray  # (F,) their values
+    link_rows: np.ndarray  # (L, 6) rows of Xi (link k + 1's placement slot) of the moved twists
+    link_cols: np.ndarray  # (L, 1) their columns 5k + f
+    link_field: np.ndarray  # (L,) the field's index i into the moved twists (A, α, β, d)
+    link_link: np.ndarray  # (L,) the link k
+    tool_cols: np.ndarray  # (T,) columns 5(n−1) + f of Z (the last link's twists of the tool frame)
+    tool_field: np.ndarray  # (T,) their field index i
+    onward_K: np.ndarray  # (n − 1, 4, 4) T_dh_joint of links 1 … n−1
+    E: np.ndarray  # (4, 4) T_dhn_tool
+
+    @staticmethod
+    def of(chain: dh.DHChain) -> "TwistLayout":
+        n = chain.n
+        K = chain.T_dh_joint
+        zero = np.zeros((n, 3))
+        ez = np.broadcast_to(_E[2], (n, 3))
+        links = np.arange(n)
+        slot = 6 * links[:, None] + np.arange(6)  # (n, 6): rows of link k's own joint placement
+        rows, cols, values = [slot], [np.broadcast_to((5 * links + dh.THETA)[:, None], (n, 6))], \
+            [_inverse_transport(K, zero, ez)]  # Ad(K⁻¹)·ω_z
+        prismatic = np.asarray(chain.prismatic, dtype=bool)
+        if prismatic.any():
+            k = links[prismatic]
+            rows.append(slot[k])
+            cols.append(np.broadcast_to((5 * k + dh.D)[:, None], (len(k), 6)))
+            values.append(_inverse_transport(K[prismatic], ez[prismatic], zero[prismatic]))
+        link_rows, link_cols, link_field, link_link, tool_cols, tool_field = [], [], [], [], [], []
+        for i, f in enumerate(_LINK_FIELDS):
+            use = ~prismatic if f == dh.D else np.ones(n, dtype=bool)
+            for k in links[:-1][use[:-1]]:
+                link_rows.append(slot[k + 1])
+                link_cols.append([5 * k + f])
+                link_field.append(i)
+                link_link.append(k)
+            if use[-1]:
+                tool_cols.append(5 * (n - 1) + f)
+                tool_field.append(i)
+        return TwistLayout(
+            n, np.concatenate([r.ravel() for r in rows]), np.concatenate([c.ravel() for c in cols]),
+            np.concatenate([v.ravel() for v in values]),
+            np.array(link_rows, dtype=int).reshape(-1, 6), np.array(link_cols, dtype=int).reshape(-1, 1),
+            np.array(link_field, dtype=int), np.array(link_link, dtype=int),
+            np.array(tool_cols, dtype=int), np.array(tool_field, dtype=int), K[1:], chain.T_dhn_tool)
+
+
+_LINK_FIELDS = (dh.A, dh.ALPHA, dh.BETA, dh.D)
+"""The fields whose twists act at the end of link k's part L_k, in the order of the moved twists."""
+
+
+def placement_twists(chain: dh.DHChain, params: np.ndarray,
+                     layout: TwistLayout | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Twists (6, ·) that each DH parameter applies, per unit, to a Pinocchio placement.
 
     Returns:
@@ -59,39 +119,31 @@ def placement_twists(chain: dh.DHChain, params: np.ndarray) -> tuple[np.ndarray,
         Z (6, 5n): the tool frame's own local twist per parameter (non-zero only for the last
             link's d, a, α, β).
 
-    Batched over the links (once per kinematics pass: a loop over the links cost more than the
-    pass's Pinocchio calls at 48 samples).
+    ``layout``: the chain's :class:`TwistLayout` if already built. Batched over the links (once
+    per kinematics pass: a loop over the links cost more than the pass's Pinocchio calls at 48
+    samples).
     """
-    n = chain.n
-    K, E = chain.T_dh_joint, chain.T_dhn_tool
-    zero = np.zeros((n, 3))
-    ez = np.broadcast_to(_E[2], (n, 3))
+    layout = TwistLayout.of(chain) if layout is None else layout
+    n = layout.n
     Xi = np.zeros((6 * n, 5 * n))
     Z = np.zeros((6, 5 * n))
-    links = np.arange(n)
-    slot = 6 * links[:, None] + np.arange(6)  # (n, 6): rows of link k's own joint placement
-    Xi[slot, (5 * links + dh.THETA)[:, None]] = _inverse_transport(K, zero, ez)  # Ad(K⁻¹)·ω_z
-    prismatic = np.asarray(chain.prismatic, dtype=bool)
-    if prismatic.any():
-        k = links[prismatic]
-        Xi[slot[k], (5 * k + dh.D)[:, None]] = _inverse_transport(K[prismatic], ez[prismatic], zero[prismatic])
+    Xi[layout.fixed_rows, layout.fixed_cols] = layout.fixed_values
     # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end (rows of the rotations:
-    # Ad((Rx Ry)⁻¹)·v_x = ((Rx Ry)ᵀ x̂, 0), Ad(Ry⁻¹)·ω_x = (0, Ryᵀ x̂), Tx(a) moves no direction)
-    Ry = dh.rot_y(params[:, dh.BETA])[:, :3, :3]
-    RxRy = dh.rot_x(params[:, dh.ALPHA])[:, :3, :3] @ Ry
-    fields = [dh.A, dh.ALPHA, dh.BETA, dh.D]
-    v = np.stack([RxRy[:, 0], zero, zero, RxRy[:, 2]])  # (4, n, 3)
-    w = np.stack([zero, Ry[:, 0], np.broadcast_to(_E[1], (n, 3)), zero])
+    # Ad((Rx Ry)⁻¹)·v_x = ((Rx Ry)ᵀ x̂, 0), Ad(Ry⁻¹)·ω_x = (0, Ryᵀ x̂), Tx(a) moves no direction):
+    # (Rx Ry)ᵀ x̂ = Ryᵀ x̂ = (cβ, 0, sβ), (Rx Ry)ᵀ ẑ = (−cα sβ, sα, cα cβ)
+    ca, sa = np.cos(params[:, dh.ALPHA]), np.sin(params[:, dh.ALPHA])
+    cb, sb = np.cos(params[:, dh.BETA]), np.sin(params[:, dh.BETA])
+    v = np.zeros((4, n, 3))
+    w = np.zeros((4, n, 3))
+    v[0, :, 0], v[0, :, 2] = cb, sb
+    v[3, :, 0], v[3, :, 1], v[3, :, 2] = -(ca * sb), sa, ca * cb
+    w[1, :, 0], w[1, :, 2] = cb, sb
+    w[2, :, 1] = 1.0
     # carried to the next joint's placement frame (links 0..n−2) or to the tool frame (last link)
-    onward = np.concatenate([dh.joint_part(params[1:], chain.prismatic[1:]) @ K[1:], E[None]])
+    onward = np.concatenate([dh.joint_part(params[1:], chain.prismatic[1:]) @ layout.onward_K, layout.E[None]])
     moved = _inverse_transport(onward, v, w)  # (4, n, 6)
-    inner = links[:-1]
-    for i, f in enumerate(fields):
-        use = ~prismatic if f == dh.D else np.ones(n, dtype=bool)
-        k = inner[use[:-1]]
-        Xi[slot[k + 1], (5 * k + f)[:, None]] = moved[i, k]
-        if use[-1]:
-            Z[:, 5 * (n - 1) + f] = moved[i, -1]
+    Xi[layout.link_rows, layout.link_cols] = moved[layout.link_field, layout.link_link]
+    Z[:, layout.tool_cols] = moved[layout.tool_field, -1].T
     return Xi, Z
 
 
@@ -124,12 +176,16 @@ class ChainKinematics:
         # base ← reduced world: base ← root (chain) ← full world ← reduced parent frame
         T_root_parent = dh.inverse_transform(T_world_root) @ data_full.oMi[full.parents[robot.joint_ids[0]]].homogeneous
         self.T_base_world = chain.T_base_root @ T_root_parent @ dh.inverse_transform(T_parent)
-        # the last few tool poses, and the regressor of the last pass that had one (it is the
-        # bulk of the memory: 6 × 6n doubles per sample)
-        self._poses: dict[bytes, np.ndarray] = {}
-        self._regressor: tuple = (None, None)
-        self._last_tips: tuple = (None, None)
+        # the recent tool poses, regressors and tip Jacobians, by parameters (a stage often asks
+        # again for a point an earlier one evaluated); bounded in memory: the regressor is the bulk
+        # of it, 6 × 6n doubles per sample
+        self._poses = _Recent(POSE_ENTRIES, CACHE_BYTES)
+        self._regressor = _Recent(REGRESSOR_ENTRIES, CACHE_BYTES)
+        self._tips = _Recent(TIPS_ENTRIES, CACHE_BYTES)
         self._angles_token = (np.atleast_2d(np.asarray(angles, dtype=float)) + 0.0).tobytes()
+        self._twists = TwistLayout.of(chain)
+        self._placements = dh.PlacementConstants.of(chain)
+        self._rotate_regressor = not np.array_equal(self.T_base_world[:3, :3], _E)
 
     def set_angles(self, angles: np.ndarray) -> None:
         """Move the samples to new chain angles (N, n) (e.g. compliance-corrected); clears the caches."""
@@ -139,7 +195,8 @@ class ChainKinematics:
             return
         self.q = self._configurations(angles)
         self._angles_token = token
-        self._poses, self._regressor, self._last_tips = {}, (None, None), (None, None)
+        for cache in (self._poses, self._regressor, self._tips):
+            cache.clear()
 
     def _configurations(self, angles: np.ndarray) -> np.ndarray:
         q = np.zeros((len(angles), self.model.nq))
@@ -158,9 +215,10 @@ class ChainKinematics:
     def _frames(self, params: np.ndarray, jacobian: bool):
         """(T_base_tool (N, 4, 4), tool regressor (N, 6, 6n) in LOCAL_WORLD_ALIGNED or None)."""
         token = (params + 0.0).tobytes()  # + 0.0 folds −0.0 into 0.0
-        if token in self._poses and (not jacobian or self._regressor[0] == token):
-            return self._poses[token], self._regressor[1] if self._regressor[0] == token else None
-        placements, T_jn_tool = dh.joint_placements(self.chain, params)
+        T, reg = self._poses.get(token), self._regressor.get(token)
+        if T is not None and (reg is not None or not jacobian):
+            return T, reg
+        placements, T_jn_tool = dh.joint_placements(self.chain, params, self._placements)
         placements[0] = self._first_offset @ placements[0]
         model, data = self.model, self.data
         for jid, M in zip(self.joint_ids, placements):
@@ -180,43 +238,43 @@ class ChainKinematics:
                 reg[i] = regressor(model, data, jn, lwa, tool)
             if model.njoints - 1 != len(self.joint_ids):
                 reg = reg[:, :, np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])]
-            R_bw = self.T_base_world[:3, :3]
-            if not np.array_equal(R_bw, _E):
+            if self._rotate_regressor:
+                R_bw = self.T_base_world[:3, :3]
                 reg[:, :3] = R_bw @ reg[:, :3]
                 reg[:, 3:] = R_bw @ reg[:, 3:]
+            reg.setflags(write=False)
+            self._regressor.put(token, reg, reg.nbytes)
         else:
             reg = None
             for i, q in enumerate(self.q):
                 fk(model, data, q)
                 T[i] = oMi[jn].homogeneous
         T = self.T_base_world @ T @ T_jn_tool
-        if len(self._poses) >= 4:
-            self._poses.pop(next(iter(self._poses)))
-        self._poses[token] = T
-        if jacobian:
-            self._regressor = (token, reg)
+        T.setflags(write=False)
+        self._poses.put(token, T, T.nbytes)
         return T, reg
 
     def tool_poses(self, params: np.ndarray, keep_jacobian: bool = False) -> np.ndarray:
-        """T_base_tool (N, 4, 4) at the samples; ``keep_jacobian`` also computes the regressor in
-        the same pass, for a following :meth:`tips` at these parameters."""
+        """T_base_tool (N, 4, 4) at the samples (read-only); ``keep_jacobian`` also computes the
+        regressor in the same pass, for a following :meth:`tips` at these parameters."""
         return self._frames(params, jacobian=keep_jacobian)[0]
 
     def tips(self, params: np.ndarray, tcp: np.ndarray, jacobian: bool = True, columns: np.ndarray | None = None):
-        """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3).
+        """Tips x (N, 3) in the base frame [m] and, if asked, ∂x/∂φ (N, 3, 5n + 3) (read-only).
 
-        ``columns`` restricts the Jacobian to those columns of φ (in that order). The last result
-        with a Jacobian is kept, so asking again at the same point costs nothing.
+        ``columns`` restricts the Jacobian to those columns of φ (in that order). Recent results
+        with a Jacobian are kept, so asking again at the same point costs nothing.
         """
         key = None
         if jacobian:
             point = ((params + 0.0).tobytes(), (np.asarray(tcp, dtype=float) + 0.0).tobytes())
             key = (point, None if columns is None else np.asarray(columns).tobytes())
-            last_key, last = self._last_tips
-            if last_key == key:
-                return last
-            if last_key == (point, None):  # the full Jacobian at this point is at hand
-                return last[0], last[1][:, :, np.asarray(columns)]
+            known = self._tips.get(key)
+            if known is not None:
+                return known
+            full = self._tips.get((point, None)) if columns is not None else None
+            if full is not None:  # the full Jacobian at this point is at hand
+                return full[0], full[1][:, :, np.asarray(columns)]
         T, reg = self._frames(params, jacobian)
         R_tool = T[:, :3, :3]
         lever = R_tool @ tcp  # tool origin → tip
@@ -226,7 +284,7 @@ class ChainKinematics:
         cols = np.arange(self.n_params) if columns is None else np.asarray(columns)
         n_link = 5 * self.chain.n
         kin_cols, tcp_cols = cols[cols < n_link], cols[cols >= n_link] - n_link
-        Xi, Z = placement_twists(self.chain, params)
+        Xi, Z = placement_twists(self.chain, params, self._twists)
         # tip response to each placement twist: v + ω × lever, mapped to the parameters
         N = len(x)
         VW = (reg.reshape(N * 6, -1) @ Xi[:, kin_cols]).reshape(N, 6, -1)
@@ -241,8 +299,47 @@ class ChainKinematics:
         J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
         x.setflags(write=False)
         J.setflags(write=False)
-        self._last_tips = (key, (x, J))
+        self._tips.put(key, (x, J), x.nbytes + J.nbytes)
         return x, J
+
+
+POSE_ENTRIES = 32
+"""Tool-pose sets a :class:`ChainKinematics` keeps (the recent parameters it was evaluated at)."""
+
+REGRESSOR_ENTRIES = 4
+"""Regressors it keeps (a workspace's calibrated and nominal arm, and the fit's last points)."""
+
+TIPS_ENTRIES = 32
+"""Tip Jacobians it keeps: the cross-validation's refits evaluate a dozen points between the MAP
+solution's own evaluation and the posterior that asks for it again."""
+
+CACHE_BYTES = 16 * 2**20
+"""Memory each of those caches may hold; the most recent entry is always kept (a streamed
+session's regressor alone is 16 MB)."""
+
+
+class _Recent:
+    """The most recent ``entries`` values by key, within ``budget`` bytes (oldest dropped first)."""
+
+    def __init__(self, entries: int, budget: int):
+        self.entries, self.budget = entries, budget
+        self._values: dict = {}
+        self._sizes: dict = {}
+
+    def get(self, key):
+        return self._values.get(key)
+
+    def put(self, key, value, size: int) -> None:
+        self._values.pop(key, None)
+        self._sizes.pop(key, None)
+        self._values[key], self._sizes[key] = value, size
+        while len(self._values) > 1 and (len(self._values) > self.entries or sum(self._sizes.values()) > self.budget):
+            oldest = next(iter(self._values))
+            del self._values[oldest], self._sizes[oldest]
+
+    def clear(self) -> None:
+        self._values.clear()
+        self._sizes.clear()
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

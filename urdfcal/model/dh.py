@@ -152,9 +152,18 @@ def joint_part(params: np.ndarray, prismatic: np.ndarray, q: np.ndarray | float 
 
 
 def link_part(params: np.ndarray, prismatic: np.ndarray) -> np.ndarray:
-    """L_k: Tz(d)·Tx(a)·Rx(α)·Ry(β) (no Tz(d) for prismatic links, where J_k carries d)."""
+    """L_k: Tz(d)·Tx(a)·Rx(α)·Ry(β) (no Tz(d) for prismatic links, where J_k carries d).
+
+    Written out (each entry is the one product the matrix product of the four would round):
+    rotation Rx(α)·Ry(β), translation (a, 0, d)."""
     d = np.where(prismatic, 0.0, params[..., D])
-    return trans_z(d) @ trans_x(params[..., A]) @ rot_x(params[..., ALPHA]) @ rot_y(params[..., BETA])
+    ca, sa = np.cos(params[..., ALPHA]), np.sin(params[..., ALPHA])
+    cb, sb = np.cos(params[..., BETA]), np.sin(params[..., BETA])
+    T = _eye_like(d)
+    T[..., 0, 0], T[..., 0, 2], T[..., 0, 3] = cb, sb, params[..., A]
+    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2] = sa * sb, ca, -(sa * cb)
+    T[..., 2, 0], T[..., 2, 1], T[..., 2, 2], T[..., 2, 3] = -(ca * sb), sa, ca * cb, d
+    return T
 
 
 def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -167,16 +176,35 @@ def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -
     return T @ chain.T_dhn_tool
 
 
-def joint_placements(chain: DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class PlacementConstants:
+    """The parts of :func:`joint_placements` that do not depend on the parameters: the first
+    placement's fixed left factor T_base_root⁻¹·T_base_dh0, ``T_dh_joint`` and its inverses (a
+    kinematics pass asks for the placements every time; these are built once per chain)."""
+
+    first: np.ndarray
+    K: np.ndarray
+    Kinv: np.ndarray
+
+    @staticmethod
+    def of(chain: "DHChain") -> "PlacementConstants":
+        return PlacementConstants(inverse_transform(chain.T_base_root) @ chain.T_base_dh0, chain.T_dh_joint,
+                                  inverse_transform(chain.T_dh_joint))
+
+
+def joint_placements(chain: DHChain, params: np.ndarray,
+                     constants: PlacementConstants | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio joint placements of the chain (n, 4, 4) and the tool frame in joint n's frame.
 
     Placement k is joint k's frame relative to its parent joint's frame at zero joint value
     (Pinocchio's ``model.jointPlacements``); for k = 1 the parent is the base frame's joint.
+    ``constants``: the chain's :class:`PlacementConstants` if already built.
     """
+    c = PlacementConstants.of(chain) if constants is None else constants
     J, L = joint_part(params, chain.prismatic), link_part(params, chain.prismatic)
-    K, Kinv = chain.T_dh_joint, inverse_transform(chain.T_dh_joint)
+    K, Kinv = c.K, c.Kinv
     out = np.empty((chain.n, 4, 4))
-    out[0] = inverse_transform(chain.T_base_root) @ chain.T_base_dh0 @ J[0] @ K[0]
+    out[0] = c.first @ J[0] @ K[0]
     out[1:] = Kinv[:-1] @ L[:-1] @ J[1:] @ K[1:]  # all links at once (once per kinematics pass)
     tool = Kinv[-1] @ L[-1] @ chain.T_dhn_tool
     return out, tool
