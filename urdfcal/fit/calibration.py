@@ -29,7 +29,7 @@ scaled for LM whatever the mix of metres and radians.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from dataclasses import fields as dataclass_fields
 
@@ -193,19 +193,55 @@ def calibrate(
     """
     check_arguments(robot, dataset, prior, max_iterations)
     chain = dh.chain_from_robot(robot) if chain is None else chain
+    shared = _Shared(robot, chain, prior)
     carried: tuple[list[Rejection], list[str]] = ([], [])
     current = dataset
     thinned: set[str] = set()  # points whose mis-touched rows were left out once already
     while True:
         try:
             return _calibrate_session(robot, chain, current, prior, progress, max_iterations, start, reject_outliers,
-                                      compliance, cross_validate, carried)
+                                      compliance, cross_validate, carried, shared)
         except _Disagrees as exc:
             if exc.test.label not in thinned and (thin := _mistouched_rows(current, exc, carried)) is not None:
                 thinned.add(exc.test.label)
                 current = thin
             else:
                 current = _drop_point(current, exc.test, exc.cv, carried)
+
+
+@dataclass
+class _Shared:
+    """What the sessions of one :func:`calibrate` call share (a point the cross-validation drops,
+    or rows the fit rejects, redo the session on the same arm): the prior model, the structural
+    parameter count per "has a known distance", and the workspace configurations' kinematics —
+    each computed when first asked for, then kept."""
+
+    robot: Robot
+    chain: dh.DHChain
+    prior: Prior
+    _prior_model: PriorModel | None = None
+    _structural: dict[bool, int] = field(default_factory=dict)
+    _workspace: ChainKinematics | None = None
+
+    def prior_model(self) -> PriorModel:
+        """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`)."""
+        if self._prior_model is None:
+            self._prior_model = PriorModel.of(self.robot, self.chain, self.prior)
+        return self._prior_model
+
+    def structural_count(self, has_distance: bool) -> int:
+        """:func:`identify.structural_count` at the prior model's scales."""
+        if has_distance not in self._structural:
+            self._structural[has_distance] = identify.structural_count(self.robot, self.chain,
+                                                                       self.prior_model().scales, has_distance)
+        return self._structural[has_distance]
+
+    def workspace(self) -> ChainKinematics:
+        """Kinematics of the ``checks.WORKSPACE_SAMPLES`` workspace configurations (the spread, the
+        nominal reference and the accuracy are predicted there)."""
+        if self._workspace is None:
+            self._workspace = ChainKinematics(self.robot, self.chain, self.robot.spread_angles(checks.WORKSPACE_SAMPLES))
+        return self._workspace
 
 
 class _Disagrees(Exception):
@@ -289,13 +325,14 @@ def _drop_point(ds: Dataset, test: crossval.PointTest, cv: crossval.CrossValidat
 
 
 def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, start, reject_outliers, compliance,
-                       cross_validate, carried) -> CalibrationResult:
+                       cross_validate, carried, shared: _Shared | None = None) -> CalibrationResult:
     """One calibration of ``dataset`` (see :func:`calibrate`); raises ``_Disagrees`` when the
-    cross-validation names a point to drop."""
+    cross-validation names a point to drop. ``shared``: what the sessions of one calibrate call share."""
+    shared = _Shared(robot, chain, prior) if shared is None else shared
     kin = ChainKinematics(robot, chain, dataset.angles)
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     try:
-        pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+        pivot: tuple | None = pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
     except CalibrationError as exc:
         raise CalibrationError(f"{exc}{_units_hint(robot, dataset)}") from None
     plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
@@ -310,10 +347,11 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         working = _subset(dataset, ~rejected, notes)
         _enough_points(dataset, working)
         kin = ChainKinematics(robot, chain, working.angles)
+        pivot = None
 
     counter = PassCounter(progress=progress)
-    prior_model = PriorModel.of(robot, chain, prior)  # Σ_φ once per calibration: one batched conversion
-    setup = _Setup.prepare(robot, chain, working, prior_model, start, kin)
+    prior_model = shared.prior_model()
+    setup = _Setup.prepare(robot, chain, working, prior_model, start, kin, shared.structural_count, pivot)
     ml = setup.objective(counter, "fit")
     ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
     sol = ml.solve(setup.u0, max_iterations, ml_ftol)
@@ -329,7 +367,7 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
             before = working
             working = _subset(working, ~rejected, notes)
             _enough_points(before, working)
-            setup = _Setup.prepare(robot, chain, working, prior_model, start)
+            setup = _Setup.prepare(robot, chain, working, prior_model, start, counted=shared.structural_count)
             ml = setup.objective(counter, "refit")
             u_start = weighted_sol.x if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
@@ -346,7 +384,7 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
     try:
         result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice,
-                         cross_validate)
+                         cross_validate, shared.workspace)
     except _Disagrees as exc:
         exc.robust, exc.dataset = robust, setup.dataset
         raise
@@ -617,12 +655,17 @@ class _Setup:
                          prior_rows=self.kinematic, prior_weight=prior_weight, stage=stage, counter=counter)
 
     @staticmethod
-    def prepare(robot, chain, dataset, prior_model: PriorModel, start, kin: ChainKinematics | None = None) -> "_Setup":
+    def prepare(robot, chain, dataset, prior_model: PriorModel, start, kin: ChainKinematics | None = None,
+                counted: Callable[[bool], int] | None = None, pivot: tuple | None = None) -> "_Setup":
+        """``counted``: the structural parameter count by "has a known distance" if known
+        (:meth:`_Shared.structural_count`); ``pivot``: :func:`pivot_tcp` of ``kin``'s nominal poses
+        if already computed."""
         n = chain.n
         kin = ChainKinematics(robot, chain, dataset.angles) if kin is None else kin
         problem = PivotProblem.from_dataset(dataset)
         N, G = dataset.n_samples, dataset.n_points
-        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
+        T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
+        tcp_nominal = (pivot_tcp(T_nominal, dataset.group, G) if pivot is None else pivot)[0]
         phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
         phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
         tol = prior_model.scales
@@ -635,7 +678,8 @@ class _Setup:
         r0, Jr0 = PivotProblem.from_dataset(sub).residuals(x0[rows], J0[rows])
         selection = identify.select(chain, Jr0, r0, 3 * sub.n_samples, tol, has_distance)
         cols = selection.identified
-        expected = identify.structural_count(robot, chain, tol, has_distance)
+        expected = (identify.structural_count(robot, chain, tol, has_distance) if counted is None
+                    else counted(has_distance))
         equations = 3 * N + len(problem.pairs) - 3 * G
         if equations <= expected:
             raise CalibrationError(
@@ -736,9 +780,11 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
             robot: Robot, rejections: list[Rejection], notes: list[str],
-            choice: ComplianceChoice | None = None, cross_validate: bool = True) -> CalibrationResult:
+            choice: ComplianceChoice | None = None, cross_validate: bool = True,
+            workspace: Callable[[], ChainKinematics] | None = None) -> CalibrationResult:
     """The recipe after the data-only fit: MAP → plausibility → cross-validation → posterior →
-    known distances → scale → judge → the result object (each a function below)."""
+    known distances → scale → judge → the result object (each a function below). ``workspace``
+    gives the workspace configurations' kinematics (default: built here)."""
     stage = _map_stage(setup, ml, sol, prior, max_iterations)
     # on the final estimate: the data-only one may wander in weakly observed directions that the
     # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
@@ -746,7 +792,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     cv = _cross_validation(setup, robot, stage, len(sol.x) - len(setup.cols)) if cross_validate else None
     post = _posterior(setup, ml, sol, stage, robot, choice)
     distance_checks = _checked_distances(setup, sol, stage, post)
-    workspace_kin = ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    workspace_kin = (ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+                     if workspace is None else workspace())
     scaled = _length_scale(setup, post, stage, workspace_kin, notes)
     quality = _judge(setup, stage, post, scaled, workspace_kin, distance_checks, cv, prior, rejections, notes)
     return _result(setup, ml, sol, stage, post, scaled, quality, counter, robot, rejections)
