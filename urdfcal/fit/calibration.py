@@ -747,16 +747,18 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
     sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
     blocks = setup.prior_blocks()
     tau = np.ones(len(checks.FAMILIES))
+    # the data information with the tool tip marginalised: the evidence and the prior test both ask
+    information = checks.kinematic_information(sol.jac, max(sigma, 1e-15), kinematic) if prior.enabled else None
     if prior.enabled and prior.adaptive and sigma > 0:
         free = None
         if len(setup.problem.pairs) <= 1:  # the scale is checked only by the scale test: the evidence must not see it
             k = cols[kinematic]
             free = np.where(np.isin(k % 5, (dh.D, dh.A)), setup.chain.params.ravel()[k], 0.0) / setup.scales[kinematic]
-        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x, free=free)
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x, free=free, information=information)
     W, _ = whitening(np.einsum("f,fij->ij", tau**2, blocks))
     prior_check = None
     if prior.enabled:
-        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, W)
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, W, information=information)
         if not prior_check.passed:
             raise CalibrationError(
                 f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "

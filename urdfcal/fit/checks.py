@@ -214,7 +214,7 @@ class PriorTest:
 
 
 def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray,
-               whiten: np.ndarray | None = None) -> PriorTest:
+               whiten: np.ndarray | None = None, information: np.ndarray | None = None) -> PriorTest:
     """The data-misfit the prior imposes, in noise units, at the data-only estimate ``u``.
 
     In whitened units v = W u_k (W = L⁻¹, L Lᵀ = Σ_SS the prior covariance in solver units,
@@ -224,12 +224,14 @@ def prior_test(J: np.ndarray, sigma: float, kinematic: np.ndarray, u: np.ndarray
     (λ_i, e_i the eigenpairs of F̃). When the arm is within the tolerances, E[S] = Σ 1/(λ_i + 1) ≤ P
     and S is stochastically below χ²_P; a larger S means the tolerances contradict the data (the
     fit would be pulled to nominal and its predicted accuracy be wrong). Exact data (σ → 0) give
-    S → 0: the prior has no weight.
+    S → 0: the prior has no weight. ``information``: F if already computed
+    (:func:`kinematic_information` of J at max(σ, 1e-15)).
     """
     k = len(kinematic)
     W = np.eye(k) if whiten is None else np.asarray(whiten, dtype=float)
     L = np.linalg.solve(W, np.eye(k))
-    Fk = L.T @ kinematic_information(J, max(sigma, 1e-15), kinematic) @ L
+    F = kinematic_information(J, max(sigma, 1e-15), kinematic) if information is None else information
+    Fk = L.T @ F @ L
     lam, V = np.linalg.eigh(0.5 * (Fk + Fk.T))
     lam = np.clip(lam, 0.0, None)
     proj = V.T @ (W @ u[kinematic])
@@ -262,7 +264,8 @@ effectively free in the evidence when only the scale test can check it (see :fun
 
 
 def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: np.ndarray, u: np.ndarray,
-                    rounds: int = 100, free: np.ndarray | None = None) -> np.ndarray:
+                    rounds: int = 100, free: np.ndarray | None = None,
+                    information: np.ndarray | None = None) -> np.ndarray:
     """Prior scale τ_f ≥ 1 of each family (multiplying its stated origin tolerances) that
     maximises the linearised evidence (method notes §12–13).
 
@@ -289,39 +292,56 @@ def evidence_scales(J: np.ndarray, sigma: float, kinematic: np.ndarray, blocks: 
 
     Args:
         blocks: (len(FAMILIES), k, k) the prior covariance per family at τ = 1.
+        information: F if already computed (:func:`kinematic_information` of J at max(σ, 1e-15)).
     Returns:
         (len(FAMILIES),) τ per family.
     """
     if free is not None and np.linalg.norm(free) > 0:
         g = np.asarray(free, dtype=float) / np.linalg.norm(free)
         blocks = np.concatenate([blocks, FREE_SCALE_VARIANCE * np.outer(g, g)[None]])
-        return evidence_scales(J, sigma, kinematic, blocks, u, rounds)[: len(FAMILIES)]
-    F = kinematic_information(J, max(sigma, 1e-15), kinematic)
+        return evidence_scales(J, sigma, kinematic, blocks, u, rounds, information=information)[: len(FAMILIES)]
+    F = kinematic_information(J, max(sigma, 1e-15), kinematic) if information is None else information
     uk = u[kinematic]
     Fu = F @ uk
     present = np.array([np.trace(b) > 0 for b in blocks])
     present[len(FAMILIES):] = False  # a fixed extra block (``free``) keeps τ = 1
+    # Λ(τ) and the γ at each τ, kept: the fixed point usually stops at its first τ (ones), and
+    # the evidence compares the result with the stated scales
+    known: dict[tuple[str, bytes], object] = {}
+
+    def information_at(t: np.ndarray) -> np.ndarray:
+        key = ("lam", t.tobytes())
+        if key not in known:
+            known[key] = prior_information(blocks, t)
+        return known[key]  # type: ignore[return-value]
 
     def log_evidence(t: np.ndarray) -> float:
         # u_k ~ N(0, F⁻¹ + C): up to a constant, with A = F + Λ (Woodbury and the determinant
         # lemma, no inverse of a possibly singular F); log det C = −log det Λ
-        Lam = prior_information(blocks, t)
-        sign_l, logdet_l = np.linalg.slogdet(Lam)
-        sign, logdet = np.linalg.slogdet(F + Lam)
-        quad = float(uk @ Fu - Fu @ np.linalg.lstsq(F + Lam, Fu, rcond=None)[0])
-        return -0.5 * (-logdet_l + logdet + quad)
+        key = ("evidence", t.tobytes())
+        if key not in known:
+            Lam = information_at(t)
+            sign_l, logdet_l = np.linalg.slogdet(Lam)
+            sign, logdet = np.linalg.slogdet(F + Lam)
+            quad = float(uk @ Fu - Fu @ np.linalg.lstsq(F + Lam, Fu, rcond=None)[0])
+            known[key] = -0.5 * (-logdet_l + logdet + quad)
+        return known[key]  # type: ignore[return-value]
 
     def gammas(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        Lam = prior_information(blocks, t)
-        cov = np.linalg.pinv(F + Lam)
-        m = cov @ Fu
-        g, num = np.zeros(len(t)), np.zeros(len(t))
-        for f in np.flatnonzero(present):
-            D = t[f] ** 2 * blocks[f]
-            LD = Lam @ D
-            g[f] = float(np.trace(LD) - np.trace(Lam @ cov @ LD))
-            num[f] = float(m @ LD @ Lam @ m)
-        return g, num, m
+        key = ("gammas", t.tobytes())
+        if key not in known:
+            Lam = information_at(t)
+            cov = np.linalg.pinv(F + Lam)
+            m = cov @ Fu
+            g, num = np.zeros(len(t)), np.zeros(len(t))
+            for f in np.flatnonzero(present):
+                D = t[f] ** 2 * blocks[f]
+                LD = Lam @ D
+                g[f] = float(np.trace(LD) - np.trace(Lam @ cov @ LD))
+                num[f] = float(m @ LD @ Lam @ m)
+            known[key] = (g, num, m)
+        g, num, m = known[key]  # type: ignore[misc]
+        return g.copy(), num.copy(), m
 
     tau = np.ones(len(blocks))
     for _ in range(rounds):
@@ -455,8 +475,9 @@ def alignment_basis(x: np.ndarray, scale: bool) -> np.ndarray:
     c = x - x.mean(axis=0)
     K = len(x)
     cols = [np.tile(e, K) for e in np.eye(3)]
-    for e in np.eye(3):
-        cols.append(np.cross(e, c).reshape(-1))
+    zero = np.zeros(K)
+    for e in ((zero, -c[:, 2], c[:, 1]), (c[:, 2], zero, -c[:, 0]), (-c[:, 1], c[:, 0], zero)):  # e_i × c
+        cols.append(np.column_stack(e).reshape(-1))
     if scale:
         cols.append(c.reshape(-1))
     Q, _ = np.linalg.qr(np.column_stack(cols))

@@ -23,6 +23,7 @@ Arrays in, dataclasses out; lengths in m; solver units as in :mod:`urdfcal.fit.o
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -190,9 +191,11 @@ def f_pdf(f: float, d1: float, d2: float) -> float:
                     - 0.5 * (d1 + d2) * math.log(d1 * f + d2) - math.log(f) - log_beta)
 
 
+@functools.lru_cache(maxsize=256)
 def f_isf(p: float, d1: float, d2: float) -> float:
     """f with P(F(d1, d2) > f) = p, to 1e-12 relative (:func:`checks.invert_sf`; scipy is not on
-    the calibration path; a limit needs no more digits than that)."""
+    the calibration path; a limit needs no more digits than that). Kept by its arguments: the
+    points of a session with as many samples each share their limit."""
     return checks.invert_sf(lambda f: f_sf(f, d1, d2), lambda f: f_pdf(f, d1, d2), p, 2.0, rtol=1e-12)
 
 
