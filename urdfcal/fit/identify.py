@@ -40,30 +40,41 @@ class Selection:
     scale: str
 
 
-def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pivoted_qr(A: np.ndarray, rank_tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """R and column order ``piv`` of A[:, piv] = QR with column pivoting (Q is not formed).
 
     Businger–Golub: at step k the remaining column of largest norm is moved to position k and
     reduced by a Householder reflection. A is first reduced to its triangular factor by an
     unpivoted QR (LAPACK, through numpy); pivoting that small factor gives the same R and pivots
     as pivoting A, since Q preserves the column norms and inner products the pivots depend on.
+
+    ``rank_tolerance``: stop at the first |R_kk| ≤ rank_tolerance·|R_00| (the pivots' |R_kk| do
+    not increase, so the rank test of :func:`select` is decided there); the rows of R from k on
+    are then zero and the remaining pivots in the order the swaps left them.
     """
     R = np.array(np.linalg.qr(A, mode="r"), dtype=float)
     m, P = R.shape
     piv = np.arange(P)
+    first = 0.0
     for k in range(min(m, P)):
-        j = k + int(np.argmax(np.linalg.norm(R[k:, k:], axis=0)))
+        S = R[k:, k:]
+        j = k + int(np.argmax(np.sqrt(np.add.reduce(S * S, axis=0))))  # np.linalg.norm(S, axis=0)
         if j != k:
             R[:, [k, j]] = R[:, [j, k]]
             piv[[k, j]] = piv[[j, k]]
-        x = R[k:, k]
-        norm = np.linalg.norm(x)
+        v = R[k:, k].copy()
+        norm = float(np.sqrt(v.dot(v)))  # np.linalg.norm(R[k:, k])
         if norm == 0.0:
             break  # the remaining columns are all zero
-        v = x.copy()
-        v[0] += np.copysign(norm, x[0])
-        R[k:, k:] -= np.outer(v, (2.0 / (v @ v)) * (v @ R[k:, k:]))
+        x0 = v[0]
+        v[0] += np.copysign(norm, x0)
+        S -= np.outer(v, (2.0 / (v @ v)) * (v @ S))
         R[k + 1 :, k] = 0.0
+        if k == 0:
+            first = abs(R[0, 0])
+        if rank_tolerance is not None and first > 0 and abs(R[k, k]) / first <= rank_tolerance:
+            R[k:, k:] = 0.0
+            break
     return np.triu(R), piv
 
 
@@ -75,8 +86,9 @@ def gauge_directions(r_points: np.ndarray, n_extra_rows: int) -> np.ndarray:
     """Orthonormal basis (M, ≤3) of the residual-space directions ω × r_j of a global rotation."""
     r = r_points.reshape(-1, 3)
     cols = []
-    for axis in np.eye(3):
-        g = np.cross(axis, r).reshape(-1)
+    zero = np.zeros(len(r))
+    for g3 in ((zero, -r[:, 2], r[:, 1]), (r[:, 2], zero, -r[:, 0]), (-r[:, 1], r[:, 0], zero)):  # e_i × r
+        g = np.column_stack(g3).reshape(-1)
         cols.append(np.concatenate([g, np.zeros(n_extra_rows)]))
     G = np.column_stack(cols)
     if np.linalg.norm(G) == 0:
@@ -148,7 +160,7 @@ def select(
     Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
     Jc = jacobian[:, candidates] * selection_weights(n, tolerances)[candidates]
     Jc = Jc - Q @ (Q.T @ Jc)
-    R, piv = pivoted_qr(Jc)
+    R, piv = pivoted_qr(Jc, rank_tolerance)
     diag = np.abs(np.diag(R))
     rel = diag / diag[0] if diag[0] > 0 else diag
     rank = int(np.sum(rel > rank_tolerance))

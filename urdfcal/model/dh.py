@@ -218,8 +218,15 @@ def _project_perp(v, z):
     return v - np.dot(v, z) * z
 
 
+def _cross(a, b):
+    """a × b of two 3-vectors (np.cross's products and differences, without its overhead)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _signed_angle(x_from, x_to, z):
-    return float(np.arctan2(np.dot(np.cross(x_from, x_to), z), np.dot(x_from, x_to)))
+    return float(np.arctan2(np.dot(_cross(x_from, x_to), z), np.dot(x_from, x_to)))
 
 
 def _axis_x(frame_x, candidate):
@@ -257,7 +264,7 @@ def from_axes(
     if np.linalg.norm(x) < 1e-6:
         x = _project_perp(np.array([0.0, 1.0, 0.0]), z)
     x = _unit(x)
-    frames[0] = _frame(o, x, np.cross(z, x), z)
+    frames[0] = _frame(o, x, _cross(z, x), z)
 
     for k in range(n):
         F = frames[k]
@@ -271,10 +278,10 @@ def from_axes(
             xn = _unit(xn)
             params[k, THETA] = _signed_angle(x_prev, xn, z)
             params[k, D] = np.dot(c - o, z)
-            frames[k + 1] = _frame(c, xn, np.cross(z, xn), z)
+            frames[k + 1] = _frame(c, xn, _cross(z, xn), z)
             continue
         p, u = points[k + 1], _unit(directions[k + 1])
-        cross = np.cross(z, u)
+        cross = _cross(z, u)
         if np.linalg.norm(cross) < np.sin(parallel_tolerance):
             # Hayati: frame k's origin where axis k+1 meets the plane through o normal to z
             hayati[k] = True
@@ -284,7 +291,7 @@ def from_axes(
                 xk = x_prev
             else:
                 xk = _axis_x(x_prev, _unit(offset))
-            yk = np.cross(z, xk)
+            yk = _cross(z, xk)
             params[k, THETA] = _signed_angle(x_prev, xk, z)
             params[k, A] = np.dot(offset, xk)
             ul = np.array([np.dot(u, xk), np.dot(u, yk), np.dot(u, z)])
@@ -305,7 +312,7 @@ def from_axes(
             params[k, D] = s
             params[k, A] = np.dot(ck1 - ck, xk)
             params[k, ALPHA] = _signed_angle(z, u, xk)
-            frames[k + 1] = _frame(ck1, xk, np.cross(u, xk), u)
+            frames[k + 1] = _frame(ck1, xk, _cross(u, xk), u)
     return params, hayati, frames
 
 
