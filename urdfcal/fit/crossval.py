@@ -211,9 +211,10 @@ def _normal_isf(p: float) -> float:
 def _refit(objective: Objective, problem, u: np.ndarray, first: tuple[np.ndarray, np.ndarray], counter: PassCounter,
            passes: int):
     """A few LM steps of ``objective`` with ``problem`` from the full fit ``u`` (whose residuals
-    and Jacobian for this problem are ``first``: no pass is spent on the start)."""
+    and Jacobian for this problem are ``first``: no pass is spent on the start); the solve's
+    status is not read, so it ends with its last pass."""
     trial = replace(objective, problem=problem, stage="crossval", counter=counter)
-    return trial.solve(u, passes, FINAL_FTOL, first=first)
+    return trial.solve(u, passes, FINAL_FTOL, first=first, stop_when_spent=True)
 
 
 def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:

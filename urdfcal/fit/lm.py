@@ -94,6 +94,7 @@ def least_squares(
     max_nfev: int = 100,
     first: tuple[np.ndarray, np.ndarray] | None = None,
     callback: Callable[[int, float], None] | None = None,
+    stop_when_spent: bool = False,
 ) -> LeastSquaresResult:
     """Minimise ½‖r(x)‖² from ``x0``.
 
@@ -101,6 +102,10 @@ def least_squares(
         fun: x (P,) → (r (M,), J (M, P)).
         first: ``fun(x0)`` if the caller has it already (not counted in ``nfev``).
         callback: called as ``callback(iterations, cost)`` after each accepted step.
+        stop_when_spent: return (status 0) as soon as the ``max_nfev``-th evaluation is made,
+            instead of factorising there only to find out which test ends the solve: the same
+            point, residuals and Jacobian, for a caller that takes a fixed number of steps (the
+            cross-validation's refits) and does not read the status.
     """
     x = np.array(x0, dtype=float)
     nfev = 0
@@ -149,8 +154,12 @@ def least_squares(
                     return result(3 if tiny else 2)
                 lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3) if lam > 0 else 0.0
                 nu = 2.0
+                if stop_when_spent and nfev >= max_nfev:
+                    return result(0)
                 break
             if tiny:
                 return result(3)  # a negligible step that does not help: x is the answer
             lam = lam * nu if lam > 0 else LAMBDA_FIRST
             nu *= 2.0
+            if stop_when_spent and nfev >= max_nfev:
+                return result(0)

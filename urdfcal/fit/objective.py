@@ -163,10 +163,13 @@ class Objective:
         self.counter.passes += 1
         return self.with_prior(u, *self.data_rows(u))
 
-    def solve(self, u0: np.ndarray, max_passes: int, ftol: float = FINAL_FTOL, first=None) -> lm.LeastSquaresResult:
+    def solve(self, u0: np.ndarray, max_passes: int, ftol: float = FINAL_FTOL, first=None,
+              stop_when_spent: bool = False) -> lm.LeastSquaresResult:
         """LM from ``u0`` (``first`` = its (r, J) if already known). Accepted points only are
-        logged, so the logged cost never rises (rejected trial steps still count as passes)."""
+        logged, so the logged cost never rises (rejected trial steps still count as passes).
+        ``stop_when_spent``: as :func:`lm.least_squares`'s (a fixed number of passes)."""
         first = self.evaluate(u0) if first is None else first
         self.counter.record(self.stage, 0.5 * float(first[0] @ first[0]))
         return lm.least_squares(self.evaluate, u0, ftol=ftol, xtol=1e-8, gtol=1e-8, max_nfev=max_passes, first=first,
-                                callback=lambda _, cost: self.counter.record(self.stage, cost))
+                                callback=lambda _, cost: self.counter.record(self.stage, cost),
+                                stop_when_spent=stop_when_spent)
