@@ -128,23 +128,39 @@ def placement_twists(chain: dh.DHChain, params: np.ndarray,
     Xi = np.zeros((6 * n, 5 * n))
     Z = np.zeros((6, 5 * n))
     Xi[layout.fixed_rows, layout.fixed_cols] = layout.fixed_values
-    # link part L_k = [Tz(d)] Tx(a) Rx(α) Ry(β): twists at L_k's end (rows of the rotations:
-    # Ad((Rx Ry)⁻¹)·v_x = ((Rx Ry)ᵀ x̂, 0), Ad(Ry⁻¹)·ω_x = (0, Ryᵀ x̂), Tx(a) moves no direction):
-    # (Rx Ry)ᵀ x̂ = Ryᵀ x̂ = (cβ, 0, sβ), (Rx Ry)ᵀ ẑ = (−cα sβ, sα, cα cβ)
-    ca, sa = np.cos(params[:, dh.ALPHA]), np.sin(params[:, dh.ALPHA])
-    cb, sb = np.cos(params[:, dh.BETA]), np.sin(params[:, dh.BETA])
-    v = np.zeros((4, n, 3))
-    w = np.zeros((4, n, 3))
-    v[0, :, 0], v[0, :, 2] = cb, sb
-    v[3, :, 0], v[3, :, 1], v[3, :, 2] = -(ca * sb), sa, ca * cb
-    w[1, :, 0], w[1, :, 2] = cb, sb
-    w[2, :, 1] = 1.0
-    # carried to the next joint's placement frame (links 0..n−2) or to the tool frame (last link)
-    onward = np.concatenate([dh.joint_part(params[1:], chain.prismatic[1:]) @ layout.onward_K, layout.E[None]])
-    moved = _inverse_transport(onward, v, w)  # (4, n, 6)
+    moved = _moved_twists(chain, params, layout)
     Xi[layout.link_rows, layout.link_cols] = moved[layout.link_field, layout.link_link]
     Z[:, layout.tool_cols] = moved[layout.tool_field, -1].T
     return Xi, Z
+
+
+def _moved_twists(chain: dh.DHChain, params: np.ndarray, layout: TwistLayout) -> np.ndarray:
+    """(4, n, 6): the twists of link k's a, α, β, d (``_LINK_FIELDS``) at the end of its link part
+    L_k = [Tz(d)] Tx(a) Rx(α) Ry(β), carried to the next joint's placement frame (links
+    0..n−2) or to the tool frame (last link): Ad(onward⁻¹)·(v, ω) for the twists (v, ω) at L_k's
+    end — rows of the rotations: Ad((Rx Ry)⁻¹)·v_x = ((Rx Ry)ᵀ x̂, 0), Ad(Ry⁻¹)·ω_x = (0, Ryᵀ x̂),
+    Tx(a) moves no direction — with (Rx Ry)ᵀ x̂ = Ryᵀ x̂ = (cβ, 0, sβ) (a, and α's axis) and
+    (Rx Ry)ᵀ ẑ = (−cα sβ, sα, cα cβ) (d); β's axis is ŷ."""
+    n = layout.n
+    ca, sa = np.cos(params[:, dh.ALPHA]), np.sin(params[:, dh.ALPHA])
+    cb, sb = np.cos(params[:, dh.BETA]), np.sin(params[:, dh.BETA])
+    onward = np.concatenate([dh.joint_part(params[1:], chain.prismatic[1:]) @ layout.onward_K, layout.E[None]])
+    Rt = np.swapaxes(onward[:, :3, :3], -1, -2)
+    p0, p1, p2 = onward[:, 0, 3], onward[:, 1, 3], onward[:, 2, 3]
+    # Ad(M⁻¹)·(v, ω) = (Rᵀ(v + ω × p), Rᵀω): the four linear parts, then β's angular part ŷ
+    # (α's angular part is Rᵀ(cβ, 0, sβ), a's linear part)
+    arg = np.zeros((5, n, 3))
+    arg[0, :, 0], arg[0, :, 2] = cb, sb  # a: v = (cβ, 0, sβ)
+    arg[1, :, 0], arg[1, :, 1], arg[1, :, 2] = -(sb * p1), sb * p0 - cb * p2, cb * p1  # α: ω × p, ω = (cβ, 0, sβ)
+    arg[2, :, 0], arg[2, :, 2] = p2, -p0  # β: ŷ × p
+    arg[3, :, 0], arg[3, :, 1], arg[3, :, 2] = -(ca * sb), sa, ca * cb  # d: v = (−cα sβ, sα, cα cβ)
+    arg[4, :, 1] = 1.0  # β: ω = ŷ
+    turned = (Rt @ arg[..., None])[..., 0]  # (5, n, 3)
+    moved = np.zeros((4, n, 6))
+    moved[:, :, :3] = turned[:4]
+    moved[1, :, 3:] = turned[0]
+    moved[2, :, 3:] = turned[4]
+    return moved
 
 
 class ChainKinematics:
@@ -184,6 +200,7 @@ class ChainKinematics:
         self._tips = _Recent(TIPS_ENTRIES, CACHE_BYTES)
         self._angles_token = (np.atleast_2d(np.asarray(angles, dtype=float)) + 0.0).tobytes()
         self._twists = TwistLayout.of(chain)
+        self._plans: dict[bytes | None, _ColumnPlan] = {}
         self._placements = dh.PlacementConstants.of(chain)
         self._rotate_regressor = not np.array_equal(self.T_base_world[:3, :3], _E)
 
@@ -281,26 +298,73 @@ class ChainKinematics:
         x = lever + T[:, :3, 3]
         if not jacobian:
             return x, None
-        cols = np.arange(self.n_params) if columns is None else np.asarray(columns)
-        n_link = 5 * self.chain.n
-        kin_cols, tcp_cols = cols[cols < n_link], cols[cols >= n_link] - n_link
-        Xi, Z = placement_twists(self.chain, params, self._twists)
+        plan = self._plan(columns)
         # tip response to each placement twist: v + ω × lever, mapped to the parameters
         N = len(x)
-        VW = (reg.reshape(N * 6, -1) @ Xi[:, kin_cols]).reshape(N, 6, -1)
+        lay = self._twists
+        Xi = np.zeros((6 * lay.n, len(plan.kin_cols)))  # placement_twists' Xi[:, kin_cols], built as such
+        Xi[plan.fixed_rows, plan.fixed_pos] = plan.fixed_values
+        moved = _moved_twists(self.chain, params, lay)
+        Xi[plan.link_rows, plan.link_pos] = moved[plan.link_field, plan.link_link]
+        VW = (reg.reshape(N * 6, -1) @ Xi).reshape(N, 6, -1)
         times_lever = _skew(-lever)  # times_lever @ w = w × lever
         Jk = VW[:, :3] + times_lever @ VW[:, 3:]
-        tool = np.flatnonzero(np.any(Z[:, kin_cols] != 0, axis=0))
-        if len(tool):  # the last link's d, a, α, β twist the tool frame itself
-            z = Z[:, kin_cols[tool]]
-            Jk[:, :, tool] += R_tool @ z[:3] + times_lever @ (R_tool @ z[3:])
-        J = np.empty((N, 3, len(cols)))
-        J[:, :, cols < n_link] = Jk
-        J[:, :, cols >= n_link] = R_tool[:, :, tcp_cols]
+        if len(plan.tool):  # the last link's d, a, α, β twist the tool frame itself (placement_twists' Z)
+            z = np.ascontiguousarray(moved[plan.tool_field, -1].T)
+            Jk[:, :, plan.tool] += R_tool @ z[:3] + times_lever @ (R_tool @ z[3:])
+        J = np.empty((N, 3, len(plan.kin_mask)))
+        J[:, :, plan.kin_mask] = Jk
+        J[:, :, ~plan.kin_mask] = R_tool[:, :, plan.tcp_cols]
         x.setflags(write=False)
         J.setflags(write=False)
         self._tips.put(key, (x, J), x.nbytes + J.nbytes)
         return x, J
+
+
+    def _plan(self, columns: np.ndarray | None) -> "_ColumnPlan":
+        """The bookkeeping of a Jacobian on ``columns`` (None: all), made once per column set."""
+        key = None if columns is None else np.asarray(columns).tobytes()
+        plan = self._plans.get(key)
+        if plan is None:
+            cols = np.arange(self.n_params) if columns is None else np.asarray(columns)
+            plan = self._plans[key] = _ColumnPlan.of(self._twists, cols, 5 * self.chain.n)
+        return plan
+
+
+@dataclass(frozen=True)
+class _ColumnPlan:
+    """Where the twists of :class:`TwistLayout` go in a Jacobian restricted to some columns of φ:
+    ``kin_mask`` (len(cols),) the kinematic ones (< 5n), the others' tool-tip axes ``tcp_cols``;
+    the constant and moved twists' (row, position in the kinematic columns) pairs, and ``tool``
+    the positions of the last link's twists of the tool frame (with their ``tool_field``)."""
+
+    kin_cols: np.ndarray
+    kin_mask: np.ndarray
+    tcp_cols: np.ndarray
+    fixed_rows: np.ndarray
+    fixed_pos: np.ndarray
+    fixed_values: np.ndarray
+    link_rows: np.ndarray
+    link_pos: np.ndarray
+    link_field: np.ndarray
+    link_link: np.ndarray
+    tool: np.ndarray
+    tool_field: np.ndarray
+
+    @staticmethod
+    def of(layout: TwistLayout, cols: np.ndarray, n_link: int) -> "_ColumnPlan":
+        kin_mask = cols < n_link
+        kin_cols = cols[kin_mask]
+        # (entry, position) pairs: a column may be asked for twice (a compliance's θ column)
+        fixed, fixed_pos = np.nonzero(layout.fixed_cols[:, None] == kin_cols[None, :])
+        link, link_pos = np.nonzero(layout.link_cols[:, :1] == kin_cols[None, :])
+        tool, tool_pos = np.nonzero(layout.tool_cols[:, None] == kin_cols[None, :])
+        order = np.argsort(tool_pos, kind="stable")  # in the order of the columns
+        return _ColumnPlan(
+            kin_cols, kin_mask, cols[~kin_mask] - n_link,
+            layout.fixed_rows[fixed], fixed_pos, layout.fixed_values[fixed],
+            layout.link_rows[link], link_pos[:, None], layout.link_field[link], layout.link_link[link],
+            tool_pos[order], layout.tool_field[tool[order]])
 
 
 POSE_ENTRIES = 32
