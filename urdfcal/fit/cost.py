@@ -202,6 +202,7 @@ class ChainKinematics:
         self._twists = TwistLayout.of(chain)
         self._plans: dict[bytes | None, _ColumnPlan] = {}
         self._placements = dh.PlacementConstants.of(chain)
+        self._placement_slots = self.model.jointPlacements
         self._rotate_regressor = not np.array_equal(self.T_base_world[:3, :3], _E)
 
     def set_angles(self, angles: np.ndarray) -> None:
@@ -238,10 +239,11 @@ class ChainKinematics:
         placements, T_jn_tool = dh.joint_placements(self.chain, params, self._placements)
         placements[0] = self._first_offset @ placements[0]
         model, data = self.model, self.data
+        slots = self._placement_slots
         for jid, M in zip(self.joint_ids, placements):
-            model.jointPlacements[jid] = pin.SE3(M[:3, :3], M[:3, 3])
+            slots[jid] = pin.SE3(M)
         jn = self.joint_ids[-1]
-        tool = pin.SE3(T_jn_tool[:3, :3], T_jn_tool[:3, 3])
+        tool = pin.SE3(T_jn_tool)
         oMi = data.oMi
         N = len(self.q)
         T = np.empty((N, 4, 4))
