@@ -817,7 +817,8 @@ class _Posterior:
     tips ``x1`` (N, 3) and their ∂/∂φ ``J1``, the data rows' Jacobian ``Jr1`` (solver units), the
     prior information ``prior_info`` (Σ_SS(τ)⁻¹ = WᵀW, solver units, zeros on the tip),
     the covariance ``cov_all`` of all unknowns, parameter σ ``std`` (5n + 3) and predicted tip
-    variances ``tip_var`` (N,), the compliance decision and values."""
+    variances ``tip_var`` (N,), the compliance decision and values; ``information_inverse`` is
+    (JᵀJ + σ̂²Λ)⁺ itself (cov_all / σ̂²: the workspace accuracy and the distance's effect use it)."""
 
     params: np.ndarray
     tcp: np.ndarray
@@ -830,6 +831,7 @@ class _Posterior:
     tip_var: np.ndarray
     choice: ComplianceChoice | None
     compliance_values: np.ndarray | None
+    information_inverse: np.ndarray | None = None
 
 
 def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot,
@@ -848,7 +850,8 @@ def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot
     if objective is not ml:
         prior_info[np.ix_(kinematic, kinematic)] = W.T @ W
         prior_info[extra, extra] = 1.0
-    cov_all = sigma**2 * np.linalg.pinv(Jr1.T @ Jr1 + sigma**2 * prior_info)
+    information_inverse = np.linalg.pinv(Jr1.T @ Jr1 + sigma**2 * prior_info)
+    cov_all = sigma**2 * information_inverse
     cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
@@ -863,7 +866,8 @@ def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot
                               for i, k in enumerate(comp.joints)})
     Jx = (J1 * scales).reshape(-1, len(cols))
     tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
-    return _Posterior(params, tcp, x1, J1, Jr1, prior_info, cov_all, std, tip_var, choice, compliance_values)
+    return _Posterior(params, tcp, x1, J1, Jr1, prior_info, cov_all, std, tip_var, choice, compliance_values,
+                      information_inverse)
 
 
 def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -> list[checks.DistanceTest]:
@@ -873,10 +877,12 @@ def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -
     nominal and so hides part of a slip from the very comparison with the nominal lengths
     (panda, a 1 % slip: +2.6 sigma on the MAP lengths, written at 6.4 mm)."""
     final, sigma = stage.solution, stage.sigma
-    J_ml = sol.jac[: len(sol.fun)]
-    cov_ml = sigma**2 * np.linalg.pinv(J_ml.T @ J_ml)
+    data_only = None
+    if len(setup.problem.pairs) == 1:  # (only the scale test of a single distance reads it)
+        J_ml = sol.jac[: len(sol.fun)]
+        data_only = (sol.x, sigma**2 * np.linalg.pinv(J_ml.T @ J_ml))
     tests = _distance_tests(setup, final.x, post.Jr1, final.fun[: len(sol.fun)], post.x1, sigma, post.cov_all,
-                            stage.tau, stage.whiten, data_only=(sol.x, cov_ml))
+                            stage.tau, stage.whiten, data_only=data_only)
     for t in tests:
         if not t.passed:
             others = [f"{o.a}-{o.b}" for o in tests if o is not t]
@@ -963,7 +969,8 @@ def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, w
     reference = _nominal_reference(setup, workspace_kin,
                                    _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))), sigma)
     accuracy = _workspace_accuracy(setup, workspace_kin, scaled.params, scaled.tcp, post.Jr1, sigma, post.prior_info,
-                                   stage.solution.x, scaled.scale_std, _distance_tolerance(setup))
+                                   stage.solution.x, scaled.scale_std, _distance_tolerance(setup),
+                                   information_inverse=post.information_inverse)
     slip_ms, slip_line, doubted = _slip(tests, scaled.reach, accuracy.per_metre)
     bound = float(np.hypot(accuracy.bound, np.sqrt(slip_ms)))
     parts = verdict.BoundParts.of(bound, *accuracy.mean_squares, slip_ms)
@@ -1116,7 +1123,8 @@ class _Accuracy:
 
 def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
                         sigma: float, prior_info: np.ndarray, u: np.ndarray,
-                        scale_std: float = 0.0, distance_scale: float = 0.0) -> _Accuracy:
+                        scale_std: float = 0.0, distance_scale: float = 0.0,
+                        information_inverse: np.ndarray | None = None) -> _Accuracy:
     """Predicted workspace RMS tip error of the calibrated model (expected, and the bound the
     verdict uses, in parts), and the nominal model's error as the data show it: how far the
     calibration moves the tips (base aligned); ``kin``: the kinematics of the workspace configurations.
@@ -1130,6 +1138,7 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound); with one, its stated
     tolerance ``distance_scale`` (relative) does. The bound's parts split the covariance exactly,
     σ²H⁻¹ = σ²H⁻¹AH⁻¹ (noise) + σ²H⁻¹(σ²Λ/d²)H⁻¹ (prior), the prior's pull counted with the prior.
+    ``information_inverse``: (JᵀJ + σ̂²Λ)⁺ if already computed (the posterior's).
     """
     chain, cols = setup.chain, setup.cols
     ext = np.asarray(cols, dtype=int)
@@ -1142,7 +1151,12 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     out, parts = [], (0.0, 0.0, 0.0)
     for doubt in (1.0, checks.PRIOR_DOUBT):
         prior = sigma**2 * prior_info / doubt**2
-        H_inv = np.linalg.pinv(JtJ + prior)
+        if doubt == 1.0 and information_inverse is not None:
+            H_inv = information_inverse
+        else:
+            H_inv = np.linalg.pinv(JtJ + prior)
+        if doubt == 1.0:
+            information_inverse = H_inv
         bias = np.zeros(len(ext))
         bias[:P] = (-H_inv @ (prior @ u))[:P]
         cov = np.zeros((len(ext), len(ext)))
@@ -1161,21 +1175,24 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     # a weaker prior pulls less: keep the larger
     return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread,
-                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q))
+                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse))
 
 
-def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray) -> float:
+def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray,
+                     information_inverse: np.ndarray | None = None) -> float:
     """RMS workspace tip change [m] (base aligned) per metre of error in the single known distance
     (0 without exactly one): the fit's sensitivity to the given value, δu = H⁻¹ J_dᵀ w_d δd
     (Gauss–Newton at the MAP solution, H = JᵀJ + σ²Λ; the distance row is w_d (d(u) − given)),
     through the workspace Jacobian ``Ju``. A slipped distance scales the arm and, where the prior
-    holds lengths near nominal, bends it too: more than the slip's uniform scale alone."""
+    holds lengths near nominal, bends it too: more than the slip's uniform scale alone.
+    ``information_inverse``: (JᵀJ + prior)⁺ if already computed."""
     problem = setup.problem
     if len(problem.pairs) != 1:
         return 0.0
     m, P = problem.n_tip_rows, Ju.shape[1]
     row = J[m] * float(problem.pair_weights[0])
-    du = np.linalg.pinv(J.T @ J + prior) @ row
+    H_inv = np.linalg.pinv(J.T @ J + prior) if information_inverse is None else information_inverse
+    du = H_inv @ row
     return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q)
 
 

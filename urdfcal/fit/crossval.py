@@ -199,6 +199,7 @@ def f_isf(p: float, d1: float, d2: float) -> float:
     return checks.invert_sf(lambda f: f_sf(f, d1, d2), lambda f: f_pdf(f, d1, d2), p, 2.0, rtol=1e-12)
 
 
+@functools.lru_cache(maxsize=64)
 def _normal_isf(p: float) -> float:
     """z with P(|Z| > z) = p (bisection of erfc; scipy is not on the calibration path)."""
     lo, hi = 0.0, 40.0
@@ -257,12 +258,20 @@ def point_statistic(r: np.ndarray, J: np.ndarray, w: np.ndarray, noise_var: floa
     s = float(np.sum(w))
     u, b = np.sqrt(w), w ** 1.5
     K = np.array([[float(w @ w) / s**2 + 1.0 / s, -1.0 / s], [-1.0 / s, 0.0]])
-    eye3 = np.eye(3)
-    Q = np.kron(np.column_stack([u, b]), eye3)  # (3m, 6), rows ordered (sample, axis) like r
+    m, P = len(w), J.shape[1]
+    axis = np.arange(3)
+    U = np.zeros((3 * m, 6 + P))  # [Q | J]: Q = [√w, w^{3/2}] ⊗ I₃ (3m, 6), rows ordered (sample, axis) like r
+    rows = (3 * np.arange(m)[:, None] + axis).ravel()
+    U[rows, np.tile(axis, m)] = np.repeat(u, 3)
+    U[rows, 3 + np.tile(axis, m)] = np.repeat(b, 3)
+    U[:, 6:] = J
     d_inv = 1.0 / (noise_var * np.repeat(w, 3))
-    U = np.hstack([Q, J])
-    inner = np.zeros((6 + J.shape[1], 6 + J.shape[1]))
-    inner[:6, :6] = np.linalg.inv(noise_var * np.kron(K, eye3))
+    NK = np.zeros((6, 6))  # noise_var · (K ⊗ I₃)
+    for i in range(2):
+        for j in range(2):
+            NK[3 * i + axis, 3 * j + axis] = noise_var * K[i, j]
+    inner = np.zeros((6 + P, 6 + P))
+    inner[:6, :6] = np.linalg.inv(NK)
     inner[6:, 6:] = H
     inner += U.T @ (d_inv[:, None] * U)
     v = U.T @ (d_inv * r)
