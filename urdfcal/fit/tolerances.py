@@ -112,7 +112,7 @@ def _perp(v: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def _signed(x_from: np.ndarray, x_to: np.ndarray, z: np.ndarray) -> np.ndarray:
-    return np.arctan2(_dot(np.cross(x_from, x_to), z), _dot(x_from, x_to))
+    return np.arctan2(_dot(dh.cross(x_from, x_to), z), _dot(x_from, x_to))
 
 
 def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np.ndarray, hayati: np.ndarray,
@@ -160,7 +160,7 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
             norm = np.linalg.norm(offset, axis=1)
             xk = np.where((norm < 1e-12)[:, None], x, offset / np.maximum(norm, 1e-300)[:, None])
             xk = np.where((_dot(ref, xk) >= -1e-12)[:, None], xk, -xk)
-            yk = np.cross(z, xk)
+            yk = dh.cross(z, xk)
             params[:, k, dh.THETA] = _signed(x, xk, z)
             params[:, k, dh.A] = _dot(offset, xk)
             beta = np.arcsin(np.clip(_dot(u, xk), -1.0, 1.0))
@@ -176,7 +176,7 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
             chosen[:, k] = xk
             o, x, z = c, x_next, z_next
         else:
-            nrm = _unit(np.cross(z, u))
+            nrm = _unit(dh.cross(z, u))
             w = p - o
             rhs = w - _dot(w, nrm)[:, None] * nrm
             # o + s z + a nrm = p + t u: least squares of [z, −u] (s, t) = rhs (2 × 2 normal equations)

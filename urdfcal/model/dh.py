@@ -218,6 +218,13 @@ def _project_perp(v, z):
     return v - np.dot(v, z) * z
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (length 3), broadcast: np.cross's own products and differences
+    (the same values), without its overhead on small stacks."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _cross(a, b):
     """a × b of two 3-vectors (np.cross's products and differences, without its overhead)."""
     a0, a1, a2 = a
