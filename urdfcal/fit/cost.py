@@ -203,6 +203,7 @@ class ChainKinematics:
         self._plans: dict[bytes | None, _ColumnPlan] = {}
         self._placements = dh.PlacementConstants.of(chain)
         self._placement_slots = self.model.jointPlacements
+        self._last_joint_pose = self.data.oMi[self.joint_ids[-1]]
         self._rotate_regressor = not np.array_equal(self.T_base_world[:3, :3], _E)
 
     def set_angles(self, angles: np.ndarray) -> None:
@@ -244,7 +245,7 @@ class ChainKinematics:
             slots[jid] = pin.SE3(M)
         jn = self.joint_ids[-1]
         tool = pin.SE3(T_jn_tool)
-        oMi = data.oMi
+        last = self._last_joint_pose  # data.oMi[jn], held: forwardKinematics updates it in place
         N = len(self.q)
         T = np.empty((N, 4, 4))
         fk = pin.forwardKinematics
@@ -253,21 +254,20 @@ class ChainKinematics:
             regressor, lwa = pin.computeJointKinematicRegressor, pin.LOCAL_WORLD_ALIGNED
             for i, q in enumerate(self.q):
                 fk(model, data, q)
-                T[i] = oMi[jn].homogeneous
+                T[i] = last.homogeneous
                 reg[i] = regressor(model, data, jn, lwa, tool)
             if model.njoints - 1 != len(self.joint_ids):
                 reg = reg[:, :, np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])]
-            if self._rotate_regressor:
-                R_bw = self.T_base_world[:3, :3]
-                reg[:, :3] = R_bw @ reg[:, :3]
-                reg[:, 3:] = R_bw @ reg[:, 3:]
+            if self._rotate_regressor:  # linear and angular parts turned at once
+                halves = reg.reshape(N, 2, 3, -1)
+                halves[...] = self.T_base_world[:3, :3] @ halves
             reg.setflags(write=False)
             self._regressor.put(token, reg, reg.nbytes)
         else:
             reg = None
             for i, q in enumerate(self.q):
                 fk(model, data, q)
-                T[i] = oMi[jn].homogeneous
+                T[i] = last.homogeneous
         T = self.T_base_world @ T @ T_jn_tool
         T.setflags(write=False)
         self._poses.put(token, T, T.nbytes)

@@ -143,6 +143,8 @@ class DHChain:
 
 def joint_part(params: np.ndarray, prismatic: np.ndarray, q: np.ndarray | float = 0.0) -> np.ndarray:
     """J_k(q_k): Rz(θ+q) for revolute links, Rz(θ)·Tz(d+q) for prismatic ones. Shapes broadcast."""
+    if isinstance(q, float) and q == 0.0 and not np.any(prismatic):  # the placements' case: Rz(θ + 0), no shift
+        return rot_z(params[..., THETA] + 0.0)
     q = np.asarray(q, dtype=float)
     theta = params[..., THETA] + np.where(prismatic, 0.0, q)
     T = rot_z(theta)
