@@ -222,6 +222,9 @@ class _Shared:
     _prior_model: PriorModel | None = None
     _structural: dict[bool, int] = field(default_factory=dict)
     _workspace: ChainKinematics | None = None
+    kinematics: ChainKinematics | None = None
+    """A session's kinematics, whose Pinocchio model and chain constants the workspace's share
+    (:meth:`ChainKinematics.with_angles`); set by the first session."""
 
     def prior_model(self) -> PriorModel:
         """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`)."""
@@ -230,17 +233,26 @@ class _Shared:
         return self._prior_model
 
     def structural_count(self, has_distance: bool) -> int:
-        """:func:`identify.structural_count` at the prior model's scales."""
+        """:func:`identify.structural_count` at the prior model's scales, on the workspace's first
+        configurations (the same generic ones) with the workspace's nominal regressor, which the
+        nominal reference needs anyway."""
         if has_distance not in self._structural:
-            self._structural[has_distance] = identify.structural_count(self.robot, self.chain,
-                                                                       self.prior_model().scales, has_distance)
+            kinematics = None
+            if checks.WORKSPACE_SAMPLES >= identify.STRUCTURAL_SAMPLES:
+                workspace = self.workspace()
+                workspace.tool_poses(self.chain.params, keep_jacobian=True)
+                kinematics = workspace.rows(np.arange(identify.STRUCTURAL_SAMPLES))
+            self._structural[has_distance] = identify.structural_count(
+                self.robot, self.chain, self.prior_model().scales, has_distance, kinematics)
         return self._structural[has_distance]
 
     def workspace(self) -> ChainKinematics:
         """Kinematics of the ``checks.WORKSPACE_SAMPLES`` workspace configurations (the spread, the
         nominal reference and the accuracy are predicted there)."""
         if self._workspace is None:
-            self._workspace = ChainKinematics(self.robot, self.chain, self.robot.spread_angles(checks.WORKSPACE_SAMPLES))
+            angles = self.robot.spread_angles(checks.WORKSPACE_SAMPLES)
+            self._workspace = (ChainKinematics(self.robot, self.chain, angles) if self.kinematics is None
+                               else self.kinematics.with_angles(angles))
         return self._workspace
 
 
@@ -329,7 +341,9 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
     """One calibration of ``dataset`` (see :func:`calibrate`); raises ``_Disagrees`` when the
     cross-validation names a point to drop. ``shared``: what the sessions of one calibrate call share."""
     shared = _Shared(robot, chain, prior) if shared is None else shared
-    kin = ChainKinematics(robot, chain, dataset.angles)
+    kin = ChainKinematics(robot, chain, dataset.angles) if shared.kinematics is None else \
+        shared.kinematics.with_angles(dataset.angles)
+    shared.kinematics = kin
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     try:
         pivot: tuple | None = pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
@@ -346,7 +360,7 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         rejections += _screen_rejections(dataset, screening, rejected)
         working = _subset(dataset, ~rejected, notes)
         _enough_points(dataset, working)
-        kin = ChainKinematics(robot, chain, working.angles)
+        kin = kin.with_angles(working.angles)
         pivot = None
 
     counter = PassCounter(progress=progress)
@@ -367,7 +381,8 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
             before = working
             working = _subset(working, ~rejected, notes)
             _enough_points(before, working)
-            setup = _Setup.prepare(robot, chain, working, prior_model, start, counted=shared.structural_count)
+            setup = _Setup.prepare(robot, chain, working, prior_model, start, setup.kin.with_angles(working.angles),
+                                   counted=shared.structural_count)
             ml = setup.objective(counter, "refit")
             u_start = weighted_sol.x if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
@@ -613,7 +628,7 @@ def _crossval_problem(setup: "_Setup", robot: Robot, objective: Objective, final
     comp = objective.compliance
     if comp is not None:
         comp = replace(comp, angles=comp.angles[rows], torques=comp.torques[rows])
-    trial = replace(objective, kin=ChainKinematics(robot, setup.chain, sub.angles),
+    trial = replace(objective, kin=setup.kin.with_angles(sub.angles),
                     problem=PivotProblem.from_dataset(sub, None if w is None else w[rows] ** 2),
                     compliance=comp, counter=PassCounter())
     D, G, unknowns = len(setup.problem.pairs), ds.n_points, len(final.x)

@@ -22,6 +22,7 @@ squares is Σ_g J_g / m_g, where J_g = Σ_{j<l∈g} ‖x_j − x_l‖² is the s
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -198,13 +199,42 @@ class ChainKinematics:
         self._poses = _Recent(POSE_ENTRIES, CACHE_BYTES)
         self._regressor = _Recent(REGRESSOR_ENTRIES, CACHE_BYTES)
         self._tips = _Recent(TIPS_ENTRIES, CACHE_BYTES)
-        self._angles_token = (np.atleast_2d(np.asarray(angles, dtype=float)) + 0.0).tobytes()
+        self._angle_values = np.atleast_2d(np.asarray(angles, dtype=float))
+        self._angles_token = (self._angle_values + 0.0).tobytes()
         self._twists = TwistLayout.of(chain)
         self._plans: dict[bytes | None, _ColumnPlan] = {}
         self._placements = dh.PlacementConstants.of(chain)
         self._placement_slots = self.model.jointPlacements
         self._last_joint_pose = self.data.oMi[self.joint_ids[-1]]
         self._rotate_regressor = not np.array_equal(self.T_base_world[:3, :3], _E)
+
+    def with_angles(self, angles: np.ndarray) -> "ChainKinematics":
+        """The same chain at other samples (N', n): shares this one's Pinocchio model and data
+        (every pass sets all chain placements before its forward kinematics, so passes of the
+        two do not interfere; not for use from two threads at once) and what is fixed per chain;
+        caches of its own."""
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        return self._sharing(angles, self._configurations(angles))
+
+    def rows(self, rows: np.ndarray) -> "ChainKinematics":
+        """:meth:`with_angles` of some of these samples (indices), its caches seeded with those rows
+        of this one's poses and regressors (each sample's kinematics is its own: the same values)."""
+        rows = np.asarray(rows, dtype=int)
+        other = self._sharing(self._angle_values[rows], self.q[rows])
+        for mine, theirs in ((self._poses, other._poses), (self._regressor, other._regressor)):
+            for token, value in mine.items():
+                part = value[rows]
+                part.setflags(write=False)
+                theirs.put(token, part, part.nbytes)
+        return other
+
+    def _sharing(self, angles: np.ndarray, q: np.ndarray) -> "ChainKinematics":
+        other = copy.copy(self)
+        other.q, other._angle_values, other._angles_token = q, angles, (angles + 0.0).tobytes()
+        other._poses = _Recent(POSE_ENTRIES, CACHE_BYTES)
+        other._regressor = _Recent(REGRESSOR_ENTRIES, CACHE_BYTES)
+        other._tips = _Recent(TIPS_ENTRIES, CACHE_BYTES)
+        return other
 
     def set_angles(self, angles: np.ndarray) -> None:
         """Move the samples to new chain angles (N, n) (e.g. compliance-corrected); clears the caches."""
@@ -213,7 +243,7 @@ class ChainKinematics:
         if token == self._angles_token:
             return
         self.q = self._configurations(angles)
-        self._angles_token = token
+        self._angle_values, self._angles_token = angles, token
         for cache in (self._poses, self._regressor, self._tips):
             cache.clear()
 
@@ -394,6 +424,9 @@ class _Recent:
 
     def get(self, key):
         return self._values.get(key)
+
+    def items(self):
+        return list(self._values.items())
 
     def put(self, key, value, size: int) -> None:
         self._values.pop(key, None)

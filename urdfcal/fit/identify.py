@@ -179,19 +179,27 @@ def select(
     return Selection(identified, dict(sorted(fixed.items())), scale)
 
 
-def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool) -> int:
+STRUCTURAL_SAMPLES = 48
+"""Generic configurations (:meth:`Robot.spread_angles`) the structural count is taken on."""
+
+
+def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool, kinematics=None) -> int:
     """How many parameters a rich session would identify: the selection on generic configurations.
 
     Six pseudo-points of eight configurations each (:meth:`Robot.spread_angles`); at such an inconsistent model the
-    gauge projection of :func:`select` still sees the structural nulls exactly.
+    gauge projection of :func:`select` still sees the structural nulls exactly. ``kinematics``: a
+    :class:`~urdfcal.fit.cost.ChainKinematics` of ``robot.spread_angles(STRUCTURAL_SAMPLES)`` if at
+    hand (the workspace's first rows are those configurations: a low-discrepancy point depends on
+    its index alone).
     """
     from ..session.data import Dataset, Distance
     from .cost import ChainKinematics, PivotProblem
 
-    angles = robot.spread_angles(48)
-    labels = [f"g{i // 8}" for i in range(48)]
-    ds = Dataset.from_arrays(angles, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
-    kin = ChainKinematics(robot, chain, ds.angles)
-    x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+    count = STRUCTURAL_SAMPLES
+    labels = [f"g{i // 8}" for i in range(count)]
+    if kinematics is None:
+        kinematics = ChainKinematics(robot, chain, robot.spread_angles(count))
+    ds = Dataset.from_arrays(kinematics._angle_values, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
+    x, J = kinematics.tips(chain.params, np.array([0.01, 0.02, 0.1]))
     r, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
-    return len(select(chain, Jr, r, 3 * len(angles), tolerances, has_distance).identified)
+    return len(select(chain, Jr, r, 3 * count, tolerances, has_distance).identified)
