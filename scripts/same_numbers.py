@@ -15,8 +15,11 @@ calibrates the saved sessions again and compares: numbers within ``--rtol`` (def
 relative to the largest magnitude of their list (a scalar: to itself), strings, words and notes
 exactly. Exit status 1 on any difference; the largest relative difference seen is printed.
 
+``--warm`` loads each arm once and calibrates every session twice with that robot object, so
+that what calibrate keeps between calibrations of one robot is compared too.
+
 Usage: python scripts/same_numbers.py --save /tmp/baseline.json
-       python scripts/same_numbers.py --compare /tmp/baseline.json [--rtol 1e-9]
+       python scripts/same_numbers.py --compare /tmp/baseline.json [--rtol 1e-9] [--warm]
 """
 
 from __future__ import annotations
@@ -107,11 +110,18 @@ def _build_sessions() -> list[dict]:
     return out
 
 
-def _run(session: dict) -> dict:
-    """Calibrate one saved session: its report, summary, model and history, or the refusal."""
+_ROBOTS: dict = {}
+
+
+def _run(session: dict, warm: bool = False) -> dict:
+    """Calibrate one saved session: its report, summary, model and history, or the refusal.
+    ``warm``: with the robot object of the earlier sessions of its arm (what calibrate keeps
+    between calibrations of one robot is then in play), else a freshly loaded one."""
     from urdfcal.fit.calibration import Prior
 
-    robot = load_robot(session["arm"])
+    if warm and session["arm"] not in _ROBOTS:
+        _ROBOTS[session["arm"]] = load_robot(session["arm"])
+    robot = _ROBOTS[session["arm"]] if warm else load_robot(session["arm"])
     ds = Dataset.from_arrays(np.array(session["angles"]), session["labels"],
                              [Distance(a, b, m) for a, b, m in session["distances"]], lines=session.get("lines"))
     try:
@@ -197,6 +207,8 @@ def main() -> None:
     group.add_argument("--save", help="simulate the sessions, calibrate them and write sessions and results here")
     group.add_argument("--compare", help="calibrate the sessions saved here again and compare with its results")
     ap.add_argument("--rtol", type=float, default=1e-9)
+    ap.add_argument("--warm", action="store_true",
+                    help="with --compare: one robot object per arm, each session calibrated twice (both compared)")
     args = ap.parse_args()
     if args.save:
         sessions = _build_sessions()
@@ -214,8 +226,9 @@ def main() -> None:
     diff = _Diff(args.rtol)
     t0 = time.perf_counter()
     for s in sessions:
-        now = json.loads(json.dumps(_run(s)))
-        diff.compare(s["result"], now, s["name"])
+        for round_ in range(2 if args.warm else 1):
+            now = json.loads(json.dumps(_run(s, warm=args.warm)))
+            diff.compare(s["result"], now, s["name"] + (f" (round {round_ + 1})" if args.warm else ""))
     elapsed = time.perf_counter() - t0
     for p in diff.problems[:40]:
         print(p)

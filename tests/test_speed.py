@@ -145,3 +145,119 @@ def test_crossval_subset_keeps_the_objective_and_scales_the_dof(ur5_arm):
     assert J.shape == (len(r), len(final.x))
 
 
+
+
+def _session(robot, seed=0, pairs=1):
+    s = simulate.simulate_session(robot, np.random.default_rng(seed))
+    return s.dataset.with_distances(simulate.all_distances(s)[:pairs])
+
+
+def _same_result(a, b) -> None:
+    """Two calibrations agree to the last bit: the model, uncertainty, scatter, verdict and notes."""
+    assert np.array_equal(a.model.params, b.model.params) and np.array_equal(a.model.tcp, b.model.tcp)
+    assert np.array_equal(a.uncertainty.std, b.uncertainty.std) and a.uncertainty.sigma == b.uncertainty.sigma
+    assert a.scatter.criterion_after == b.scatter.criterion_after
+    assert a.quality.predicted_workspace_bound == b.quality.predicted_workspace_bound
+    assert a.quality.nominal_workspace_rms == b.quality.nominal_workspace_rms
+    assert a.quality.verdict() == b.quality.verdict() and a.quality.notes == b.quality.notes
+    assert a.solve.history == b.solve.history
+
+
+def test_what_calibrate_keeps_of_an_arm_gives_the_fresh_results(ur5_arm):
+    """A second calibration of the same Robot object (its chain, prior model, structural count
+    and nominal workspace pass kept) gives bit for bit what a freshly loaded robot gives, with and
+    without a known distance and with another prior; a robot changed in place (a joint origin
+    moved) is calibrated afresh: as a freshly loaded robot changed the same way."""
+    import pinocchio as pin
+
+    from urdfcal.fit.calibration import Prior
+
+    robot = load_robot("ur5")
+    for ds, prior in ((_session(robot, 0), Prior()), (_session(robot, 1, pairs=0), Prior()),
+                      (_session(robot, 0), Prior(xyz=2e-3))):
+        kept = calibrate(robot, ds, prior=prior)
+        _same_result(kept, calibrate(robot, ds, prior=prior))
+        _same_result(kept, calibrate(load_robot("ur5"), ds, prior=prior))
+    ds = _session(robot, 0)
+    moved = pin.SE3(np.eye(3), np.array([0.0, 0.002, 0.0]))
+    jid = robot.joint_ids[2]
+    before = calibrate(robot, ds)
+    robot.model.jointPlacements[jid] = robot.model.jointPlacements[jid] * moved
+    fresh = load_robot("ur5")
+    fresh.model.jointPlacements[jid] = fresh.model.jointPlacements[jid] * moved
+    after = calibrate(robot, ds)
+    _same_result(after, calibrate(fresh, ds))
+    assert not np.array_equal(after.model.chain.params, before.model.chain.params)
+
+
+def test_shared_kinematics_match_their_own(ur5_arm):
+    """ChainKinematics.with_angles (the model shared) and .rows (caches seeded with those rows)
+    give the tips and Jacobians a ChainKinematics of those samples computes itself, also after
+    the original has moved to other parameters; a Jacobian asked with a column twice (a
+    compliance's θ) has that column twice, as the full Jacobian sliced."""
+    chain = dh.chain_from_robot(ur5_arm)
+    rng = np.random.default_rng(4)
+    angles, other = ur5_arm.spread_angles(30), ur5_arm.spread_angles(7) + 0.1
+    params = chain.params + rng.normal(0.0, 1e-3, chain.params.shape) * chain.structural_mask()
+    tcp = np.array([0.02, -0.01, 0.1])
+    kin = ChainKinematics(ur5_arm, chain, angles)
+    x_own, J_own = ChainKinematics(ur5_arm, chain, other).tips(params, tcp)
+    kin.tips(chain.params, tcp)  # the shared model now holds other placements
+    x, J = kin.with_angles(other).tips(params, tcp)
+    assert np.array_equal(x, x_own) and np.array_equal(J, J_own)
+    kin.tool_poses(params, keep_jacobian=True)
+    rows = np.array([0, 3, 4, 17, 29])
+    part = kin.rows(rows)
+    x_rows, J_rows = ChainKinematics(ur5_arm, chain, angles[rows]).tips(params, tcp)
+    x, J = part.tips(params, tcp)
+    assert np.array_equal(x, x_rows) and np.array_equal(J, J_rows)
+    columns = np.array([2, 7, 5 * 5 + 2, 7, 31, 0])
+    _, J_full = ChainKinematics(ur5_arm, chain, angles).tips(params, tcp)
+    _, J_cols = ChainKinematics(ur5_arm, chain, angles).tips(params, tcp, columns=columns)
+    assert np.array_equal(J_cols, J_full[:, :, columns])
+
+
+def test_a_solve_that_stops_when_spent_ends_at_the_same_point():
+    """lm.least_squares(stop_when_spent=True) returns the point, residuals and Jacobian of the
+    solve that goes on to its status (a Rosenbrock-like problem and a linear one), only sooner."""
+    from urdfcal.fit import lm
+
+    def rosen(x):
+        r = np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0], 0.3 * x[2] ** 2 + x[2] - 0.5])
+        J = np.array([[-20.0 * x[0], 10.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.6 * x[2] + 1.0]])
+        return r, J
+
+    A = np.random.default_rng(1).normal(size=(9, 3))
+    for fun in (rosen, lambda x: (A @ x - 1.0, A)):
+        for budget in (1, 2, 3, 5):
+            x0 = np.array([-1.2, 1.0, 2.0])
+            a = lm.least_squares(fun, x0, max_nfev=budget, first=fun(x0))
+            b = lm.least_squares(fun, x0, max_nfev=budget, first=fun(x0), stop_when_spent=True)
+            assert np.array_equal(a.x, b.x) and np.array_equal(a.fun, b.fun) and np.array_equal(a.jac, b.jac)
+            assert (a.nfev, a.iterations, a.cost) == (b.nfev, b.iterations, b.cost)
+
+
+def test_the_rank_test_stops_where_the_full_pivoted_qr_would_decide(ur5_arm):
+    """identify.pivoted_qr(rank_tolerance=...) stops at the rank test's decision: the same rank
+    and the same first pivots (the identified set) as the full factorisation, on the bundled arms'
+    selection matrices and on random rank-deficient ones."""
+    from urdfcal.fit.identify import RANK_TOLERANCE, pivoted_qr
+
+    rng = np.random.default_rng(0)
+    mats = [rng.normal(size=(40, 12)) @ np.diag([1.0] * 8 + [1e-12] * 4) @ rng.normal(size=(12, 12)) for _ in range(3)]
+    for arm in ("ur5", "panda", "kinova"):
+        robot = load_robot(arm)
+        chain = dh.chain_from_robot(robot)
+        kin = ChainKinematics(robot, chain, robot.spread_angles(48))
+        x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+        ds = Dataset.from_arrays(robot.spread_angles(48), [f"g{i // 8}" for i in range(48)])
+        _, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
+        mats.append(Jr[:, np.flatnonzero(np.concatenate([chain.structural_mask().ravel(), np.ones(3, bool)]))])
+    for A in mats:
+        R_full, piv_full = pivoted_qr(A)
+        R_stop, piv_stop = pivoted_qr(A, RANK_TOLERANCE)
+        rank_full = int(np.sum(np.abs(np.diag(R_full)) / abs(R_full[0, 0]) > RANK_TOLERANCE))
+        rank_stop = int(np.sum(np.abs(np.diag(R_stop)) / abs(R_stop[0, 0]) > RANK_TOLERANCE))
+        assert rank_full == rank_stop < A.shape[1]
+        assert np.array_equal(piv_full[:rank_full], piv_stop[:rank_stop])
+        assert sorted(piv_full) == sorted(piv_stop)

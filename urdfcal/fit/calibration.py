@@ -192,8 +192,11 @@ def calibrate(
             the points the others disagree with are dropped.
     """
     check_arguments(robot, dataset, prior, max_iterations)
-    chain = dh.chain_from_robot(robot) if chain is None else chain
-    shared = _Shared(robot, chain, prior)
+    memo = _arm_memo(robot) if chain is None else None  # a chain of the caller's: nothing kept
+    if memo is not None:
+        chain = memo.chain
+    assert chain is not None
+    shared = _Shared(robot, chain, prior, memo=memo)
     carried: tuple[list[Rejection], list[str]] = ([], [])
     current = dataset
     thinned: set[str] = set()  # points whose mis-touched rows were left out once already
@@ -225,11 +228,18 @@ class _Shared:
     kinematics: ChainKinematics | None = None
     """A session's kinematics, whose Pinocchio model and chain constants the workspace's share
     (:meth:`ChainKinematics.with_angles`); set by the first session."""
+    memo: "_ArmMemo | None" = None
+    """What earlier calibrations of this robot kept (:func:`_arm_memo`), if the chain is its own."""
 
     def prior_model(self) -> PriorModel:
-        """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`)."""
+        """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`); kept with the
+        arm between calibrations."""
         if self._prior_model is None:
-            self._prior_model = PriorModel.of(self.robot, self.chain, self.prior)
+            key = _prior_key(self.prior)
+            known = self.memo.prior_models.get(key) if self.memo is not None else None
+            self._prior_model = PriorModel.of(self.robot, self.chain, self.prior) if known is None else known
+            if self.memo is not None:
+                self.memo.prior_models[key] = self._prior_model
         return self._prior_model
 
     def structural_count(self, has_distance: bool) -> int:
@@ -237,13 +247,19 @@ class _Shared:
         configurations (the same generic ones) with the workspace's nominal regressor, which the
         nominal reference needs anyway."""
         if has_distance not in self._structural:
-            kinematics = None
-            if checks.WORKSPACE_SAMPLES >= identify.STRUCTURAL_SAMPLES:
-                workspace = self.workspace()
-                workspace.tool_poses(self.chain.params, keep_jacobian=True)
-                kinematics = workspace.rows(np.arange(identify.STRUCTURAL_SAMPLES))
-            self._structural[has_distance] = identify.structural_count(
-                self.robot, self.chain, self.prior_model().scales, has_distance, kinematics)
+            key = (_prior_key(self.prior), has_distance)
+            known = self.memo.structural.get(key) if self.memo is not None else None
+            if known is None:
+                kinematics = None
+                if checks.WORKSPACE_SAMPLES >= identify.STRUCTURAL_SAMPLES:
+                    workspace = self.workspace()
+                    workspace.tool_poses(self.chain.params, keep_jacobian=True)
+                    kinematics = workspace.rows(np.arange(identify.STRUCTURAL_SAMPLES))
+                known = identify.structural_count(self.robot, self.chain, self.prior_model().scales, has_distance,
+                                                  kinematics)
+                if self.memo is not None:
+                    self.memo.structural[key] = known
+            self._structural[has_distance] = known
         return self._structural[has_distance]
 
     def workspace(self) -> ChainKinematics:
@@ -253,7 +269,73 @@ class _Shared:
             angles = self.robot.spread_angles(checks.WORKSPACE_SAMPLES)
             self._workspace = (ChainKinematics(self.robot, self.chain, angles) if self.kinematics is None
                                else self.kinematics.with_angles(angles))
+            if self.memo is not None:
+                if self.memo.workspace_nominal is None:  # the nominal arm's pass there, kept with the arm
+                    self._workspace.tool_poses(self.chain.params, keep_jacobian=True)
+                    self.memo.workspace_nominal = self._workspace.recall(self.chain.params)
+                else:
+                    self._workspace.remember(self.chain.params, self.memo.workspace_nominal)
         return self._workspace
+
+
+ARM_MEMORY = 4
+"""Robots whose arm-only results (:class:`_ArmMemo`) are kept between calibrations (most recent)."""
+
+
+@dataclass
+class _ArmMemo:
+    """What a calibration computes from the arm (and the prior) alone, kept between calibrations
+    of one Robot object — the record loop judges its session after every row: the DH chain, the
+    prior model and the structural count by prior (and "has a known distance"), and the
+    workspace configurations' nominal poses and regressor. Valid while the robot's
+    ``fingerprint`` (:func:`_arm_fingerprint`) is unchanged."""
+
+    fingerprint: bytes
+    chain: dh.DHChain
+    prior_models: dict = field(default_factory=dict)
+    structural: dict = field(default_factory=dict)
+    workspace_nominal: tuple[np.ndarray, np.ndarray] | None = None
+
+
+_ARMS: dict[int, tuple] = {}
+"""id(robot) → (weak reference to it, its :class:`_ArmMemo`), oldest first."""
+
+
+def _arm_memo(robot: Robot) -> _ArmMemo:
+    """The :class:`_ArmMemo` of ``robot``: the one kept from an earlier calibration if the robot is
+    the same object and unchanged (:func:`_arm_fingerprint`), else a new one with its chain."""
+    import weakref
+
+    fingerprint = _arm_fingerprint(robot)
+    held = _ARMS.pop(id(robot), None)
+    if held is not None and held[0]() is robot and held[1].fingerprint == fingerprint:
+        memo = held[1]
+    else:
+        memo = _ArmMemo(fingerprint, dh.chain_from_robot(robot))
+    _ARMS[id(robot)] = (weakref.ref(robot), memo)
+    while len(_ARMS) > ARM_MEMORY:
+        _ARMS.pop(next(iter(_ARMS)))
+    return memo
+
+
+def _arm_fingerprint(robot: Robot) -> bytes:
+    """What the arm-only results depend on, as bytes: the names, frames, joints and tolerances, the
+    reference configuration, the URDF text, the model object and every joint placement, joint
+    limit and the base and tool frames' placements (a model changed in place changes it)."""
+    model = robot.model
+    parts = [repr((robot.name, robot.base_frame, robot.tool_frame, list(robot.joint_ids), list(robot.joint_names),
+                   list(robot.joint_types), robot.tolerances, id(model), hash(robot.urdf_xml))).encode(),
+             np.asarray(robot.q_reference, dtype=float).tobytes(),
+             np.asarray(model.lowerPositionLimit).tobytes(), np.asarray(model.upperPositionLimit).tobytes()]
+    parts += [model.jointPlacements[i].homogeneous.tobytes() for i in range(model.njoints)]
+    parts += [model.frames[i].placement.homogeneous.tobytes() for i in (robot.base_frame_id, robot.tool_frame_id)]
+    return b"".join(parts)
+
+
+def _prior_key(prior: Prior) -> str:
+    """A key for what :meth:`PriorModel.of` reads of a prior (its tolerances and overrides)."""
+    return repr((prior.xyz, prior.rpy, prior.offset,
+                 sorted((k, sorted(dict(v).items())) for k, v in dict(prior.joints).items())))
 
 
 class _Disagrees(Exception):

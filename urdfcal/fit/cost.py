@@ -228,6 +228,20 @@ class ChainKinematics:
                 theirs.put(token, part, part.nbytes)
         return other
 
+    def recall(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(tool poses, regressor) of a pass at ``params`` this one has made, if still kept."""
+        token = (params + 0.0).tobytes()
+        T, reg = self._poses.get(token), self._regressor.get(token)
+        return None if T is None or reg is None else (T, reg)
+
+    def remember(self, params: np.ndarray, pass_: tuple[np.ndarray, np.ndarray]) -> None:
+        """Keep ``pass_`` = :meth:`recall` of another ChainKinematics of the same chain and samples
+        at ``params`` as if this one had made it (read-only arrays)."""
+        token = (params + 0.0).tobytes()
+        T, reg = pass_
+        self._poses.put(token, T, T.nbytes)
+        self._regressor.put(token, reg, reg.nbytes)
+
     def _sharing(self, angles: np.ndarray, q: np.ndarray) -> "ChainKinematics":
         other = copy.copy(self)
         other.q, other._angle_values, other._angles_token = q, angles, (angles + 0.0).tobytes()
