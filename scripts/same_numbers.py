@@ -3,7 +3,7 @@
 Builds a fixed set of sessions once — simulated ur5, panda, kinova and z1 sessions (4 × 12 and
 2 × 10; no, one and two known distances; seeds 0 and 1), a few with mis-touches
 (``simulate_session(..., mistouches=...)``), heavy-tailed touches (Student-t, ν = 3), arms 5× the
-stated tolerances off, a slipped distance and a too short session (refused), a point touched with another tool (the cross-validation drops it), joint
+stated tolerances off, rows the screening leaves out (an 8 cm mis-touch, swapped labels), a slipped distance and a too short session (refused), a point touched with another tool (the cross-validation drops it), joint
 compliance considered, and the two shipped real Panda recordings — and calibrates each. Saved per
 session: the whole JSON report (every fitted number, std, covariance, prediction, bound, nominal
 reference, verdict word and text, notes, rejections, robust weights), the printed summary lines,
@@ -70,6 +70,9 @@ def _cases() -> list[dict]:
         dict(arm="panda", seed=15, sim=dict(), pairs=(), prior=dict(adaptive=False)),
         dict(arm="ur5", seed=16, sim=dict(), pairs=one, slip=1.02),  # a distance the data contradict: refused
         dict(arm="z1", seed=17, sim=dict(points=2, orientations=4), pairs=()),  # too few rows: refused
+        dict(arm="ur5", seed=18, sim=dict(mistouches=1, mistouch_distance=0.08), pairs=one),  # screened out
+        dict(arm="panda", seed=19, sim=dict(), pairs=one, swap=(3, 30)),  # two rows' labels swapped: screened
+        dict(arm="kinova", seed=20, sim=dict(mistouches=2, mistouch_distance=0.05), pairs=(("p0", "p1"), ("p1", "p2"))),
     ]
     for c in cases:
         c["name"] = (f"{c['arm']}-s{c['seed']}-" + "-".join(f"{k}={v}" for k, v in sorted(c["sim"].items()))
@@ -77,7 +80,8 @@ def _cases() -> list[dict]:
                      + ("-" + "-".join(f"{k}={v}" for k, v in c.get("calibrate", {}).items()) if "calibrate" in c else "")
                      + ("-prior" + "-".join(f"{k}={v}" for k, v in c["prior"].items()) if "prior" in c else "")
                      + (f"-tool{c['another_tool']}" if "another_tool" in c else "")
-                     + (f"-slip{c['slip']}" if "slip" in c else ""))
+                     + (f"-slip{c['slip']}" if "slip" in c else "")
+                     + (f"-swap{c['swap']}" if "swap" in c else ""))
     return cases
 
 
@@ -97,7 +101,11 @@ def _build_sessions() -> list[dict]:
             from bench_harness import another_tool
 
             ds, _ = another_tool(robot, replace(s, dataset=ds), c["another_tool"][0], c["another_tool"][1], rng)
-        out.append({**c, "angles": ds.angles.tolist(), "labels": [ds.labels[g] for g in ds.group],
+        labels = [ds.labels[g] for g in ds.group]
+        if "swap" in c:
+            a, b = c["swap"]
+            labels[a], labels[b] = labels[b], labels[a]
+        out.append({**c, "angles": ds.angles.tolist(), "labels": labels,
                     "distances": [[d.a, d.b, d.metres] for d in ds.distances]})
     from urdfcal.fit import realdata
 

@@ -428,11 +428,12 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
     shared.kinematics = kin
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     try:
-        pivot: tuple | None = pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+        first_pivot = pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
     except CalibrationError as exc:
         raise CalibrationError(f"{exc}{_units_hint(robot, dataset)}") from None
-    plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
-    screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
+    pivot: tuple | None = first_pivot
+    plausible.check_recorded(T_nominal, dataset, first_pivot)  # a plan's rows coincide exactly at nominal
+    screening = screen_rows(T_nominal, dataset.group, dataset.n_points, tcp=first_pivot[0])
     _check_distances_at_nominal(dataset, screening)
     rejections: list[Rejection] = list(carried[0])
     notes: list[str] = list(carried[1])

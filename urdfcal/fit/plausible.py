@@ -24,32 +24,35 @@ ENCODER_RESOLUTION = 1e-6
 the tip scatter a recording must show from quantisation alone."""
 
 
-def tip_scatter(T_base_tool: np.ndarray, group: np.ndarray, n_points: int) -> tuple[float, float]:
+def tip_scatter(T_base_tool: np.ndarray, group: np.ndarray, n_points: int,
+                pivot: tuple | None = None) -> tuple[float, float]:
     """RMS distance [m] of the pivot-fitted tips from their points, and the reach [m] (RMS
-    distance of the tips from the base-frame origin), for tool poses (N, 4, 4) in the base frame.
+    distance of the tips from the base-frame origin), for tool poses (N, 4, 4) in the base frame;
+    ``pivot``: :func:`pivot_tcp` of these poses if already computed.
 
     Raises:
         CalibrationError: (from :func:`pivot_tcp`) the orientations cannot give a TCP.
     """
-    p, X, _ = pivot_tcp(T_base_tool, group, n_points)
+    p, X, _ = pivot_tcp(T_base_tool, group, n_points) if pivot is None else pivot
     tips = T_base_tool[:, :3, :3] @ p + T_base_tool[:, :3, 3]
     scatter = float(np.sqrt(np.mean(np.sum((tips - X[group]) ** 2, axis=1))))
     reach = float(np.sqrt(np.mean(np.sum(tips ** 2, axis=1))))
     return scatter, reach
 
 
-def check_recorded(T_nominal: np.ndarray, dataset: Dataset) -> None:
+def check_recorded(T_nominal: np.ndarray, dataset: Dataset, pivot: tuple | None = None) -> None:
     """Refuse a session whose tips at nominal coincide too well to have been recorded.
 
     Args:
         T_nominal: (N, 4, 4) tool poses in the base frame of the dataset's rows, nominal model.
         dataset: the session (its ``group``, ``n_points`` and ``source`` are used).
+        pivot: :func:`pivot_tcp` of ``T_nominal`` if already computed.
 
     Raises:
         DataError: "this looks like a plan (no measurement noise), not a recording", with the
             scatter found and the bound.
     """
-    scatter, reach = tip_scatter(T_nominal, dataset.group, dataset.n_points)
+    scatter, reach = tip_scatter(T_nominal, dataset.group, dataset.n_points, pivot)
     bound = max(PLAN_SCATTER, ENCODER_RESOLUTION * reach)
     if scatter < bound:
         where = str(dataset.source) if dataset.source is not None else "dataset"

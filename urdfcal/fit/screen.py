@@ -169,7 +169,8 @@ def _candidate_subsets(group: np.ndarray, n_groups: int) -> list[np.ndarray]:
     return subsets[:MAX_CANDIDATES]
 
 
-def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, factor: float = SCREEN_FACTOR) -> Screening:
+def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, factor: float = SCREEN_FACTOR,
+                tcp: np.ndarray | None = None) -> Screening:
     """Robust pivot fit and gross-error flags at the given (nominal) tool poses.
 
     Args:
@@ -177,11 +178,13 @@ def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, facto
         group: (N,) point index of each sample.
         n_groups: number of points G.
         factor: flagging radius in robust scales.
+        tcp: the least-squares pivot of all rows (:func:`urdfcal.fit.pivot.pivot_tcp`'s tip, the
+            same solve as the first candidate's) if already computed.
     """
     R, t = T_base_tool[:, :3, :3], T_base_tool[:, :3, 3]
     N = len(group)
     everything = np.arange(N)
-    first = _pivot_lstsq(R, t, group, n_groups, everything)
+    first = _pivot_lstsq(R, t, group, n_groups, everything) if tcp is None else np.asarray(tcp, dtype=float)
     subsets = _candidate_subsets(group, n_groups)
     triples = [i for i, rows in enumerate(subsets) if len(rows) == 3]  # one point each: batched
     tips = np.full((len(subsets), 3), np.nan)
@@ -205,7 +208,9 @@ def screen_rows(T_base_tool: np.ndarray, group: np.ndarray, n_groups: int, facto
         dist = np.linalg.norm(y - centres[group], axis=1)
         scale = max(_median(dist), SCREEN_SCALE_FLOOR)
         keep = np.flatnonzero(dist <= factor * scale)
-        refit = _pivot_lstsq(R, t, group, n_groups, keep) if len(keep) >= 3 else None
+        refit: np.ndarray | None = first  # all rows: the first candidate's solve
+        if len(keep) != N or first is None:
+            refit = _pivot_lstsq(R, t, group, n_groups, keep) if len(keep) >= 3 else None
         if refit is None:
             break
         p = refit
