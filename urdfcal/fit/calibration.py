@@ -1245,6 +1245,7 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     JtJ = J.T @ J
     P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
     Q = checks.alignment_basis(x, scale=False)
+    Jp = Ju - Q @ (Q.T @ Ju)  # Ju with the alignment projected out, for every covariance below
     spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
     out, parts = [], (0.0, 0.0, 0.0)
     for doubt in (1.0, checks.PRIOR_DOUBT):
@@ -1261,29 +1262,29 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
         scale = np.hypot((1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std, distance_scale) * spread
         if doubt == 1.0:
-            geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+            geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q, Jp)
         else:
             geometric = verdict.rms_quantile(Ju, cov, bias, Q)  # the bound: a quantile, not the mean
             noise_cov = np.zeros_like(cov)
             noise_cov[:P, :P] = (sigma**2 * H_inv @ JtJ @ H_inv)[:P, :P]
-            noise_ms = checks.projected_rms(Ju, noise_cov, Q) ** 2
-            prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q) ** 2
+            noise_ms = checks.projected_rms(Ju, noise_cov, Q, Jp) ** 2
+            prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q, Jp) ** 2
             parts = (noise_ms, max(prior_ms, 0.0), scale**2)
         out.append(float(np.hypot(geometric, scale)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     # a weaker prior pulls less: keep the larger
     return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread,
-                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse))
+                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse, Jp))
 
 
 def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray,
-                     information_inverse: np.ndarray | None = None) -> float:
+                     information_inverse: np.ndarray | None = None, projected: np.ndarray | None = None) -> float:
     """RMS workspace tip change [m] (base aligned) per metre of error in the single known distance
     (0 without exactly one): the fit's sensitivity to the given value, δu = H⁻¹ J_dᵀ w_d δd
     (Gauss–Newton at the MAP solution, H = JᵀJ + σ²Λ; the distance row is w_d (d(u) − given)),
     through the workspace Jacobian ``Ju``. A slipped distance scales the arm and, where the prior
     holds lengths near nominal, bends it too: more than the slip's uniform scale alone.
-    ``information_inverse``: (JᵀJ + prior)⁺ if already computed."""
+    ``information_inverse``: (JᵀJ + prior)⁺ if already computed; ``projected``: Ju − Q QᵀJu if so."""
     problem = setup.problem
     if len(problem.pairs) != 1:
         return 0.0
@@ -1291,7 +1292,7 @@ def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.nda
     row = J[m] * float(problem.pair_weights[0])
     H_inv = np.linalg.pinv(J.T @ J + prior) if information_inverse is None else information_inverse
     du = H_inv @ row
-    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q)
+    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q, projected)
 
 
 def _distance_tolerance(setup: _Setup) -> float:

@@ -497,9 +497,10 @@ def aligned_rms(estimate: np.ndarray, truth: np.ndarray, scale: bool = False) ->
     return float(np.sqrt(np.mean(np.sum((k * E_rot - T) ** 2, axis=1))))
 
 
-def projected_rms(J: np.ndarray, cov: np.ndarray, Q: np.ndarray) -> float:
+def projected_rms(J: np.ndarray, cov: np.ndarray, Q: np.ndarray, projected: np.ndarray | None = None) -> float:
     """RMS tip error [m] over K configurations of a parameter error with covariance ``cov``
-    (solver units), tip Jacobian J (3K, P), with the directions Q aligned away."""
-    Jp = J - Q @ (Q.T @ J)
+    (solver units), tip Jacobian J (3K, P), with the directions Q aligned away; ``projected``:
+    J − Q QᵀJ if already computed (several covariances through one Jacobian)."""
+    Jp = J - Q @ (Q.T @ J) if projected is None else projected
     K = J.shape[0] // 3
     return float(np.sqrt(max(np.sum((Jp @ cov) * Jp), 0.0) / K))
