@@ -261,3 +261,27 @@ def test_the_rank_test_stops_where_the_full_pivoted_qr_would_decide(ur5_arm):
         assert rank_full == rank_stop < A.shape[1]
         assert np.array_equal(piv_full[:rank_full], piv_stop[:rank_stop])
         assert sorted(piv_full) == sorted(piv_stop)
+
+
+def test_one_conversion_call_with_the_nominal_first_is_the_two_calls():
+    """tolerances.batched_dh_parameters(reference_x="first") — the nominal arm as arm 0, the others
+    keeping the sign of its normals — gives bit for bit the two calls it replaces (the nominal
+    alone, then the others against its chosen x axes), on arms with normals at exactly 90° to the
+    previous x (kinova, z1) and randomly moved joint origins (the arrays laid out as
+    origin_jacobian lays them out)."""
+    from urdfcal.fit import tolerances
+
+    rng = np.random.default_rng(3)
+    for arm in ("ur5", "kinova", "z1", "panda"):
+        robot = load_robot(arm)
+        chain = dh.chain_from_robot(robot)
+        geo = tolerances._geometry(robot)
+        B = 9
+        T_joint = np.repeat(geo.T_joint[None], B + 1, axis=0)
+        T_joint[1:, :, :3, 3] += rng.normal(0.0, 1e-3, (B, len(geo.axes), 3))
+        T_tool = np.repeat(geo.T_tool[None], B + 1, axis=0)
+        dirs = np.einsum("bkij,kj->bki", T_joint[:, :, :3, :3], geo.axes)
+        params0, ref = tolerances.batched_dh_parameters(T_joint[:1, :, :3, 3], dirs[:1], T_tool[:1], chain.hayati)
+        two, _ = tolerances.batched_dh_parameters(T_joint[1:, :, :3, 3], dirs[1:], T_tool[1:], chain.hayati, ref[0])
+        one, chosen = tolerances.batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, "first")
+        assert np.array_equal(one[1:], two) and np.array_equal(one[0], params0[0]) and np.array_equal(chosen[0], ref[0])

@@ -116,7 +116,7 @@ def _signed(x_from: np.ndarray, x_to: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np.ndarray, hayati: np.ndarray,
-                          reference_x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          reference_x: np.ndarray | str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """DH/Hayati parameters of B arms at once, by the conventions of :func:`urdfcal.model.dh.from_axes`.
 
     Args:
@@ -126,7 +126,8 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
         hayati: (n,) link types (the nominal chain's: perturbed arms keep them, as the fit does).
         reference_x: (n, 3) the x axis chosen for each link's normal on the nominal arm; each arm
             takes the sign closest to it (``None``: closest to the previous frame's x, as
-            ``from_axes`` does).
+            ``from_axes`` does; ``"first"``: arm 0 is the nominal, by the previous frame's x, and
+            the others take the sign closest to its choice — one call instead of two).
 
     Returns:
         params (B, n, 5), and the chosen x axes (B, n, 3).
@@ -153,13 +154,14 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
             chosen[:, k] = xn
             continue
         p, u = points[:, k + 1], _unit(directions[:, k + 1])
-        ref = x if reference_x is None else np.broadcast_to(reference_x[k], x.shape)
+        first = isinstance(reference_x, str)
+        ref = x if reference_x is None or first else np.broadcast_to(reference_x[k], x.shape)
         if hayati[k]:
             c = p + (_dot(o - p, z) / _dot(u, z))[:, None] * u
             offset = c - o
             norm = np.linalg.norm(offset, axis=1)
             xk = np.where((norm < 1e-12)[:, None], x, offset / np.maximum(norm, 1e-300)[:, None])
-            xk = np.where((_dot(ref, xk) >= -1e-12)[:, None], xk, -xk)
+            xk = np.where((_dot(_first_reference(ref, xk) if first else ref, xk) >= -1e-12)[:, None], xk, -xk)
             yk = dh.cross(z, xk)
             params[:, k, dh.THETA] = _signed(x, xk, z)
             params[:, k, dh.A] = _dot(offset, xk)
@@ -185,7 +187,7 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
             det = zz * uu - zu * zu
             s = (uu * bz + zu * bu) / det
             t = (zu * bz + zz * bu) / det
-            xk = np.where((_dot(ref, nrm) >= -1e-12)[:, None], nrm, -nrm)
+            xk = np.where((_dot(_first_reference(ref, nrm) if first else ref, nrm) >= -1e-12)[:, None], nrm, -nrm)
             ck, ck1 = o + s[:, None] * z, p + t[:, None] * u
             params[:, k, dh.THETA] = _signed(x, xk, z)
             params[:, k, dh.D] = s
@@ -194,6 +196,15 @@ def batched_dh_parameters(points: np.ndarray, directions: np.ndarray, T_tool: np
             chosen[:, k] = xk
             o, x, z = ck1, xk, u
     return params, chosen
+
+
+def _first_reference(x: np.ndarray, candidate: np.ndarray) -> np.ndarray:
+    """The references of ``batched_dh_parameters(reference_x="first")`` at one link: arm 0's own
+    previous x for itself, and for the others arm 0's chosen ±candidate."""
+    ref = np.empty_like(candidate)
+    ref[0] = x[0]
+    ref[1:] = np.where((_dot(x[:1], candidate[:1]) >= -1e-12)[:, None], candidate[:1], -candidate[:1])
+    return ref
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -209,8 +220,6 @@ def origin_jacobian(robot: Robot, chain: dh.DHChain, step: float = STEP) -> np.n
     """
     geo = _geometry(robot)
     n = len(geo.axes)
-    dirs0 = np.einsum("kij,kj->ki", geo.T_joint[:, :3, :3], geo.axes)
-    _, ref = batched_dh_parameters(geo.T_joint[None, :, :3, 3], dirs0[None], geo.T_tool[None], chain.hayati)
     deltas = []  # ±step along / about each local axis, ordered (axis, sign)
     for i in range(6):
         for sign in (1.0, -1.0):
@@ -223,8 +232,11 @@ def origin_jacobian(robot: Robot, chain: dh.DHChain, step: float = STEP) -> np.n
     after = np.arange(n)[None, :] >= moved[:, None]  # (B, n)
     T_joint = np.where(after[:, :, None, None], C[:, None] @ geo.T_joint[None], geo.T_joint[None])
     T_tool = C @ geo.T_tool
+    # the nominal arm first: each perturbed arm's normals keep its sign
+    T_joint = np.concatenate([geo.T_joint[None], T_joint])
+    T_tool = np.concatenate([geo.T_tool[None], T_tool])
     dirs = np.einsum("bkij,kj->bki", T_joint[:, :, :3, :3], geo.axes)
-    params, _ = batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, ref[0])
+    params = batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, "first")[0][1:]
     diff = params[0::2] - params[1::2]  # (6n, n, 5): +step minus −step
     for f in (dh.THETA, dh.ALPHA, dh.BETA):
         diff[..., f] = _wrap(diff[..., f])
