@@ -18,7 +18,7 @@ exactly. Exit status 1 on any difference; the largest relative difference seen i
 ``--warm`` loads each arm once and calibrates every session twice with that robot object, so
 that what calibrate keeps between calibrations of one robot is compared too.
 
-Usage: python scripts/same_numbers.py --save /tmp/baseline.json
+Usage: python scripts/same_numbers.py --save /tmp/baseline.json [--arms ur5,panda,kinova,z1]
        python scripts/same_numbers.py --compare /tmp/baseline.json [--rtol 1e-9] [--warm]
 """
 
@@ -43,10 +43,11 @@ from urdfcal.session.data import Dataset, Distance
 ARMS = ("ur5", "panda", "kinova", "z1")
 
 
-def _cases() -> list[dict]:
-    """The session recipes: name, arm, simulate_session keywords, distances, calibrate keywords."""
+def _cases(arms=ARMS) -> list[dict]:
+    """The session recipes: name, arm, simulate_session keywords, distances, calibrate keywords
+    (the plain designs on ``arms``, the special cases on the four default arms)."""
     cases = []
-    for arm in ARMS:
+    for arm in arms:
         for seed in (0, 1):
             for pairs in ((), (("p0", "p1"),), (("p0", "p1"), ("p1", "p2"))):
                 cases.append(dict(arm=arm, seed=seed, sim=dict(points=4, orientations=12), pairs=pairs))
@@ -85,13 +86,13 @@ def _cases() -> list[dict]:
     return cases
 
 
-def _build_sessions() -> list[dict]:
+def _build_sessions(arms=ARMS) -> list[dict]:
     """Each case's dataset as plain data (angles, labels, distances), simulated once."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_harness
     from urdfcal.design import simulate
 
     out = []
-    for c in _cases():
+    for c in _cases(arms):
         robot = load_robot(c["arm"])
         rng = np.random.default_rng(c["seed"])
         s = simulate.simulate_session(robot, rng, **c["sim"])
@@ -215,11 +216,13 @@ def main() -> None:
     group.add_argument("--save", help="simulate the sessions, calibrate them and write sessions and results here")
     group.add_argument("--compare", help="calibrate the sessions saved here again and compare with its results")
     ap.add_argument("--rtol", type=float, default=1e-9)
+    ap.add_argument("--arms", default=",".join(ARMS), help="with --save: the arms of the plain designs")
+    ap.add_argument("--only", default="", help="with --compare: only the sessions whose name contains this")
     ap.add_argument("--warm", action="store_true",
                     help="with --compare: one robot object per arm, each session calibrated twice (both compared)")
     args = ap.parse_args()
     if args.save:
-        sessions = _build_sessions()
+        sessions = _build_sessions(tuple(args.arms.split(",")))
         t0 = time.perf_counter()
         for s in sessions:
             s["result"] = _run(s)
@@ -230,7 +233,7 @@ def main() -> None:
               + ", ".join(f"{w} {words.count(w)}" for w in sorted(set(words))))
         return
     with open(args.compare) as f:
-        sessions = json.load(f)["sessions"]
+        sessions = [s for s in json.load(f)["sessions"] if args.only in s["name"]]
     diff = _Diff(args.rtol)
     t0 = time.perf_counter()
     for s in sessions:

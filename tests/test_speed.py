@@ -285,3 +285,18 @@ def test_one_conversion_call_with_the_nominal_first_is_the_two_calls():
         two, _ = tolerances.batched_dh_parameters(T_joint[1:, :, :3, 3], dirs[1:], T_tool[1:], chain.hayati, ref[0])
         one, chosen = tolerances.batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, "first")
         assert np.array_equal(one[1:], two) and np.array_equal(one[0], params0[0]) and np.array_equal(chosen[0], ref[0])
+
+
+def test_written_out_cross_products_are_np_cross_to_the_signed_zero():
+    """dh.cross against np.cross, signed zeros included (a zero's sign steers the sign of LAPACK's
+    reflections, and so the last bit of what a QR or an SVD gives): on stacks, broadcast unit
+    axes (the alignment basis and the gauge directions) and vectors with zero components."""
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=(40, 3))
+    c[:5] = [[0.0, -0.0, 1.0], [-0.0, 2.0, -0.0], [0.0, 0.0, 0.0], [-1.0, -0.0, 0.0], [3.0, 0.0, -0.0]]
+    for a, b in ((rng.normal(size=(40, 3)), c), (c, c[::-1]), *((np.broadcast_to(e, c.shape), c) for e in np.eye(3))):
+        mine, numpy_ = dh.cross(a, b), np.cross(a, b)
+        assert np.array_equal(mine, numpy_) and np.array_equal(np.signbit(mine), np.signbit(numpy_))
+    for v, w in zip(c[:5], c[5:10]):
+        assert np.array_equal(np.signbit(dh._cross(v, w)), np.signbit(np.cross(v, w)))
+        assert np.array_equal(dh._cross(v, w), np.cross(v, w))

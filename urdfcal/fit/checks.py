@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model import dh
 from .tolerances import whitening
 
 MAX_LENGTH_CHANGE = 0.05
@@ -475,9 +476,8 @@ def alignment_basis(x: np.ndarray, scale: bool) -> np.ndarray:
     c = x - x.mean(axis=0)
     K = len(x)
     cols = [np.tile(e, K) for e in np.eye(3)]
-    zero = np.zeros(K)
-    for e in ((zero, -c[:, 2], c[:, 1]), (c[:, 2], zero, -c[:, 0]), (-c[:, 1], c[:, 0], zero)):  # e_i × c
-        cols.append(np.column_stack(e).reshape(-1))
+    for e in np.eye(3):  # e × c with np.cross's products (signed zeros too: they steer QR's reflections)
+        cols.append(dh.cross(np.broadcast_to(e, c.shape), c).reshape(-1))
     if scale:
         cols.append(c.reshape(-1))
     Q, _ = np.linalg.qr(np.column_stack(cols))

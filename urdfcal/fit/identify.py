@@ -86,9 +86,8 @@ def gauge_directions(r_points: np.ndarray, n_extra_rows: int) -> np.ndarray:
     """Orthonormal basis (M, ≤3) of the residual-space directions ω × r_j of a global rotation."""
     r = r_points.reshape(-1, 3)
     cols = []
-    zero = np.zeros(len(r))
-    for g3 in ((zero, -r[:, 2], r[:, 1]), (r[:, 2], zero, -r[:, 0]), (-r[:, 1], r[:, 0], zero)):  # e_i × r
-        g = np.column_stack(g3).reshape(-1)
+    for axis in np.eye(3):  # axis × r with np.cross's products (signed zeros too: they steer the SVD)
+        g = dh.cross(np.broadcast_to(axis, r.shape), r).reshape(-1)
         cols.append(np.concatenate([g, np.zeros(n_extra_rows)]))
     G = np.column_stack(cols)
     if np.linalg.norm(G) == 0:
