@@ -16,6 +16,7 @@ Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,15 +61,16 @@ def pivoted_qr(A: np.ndarray, rank_tolerance: float | None = None) -> tuple[np.n
         S = R[k:, k:]
         j = k + int(np.argmax(np.sqrt(np.add.reduce(S * S, axis=0))))  # np.linalg.norm(S, axis=0)
         if j != k:
-            R[:, [k, j]] = R[:, [j, k]]
-            piv[[k, j]] = piv[[j, k]]
+            column = R[:, k].copy()
+            R[:, k] = R[:, j]
+            R[:, j] = column
+            piv[k], piv[j] = piv[j], piv[k]
         v = R[k:, k].copy()
-        norm = float(np.sqrt(v.dot(v)))  # np.linalg.norm(R[k:, k])
+        norm = math.sqrt(float(v.dot(v)))  # np.linalg.norm(R[k:, k]) (sqrt is correctly rounded in both)
         if norm == 0.0:
             break  # the remaining columns are all zero
-        x0 = v[0]
-        v[0] += np.copysign(norm, x0)
-        S -= np.outer(v, (2.0 / (v @ v)) * (v @ S))
+        v[0] += math.copysign(norm, float(v[0]))
+        S -= v[:, None] * ((2.0 / (v @ v)) * (v @ S))  # np.outer's products
         R[k + 1 :, k] = 0.0
         if k == 0:
             first = abs(R[0, 0])
