@@ -423,9 +423,10 @@ TIPS_ENTRIES = 32
 """Tip Jacobians it keeps: the cross-validation's refits evaluate a dozen points between the MAP
 solution's own evaluation and the posterior that asks for it again."""
 
-CACHE_BYTES = 16 * 2**20
+CACHE_BYTES = 4 * 2**20
 """Memory each of those caches may hold; the most recent entry is always kept (a streamed
-session's regressor alone is 16 MB)."""
+session's regressor alone is 16 MB). A long session (above the cross-validation's
+``CROSSVAL_SAMPLES``) is cross-validated on kinematics of its own, so its few entries suffice."""
 
 
 class _Recent:
