@@ -300,3 +300,24 @@ def test_written_out_cross_products_are_np_cross_to_the_signed_zero():
     for v, w in zip(c[:5], c[5:10]):
         assert np.array_equal(np.signbit(dh._cross(v, w)), np.signbit(np.cross(v, w)))
         assert np.array_equal(dh._cross(v, w), np.cross(v, w))
+
+
+def test_the_alignment_basis_is_the_one_np_cross_and_column_stack_give():
+    """checks.alignment_basis against its plain construction (np.tile translations, np.cross
+    rotations, np.column_stack, QR): the same basis to the signed zero, with and without scale,
+    also when the centred z coordinates are exactly zero."""
+    from urdfcal.fit import checks
+
+    def plain(x, scale):
+        c = x - x.mean(axis=0)
+        cols = [np.tile(e, len(x)) for e in np.eye(3)] + [np.cross(e, c).reshape(-1) for e in np.eye(3)]
+        return np.linalg.qr(np.column_stack(cols + ([c.reshape(-1)] if scale else [])))[0]
+
+    rng = np.random.default_rng(6)
+    for K in (2, 9, 200):
+        x = rng.normal(size=(K, 3))
+        if K == 9:
+            x[:, 2] = 0.25  # every centred z exactly zero
+        for scale in (False, True):
+            a, b = plain(x, scale), checks.alignment_basis(x, scale)
+            assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))

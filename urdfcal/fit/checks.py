@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import dh
 from .tolerances import whitening
 
 MAX_LENGTH_CHANGE = 0.05
@@ -475,12 +474,16 @@ def alignment_basis(x: np.ndarray, scale: bool) -> np.ndarray:
     removes at tips ``x`` (K, 3): translations, small rotations about the centroid (and scale)."""
     c = x - x.mean(axis=0)
     K = len(x)
-    cols = [np.tile(e, K) for e in np.eye(3)]
-    for e in np.eye(3):  # e × c with np.cross's products (signed zeros too: they steer QR's reflections)
-        cols.append(dh.cross(np.broadcast_to(e, c.shape), c).reshape(-1))
+    M = np.zeros((K, 3, 7 if scale else 6))  # rows (configuration, axis), as the tips' Jacobian rows
+    M[:, [0, 1, 2], [0, 1, 2]] = 1.0  # translations
+    c0, c1, c2 = c[:, 0], c[:, 1], c[:, 2]
+    # e_i × c with np.cross's products (0·c_j − 1·c_k: the signed zeros too, they steer QR's reflections)
+    M[:, 0, 3], M[:, 1, 3], M[:, 2, 3] = 0.0 * c2 - 0.0 * c1, 0.0 * c0 - 1.0 * c2, 1.0 * c1 - 0.0 * c0
+    M[:, 0, 4], M[:, 1, 4], M[:, 2, 4] = 1.0 * c2 - 0.0 * c1, 0.0 * c0 - 0.0 * c2, 0.0 * c1 - 1.0 * c0
+    M[:, 0, 5], M[:, 1, 5], M[:, 2, 5] = 0.0 * c2 - 1.0 * c1, 1.0 * c0 - 0.0 * c2, 0.0 * c1 - 0.0 * c0
     if scale:
-        cols.append(c.reshape(-1))
-    Q, _ = np.linalg.qr(np.column_stack(cols))
+        M[:, :, 6] = c
+    Q, _ = np.linalg.qr(M.reshape(3 * K, -1))
     return Q
 
 
