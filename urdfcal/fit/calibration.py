@@ -212,24 +212,22 @@ def calibrate(
                 current = _drop_point(current, exc.test, exc.cv, carried)
 
 
-@dataclass
 class _Shared:
     """What the sessions of one :func:`calibrate` call share (a point the cross-validation drops,
     or rows the fit rejects, redo the session on the same arm): the prior model, the structural
     parameter count per "has a known distance", and the workspace configurations' kinematics —
-    each computed when first asked for, then kept."""
+    each computed when first asked for, then kept. ``kinematics``: a session's, whose Pinocchio
+    model and chain constants the workspace's share (:meth:`ChainKinematics.with_angles`; set by
+    the first session); ``memo``: what earlier calibrations of this robot kept
+    (:func:`_arm_memo`), if the chain is its own. (Plain classes here and in :class:`_ArmMemo`:
+    a dataclass's generated code costs a process's imports ~0.4 ms each.)"""
 
-    robot: Robot
-    chain: dh.DHChain
-    prior: Prior
-    _prior_model: PriorModel | None = None
-    _structural: dict[bool, int] = field(default_factory=dict)
-    _workspace: ChainKinematics | None = None
-    kinematics: ChainKinematics | None = None
-    """A session's kinematics, whose Pinocchio model and chain constants the workspace's share
-    (:meth:`ChainKinematics.with_angles`); set by the first session."""
-    memo: "_ArmMemo | None" = None
-    """What earlier calibrations of this robot kept (:func:`_arm_memo`), if the chain is its own."""
+    def __init__(self, robot: Robot, chain: dh.DHChain, prior: Prior, memo: "_ArmMemo | None" = None):
+        self.robot, self.chain, self.prior, self.memo = robot, chain, prior, memo
+        self._prior_model: PriorModel | None = None
+        self._structural: dict[bool, int] = {}
+        self._workspace: ChainKinematics | None = None
+        self.kinematics: ChainKinematics | None = None
 
     def prior_model(self) -> PriorModel:
         """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`); kept with the
@@ -282,7 +280,6 @@ ARM_MEMORY = 4
 """Robots whose arm-only results (:class:`_ArmMemo`) are kept between calibrations (most recent)."""
 
 
-@dataclass
 class _ArmMemo:
     """What a calibration computes from the arm (and the prior) alone, kept between calibrations
     of one Robot object — the record loop judges its session after every row: the DH chain, the
@@ -290,11 +287,11 @@ class _ArmMemo:
     workspace configurations' nominal poses and regressor. Valid while the robot's
     ``fingerprint`` (:func:`_arm_fingerprint`) is unchanged."""
 
-    fingerprint: bytes
-    chain: dh.DHChain
-    prior_models: dict = field(default_factory=dict)
-    structural: dict = field(default_factory=dict)
-    workspace_nominal: tuple[np.ndarray, np.ndarray] | None = None
+    def __init__(self, fingerprint: bytes, chain: dh.DHChain):
+        self.fingerprint, self.chain = fingerprint, chain
+        self.prior_models: dict[str, PriorModel] = {}
+        self.structural: dict[tuple[str, bool], int] = {}
+        self.workspace_nominal: tuple[np.ndarray, np.ndarray] | None = None
 
 
 _ARMS: dict[int, tuple] = {}

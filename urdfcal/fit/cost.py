@@ -50,13 +50,25 @@ def _inverse_transport(M: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarra
     return np.concatenate([lin, (Rt @ w[..., None])[..., 0]], axis=-1)
 
 
-@dataclass(frozen=True)
-class TwistLayout:
+class _Record:
+    """Named fields set once, in ``__slots__`` order (a frozen dataclass's generated code costs
+    about 1.5 ms of a process's imports; these records are internal and need none of it)."""
+
+    __slots__: tuple[str, ...] = ()
+
+    def __init__(self, *values):
+        for name, value in zip(self.__slots__, values, strict=True):
+            object.__setattr__(self, name, value)
+
+
+class TwistLayout(_Record):
     """What :func:`placement_twists` needs of a chain that does not depend on its parameters:
     where each link's twists go in Xi and Z, and the θ (and prismatic d) twists, which are
     Ad(K⁻¹) of the joint axis for the constant placement K = ``T_dh_joint``. Built once per
     :class:`ChainKinematics` (the twists are asked for at every kinematics pass)."""
 
+    __slots__ = ("n", "fixed_rows", "fixed_cols", "fixed_values", "link_rows", "link_cols", "link_field", "link_link",
+                 "tool_cols", "tool_field", "onward_K", "E")
     n: int
     fixed_rows: np.ndarray  # (F,) rows of Xi of the constant twists
     fixed_cols: np.ndarray  # (F,) their columns
@@ -377,13 +389,14 @@ class ChainKinematics:
         return plan
 
 
-@dataclass(frozen=True)
-class _ColumnPlan:
+class _ColumnPlan(_Record):
     """Where the twists of :class:`TwistLayout` go in a Jacobian restricted to some columns of φ:
     ``kin_mask`` (len(cols),) the kinematic ones (< 5n), the others' tool-tip axes ``tcp_cols``;
     the constant and moved twists' (row, position in the kinematic columns) pairs, and ``tool``
     the positions of the last link's twists of the tool frame (with their ``tool_field``)."""
 
+    __slots__ = ("kin_cols", "kin_mask", "tcp_cols", "fixed_rows", "fixed_pos", "fixed_values", "link_rows",
+                 "link_pos", "link_field", "link_link", "tool", "tool_field")
     kin_cols: np.ndarray
     kin_mask: np.ndarray
     tcp_cols: np.ndarray

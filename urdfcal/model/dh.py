@@ -178,15 +178,16 @@ def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -
     return T @ chain.T_dhn_tool
 
 
-@dataclass(frozen=True)
 class PlacementConstants:
     """The parts of :func:`joint_placements` that do not depend on the parameters: the first
-    placement's fixed left factor T_base_root⁻¹·T_base_dh0, ``T_dh_joint`` and its inverses (a
-    kinematics pass asks for the placements every time; these are built once per chain)."""
+    placement's fixed left factor T_base_root⁻¹·T_base_dh0 (4, 4), ``K`` = ``T_dh_joint`` and its
+    inverses ``Kinv`` (n, 4, 4) (a kinematics pass asks for the placements every time; these are
+    built once per chain; a plain class: a frozen dataclass costs ~0.5 ms of the imports)."""
 
-    first: np.ndarray
-    K: np.ndarray
-    Kinv: np.ndarray
+    __slots__ = ("first", "K", "Kinv")
+
+    def __init__(self, first: np.ndarray, K: np.ndarray, Kinv: np.ndarray):
+        self.first, self.K, self.Kinv = first, K, Kinv
 
     @staticmethod
     def of(chain: "DHChain") -> "PlacementConstants":
