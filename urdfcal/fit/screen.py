@@ -164,8 +164,8 @@ def _candidate_subsets(group: np.ndarray, n_groups: int) -> list[np.ndarray]:
         if k < 3:
             continue
         step = max(1, k // 3)
-        for start in np.linspace(0, k - 1, min(per_point, k)).astype(int):
-            subsets.append(m[[(start + i * step) % k for i in range(3)]])
+        starts = np.linspace(0, k - 1, min(per_point, k)).astype(int)
+        subsets.extend(m[(starts[:, None] + step * np.arange(3)) % k])  # rows: (start + i·step) mod k, i < 3
     return subsets[:MAX_CANDIDATES]
 
 
