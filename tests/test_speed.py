@@ -145,3 +145,179 @@ def test_crossval_subset_keeps_the_objective_and_scales_the_dof(ur5_arm):
     assert J.shape == (len(r), len(final.x))
 
 
+
+
+def _session(robot, seed=0, pairs=1):
+    s = simulate.simulate_session(robot, np.random.default_rng(seed))
+    return s.dataset.with_distances(simulate.all_distances(s)[:pairs])
+
+
+def _same_result(a, b) -> None:
+    """Two calibrations agree to the last bit: the model, uncertainty, scatter, verdict and notes."""
+    assert np.array_equal(a.model.params, b.model.params) and np.array_equal(a.model.tcp, b.model.tcp)
+    assert np.array_equal(a.uncertainty.std, b.uncertainty.std) and a.uncertainty.sigma == b.uncertainty.sigma
+    assert a.scatter.criterion_after == b.scatter.criterion_after
+    assert a.quality.predicted_workspace_bound == b.quality.predicted_workspace_bound
+    assert a.quality.nominal_workspace_rms == b.quality.nominal_workspace_rms
+    assert a.quality.verdict() == b.quality.verdict() and a.quality.notes == b.quality.notes
+    assert a.solve.history == b.solve.history
+
+
+def test_what_calibrate_keeps_of_an_arm_gives_the_fresh_results(ur5_arm):
+    """A second calibration of the same Robot object (its chain, prior model, structural count
+    and nominal workspace pass kept) gives bit for bit what a freshly loaded robot gives, with and
+    without a known distance and with another prior; a robot changed in place (a joint origin
+    moved) is calibrated afresh: as a freshly loaded robot changed the same way."""
+    import pinocchio as pin
+
+    from urdfcal.fit.calibration import Prior
+
+    robot = load_robot("ur5")
+    for ds, prior in ((_session(robot, 0), Prior()), (_session(robot, 1, pairs=0), Prior()),
+                      (_session(robot, 0), Prior(xyz=2e-3))):
+        kept = calibrate(robot, ds, prior=prior)
+        _same_result(kept, calibrate(robot, ds, prior=prior))
+        _same_result(kept, calibrate(load_robot("ur5"), ds, prior=prior))
+    ds = _session(robot, 0)
+    moved = pin.SE3(np.eye(3), np.array([0.0, 0.002, 0.0]))
+    jid = robot.joint_ids[2]
+    before = calibrate(robot, ds)
+    robot.model.jointPlacements[jid] = robot.model.jointPlacements[jid] * moved
+    fresh = load_robot("ur5")
+    fresh.model.jointPlacements[jid] = fresh.model.jointPlacements[jid] * moved
+    after = calibrate(robot, ds)
+    _same_result(after, calibrate(fresh, ds))
+    assert not np.array_equal(after.model.chain.params, before.model.chain.params)
+
+
+def test_shared_kinematics_match_their_own(ur5_arm):
+    """ChainKinematics.with_angles (the model shared) and .rows (caches seeded with those rows)
+    give the tips and Jacobians a ChainKinematics of those samples computes itself, also after
+    the original has moved to other parameters; a Jacobian asked with a column twice (a
+    compliance's θ) has that column twice, as the full Jacobian sliced."""
+    chain = dh.chain_from_robot(ur5_arm)
+    rng = np.random.default_rng(4)
+    angles, other = ur5_arm.spread_angles(30), ur5_arm.spread_angles(7) + 0.1
+    params = chain.params + rng.normal(0.0, 1e-3, chain.params.shape) * chain.structural_mask()
+    tcp = np.array([0.02, -0.01, 0.1])
+    kin = ChainKinematics(ur5_arm, chain, angles)
+    x_own, J_own = ChainKinematics(ur5_arm, chain, other).tips(params, tcp)
+    kin.tips(chain.params, tcp)  # the shared model now holds other placements
+    x, J = kin.with_angles(other).tips(params, tcp)
+    assert np.array_equal(x, x_own) and np.array_equal(J, J_own)
+    kin.tool_poses(params, keep_jacobian=True)
+    rows = np.array([0, 3, 4, 17, 29])
+    part = kin.rows(rows)
+    x_rows, J_rows = ChainKinematics(ur5_arm, chain, angles[rows]).tips(params, tcp)
+    x, J = part.tips(params, tcp)
+    assert np.array_equal(x, x_rows) and np.array_equal(J, J_rows)
+    columns = np.array([2, 7, 5 * 5 + 2, 7, 31, 0])
+    _, J_full = ChainKinematics(ur5_arm, chain, angles).tips(params, tcp)
+    _, J_cols = ChainKinematics(ur5_arm, chain, angles).tips(params, tcp, columns=columns)
+    assert np.array_equal(J_cols, J_full[:, :, columns])
+
+
+def test_a_solve_that_stops_when_spent_ends_at_the_same_point():
+    """lm.least_squares(stop_when_spent=True) returns the point, residuals and Jacobian of the
+    solve that goes on to its status (a Rosenbrock-like problem and a linear one), only sooner."""
+    from urdfcal.fit import lm
+
+    def rosen(x):
+        r = np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0], 0.3 * x[2] ** 2 + x[2] - 0.5])
+        J = np.array([[-20.0 * x[0], 10.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.6 * x[2] + 1.0]])
+        return r, J
+
+    A = np.random.default_rng(1).normal(size=(9, 3))
+    for fun in (rosen, lambda x: (A @ x - 1.0, A)):
+        for budget in (1, 2, 3, 5):
+            x0 = np.array([-1.2, 1.0, 2.0])
+            a = lm.least_squares(fun, x0, max_nfev=budget, first=fun(x0))
+            b = lm.least_squares(fun, x0, max_nfev=budget, first=fun(x0), stop_when_spent=True)
+            assert np.array_equal(a.x, b.x) and np.array_equal(a.fun, b.fun) and np.array_equal(a.jac, b.jac)
+            assert (a.nfev, a.iterations, a.cost) == (b.nfev, b.iterations, b.cost)
+
+
+def test_the_rank_test_stops_where_the_full_pivoted_qr_would_decide(ur5_arm):
+    """identify.pivoted_qr(rank_tolerance=...) stops at the rank test's decision: the same rank
+    and the same first pivots (the identified set) as the full factorisation, on the bundled arms'
+    selection matrices and on random rank-deficient ones."""
+    from urdfcal.fit.identify import RANK_TOLERANCE, pivoted_qr
+
+    rng = np.random.default_rng(0)
+    mats = [rng.normal(size=(40, 12)) @ np.diag([1.0] * 8 + [1e-12] * 4) @ rng.normal(size=(12, 12)) for _ in range(3)]
+    for arm in ("ur5", "panda", "kinova"):
+        robot = load_robot(arm)
+        chain = dh.chain_from_robot(robot)
+        kin = ChainKinematics(robot, chain, robot.spread_angles(48))
+        x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+        ds = Dataset.from_arrays(robot.spread_angles(48), [f"g{i // 8}" for i in range(48)])
+        _, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
+        mats.append(Jr[:, np.flatnonzero(np.concatenate([chain.structural_mask().ravel(), np.ones(3, bool)]))])
+    for A in mats:
+        R_full, piv_full = pivoted_qr(A)
+        R_stop, piv_stop = pivoted_qr(A, RANK_TOLERANCE)
+        rank_full = int(np.sum(np.abs(np.diag(R_full)) / abs(R_full[0, 0]) > RANK_TOLERANCE))
+        rank_stop = int(np.sum(np.abs(np.diag(R_stop)) / abs(R_stop[0, 0]) > RANK_TOLERANCE))
+        assert rank_full == rank_stop < A.shape[1]
+        assert np.array_equal(piv_full[:rank_full], piv_stop[:rank_stop])
+        assert sorted(piv_full) == sorted(piv_stop)
+
+
+def test_one_conversion_call_with_the_nominal_first_is_the_two_calls():
+    """tolerances.batched_dh_parameters(reference_x="first") — the nominal arm as arm 0, the others
+    keeping the sign of its normals — gives bit for bit the two calls it replaces (the nominal
+    alone, then the others against its chosen x axes), on arms with normals at exactly 90° to the
+    previous x (kinova, z1) and randomly moved joint origins (the arrays laid out as
+    origin_jacobian lays them out)."""
+    from urdfcal.fit import tolerances
+
+    rng = np.random.default_rng(3)
+    for arm in ("ur5", "kinova", "z1", "panda"):
+        robot = load_robot(arm)
+        chain = dh.chain_from_robot(robot)
+        geo = tolerances._geometry(robot)
+        B = 9
+        T_joint = np.repeat(geo.T_joint[None], B + 1, axis=0)
+        T_joint[1:, :, :3, 3] += rng.normal(0.0, 1e-3, (B, len(geo.axes), 3))
+        T_tool = np.repeat(geo.T_tool[None], B + 1, axis=0)
+        dirs = np.einsum("bkij,kj->bki", T_joint[:, :, :3, :3], geo.axes)
+        params0, ref = tolerances.batched_dh_parameters(T_joint[:1, :, :3, 3], dirs[:1], T_tool[:1], chain.hayati)
+        two, _ = tolerances.batched_dh_parameters(T_joint[1:, :, :3, 3], dirs[1:], T_tool[1:], chain.hayati, ref[0])
+        one, chosen = tolerances.batched_dh_parameters(T_joint[:, :, :3, 3], dirs, T_tool, chain.hayati, "first")
+        assert np.array_equal(one[1:], two) and np.array_equal(one[0], params0[0]) and np.array_equal(chosen[0], ref[0])
+
+
+def test_written_out_cross_products_are_np_cross_to_the_signed_zero():
+    """dh.cross against np.cross, signed zeros included (a zero's sign steers the sign of LAPACK's
+    reflections, and so the last bit of what a QR or an SVD gives): on stacks, broadcast unit
+    axes (the alignment basis and the gauge directions) and vectors with zero components."""
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=(40, 3))
+    c[:5] = [[0.0, -0.0, 1.0], [-0.0, 2.0, -0.0], [0.0, 0.0, 0.0], [-1.0, -0.0, 0.0], [3.0, 0.0, -0.0]]
+    for a, b in ((rng.normal(size=(40, 3)), c), (c, c[::-1]), *((np.broadcast_to(e, c.shape), c) for e in np.eye(3))):
+        mine, numpy_ = dh.cross(a, b), np.cross(a, b)
+        assert np.array_equal(mine, numpy_) and np.array_equal(np.signbit(mine), np.signbit(numpy_))
+    for v, w in zip(c[:5], c[5:10]):
+        assert np.array_equal(np.signbit(dh._cross(v, w)), np.signbit(np.cross(v, w)))
+        assert np.array_equal(dh._cross(v, w), np.cross(v, w))
+
+
+def test_the_alignment_basis_is_the_one_np_cross_and_column_stack_give():
+    """checks.alignment_basis against its plain construction (np.tile translations, np.cross
+    rotations, np.column_stack, QR): the same basis to the signed zero, with and without scale,
+    also when the centred z coordinates are exactly zero."""
+    from urdfcal.fit import checks
+
+    def plain(x, scale):
+        c = x - x.mean(axis=0)
+        cols = [np.tile(e, len(x)) for e in np.eye(3)] + [np.cross(e, c).reshape(-1) for e in np.eye(3)]
+        return np.linalg.qr(np.column_stack(cols + ([c.reshape(-1)] if scale else [])))[0]
+
+    rng = np.random.default_rng(6)
+    for K in (2, 9, 200):
+        x = rng.normal(size=(K, 3))
+        if K == 9:
+            x[:, 2] = 0.25  # every centred z exactly zero
+        for scale in (False, True):
+            a, b = plain(x, scale), checks.alignment_basis(x, scale)
+            assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))

@@ -29,7 +29,7 @@ scaled for LM whatever the mix of metres and radians.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from dataclasses import fields as dataclass_fields
 
@@ -192,20 +192,147 @@ def calibrate(
             the points the others disagree with are dropped.
     """
     check_arguments(robot, dataset, prior, max_iterations)
-    chain = dh.chain_from_robot(robot) if chain is None else chain
+    memo = _arm_memo(robot) if chain is None else None  # a chain of the caller's: nothing kept
+    if memo is not None:
+        chain = memo.chain
+    assert chain is not None
+    shared = _Shared(robot, chain, prior, memo=memo)
     carried: tuple[list[Rejection], list[str]] = ([], [])
     current = dataset
     thinned: set[str] = set()  # points whose mis-touched rows were left out once already
     while True:
         try:
             return _calibrate_session(robot, chain, current, prior, progress, max_iterations, start, reject_outliers,
-                                      compliance, cross_validate, carried)
+                                      compliance, cross_validate, carried, shared)
         except _Disagrees as exc:
             if exc.test.label not in thinned and (thin := _mistouched_rows(current, exc, carried)) is not None:
                 thinned.add(exc.test.label)
                 current = thin
             else:
                 current = _drop_point(current, exc.test, exc.cv, carried)
+
+
+class _Shared:
+    """What the sessions of one :func:`calibrate` call share (a point the cross-validation drops,
+    or rows the fit rejects, redo the session on the same arm): the prior model, the structural
+    parameter count per "has a known distance", and the workspace configurations' kinematics —
+    each computed when first asked for, then kept. ``kinematics``: a session's, whose Pinocchio
+    model and chain constants the workspace's share (:meth:`ChainKinematics.with_angles`; set by
+    the first session); ``memo``: what earlier calibrations of this robot kept
+    (:func:`_arm_memo`), if the chain is its own. (Plain classes here and in :class:`_ArmMemo`:
+    a dataclass's generated code costs a process's imports ~0.4 ms each.)"""
+
+    def __init__(self, robot: Robot, chain: dh.DHChain, prior: Prior, memo: "_ArmMemo | None" = None):
+        self.robot, self.chain, self.prior, self.memo = robot, chain, prior, memo
+        self._prior_model: PriorModel | None = None
+        self._structural: dict[bool, int] = {}
+        self._workspace: ChainKinematics | None = None
+        self.kinematics: ChainKinematics | None = None
+
+    def prior_model(self) -> PriorModel:
+        """Σ_φ once per calibration: one batched conversion (:meth:`PriorModel.of`); kept with the
+        arm between calibrations."""
+        if self._prior_model is None:
+            key = _prior_key(self.prior)
+            known = self.memo.prior_models.get(key) if self.memo is not None else None
+            self._prior_model = PriorModel.of(self.robot, self.chain, self.prior) if known is None else known
+            if self.memo is not None:
+                self.memo.prior_models[key] = self._prior_model
+        return self._prior_model
+
+    def structural_count(self, has_distance: bool) -> int:
+        """:func:`identify.structural_count` at the prior model's scales, on the workspace's first
+        configurations (the same generic ones) with the workspace's nominal regressor, which the
+        nominal reference needs anyway."""
+        if has_distance not in self._structural:
+            key = (_prior_key(self.prior), has_distance)
+            known = self.memo.structural.get(key) if self.memo is not None else None
+            if known is None:
+                kinematics = None
+                if checks.WORKSPACE_SAMPLES >= identify.STRUCTURAL_SAMPLES:
+                    workspace = self.workspace()
+                    workspace.tool_poses(self.chain.params, keep_jacobian=True)
+                    kinematics = workspace.rows(np.arange(identify.STRUCTURAL_SAMPLES))
+                known = identify.structural_count(self.robot, self.chain, self.prior_model().scales, has_distance,
+                                                  kinematics)
+                if self.memo is not None:
+                    self.memo.structural[key] = known
+            self._structural[has_distance] = known
+        return self._structural[has_distance]
+
+    def workspace(self) -> ChainKinematics:
+        """Kinematics of the ``checks.WORKSPACE_SAMPLES`` workspace configurations (the spread, the
+        nominal reference and the accuracy are predicted there)."""
+        if self._workspace is None:
+            angles = self.robot.spread_angles(checks.WORKSPACE_SAMPLES)
+            self._workspace = (ChainKinematics(self.robot, self.chain, angles) if self.kinematics is None
+                               else self.kinematics.with_angles(angles))
+            if self.memo is not None:
+                if self.memo.workspace_nominal is None:  # the nominal arm's pass there, kept with the arm
+                    self._workspace.tool_poses(self.chain.params, keep_jacobian=True)
+                    self.memo.workspace_nominal = self._workspace.recall(self.chain.params)
+                else:
+                    self._workspace.remember(self.chain.params, self.memo.workspace_nominal)
+        return self._workspace
+
+
+ARM_MEMORY = 4
+"""Robots whose arm-only results (:class:`_ArmMemo`) are kept between calibrations (most recent)."""
+
+
+class _ArmMemo:
+    """What a calibration computes from the arm (and the prior) alone, kept between calibrations
+    of one Robot object — the record loop judges its session after every row: the DH chain, the
+    prior model and the structural count by prior (and "has a known distance"), and the
+    workspace configurations' nominal poses and regressor. Valid while the robot's
+    ``fingerprint`` (:func:`_arm_fingerprint`) is unchanged."""
+
+    def __init__(self, fingerprint: bytes, chain: dh.DHChain):
+        self.fingerprint, self.chain = fingerprint, chain
+        self.prior_models: dict[str, PriorModel] = {}
+        self.structural: dict[tuple[str, bool], int] = {}
+        self.workspace_nominal: tuple[np.ndarray, np.ndarray] | None = None
+
+
+_ARMS: dict[int, tuple] = {}
+"""id(robot) → (weak reference to it, its :class:`_ArmMemo`), oldest first."""
+
+
+def _arm_memo(robot: Robot) -> _ArmMemo:
+    """The :class:`_ArmMemo` of ``robot``: the one kept from an earlier calibration if the robot is
+    the same object and unchanged (:func:`_arm_fingerprint`), else a new one with its chain."""
+    import weakref
+
+    fingerprint = _arm_fingerprint(robot)
+    held = _ARMS.pop(id(robot), None)
+    if held is not None and held[0]() is robot and held[1].fingerprint == fingerprint:
+        memo = held[1]
+    else:
+        memo = _ArmMemo(fingerprint, dh.chain_from_robot(robot))
+    _ARMS[id(robot)] = (weakref.ref(robot), memo)
+    while len(_ARMS) > ARM_MEMORY:
+        _ARMS.pop(next(iter(_ARMS)))
+    return memo
+
+
+def _arm_fingerprint(robot: Robot) -> bytes:
+    """What the arm-only results depend on, as bytes: the names, frames, joints and tolerances, the
+    reference configuration, the URDF text, the model object and every joint placement, joint
+    limit and the base and tool frames' placements (a model changed in place changes it)."""
+    model = robot.model
+    parts = [repr((robot.name, robot.base_frame, robot.tool_frame, list(robot.joint_ids), list(robot.joint_names),
+                   list(robot.joint_types), robot.tolerances, id(model), hash(robot.urdf_xml))).encode(),
+             np.asarray(robot.q_reference, dtype=float).tobytes(),
+             np.asarray(model.lowerPositionLimit).tobytes(), np.asarray(model.upperPositionLimit).tobytes()]
+    parts += [model.jointPlacements[i].homogeneous.tobytes() for i in range(model.njoints)]
+    parts += [model.frames[i].placement.homogeneous.tobytes() for i in (robot.base_frame_id, robot.tool_frame_id)]
+    return b"".join(parts)
+
+
+def _prior_key(prior: Prior) -> str:
+    """A key for what :meth:`PriorModel.of` reads of a prior (its tolerances and overrides)."""
+    return repr((prior.xyz, prior.rpy, prior.offset,
+                 sorted((k, sorted(dict(v).items())) for k, v in dict(prior.joints).items())))
 
 
 class _Disagrees(Exception):
@@ -289,17 +416,21 @@ def _drop_point(ds: Dataset, test: crossval.PointTest, cv: crossval.CrossValidat
 
 
 def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, start, reject_outliers, compliance,
-                       cross_validate, carried) -> CalibrationResult:
+                       cross_validate, carried, shared: _Shared | None = None) -> CalibrationResult:
     """One calibration of ``dataset`` (see :func:`calibrate`); raises ``_Disagrees`` when the
-    cross-validation names a point to drop."""
-    kin = ChainKinematics(robot, chain, dataset.angles)
+    cross-validation names a point to drop. ``shared``: what the sessions of one calibrate call share."""
+    shared = _Shared(robot, chain, prior) if shared is None else shared
+    kin = ChainKinematics(robot, chain, dataset.angles) if shared.kinematics is None else \
+        shared.kinematics.with_angles(dataset.angles)
+    shared.kinematics = kin
     T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
     try:
-        pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
+        first_pivot = pivot_tcp(T_nominal, dataset.group, dataset.n_points)  # refuses orientations that cannot give a TCP
     except CalibrationError as exc:
         raise CalibrationError(f"{exc}{_units_hint(robot, dataset)}") from None
-    plausible.check_recorded(T_nominal, dataset)  # a plan's rows coincide exactly at nominal
-    screening = screen_rows(T_nominal, dataset.group, dataset.n_points)
+    pivot: tuple | None = first_pivot
+    plausible.check_recorded(T_nominal, dataset, first_pivot)  # a plan's rows coincide exactly at nominal
+    screening = screen_rows(T_nominal, dataset.group, dataset.n_points, tcp=first_pivot[0])
     _check_distances_at_nominal(dataset, screening)
     rejections: list[Rejection] = list(carried[0])
     notes: list[str] = list(carried[1])
@@ -309,11 +440,12 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         rejections += _screen_rejections(dataset, screening, rejected)
         working = _subset(dataset, ~rejected, notes)
         _enough_points(dataset, working)
-        kin = ChainKinematics(robot, chain, working.angles)
+        kin = kin.with_angles(working.angles)
+        pivot = None
 
     counter = PassCounter(progress=progress)
-    prior_model = PriorModel.of(robot, chain, prior)  # Σ_φ once per calibration: one batched conversion
-    setup = _Setup.prepare(robot, chain, working, prior_model, start, kin)
+    prior_model = shared.prior_model()
+    setup = _Setup.prepare(robot, chain, working, prior_model, start, kin, shared.structural_count, pivot)
     ml = setup.objective(counter, "fit")
     ml_ftol = ML_FTOL if prior.enabled else FINAL_FTOL
     sol = ml.solve(setup.u0, max_iterations, ml_ftol)
@@ -329,7 +461,8 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
             before = working
             working = _subset(working, ~rejected, notes)
             _enough_points(before, working)
-            setup = _Setup.prepare(robot, chain, working, prior_model, start)
+            setup = _Setup.prepare(robot, chain, working, prior_model, start, setup.kin.with_angles(working.angles),
+                                   counted=shared.structural_count)
             ml = setup.objective(counter, "refit")
             u_start = weighted_sol.x if np.array_equal(previous, setup.cols) else setup.u0
             sol = ml.solve(u_start, max_iterations, ml_ftol)
@@ -346,7 +479,7 @@ def _calibrate_session(robot, chain, dataset, prior, progress, max_iterations, s
         ml, sol, choice = _try_compliance(setup, robot, ml, sol, max_iterations, ml_ftol)
     try:
         result = _finish(setup, ml, sol, prior, counter, max_iterations, robot, rejections, notes, choice,
-                         cross_validate)
+                         cross_validate, shared.workspace)
     except _Disagrees as exc:
         exc.robust, exc.dataset = robust, setup.dataset
         raise
@@ -575,7 +708,7 @@ def _crossval_problem(setup: "_Setup", robot: Robot, objective: Objective, final
     comp = objective.compliance
     if comp is not None:
         comp = replace(comp, angles=comp.angles[rows], torques=comp.torques[rows])
-    trial = replace(objective, kin=ChainKinematics(robot, setup.chain, sub.angles),
+    trial = replace(objective, kin=setup.kin.with_angles(sub.angles),
                     problem=PivotProblem.from_dataset(sub, None if w is None else w[rows] ** 2),
                     compliance=comp, counter=PassCounter())
     D, G, unknowns = len(setup.problem.pairs), ds.n_points, len(final.x)
@@ -617,12 +750,17 @@ class _Setup:
                          prior_rows=self.kinematic, prior_weight=prior_weight, stage=stage, counter=counter)
 
     @staticmethod
-    def prepare(robot, chain, dataset, prior_model: PriorModel, start, kin: ChainKinematics | None = None) -> "_Setup":
+    def prepare(robot, chain, dataset, prior_model: PriorModel, start, kin: ChainKinematics | None = None,
+                counted: Callable[[bool], int] | None = None, pivot: tuple | None = None) -> "_Setup":
+        """``counted``: the structural parameter count by "has a known distance" if known
+        (:meth:`_Shared.structural_count`); ``pivot``: :func:`pivot_tcp` of ``kin``'s nominal poses
+        if already computed."""
         n = chain.n
         kin = ChainKinematics(robot, chain, dataset.angles) if kin is None else kin
         problem = PivotProblem.from_dataset(dataset)
         N, G = dataset.n_samples, dataset.n_points
-        tcp_nominal, _, _ = pivot_tcp(kin.tool_poses(chain.params, keep_jacobian=True), dataset.group, G)
+        T_nominal = kin.tool_poses(chain.params, keep_jacobian=True)
+        tcp_nominal = (pivot_tcp(T_nominal, dataset.group, G) if pivot is None else pivot)[0]
         phi_nominal = np.concatenate([chain.params.ravel(), tcp_nominal])
         phi_start = phi_nominal if start is None else np.concatenate([np.asarray(start[0]).ravel(), start[1]])
         tol = prior_model.scales
@@ -635,7 +773,8 @@ class _Setup:
         r0, Jr0 = PivotProblem.from_dataset(sub).residuals(x0[rows], J0[rows])
         selection = identify.select(chain, Jr0, r0, 3 * sub.n_samples, tol, has_distance)
         cols = selection.identified
-        expected = identify.structural_count(robot, chain, tol, has_distance)
+        expected = (identify.structural_count(robot, chain, tol, has_distance) if counted is None
+                    else counted(has_distance))
         equations = 3 * N + len(problem.pairs) - 3 * G
         if equations <= expected:
             raise CalibrationError(
@@ -703,16 +842,18 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
     sigma = float(np.sqrt(2.0 * sol.cost / (setup.dof - m)))
     blocks = setup.prior_blocks()
     tau = np.ones(len(checks.FAMILIES))
+    # the data information with the tool tip marginalised: the evidence and the prior test both ask
+    information = checks.kinematic_information(sol.jac, max(sigma, 1e-15), kinematic) if prior.enabled else None
     if prior.enabled and prior.adaptive and sigma > 0:
         free = None
         if len(setup.problem.pairs) <= 1:  # the scale is checked only by the scale test: the evidence must not see it
             k = cols[kinematic]
             free = np.where(np.isin(k % 5, (dh.D, dh.A)), setup.chain.params.ravel()[k], 0.0) / setup.scales[kinematic]
-        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x, free=free)
+        tau = checks.evidence_scales(sol.jac, sigma, kinematic, blocks, sol.x, free=free, information=information)
     W, _ = whitening(np.einsum("f,fij->ij", tau**2, blocks))
     prior_check = None
     if prior.enabled:
-        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, W)
+        prior_check = checks.prior_test(sol.jac, sigma, kinematic, sol.x, W, information=information)
         if not prior_check.passed:
             raise CalibrationError(
                 f"the data put the arm further from its URDF than the stated tolerances allow: keeping to them "
@@ -736,9 +877,11 @@ def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: 
 
 def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounter, max_iterations: int,
             robot: Robot, rejections: list[Rejection], notes: list[str],
-            choice: ComplianceChoice | None = None, cross_validate: bool = True) -> CalibrationResult:
+            choice: ComplianceChoice | None = None, cross_validate: bool = True,
+            workspace: Callable[[], ChainKinematics] | None = None) -> CalibrationResult:
     """The recipe after the data-only fit: MAP → plausibility → cross-validation → posterior →
-    known distances → scale → judge → the result object (each a function below)."""
+    known distances → scale → judge → the result object (each a function below). ``workspace``
+    gives the workspace configurations' kinematics (default: built here)."""
     stage = _map_stage(setup, ml, sol, prior, max_iterations)
     # on the final estimate: the data-only one may wander in weakly observed directions that the
     # prior then holds (PR2: a wrist roll 17 deg off, fine after MAP); a degenerate arm stays far
@@ -746,7 +889,8 @@ def _finish(setup: _Setup, ml: Objective, sol, prior: Prior, counter: PassCounte
     cv = _cross_validation(setup, robot, stage, len(sol.x) - len(setup.cols)) if cross_validate else None
     post = _posterior(setup, ml, sol, stage, robot, choice)
     distance_checks = _checked_distances(setup, sol, stage, post)
-    workspace_kin = ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+    workspace_kin = (ChainKinematics(robot, setup.chain, robot.spread_angles(checks.WORKSPACE_SAMPLES))
+                     if workspace is None else workspace())
     scaled = _length_scale(setup, post, stage, workspace_kin, notes)
     quality = _judge(setup, stage, post, scaled, workspace_kin, distance_checks, cv, prior, rejections, notes)
     return _result(setup, ml, sol, stage, post, scaled, quality, counter, robot, rejections)
@@ -768,7 +912,8 @@ class _Posterior:
     tips ``x1`` (N, 3) and their ∂/∂φ ``J1``, the data rows' Jacobian ``Jr1`` (solver units), the
     prior information ``prior_info`` (Σ_SS(τ)⁻¹ = WᵀW, solver units, zeros on the tip),
     the covariance ``cov_all`` of all unknowns, parameter σ ``std`` (5n + 3) and predicted tip
-    variances ``tip_var`` (N,), the compliance decision and values."""
+    variances ``tip_var`` (N,), the compliance decision and values; ``information_inverse`` is
+    (JᵀJ + σ̂²Λ)⁺ itself (cov_all / σ̂²: the workspace accuracy and the distance's effect use it)."""
 
     params: np.ndarray
     tcp: np.ndarray
@@ -781,6 +926,7 @@ class _Posterior:
     tip_var: np.ndarray
     choice: ComplianceChoice | None
     compliance_values: np.ndarray | None
+    information_inverse: np.ndarray | None = None
 
 
 def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot,
@@ -799,7 +945,8 @@ def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot
     if objective is not ml:
         prior_info[np.ix_(kinematic, kinematic)] = W.T @ W
         prior_info[extra, extra] = 1.0
-    cov_all = sigma**2 * np.linalg.pinv(Jr1.T @ Jr1 + sigma**2 * prior_info)
+    information_inverse = np.linalg.pinv(Jr1.T @ Jr1 + sigma**2 * prior_info)
+    cov_all = sigma**2 * information_inverse
     cov_u = cov_all[:P, :P]  # the geometry and tool tip (marginal)
     std = np.zeros(5 * n + 3)
     std[cols] = scales * np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
@@ -814,7 +961,8 @@ def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot
                               for i, k in enumerate(comp.joints)})
     Jx = (J1 * scales).reshape(-1, len(cols))
     tip_var = np.sum((Jx @ cov_u) * Jx, axis=1).reshape(-1, 3).sum(axis=1)
-    return _Posterior(params, tcp, x1, J1, Jr1, prior_info, cov_all, std, tip_var, choice, compliance_values)
+    return _Posterior(params, tcp, x1, J1, Jr1, prior_info, cov_all, std, tip_var, choice, compliance_values,
+                      information_inverse)
 
 
 def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -> list[checks.DistanceTest]:
@@ -824,10 +972,12 @@ def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -
     nominal and so hides part of a slip from the very comparison with the nominal lengths
     (panda, a 1 % slip: +2.6 sigma on the MAP lengths, written at 6.4 mm)."""
     final, sigma = stage.solution, stage.sigma
-    J_ml = sol.jac[: len(sol.fun)]
-    cov_ml = sigma**2 * np.linalg.pinv(J_ml.T @ J_ml)
+    data_only = None
+    if len(setup.problem.pairs) == 1:  # (only the scale test of a single distance reads it)
+        J_ml = sol.jac[: len(sol.fun)]
+        data_only = (sol.x, sigma**2 * np.linalg.pinv(J_ml.T @ J_ml))
     tests = _distance_tests(setup, final.x, post.Jr1, final.fun[: len(sol.fun)], post.x1, sigma, post.cov_all,
-                            stage.tau, stage.whiten, data_only=(sol.x, cov_ml))
+                            stage.tau, stage.whiten, data_only=data_only)
     for t in tests:
         if not t.passed:
             others = [f"{o.a}-{o.b}" for o in tests if o is not t]
@@ -914,7 +1064,8 @@ def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, w
     reference = _nominal_reference(setup, workspace_kin,
                                    _prior_covariance(setup, tau if prior.enabled else np.ones(len(tau))), sigma)
     accuracy = _workspace_accuracy(setup, workspace_kin, scaled.params, scaled.tcp, post.Jr1, sigma, post.prior_info,
-                                   stage.solution.x, scaled.scale_std, _distance_tolerance(setup))
+                                   stage.solution.x, scaled.scale_std, _distance_tolerance(setup),
+                                   information_inverse=post.information_inverse)
     slip_ms, slip_line, doubted = _slip(tests, scaled.reach, accuracy.per_metre)
     bound = float(np.hypot(accuracy.bound, np.sqrt(slip_ms)))
     parts = verdict.BoundParts.of(bound, *accuracy.mean_squares, slip_ms)
@@ -1067,7 +1218,8 @@ class _Accuracy:
 
 def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
                         sigma: float, prior_info: np.ndarray, u: np.ndarray,
-                        scale_std: float = 0.0, distance_scale: float = 0.0) -> _Accuracy:
+                        scale_std: float = 0.0, distance_scale: float = 0.0,
+                        information_inverse: np.ndarray | None = None) -> _Accuracy:
     """Predicted workspace RMS tip error of the calibrated model (expected, and the bound the
     verdict uses, in parts), and the nominal model's error as the data show it: how far the
     calibration moves the tips (base aligned); ``kin``: the kinematics of the workspace configurations.
@@ -1081,6 +1233,7 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     ``scale_std`` adds a uniform scale error (× ``SCALE_DOUBT`` in the bound); with one, its stated
     tolerance ``distance_scale`` (relative) does. The bound's parts split the covariance exactly,
     σ²H⁻¹ = σ²H⁻¹AH⁻¹ (noise) + σ²H⁻¹(σ²Λ/d²)H⁻¹ (prior), the prior's pull counted with the prior.
+    ``information_inverse``: (JᵀJ + σ̂²Λ)⁺ if already computed (the posterior's).
     """
     chain, cols = setup.chain, setup.cols
     ext = np.asarray(cols, dtype=int)
@@ -1089,45 +1242,54 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     JtJ = J.T @ J
     P = len(cols)  # geometry and tip first; compliances (if any) follow and are marginalised
     Q = checks.alignment_basis(x, scale=False)
+    Jp = Ju - Q @ (Q.T @ Ju)  # Ju with the alignment projected out, for every covariance below
     spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
     out, parts = [], (0.0, 0.0, 0.0)
     for doubt in (1.0, checks.PRIOR_DOUBT):
         prior = sigma**2 * prior_info / doubt**2
-        H_inv = np.linalg.pinv(JtJ + prior)
+        if doubt == 1.0 and information_inverse is not None:
+            H_inv = information_inverse
+        else:
+            H_inv = np.linalg.pinv(JtJ + prior)
+        if doubt == 1.0:
+            information_inverse = H_inv
         bias = np.zeros(len(ext))
         bias[:P] = (-H_inv @ (prior @ u))[:P]
         cov = np.zeros((len(ext), len(ext)))
         cov[:P, :P] = (sigma**2 * H_inv)[:P, :P]
         scale = np.hypot((1.0 if doubt == 1.0 else SCALE_DOUBT) * scale_std, distance_scale) * spread
         if doubt == 1.0:
-            geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q)
+            geometric = checks.projected_rms(Ju, cov + np.outer(bias, bias), Q, Jp)
         else:
             geometric = verdict.rms_quantile(Ju, cov, bias, Q)  # the bound: a quantile, not the mean
             noise_cov = np.zeros_like(cov)
             noise_cov[:P, :P] = (sigma**2 * H_inv @ JtJ @ H_inv)[:P, :P]
-            noise_ms = checks.projected_rms(Ju, noise_cov, Q) ** 2
-            prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q) ** 2
+            noise_ms = checks.projected_rms(Ju, noise_cov, Q, Jp) ** 2
+            prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q, Jp) ** 2
             parts = (noise_ms, max(prior_ms, 0.0), scale**2)
         out.append(float(np.hypot(geometric, scale)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
     # a weaker prior pulls less: keep the larger
     return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread,
-                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q))
+                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse, Jp))
 
 
-def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray) -> float:
+def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray,
+                     information_inverse: np.ndarray | None = None, projected: np.ndarray | None = None) -> float:
     """RMS workspace tip change [m] (base aligned) per metre of error in the single known distance
     (0 without exactly one): the fit's sensitivity to the given value, δu = H⁻¹ J_dᵀ w_d δd
     (Gauss–Newton at the MAP solution, H = JᵀJ + σ²Λ; the distance row is w_d (d(u) − given)),
     through the workspace Jacobian ``Ju``. A slipped distance scales the arm and, where the prior
-    holds lengths near nominal, bends it too: more than the slip's uniform scale alone."""
+    holds lengths near nominal, bends it too: more than the slip's uniform scale alone.
+    ``information_inverse``: (JᵀJ + prior)⁺ if already computed; ``projected``: Ju − Q QᵀJu if so."""
     problem = setup.problem
     if len(problem.pairs) != 1:
         return 0.0
     m, P = problem.n_tip_rows, Ju.shape[1]
     row = J[m] * float(problem.pair_weights[0])
-    du = np.linalg.pinv(J.T @ J + prior) @ row
-    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q)
+    H_inv = np.linalg.pinv(J.T @ J + prior) if information_inverse is None else information_inverse
+    du = H_inv @ row
+    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q, projected)
 
 
 def _distance_tolerance(setup: _Setup) -> float:

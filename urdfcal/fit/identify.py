@@ -16,6 +16,7 @@ Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,30 +41,42 @@ class Selection:
     scale: str
 
 
-def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pivoted_qr(A: np.ndarray, rank_tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """R and column order ``piv`` of A[:, piv] = QR with column pivoting (Q is not formed).
 
     Businger–Golub: at step k the remaining column of largest norm is moved to position k and
     reduced by a Householder reflection. A is first reduced to its triangular factor by an
     unpivoted QR (LAPACK, through numpy); pivoting that small factor gives the same R and pivots
     as pivoting A, since Q preserves the column norms and inner products the pivots depend on.
+
+    ``rank_tolerance``: stop at the first |R_kk| ≤ rank_tolerance·|R_00| (the pivots' |R_kk| do
+    not increase, so the rank test of :func:`select` is decided there); the rows of R from k on
+    are then zero and the remaining pivots in the order the swaps left them.
     """
     R = np.array(np.linalg.qr(A, mode="r"), dtype=float)
     m, P = R.shape
     piv = np.arange(P)
+    first = 0.0
     for k in range(min(m, P)):
-        j = k + int(np.argmax(np.linalg.norm(R[k:, k:], axis=0)))
+        S = R[k:, k:]
+        j = k + int(np.argmax(np.sqrt(np.add.reduce(S * S, axis=0))))  # np.linalg.norm(S, axis=0)
         if j != k:
-            R[:, [k, j]] = R[:, [j, k]]
-            piv[[k, j]] = piv[[j, k]]
-        x = R[k:, k]
-        norm = np.linalg.norm(x)
+            column = R[:, k].copy()
+            R[:, k] = R[:, j]
+            R[:, j] = column
+            piv[k], piv[j] = piv[j], piv[k]
+        v = R[k:, k].copy()
+        norm = math.sqrt(float(v.dot(v)))  # np.linalg.norm(R[k:, k]) (sqrt is correctly rounded in both)
         if norm == 0.0:
             break  # the remaining columns are all zero
-        v = x.copy()
-        v[0] += np.copysign(norm, x[0])
-        R[k:, k:] -= np.outer(v, (2.0 / (v @ v)) * (v @ R[k:, k:]))
+        v[0] += math.copysign(norm, float(v[0]))
+        S -= v[:, None] * ((2.0 / (v @ v)) * (v @ S))  # np.outer's products
         R[k + 1 :, k] = 0.0
+        if k == 0:
+            first = abs(R[0, 0])
+        if rank_tolerance is not None and first > 0 and abs(R[k, k]) / first <= rank_tolerance:
+            R[k:, k:] = 0.0
+            break
     return np.triu(R), piv
 
 
@@ -75,8 +88,8 @@ def gauge_directions(r_points: np.ndarray, n_extra_rows: int) -> np.ndarray:
     """Orthonormal basis (M, ≤3) of the residual-space directions ω × r_j of a global rotation."""
     r = r_points.reshape(-1, 3)
     cols = []
-    for axis in np.eye(3):
-        g = np.cross(axis, r).reshape(-1)
+    for axis in np.eye(3):  # axis × r with np.cross's products (signed zeros too: they steer the SVD)
+        g = dh.cross(np.broadcast_to(axis, r.shape), r).reshape(-1)
         cols.append(np.concatenate([g, np.zeros(n_extra_rows)]))
     G = np.column_stack(cols)
     if np.linalg.norm(G) == 0:
@@ -148,7 +161,7 @@ def select(
     Q = gauge_directions(residuals[:n_points_rows], len(residuals) - n_points_rows)
     Jc = jacobian[:, candidates] * selection_weights(n, tolerances)[candidates]
     Jc = Jc - Q @ (Q.T @ Jc)
-    R, piv = pivoted_qr(Jc)
+    R, piv = pivoted_qr(Jc, rank_tolerance)
     diag = np.abs(np.diag(R))
     rel = diag / diag[0] if diag[0] > 0 else diag
     rank = int(np.sum(rel > rank_tolerance))
@@ -167,19 +180,27 @@ def select(
     return Selection(identified, dict(sorted(fixed.items())), scale)
 
 
-def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool) -> int:
+STRUCTURAL_SAMPLES = 48
+"""Generic configurations (:meth:`Robot.spread_angles`) the structural count is taken on."""
+
+
+def structural_count(robot, chain: dh.DHChain, tolerances: np.ndarray, has_distance: bool, kinematics=None) -> int:
     """How many parameters a rich session would identify: the selection on generic configurations.
 
     Six pseudo-points of eight configurations each (:meth:`Robot.spread_angles`); at such an inconsistent model the
-    gauge projection of :func:`select` still sees the structural nulls exactly.
+    gauge projection of :func:`select` still sees the structural nulls exactly. ``kinematics``: a
+    :class:`~urdfcal.fit.cost.ChainKinematics` of ``robot.spread_angles(STRUCTURAL_SAMPLES)`` if at
+    hand (the workspace's first rows are those configurations: a low-discrepancy point depends on
+    its index alone).
     """
     from ..session.data import Dataset, Distance
     from .cost import ChainKinematics, PivotProblem
 
-    angles = robot.spread_angles(48)
-    labels = [f"g{i // 8}" for i in range(48)]
-    ds = Dataset.from_arrays(angles, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
-    kin = ChainKinematics(robot, chain, ds.angles)
-    x, J = kin.tips(chain.params, np.array([0.01, 0.02, 0.1]))
+    count = STRUCTURAL_SAMPLES
+    labels = [f"g{i // 8}" for i in range(count)]
+    if kinematics is None:
+        kinematics = ChainKinematics(robot, chain, robot.spread_angles(count))
+    ds = Dataset.from_arrays(kinematics._angle_values, labels, [Distance("g0", "g1", 1.0)] if has_distance else [])
+    x, J = kinematics.tips(chain.params, np.array([0.01, 0.02, 0.1]))
     r, Jr = PivotProblem.from_dataset(ds).residuals(x, J)
-    return len(select(chain, Jr, r, 3 * len(angles), tolerances, has_distance).identified)
+    return len(select(chain, Jr, r, 3 * count, tolerances, has_distance).identified)

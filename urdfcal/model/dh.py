@@ -143,6 +143,8 @@ class DHChain:
 
 def joint_part(params: np.ndarray, prismatic: np.ndarray, q: np.ndarray | float = 0.0) -> np.ndarray:
     """J_k(q_k): Rz(θ+q) for revolute links, Rz(θ)·Tz(d+q) for prismatic ones. Shapes broadcast."""
+    if isinstance(q, float) and q == 0.0 and not np.any(prismatic):  # the placements' case: Rz(θ + 0), no shift
+        return rot_z(params[..., THETA] + 0.0)
     q = np.asarray(q, dtype=float)
     theta = params[..., THETA] + np.where(prismatic, 0.0, q)
     T = rot_z(theta)
@@ -152,9 +154,18 @@ def joint_part(params: np.ndarray, prismatic: np.ndarray, q: np.ndarray | float 
 
 
 def link_part(params: np.ndarray, prismatic: np.ndarray) -> np.ndarray:
-    """L_k: Tz(d)·Tx(a)·Rx(α)·Ry(β) (no Tz(d) for prismatic links, where J_k carries d)."""
+    """L_k: Tz(d)·Tx(a)·Rx(α)·Ry(β) (no Tz(d) for prismatic links, where J_k carries d).
+
+    Written out (each entry is the one product the matrix product of the four would round):
+    rotation Rx(α)·Ry(β), translation (a, 0, d)."""
     d = np.where(prismatic, 0.0, params[..., D])
-    return trans_z(d) @ trans_x(params[..., A]) @ rot_x(params[..., ALPHA]) @ rot_y(params[..., BETA])
+    ca, sa = np.cos(params[..., ALPHA]), np.sin(params[..., ALPHA])
+    cb, sb = np.cos(params[..., BETA]), np.sin(params[..., BETA])
+    T = _eye_like(d)
+    T[..., 0, 0], T[..., 0, 2], T[..., 0, 3] = cb, sb, params[..., A]
+    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2] = sa * sb, ca, -(sa * cb)
+    T[..., 2, 0], T[..., 2, 1], T[..., 2, 2], T[..., 2, 3] = -(ca * sb), sa, ca * cb, d
+    return T
 
 
 def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -167,16 +178,36 @@ def forward_kinematics(chain: DHChain, params: np.ndarray, angles: np.ndarray) -
     return T @ chain.T_dhn_tool
 
 
-def joint_placements(chain: DHChain, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+class PlacementConstants:
+    """The parts of :func:`joint_placements` that do not depend on the parameters: the first
+    placement's fixed left factor T_base_root⁻¹·T_base_dh0 (4, 4), ``K`` = ``T_dh_joint`` and its
+    inverses ``Kinv`` (n, 4, 4) (a kinematics pass asks for the placements every time; these are
+    built once per chain; a plain class: a frozen dataclass costs ~0.5 ms of the imports)."""
+
+    __slots__ = ("first", "K", "Kinv")
+
+    def __init__(self, first: np.ndarray, K: np.ndarray, Kinv: np.ndarray):
+        self.first, self.K, self.Kinv = first, K, Kinv
+
+    @staticmethod
+    def of(chain: "DHChain") -> "PlacementConstants":
+        return PlacementConstants(inverse_transform(chain.T_base_root) @ chain.T_base_dh0, chain.T_dh_joint,
+                                  inverse_transform(chain.T_dh_joint))
+
+
+def joint_placements(chain: DHChain, params: np.ndarray,
+                     constants: PlacementConstants | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio joint placements of the chain (n, 4, 4) and the tool frame in joint n's frame.
 
     Placement k is joint k's frame relative to its parent joint's frame at zero joint value
     (Pinocchio's ``model.jointPlacements``); for k = 1 the parent is the base frame's joint.
+    ``constants``: the chain's :class:`PlacementConstants` if already built.
     """
+    c = PlacementConstants.of(chain) if constants is None else constants
     J, L = joint_part(params, chain.prismatic), link_part(params, chain.prismatic)
-    K, Kinv = chain.T_dh_joint, inverse_transform(chain.T_dh_joint)
+    K, Kinv = c.K, c.Kinv
     out = np.empty((chain.n, 4, 4))
-    out[0] = inverse_transform(chain.T_base_root) @ chain.T_base_dh0 @ J[0] @ K[0]
+    out[0] = c.first @ J[0] @ K[0]
     out[1:] = Kinv[:-1] @ L[:-1] @ J[1:] @ K[1:]  # all links at once (once per kinematics pass)
     tool = Kinv[-1] @ L[-1] @ chain.T_dhn_tool
     return out, tool
@@ -190,8 +221,22 @@ def _project_perp(v, z):
     return v - np.dot(v, z) * z
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (length 3), broadcast: np.cross's own products and differences
+    (the same values), without its overhead on small stacks."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _cross(a, b):
+    """a × b of two 3-vectors (np.cross's products and differences, without its overhead)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _signed_angle(x_from, x_to, z):
-    return float(np.arctan2(np.dot(np.cross(x_from, x_to), z), np.dot(x_from, x_to)))
+    return float(np.arctan2(np.dot(_cross(x_from, x_to), z), np.dot(x_from, x_to)))
 
 
 def _axis_x(frame_x, candidate):
@@ -229,7 +274,7 @@ def from_axes(
     if np.linalg.norm(x) < 1e-6:
         x = _project_perp(np.array([0.0, 1.0, 0.0]), z)
     x = _unit(x)
-    frames[0] = _frame(o, x, np.cross(z, x), z)
+    frames[0] = _frame(o, x, _cross(z, x), z)
 
     for k in range(n):
         F = frames[k]
@@ -243,10 +288,10 @@ def from_axes(
             xn = _unit(xn)
             params[k, THETA] = _signed_angle(x_prev, xn, z)
             params[k, D] = np.dot(c - o, z)
-            frames[k + 1] = _frame(c, xn, np.cross(z, xn), z)
+            frames[k + 1] = _frame(c, xn, _cross(z, xn), z)
             continue
         p, u = points[k + 1], _unit(directions[k + 1])
-        cross = np.cross(z, u)
+        cross = _cross(z, u)
         if np.linalg.norm(cross) < np.sin(parallel_tolerance):
             # Hayati: frame k's origin where axis k+1 meets the plane through o normal to z
             hayati[k] = True
@@ -256,7 +301,7 @@ def from_axes(
                 xk = x_prev
             else:
                 xk = _axis_x(x_prev, _unit(offset))
-            yk = np.cross(z, xk)
+            yk = _cross(z, xk)
             params[k, THETA] = _signed_angle(x_prev, xk, z)
             params[k, A] = np.dot(offset, xk)
             ul = np.array([np.dot(u, xk), np.dot(u, yk), np.dot(u, z)])
@@ -277,7 +322,7 @@ def from_axes(
             params[k, D] = s
             params[k, A] = np.dot(ck1 - ck, xk)
             params[k, ALPHA] = _signed_angle(z, u, xk)
-            frames[k + 1] = _frame(ck1, xk, np.cross(u, xk), u)
+            frames[k + 1] = _frame(ck1, xk, _cross(u, xk), u)
     return params, hayati, frames
 
 
