@@ -272,6 +272,8 @@ class Judgement:
         points: fixed points the result rests on.
         reference: both nominal figures and which one is used (None when not computed).
         slip: the line on a single known distance's possible slip (None with 0 or ≥ 2 distances).
+        worse: the chance that the result is worse than nominal (:func:`worse_probability`; None
+            when not computed).
     """
 
     word: str
@@ -284,6 +286,7 @@ class Judgement:
     points: int = 0
     reference: NominalReference | None = None
     slip: str | None = None
+    worse: float | None = None
 
     @property
     def ratio(self) -> float:
@@ -311,7 +314,7 @@ class Judgement:
 
 def decide(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
            dropped: tuple[str, ...] | list[str] = (), noise: float = 0.0,
-           spread: float = math.inf) -> tuple[str, str]:
+           spread: float = math.inf, worse: float = 1.0, change: float = math.inf) -> tuple[str, str]:
     """The one rule: (word, reason) for a calibrated session (reason "" for GOOD).
 
     In order: a degenerate workspace (tips spread < ``MIN_SPREAD``) or an empty nominal reference
@@ -324,6 +327,14 @@ def decide(bound: float, nominal: float, points: int, widened: bool = False, cro
     a widened prior is not confirmed by the cross-validation); otherwise a session that lost a
     whole point (``dropped``: another tool, a moved fixture) is NOT-BETTER, as the bound describes
     the model and the session has shown an error it does not; else WEAK.
+
+    A bound that reaches nominal is still a sure improvement (WEAK, never GOOD) when the chance
+    that the result is worse than nominal, ``worse`` (:func:`worse_probability`), is below
+    ``WORSE_ALPHA`` and the fit's RMS ``change`` of the workspace tips [m] is within the bound plus
+    the nominal figure (a change beyond both is not what the tolerances and the noise allow: a
+    wrong fit inflates it). The bound counts in full what only the tolerances hold, and the nominal
+    model shares that error: humanoid legs (talos, 4 x 12) came out NOT-BETTER at a bound of
+    2.5 mm against 1.5 mm nominal while the result was 0.56 mm against 1.4 mm.
     """
     if not spread >= MIN_SPREAD:
         return NOT_BETTER, (f"cannot be judged: the configurations within the joint limits hold the tool tip within "
@@ -337,8 +348,11 @@ def decide(bound: float, nominal: float, points: int, widened: bool = False, cro
         return NOT_BETTER, (f"the calibrated tips still scatter {noise * 1e3:.3f} mm per axis about their points, more "
                             f"than touch noise (limit {NOISE_LIMIT * 1e3:g} mm): the points are not met by one arm and "
                             "one tool")
+    by_data = False
     if not bound < nominal:
-        return NOT_BETTER, "the calibrated arm might be worse than nominal"
+        if not (worse < WORSE_ALPHA and change <= bound + nominal):
+            return NOT_BETTER, "the calibrated arm might be worse than nominal"
+        by_data = True
     if widened and points < CROSSVAL_POINTS:
         return NOT_BETTER, ("better than nominal by the bound, but the data put the arm beyond its tolerances and no "
                             "point checks the others, so not surely")
@@ -350,7 +364,17 @@ def decide(bound: float, nominal: float, points: int, widened: bool = False, cro
     if widened and not crossval_agrees:
         return WEAK, ("a sure improvement, but the data put the arm beyond its tolerances and the cross-validation "
                       "does not confirm it, so at best WEAK")
+    if by_data:
+        return WEAK, (f"a sure improvement by the data (they move the arm {change * 1e3:.3f} mm from nominal; the "
+                      f"chance that it is worse than nominal is {_percent(worse)}), though the 'up to' figure reaches "
+                      "nominal: it counts in full the directions only the tolerances hold, whose error the nominal "
+                      "model shares")
     return WEAK, "a sure improvement, not yet a good one"
+
+
+def _percent(p: float) -> str:
+    """A small probability in words: "0.4 %", "below 0.1 %"."""
+    return "below 0.1 %" if p < 1e-3 else f"{p * 100:.1f} %"
 
 
 def outcome(bound: float, nominal: float, points: int, widened: bool = False, crossval_agrees: bool = True,
@@ -372,6 +396,47 @@ BOUND_QUANTILE = 0.95
 random parameter error concentrated in a few directions exceeds its RMS expectation by 1.3–1.5x in
 one session of ten (simulated 4 x 12 sessions with a known distance: the expectation-based bound
 held in 44 of 50)."""
+
+
+WORSE_ALPHA = 0.01
+"""A calibration whose bound reaches nominal is still a sure improvement (WEAK) when the data put
+the chance that it is worse than nominal (:func:`worse_probability`) below this."""
+
+
+def worse_probability(change: np.ndarray, J: np.ndarray, cov: np.ndarray, bias: np.ndarray, Q: np.ndarray,
+                      directions: tuple[np.ndarray, ...] | list[np.ndarray] = ()) -> float:
+    """Probability that the calibrated model's workspace error exceeds the nominal model's.
+
+    ``change`` (3K,): the calibrated tips minus the nominal model's over K configurations [m]
+    (base frame; the directions Q (3K, q) are aligned away). The calibrated model's error e (the
+    truth's tips minus its own) is J_⊥δ with δ ~ N(±``bias``, ``cov``) (solver units, J (3K, P) the
+    tip Jacobian), plus independent errors along ``directions`` (each (3K,), its one-σ effect on
+    the tips [m]: the length scale, a known distance's slip). The nominal model's error is then
+    e + d (d = ``change``, aligned), so the result is the worse of the two only if
+    ‖e‖² > ‖e + d‖², i.e. ⟨d, e⟩ < −‖d‖²/2, where ⟨d, e⟩ is normal with variance
+    (J_⊥ᵀd)ᵀ cov (J_⊥ᵀd) + Σ⟨d, g_i⟩². The prior's pull is counted against the result: its mean is
+    taken as −|⟨d, J_⊥ bias⟩| (the pull leaves the estimate short of the truth along the change,
+    which would help, but the estimate stands in for the truth in it).
+
+    Unlike the bound, this reads how far the data move the arm from nominal: where only the
+    tolerances hold a direction, the nominal and the calibrated model share its error, which the
+    bound counts against the result in full. :func:`decide` uses it only after its other checks
+    (tips that meet their points, enough points), with the fit's change within reach of the bound
+    and the nominal figure (a wrong fit inflates the change).
+    """
+    d = change - Q @ (Q.T @ change)
+    dd = float(d @ d)
+    if not dd > 0.0:
+        return 1.0
+    Jp = J - Q @ (Q.T @ J)
+    v = Jp.T @ d
+    var = float(v @ cov @ v)
+    for g in directions:
+        var += float((g - Q @ (Q.T @ g)) @ d) ** 2
+    margin = dd / 2.0 - abs(float(d @ (Jp @ bias)))
+    if not var > 0.0:
+        return 0.0 if margin > 0.0 else 1.0
+    return 0.5 * math.erfc(margin / math.sqrt(2.0 * var))
 
 
 def rms_quantile(J: np.ndarray, cov: np.ndarray, bias: np.ndarray, Q: np.ndarray, p: float = BOUND_QUANTILE) -> float:
