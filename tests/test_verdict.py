@@ -341,3 +341,65 @@ def test_retired_accept_weak_still_writes_with_one_deprecation_line(ur5, tmp_pat
     assert main(["calibrate", "ur5", "--data", str(data), "--out", str(out), "--accept-weak"]) == 0 and out.exists()
     err = [line for line in capsys.readouterr().err.splitlines() if "--accept-weak" in line]
     assert len(err) == 1 and "renamed --write-not-better" in err[0]
+
+
+def _orthonormal(rng, rows, cols):
+    q, _ = np.linalg.qr(rng.normal(size=(rows, cols)))
+    return q
+
+
+@pytest.mark.parametrize("with_bias, size_std", [(False, 0.0), (True, 0.0), (True, 3e-3)])
+def test_worse_probability_matches_sampling_the_posterior(with_bias, size_std):
+    """verdict.worse_probability against a direct count: draw the calibrated error from its
+    Gaussian (the pull taken against the result, the scale error along the tips' spread), and
+    count the draws whose error exceeds the nominal model's, ‖e‖ > ‖e + d‖."""
+    rng = np.random.default_rng(4)
+    K, P = 40, 9
+    J = rng.normal(size=(3 * K, P)) * 1e-1
+    Q = _orthonormal(rng, 3 * K, 6)
+    L = rng.normal(size=(P, P)) * 2e-3
+    cov = L @ L.T
+    bias = rng.normal(size=P) * 2e-3 if with_bias else np.zeros(P)
+    size = rng.normal(size=3 * K) * 0.3
+    Jp, sp = J - Q @ (Q.T @ J), size - Q @ (Q.T @ size)
+    d = Jp @ (rng.normal(size=P) * 1.5e-3)
+    p = verdict.worse_probability(d, J, cov, bias, Q, [size * size_std])
+    assert 0.01 < p < 0.6, p  # a case where the count can tell
+    n = 200_000
+    mean = bias if float(d @ (Jp @ bias)) < 0 else -bias  # the pull against the result
+    delta = rng.multivariate_normal(mean, cov, size=n)
+    e = delta @ Jp.T + rng.normal(0.0, size_std, size=(n, 1)) * sp
+    worse = np.mean(np.sum(e**2, axis=1) > np.sum((e + d) ** 2, axis=1))
+    assert abs(worse - p) < 4 * np.sqrt(p * (1 - p) / n) + 1e-4, (worse, p)
+
+
+def test_a_bound_reaching_nominal_is_weak_only_when_the_data_say_surely_better():
+    """decide(): bound ≥ nominal is NOT-BETTER unless the chance of worse is below WORSE_ALPHA and
+    the fit's change is within the bound plus nominal; then WEAK (never GOOD), still NOT-BETTER for
+    a session that lost a point or has too few points."""
+    nominal, bound = 1.5e-3, 2.5e-3
+    sure = dict(worse=0.004, change=1.43e-3)
+    word, reason = verdict.decide(bound, nominal, 4, **sure)
+    assert word == verdict.WEAK and "0.4 %" in reason and "1.430 mm" in reason
+    assert verdict.decide(bound, nominal, 4)[0] == verdict.NOT_BETTER  # no figure from the data
+    assert verdict.decide(bound, nominal, 4, worse=0.02, change=1.43e-3)[0] == verdict.NOT_BETTER
+    assert verdict.decide(bound, nominal, 4, worse=1e-6, change=4.1e-3)[0] == verdict.NOT_BETTER  # > bound + nominal
+    assert verdict.decide(bound, nominal, 4, dropped=["p3"], **sure)[0] == verdict.NOT_BETTER
+    assert verdict.decide(bound, nominal, 1, **sure)[0] == verdict.NOT_BETTER
+    assert verdict.decide(bound, nominal, 4, noise=5e-4, **sure)[0] == verdict.NOT_BETTER
+
+
+def test_legs_whose_bound_reaches_nominal_are_written_when_the_data_show_them_better():
+    """Humanoid legs (talos, sole as the tool), 4 x 12 with one distance: the bound (2.46 mm) reaches
+    the nominal figure (1.49 mm) because it counts in full what only the tolerances hold; the chance
+    of being worse than nominal is 0.6 %, so WEAK and written — and on the truth the result is
+    better than nominal (0.56 against 1.4 mm)."""
+    robot = load_robot("talos_legs", tool_frame="left_sole_link")
+    rng = np.random.default_rng(0)
+    truth = simulate.perturb(robot, rng)
+    s = simulate.simulate_session(robot, rng, truth=truth)
+    r = calibrate(robot, s.dataset.with_distances(simulate.all_distances(s)[:1]))
+    j = r.quality.judgement
+    assert j.bound >= j.nominal and j.worse is not None and j.worse < verdict.WORSE_ALPHA
+    assert j.word == verdict.WEAK and "by the data" in j.reason
+    assert _held_out(robot, r.model.tips, s.truth) < 0.5 * _held_out(robot, r.model.nominal_tips, s.truth)

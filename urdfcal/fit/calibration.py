@@ -1027,16 +1027,17 @@ def _length_scale(setup: _Setup, post: _Posterior, stage: _MapStage, workspace_k
     return _Scaled(params, tcp, x1, scale_std, reach)
 
 
-def _slip(tests: list[checks.DistanceTest], reach: float, per_metre: float) -> tuple[float, str | None, str | None]:
+def _slip(tests: list[checks.DistanceTest], reach: float,
+          per_metre: float) -> tuple[float, str | None, str | None, float]:
     """A single known distance's possible slip (nothing with 0 or ≥ 2 distances, which check each
     other): (its mean square in the bound [m²], the slip line, the distance's name when its test
-    flags it). The apparent slip (given − predicted) moves the workspace tips by ``per_metre`` per
+    flags it, the slip's size the bound carries [m of the distance]). The apparent slip (given − predicted) moves the workspace tips by ``per_metre`` per
     metre of it (:func:`_distance_effect`), at least the uniform scale it implies (``reach`` the
     workspace tips' RMS spread). The slip enters the bound in proportion to the evidence for one
     (:func:`verdict.slip_share`): a correct distance does not make a result WEAK at 20x its error,
     and a slip the test cannot refuse is inside the bound."""
     if len(tests) != 1:
-        return 0.0, None, None
+        return 0.0, None, None, 0.0
     t = tests[0]
     unnoticed = checks.DISTANCE_Z_LIMIT * t.std
     line = (f"if {t.a}-{t.b} is wrong by up to {unnoticed * 1e3:.1f} mm (what its test against the nominal link "
@@ -1046,7 +1047,8 @@ def _slip(tests: list[checks.DistanceTest], reach: float, per_metre: float) -> t
     flagged = f"{t.a}-{t.b}" if abs(t.z) > checks.DISTANCE_Z_WARN else None
     size = abs(t.given - t.predicted) + verdict.SLIP_UPPER * t.std  # the slip's 95 % upper value [m]
     effect = size * max(reach / t.predicted, per_metre)  # at least the uniform scale it implies
-    return (verdict.slip_share(t.z) * effect) ** 2, line, flagged
+    share = verdict.slip_share(t.z)
+    return (share * effect) ** 2, line, flagged, share * size
 
 
 def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, workspace_kin: ChainKinematics,
@@ -1066,7 +1068,7 @@ def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, w
     accuracy = _workspace_accuracy(setup, workspace_kin, scaled.params, scaled.tcp, post.Jr1, sigma, post.prior_info,
                                    stage.solution.x, scaled.scale_std, _distance_tolerance(setup),
                                    information_inverse=post.information_inverse)
-    slip_ms, slip_line, doubted = _slip(tests, scaled.reach, accuracy.per_metre)
+    slip_ms, slip_line, doubted, slip = _slip(tests, scaled.reach, accuracy.per_metre)
     bound = float(np.hypot(accuracy.bound, np.sqrt(slip_ms)))
     parts = verdict.BoundParts.of(bound, *accuracy.mean_squares, slip_ms)
     _compliance_note(post.choice, notes)
@@ -1080,14 +1082,17 @@ def _judge(setup: _Setup, stage: _MapStage, post: _Posterior, scaled: _Scaled, w
                      for t in cv.failed_distances)
     dropped = sorted({r.point for r in rejections} - set(setup.dataset.labels))
     agrees = cv is not None and cv.agrees
+    worse = None
+    if not bound < reference.value and accuracy.worse is not None:  # asked only where the bound reaches nominal
+        worse = accuracy.worse.probability(slip, tests[0].predicted if len(tests) == 1 else 0.0)
     word, reason = verdict.decide(bound, reference.value, setup.dataset.n_points, bool(widened), agrees, dropped,
-                                  sigma, accuracy.spread)
+                                  sigma, accuracy.spread, 1.0 if worse is None else worse, accuracy.fit_change)
     doubted = doubted or (f"{tests[0].a}-{tests[0].b}" if len(tests) == 1 else None)
     advice = "" if word == verdict.GOOD else _advice(setup, scale_share, bool(widened) and not agrees, dropped,
                                                      doubted if parts.slip > 0.5 * bound else None,
                                                      sigma > verdict.NOISE_LIMIT, word)
     judgement = verdict.Judgement(word, accuracy.expected, bound, reference.value, reason, advice, parts,
-                                  setup.dataset.n_points, reference, slip_line)
+                                  setup.dataset.n_points, reference, slip_line, worse)
     return Quality(accuracy.expected, reference.value, stage.prior_check, tests, notes, setup.dataset.n_points,
                    prior_scale, post.choice, bound, scale_share, outcome=word, nominal=reference, crossval=cv,
                    advice=advice, fit_change_rms=accuracy.fit_change, judgement=judgement)
@@ -1214,6 +1219,36 @@ class _Accuracy:
     spread: float
     per_metre: float = 0.0
     """RMS workspace tip change [m] per metre of error in a single known distance (0 otherwise)."""
+    worse: "_WorseInputs | None" = None
+    """What the chance that the result is worse than nominal needs (:class:`_WorseInputs`)."""
+
+
+class _WorseInputs:
+    """What :func:`verdict.worse_probability` needs, at the bound's prior doubt: the calibrated minus
+    the nominal model's workspace tips ``change`` (3K,) [m], the tip Jacobian ``J`` (3K, P), the
+    estimate's error ``cov`` and ``bias`` (solver units), the alignment basis ``Q`` (3K, q), the
+    tips about their centroid ``spread`` (3K,) [m] with the relative length-scale σ ``scale_sigma``,
+    and the tips' change per metre of a single known distance ``per_metre`` (3K,) [m/m] (None
+    without exactly one)."""
+
+    __slots__ = ("change", "J", "cov", "bias", "Q", "spread", "scale_sigma", "per_metre")
+
+    def __init__(self, change: np.ndarray, J: np.ndarray, cov: np.ndarray, bias: np.ndarray, Q: np.ndarray,
+                 spread: np.ndarray, scale_sigma: float, per_metre: np.ndarray | None) -> None:
+        self.change, self.J, self.cov, self.bias, self.Q = change, J, cov, bias, Q
+        self.spread, self.scale_sigma, self.per_metre = spread, scale_sigma, per_metre
+
+    def probability(self, slip: float = 0.0, distance: float = 0.0) -> float:
+        """P(worse than nominal), with a single known distance ``distance`` [m] that may have
+        slipped by ``slip`` [m, one σ: the share the bound carries], moving the tips along the
+        fit's sensitivity to it or the uniform scale it implies, whichever moves along the change
+        more (as :func:`_slip` takes the larger of the two)."""
+        directions = [self.spread * self.scale_sigma] if self.scale_sigma > 0.0 else []
+        if slip > 0.0 and self.per_metre is not None and distance > 0.0:
+            d = self.change - self.Q @ (self.Q.T @ self.change)
+            along = max((self.per_metre, self.spread / distance), key=lambda v: abs(float(d @ v)))
+            directions.append(slip * along)
+        return verdict.worse_probability(self.change, self.J, self.cov, self.bias, self.Q, directions)
 
 
 def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray, J: np.ndarray,
@@ -1245,6 +1280,7 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
     Jp = Ju - Q @ (Q.T @ Ju)  # Ju with the alignment projected out, for every covariance below
     spread = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
     out, parts = [], (0.0, 0.0, 0.0)
+    bound_error = (np.zeros((len(ext), len(ext))), np.zeros(len(ext)))
     for doubt in (1.0, checks.PRIOR_DOUBT):
         prior = sigma**2 * prior_info / doubt**2
         if doubt == 1.0 and information_inverse is not None:
@@ -1267,29 +1303,34 @@ def _workspace_accuracy(setup: _Setup, kin: ChainKinematics, params: np.ndarray,
             noise_ms = checks.projected_rms(Ju, noise_cov, Q, Jp) ** 2
             prior_ms = checks.projected_rms(Ju, cov - noise_cov + np.outer(bias, bias), Q, Jp) ** 2
             parts = (noise_ms, max(prior_ms, 0.0), scale**2)
+            bound_error = (cov, bias)
         out.append(float(np.hypot(geometric, scale)))
     x_nominal = kin.tips(chain.params, setup.tcp_nominal, jacobian=False)[0]
+    per_metre, along = _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse, Jp)
+    worse = _WorseInputs((x - x_nominal).ravel(), Ju, *bound_error, Q, (x - x.mean(axis=0)).ravel(),
+                         float(np.hypot(SCALE_DOUBT * scale_std, distance_scale)), along)
     # a weaker prior pulls less: keep the larger
-    return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread,
-                     _distance_effect(setup, J, sigma**2 * prior_info, Ju, Q, information_inverse, Jp))
+    return _Accuracy(out[0], max(out), parts, checks.aligned_rms(x_nominal, x), spread, per_metre, worse)
 
 
 def _distance_effect(setup: _Setup, J: np.ndarray, prior: np.ndarray, Ju: np.ndarray, Q: np.ndarray,
-                     information_inverse: np.ndarray | None = None, projected: np.ndarray | None = None) -> float:
+                     information_inverse: np.ndarray | None = None,
+                     projected: np.ndarray | None = None) -> tuple[float, np.ndarray | None]:
     """RMS workspace tip change [m] (base aligned) per metre of error in the single known distance
-    (0 without exactly one): the fit's sensitivity to the given value, δu = H⁻¹ J_dᵀ w_d δd
+    (0 without exactly one), and that change itself (3K,) [m/m] (None): the fit's sensitivity to
+    the given value, δu = H⁻¹ J_dᵀ w_d δd
     (Gauss–Newton at the MAP solution, H = JᵀJ + σ²Λ; the distance row is w_d (d(u) − given)),
     through the workspace Jacobian ``Ju``. A slipped distance scales the arm and, where the prior
     holds lengths near nominal, bends it too: more than the slip's uniform scale alone.
     ``information_inverse``: (JᵀJ + prior)⁺ if already computed; ``projected``: Ju − Q QᵀJu if so."""
     problem = setup.problem
     if len(problem.pairs) != 1:
-        return 0.0
+        return 0.0, None
     m, P = problem.n_tip_rows, Ju.shape[1]
     row = J[m] * float(problem.pair_weights[0])
     H_inv = np.linalg.pinv(J.T @ J + prior) if information_inverse is None else information_inverse
     du = H_inv @ row
-    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q, projected)
+    return checks.projected_rms(Ju, np.outer(du[:P], du[:P]), Q, projected), Ju @ du[:P]
 
 
 def _distance_tolerance(setup: _Setup) -> float:

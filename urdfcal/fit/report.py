@@ -217,10 +217,11 @@ def summary_lines(report: dict, written_to: str | None = None) -> list[str]:
 
 
 def _judgement(j) -> dict:
-    """The verdict's word, reason, bound in parts [mm] and slip line, for the report."""
+    """The verdict's word, reason, bound in parts [mm], slip line and chance of being worse than
+    nominal (None unless the bound reaches it), for the report."""
     if j is None:
         return {}
     return {"word": j.word, "reason": j.reason,
             "parts_mm": {"noise": j.parts.noise * 1e3, "prior": j.parts.prior * 1e3, "scale": j.parts.scale * 1e3,
                          "slip": j.parts.slip * 1e3},
-            "parts_text": j.parts.describe(), "slip": j.slip}
+            "parts_text": j.parts.describe(), "slip": j.slip, "worse_probability": j.worse}
