@@ -50,6 +50,7 @@ import numpy as np
 
 from ..model.dh import DHChain
 from ..model.robot import Robot, joint_axes_local
+from .checks import posterior_covariance as posterior_covariance  # the report's (in checks: calibrate needs no check module)
 from .crossval import f_isf, f_sf
 
 FALSE_ALARM = 0.01
@@ -463,18 +464,6 @@ def frame_tip(robot: Robot, frame: str) -> np.ndarray:
     if np.max(np.abs(rel[0] - rel[1])) > 1e-9:
         raise ValueError(f"frame '{frame}' is not fixed to the tool frame '{robot.tool_frame}'")
     return rel[0, :3, 3]
-
-
-def posterior_covariance(jac: np.ndarray, sigma: float, std: np.ndarray, identified: Sequence[int] | np.ndarray) -> np.ndarray:
-    """The calibration's posterior covariance of its identified parameters (P, P) [φ units: m,
-    rad], from its final Jacobian ``jac`` (solver units, data rows then prior rows: JᵀJ is the
-    posterior information over σ̂²), its noise level ``sigma`` and the standard deviations
-    ``std`` (5n + 3,) it reports, which fix each solver unit's size (std = unit·√diag)."""
-    P = len(identified)
-    cov_u = sigma**2 * np.linalg.pinv(jac.T @ jac)[:P, :P]  # compliances (if any) marginalised
-    diag = np.sqrt(np.clip(np.diag(cov_u), 1e-300, None))
-    unit = np.asarray(std, dtype=float)[np.asarray(identified, dtype=int)] / diag
-    return cov_u * np.outer(unit, unit)
 
 
 def tip_covariance(T_dh: np.ndarray, jacobian_at, cov: np.ndarray, T_tool: np.ndarray):

@@ -20,11 +20,13 @@ lengths in m, angles in rad, solver units as in :mod:`urdfcal.fit.objective`.
 - workspace accuracy (:func:`projected_rms`, :func:`aligned_rms`): expected tool-tip error over
   random configurations within the limits, base frame aligned, of the calibrated model
   (posterior covariance) against the nominal one's (the correction the fit made there).
+- :func:`posterior_covariance`: the identified parameters' posterior covariance, as the report gives it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -507,3 +509,15 @@ def projected_rms(J: np.ndarray, cov: np.ndarray, Q: np.ndarray, projected: np.n
     Jp = J - Q @ (Q.T @ J) if projected is None else projected
     K = J.shape[0] // 3
     return float(np.sqrt(max(np.sum((Jp @ cov) * Jp), 0.0) / K))
+
+
+def posterior_covariance(jac: np.ndarray, sigma: float, std: np.ndarray, identified: Sequence[int] | np.ndarray) -> np.ndarray:
+    """The calibration's posterior covariance of its identified parameters (P, P) [φ units: m,
+    rad], from its final Jacobian ``jac`` (solver units, data rows then prior rows: JᵀJ is the
+    posterior information over σ̂²), its noise level ``sigma`` and the standard deviations
+    ``std`` (5n + 3,) it reports, which fix each solver unit's size (std = unit·√diag)."""
+    P = len(identified)
+    cov_u = sigma**2 * np.linalg.pinv(jac.T @ jac)[:P, :P]  # compliances (if any) marginalised
+    diag = np.sqrt(np.clip(np.diag(cov_u), 1e-300, None))
+    unit = np.asarray(std, dtype=float)[np.asarray(identified, dtype=int)] / diag
+    return cov_u * np.outer(unit, unit)

@@ -36,7 +36,7 @@ def build_report(robot: Robot, dataset: Dataset, result: CalibrationResult) -> d
         for i in range(len(phi))
         if held.get(i) != REASON_STRUCTURE
     ]
-    from .check import posterior_covariance
+    from .checks import posterior_covariance
     from .pivot import group_means
 
     positions = group_means(result.model.tips(dataset.angles), dataset.group, dataset.n_points)  # for `check --point-from`
