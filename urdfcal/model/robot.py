@@ -25,10 +25,10 @@ import pinocchio as pin
 
 from ..errors import RobotError, did_you_mean
 from .packages import PackageResolver
-from .ur_dh import URMeshes, URTable
 
-if TYPE_CHECKING:  # the Franka tables are read only for a Franka profile (their module costs ~2 ms to import)
+if TYPE_CHECKING:  # the Franka and UR DH tables are read only for their profiles (~2 ms each to import)
     from .franka_kinematics import FrankaTable
+    from .ur_dh import URMeshes, URTable
 from .xmlsafe import (
     check_no_dtd,
     parse_robot_xml,

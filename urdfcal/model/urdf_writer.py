@@ -107,22 +107,26 @@ class _Layout:
     filenames: list[tuple[int, int, str]] = field(default_factory=list)  # mesh/texture start tags, filename
 
 
+_TAG = re.compile(rb"""[^"'>]*(?:(?:"[^"]*"|'[^']*')[^"'>]*)*>""")
+"""A tag from its '<' to the '>' that closes it: quoted attribute values may hold '>'."""
+
+
 def _tag_end(source: bytes, start: int) -> int:
     """Offset just past the '>' closing the tag that starts at ``start`` (quotes respected)."""
-    quote = None
-    for i in range(start, len(source)):
-        c = source[i]
-        if quote is not None:
-            if c == quote:
-                quote = None
-        elif c in (0x22, 0x27):
-            quote = c
-        elif c == 0x3E:
-            return i + 1
-    raise RobotError("unterminated tag")
+    m = _TAG.match(source, start)
+    if m is None:
+        raise RobotError("unterminated tag")
+    return m.end()
+
+
+_LAYOUTS: dict[str, _Layout] = {}
+"""The last text's layout: a calibrate checks the TCP name and writes the URDF from one text (read-only)."""
 
 
 def _layout(text: str, where: str) -> _Layout:
+    cached = _LAYOUTS.get(text)
+    if cached is not None:
+        return cached
     source = text.encode("utf-8")
     layout = _Layout(source)
     parser = xml.parsers.expat.ParserCreate()
@@ -171,6 +175,8 @@ def _layout(text: str, where: str) -> _Layout:
         raise RobotError(f"{where}: malformed XML ({exc})") from None
     if layout.robot_end < 0 or source[layout.robot_end : layout.robot_end + 2] != b"</":
         raise RobotError(f"{where}: the <robot> element has no end tag to add the TCP before")
+    _LAYOUTS.clear()
+    _LAYOUTS[text] = layout
     return layout
 
 
