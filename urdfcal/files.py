@@ -29,7 +29,6 @@ import os
 import signal
 import stat
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -98,14 +97,19 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-@dataclass
 class _Target:
-    path: Path  # as the user gave it (for messages)
-    real: Path  # real folder / name
-    what: str
-    tmp: Path | None = None
-    backup: Path | None = None
-    published: bool = False
+    """One output of the plan: its path, temporary file, backup and state."""
+
+    __slots__ = ("path", "real", "what", "tmp", "backup", "published")
+
+    def __init__(self, path: Path, real: Path, what: str, tmp: Path | None = None, backup: Path | None = None,
+                 published: bool = False) -> None:
+        self.path = path  # as the user gave it (for messages)
+        self.real = real  # real folder / name
+        self.what = what
+        self.tmp = tmp
+        self.backup = backup
+        self.published = published
 
 
 class OutputPlan:

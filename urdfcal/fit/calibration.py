@@ -819,18 +819,21 @@ class _WhitenedObjective(Objective):
         return np.concatenate([r, self.prior_matrix @ u[k]]), np.vstack([Jr, Jp])
 
 
-@dataclass(frozen=True)
 class _MapStage:
     """The MAP fit and what it was built from: noise level, prior scales per family, the
     whitening W = L⁻¹ of Σ_SS(τ) (solver units, kinematic columns), the prior test, the
     objective solved and its solution."""
 
-    sigma: float
-    tau: np.ndarray
-    whiten: np.ndarray
-    prior_check: checks.PriorTest | None
-    objective: Objective
-    solution: lm.LeastSquaresResult
+    __slots__ = ("sigma", "tau", "whiten", "prior_check", "objective", "solution")
+
+    def __init__(self, sigma: float, tau: np.ndarray, whiten: np.ndarray, prior_check: checks.PriorTest | None,
+                 objective: Objective, solution: lm.LeastSquaresResult) -> None:
+        self.sigma = sigma
+        self.tau = tau
+        self.whiten = whiten
+        self.prior_check = prior_check
+        self.objective = objective
+        self.solution = solution
 
 
 def _map_stage(setup: _Setup, ml: Objective, sol, prior: Prior, max_iterations: int) -> _MapStage:
@@ -906,7 +909,6 @@ def _cross_validation(setup: _Setup, robot: Robot, stage: _MapStage, m: int) -> 
     return cv
 
 
-@dataclass(frozen=True)
 class _Posterior:
     """The MAP estimate and its uncertainty: DH ``params`` (n, 5) and ``tcp`` (3,), the session's
     tips ``x1`` (N, 3) and their ∂/∂φ ``J1``, the data rows' Jacobian ``Jr1`` (solver units), the
@@ -915,18 +917,25 @@ class _Posterior:
     variances ``tip_var`` (N,), the compliance decision and values; ``information_inverse`` is
     (JᵀJ + σ̂²Λ)⁺ itself (cov_all / σ̂²: the workspace accuracy and the distance's effect use it)."""
 
-    params: np.ndarray
-    tcp: np.ndarray
-    x1: np.ndarray
-    J1: np.ndarray
-    Jr1: np.ndarray
-    prior_info: np.ndarray
-    cov_all: np.ndarray
-    std: np.ndarray
-    tip_var: np.ndarray
-    choice: ComplianceChoice | None
-    compliance_values: np.ndarray | None
-    information_inverse: np.ndarray | None = None
+    __slots__ = ("params", "tcp", "x1", "J1", "Jr1", "prior_info", "cov_all", "std", "tip_var", "choice",
+                 "compliance_values", "information_inverse")
+
+    def __init__(self, params: np.ndarray, tcp: np.ndarray, x1: np.ndarray, J1: np.ndarray, Jr1: np.ndarray,
+                 prior_info: np.ndarray, cov_all: np.ndarray, std: np.ndarray, tip_var: np.ndarray,
+                 choice: ComplianceChoice | None, compliance_values: np.ndarray | None,
+                 information_inverse: np.ndarray | None = None) -> None:
+        self.params = params
+        self.tcp = tcp
+        self.x1 = x1
+        self.J1 = J1
+        self.Jr1 = Jr1
+        self.prior_info = prior_info
+        self.cov_all = cov_all
+        self.std = std
+        self.tip_var = tip_var
+        self.choice = choice
+        self.compliance_values = compliance_values
+        self.information_inverse = information_inverse
 
 
 def _posterior(setup: _Setup, ml: Objective, sol, stage: _MapStage, robot: Robot,
@@ -995,17 +1004,19 @@ def _checked_distances(setup: _Setup, sol, stage: _MapStage, post: _Posterior) -
     return tests
 
 
-@dataclass(frozen=True)
 class _Scaled:
     """The estimate after the length scale is settled: ``params``, ``tcp``, the session's tips and
     criterion, the relative scale σ without a known distance (0 with one), and ``reach`` [m], the
     RMS spread of the workspace tips about their centroid (a scale error s moves them s·reach)."""
 
-    params: np.ndarray
-    tcp: np.ndarray
-    x1: np.ndarray
-    scale_std: float
-    reach: float
+    __slots__ = ("params", "tcp", "x1", "scale_std", "reach")
+
+    def __init__(self, params: np.ndarray, tcp: np.ndarray, x1: np.ndarray, scale_std: float, reach: float) -> None:
+        self.params = params
+        self.tcp = tcp
+        self.x1 = x1
+        self.scale_std = scale_std
+        self.reach = reach
 
 
 def _length_scale(setup: _Setup, post: _Posterior, stage: _MapStage, workspace_kin: ChainKinematics,
@@ -1205,22 +1216,26 @@ def _workspace_spread(kin: ChainKinematics, params: np.ndarray, tcp: np.ndarray,
     return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
-@dataclass(frozen=True)
 class _Accuracy:
     """The predicted workspace RMS tip error [m] of the calibrated model (``expected``) and its
     bound (before a single distance's slip), the bound's mean squares [m²] by source (noise, prior,
     scale), the RMS tip change the fit makes (``fit_change``) and the workspace tips' RMS
-    ``spread`` about their centroid [m]."""
+    ``spread`` about their centroid [m].
+    ``per_metre``: RMS workspace tip change [m] per metre of error in a single known distance (0 otherwise).
+    ``worse``: What the chance that the result is worse than nominal needs (:class:`_WorseInputs`).
+    """
 
-    expected: float
-    bound: float
-    mean_squares: tuple[float, float, float]
-    fit_change: float
-    spread: float
-    per_metre: float = 0.0
-    """RMS workspace tip change [m] per metre of error in a single known distance (0 otherwise)."""
-    worse: "_WorseInputs | None" = None
-    """What the chance that the result is worse than nominal needs (:class:`_WorseInputs`)."""
+    __slots__ = ("expected", "bound", "mean_squares", "fit_change", "spread", "per_metre", "worse")
+
+    def __init__(self, expected: float, bound: float, mean_squares: tuple[float, float, float], fit_change: float,
+                 spread: float, per_metre: float = 0.0, worse: "_WorseInputs | None" = None) -> None:
+        self.expected = expected
+        self.bound = bound
+        self.mean_squares = mean_squares
+        self.fit_change = fit_change
+        self.spread = spread
+        self.per_metre = per_metre
+        self.worse = worse
 
 
 class _WorseInputs:

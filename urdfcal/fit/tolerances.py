@@ -79,14 +79,16 @@ def family_of_origin(n: int) -> np.ndarray:
     return np.tile(np.array([0, 0, 0, 1, 1, 1, 2]), n)
 
 
-@dataclass(frozen=True)
 class _Geometry:
     """What the conversion reads from the robot at zero chain angles, in the base frame."""
 
-    T_joint: np.ndarray  # (n, 4, 4) chain joint frames
-    axes: np.ndarray  # (n, 3) joint axes in their own frames
-    T_tool: np.ndarray  # (4, 4) tool frame
-    prismatic: np.ndarray  # (n,)
+    __slots__ = ("T_joint", "axes", "T_tool", "prismatic")
+
+    def __init__(self, T_joint: np.ndarray, axes: np.ndarray, T_tool: np.ndarray, prismatic: np.ndarray) -> None:
+        self.T_joint = T_joint  # (n, 4, 4) chain joint frames
+        self.axes = axes  # (n, 3) joint axes in their own frames
+        self.T_tool = T_tool  # (4, 4) tool frame
+        self.prismatic = prismatic  # (n,)
 
 
 def _geometry(robot: Robot) -> _Geometry:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 import re
 import xml.parsers.expat
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -86,25 +85,32 @@ def _origin_attributes(T: np.ndarray) -> dict[str, str]:
 
 # -- positions in the source text --------------------------------------------------------------
 
-@dataclass
 class _Joint:
-    start: int  # byte offsets (UTF-8 of the decoded text) of the start tag: [start, end)
-    end: int
-    parent: str | None = None
-    origin: tuple[int, int] | None = None  # first <origin> start tag
-    first_child: int | None = None  # offset of the first child element's '<'
+    """A joint element's place in the source."""
+
+    __slots__ = ("start", "end", "parent", "origin", "first_child")
+
+    def __init__(self, start: int, end: int, parent: str | None = None, origin: tuple[int, int] | None = None,
+                 first_child: int | None = None) -> None:
+        self.start = start  # byte offsets (UTF-8 of the decoded text) of the start tag: [start, end)
+        self.end = end
+        self.parent = parent
+        self.origin = origin  # first <origin> start tag
+        self.first_child = first_child  # offset of the first child element's '<'
 
 
-@dataclass
 class _Layout:
     """Where things are in the source: byte offsets into ``source`` (UTF-8)."""
 
-    source: bytes
-    robot_end: int = -1  # offset of '</robot>'
-    child_indent: str | None = None
-    joints: dict[str, _Joint] = field(default_factory=dict)
-    links: set[str] = field(default_factory=set)
-    filenames: list[tuple[int, int, str]] = field(default_factory=list)  # mesh/texture start tags, filename
+    __slots__ = ("source", "robot_end", "child_indent", "joints", "links", "filenames")
+
+    def __init__(self, source: bytes) -> None:
+        self.source = source
+        self.robot_end = -1  # offset of '</robot>'
+        self.child_indent: str | None = None
+        self.joints: dict[str, _Joint] = {}
+        self.links: set[str] = set()
+        self.filenames: list[tuple[int, int, str]] = []  # mesh/texture start tags, filename
 
 
 _TAG = re.compile(rb"""[^"'>]*(?:(?:"[^"]*"|'[^']*')[^"'>]*)*>""")
