@@ -277,8 +277,10 @@ def t3_norm_survival(x: float, nu: float) -> float:
     return min(1.0, 2.0 / nu * integral / math.exp(log_beta))
 
 
+@functools.lru_cache(maxsize=64)
 def t3_norm_isf(p: float, nu: float) -> float:
-    """x with P(‖t‖ > x) = p for the 3-D Student-t norm of :func:`t3_norm_survival`."""
+    """x with P(‖t‖ > x) = p for the 3-D Student-t norm of :func:`t3_norm_survival` (kept per
+    (p, ν): a bisection of ~100 tail integrals, asked for the same few values by every fit)."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"tail probability must be in (0, 1), got {p}")
     lo, hi = 0.0, 1.0
