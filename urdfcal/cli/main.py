@@ -9,6 +9,7 @@ Errors on bad input are one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import signal
@@ -146,7 +147,8 @@ shared with other work, waking the threads made a 48-sample calibration 2× slow
 
 
 def main(argv: list[str] | None = None) -> int:
-    if "numpy" not in sys.modules:  # only a process of its own: a caller's numpy keeps its threads
+    own_process = "numpy" not in sys.modules
+    if own_process:  # only a process of its own: a caller's numpy keeps its threads
         os.environ.setdefault(*BLAS_THREADS)
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):  # a name a C locale cannot print must not crash the run
@@ -182,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
         for signum, handler in previous.items():
             if handler is not None:
                 signal.signal(signum, handler)
+        if own_process:
+            gc.freeze()  # the process ends here: its exit need not search numpy's, Pinocchio's and our objects for cycles
 
 
 if __name__ == "__main__":
