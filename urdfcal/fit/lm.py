@@ -28,7 +28,6 @@ The result is at the best point evaluated, with its residuals and Jacobian.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -46,7 +45,6 @@ MESSAGES = {
 }
 
 
-@dataclass
 class LeastSquaresResult:
     """Solution of :func:`least_squares`, with the fields of scipy's result of the same name.
 
@@ -54,14 +52,18 @@ class LeastSquaresResult:
     ``fun`` (each also gave the Jacobian); ``iterations`` counts accepted steps.
     """
 
-    x: np.ndarray
-    cost: float
-    fun: np.ndarray
-    jac: np.ndarray
-    status: int
-    message: str
-    nfev: int
-    iterations: int
+    __slots__ = ("x", "cost", "fun", "jac", "status", "message", "nfev", "iterations")
+
+    def __init__(self, x: np.ndarray, cost: float, fun: np.ndarray, jac: np.ndarray, status: int, message: str,
+                 nfev: int, iterations: int) -> None:
+        self.x = x
+        self.cost = cost
+        self.fun = fun
+        self.jac = jac
+        self.status = status
+        self.message = message
+        self.nfev = nfev
+        self.iterations = iterations
 
     @property
     def success(self) -> bool:

@@ -13,7 +13,6 @@ import codecs
 import re
 import xml.etree.ElementTree as ET
 import xml.parsers.expat
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import RobotError
@@ -29,13 +28,15 @@ _BOMS = (
 )
 
 
-@dataclass(frozen=True)
 class XmlText:
     """A decoded XML file: ``text.encode(codec)`` gives back the original bytes exactly
     (a byte-order mark stays in ``text`` as U+FEFF)."""
 
-    text: str
-    codec: str
+    __slots__ = ("text", "codec")
+
+    def __init__(self, text: str, codec: str) -> None:
+        self.text = text
+        self.codec = codec
 
 
 def detect_codec(data: bytes, where: str = "XML") -> str:
