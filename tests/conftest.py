@@ -16,6 +16,15 @@ if "URDFCAL_CACHE_DIR" not in os.environ:
     os.environ["URDFCAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="urdfcal-test-cache-")
     atexit.register(shutil.rmtree, os.environ["URDFCAL_CACHE_DIR"], ignore_errors=True)
 
+# A suite started in the background by a non-interactive shell (`cmd &`) inherits SIGINT ignored,
+# and so would every urdfcal process the tests start: the Ctrl-C tests (view --serve, record, the
+# plots' clean-up) would wait for an exit that never comes. A handler of our own here makes exec
+# give the children the default disposition back, as in a terminal.
+import signal  # noqa: E402
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 import numpy as np  # noqa: E402
 import pinocchio as pin
 import pytest
