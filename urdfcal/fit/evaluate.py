@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._records import Frozen
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -17,10 +18,14 @@ from .cost import ChainKinematics, PivotProblem
 from .pivot import pivot_tcp
 
 
-@dataclass(frozen=True)
-class Consistency:
+@dataclass(init=False, repr=False, eq=False)
+class Consistency(Frozen):
     rms: np.ndarray  # (G,) per point [m]
     distance_errors: np.ndarray  # (D,) signed, per known distance [m]
+
+    def __init__(self, rms: np.ndarray, distance_errors: np.ndarray) -> None:
+        object.__setattr__(self, "rms", rms)
+        object.__setattr__(self, "distance_errors", distance_errors)
 
 
 def consistency(tips: np.ndarray, dataset: Dataset) -> Consistency:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._records import Frozen
 from ..model import dh
 
 RANK_TOLERANCE = 1e-8
@@ -32,13 +33,18 @@ REASON_OTHER = "not identifiable from this session"
 REASON_STRUCTURE = "not part of this link's parametrisation"
 
 
-@dataclass(frozen=True)
-class Selection:
+@dataclass(init=False, repr=False, eq=False)
+class Selection(Frozen):
     """Identified columns of φ (indices into params.ravel() ++ tcp) and why the others are held."""
 
     identified: np.ndarray
     fixed: dict[int, str]
     scale: str
+
+    def __init__(self, identified: np.ndarray, fixed: dict[int, str], scale: str) -> None:
+        object.__setattr__(self, "identified", identified)
+        object.__setattr__(self, "fixed", fixed)
+        object.__setattr__(self, "scale", scale)
 
 
 def pivoted_qr(A: np.ndarray, rank_tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray]:

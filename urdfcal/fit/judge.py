@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .._records import Frozen
 from ..errors import CalibrationError, DataError
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -28,13 +29,17 @@ REFUSED = "REFUSED"
 """The word for a session calibrate refuses (exit 2, with calibrate's message)."""
 
 
-@dataclass(frozen=True)
-class Judged:
+@dataclass(init=False, repr=False, eq=False)
+class Judged(Frozen):
     """A session's verdict: the calibration ``result`` (None when refused) or the ``refusal``
     (calibrate's one-line message)."""
 
     result: CalibrationResult | None
     refusal: str | None = None
+
+    def __init__(self, result: CalibrationResult | None, refusal: str | None = None) -> None:
+        object.__setattr__(self, "result", result)
+        object.__setattr__(self, "refusal", refusal)
 
     @property
     def word(self) -> str:

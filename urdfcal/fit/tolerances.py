@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .._records import Frozen
 from ..model import dh
 from ..model.robot import Robot, joint_axes_local
 
@@ -54,8 +55,8 @@ DEFAULT_OFFSET = float(np.deg2rad(0.3))
 the distribution :func:`urdfcal.design.simulate.perturb` draws true arms from."""
 
 
-@dataclass(frozen=True)
-class OriginTolerances:
+@dataclass(init=False, repr=False, eq=False)
+class OriginTolerances(Frozen):
     """Standard deviations per chain joint: ``translation`` [m per axis], ``rotation`` [rad per
     axis] of the joint origin, ``offset`` of the joint zero [rad; m for a prismatic joint]; (n,)
     each, base to tool."""
@@ -63,6 +64,11 @@ class OriginTolerances:
     translation: np.ndarray
     rotation: np.ndarray
     offset: np.ndarray
+
+    def __init__(self, translation: np.ndarray, rotation: np.ndarray, offset: np.ndarray) -> None:
+        object.__setattr__(self, "translation", translation)
+        object.__setattr__(self, "rotation", rotation)
+        object.__setattr__(self, "offset", offset)
 
     def variances(self) -> np.ndarray:
         """(7n,) diagonal of Σ_p, ordered (δt (3), δr (3), δθ) per joint."""
@@ -252,11 +258,14 @@ def origin_jacobian(robot: Robot, chain: dh.DHChain, step: float = STEP) -> np.n
     return A
 
 
-@dataclass(frozen=True)
-class PriorCovariance:
+@dataclass(init=False, repr=False, eq=False)
+class PriorCovariance(Frozen):
     """Σ_φ per family at τ = 1: ``blocks`` (3, 5n, 5n) with Σ_φ(τ) = Σ_f τ_f² blocks[f] [m², m·rad, rad²]."""
 
     blocks: np.ndarray
+
+    def __init__(self, blocks: np.ndarray) -> None:
+        object.__setattr__(self, "blocks", blocks)
 
     @staticmethod
     def of(A: np.ndarray, tolerances: OriginTolerances) -> "PriorCovariance":

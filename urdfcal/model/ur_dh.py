@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._records import Frozen
 from ..errors import RobotError
 
 SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
@@ -53,8 +54,8 @@ configurations) accepted as the same arm model: factory calibrations move tool0 
 another model's file (a UR10e's for a UR5e) by decimetres."""
 
 
-@dataclass(frozen=True)
-class URTable:
+@dataclass(init=False, repr=False, eq=False)
+class URTable(Frozen):
     """A UR arm's standard DH table (θ_k = 0) and link masses.
 
     Attributes:
@@ -69,6 +70,14 @@ class URTable:
     mass: np.ndarray
     limit: float = 2.0 * math.pi
 
+    def __init__(self, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, mass: np.ndarray,
+                 limit: float = 2.0 * math.pi) -> None:
+        object.__setattr__(self, "d", d)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "alpha", alpha)
+        object.__setattr__(self, "mass", mass)
+        object.__setattr__(self, "limit", limit)
+
 
 VISUAL_RPY = ((0.0, 0.0, math.pi), (0.0, 0.0, math.pi), (math.pi / 2, 0.0, -math.pi / 2), (math.pi / 2, 0.0, -math.pi / 2),
               (math.pi / 2, 0.0, 0.0), (0.0, 0.0, 0.0), (math.pi / 2, 0.0, 0.0))
@@ -77,8 +86,8 @@ VISUAL_RPY = ((0.0, 0.0, math.pi), (0.0, 0.0, math.pi), (math.pi / 2, 0.0, -math
 for every model; the translations along z are the profile's ``[ur_meshes] offsets``)."""
 
 
-@dataclass(frozen=True)
-class URMeshes:
+@dataclass(init=False, repr=False, eq=False)
+class URMeshes(Frozen):
     """Where an arm's visual meshes are in ur_description and how far along z its macro shifts them.
 
     Attributes:
@@ -93,6 +102,11 @@ class URMeshes:
     files: tuple[str, ...]
     offsets: tuple[float, ...]
     package: str = "ur_description"
+
+    def __init__(self, files: tuple[str, ...], offsets: tuple[float, ...], package: str = "ur_description") -> None:
+        object.__setattr__(self, "files", files)
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "package", package)
 
 
 def read_meshes(raw: object, where: str) -> URMeshes:

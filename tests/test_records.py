@@ -1,0 +1,107 @@
+"""urdfcal._records: every record behaves as the dataclass ``@dataclass`` would have made of it.
+
+A record writes its ``__init__`` out and takes ``__repr__``, ``__eq__``, ``__hash__`` and the
+frozen ``__setattr__``/``__delattr__`` from its base (a dataclass compiles them at import). Each
+record of the package is compared with ``dataclasses.make_dataclass`` of the same fields: the same
+signature (names, order, defaults, annotations), every field set from its argument or factory,
+the same repr, equality and hash, and a frozen record refuses assignment and deletion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import pkgutil
+
+import pytest
+
+import urdfcal
+from urdfcal._records import FACTORY, Frozen, Record
+
+
+def _records() -> list[type]:
+    found = {}
+    for info in pkgutil.walk_packages(urdfcal.__path__, "urdfcal."):
+        if info.name.startswith("urdfcal.cli") or info.name.startswith("urdfcal.outputs") or info.name.endswith("__main__"):
+            continue
+        module = importlib.import_module(info.name)
+        for value in vars(module).values():
+            if (isinstance(value, type) and issubclass(value, Record) and value.__module__ == module.__name__
+                    and "__dataclass_fields__" in value.__dict__):
+                found[f"{value.__module__}.{value.__qualname__}"] = value
+    return [found[k] for k in sorted(found)]
+
+
+RECORDS = _records()
+
+
+def _reference(cls: type) -> type:
+    """The dataclass ``@dataclass(frozen=...)`` makes of ``cls``'s fields."""
+    spec = []
+    for f in dataclasses.fields(cls):
+        kw = dict(repr=f.repr, compare=f.compare, hash=f.hash)
+        if f.default is not dataclasses.MISSING:
+            kw["default"] = f.default
+        if f.default_factory is not dataclasses.MISSING:
+            kw["default_factory"] = f.default_factory
+        spec.append((f.name, f.type, dataclasses.field(**kw)))
+    return dataclasses.make_dataclass(cls.__name__, spec, frozen=issubclass(cls, Frozen))
+
+
+def test_the_package_has_records():
+    names = {c.__qualname__ for c in RECORDS}
+    assert {"CalibrationResult", "Quality", "Dataset", "Distance", "Robot", "Objective", "Prior"} <= names
+
+
+@pytest.mark.parametrize("cls", RECORDS, ids=lambda c: f"{c.__module__}.{c.__qualname__}")
+def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
+    ref = _reference(cls)
+    assert dataclasses.is_dataclass(cls)
+    mine, theirs = inspect.signature(cls.__init__), inspect.signature(ref.__init__)
+    assert [(p.name, p.kind, p.annotation) for p in mine.parameters.values()] == \
+        [(p.name, p.kind, p.annotation) for p in theirs.parameters.values()]
+    for p, q in zip(mine.parameters.values(), theirs.parameters.values()):
+        if p.default is FACTORY:
+            assert repr(q.default) == "<factory>"
+        else:
+            assert p.default is q.default or p.default == q.default, p.name
+    assert cls.__match_args__ == ref.__match_args__
+
+    # every field from its argument (a validating __post_init__ left out: the values are tokens)
+    if hasattr(cls, "__post_init__"):
+        monkeypatch.setattr(cls, "__post_init__", lambda self: None)
+    names = [f.name for f in dataclasses.fields(cls)]
+    tokens = [object() for _ in names]
+    a, b = cls(*tokens), ref(*tokens)
+    assert [getattr(a, n) for n in names] == tokens
+    required = [f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    bare = cls(*tokens[: len(required)])
+    for f in dataclasses.fields(cls):
+        if f.default_factory is not dataclasses.MISSING:
+            assert getattr(bare, f.name) == f.default_factory()
+            assert getattr(bare, f.name) is not getattr(cls(*tokens[: len(required)]), f.name)  # a fresh one each
+        elif f.default is not dataclasses.MISSING:
+            assert getattr(bare, f.name) == f.default
+
+    assert repr(a).replace(cls.__qualname__, "X", 1) == repr(b).replace(ref.__qualname__, "X", 1)
+    assert a == cls(*tokens) and (a == b) is False and a != object()
+    changed = [tokens[0] if k else object() for k in range(len(tokens))] if tokens else []
+    if tokens and dataclasses.fields(cls)[0].compare:
+        assert (a == cls(*changed)) == (b == ref(*changed))
+    if issubclass(cls, Frozen):
+        if cls.__dict__.get("__hash__") is None:
+            assert hash(a) == hash(b)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(a, names[0] if names else "x", 1)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            delattr(a, names[0] if names else "x")
+    else:
+        with pytest.raises(TypeError):
+            hash(a)
+        if names:
+            setattr(a, names[0], 1)
+            assert getattr(a, names[0]) == 1
+    if names:  # replace() builds through __init__
+        assert getattr(dataclasses.replace(a, **{names[0]: tokens[-1]}), names[0]) is tokens[-1]
