@@ -281,7 +281,11 @@ def t3_norm_survival(x: float, nu: float) -> float:
 @functools.lru_cache(maxsize=64)
 def t3_norm_isf(p: float, nu: float) -> float:
     """x with P(‖t‖ > x) = p for the 3-D Student-t norm of :func:`t3_norm_survival` (kept per
-    (p, ν): a bisection of ~100 tail integrals, asked for the same few values by every fit)."""
+    (p, ν): a bisection of tail integrals, asked for the same few values by every fit).
+
+    At most 100 halvings; once the bracket is two neighbouring floats (after ~55) a halving
+    leaves it as it is, and so would every one after it: the loop stops there, with the same
+    bracket (half the tail integrals of a cold process, ~2 ms)."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"tail probability must be in (0, 1), got {p}")
     lo, hi = 0.0, 1.0
@@ -290,8 +294,12 @@ def t3_norm_isf(p: float, nu: float) -> float:
     for _ in range(100):
         mid = 0.5 * (lo + hi)
         if t3_norm_survival(mid, nu) > p:
+            if mid == lo:
+                break
             lo = mid
         else:
+            if mid == hi:
+                break
             hi = mid
     return 0.5 * (lo + hi)
 
