@@ -76,3 +76,17 @@ def test_noise_free_rows_are_never_flagged(name):
     result = calibrate(robot, s.dataset)
     assert result.outliers == []
     assert _held_out(robot, result, s.truth) < 1e-9
+
+
+@pytest.mark.parametrize("p, nu", [(0.5, 4.0), (0.01 / 48, 4.0), (0.01 / 7, 4.0), (1e-6, 3.0), (0.9, 12.0)])
+def test_t3_norm_isf_stops_where_the_full_bisection_ends(p, nu):
+    """The early stop (bracket unchanged by a halving) returns what 100 halvings return, bit for bit."""
+    from urdfcal.fit import outliers
+
+    lo, hi = 0.0, 1.0
+    while outliers.t3_norm_survival(hi, nu) > p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if outliers.t3_norm_survival(mid, nu) > p else (lo, mid)
+    assert outliers.t3_norm_isf.__wrapped__(p, nu) == 0.5 * (lo + hi)
