@@ -48,12 +48,9 @@ def _blocked_signals():
     the handler in the main thread at once. So for the duration, each held signal's handler is
     one that only notes it; on leaving, the previous handlers are back and each noted signal is
     raised again, to act as it would have (the CLI's: an exception that unwinds the plan).
-    Outside the main thread (where handlers cannot be set) nothing is held.
+    Outside the main thread (where handlers cannot be set: ``signal.signal`` raises ValueError)
+    nothing is held.
     """
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return contextlib.nullcontext()
 
     @contextlib.contextmanager
     def hold():

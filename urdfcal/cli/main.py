@@ -14,7 +14,6 @@ import importlib
 import os
 import signal
 import sys
-import threading
 
 from ..errors import UrdfcalError
 
@@ -161,8 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
         return exc.code if isinstance(exc.code, int) else 0
     previous = {}
-    if threading.current_thread() is threading.main_thread():
-        previous = {signum: signal.signal(signum, _terminate) for signum in TERMINATING}
+    try:  # handlers can be set in the main thread only (ValueError elsewhere): asked so, not of threading (~1 ms to import)
+        for signum in TERMINATING:
+            previous[signum] = signal.signal(signum, _terminate)
+    except ValueError:  # main() called from another thread: the signals stay as they are
+        pass
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()
