@@ -1,10 +1,11 @@
 """urdfcal._records: every record behaves as the dataclass ``@dataclass`` would have made of it.
 
-A record writes its ``__init__`` out and takes ``__repr__``, ``__eq__``, ``__hash__`` and the
-frozen ``__setattr__``/``__delattr__`` from its base (a dataclass compiles them at import). Each
-record of the package is compared with ``dataclasses.make_dataclass`` of the same fields: the same
-signature (names, order, defaults, annotations), every field set from its argument or factory,
-the same repr, equality and hash, and a frozen record refuses assignment and deletion.
+A record shares ``__init__``, ``__repr__``, ``__eq__``, ``__hash__`` and the frozen
+``__setattr__``/``__delattr__`` (a dataclass compiles them per class at import). Each record of the
+package is compared with ``dataclasses.make_dataclass`` of the same fields: the same signature
+(names, order, defaults, annotations), every field set from its argument or factory, the same
+errors for wrong arguments, the same repr, equality and hash, and a frozen record refuses
+assignment and deletion.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pkgutil
 import pytest
 
 import urdfcal
-from urdfcal._records import FACTORY, Frozen, Record
+from urdfcal._records import record
 
 
 def _records() -> list[type]:
@@ -27,8 +28,7 @@ def _records() -> list[type]:
             continue
         module = importlib.import_module(info.name)
         for value in vars(module).values():
-            if (isinstance(value, type) and issubclass(value, Record) and value.__module__ == module.__name__
-                    and "__dataclass_fields__" in value.__dict__):
+            if isinstance(value, type) and value.__module__ == module.__name__ and "__record_frozen__" in value.__dict__:
                 found[f"{value.__module__}.{value.__qualname__}"] = value
     return [found[k] for k in sorted(found)]
 
@@ -46,7 +46,7 @@ def _reference(cls: type) -> type:
         if f.default_factory is not dataclasses.MISSING:
             kw["default_factory"] = f.default_factory
         spec.append((f.name, f.type, dataclasses.field(**kw)))
-    return dataclasses.make_dataclass(cls.__name__, spec, frozen=issubclass(cls, Frozen))
+    return dataclasses.make_dataclass(cls.__name__, spec, frozen=cls.__record_frozen__)
 
 
 def test_the_package_has_records():
@@ -58,12 +58,12 @@ def test_the_package_has_records():
 def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
     ref = _reference(cls)
     assert dataclasses.is_dataclass(cls)
-    mine, theirs = inspect.signature(cls.__init__), inspect.signature(ref.__init__)
+    mine, theirs = inspect.signature(cls), inspect.signature(ref)
     assert [(p.name, p.kind, p.annotation) for p in mine.parameters.values()] == \
         [(p.name, p.kind, p.annotation) for p in theirs.parameters.values()]
     for p, q in zip(mine.parameters.values(), theirs.parameters.values()):
-        if p.default is FACTORY:
-            assert repr(q.default) == "<factory>"
+        if repr(q.default) == "<factory>":
+            assert repr(p.default) == "<factory>"
         else:
             assert p.default is q.default or p.default == q.default, p.name
     assert cls.__match_args__ == ref.__match_args__
@@ -78,6 +78,15 @@ def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
     required = [f.name for f in dataclasses.fields(cls)
                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     bare = cls(*tokens[: len(required)])
+    for args, kwargs in (((), {}), (tokens + [0], {}), (tokens[:1], {names[0]: 0} if names else {}),
+                         (tokens, {"no_such_field": 0})):
+        if len(args) >= len(required) and not kwargs and len(args) <= len(names):
+            continue  # a valid call
+        with pytest.raises(TypeError) as mine_error:
+            cls(*args, **kwargs)
+        with pytest.raises(TypeError) as their_error:
+            ref(*args, **kwargs)
+        assert str(mine_error.value).replace(cls.__qualname__, "X") == str(their_error.value).replace(ref.__qualname__, "X")
     for f in dataclasses.fields(cls):
         if f.default_factory is not dataclasses.MISSING:
             assert getattr(bare, f.name) == f.default_factory()
@@ -90,7 +99,7 @@ def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
     changed = [tokens[0] if k else object() for k in range(len(tokens))] if tokens else []
     if tokens and dataclasses.fields(cls)[0].compare:
         assert (a == cls(*changed)) == (b == ref(*changed))
-    if issubclass(cls, Frozen):
+    if cls.__record_frozen__:
         if cls.__dict__.get("__hash__") is None:
             assert hash(a) == hash(b)
         with pytest.raises(dataclasses.FrozenInstanceError):
@@ -105,3 +114,31 @@ def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
             assert getattr(a, names[0]) == 1
     if names:  # replace() builds through __init__
         assert getattr(dataclasses.replace(a, **{names[0]: tokens[-1]}), names[0]) is tokens[-1]
+
+
+def test_a_subclass_record_and_a_plain_subclass():
+    """Inheritance as dataclasses do it: a record subclass adds its fields after its base's; a
+    plain (undecorated) subclass of a frozen record may set its own attributes, not the fields."""
+
+    @record(frozen=True)
+    class Base:
+        a: int
+        b: str = "x"
+
+    @record(frozen=True)
+    class Child(Base):
+        c: float = 1.0
+
+    class Plain(Base):
+        pass
+
+    child = Child(1, "y", 2.0)
+    assert dataclasses.astuple(child) == (1, "y", 2.0) and child == Child(1, "y", 2.0) != Base(1, "y")
+    assert repr(child) == "test_a_subclass_record_and_a_plain_subclass.<locals>.Child(a=1, b='y', c=2.0)"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        child.c = 3.0
+    plain = Plain(1)
+    plain.other = 2
+    assert plain.other == 2
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plain.a = 3

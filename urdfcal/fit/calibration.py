@@ -35,7 +35,7 @@ from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
-from .._records import FACTORY, Frozen, Record
+from .._records import record
 from ..errors import CalibrationError, DataError, RobotError
 from ..model import dh
 from ..model.robot import MIN_TOLERANCE, Robot, ToleranceSpec, check_tolerance, check_tolerance_joints
@@ -62,8 +62,8 @@ __all__ = ["Prior", "PriorModel", "MIN_TOLERANCE", "calibrate", "CalibrationResu
 TCP_SCALE = 0.01
 """m: solver unit for the tip coordinates (no prior on the tip)."""
 
-@dataclass(init=False, repr=False, eq=False)
-class Prior(Frozen):
+@record(frozen=True)
+class Prior:
     """Tolerances (one standard deviation) of the URDF's chain joint origins, in SI units.
 
     ``xyz`` [m per axis] and ``rpy`` [rad per axis] of each chain joint's ``<origin>``, ``offset``
@@ -87,17 +87,6 @@ class Prior(Frozen):
     joints: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     enabled: bool = True
     adaptive: bool = True
-
-    def __init__(self, xyz: float | None = None, rpy: float | None = None, offset: float | None = None,
-                 joints: Mapping[str, Mapping[str, float]] = FACTORY, enabled: bool = True,
-                 adaptive: bool = True) -> None:
-        object.__setattr__(self, "xyz", xyz)
-        object.__setattr__(self, "rpy", rpy)
-        object.__setattr__(self, "offset", offset)
-        object.__setattr__(self, "joints", {} if joints is FACTORY else joints)
-        object.__setattr__(self, "enabled", enabled)
-        object.__setattr__(self, "adaptive", adaptive)
-        self.__post_init__()
 
     def __post_init__(self):
         for name in ("xyz", "rpy", "offset"):
@@ -144,8 +133,8 @@ FALLBACK_SCALE = (float(np.deg2rad(0.1)), 1e-3, 1e-3, float(np.deg2rad(0.1)), fl
 """Solver unit per DH field (θ, d, a, α, β) for a parameter no origin error moves (prior σ 0)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PriorModel(Frozen):
+@record(frozen=True)
+class PriorModel:
     """The prior of one robot/chain under one :class:`Prior`, computed once per calibration:
     the per-joint origin tolerances, Σ_φ per family (:class:`tolerances.PriorCovariance`) and the
     solver unit of every φ (5n + 3): its prior σ (√diag Σ_φ), ``TCP_SCALE`` for the tool tip."""
@@ -153,11 +142,6 @@ class PriorModel(Frozen):
     origin: OriginTolerances
     covariance: PriorCovariance
     scales: np.ndarray
-
-    def __init__(self, origin: OriginTolerances, covariance: PriorCovariance, scales: np.ndarray) -> None:
-        object.__setattr__(self, "origin", origin)
-        object.__setattr__(self, "covariance", covariance)
-        object.__setattr__(self, "scales", scales)
 
     @staticmethod
     def of(robot: Robot, chain: dh.DHChain, prior: Prior) -> "PriorModel":
@@ -733,8 +717,8 @@ def _crossval_problem(setup: "_Setup", robot: Robot, objective: Objective, final
     return trial, trial.evaluate(final.x), dof * plain_sub / plain
 
 
-@dataclass(init=False, repr=False, eq=False)
-class _Setup(Record):
+@record
+class _Setup:
     """Everything fixed before the solve: kinematics, residual structure, identified set, start."""
 
     chain: dh.DHChain
@@ -756,28 +740,6 @@ class _Setup(Record):
     """The nominal pivot scatter in the session, for the verdict's nominal reference
     (:func:`verdict.scatter_terms` at nominal with the pivot TCP on the structural columns), taken
     from the pass at nominal this setup makes anyway."""
-
-    def __init__(self, chain: dh.DHChain, dataset: Dataset, kin: ChainKinematics, problem: PivotProblem,
-                 tcp_nominal: np.ndarray, tips_nominal: np.ndarray, selection: identify.Selection,
-                 cols: np.ndarray, scales: np.ndarray, kinematic: np.ndarray, base: np.ndarray, u0: np.ndarray,
-                 dof: float, tolerances: np.ndarray, prior_model: PriorModel,
-                 nominal_scatter: tuple[float, np.ndarray]) -> None:
-        self.chain = chain
-        self.dataset = dataset
-        self.kin = kin
-        self.problem = problem
-        self.tcp_nominal = tcp_nominal
-        self.tips_nominal = tips_nominal
-        self.selection = selection
-        self.cols = cols
-        self.scales = scales
-        self.kinematic = kinematic
-        self.base = base
-        self.u0 = u0
-        self.dof = dof
-        self.tolerances = tolerances
-        self.prior_model = prior_model
-        self.nominal_scatter = nominal_scatter
 
     def prior_blocks(self) -> np.ndarray:
         """Σ_SS per family (3, k, k) on the identified kinematic columns, solver units."""
@@ -842,19 +804,12 @@ class _Setup(Record):
         )
 
 
-@dataclass(init=False, repr=False, eq=False)
+@dataclass
 class _WhitenedObjective(Objective):
     """The MAP objective: the prior rows are ``prior_matrix``·u[prior_rows] (a full matrix, the
     whitened prior σ̂·L⁻¹ of Σ_SS, plus σ̂ on any compliances) instead of a weight per row."""
 
     prior_matrix: np.ndarray | None = None
-
-    def __init__(self, kin: ChainKinematics, problem: PivotProblem, base: np.ndarray, columns: np.ndarray,
-                 scales: np.ndarray, prior_rows: np.ndarray, prior_weight: float | np.ndarray = 0.0,
-                 stage: str = "fit", counter: PassCounter = FACTORY, compliance: Compliance | None = None,
-                 prior_matrix: np.ndarray | None = None) -> None:
-        super().__init__(kin, problem, base, columns, scales, prior_rows, prior_weight, stage, counter, compliance)
-        self.prior_matrix = prior_matrix
 
     def with_prior(self, u: np.ndarray, r: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.prior_matrix is None:

@@ -27,11 +27,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from .tolerances import whitening
 
 MAX_LENGTH_CHANGE = 0.05
@@ -203,18 +202,13 @@ def chi2_isf(p: float, dof: int) -> float:
     return invert_sf(lambda x: chi2_sf(x, dof), lambda x: chi2_pdf(x, dof), p, float(dof) + 10.0)
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PriorTest(Frozen):
+@record(frozen=True)
+class PriorTest:
     """How much the tolerance prior forces the data to fit worse: statistic, dof, bound."""
 
     statistic: float
     dof: int
     bound: float
-
-    def __init__(self, statistic: float, dof: int, bound: float) -> None:
-        object.__setattr__(self, "statistic", statistic)
-        object.__setattr__(self, "dof", dof)
-        object.__setattr__(self, "bound", bound)
 
     @property
     def passed(self) -> bool:
@@ -385,8 +379,8 @@ def extra_log_bayes_factor(J: np.ndarray, sigma: float, extra: np.ndarray, u: np
     return float(np.sum(-0.5 * np.log1p(lam) + 0.5 * lam**2 / (1.0 + lam) * p**2))
 
 
-@dataclass(init=False, repr=False, eq=False)
-class DistanceTest(Frozen):
+@record(frozen=True)
+class DistanceTest:
     """A known distance [m] against the data and nominal lengths without it."""
 
     a: str
@@ -394,13 +388,6 @@ class DistanceTest(Frozen):
     given: float
     predicted: float
     std: float
-
-    def __init__(self, a: str, b: str, given: float, predicted: float, std: float) -> None:
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "given", given)
-        object.__setattr__(self, "predicted", predicted)
-        object.__setattr__(self, "std", std)
 
     @property
     def z(self) -> float:

@@ -23,12 +23,11 @@ squares is Σ_g J_g / m_g, where J_g = Σ_{j<l∈g} ‖x_j − x_l‖² is the s
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .._records import Record
+from .._records import record
 from ..model import dh
 from ..model.robot import Robot, reduced_chain_model
 from ..session.data import Dataset
@@ -478,8 +477,8 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PivotProblem(Record):
+@record
+class PivotProblem:
     """Residual structure of a dataset: group averaging and known-distance pairs."""
 
     group: np.ndarray
@@ -489,16 +488,6 @@ class PivotProblem(Record):
     lengths: np.ndarray  # (D,) known distances [m]
     pair_weights: np.ndarray  # (D,) 1/√(1/m_a + 1/m_b)
     row_weights: np.ndarray | None = None  # (N,) √w_j on the tip rows, None for w ≡ 1
-
-    def __init__(self, group: np.ndarray, counts: np.ndarray, mean_op: np.ndarray, pairs: np.ndarray,
-                 lengths: np.ndarray, pair_weights: np.ndarray, row_weights: np.ndarray | None = None) -> None:
-        self.group = group
-        self.counts = counts
-        self.mean_op = mean_op
-        self.pairs = pairs
-        self.lengths = lengths
-        self.pair_weights = pair_weights
-        self.row_weights = row_weights
 
     @staticmethod
     def from_dataset(ds: Dataset, weights: np.ndarray | None = None) -> "PivotProblem":

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 
 import numpy as np
 
-from .._records import FACTORY, Frozen
+from .._records import record
 from . import checks
 from .objective import FINAL_FTOL, Objective, PassCounter
 
@@ -78,8 +78,8 @@ DISTANCE_Z = 3.29
 """Two-sided normal quantile at 0.1 %; with Bonferroni the limit is larger (see ``_normal_isf``)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PointTest(Frozen):
+@record(frozen=True)
+class PointTest:
     """Point ``label``'s tips predicted by the fit without it.
 
     Attributes:
@@ -99,16 +99,6 @@ class PointTest(Frozen):
     rms: float
     sigma: float
 
-    def __init__(self, label: str, samples: int, statistic: float, dof: int, limit: float, rms: float,
-                 sigma: float) -> None:
-        object.__setattr__(self, "label", label)
-        object.__setattr__(self, "samples", samples)
-        object.__setattr__(self, "statistic", statistic)
-        object.__setattr__(self, "dof", dof)
-        object.__setattr__(self, "limit", limit)
-        object.__setattr__(self, "rms", rms)
-        object.__setattr__(self, "sigma", sigma)
-
     @property
     def passed(self) -> bool:
         return self.statistic <= self.limit
@@ -119,19 +109,13 @@ class PointTest(Frozen):
         return self.statistic / self.limit if self.limit > 0 else math.inf
 
 
-@dataclass(init=False, repr=False, eq=False)
-class CrossValidation(Frozen):
+@record(frozen=True)
+class CrossValidation:
     """The leave-one-out tests of every point and (where testable) every known distance."""
 
     points: list[PointTest]
     distances: list[checks.DistanceTest] = field(default_factory=list)
     distance_limit: float = DISTANCE_Z
-
-    def __init__(self, points: list[PointTest], distances: list[checks.DistanceTest] = FACTORY,
-                 distance_limit: float = DISTANCE_Z) -> None:
-        object.__setattr__(self, "points", points)
-        object.__setattr__(self, "distances", [] if distances is FACTORY else distances)
-        object.__setattr__(self, "distance_limit", distance_limit)
 
     @property
     def failed(self) -> list[PointTest]:

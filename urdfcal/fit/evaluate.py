@@ -6,11 +6,9 @@ per known distance, the distance between the two points' mean tips minus the kno
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -18,14 +16,10 @@ from .cost import ChainKinematics, PivotProblem
 from .pivot import pivot_tcp
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Consistency(Frozen):
+@record(frozen=True)
+class Consistency:
     rms: np.ndarray  # (G,) per point [m]
     distance_errors: np.ndarray  # (D,) signed, per known distance [m]
-
-    def __init__(self, rms: np.ndarray, distance_errors: np.ndarray) -> None:
-        object.__setattr__(self, "rms", rms)
-        object.__setattr__(self, "distance_errors", distance_errors)
 
 
 def consistency(tips: np.ndarray, dataset: Dataset) -> Consistency:

@@ -17,11 +17,10 @@ Selection: QR with column pivoting (:func:`pivoted_qr`, the factorisation of
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from ..model import dh
 
 RANK_TOLERANCE = 1e-8
@@ -33,18 +32,13 @@ REASON_OTHER = "not identifiable from this session"
 REASON_STRUCTURE = "not part of this link's parametrisation"
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Selection(Frozen):
+@record(frozen=True)
+class Selection:
     """Identified columns of φ (indices into params.ravel() ++ tcp) and why the others are held."""
 
     identified: np.ndarray
     fixed: dict[int, str]
     scale: str
-
-    def __init__(self, identified: np.ndarray, fixed: dict[int, str], scale: str) -> None:
-        object.__setattr__(self, "identified", identified)
-        object.__setattr__(self, "fixed", fixed)
-        object.__setattr__(self, "scale", scale)
 
 
 def pivoted_qr(A: np.ndarray, rank_tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -15,9 +15,7 @@ a known distance the data contradict, …), with calibrate's own message.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from .._records import Frozen
+from .._records import record
 from ..errors import CalibrationError, DataError
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -29,17 +27,13 @@ REFUSED = "REFUSED"
 """The word for a session calibrate refuses (exit 2, with calibrate's message)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Judged(Frozen):
+@record(frozen=True)
+class Judged:
     """A session's verdict: the calibration ``result`` (None when refused) or the ``refusal``
     (calibrate's one-line message)."""
 
     result: CalibrationResult | None
     refusal: str | None = None
-
-    def __init__(self, result: CalibrationResult | None, refusal: str | None = None) -> None:
-        object.__setattr__(self, "result", result)
-        object.__setattr__(self, "refusal", refusal)
 
     @property
     def word(self) -> str:

@@ -12,11 +12,11 @@ kinematic columns (``prior_rows``), w the prior weight (σ̂ for the MAP fit, 0 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
-from .._records import FACTORY, Frozen, Record
+from .._records import record
 from . import lm
 from .cost import ChainKinematics, PivotProblem
 
@@ -32,8 +32,8 @@ Progress = Callable[[str, int, float], None]
 """``progress(stage, passes, cost)``: called at each stage's start and after each accepted step."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PassCounter(Record):
+@record
+class PassCounter:
     """Kinematics passes (one FK + regressor over the samples each) of a whole calibration, and
     the accepted points of every stage as ``(stage, passes, cost)``."""
 
@@ -41,20 +41,14 @@ class PassCounter(Record):
     history: list[tuple[str, int, float]] = field(default_factory=list)
     progress: Progress | None = None
 
-    def __init__(self, passes: int = 0, history: list[tuple[str, int, float]] = FACTORY,
-                 progress: Progress | None = None) -> None:
-        self.passes = passes
-        self.history = [] if history is FACTORY else history
-        self.progress = progress
-
     def record(self, stage: str, cost: float) -> None:
         self.history.append((stage, self.passes, cost))
         if self.progress is not None:
             self.progress(stage, self.passes, cost)
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Compliance(Frozen):
+@record(frozen=True)
+class Compliance:
     """Joint compliance as extra unknowns: the joints deflect under gravity, q_eff = q + c ⊙ τ_g(q).
 
     Attributes:
@@ -71,14 +65,6 @@ class Compliance(Frozen):
     scale: float
     theta_columns: np.ndarray
 
-    def __init__(self, angles: np.ndarray, torques: np.ndarray, joints: np.ndarray, scale: float,
-                 theta_columns: np.ndarray) -> None:
-        object.__setattr__(self, "angles", angles)
-        object.__setattr__(self, "torques", torques)
-        object.__setattr__(self, "joints", joints)
-        object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "theta_columns", theta_columns)
-
     def deflected(self, c: np.ndarray) -> np.ndarray:
         """Chain angles (N, n) with compliances ``c`` (len(joints),) [rad/Nm] applied."""
         angles = self.angles.copy()
@@ -86,8 +72,8 @@ class Compliance(Frozen):
         return angles
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Objective(Record):
+@record
+class Objective:
     """Residuals and Jacobian in solver units; one :meth:`evaluate` is one kinematics pass.
 
     Attributes:
@@ -114,20 +100,6 @@ class Objective(Record):
     stage: str = "fit"
     counter: PassCounter = field(default_factory=PassCounter)
     compliance: Compliance | None = None
-
-    def __init__(self, kin: ChainKinematics, problem: PivotProblem, base: np.ndarray, columns: np.ndarray,
-                 scales: np.ndarray, prior_rows: np.ndarray, prior_weight: float | np.ndarray = 0.0,
-                 stage: str = "fit", counter: PassCounter = FACTORY, compliance: Compliance | None = None) -> None:
-        self.kin = kin
-        self.problem = problem
-        self.base = base
-        self.columns = columns
-        self.scales = scales
-        self.prior_rows = prior_rows
-        self.prior_weight = prior_weight
-        self.stage = stage
-        self.counter = PassCounter() if counter is FACTORY else counter
-        self.compliance = compliance
 
     @property
     def n_link(self) -> int:

@@ -52,11 +52,11 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from . import lm
 from .objective import Objective
 
@@ -327,8 +327,8 @@ DEPTH_INWARD = 0.25
 are balls lifted out of their sockets, i.e. mis-touches."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class DepthStructure(Frozen):
+@record(frozen=True)
+class DepthStructure:
     """Where the down-weighted rows of a robust fit point (:func:`depth_structure`).
 
     Attributes:
@@ -342,12 +342,6 @@ class DepthStructure(Frozen):
     cos2: float
     z: float
     inward: float
-
-    def __init__(self, rows: int, cos2: float, z: float, inward: float) -> None:
-        object.__setattr__(self, "rows", rows)
-        object.__setattr__(self, "cos2", cos2)
-        object.__setattr__(self, "z", z)
-        object.__setattr__(self, "inward", inward)
 
     @property
     def found(self) -> bool:
@@ -390,8 +384,8 @@ def depth_structure(offsets: np.ndarray, axes: np.ndarray, weights: np.ndarray) 
     return DepthStructure(k, cos2, (cos2 - 1.0 / 3.0) / math.sqrt(4.0 / 45.0 / k), float(np.mean(cos < 0)))
 
 
-@dataclass(init=False, repr=False, eq=False)
-class RobustWeights(Frozen):
+@record(frozen=True)
+class RobustWeights:
     """What the robust stage did to the rows it was given (N of them).
 
     Attributes:
@@ -425,21 +419,6 @@ class RobustWeights(Frozen):
     reweighted: bool
     effective_dof: float
     depth: DepthStructure | None = None
-
-    def __init__(self, loss: str, c: float, weights: np.ndarray, distances: np.ndarray, scale: float,
-                 gate: float, limit: float, rejected: np.ndarray, reweighted: bool, effective_dof: float,
-                 depth: DepthStructure | None = None) -> None:
-        object.__setattr__(self, "loss", loss)
-        object.__setattr__(self, "c", c)
-        object.__setattr__(self, "weights", weights)
-        object.__setattr__(self, "distances", distances)
-        object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "gate", gate)
-        object.__setattr__(self, "limit", limit)
-        object.__setattr__(self, "rejected", rejected)
-        object.__setattr__(self, "reweighted", reweighted)
-        object.__setattr__(self, "effective_dof", effective_dof)
-        object.__setattr__(self, "depth", depth)
 
     @property
     def effective_samples(self) -> float:

@@ -17,12 +17,12 @@ of frame b in frame a (so ``T_a_c = T_a_b @ T_b_c``); tips are in the robot's ba
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import numpy as np
 
-from .._records import FACTORY, Frozen
+from .._records import record
 from ..model import dh
 from ..model.robot import Robot
 from ..session.data import Dataset
@@ -33,8 +33,8 @@ from .outliers import RobustWeights
 from .verdict import GOOD, NOT_BETTER, NominalReference
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Rejection(Frozen):
+@record(frozen=True)
+class Rejection:
     """A row left out of the fit: CSV ``line``, its ``point`` label, the ``stage`` that found it
     (``screen``: at nominal, before the fit; ``fit``: after the data-only fit), its tip's distance
     [m] to the point, and the reason in words."""
@@ -45,16 +45,9 @@ class Rejection(Frozen):
     distance: float
     reason: str
 
-    def __init__(self, line: int, point: str, stage: str, distance: float, reason: str) -> None:
-        object.__setattr__(self, "line", line)
-        object.__setattr__(self, "point", point)
-        object.__setattr__(self, "stage", stage)
-        object.__setattr__(self, "distance", distance)
-        object.__setattr__(self, "reason", reason)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class ComplianceChoice(Frozen):
+@record(frozen=True)
+class ComplianceChoice:
     """Whether joint compliance (q + c·τ_gravity) earned its parameters: ``used``, the log Bayes
     factor for it (None if not fitted), the fitted compliances [rad/Nm] per joint and their
     standard deviations (when used), and the reason in words."""
@@ -65,17 +58,9 @@ class ComplianceChoice(Frozen):
     reason: str
     std: dict[str, float] = field(default_factory=dict)
 
-    def __init__(self, used: bool, log_bayes_factor: float | None, values: dict[str, float], reason: str,
-                 std: dict[str, float] = FACTORY) -> None:
-        object.__setattr__(self, "used", used)
-        object.__setattr__(self, "log_bayes_factor", log_bayes_factor)
-        object.__setattr__(self, "values", values)
-        object.__setattr__(self, "reason", reason)
-        object.__setattr__(self, "std", {} if std is FACTORY else std)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class Quality(Frozen):
+@record(frozen=True)
+class Quality:
     """What the checks found, and the verdict. Lengths in m.
 
     Attributes:
@@ -122,30 +107,6 @@ class Quality(Frozen):
     fit_change_rms: float | None = None
     judgement: verdict_rules.Judgement | None = None
     """The verdict (:func:`urdfcal.fit.verdict.decide`): its word, figures, bound in parts and reason."""
-
-    def __init__(self, predicted_workspace_rms: float, nominal_workspace_rms: float,
-                 prior_test: checks.PriorTest | None, distance_tests: list[checks.DistanceTest],
-                 notes: list[str] = FACTORY, points: int = 0, prior_scale: dict[str, float] | None = None,
-                 compliance: ComplianceChoice | None = None, predicted_workspace_bound: float | None = None,
-                 scale_share: float = 0.0, outcome: str = "", nominal: NominalReference | None = None,
-                 crossval: CrossValidation | None = None, advice: str = "",
-                 fit_change_rms: float | None = None, judgement: verdict_rules.Judgement | None = None) -> None:
-        object.__setattr__(self, "predicted_workspace_rms", predicted_workspace_rms)
-        object.__setattr__(self, "nominal_workspace_rms", nominal_workspace_rms)
-        object.__setattr__(self, "prior_test", prior_test)
-        object.__setattr__(self, "distance_tests", distance_tests)
-        object.__setattr__(self, "notes", [] if notes is FACTORY else notes)
-        object.__setattr__(self, "points", points)
-        object.__setattr__(self, "prior_scale", prior_scale)
-        object.__setattr__(self, "compliance", compliance)
-        object.__setattr__(self, "predicted_workspace_bound", predicted_workspace_bound)
-        object.__setattr__(self, "scale_share", scale_share)
-        object.__setattr__(self, "outcome", outcome)
-        object.__setattr__(self, "nominal", nominal)
-        object.__setattr__(self, "crossval", crossval)
-        object.__setattr__(self, "advice", advice)
-        object.__setattr__(self, "fit_change_rms", fit_change_rms)
-        object.__setattr__(self, "judgement", judgement)
 
     @property
     def bound(self) -> float:
@@ -199,8 +160,8 @@ class Quality(Frozen):
                                        advice=self.advice, points=self.points, reference=self.nominal).line()
 
 
-@dataclass(init=False, repr=False, eq=False)
-class CalibratedModel(Frozen):
+@record(frozen=True)
+class CalibratedModel:
     """The calibrated chain of ``robot``: DH parameters ``params`` (n, 5) and the tool tip
     ``tcp`` [m, tool frame]; ``tcp_nominal`` is the pivot tip of the nominal model (the nominal
     model a user has without calibrating is ``chain.params`` with ``tcp_nominal``)."""
@@ -213,15 +174,6 @@ class CalibratedModel(Frozen):
     compliance: np.ndarray | None = None
     """(n,) joint compliances [rad/Nm] (q_eff = q + c·τ_gravity), None if not used. A URDF
     cannot carry them: the written URDF is the geometry; use :meth:`tips` for the full model."""
-
-    def __init__(self, robot: Robot, chain: dh.DHChain, params: np.ndarray, tcp: np.ndarray,
-                 tcp_nominal: np.ndarray, compliance: np.ndarray | None = None) -> None:
-        object.__setattr__(self, "robot", robot)
-        object.__setattr__(self, "chain", chain)
-        object.__setattr__(self, "params", params)
-        object.__setattr__(self, "tcp", tcp)
-        object.__setattr__(self, "tcp_nominal", tcp_nominal)
-        object.__setattr__(self, "compliance", compliance)
 
     @property
     def phi(self) -> np.ndarray:
@@ -271,8 +223,8 @@ class CalibratedModel(Frozen):
         return path
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Uncertainty(Frozen):
+@record(frozen=True)
+class Uncertainty:
     """How well the session determines the result.
 
     Attributes:
@@ -289,17 +241,9 @@ class Uncertainty(Frozen):
     condition_number: float
     damped: list[dict] = field(default_factory=list)
 
-    def __init__(self, std: np.ndarray, sigma: float, predicted_tip_rms: float, condition_number: float,
-                 damped: list[dict] = FACTORY) -> None:
-        object.__setattr__(self, "std", std)
-        object.__setattr__(self, "sigma", sigma)
-        object.__setattr__(self, "predicted_tip_rms", predicted_tip_rms)
-        object.__setattr__(self, "condition_number", condition_number)
-        object.__setattr__(self, "damped", [] if damped is FACTORY else damped)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class SolveSummary(Frozen):
+@record(frozen=True)
+class SolveSummary:
     """The final Levenberg–Marquardt stage: solution ``x`` (solver units: identified parameters
     / tolerance), ``cost`` (half the sum of squared residuals), Jacobian ``jac``, status and
     message (scipy's codes), kinematics ``passes`` of all stages, and the accepted points of
@@ -313,23 +257,13 @@ class SolveSummary(Frozen):
     passes: int
     history: list[tuple[str, int, float]] = field(default_factory=list)
 
-    def __init__(self, x: np.ndarray, cost: float, jac: np.ndarray, status: int, message: str, passes: int,
-                 history: list[tuple[str, int, float]] = FACTORY) -> None:
-        object.__setattr__(self, "x", x)
-        object.__setattr__(self, "cost", cost)
-        object.__setattr__(self, "jac", jac)
-        object.__setattr__(self, "status", status)
-        object.__setattr__(self, "message", message)
-        object.__setattr__(self, "passes", passes)
-        object.__setattr__(self, "history", [] if history is FACTORY else history)
-
     @property
     def converged(self) -> bool:
         return self.status > 0
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Scatter(Frozen):
+@record(frozen=True)
+class Scatter:
     """The pivot criterion J = Σ_g Σ_{j<l} ‖x_j − x_l‖² [m²] and each point's RMS distance to its
     mean [m], at nominal (with the pivot tip) and calibrated, on the fitted rows."""
 
@@ -338,16 +272,9 @@ class Scatter(Frozen):
     rms_before: np.ndarray
     rms_after: np.ndarray
 
-    def __init__(self, criterion_before: float, criterion_after: float, rms_before: np.ndarray,
-                 rms_after: np.ndarray) -> None:
-        object.__setattr__(self, "criterion_before", criterion_before)
-        object.__setattr__(self, "criterion_after", criterion_after)
-        object.__setattr__(self, "rms_before", rms_before)
-        object.__setattr__(self, "rms_after", rms_after)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class CalibrationResult(Frozen):
+@record(frozen=True)
+class CalibrationResult:
     """Outcome of :func:`urdfcal.calibrate` (see the module docstring for the groups)."""
 
     model: CalibratedModel
@@ -362,20 +289,6 @@ class CalibrationResult(Frozen):
     robust: RobustWeights | None = None
     """The robust stage's weights per fitted row (``dataset`` order) and limits (None when
     ``reject_outliers=False``)."""
-
-    def __init__(self, model: CalibratedModel, uncertainty: Uncertainty, solve: SolveSummary, scatter: Scatter,
-                 quality: Quality, dataset: Dataset, selection: identify.Selection, names: list[str],
-                 rejections: list[Rejection] = FACTORY, robust: RobustWeights | None = None) -> None:
-        object.__setattr__(self, "model", model)
-        object.__setattr__(self, "uncertainty", uncertainty)
-        object.__setattr__(self, "solve", solve)
-        object.__setattr__(self, "scatter", scatter)
-        object.__setattr__(self, "quality", quality)
-        object.__setattr__(self, "dataset", dataset)
-        object.__setattr__(self, "selection", selection)
-        object.__setattr__(self, "names", names)
-        object.__setattr__(self, "rejections", [] if rejections is FACTORY else rejections)
-        object.__setattr__(self, "robust", robust)
 
     @property
     def outliers(self) -> list[int]:

@@ -23,11 +23,9 @@ Everything here is arrays in, arrays out; the caller turns flags into report ent
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from .pivot import group_means
 
 SCREEN_FACTOR = 10.0
@@ -48,8 +46,8 @@ MAX_SCORE_ROWS = 2000
 REFINE_ROUNDS = 5
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Screening(Frozen):
+@record(frozen=True)
+class Screening:
     """Result of :func:`screen_rows`. Lengths in m, positions in the base frame.
 
     Attributes:
@@ -72,17 +70,6 @@ class Screening(Frozen):
     flagged: np.ndarray
     nearest: np.ndarray
     nearest_distance: np.ndarray
-
-    def __init__(self, tcp: np.ndarray, centres: np.ndarray, distances: np.ndarray, scale: float,
-                 radius: float, flagged: np.ndarray, nearest: np.ndarray, nearest_distance: np.ndarray) -> None:
-        object.__setattr__(self, "tcp", tcp)
-        object.__setattr__(self, "centres", centres)
-        object.__setattr__(self, "distances", distances)
-        object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "radius", radius)
-        object.__setattr__(self, "flagged", flagged)
-        object.__setattr__(self, "nearest", nearest)
-        object.__setattr__(self, "nearest_distance", nearest_distance)
 
     def likely_swapped(self, group: np.ndarray) -> np.ndarray:
         """(N,) flagged rows whose tip sits on another point's centre (within ``radius``)."""

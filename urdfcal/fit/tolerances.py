@@ -30,12 +30,10 @@ Arrays in, arrays out; lengths in m, angles in rad, frames as in :mod:`urdfcal.m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
-from .._records import Frozen
+from .._records import record
 from ..model import dh
 from ..model.robot import Robot, joint_axes_local
 
@@ -55,8 +53,8 @@ DEFAULT_OFFSET = float(np.deg2rad(0.3))
 the distribution :func:`urdfcal.design.simulate.perturb` draws true arms from."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class OriginTolerances(Frozen):
+@record(frozen=True)
+class OriginTolerances:
     """Standard deviations per chain joint: ``translation`` [m per axis], ``rotation`` [rad per
     axis] of the joint origin, ``offset`` of the joint zero [rad; m for a prismatic joint]; (n,)
     each, base to tool."""
@@ -64,11 +62,6 @@ class OriginTolerances(Frozen):
     translation: np.ndarray
     rotation: np.ndarray
     offset: np.ndarray
-
-    def __init__(self, translation: np.ndarray, rotation: np.ndarray, offset: np.ndarray) -> None:
-        object.__setattr__(self, "translation", translation)
-        object.__setattr__(self, "rotation", rotation)
-        object.__setattr__(self, "offset", offset)
 
     def variances(self) -> np.ndarray:
         """(7n,) diagonal of Σ_p, ordered (δt (3), δr (3), δθ) per joint."""
@@ -258,14 +251,11 @@ def origin_jacobian(robot: Robot, chain: dh.DHChain, step: float = STEP) -> np.n
     return A
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PriorCovariance(Frozen):
+@record(frozen=True)
+class PriorCovariance:
     """Σ_φ per family at τ = 1: ``blocks`` (3, 5n, 5n) with Σ_φ(τ) = Σ_f τ_f² blocks[f] [m², m·rad, rad²]."""
 
     blocks: np.ndarray
-
-    def __init__(self, blocks: np.ndarray) -> None:
-        object.__setattr__(self, "blocks", blocks)
 
     @staticmethod
     def of(A: np.ndarray, tolerances: OriginTolerances) -> "PriorCovariance":

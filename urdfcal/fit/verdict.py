@@ -30,11 +30,10 @@ Arrays in, values out; lengths in m; tips in the base frame.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from . import checks
 
 GOOD = "GOOD"
@@ -69,8 +68,8 @@ FROM_TOLERANCES = "the tolerances"
 FROM_SCATTER = "the nominal scatter in the session"
 
 
-@dataclass(init=False, repr=False, eq=False)
-class NominalReference(Frozen):
+@record(frozen=True)
+class NominalReference:
     """The nominal model's expected workspace error [m] the verdict compares with.
 
     Attributes:
@@ -85,13 +84,6 @@ class NominalReference(Frozen):
     from_scatter: float | None
     scatter_ratio: float | None
     used: str
-
-    def __init__(self, from_tolerances: float, from_scatter: float | None, scatter_ratio: float | None,
-                 used: str) -> None:
-        object.__setattr__(self, "from_tolerances", from_tolerances)
-        object.__setattr__(self, "from_scatter", from_scatter)
-        object.__setattr__(self, "scatter_ratio", scatter_ratio)
-        object.__setattr__(self, "used", used)
 
     @property
     def value(self) -> float:
@@ -189,8 +181,8 @@ MIN_NOMINAL = 1e-6
 """m: a nominal reference below this is empty (nothing to improve on, or nothing measured)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class BoundParts(Frozen):
+@record(frozen=True)
+class BoundParts:
     """What the bound is made of [m]: its four mean-square shares, each scaled so that the parts
     add in quadrature to the bound (a part is bound·√(its share of the mean square)).
 
@@ -207,12 +199,6 @@ class BoundParts(Frozen):
     prior: float = 0.0
     scale: float = 0.0
     slip: float = 0.0
-
-    def __init__(self, noise: float = 0.0, prior: float = 0.0, scale: float = 0.0, slip: float = 0.0) -> None:
-        object.__setattr__(self, "noise", noise)
-        object.__setattr__(self, "prior", prior)
-        object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "slip", slip)
 
     @staticmethod
     def of(bound: float, noise_ms: float, prior_ms: float, scale_ms: float, slip_ms: float) -> "BoundParts":
@@ -271,8 +257,8 @@ standard deviations of the test (given − predicted underestimates a slip when 
 happen to err the same way: a 10 mm slip on a Panda read as 6.3 mm at +2.3σ)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Judgement(Frozen):
+@record(frozen=True)
+class Judgement:
     """The verdict on one calibrated session: the one sentence a user acts on.
 
     Attributes:
@@ -301,22 +287,6 @@ class Judgement(Frozen):
     reference: NominalReference | None = None
     slip: str | None = None
     worse: float | None = None
-
-    def __init__(self, word: str, expected: float, bound: float, nominal: float, reason: str = "",
-                 advice: str = "", parts: BoundParts = BoundParts(), points: int = 0,
-                 reference: NominalReference | None = None, slip: str | None = None,
-                 worse: float | None = None) -> None:
-        object.__setattr__(self, "word", word)
-        object.__setattr__(self, "expected", expected)
-        object.__setattr__(self, "bound", bound)
-        object.__setattr__(self, "nominal", nominal)
-        object.__setattr__(self, "reason", reason)
-        object.__setattr__(self, "advice", advice)
-        object.__setattr__(self, "parts", parts)
-        object.__setattr__(self, "points", points)
-        object.__setattr__(self, "reference", reference)
-        object.__setattr__(self, "slip", slip)
-        object.__setattr__(self, "worse", worse)
 
     @property
     def ratio(self) -> float:

@@ -26,12 +26,10 @@ the parameters, so a URDF can always express the corrected chain.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
-from .._records import Frozen
+from .._records import record
 from .robot import Robot, joint_axes_local
 
 THETA, D, A, ALPHA, BETA = range(5)
@@ -102,8 +100,8 @@ def inverse_transform(T: np.ndarray) -> np.ndarray:
 
 # --- the chain --------------------------------------------------------------------------------
 
-@dataclass(init=False, repr=False, eq=False)
-class DHChain(Frozen):
+@record(frozen=True)
+class DHChain:
     """Nominal DH description of a robot's chain plus the offsets that tie it to the URDF.
 
     Attributes:
@@ -125,18 +123,6 @@ class DHChain(Frozen):
     T_dhn_tool: np.ndarray
     T_dh_joint: np.ndarray
     T_base_root: np.ndarray
-
-    def __init__(self, joint_names: tuple[str, ...], prismatic: np.ndarray, hayati: np.ndarray,
-                 params: np.ndarray, T_base_dh0: np.ndarray, T_dhn_tool: np.ndarray, T_dh_joint: np.ndarray,
-                 T_base_root: np.ndarray) -> None:
-        object.__setattr__(self, "joint_names", joint_names)
-        object.__setattr__(self, "prismatic", prismatic)
-        object.__setattr__(self, "hayati", hayati)
-        object.__setattr__(self, "params", params)
-        object.__setattr__(self, "T_base_dh0", T_base_dh0)
-        object.__setattr__(self, "T_dhn_tool", T_dhn_tool)
-        object.__setattr__(self, "T_dh_joint", T_dh_joint)
-        object.__setattr__(self, "T_base_root", T_base_root)
 
     @property
     def n(self) -> int:

@@ -15,11 +15,11 @@ The module touches the file system only to test whether folders and files exist 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from urllib.parse import unquote
 
-from .._records import FACTORY, Frozen
+from .._records import record
 from ..errors import RobotError
 
 _PACKAGE_NAME = re.compile(rb"<name>\s*([^<\s]+)\s*</name>")
@@ -54,8 +54,8 @@ def _declared_name(folder: Path) -> str | None:
     return match.group(1).decode("utf-8", "replace") if match else None
 
 
-@dataclass(init=False, repr=False, eq=False)
-class PackageResolver(Frozen):
+@record(frozen=True)
+class PackageResolver:
     """Where the files a URDF refers to are (see module docstring).
 
     Attributes:
@@ -71,15 +71,6 @@ class PackageResolver(Frozen):
     ament_prefix_path: str = ""
     extra_mesh_dirs: tuple[Path, ...] = ()
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
-
-    def __init__(self, urdf_dir: Path, explicit: tuple[tuple[str, Path], ...] = (), ros_package_path: str = "",
-                 ament_prefix_path: str = "", extra_mesh_dirs: tuple[Path, ...] = (), _cache: dict = FACTORY) -> None:
-        object.__setattr__(self, "urdf_dir", urdf_dir)
-        object.__setattr__(self, "explicit", explicit)
-        object.__setattr__(self, "ros_package_path", ros_package_path)
-        object.__setattr__(self, "ament_prefix_path", ament_prefix_path)
-        object.__setattr__(self, "extra_mesh_dirs", extra_mesh_dirs)
-        object.__setattr__(self, "_cache", {} if _cache is FACTORY else _cache)
 
     @classmethod
     def from_environment(cls, urdf_path: Path, explicit=(), environ=None, extra_mesh_dirs=()) -> "PackageResolver":

@@ -16,14 +16,14 @@ from __future__ import annotations
 import importlib.util
 import tomllib
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
-from .._records import FACTORY, Frozen, Record
+from .._records import record
 from ..errors import RobotError, did_you_mean
 from .packages import PackageResolver
 
@@ -78,8 +78,8 @@ MIN_TOLERANCE = 1e-6
 """Smallest tolerance accepted [m or rad]: no URDF is that exact, and it would freeze the parameters."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class ToleranceSpec(Frozen):
+@record(frozen=True)
+class ToleranceSpec:
     """Joint-origin tolerances (one standard deviation) stated for a robot, in SI units; ``None``
     where not stated. ``xyz`` [m per axis] and ``rpy`` [rad per axis] of each chain joint's
     ``<origin>``, ``offset`` [rad; m for a prismatic joint] of its zero; ``joints`` per-joint
@@ -89,13 +89,6 @@ class ToleranceSpec(Frozen):
     rpy: float | None = None
     offset: float | None = None
     joints: dict[str, dict[str, float]] = field(default_factory=dict)
-
-    def __init__(self, xyz: float | None = None, rpy: float | None = None, offset: float | None = None,
-                 joints: dict[str, dict[str, float]] = FACTORY) -> None:
-        object.__setattr__(self, "xyz", xyz)
-        object.__setattr__(self, "rpy", rpy)
-        object.__setattr__(self, "offset", offset)
-        object.__setattr__(self, "joints", {} if joints is FACTORY else joints)
 
 
 def check_tolerance(value, where: str) -> float:
@@ -145,8 +138,8 @@ def check_tolerance_joints(spec: ToleranceSpec, joint_names: list[str], where: s
                              f"(chain joints: {', '.join(joint_names)}){did_you_mean(name, joint_names)}")
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Profile(Frozen):
+@record(frozen=True)
+class Profile:
     """What a profile file says: where the URDF is, which frames delimit the chain, and how far
     its joint origins may be off (``[tolerances]``)."""
 
@@ -164,25 +157,9 @@ class Profile(Frozen):
     ur_meshes: "URMeshes | None" = None
     """ur_description's visual meshes for a URDF generated from [ur_dh] ([ur_meshes])."""
 
-    def __init__(self, urdf: str, base_frame: str | None = None, tool_frame: str | None = None,
-                 joint_values: dict[str, float] = FACTORY, source: Path | None = None,
-                 ur_dh: "URTable | None" = None, tolerances: ToleranceSpec = FACTORY,
-                 franka: "FrankaTable | None" = None, generated: bool = False,
-                 ur_meshes: "URMeshes | None" = None) -> None:
-        object.__setattr__(self, "urdf", urdf)
-        object.__setattr__(self, "base_frame", base_frame)
-        object.__setattr__(self, "tool_frame", tool_frame)
-        object.__setattr__(self, "joint_values", {} if joint_values is FACTORY else joint_values)
-        object.__setattr__(self, "source", source)
-        object.__setattr__(self, "ur_dh", ur_dh)
-        object.__setattr__(self, "tolerances", ToleranceSpec() if tolerances is FACTORY else tolerances)
-        object.__setattr__(self, "franka", franka)
-        object.__setattr__(self, "generated", generated)
-        object.__setattr__(self, "ur_meshes", ur_meshes)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class LoadOptions(Frozen):
+@record(frozen=True)
+class LoadOptions:
     """How to read the user's files: ``--package-dir``, ``--xacro-arg``, ``--allow-mesh-dir``.
 
     Attributes:
@@ -201,18 +178,9 @@ class LoadOptions(Frozen):
     environ: tuple[tuple[str, str], ...] = ()
     ur_kinematics: Path | None = None
 
-    def __init__(self, package_dirs: tuple[tuple[str, Path], ...] = (),
-                 xacro_args: tuple[tuple[str, str], ...] = (), mesh_dirs: tuple[Path, ...] = (),
-                 environ: tuple[tuple[str, str], ...] = (), ur_kinematics: Path | None = None) -> None:
-        object.__setattr__(self, "package_dirs", package_dirs)
-        object.__setattr__(self, "xacro_args", xacro_args)
-        object.__setattr__(self, "mesh_dirs", mesh_dirs)
-        object.__setattr__(self, "environ", environ)
-        object.__setattr__(self, "ur_kinematics", ur_kinematics)
 
-
-@dataclass(init=False, repr=False, eq=False)
-class Robot(Record):
+@record
+class Robot:
     """A Pinocchio model plus the description of its calibrated chain.
 
     Attributes:
@@ -247,26 +215,6 @@ class Robot(Record):
     source_files: tuple[Path, ...] = ()
     tolerances: ToleranceSpec = field(default_factory=ToleranceSpec)
     visuals_note: str = ""
-
-    def __init__(self, name: str, urdf_path: Path, packages: PackageResolver, model: pin.Model,
-                 base_frame: str, tool_frame: str, joint_ids: list[int], joint_names: list[str],
-                 joint_types: list[str], q_reference: np.ndarray, urdf_xml: bytes = b"",
-                 source_files: tuple[Path, ...] = (), tolerances: ToleranceSpec = FACTORY,
-                 visuals_note: str = "") -> None:
-        self.name = name
-        self.urdf_path = urdf_path
-        self.packages = packages
-        self.model = model
-        self.base_frame = base_frame
-        self.tool_frame = tool_frame
-        self.joint_ids = joint_ids
-        self.joint_names = joint_names
-        self.joint_types = joint_types
-        self.q_reference = q_reference
-        self.urdf_xml = urdf_xml
-        self.source_files = source_files
-        self.tolerances = ToleranceSpec() if tolerances is FACTORY else tolerances
-        self.visuals_note = visuals_note
 
     def urdf_tree(self) -> ET.ElementTree:
         """The plain URDF as an ElementTree (comments kept)."""

@@ -33,12 +33,11 @@ placed as its macro places them (:data:`VISUAL_RPY`, :func:`visual_origins`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .._records import Frozen
+from .._records import record
 from ..errors import RobotError
 
 SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
@@ -54,8 +53,8 @@ configurations) accepted as the same arm model: factory calibrations move tool0 
 another model's file (a UR10e's for a UR5e) by decimetres."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class URTable(Frozen):
+@record(frozen=True)
+class URTable:
     """A UR arm's standard DH table (θ_k = 0) and link masses.
 
     Attributes:
@@ -70,14 +69,6 @@ class URTable(Frozen):
     mass: np.ndarray
     limit: float = 2.0 * math.pi
 
-    def __init__(self, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, mass: np.ndarray,
-                 limit: float = 2.0 * math.pi) -> None:
-        object.__setattr__(self, "d", d)
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "alpha", alpha)
-        object.__setattr__(self, "mass", mass)
-        object.__setattr__(self, "limit", limit)
-
 
 VISUAL_RPY = ((0.0, 0.0, math.pi), (0.0, 0.0, math.pi), (math.pi / 2, 0.0, -math.pi / 2), (math.pi / 2, 0.0, -math.pi / 2),
               (math.pi / 2, 0.0, 0.0), (0.0, 0.0, 0.0), (math.pi / 2, 0.0, 0.0))
@@ -86,8 +77,8 @@ VISUAL_RPY = ((0.0, 0.0, math.pi), (0.0, 0.0, math.pi), (math.pi / 2, 0.0, -math
 for every model; the translations along z are the profile's ``[ur_meshes] offsets``)."""
 
 
-@dataclass(init=False, repr=False, eq=False)
-class URMeshes(Frozen):
+@record(frozen=True)
+class URMeshes:
     """Where an arm's visual meshes are in ur_description and how far along z its macro shifts them.
 
     Attributes:
@@ -102,11 +93,6 @@ class URMeshes(Frozen):
     files: tuple[str, ...]
     offsets: tuple[float, ...]
     package: str = "ur_description"
-
-    def __init__(self, files: tuple[str, ...], offsets: tuple[float, ...], package: str = "ur_description") -> None:
-        object.__setattr__(self, "files", files)
-        object.__setattr__(self, "offsets", offsets)
-        object.__setattr__(self, "package", package)
 
 
 def read_meshes(raw: object, where: str) -> URMeshes:

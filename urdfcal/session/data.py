@@ -23,17 +23,17 @@ import csv
 import io
 import math
 import re
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 
 import numpy as np
 
-from .._records import FACTORY, Frozen
+from .._records import record
 from ..errors import DataError, did_you_mean
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Distance(Frozen):
+@record(frozen=True)
+class Distance:
     """A known distance [m] between the fixed points labelled ``a`` and ``b``."""
 
     a: str
@@ -44,13 +44,6 @@ class Distance(Frozen):
     tolerance: float = 0.0
     """m: its standard uncertainty as measured (``--distance-tolerance``); 0 takes it as exact (a
     caliper on a machined plate). The distance's test and the bound's scale part carry it."""
-
-    def __init__(self, a: str, b: str, metres: float, origin: str = "--distance", tolerance: float = 0.0) -> None:
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "metres", metres)
-        object.__setattr__(self, "origin", origin)
-        object.__setattr__(self, "tolerance", tolerance)
 
 
 class FrozenList(list):
@@ -79,8 +72,8 @@ def _array(value, dtype, name: str, where: str) -> np.ndarray:
     return out
 
 
-@dataclass(init=False, repr=False, eq=False)
-class Dataset(Frozen):
+@record(frozen=True)
+class Dataset:
     """Pivot samples (a session), validated on construction and immutable: the arrays are
     read-only copies, the lists :class:`FrozenList`.
 
@@ -107,18 +100,6 @@ class Dataset(Frozen):
     distances: list[Distance] = field(default_factory=list)
     source: Path | None = None
     warnings: list[str] = field(default_factory=list)
-
-    def __init__(self, angles: np.ndarray, group: np.ndarray, labels: list[str], lines: np.ndarray,
-                 distances: list[Distance] = FACTORY, source: Path | None = None,
-                 warnings: list[str] = FACTORY) -> None:
-        object.__setattr__(self, "angles", angles)
-        object.__setattr__(self, "group", group)
-        object.__setattr__(self, "labels", labels)
-        object.__setattr__(self, "lines", lines)
-        object.__setattr__(self, "distances", [] if distances is FACTORY else distances)
-        object.__setattr__(self, "source", source)
-        object.__setattr__(self, "warnings", [] if warnings is FACTORY else warnings)
-        self.__post_init__()
 
     def __post_init__(self):
         where = str(self.source) if self.source is not None else "dataset"
