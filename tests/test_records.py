@@ -58,6 +58,8 @@ def test_the_package_has_records():
 def test_record_is_the_dataclass_it_declares(cls, monkeypatch):
     ref = _reference(cls)
     assert dataclasses.is_dataclass(cls)
+    # without a docstring @dataclass writes one from inspect.signature at import (~3 ms the first time)
+    assert not (cls.__doc__ or "").startswith(cls.__name__ + "("), f"{cls.__qualname__} needs a docstring"
     mine, theirs = inspect.signature(cls), inspect.signature(ref)
     assert [(p.name, p.kind, p.annotation) for p in mine.parameters.values()] == \
         [(p.name, p.kind, p.annotation) for p in theirs.parameters.values()]

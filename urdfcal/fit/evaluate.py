@@ -18,6 +18,8 @@ from .pivot import pivot_tcp
 
 @record(frozen=True)
 class Consistency:
+    """Consistency and distortion of a model on a session (:func:`consistency`)."""
+
     rms: np.ndarray  # (G,) per point [m]
     distance_errors: np.ndarray  # (D,) signed, per known distance [m]
 
