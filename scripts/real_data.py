@@ -13,6 +13,10 @@ the socket means - 0.050 m|, mm), averaged over the held-out placements. Columns
 - ratio: urdfcal's consistency over plain LSQ's (the target: never above 1.02);
 - floor: each held-out placement calibrated on itself (plain LSQ, and urdfcal), scored on itself:
   the best a model can do there (optimistic: the fit absorbs some of the noise);
+- all placements: urdfcal trained on every placement of the recording, the held-out ones included,
+  scored on the held-out ones: the best one geometric model of the arm does on them (optimistic as
+  the floor; above it by the error that differs from placement to placement, which no single model
+  carries; scripts/real_limit.py takes panda_2's limits further);
 - published: the dataset authors' own held-out figures on that split.
 
 Below the table: the rows urdfcal down-weighted as mis-touches (weight < 0.1, by CSV line) and its
@@ -20,7 +24,7 @@ notes on the robust stage. --per-placement prints each held-out placement; --com
 column for ``calibrate(..., compliance=True)``; --train a,b runs panda_2 on another split, with
 --data DIR another recording.
 
-Usage: python scripts/real_data.py [--per-placement] [--compliance] [--no-floor] [[--data DIR] --train a,b]
+Usage: python scripts/real_data.py [--per-placement] [--compliance] [--no-floor (and no all-placements column)] [[--data DIR] --train a,b]
 """
 
 from __future__ import annotations
@@ -78,6 +82,7 @@ def main() -> None:
         recordings = [realdata.Recording(folder.name, folder, tuple(args.train.split(",")))]
 
     columns = ["urdfcal", "no robust", "plain LSQ"] + (["+compliance"] if args.compliance else [])
+    columns += [] if args.no_floor else ["all placements"]
     lines, details, per_placement = [], [], []
     for rec in recordings:
         train = realdata.read_placements(rec.train, rec.folder)
@@ -89,6 +94,9 @@ def main() -> None:
                   "plain LSQ": realdata.plain_joint_origin_fit(robot, train).tips}
         if args.compliance:
             models["+compliance"] = calibrate(robot, train, compliance=True).model.tips
+        if not args.no_floor:
+            every = realdata.read_placements(realdata.placements(rec.folder), rec.folder)
+            models["all placements"] = calibrate(robot, every).model.tips
         rows = realdata.held_out(models, rec.held_out, rec.folder)
         means = {c: _mean(rows, c) for c in columns}
         floor = None if args.no_floor else _floors(robot, rec)
