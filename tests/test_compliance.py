@@ -75,3 +75,83 @@ def test_real_panda_with_compliance_no_worse():
         figures[flag] = (np.mean([x.consistency["c"] for x in rows]), np.mean([x.distortion["c"] for x in rows]))
     assert figures[True][0] <= figures[False][0] * 1.01 and figures[True][1] <= figures[False][1] * 1.01
     assert figures[True][0] < 0.526e-3 and figures[True][1] < 0.162e-3
+
+
+def _import_helper(path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _urdf_tips(urdf, helper, angles):
+    """Tips (N, 3) [m] of the written URDF's ``tcp`` frame at chain angles, by Pinocchio alone."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(urdf))
+    data, frame = model.createData(), model.getFrameId("tcp")
+    out = []
+    for row in angles:
+        q = helper.q0.copy()
+        for value, joint in zip(row, helper._chain):
+            q[joint.idx_q] = value
+        pin.framesForwardKinematics(model, data, q)
+        out.append(data.oMf[frame].translation.copy())
+    return np.array(out)
+
+
+def test_compliance_written_beside_the_urdf_predicts_the_true_arm(panda, tmp_path, capsys):
+    """CLI: with compliance kept, <out>.compliance.json and <out>_compliance.py are written; the
+    written URDF evaluated (Pinocchio only) at the helper's model angles is urdfcal's own model to
+    1e-9 m, and it predicts the simulated true arm's tips better than the URDF alone."""
+    from urdfcal.cli.main import main
+    from urdfcal.session.data import write_csv
+
+    s, ds, c = _compliant_session(panda, 11)
+    data = tmp_path / "s.csv"
+    write_csv(data, ds, panda.joint_names)
+    d = ds.distances[0]
+    argv = ["calibrate", "panda", "--data", data, "--distance", d.a, d.b, repr(d.metres), "--compliance",
+            "--out", tmp_path / "cal.urdf"]
+    assert main([str(a) for a in argv]) == 0
+    out = capsys.readouterr().out
+    assert "wrote " + str(tmp_path / "cal.compliance.json") in out
+    helper = _import_helper(tmp_path / "cal_compliance.py").Compliance()
+    np.testing.assert_allclose(helper.c, calibrate(panda, ds, compliance=True).model.compliance, rtol=1e-9, atol=1e-15)
+
+    angles = panda.random_angles(np.random.default_rng(7), 200)
+    model = calibrate(panda, ds, compliance=True).model
+    ours = _urdf_tips(tmp_path / "cal.urdf", helper, helper.model_angles(angles))
+    np.testing.assert_allclose(ours, model.tips(angles), atol=1e-9)
+    np.testing.assert_allclose(helper.encoder_angles(helper.model_angles(angles)), angles, atol=1e-12)
+
+    truth = s.truth.tips(panda, angles + c * panda.gravity_torques(angles))
+    with_c = np.sqrt(np.mean(simulate.aligned_error(ours, truth) ** 2))
+    alone = np.sqrt(np.mean(simulate.aligned_error(_urdf_tips(tmp_path / "cal.urdf", helper, angles), truth) ** 2))
+    assert with_c < 0.7 * alone, (with_c, alone)
+
+    # an existing table without --force: exit 2, nothing new written, the old table untouched
+    (tmp_path / "cal2.compliance.json").write_text("mine")
+    argv[-1] = tmp_path / "cal2.urdf"
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and "cal2.compliance.json" in err and "Traceback" not in err
+    assert not (tmp_path / "cal2.urdf").exists() and (tmp_path / "cal2.compliance.json").read_text() == "mine"
+
+
+def test_no_compliance_files_without_compliance(panda, tmp_path):
+    from urdfcal.cli.main import main
+    from urdfcal.session.data import write_csv
+
+    s = simulate.simulate_session(panda, np.random.default_rng(12), points=5, orientations=12)
+    data = tmp_path / "s.csv"
+    write_csv(data, s.dataset, panda.joint_names)
+    d = simulate.all_distances(s)[0]
+    assert main(["calibrate", "panda", "--data", str(data), "--distance", d.a, d.b, repr(d.metres), "--compliance",
+                 "--out", str(tmp_path / "cal.urdf")]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.urdf", "s.csv"]

@@ -330,6 +330,7 @@ def cmd_calibrate(args) -> int:
                                                provenance=_provenance(args.data.name, report)))
         if args.report:
             plan.stage(args.report, report_dumps(report))
+        sidecars = _stage_compliance(plan, robot, result, args.out)
         if args.html or args.report_html:
             from ..outputs import viz
 
@@ -359,6 +360,9 @@ def cmd_calibrate(args) -> int:
     for line in summary_lines(report, str(args.report) if args.report else None):
         print(line)
     print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    if sidecars:
+        print(f"wrote {sidecars[0]} and {sidecars[1]} (the joint compliance {args.out} cannot carry, and a Pinocchio "
+              "helper that applies it to joint angles)")
     if robot.urdf_path.suffix.lower() == ".xacro":
         print(f"note: {robot.urdf_path.name} is xacro; {args.out} is the expanded, corrected plain URDF")
     if args.html:
@@ -377,6 +381,22 @@ def cmd_calibrate(args) -> int:
             for note in viz.mesh_notes(robot):
                 print(note, file=sys.stderr)
     return 0
+
+
+def _stage_compliance(plan, robot, result, out) -> tuple:
+    """With joint compliance kept, its table and helper beside the URDF ``out`` (declared now: the
+    fit decided; an existing file without --force, or an input, refuses the whole run)."""
+    choice = result.quality.compliance
+    if choice is None or not choice.used:
+        return ()
+    from ..outputs.compliance import compliance_helper, compliance_names, compliance_table
+
+    table, helper = compliance_names(out)
+    for path in (table, helper):
+        plan.file(path, "the compliance beside --out")
+    plan.stage(table, compliance_table(robot, result, out.name))
+    plan.stage(helper, compliance_helper(table.name, helper.name))
+    return table, helper
 
 
 def _judged(robot, ds, prior, args, progress=None):

@@ -1114,7 +1114,7 @@ def _compliance_note(choice: ComplianceChoice | None, notes: list[str]) -> None:
         notes.append(f"joint compliance {'used' if choice.used else 'not used'}: {choice.reason}"
                      + (f" (log Bayes factor {choice.log_bayes_factor:+.1f})" if choice.log_bayes_factor is not None else "")
                      + ("; a URDF cannot carry it: the written URDF is the geometry, the compliances [rad/Nm] are "
-                        "in the report" if choice.used else ""))
+                        "beside it (the CLI's <out>.compliance.json) and in the report" if choice.used else ""))
 
 
 def _result(setup: _Setup, ml: Objective, sol, stage: _MapStage, post: _Posterior, scaled: _Scaled, quality: Quality,
