@@ -132,6 +132,11 @@ def test_compliance_written_beside_the_urdf_predicts_the_true_arm(panda, tmp_pat
     alone = np.sqrt(np.mean(simulate.aligned_error(_urdf_tips(tmp_path / "cal.urdf", helper, angles), truth) ** 2))
     assert with_c < 0.7 * alone, (with_c, alone)
 
+    # an export of that calibration says the compliance is not in it
+    assert main(["export", "panda", "--calibrated", str(tmp_path / "cal.urdf"), "--format", "origins",
+                 "--out", str(tmp_path / "o.yaml")]) == 0
+    assert "geometry alone: apply the compliance to joint angles with cal_compliance.py" in capsys.readouterr().out
+
     # an existing table without --force: exit 2, nothing new written, the old table untouched
     (tmp_path / "cal2.compliance.json").write_text("mine")
     argv[-1] = tmp_path / "cal2.urdf"

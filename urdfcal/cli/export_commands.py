@@ -105,7 +105,7 @@ def cmd_export(args) -> int:
 
             lines = stage_package(args, robot, calibrated, plan)
             plan.publish()
-            for line in lines:
+            for line in lines + _compliance_lines(args):
                 print(line)
             return 0
         if args.format == "ur-kinematics":
@@ -116,9 +116,23 @@ def cmd_export(args) -> int:
             text, lines = _origins(args, robot, calibrated)
         plan.stage(args.out, text)
         plan.publish()
-    for line in lines:
+    for line in lines + _compliance_lines(args):
         print(line)
     return 0
+
+
+def _compliance_lines(args) -> list[str]:
+    """A note when CAL.urdf has a joint compliance table beside it (calibrate --compliance): the
+    export, like the URDF, is the geometry alone."""
+    if args.calibrated is None:
+        return []
+    from ..outputs.compliance import compliance_names
+
+    table, helper = compliance_names(args.calibrated)
+    if not table.is_file():
+        return []
+    return [f"note: {table} beside {args.calibrated} holds the joint compliance this calibration kept; the export, "
+            f"like the URDF, is the geometry alone: apply the compliance to joint angles with {helper.name}"]
 
 
 def _ur_kinematics(args, robot, calibrated) -> tuple[str, list[str]]:
