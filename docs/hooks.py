@@ -44,6 +44,8 @@ def layer_blocks(package: Path) -> str:
             out.append(_directive(f"urdfcal.{layer}.{module}", 3, root=False))
     out += ["## `urdfcal.files` and `urdfcal.errors`", "",
             _directive("urdfcal.files", 3, root=False), _directive("urdfcal.errors", 3, root=False)]
+    out += ["## `urdfcal._records` and `urdfcal._lazy`", "",
+            _directive("urdfcal._records", 3, root=False), _directive("urdfcal._lazy", 3, root=False)]
     return "\n".join(out)
 
 
