@@ -393,7 +393,7 @@ def _stage_compliance(plan, robot, result, out) -> tuple:
 
     table, helper = compliance_names(out)
     for path in (table, helper):
-        plan.file(path, "the compliance beside --out")
+        plan.file(path, "--compliance (beside --out)")
     plan.stage(table, compliance_table(robot, result, out.name))
     plan.stage(helper, compliance_helper(table.name, helper.name))
     return table, helper
