@@ -119,10 +119,10 @@ def test_compliance_written_beside_the_urdf_predicts_the_true_arm(panda, tmp_pat
     out = capsys.readouterr().out
     assert "wrote " + str(tmp_path / "cal.compliance.json") in out
     helper = _import_helper(tmp_path / "cal_compliance.py").Compliance()
-    np.testing.assert_allclose(helper.c, calibrate(panda, ds, compliance=True).model.compliance, rtol=1e-9, atol=1e-15)
+    model = calibrate(panda, ds, compliance=True).model
+    np.testing.assert_allclose(helper.c, model.compliance, rtol=1e-9, atol=1e-15)
 
     angles = panda.random_angles(np.random.default_rng(7), 200)
-    model = calibrate(panda, ds, compliance=True).model
     ours = _urdf_tips(tmp_path / "cal.urdf", helper, helper.model_angles(angles))
     np.testing.assert_allclose(ours, model.tips(angles), atol=1e-9)
     np.testing.assert_allclose(helper.encoder_angles(helper.model_angles(angles)), angles, atol=1e-12)

@@ -68,9 +68,10 @@ def _init_of(cls: type) -> Callable[..., None]:
     """The ``__init__`` ``@dataclass`` would write for ``cls``, as one shared loop: positional or
     keyword arguments in field order, defaults, factories called per instance, then
     ``__post_init__`` if the class has one."""
-    names = tuple(f.name for f in fields(cls))
-    defaults = {f.name: f.default for f in fields(cls) if f.default is not MISSING}
-    factories = {f.name: f.default_factory for f in fields(cls) if f.default_factory is not MISSING}
+    every = fields(cls)
+    names = tuple(f.name for f in every)
+    defaults = {f.name: f.default for f in every if f.default is not MISSING}
+    factories = {f.name: f.default_factory for f in every if f.default_factory is not MISSING}
     post_init = hasattr(cls, "__post_init__")
     count = len(names)
     setter = object.__setattr__

@@ -36,8 +36,7 @@ FORMULA = "q_model = q + c * tau_g(q)"
 
 def compliance_names(out: Path) -> tuple[Path, Path]:
     """The JSON table and the helper written beside the corrected URDF ``out``."""
-    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
-    return out.with_name(f"{stem}.compliance.json"), out.with_name(f"{stem}_compliance.py")
+    return out.with_name(f"{out.stem}.compliance.json"), out.with_name(f"{out.stem}_compliance.py")
 
 
 def compliance_table(robot: Robot, result: CalibrationResult, urdf_name: str) -> str:
