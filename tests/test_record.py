@@ -521,8 +521,10 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
             """Whether the loop said "hold still" after its r-th capture (the arm settled on row r + 1)."""
             lines = printed.getvalue().splitlines()
             captured = [i for i, line in enumerate(lines) if line.startswith("captured ")]
+            if len(captured) < r:  # row r not captured yet (a loaded machine): not yet
+                return False
             after = captured[r - 1] + 1 if r else 0
-            return len(captured) >= r and any(line.startswith("  hold still") for line in lines[after:])
+            return any(line.startswith("  hold still") for line in lines[after:])
 
         def wait_until(condition, what: str) -> None:
             deadline = time.time() + 120  # generous: a loaded machine is slower, not wrong
@@ -549,8 +551,12 @@ def test_franka_adapter_against_franky_sim(franky_sim, panda, tmp_path):
         source = FrankaSource("127.0.0.1", panda.joint_names, robot=robot)
 
         def operator_then_stop():
-            operator()
-            source.close()  # the record loop ends by itself once every row is in; this only bounds it
+            try:
+                operator()
+            except BaseException as exc:  # whatever ends this thread fails the test, never hangs it
+                failures.append(exc)
+            finally:
+                source.close()  # the record loop ends by itself once every row is in; this only bounds it
 
         mover = threading.Thread(target=operator_then_stop, daemon=True)
         printed = io.StringIO()
